@@ -1,0 +1,144 @@
+//! Command-line interface: every flag says its unit.
+
+use crate::rollout::{self, RolloutOptions, StartChoice};
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand, ValueEnum};
+use follower::PolicyKind;
+use leader::MissionKind;
+use simulator::{Family, SimConfig};
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::PathBuf;
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "flock",
+    version,
+    about = "Leader-follower flocking of fixed-wing UAVs with continuous actor-critic RL (CACER)",
+    long_about = "Leader-follower flocking of fixed-wing UAVs with continuous actor-critic \
+reinforcement learning (CACER, Wang et al., ACML 2019). One leader flies its own mission; \
+each follower picks a roll-angle setpoint once per second to stay 40-65 m from it."
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Fly episodes with a chosen follower policy and write one CSV row per UAV per control step.
+    Rollout(RolloutArgs),
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum FamilyArg {
+    /// Training seeds: episode e of run seed S.
+    Train,
+    /// Test seeds: episode e uses test seed S + e (S = 0 and 100 episodes is the Table 2 protocol).
+    Test,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct RolloutArgs {
+    /// Number of followers (UAV ids 1..=N; the leader is UAV 0).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(0..=100_000))]
+    pub followers: u32,
+    /// Number of episodes to fly.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    pub episodes: u64,
+    /// Control periods (of 1 s by default) per episode [default: episode.train_steps (30) for
+    /// --family train, episode.test_steps (120) for --family test].
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+    pub steps: Option<u32>,
+    /// Run seed: fixes every random draw (start states, disturbances, leader commands, exploration).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Which seed family the episodes come from.
+    #[arg(long, value_enum, default_value_t = FamilyArg::Train)]
+    pub family: FamilyArg,
+    /// Follower policy: imitation (copy the leader's roll setpoint), random (uniform roll
+    /// command in +-15 deg), hold (constant setpoint, see --hold-roll-deg).
+    #[arg(long, default_value = "imitation")]
+    pub policy: String,
+    /// Roll setpoint of the hold policy (degrees; clamped to +-mdp.roll_bound_deg).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub hold_roll_deg: f64,
+    /// Leader mission: random (the paper's U(-15, 15) deg roll commands) or racetrack.
+    #[arg(long, default_value = "random")]
+    pub leader: String,
+    /// Follower start: auto (at the leader's state for imitation, as the paper's test
+    /// protocol; random otherwise), random (offset in +-100 m, heading within +-45 deg) or
+    /// at-leader.
+    #[arg(long, value_enum, default_value_t = StartChoice::Auto)]
+    pub start: StartChoice,
+    /// TOML file overriding any simulator parameter (see README: Configuration).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Output CSV file [default: standard output].
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
+}
+
+/// Loads `--config FILE` over the defaults, or the defaults alone.
+pub fn load_config(path: Option<&PathBuf>) -> Result<SimConfig> {
+    match path {
+        Some(p) => Ok(SimConfig::from_toml_file(p)?),
+        None => Ok(SimConfig::default()),
+    }
+}
+
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Rollout(a) => run_rollout(a),
+    }
+}
+
+fn run_rollout(a: RolloutArgs) -> Result<()> {
+    let mut cfg = load_config(a.config.as_ref())?;
+    let family = match a.family {
+        FamilyArg::Train => Family::Train,
+        FamilyArg::Test => Family::Test,
+    };
+    if let Some(steps) = a.steps {
+        match family {
+            Family::Train => cfg.episode.train_steps = steps,
+            Family::Test => cfg.episode.test_steps = steps,
+        }
+    }
+    let mut policy: PolicyKind = a.policy.parse()?;
+    if let PolicyKind::Hold { roll_deg } = &mut policy {
+        anyhow::ensure!(
+            a.hold_roll_deg.is_finite(),
+            "--hold-roll-deg must be a finite number of degrees"
+        );
+        *roll_deg = a.hold_roll_deg;
+    }
+    let mission: MissionKind = a.leader.parse()?;
+    let opts = RolloutOptions {
+        followers: a.followers as usize,
+        episodes: a.episodes,
+        seed: a.seed,
+        family,
+        policy,
+        mission,
+        start: a.start,
+    };
+    // Everything is validated before the output file is created.
+    match &a.out {
+        Some(path) => {
+            let file =
+                File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+            let mut w = BufWriter::new(file);
+            rollout::write_csv(&cfg, &opts, &mut w)?;
+            w.flush()
+                .with_context(|| format!("cannot write {}", path.display()))?;
+        }
+        None => {
+            let stdout = std::io::stdout();
+            let mut w = BufWriter::new(stdout.lock());
+            rollout::write_csv(&cfg, &opts, &mut w)?;
+            w.flush()?;
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,136 @@
+//! `flock rollout`: fly episodes and write one CSV row per UAV per control step.
+//!
+//! A row of step t holds the state at the moment the decision of step t is taken, the
+//! roll setpoint chosen then, the airspeed drawn for the period that follows, and (for
+//! followers) z and rho at that moment and the reward g of the step, which Eq. 5
+//! computes from the state reached at the end of the period. That is the (z_t, a_t, g_t)
+//! of a transition; the README documents every column.
+
+use clap::ValueEnum;
+use follower::PolicyKind;
+use leader::MissionKind;
+use simulator::{EpisodeId, Family, SimConfig, Start, World, mdp};
+use std::io::Write;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum StartChoice {
+    Auto,
+    Random,
+    AtLeader,
+}
+
+#[derive(Debug, Clone)]
+pub struct RolloutOptions {
+    pub followers: usize,
+    pub episodes: u64,
+    pub seed: u64,
+    pub family: Family,
+    pub policy: PolicyKind,
+    pub mission: MissionKind,
+    pub start: StartChoice,
+}
+
+pub const CSV_HEADER: &str = "episode,step,uav,role,x_m,y_m,psi_deg,phi_deg,roll_setpoint_deg,airspeed_m_s,\
+z1_m,z2_m,z3_deg,z4_deg,z5_deg,z6_deg,rho_m,g";
+
+impl RolloutOptions {
+    /// The episode id of the `e`-th episode of this rollout.
+    pub fn episode(&self, e: u64) -> EpisodeId {
+        match self.family {
+            Family::Train => EpisodeId::train(self.seed, e),
+            Family::Test => EpisodeId::test(self.seed + e),
+        }
+    }
+
+    fn start(&self) -> Start {
+        match self.start {
+            StartChoice::Random => Start::Random,
+            StartChoice::AtLeader => Start::AtLeader,
+            StartChoice::Auto if self.policy.starts_at_leader() => Start::AtLeader,
+            StartChoice::Auto => Start::Random,
+        }
+    }
+}
+
+/// Flies every episode and writes the table to `out`.
+pub fn write_csv(
+    cfg: &SimConfig,
+    opts: &RolloutOptions,
+    out: &mut dyn Write,
+) -> std::io::Result<()> {
+    writeln!(out, "{CSV_HEADER}")?;
+    let n = opts.followers;
+    let mut setpoints = vec![0.0; n];
+    let mut before = Vec::with_capacity(n + 1);
+    for e in 0..opts.episodes {
+        let ep = opts.episode(e);
+        let mut world = World::new(cfg, n, ep, opts.start());
+        let mut leader = opts.mission.build(cfg, ep);
+        let mut policies: Vec<_> = (0..n)
+            .map(|f| opts.policy.build(cfg, ep, f as u32 + 1))
+            .collect();
+        // The leader's first setpoint comes from its mission (the random mission starts at
+        // r_l = 0 as SPEC.md says: its first command is drawn at the end of period 1).
+        if !matches!(opts.mission, MissionKind::Random) {
+            let r = leader.setpoint(&world.leader(), 0);
+            world.set_leader_setpoint(r);
+        }
+        while !world.is_done() {
+            let t = world.step_index();
+            before.clear();
+            before.push((world.leader(), world.leader_setpoint(), None));
+            for (f, policy) in policies.iter_mut().enumerate() {
+                let z = world.observe(f);
+                setpoints[f] = policy.command(&z).setpoint;
+                before.push((world.follower(f), setpoints[f], Some(z)));
+            }
+            world.step(&setpoints, leader.as_mut());
+            for (id, (s, r, z)) in before.iter().enumerate() {
+                let role = if id == 0 { "leader" } else { "follower" };
+                write!(out, "{e},{t},{id},{role}")?;
+                let airspeed = world.held(id).airspeed;
+                write_numbers(
+                    out,
+                    &[
+                        s.x,
+                        s.y,
+                        s.psi.to_degrees(),
+                        s.phi.to_degrees(),
+                        r.to_degrees(),
+                        airspeed,
+                    ],
+                )?;
+                match z {
+                    Some(z) => {
+                        let (rho, g) = (mdp::distance(z), world.reward(id - 1));
+                        let deg = |v: f64| v.to_degrees();
+                        write_numbers(
+                            out,
+                            &[
+                                z[0],
+                                z[1],
+                                deg(z[2]),
+                                deg(z[3]),
+                                deg(z[4]),
+                                deg(z[5]),
+                                rho,
+                                g,
+                            ],
+                        )?
+                    }
+                    None => write!(out, ",,,,,,,,")?,
+                }
+                writeln!(out)?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Writes `,v` for each value: shortest round-trip decimal, and no "-0".
+fn write_numbers(out: &mut dyn Write, values: &[f64]) -> std::io::Result<()> {
+    for v in values {
+        write!(out, ",{}", v + 0.0)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,475 @@
+//! Every parameter of the plant and the MDP, with the defaults of SPEC.md.
+//!
+//! The configuration is what a user writes, so it speaks the user's units: a key that
+//! holds degrees ends in `_deg`, one that holds metres in `_m`, and so on. The simulator
+//! converts to radians once, when a [`crate::World`] is built. A TOML file may override
+//! any subset of keys; unknown keys and out-of-range values are rejected with a message
+//! that names the key and the range it must lie in.
+
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// The kinematic model of one UAV (Eq. 1) and its integration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct UavConfig {
+    /// RK4 inner step (s).
+    pub dt_s: f64,
+    /// Control period T (s): a new roll setpoint once per period.
+    pub control_period_s: f64,
+    /// Gravitational acceleration alpha_g (m/s^2).
+    pub gravity_m_s2: f64,
+}
+
+/// The stochastic terms of Eq. 1, drawn per UAV once per control period (zero-order hold).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DisturbanceConfig {
+    /// Mean airspeed s_bar (m/s).
+    pub airspeed_mean_m_s: f64,
+    /// Airspeed standard deviation sigma_s (m/s).
+    pub airspeed_std_m_s: f64,
+    /// Standard deviation of the x-velocity disturbance eta_x (m/s).
+    pub eta_x_std_m_s: f64,
+    /// Standard deviation of the y-velocity disturbance eta_y (m/s).
+    pub eta_y_std_m_s: f64,
+    /// Standard deviation of the heading-rate disturbance eta_psi (deg/s).
+    pub eta_psi_std_deg_s: f64,
+    /// Mean undamped natural frequency of the roll loop omega_n (rad/s).
+    pub omega_n_mean_rad_s: f64,
+    /// Standard deviation of omega_n (rad/s).
+    pub omega_n_std_rad_s: f64,
+    /// Mean damping ratio zeta of the roll loop.
+    pub zeta_mean: f64,
+    /// Standard deviation of zeta.
+    pub zeta_std: f64,
+}
+
+/// The MDP of Section 2.2: action space, setpoint clamp and reward.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MdpConfig {
+    /// Bound of the roll command a_r, A = [-bound, +bound] (Eq. 3) (deg).
+    pub action_bound_deg: f64,
+    /// Bound r_bd of the roll setpoint (Eq. 4) (deg).
+    pub roll_bound_deg: f64,
+    /// Inner radius d1 of the station-keeping band (m).
+    pub d1_m: f64,
+    /// Outer radius d2 of the station-keeping band (m).
+    pub d2_m: f64,
+    /// Tuning parameter omega of the heading term of Eq. 5 (1/m).
+    pub omega_per_m: f64,
+    /// Discount factor gamma.
+    pub gamma: f64,
+}
+
+/// Episode length and the start distribution.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EpisodeConfig {
+    /// Control periods per training episode N_s.
+    pub train_steps: u32,
+    /// Control periods per test episode.
+    pub test_steps: u32,
+    /// Followers start at an offset drawn uniformly from [-h, h]^2 around the leader (m).
+    pub start_offset_half_width_m: f64,
+    /// A follower's heading starts within +-this of the leader's (deg).
+    pub start_heading_spread_deg: f64,
+}
+
+/// All parameters of the plant and the MDP.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimConfig {
+    pub uav: UavConfig,
+    pub disturbance: DisturbanceConfig,
+    pub mdp: MdpConfig,
+    pub episode: EpisodeConfig,
+}
+
+impl Default for UavConfig {
+    fn default() -> Self {
+        Self {
+            dt_s: 0.05,
+            control_period_s: 1.0,
+            gravity_m_s2: 9.8,
+        }
+    }
+}
+
+impl Default for DisturbanceConfig {
+    fn default() -> Self {
+        Self {
+            airspeed_mean_m_s: 10.0,
+            airspeed_std_m_s: 0.8,
+            eta_x_std_m_s: 1.0,
+            eta_y_std_m_s: 1.0,
+            eta_psi_std_deg_s: 1.0,
+            omega_n_mean_rad_s: 6.3,
+            omega_n_std_rad_s: 0.1,
+            zeta_mean: 0.5561,
+            zeta_std: 0.01,
+        }
+    }
+}
+
+impl Default for MdpConfig {
+    fn default() -> Self {
+        Self {
+            action_bound_deg: 15.0,
+            roll_bound_deg: 30.0,
+            d1_m: 40.0,
+            d2_m: 65.0,
+            omega_per_m: 0.05,
+            gamma: 0.95,
+        }
+    }
+}
+
+impl Default for EpisodeConfig {
+    fn default() -> Self {
+        Self {
+            train_steps: 30,
+            test_steps: 120,
+            start_offset_half_width_m: 100.0,
+            start_heading_spread_deg: 45.0,
+        }
+    }
+}
+
+/// A configuration that could not be read or is not valid.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read config file {path}: {source}")]
+    Read {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("config file {path}: {message}")]
+    Parse { path: String, message: String },
+    #[error("{key} = {value} is out of range: {allowed}")]
+    OutOfRange {
+        key: &'static str,
+        value: String,
+        allowed: String,
+    },
+}
+
+/// An allowed interval for one key; `describe` is what the error message says.
+struct Range {
+    min: f64,
+    min_inclusive: bool,
+    max: f64,
+    max_inclusive: bool,
+}
+
+impl Range {
+    const fn at_least(min: f64) -> Self {
+        Self {
+            min,
+            min_inclusive: true,
+            max: f64::INFINITY,
+            max_inclusive: false,
+        }
+    }
+    const fn above(min: f64) -> Self {
+        Self {
+            min,
+            min_inclusive: false,
+            max: f64::INFINITY,
+            max_inclusive: false,
+        }
+    }
+    const fn between(min: f64, max: f64) -> Self {
+        Self {
+            min,
+            min_inclusive: true,
+            max,
+            max_inclusive: true,
+        }
+    }
+    const fn above_to(min: f64, max: f64) -> Self {
+        Self {
+            min,
+            min_inclusive: false,
+            max,
+            max_inclusive: true,
+        }
+    }
+    fn contains(&self, v: f64) -> bool {
+        let lo = if self.min_inclusive {
+            v >= self.min
+        } else {
+            v > self.min
+        };
+        let hi = if self.max_inclusive {
+            v <= self.max
+        } else {
+            v < self.max
+        };
+        v.is_finite() && lo && hi
+    }
+    fn describe(&self) -> String {
+        let lo = if self.min_inclusive { ">=" } else { ">" };
+        if self.max.is_infinite() {
+            format!("must be finite and {lo} {}", self.min)
+        } else {
+            let hi = if self.max_inclusive { "<=" } else { "<" };
+            format!("must be {lo} {} and {hi} {}", self.min, self.max)
+        }
+    }
+}
+
+fn check(key: &'static str, value: f64, range: Range) -> Result<(), ConfigError> {
+    if range.contains(value) {
+        Ok(())
+    } else {
+        Err(ConfigError::OutOfRange {
+            key,
+            value: value.to_string(),
+            allowed: range.describe(),
+        })
+    }
+}
+
+impl SimConfig {
+    /// Reads a TOML file whose keys override the defaults, and validates the result.
+    pub fn from_toml_file(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::from_toml_str(&text).map_err(|e| match e {
+            ConfigError::Parse { message, .. } => ConfigError::Parse {
+                path: path.display().to_string(),
+                message,
+            },
+            other => other,
+        })
+    }
+
+    /// Parses TOML text whose keys override the defaults, and validates the result.
+    pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
+        let cfg: SimConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: "<string>".into(),
+            message: e.to_string(),
+        })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// The configuration as TOML, every key written out (the "config used" of a run).
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).expect("a SimConfig always serialises")
+    }
+
+    /// Checks every key against its allowed range.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let u = &self.uav;
+        check(
+            "uav.control_period_s",
+            u.control_period_s,
+            Range::above_to(0.0, 3600.0),
+        )?;
+        check("uav.dt_s", u.dt_s, Range::above_to(0.0, u.control_period_s))?;
+        let substeps = u.control_period_s / u.dt_s;
+        if (substeps - substeps.round()).abs() > 1e-9 * substeps.max(1.0) || substeps.round() > 1e6
+        {
+            return Err(ConfigError::OutOfRange {
+                key: "uav.dt_s",
+                value: u.dt_s.to_string(),
+                allowed: format!(
+                    "must divide uav.control_period_s = {} into a whole number (at most 1e6) of steps",
+                    u.control_period_s
+                ),
+            });
+        }
+        check("uav.gravity_m_s2", u.gravity_m_s2, Range::above(0.0))?;
+
+        let d = &self.disturbance;
+        check(
+            "disturbance.airspeed_mean_m_s",
+            d.airspeed_mean_m_s,
+            Range::above(0.0),
+        )?;
+        // A draw below 10% of the mean is floored (see World); keep that a tail event.
+        check(
+            "disturbance.airspeed_std_m_s",
+            d.airspeed_std_m_s,
+            Range::between(0.0, d.airspeed_mean_m_s / 3.0),
+        )?;
+        check(
+            "disturbance.eta_x_std_m_s",
+            d.eta_x_std_m_s,
+            Range::at_least(0.0),
+        )?;
+        check(
+            "disturbance.eta_y_std_m_s",
+            d.eta_y_std_m_s,
+            Range::at_least(0.0),
+        )?;
+        check(
+            "disturbance.eta_psi_std_deg_s",
+            d.eta_psi_std_deg_s,
+            Range::at_least(0.0),
+        )?;
+        check(
+            "disturbance.omega_n_mean_rad_s",
+            d.omega_n_mean_rad_s,
+            Range::above(0.0),
+        )?;
+        check(
+            "disturbance.omega_n_std_rad_s",
+            d.omega_n_std_rad_s,
+            Range::between(0.0, d.omega_n_mean_rad_s / 3.0),
+        )?;
+        check("disturbance.zeta_mean", d.zeta_mean, Range::above(0.0))?;
+        check(
+            "disturbance.zeta_std",
+            d.zeta_std,
+            Range::between(0.0, d.zeta_mean / 3.0),
+        )?;
+        // RK4 is stable for the roll loop only while omega_n * dt stays well inside its
+        // stability region (|lambda dt| < ~2.8); demand a margin over the fastest draw.
+        let fastest = d.omega_n_mean_rad_s + 4.0 * d.omega_n_std_rad_s;
+        if fastest * u.dt_s > 1.0 {
+            return Err(ConfigError::OutOfRange {
+                key: "uav.dt_s",
+                value: u.dt_s.to_string(),
+                allowed: format!(
+                    "must be <= 1 / (omega_n_mean + 4 omega_n_std) = {:.4} s for a stable RK4 roll loop",
+                    1.0 / fastest
+                ),
+            });
+        }
+
+        let m = &self.mdp;
+        check(
+            "mdp.action_bound_deg",
+            m.action_bound_deg,
+            Range::above_to(0.0, 90.0),
+        )?;
+        check(
+            "mdp.roll_bound_deg",
+            m.roll_bound_deg,
+            Range::above_to(0.0, 75.0),
+        )?;
+        check("mdp.d1_m", m.d1_m, Range::at_least(0.0))?;
+        if !(m.d2_m.is_finite() && m.d2_m > m.d1_m) {
+            return Err(ConfigError::OutOfRange {
+                key: "mdp.d2_m",
+                value: m.d2_m.to_string(),
+                allowed: format!("must be finite and > mdp.d1_m = {}", m.d1_m),
+            });
+        }
+        check("mdp.omega_per_m", m.omega_per_m, Range::at_least(0.0))?;
+        check("mdp.gamma", m.gamma, Range::between(0.0, 1.0))?;
+
+        let e = &self.episode;
+        if e.train_steps == 0 {
+            return Err(ConfigError::OutOfRange {
+                key: "episode.train_steps",
+                value: "0".into(),
+                allowed: "must be >= 1".into(),
+            });
+        }
+        if e.test_steps == 0 {
+            return Err(ConfigError::OutOfRange {
+                key: "episode.test_steps",
+                value: "0".into(),
+                allowed: "must be >= 1".into(),
+            });
+        }
+        check(
+            "episode.start_offset_half_width_m",
+            e.start_offset_half_width_m,
+            Range::at_least(0.0),
+        )?;
+        check(
+            "episode.start_heading_spread_deg",
+            e.start_heading_spread_deg,
+            Range::between(0.0, 180.0),
+        )?;
+        Ok(())
+    }
+
+    /// RK4 substeps per control period.
+    pub fn substeps(&self) -> u32 {
+        (self.uav.control_period_s / self.uav.dt_s).round() as u32
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn err(text: &str) -> String {
+        SimConfig::from_toml_str(text).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn defaults_are_valid_and_match_spec() {
+        let c = SimConfig::default();
+        c.validate().unwrap();
+        assert_eq!(c.substeps(), 20);
+        assert_eq!(c.mdp.d1_m, 40.0);
+        assert_eq!(c.mdp.d2_m, 65.0);
+        assert_eq!(c.disturbance.zeta_mean, 0.5561);
+    }
+
+    #[test]
+    fn partial_override_keeps_other_defaults() {
+        let c = SimConfig::from_toml_str("[mdp]\nd2_m = 70\n").unwrap();
+        assert_eq!(c.mdp.d2_m, 70.0);
+        assert_eq!(c.mdp.d1_m, 40.0);
+        assert_eq!(c.uav, UavConfig::default());
+    }
+
+    #[test]
+    fn unknown_key_is_named() {
+        let m = err("[mdp]\nd3_m = 70\n");
+        assert!(m.contains("d3_m"), "{m}");
+        let m = err("[wind]\nspeed = 3\n");
+        assert!(m.contains("wind"), "{m}");
+    }
+
+    #[test]
+    fn negative_dt_is_rejected() {
+        let m = err("[uav]\ndt_s = -0.05\n");
+        assert!(m.contains("uav.dt_s") && m.contains("> 0"), "{m}");
+    }
+
+    #[test]
+    fn dt_must_divide_the_period() {
+        let m = err("[uav]\ndt_s = 0.3\n");
+        assert!(m.contains("uav.dt_s") && m.contains("whole number"), "{m}");
+    }
+
+    #[test]
+    fn negative_sigma_is_rejected() {
+        let m = err("[disturbance]\neta_x_std_m_s = -1\n");
+        assert!(
+            m.contains("disturbance.eta_x_std_m_s") && m.contains(">= 0"),
+            "{m}"
+        );
+    }
+
+    #[test]
+    fn d1_not_below_d2_is_rejected() {
+        let m = err("[mdp]\nd1_m = 65\nd2_m = 65\n");
+        assert!(m.contains("mdp.d2_m") && m.contains("mdp.d1_m"), "{m}");
+    }
+
+    #[test]
+    fn wrong_type_is_named() {
+        let m = err("[episode]\ntrain_steps = \"thirty\"\n");
+        assert!(m.contains("train_steps"), "{m}");
+    }
+
+    #[test]
+    fn round_trips_through_toml() {
+        let c = SimConfig::default();
+        let back = SimConfig::from_toml_str(&c.to_toml()).unwrap();
+        assert_eq!(c, back);
+    }
+}

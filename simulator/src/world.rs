@@ -1,0 +1,449 @@
+//! One leader and N followers flying one episode: the environment of Algorithm 1.
+//!
+//! A control step (Algorithm 1, lines 5-12) is, in this order:
+//! 1. every follower observes z ([`World::observe`]) and chooses its setpoint r_f;
+//! 2. [`World::advance`] draws each UAV's disturbances for the period and flies it
+//!    with r_f (followers) and the leader's current setpoint r_l;
+//! 3. the reward g of each follower comes from the state reached ([`World::reward`]);
+//! 4. the leader chooses its next setpoint r_l' from its new state
+//!    ([`World::set_leader_setpoint`], or [`World::step`] with a [`LeaderPolicy`]),
+//!    which is what z' (and the next observation) carries as z6.
+
+use crate::angles::wrap;
+use crate::config::SimConfig;
+use crate::dynamics::{Fleet, Held, UavState};
+use crate::mdp::{self, Observation, RewardParams};
+use crate::rng::{Family, Purpose, StreamKey};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use std::f64::consts::PI;
+
+/// UAV id of the leader; follower k (1-based) has UAV id k.
+pub const LEADER_ID: u32 = 0;
+
+/// Which episode of which seed family a world flies: it fixes every random draw.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct EpisodeId {
+    pub family: Family,
+    pub seed: u64,
+    pub episode: u64,
+}
+
+impl EpisodeId {
+    /// Training episode `episode` of run seed `seed`.
+    pub fn train(seed: u64, episode: u64) -> Self {
+        EpisodeId {
+            family: Family::Train,
+            seed,
+            episode,
+        }
+    }
+
+    /// Test episode of the Table 2 protocol: test seed `seed` (0..99 there).
+    pub fn test(seed: u64) -> Self {
+        EpisodeId {
+            family: Family::Test,
+            seed,
+            episode: 0,
+        }
+    }
+
+    /// The stream of one purpose for one UAV in this episode.
+    pub fn stream(&self, uav: u32, purpose: Purpose) -> ChaCha8Rng {
+        StreamKey {
+            family: self.family,
+            seed: self.seed,
+            episode: self.episode,
+            uav,
+            purpose,
+        }
+        .rng()
+    }
+}
+
+/// How followers start an episode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Start {
+    /// SPEC.md's start distribution: offset uniform in a square, heading near the leader's.
+    Random,
+    /// Exactly the leader's state (the imitation follower of the paper's test protocol).
+    AtLeader,
+}
+
+/// The leader's side of the environment: it picks the roll setpoint for the next period.
+pub trait LeaderPolicy {
+    /// The setpoint r_l for the coming period, given the leader's state and the index of
+    /// the coming control step.
+    fn setpoint(&mut self, leader: &UavState, step: u32) -> f64;
+}
+
+/// The paper's leader: `a_l ~ U(-15 deg, 15 deg)`, `r_l = clamp(phi_l + a_l)`
+/// (Algorithm 1, lines 10-11).
+pub struct RandomLeader {
+    rng: ChaCha8Rng,
+    action_bound: f64,
+    roll_bound: f64,
+}
+
+impl RandomLeader {
+    pub fn new(cfg: &SimConfig, episode: EpisodeId) -> Self {
+        RandomLeader {
+            rng: episode.stream(LEADER_ID, Purpose::LeaderCommand),
+            action_bound: cfg.mdp.action_bound_deg.to_radians(),
+            roll_bound: cfg.mdp.roll_bound_deg.to_radians(),
+        }
+    }
+}
+
+/// A uniform draw in [lo, hi) from one f64 in [0, 1): fixed arithmetic, stable across
+/// versions of `rand`.
+fn uniform(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> f64 {
+    lo + (hi - lo) * rng.random::<f64>()
+}
+
+impl LeaderPolicy for RandomLeader {
+    fn setpoint(&mut self, leader: &UavState, _step: u32) -> f64 {
+        let a_l = uniform(&mut self.rng, -self.action_bound, self.action_bound);
+        mdp::roll_setpoint(leader.phi, a_l, self.roll_bound)
+    }
+}
+
+/// The configuration in the units the model computes in.
+#[derive(Debug, Clone)]
+struct Params {
+    dt: f64,
+    substeps: u32,
+    gravity: f64,
+    airspeed_mean: f64,
+    airspeed_std: f64,
+    eta_x_std: f64,
+    eta_y_std: f64,
+    eta_psi_std: f64,
+    omega_n_mean: f64,
+    omega_n_std: f64,
+    zeta_mean: f64,
+    zeta_std: f64,
+    roll_bound: f64,
+    reward: RewardParams,
+    steps: u32,
+    start_half_width: f64,
+    start_heading_spread: f64,
+}
+
+impl Params {
+    fn new(cfg: &SimConfig, family: Family) -> Self {
+        let d = &cfg.disturbance;
+        Params {
+            dt: cfg.uav.dt_s,
+            substeps: cfg.substeps(),
+            gravity: cfg.uav.gravity_m_s2,
+            airspeed_mean: d.airspeed_mean_m_s,
+            airspeed_std: d.airspeed_std_m_s,
+            eta_x_std: d.eta_x_std_m_s,
+            eta_y_std: d.eta_y_std_m_s,
+            eta_psi_std: d.eta_psi_std_deg_s.to_radians(),
+            omega_n_mean: d.omega_n_mean_rad_s,
+            omega_n_std: d.omega_n_std_rad_s,
+            zeta_mean: d.zeta_mean,
+            zeta_std: d.zeta_std,
+            roll_bound: cfg.mdp.roll_bound_deg.to_radians(),
+            reward: RewardParams {
+                d1: cfg.mdp.d1_m,
+                d2: cfg.mdp.d2_m,
+                omega: cfg.mdp.omega_per_m,
+            },
+            steps: match family {
+                Family::Train => cfg.episode.train_steps,
+                Family::Test => cfg.episode.test_steps,
+            },
+            start_half_width: cfg.episode.start_offset_half_width_m,
+            start_heading_spread: cfg.episode.start_heading_spread_deg.to_radians(),
+        }
+    }
+
+    /// One period's disturbances for one UAV. Always six standard-normal draws in a fixed
+    /// order, scaled afterwards, so that setting one sigma to zero shifts no other draw.
+    fn draw(&self, rng: &mut ChaCha8Rng, setpoint: f64) -> Held {
+        let mut n = || rng.sample::<f64, _>(StandardNormal);
+        let (a, ex, ey, ep, w, z) = (n(), n(), n(), n(), n(), n());
+        Held {
+            // Floored at 10% of the mean so that g / s stays finite (a > 11-sigma event
+            // at the defaults).
+            airspeed: (self.airspeed_mean + self.airspeed_std * a).max(0.1 * self.airspeed_mean),
+            eta_x: self.eta_x_std * ex,
+            eta_y: self.eta_y_std * ey,
+            eta_psi: self.eta_psi_std * ep,
+            omega_n: (self.omega_n_mean + self.omega_n_std * w).max(0.1 * self.omega_n_mean),
+            zeta: (self.zeta_mean + self.zeta_std * z).max(0.1 * self.zeta_mean),
+            setpoint,
+        }
+    }
+}
+
+/// One leader (UAV 0) and `followers` followers (UAVs 1..=N) flying one episode.
+#[derive(Clone)]
+pub struct World {
+    params: Params,
+    episode: EpisodeId,
+    fleet: Fleet,
+    held: Vec<Held>,
+    disturbance_rngs: Vec<ChaCha8Rng>,
+    leader_setpoint: f64,
+    step: u32,
+}
+
+impl World {
+    /// The start of an episode (SPEC.md): leader at the origin with `psi_l ~ U(-pi, pi)`,
+    /// wings level, `r_l = 0`; followers as `start` says. `cfg` must be validated.
+    pub fn new(cfg: &SimConfig, followers: usize, episode: EpisodeId, start: Start) -> Self {
+        let params = Params::new(cfg, episode.family);
+        let n = followers + 1;
+        let mut fleet = Fleet::new(n, params.gravity);
+
+        let mut rng = episode.stream(LEADER_ID, Purpose::InitialState);
+        let leader = UavState {
+            psi: uniform(&mut rng, -PI, PI),
+            ..Default::default()
+        };
+        fleet.set_state(0, leader);
+        for k in 1..n {
+            let mut rng = episode.stream(k as u32, Purpose::InitialState);
+            let h = params.start_half_width;
+            let (dx, dy) = (uniform(&mut rng, -h, h), uniform(&mut rng, -h, h));
+            let spread = params.start_heading_spread;
+            let dpsi = uniform(&mut rng, -spread, spread);
+            let s = match start {
+                Start::Random => UavState {
+                    x: dx,
+                    y: dy,
+                    psi: wrap(leader.psi + dpsi),
+                    phi: 0.0,
+                    phi_dot: 0.0,
+                },
+                Start::AtLeader => leader,
+            };
+            fleet.set_state(k, s);
+        }
+        let disturbance_rngs = (0..n)
+            .map(|k| episode.stream(k as u32, Purpose::Disturbance))
+            .collect();
+        World {
+            held: vec![Held::default(); n],
+            params,
+            episode,
+            fleet,
+            disturbance_rngs,
+            leader_setpoint: 0.0,
+            step: 0,
+        }
+    }
+
+    pub fn episode(&self) -> EpisodeId {
+        self.episode
+    }
+
+    pub fn followers(&self) -> usize {
+        self.fleet.len() - 1
+    }
+
+    /// Control steps flown so far in this episode.
+    pub fn step_index(&self) -> u32 {
+        self.step
+    }
+
+    /// Control steps in the whole episode (N_s for training, 120 for testing by default).
+    pub fn episode_steps(&self) -> u32 {
+        self.params.steps
+    }
+
+    /// True once the episode has flown all its steps (it never ends early).
+    pub fn is_done(&self) -> bool {
+        self.step >= self.params.steps
+    }
+
+    pub fn leader(&self) -> UavState {
+        self.fleet.state(0)
+    }
+
+    /// Follower `f`, 0-based (UAV id f + 1).
+    pub fn follower(&self, f: usize) -> UavState {
+        self.fleet.state(f + 1)
+    }
+
+    /// UAV by id (0 = leader).
+    pub fn uav(&self, id: usize) -> UavState {
+        self.fleet.state(id)
+    }
+
+    /// What UAV `id` held over the last period flown (disturbances drawn and setpoint).
+    pub fn held(&self, id: usize) -> &Held {
+        &self.held[id]
+    }
+
+    /// The leader's setpoint for the coming period (z6).
+    pub fn leader_setpoint(&self) -> f64 {
+        self.leader_setpoint
+    }
+
+    /// The roll setpoint bound r_bd (rad).
+    pub fn roll_bound(&self) -> f64 {
+        self.params.roll_bound
+    }
+
+    /// Sets the leader's setpoint for the coming period, clamped to +-r_bd.
+    pub fn set_leader_setpoint(&mut self, r: f64) {
+        self.leader_setpoint = r.clamp(-self.params.roll_bound, self.params.roll_bound);
+    }
+
+    /// Eq. 2 for follower `f` (0-based).
+    pub fn observe(&self, f: usize) -> Observation {
+        mdp::observe(
+            &self.fleet.state(0),
+            self.leader_setpoint,
+            &self.fleet.state(f + 1),
+        )
+    }
+
+    /// Eq. 5 for follower `f` at the current state.
+    pub fn reward(&self, f: usize) -> f64 {
+        mdp::reward(&self.observe(f), &self.params.reward)
+    }
+
+    /// Flies one control period: follower f holds `follower_setpoints[f]` (clamped to
+    /// +-r_bd), the leader its current setpoint; every UAV draws its disturbances.
+    pub fn advance(&mut self, follower_setpoints: &[f64]) {
+        assert_eq!(
+            follower_setpoints.len(),
+            self.followers(),
+            "one setpoint per follower is needed"
+        );
+        let bd = self.params.roll_bound;
+        for id in 0..self.fleet.len() {
+            let r = if id == 0 {
+                self.leader_setpoint
+            } else {
+                follower_setpoints[id - 1].clamp(-bd, bd)
+            };
+            let h = self.params.draw(&mut self.disturbance_rngs[id], r);
+            self.fleet.set_held(id, &h, self.params.gravity);
+            self.held[id] = h;
+        }
+        self.fleet.fly(self.params.dt, self.params.substeps);
+        self.fleet.wrap_headings();
+        self.step += 1;
+    }
+
+    /// [`World::advance`], then the leader chooses its next setpoint from its new state.
+    pub fn step(&mut self, follower_setpoints: &[f64], leader: &mut dyn LeaderPolicy) {
+        self.advance(follower_setpoints);
+        let r = leader.setpoint(&self.leader(), self.step);
+        self.set_leader_setpoint(r);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn fly(cfg: &SimConfig, followers: usize, ep: EpisodeId, start: Start) -> Vec<Vec<UavState>> {
+        let mut w = World::new(cfg, followers, ep, start);
+        let mut leader = RandomLeader::new(cfg, ep);
+        let mut out = vec![];
+        while !w.is_done() {
+            let r: Vec<f64> = (0..followers)
+                .map(|f| w.observe(f)[5] + 0.01 * f as f64)
+                .collect();
+            w.step(&r, &mut leader);
+            out.push((0..=followers).map(|i| w.uav(i)).collect());
+        }
+        out
+    }
+
+    #[test]
+    fn same_episode_is_bit_identical() {
+        let cfg = SimConfig::default();
+        let ep = EpisodeId::train(42, 7);
+        assert_eq!(
+            fly(&cfg, 3, ep, Start::Random),
+            fly(&cfg, 3, ep, Start::Random)
+        );
+        assert_ne!(
+            fly(&cfg, 3, ep, Start::Random),
+            fly(&cfg, 3, EpisodeId::train(42, 8), Start::Random)
+        );
+    }
+
+    #[test]
+    fn start_distribution_follows_spec() {
+        let cfg = SimConfig::default();
+        for e in 0..50 {
+            let w = World::new(&cfg, 4, EpisodeId::train(1, e), Start::Random);
+            let l = w.leader();
+            assert_eq!(
+                (l.x, l.y, l.phi, l.phi_dot, w.leader_setpoint()),
+                (0.0, 0.0, 0.0, 0.0, 0.0)
+            );
+            assert!((-PI..PI).contains(&l.psi));
+            for f in 0..4 {
+                let s = w.follower(f);
+                assert!(s.x.abs() <= 100.0 && s.y.abs() <= 100.0);
+                assert!(wrap(s.psi - l.psi).abs() <= PI / 4.0);
+                assert_eq!((s.phi, s.phi_dot), (0.0, 0.0));
+            }
+        }
+        let w = World::new(&cfg, 2, EpisodeId::test(3), Start::AtLeader);
+        assert_eq!(w.follower(0), w.leader());
+        assert_eq!(w.follower(1), w.leader());
+        assert_eq!(w.episode_steps(), 120);
+    }
+
+    #[test]
+    fn episode_lengths_come_from_the_family() {
+        let cfg = SimConfig::default();
+        let w = World::new(&cfg, 1, EpisodeId::train(0, 0), Start::Random);
+        assert_eq!(w.episode_steps(), 30);
+    }
+
+    #[test]
+    fn random_leader_stays_within_the_action_and_roll_bounds() {
+        let cfg = SimConfig::default();
+        let ep = EpisodeId::train(5, 0);
+        let mut w = World::new(&cfg, 0, ep, Start::Random);
+        let mut leader = RandomLeader::new(&cfg, ep);
+        let (a, bd) = (15f64.to_radians(), 30f64.to_radians());
+        for _ in 0..30 {
+            w.step(&[], &mut leader);
+            let (phi, r) = (w.leader().phi, w.leader_setpoint());
+            assert!(r.abs() <= bd + 1e-15);
+            assert!(r - phi <= a + 1e-12 && phi - r <= a + 1e-12 || r.abs() == bd);
+        }
+    }
+
+    #[test]
+    fn disturbances_have_the_configured_moments() {
+        let cfg = SimConfig::default();
+        let p = Params::new(&cfg, Family::Train);
+        let mut rng = EpisodeId::train(9, 0).stream(1, Purpose::Disturbance);
+        let n = 20_000;
+        let draws: Vec<Held> = (0..n).map(|_| p.draw(&mut rng, 0.0)).collect();
+        let mean_std = |f: &dyn Fn(&Held) -> f64| {
+            let m = draws.iter().map(f).sum::<f64>() / n as f64;
+            let v = draws.iter().map(|h| (f(h) - m).powi(2)).sum::<f64>() / n as f64;
+            (m, v.sqrt())
+        };
+        let close = |(m, s): (f64, f64), (wm, ws): (f64, f64)| {
+            assert!(
+                (m - wm).abs() < 4.0 * ws / (n as f64).sqrt() + 1e-12,
+                "mean {m} want {wm}"
+            );
+            assert!((s - ws).abs() < 0.03 * ws, "std {s} want {ws}");
+        };
+        close(mean_std(&|h| h.airspeed), (10.0, 0.8));
+        close(mean_std(&|h| h.eta_x), (0.0, 1.0));
+        close(mean_std(&|h| h.eta_y), (0.0, 1.0));
+        close(mean_std(&|h| h.eta_psi), (0.0, 1f64.to_radians()));
+        close(mean_std(&|h| h.omega_n), (6.3, 0.1));
+        close(mean_std(&|h| h.zeta), (0.5561, 0.01));
+    }
+}

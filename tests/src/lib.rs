@@ -1,0 +1,39 @@
+//! Helpers for the integration tests: find (or build) the real binaries.
+
+use std::path::PathBuf;
+use std::process::Command;
+use std::sync::OnceLock;
+
+/// The directory cargo puts this profile's binaries in (target/debug or target/release),
+/// found from the running test executable (target/<profile>/deps/<test>).
+pub fn bin_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    exe.parent()
+        .and_then(|deps| deps.parent())
+        .expect("target/<profile> directory")
+        .to_path_buf()
+}
+
+/// Path of workspace binary `name`, built (once per test process) with the same cargo
+/// and profile that built the tests, so the tests never run a stale binary.
+pub fn bin(name: &str) -> PathBuf {
+    static BUILT: OnceLock<()> = OnceLock::new();
+    BUILT.get_or_init(|| {
+        if std::env::var_os("FLOCK_TESTS_NO_BUILD").is_some() {
+            return;
+        }
+        let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+        let dir = bin_dir();
+        let mut cmd = Command::new(cargo);
+        cmd.args(["build", "--workspace", "--bins", "--target-dir"]);
+        cmd.arg(dir.parent().expect("target directory"));
+        if dir.file_name().is_some_and(|p| p == "release") {
+            cmd.arg("--release");
+        }
+        let status = cmd.status().expect("run cargo build for the binaries");
+        assert!(status.success(), "cargo build --bins failed");
+    });
+    let p = bin_dir().join(name);
+    assert!(p.exists(), "binary {} not found", p.display());
+    p
+}
