@@ -5,7 +5,8 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use follower::PolicyKind;
 use leader::MissionKind;
-use simulator::{Family, SimConfig};
+use learner::RunConfig;
+use simulator::Family;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
@@ -28,6 +29,17 @@ pub struct Cli {
 pub enum Command {
     /// Fly episodes with a chosen follower policy and write one CSV row per UAV per control step.
     Rollout(RolloutArgs),
+    /// Train a follower policy in one process (simulator and learner together), evaluate it,
+    /// and leave policy, checkpoint, curve and summary in a run folder.
+    Train(crate::train_cmd::TrainArgs),
+    /// Evaluate a policy with the paper's Table 2 protocol (100 test episodes of 120 s,
+    /// exploration off) and print G_Ave and Var.
+    Eval(crate::eval_cmd::EvalArgs),
+    /// The paper's experiments.
+    Experiment {
+        #[command(subcommand)]
+        which: crate::experiment_cmd::Experiment,
+    },
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -71,7 +83,7 @@ pub struct RolloutArgs {
     /// at-leader.
     #[arg(long, value_enum, default_value_t = StartChoice::Auto)]
     pub start: StartChoice,
-    /// TOML file overriding any simulator parameter (see README: Configuration).
+    /// TOML file overriding any parameter (see README: Configuration).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// Output CSV file [default: standard output].
@@ -80,21 +92,21 @@ pub struct RolloutArgs {
 }
 
 /// Loads `--config FILE` over the defaults, or the defaults alone.
-pub fn load_config(path: Option<&PathBuf>) -> Result<SimConfig> {
-    match path {
-        Some(p) => Ok(SimConfig::from_toml_file(p)?),
-        None => Ok(SimConfig::default()),
-    }
+pub fn load_config(path: Option<&PathBuf>) -> Result<RunConfig> {
+    Ok(RunConfig::load(path.map(PathBuf::as_path))?)
 }
 
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Rollout(a) => run_rollout(a),
+        Command::Train(a) => crate::train_cmd::run(a),
+        Command::Eval(a) => crate::eval_cmd::run(a),
+        Command::Experiment { which } => crate::experiment_cmd::run(which),
     }
 }
 
 fn run_rollout(a: RolloutArgs) -> Result<()> {
-    let mut cfg = load_config(a.config.as_ref())?;
+    let mut cfg = load_config(a.config.as_ref())?.sim();
     let family = match a.family {
         FamilyArg::Train => Family::Train,
         FamilyArg::Test => Family::Test,
@@ -105,12 +117,9 @@ fn run_rollout(a: RolloutArgs) -> Result<()> {
             Family::Test => cfg.episode.test_steps = steps,
         }
     }
-    let mut policy: PolicyKind = a.policy.parse()?;
+    let mut policy = PolicyKind::parse_or_load(&a.policy, &cfg)?;
     if let PolicyKind::Hold { roll_deg } = &mut policy {
-        anyhow::ensure!(
-            a.hold_roll_deg.is_finite(),
-            "--hold-roll-deg must be a finite number of degrees"
-        );
+        anyhow::ensure!(a.hold_roll_deg.is_finite(), "--hold-roll-deg must be a finite number of degrees");
         *roll_deg = a.hold_roll_deg;
     }
     let mission: MissionKind = a.leader.parse()?;
@@ -126,12 +135,10 @@ fn run_rollout(a: RolloutArgs) -> Result<()> {
     // Everything is validated before the output file is created.
     match &a.out {
         Some(path) => {
-            let file =
-                File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+            let file = File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
             let mut w = BufWriter::new(file);
             rollout::write_csv(&cfg, &opts, &mut w)?;
-            w.flush()
-                .with_context(|| format!("cannot write {}", path.display()))?;
+            w.flush().with_context(|| format!("cannot write {}", path.display()))?;
         }
         None => {
             let stdout = std::io::stdout();

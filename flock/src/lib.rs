@@ -2,4 +2,9 @@
 //! every subcommand in-process.
 
 pub mod cli;
+pub mod eval_cmd;
+pub mod experiment_cmd;
+pub mod progress;
 pub mod rollout;
+pub mod run_dir;
+pub mod train_cmd;

@@ -53,11 +53,7 @@ impl RolloutOptions {
 }
 
 /// Flies every episode and writes the table to `out`.
-pub fn write_csv(
-    cfg: &SimConfig,
-    opts: &RolloutOptions,
-    out: &mut dyn Write,
-) -> std::io::Result<()> {
+pub fn write_csv(cfg: &SimConfig, opts: &RolloutOptions, out: &mut dyn Write) -> std::io::Result<()> {
     writeln!(out, "{CSV_HEADER}")?;
     let n = opts.followers;
     let mut setpoints = vec![0.0; n];
@@ -66,9 +62,7 @@ pub fn write_csv(
         let ep = opts.episode(e);
         let mut world = World::new(cfg, n, ep, opts.start());
         let mut leader = opts.mission.build(cfg, ep);
-        let mut policies: Vec<_> = (0..n)
-            .map(|f| opts.policy.build(cfg, ep, f as u32 + 1))
-            .collect();
+        let mut policies: Vec<_> = (0..n).map(|f| opts.policy.build(cfg, ep, f as u32 + 1)).collect();
         // The leader's first setpoint comes from its mission (the random mission starts at
         // r_l = 0 as SPEC.md says: its first command is drawn at the end of period 1).
         if !matches!(opts.mission, MissionKind::Random) {
@@ -89,34 +83,12 @@ pub fn write_csv(
                 let role = if id == 0 { "leader" } else { "follower" };
                 write!(out, "{e},{t},{id},{role}")?;
                 let airspeed = world.held(id).airspeed;
-                write_numbers(
-                    out,
-                    &[
-                        s.x,
-                        s.y,
-                        s.psi.to_degrees(),
-                        s.phi.to_degrees(),
-                        r.to_degrees(),
-                        airspeed,
-                    ],
-                )?;
+                write_numbers(out, &[s.x, s.y, s.psi.to_degrees(), s.phi.to_degrees(), r.to_degrees(), airspeed])?;
                 match z {
                     Some(z) => {
                         let (rho, g) = (mdp::distance(z), world.reward(id - 1));
                         let deg = |v: f64| v.to_degrees();
-                        write_numbers(
-                            out,
-                            &[
-                                z[0],
-                                z[1],
-                                deg(z[2]),
-                                deg(z[3]),
-                                deg(z[4]),
-                                deg(z[5]),
-                                rho,
-                                g,
-                            ],
-                        )?
+                        write_numbers(out, &[z[0], z[1], deg(z[2]), deg(z[3]), deg(z[4]), deg(z[5]), rho, g])?
                     }
                     None => write!(out, ",,,,,,,,")?,
                 }

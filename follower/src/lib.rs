@@ -1,6 +1,6 @@
 //! What a follower does each control period: turn its observation z into a roll
-//! setpoint. The policies here need no training; the learned actor joins them later.
+//! setpoint: the baselines that need no training, and the trained actor of a policy file.
 
 pub mod policy;
 
-pub use policy::{Command, FollowerPolicy, PolicyKind, UnknownPolicy};
+pub use policy::{Actor, Command, FollowerPolicy, PolicyError, PolicyKind, UnknownPolicy};

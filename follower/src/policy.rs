@@ -1,10 +1,13 @@
-//! Follower policies that need no learning.
+//! Follower policies: the baselines that need no learning and the trained actor.
 
+use nn::{PolicyFile, Workspace};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use simulator::{EpisodeId, Observation, Purpose, SimConfig, mdp};
 use std::fmt;
+use std::path::Path;
 use std::str::FromStr;
+use std::sync::Arc;
 
 /// One decision of a follower.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -26,10 +29,7 @@ pub struct Imitation;
 
 impl FollowerPolicy for Imitation {
     fn command(&mut self, z: &Observation) -> Command {
-        Command {
-            action: z[5] - z[3],
-            setpoint: z[5],
-        }
+        Command { action: z[5] - z[3], setpoint: z[5] }
     }
 }
 
@@ -43,10 +43,7 @@ pub struct RandomRoll {
 impl FollowerPolicy for RandomRoll {
     fn command(&mut self, z: &Observation) -> Command {
         let a = -self.action_bound + 2.0 * self.action_bound * self.rng.random::<f64>();
-        Command {
-            action: a,
-            setpoint: mdp::roll_setpoint(z[3], a, self.roll_bound),
-        }
+        Command { action: a, setpoint: mdp::roll_setpoint(z[3], a, self.roll_bound) }
     }
 }
 
@@ -57,15 +54,27 @@ pub struct Hold {
 
 impl FollowerPolicy for Hold {
     fn command(&mut self, z: &Observation) -> Command {
-        Command {
-            action: self.setpoint - z[3],
-            setpoint: self.setpoint,
-        }
+        Command { action: self.setpoint - z[3], setpoint: self.setpoint }
+    }
+}
+
+/// The trained actor of a policy file: a_r = Act(z) x action bound, then Eq. 4.
+pub struct Actor {
+    policy: Arc<PolicyFile>,
+    ws: Workspace,
+    action_bound: f64,
+    roll_bound: f64,
+}
+
+impl FollowerPolicy for Actor {
+    fn command(&mut self, z: &Observation) -> Command {
+        let a = self.policy.act(z, &mut self.ws) as f64 * self.action_bound;
+        Command { action: a, setpoint: mdp::roll_setpoint(z[3], a, self.roll_bound) }
     }
 }
 
 /// The policies a user can name on the command line.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Clone)]
 pub enum PolicyKind {
     Imitation,
     Random,
@@ -73,12 +82,42 @@ pub enum PolicyKind {
     Hold {
         roll_deg: f64,
     },
+    /// A trained actor loaded from a policy file.
+    Actor(Arc<PolicyFile>),
+}
+
+impl fmt::Debug for PolicyKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{self}")
+    }
+}
+
+impl PartialEq for PolicyKind {
+    fn eq(&self, other: &Self) -> bool {
+        match (self, other) {
+            (PolicyKind::Imitation, PolicyKind::Imitation) | (PolicyKind::Random, PolicyKind::Random) => true,
+            (PolicyKind::Hold { roll_deg: a }, PolicyKind::Hold { roll_deg: b }) => a == b,
+            (PolicyKind::Actor(a), PolicyKind::Actor(b)) => Arc::ptr_eq(a, b),
+            _ => false,
+        }
+    }
 }
 
 /// A policy name that is not one of [`PolicyKind`]'s.
 #[derive(Debug, thiserror::Error)]
-#[error("unknown follower policy '{0}': expected one of imitation, random, hold")]
+#[error("unknown follower policy '{0}': expected one of imitation, random, hold, or a policy file")]
 pub struct UnknownPolicy(pub String);
+
+/// Why a policy argument could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum PolicyError {
+    #[error(transparent)]
+    Unknown(#[from] UnknownPolicy),
+    #[error("policy file {path}: {source}")]
+    File { path: String, source: nn::NnError },
+    #[error("policy file {path} was trained with {key} = {trained}, but this run has {here}")]
+    Mismatch { path: String, key: &'static str, trained: String, here: String },
+}
 
 impl FromStr for PolicyKind {
     type Err = UnknownPolicy;
@@ -98,24 +137,70 @@ impl fmt::Display for PolicyKind {
             PolicyKind::Imitation => write!(f, "imitation"),
             PolicyKind::Random => write!(f, "random"),
             PolicyKind::Hold { roll_deg } => write!(f, "hold({roll_deg} deg)"),
+            PolicyKind::Actor(p) => {
+                write!(f, "actor({})", p.metadata.get("method").map(String::as_str).unwrap_or("unknown method"))
+            }
         }
     }
 }
 
 impl PolicyKind {
+    /// A policy name, or else the path of a policy file (checked against `cfg`).
+    pub fn parse_or_load(arg: &str, cfg: &SimConfig) -> Result<PolicyKind, PolicyError> {
+        if let Ok(kind) = arg.parse() {
+            return Ok(kind);
+        }
+        let path = Path::new(arg);
+        if !path.exists() {
+            return Err(UnknownPolicy(arg.to_string()).into());
+        }
+        let file = PolicyFile::load(path).map_err(|source| PolicyError::File { path: arg.into(), source })?;
+        Self::from_file(file, arg, cfg)
+    }
+
+    /// Wraps a loaded policy, checking that it expects 6 inputs and this run's action bound.
+    pub fn from_file(file: PolicyFile, name: &str, cfg: &SimConfig) -> Result<PolicyKind, PolicyError> {
+        let inputs = file.mlp.spec().sizes[0];
+        if inputs != 6 {
+            return Err(PolicyError::Mismatch {
+                path: name.into(),
+                key: "network inputs",
+                trained: inputs.to_string(),
+                here: "6 (z1..z6)".into(),
+            });
+        }
+        if let Some(trained) = file.metadata.get("action_bound_deg")
+            && trained.parse::<f64>().ok() != Some(cfg.mdp.action_bound_deg)
+        {
+            return Err(PolicyError::Mismatch {
+                path: name.into(),
+                key: "mdp.action_bound_deg",
+                trained: trained.clone(),
+                here: cfg.mdp.action_bound_deg.to_string(),
+            });
+        }
+        Ok(PolicyKind::Actor(Arc::new(file)))
+    }
+
     /// The policy of follower `uav` (its UAV id, 1-based) for one episode. Random draws
     /// come from that follower's exploration stream of the episode.
     pub fn build(&self, cfg: &SimConfig, episode: EpisodeId, uav: u32) -> Box<dyn FollowerPolicy> {
         let roll_bound = cfg.mdp.roll_bound_deg.to_radians();
-        match *self {
+        match self {
             PolicyKind::Imitation => Box::new(Imitation),
             PolicyKind::Random => Box::new(RandomRoll {
                 rng: episode.stream(uav, Purpose::Exploration),
                 action_bound: cfg.mdp.action_bound_deg.to_radians(),
                 roll_bound,
             }),
-            PolicyKind::Hold { roll_deg } => Box::new(Hold {
-                setpoint: roll_deg.to_radians().clamp(-roll_bound, roll_bound),
+            PolicyKind::Hold { roll_deg } => {
+                Box::new(Hold { setpoint: roll_deg.to_radians().clamp(-roll_bound, roll_bound) })
+            }
+            PolicyKind::Actor(p) => Box::new(Actor {
+                policy: p.clone(),
+                ws: Workspace::new(),
+                action_bound: cfg.mdp.action_bound_deg.to_radians(),
+                roll_bound,
             }),
         }
     }
@@ -165,10 +250,7 @@ mod tests {
 
     #[test]
     fn names_parse_and_unknown_names_are_errors() {
-        assert_eq!(
-            "imitation".parse::<PolicyKind>().unwrap(),
-            PolicyKind::Imitation
-        );
+        assert_eq!("imitation".parse::<PolicyKind>().unwrap(), PolicyKind::Imitation);
         assert_eq!("random".parse::<PolicyKind>().unwrap(), PolicyKind::Random);
         let e = "cacer".parse::<PolicyKind>().unwrap_err().to_string();
         assert!(e.contains("cacer") && e.contains("imitation"), "{e}");

@@ -38,11 +38,9 @@ impl MissionKind {
     pub fn build(&self, cfg: &SimConfig, episode: EpisodeId) -> Box<dyn LeaderPolicy> {
         match self {
             MissionKind::Random => Box::new(RandomLeader::new(cfg, episode)),
-            MissionKind::Racetrack => Box::new(Racetrack::new(
-                cfg,
-                Racetrack::DEFAULT_LEG_STEPS,
-                Racetrack::DEFAULT_BANK_DEG,
-            )),
+            MissionKind::Racetrack => {
+                Box::new(Racetrack::new(cfg, Racetrack::DEFAULT_LEG_STEPS, Racetrack::DEFAULT_BANK_DEG))
+            }
         }
     }
 }

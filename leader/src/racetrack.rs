@@ -60,9 +60,7 @@ impl LeaderPolicy for Racetrack {
                 0.0
             }
             Phase::Turn { turned } if turned >= PI - self.anticipation => {
-                self.phase = Phase::Straight {
-                    left: self.leg_steps,
-                };
+                self.phase = Phase::Straight { left: self.leg_steps };
                 0.0
             }
             Phase::Turn { .. } => self.bank,

@@ -89,11 +89,7 @@ pub struct SimConfig {
 
 impl Default for UavConfig {
     fn default() -> Self {
-        Self {
-            dt_s: 0.05,
-            control_period_s: 1.0,
-            gravity_m_s2: 9.8,
-        }
+        Self { dt_s: 0.05, control_period_s: 1.0, gravity_m_s2: 9.8 }
     }
 }
 
@@ -115,25 +111,13 @@ impl Default for DisturbanceConfig {
 
 impl Default for MdpConfig {
     fn default() -> Self {
-        Self {
-            action_bound_deg: 15.0,
-            roll_bound_deg: 30.0,
-            d1_m: 40.0,
-            d2_m: 65.0,
-            omega_per_m: 0.05,
-            gamma: 0.95,
-        }
+        Self { action_bound_deg: 15.0, roll_bound_deg: 30.0, d1_m: 40.0, d2_m: 65.0, omega_per_m: 0.05, gamma: 0.95 }
     }
 }
 
 impl Default for EpisodeConfig {
     fn default() -> Self {
-        Self {
-            train_steps: 30,
-            test_steps: 120,
-            start_offset_half_width_m: 100.0,
-            start_heading_spread_deg: 45.0,
-        }
+        Self { train_steps: 30, test_steps: 120, start_offset_half_width_m: 100.0, start_heading_spread_deg: 45.0 }
     }
 }
 
@@ -141,18 +125,11 @@ impl Default for EpisodeConfig {
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     #[error("cannot read config file {path}: {source}")]
-    Read {
-        path: String,
-        source: std::io::Error,
-    },
+    Read { path: String, source: std::io::Error },
     #[error("config file {path}: {message}")]
     Parse { path: String, message: String },
     #[error("{key} = {value} is out of range: {allowed}")]
-    OutOfRange {
-        key: &'static str,
-        value: String,
-        allowed: String,
-    },
+    OutOfRange { key: &'static str, value: String, allowed: String },
 }
 
 /// An allowed interval for one key; `describe` is what the error message says.
@@ -165,48 +142,20 @@ struct Range {
 
 impl Range {
     const fn at_least(min: f64) -> Self {
-        Self {
-            min,
-            min_inclusive: true,
-            max: f64::INFINITY,
-            max_inclusive: false,
-        }
+        Self { min, min_inclusive: true, max: f64::INFINITY, max_inclusive: false }
     }
     const fn above(min: f64) -> Self {
-        Self {
-            min,
-            min_inclusive: false,
-            max: f64::INFINITY,
-            max_inclusive: false,
-        }
+        Self { min, min_inclusive: false, max: f64::INFINITY, max_inclusive: false }
     }
     const fn between(min: f64, max: f64) -> Self {
-        Self {
-            min,
-            min_inclusive: true,
-            max,
-            max_inclusive: true,
-        }
+        Self { min, min_inclusive: true, max, max_inclusive: true }
     }
     const fn above_to(min: f64, max: f64) -> Self {
-        Self {
-            min,
-            min_inclusive: false,
-            max,
-            max_inclusive: true,
-        }
+        Self { min, min_inclusive: false, max, max_inclusive: true }
     }
     fn contains(&self, v: f64) -> bool {
-        let lo = if self.min_inclusive {
-            v >= self.min
-        } else {
-            v > self.min
-        };
-        let hi = if self.max_inclusive {
-            v <= self.max
-        } else {
-            v < self.max
-        };
+        let lo = if self.min_inclusive { v >= self.min } else { v > self.min };
+        let hi = if self.max_inclusive { v <= self.max } else { v < self.max };
         v.is_finite() && lo && hi
     }
     fn describe(&self) -> String {
@@ -224,36 +173,25 @@ fn check(key: &'static str, value: f64, range: Range) -> Result<(), ConfigError>
     if range.contains(value) {
         Ok(())
     } else {
-        Err(ConfigError::OutOfRange {
-            key,
-            value: value.to_string(),
-            allowed: range.describe(),
-        })
+        Err(ConfigError::OutOfRange { key, value: value.to_string(), allowed: range.describe() })
     }
 }
 
 impl SimConfig {
     /// Reads a TOML file whose keys override the defaults, and validates the result.
     pub fn from_toml_file(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
-            path: path.display().to_string(),
-            source,
-        })?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| ConfigError::Read { path: path.display().to_string(), source })?;
         Self::from_toml_str(&text).map_err(|e| match e {
-            ConfigError::Parse { message, .. } => ConfigError::Parse {
-                path: path.display().to_string(),
-                message,
-            },
+            ConfigError::Parse { message, .. } => ConfigError::Parse { path: path.display().to_string(), message },
             other => other,
         })
     }
 
     /// Parses TOML text whose keys override the defaults, and validates the result.
     pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
-        let cfg: SimConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
-            path: "<string>".into(),
-            message: e.to_string(),
-        })?;
+        let cfg: SimConfig =
+            toml::from_str(text).map_err(|e| ConfigError::Parse { path: "<string>".into(), message: e.to_string() })?;
         cfg.validate()?;
         Ok(cfg)
     }
@@ -266,15 +204,10 @@ impl SimConfig {
     /// Checks every key against its allowed range.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let u = &self.uav;
-        check(
-            "uav.control_period_s",
-            u.control_period_s,
-            Range::above_to(0.0, 3600.0),
-        )?;
+        check("uav.control_period_s", u.control_period_s, Range::above_to(0.0, 3600.0))?;
         check("uav.dt_s", u.dt_s, Range::above_to(0.0, u.control_period_s))?;
         let substeps = u.control_period_s / u.dt_s;
-        if (substeps - substeps.round()).abs() > 1e-9 * substeps.max(1.0) || substeps.round() > 1e6
-        {
+        if (substeps - substeps.round()).abs() > 1e-9 * substeps.max(1.0) || substeps.round() > 1e6 {
             return Err(ConfigError::OutOfRange {
                 key: "uav.dt_s",
                 value: u.dt_s.to_string(),
@@ -287,48 +220,16 @@ impl SimConfig {
         check("uav.gravity_m_s2", u.gravity_m_s2, Range::above(0.0))?;
 
         let d = &self.disturbance;
-        check(
-            "disturbance.airspeed_mean_m_s",
-            d.airspeed_mean_m_s,
-            Range::above(0.0),
-        )?;
+        check("disturbance.airspeed_mean_m_s", d.airspeed_mean_m_s, Range::above(0.0))?;
         // A draw below 10% of the mean is floored (see World); keep that a tail event.
-        check(
-            "disturbance.airspeed_std_m_s",
-            d.airspeed_std_m_s,
-            Range::between(0.0, d.airspeed_mean_m_s / 3.0),
-        )?;
-        check(
-            "disturbance.eta_x_std_m_s",
-            d.eta_x_std_m_s,
-            Range::at_least(0.0),
-        )?;
-        check(
-            "disturbance.eta_y_std_m_s",
-            d.eta_y_std_m_s,
-            Range::at_least(0.0),
-        )?;
-        check(
-            "disturbance.eta_psi_std_deg_s",
-            d.eta_psi_std_deg_s,
-            Range::at_least(0.0),
-        )?;
-        check(
-            "disturbance.omega_n_mean_rad_s",
-            d.omega_n_mean_rad_s,
-            Range::above(0.0),
-        )?;
-        check(
-            "disturbance.omega_n_std_rad_s",
-            d.omega_n_std_rad_s,
-            Range::between(0.0, d.omega_n_mean_rad_s / 3.0),
-        )?;
+        check("disturbance.airspeed_std_m_s", d.airspeed_std_m_s, Range::between(0.0, d.airspeed_mean_m_s / 3.0))?;
+        check("disturbance.eta_x_std_m_s", d.eta_x_std_m_s, Range::at_least(0.0))?;
+        check("disturbance.eta_y_std_m_s", d.eta_y_std_m_s, Range::at_least(0.0))?;
+        check("disturbance.eta_psi_std_deg_s", d.eta_psi_std_deg_s, Range::at_least(0.0))?;
+        check("disturbance.omega_n_mean_rad_s", d.omega_n_mean_rad_s, Range::above(0.0))?;
+        check("disturbance.omega_n_std_rad_s", d.omega_n_std_rad_s, Range::between(0.0, d.omega_n_mean_rad_s / 3.0))?;
         check("disturbance.zeta_mean", d.zeta_mean, Range::above(0.0))?;
-        check(
-            "disturbance.zeta_std",
-            d.zeta_std,
-            Range::between(0.0, d.zeta_mean / 3.0),
-        )?;
+        check("disturbance.zeta_std", d.zeta_std, Range::between(0.0, d.zeta_mean / 3.0))?;
         // RK4 is stable for the roll loop only while omega_n * dt stays well inside its
         // stability region (|lambda dt| < ~2.8); demand a margin over the fastest draw.
         let fastest = d.omega_n_mean_rad_s + 4.0 * d.omega_n_std_rad_s;
@@ -344,16 +245,8 @@ impl SimConfig {
         }
 
         let m = &self.mdp;
-        check(
-            "mdp.action_bound_deg",
-            m.action_bound_deg,
-            Range::above_to(0.0, 90.0),
-        )?;
-        check(
-            "mdp.roll_bound_deg",
-            m.roll_bound_deg,
-            Range::above_to(0.0, 75.0),
-        )?;
+        check("mdp.action_bound_deg", m.action_bound_deg, Range::above_to(0.0, 90.0))?;
+        check("mdp.roll_bound_deg", m.roll_bound_deg, Range::above_to(0.0, 75.0))?;
         check("mdp.d1_m", m.d1_m, Range::at_least(0.0))?;
         if !(m.d2_m.is_finite() && m.d2_m > m.d1_m) {
             return Err(ConfigError::OutOfRange {
@@ -380,16 +273,8 @@ impl SimConfig {
                 allowed: "must be >= 1".into(),
             });
         }
-        check(
-            "episode.start_offset_half_width_m",
-            e.start_offset_half_width_m,
-            Range::at_least(0.0),
-        )?;
-        check(
-            "episode.start_heading_spread_deg",
-            e.start_heading_spread_deg,
-            Range::between(0.0, 180.0),
-        )?;
+        check("episode.start_offset_half_width_m", e.start_offset_half_width_m, Range::at_least(0.0))?;
+        check("episode.start_heading_spread_deg", e.start_heading_spread_deg, Range::between(0.0, 180.0))?;
         Ok(())
     }
 
@@ -448,10 +333,7 @@ mod tests {
     #[test]
     fn negative_sigma_is_rejected() {
         let m = err("[disturbance]\neta_x_std_m_s = -1\n");
-        assert!(
-            m.contains("disturbance.eta_x_std_m_s") && m.contains(">= 0"),
-            "{m}"
-        );
+        assert!(m.contains("disturbance.eta_x_std_m_s") && m.contains(">= 0"), "{m}");
     }
 
     #[test]

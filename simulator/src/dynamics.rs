@@ -43,15 +43,7 @@ pub struct Held {
 impl Default for Held {
     /// Calm air at 10 m/s with the nominal roll loop: the value of padding lanes.
     fn default() -> Self {
-        Held {
-            airspeed: 10.0,
-            eta_x: 0.0,
-            eta_y: 0.0,
-            eta_psi: 0.0,
-            omega_n: 6.3,
-            zeta: 0.5561,
-            setpoint: 0.0,
-        }
+        Held { airspeed: 10.0, eta_x: 0.0, eta_y: 0.0, eta_psi: 0.0, omega_n: 6.3, zeta: 0.5561, setpoint: 0.0 }
     }
 }
 
@@ -115,13 +107,7 @@ impl Fleet {
 
     pub fn state(&self, i: usize) -> UavState {
         assert!(i < self.len, "UAV index {i} out of range 0..{}", self.len);
-        UavState {
-            x: self.x[i],
-            y: self.y[i],
-            psi: self.psi[i],
-            phi: self.phi[i],
-            phi_dot: self.phi_dot[i],
-        }
+        UavState { x: self.x[i], y: self.y[i], psi: self.psi[i], phi: self.phi[i], phi_dot: self.phi_dot[i] }
     }
 
     pub fn set_state(&mut self, i: usize, s: UavState) {
@@ -240,13 +226,8 @@ struct Coeffs {
 /// Derivatives of Eq. 1 at (psi, phi, phi_dot) for every lane; x and y do not feed back.
 #[inline(always)]
 fn deriv(psi: &L, phi: &L, p: &L, k: &Coeffs) -> (L, L, L, L, L) {
-    let (mut dx, mut dy, mut dpsi, mut dphi, mut dp) = (
-        [0.0; LANES],
-        [0.0; LANES],
-        [0.0; LANES],
-        [0.0; LANES],
-        [0.0; LANES],
-    );
+    let (mut dx, mut dy, mut dpsi, mut dphi, mut dp) =
+        ([0.0; LANES], [0.0; LANES], [0.0; LANES], [0.0; LANES], [0.0; LANES]);
     for l in 0..LANES {
         let (s, c) = sin_cos(psi[l]);
         dx[l] = k.s[l] * c + k.ex[l];
@@ -272,24 +253,9 @@ fn offset(a: &L, d: &L, h: f64) -> L {
 fn rk4_step(u: &mut Lanes, k: &Coeffs, dt: f64) {
     let h2 = 0.5 * dt;
     let (x1, y1, a1, b1, c1) = deriv(&u.psi, &u.phi, &u.p, k);
-    let (x2, y2, a2, b2, c2) = deriv(
-        &offset(&u.psi, &a1, h2),
-        &offset(&u.phi, &b1, h2),
-        &offset(&u.p, &c1, h2),
-        k,
-    );
-    let (x3, y3, a3, b3, c3) = deriv(
-        &offset(&u.psi, &a2, h2),
-        &offset(&u.phi, &b2, h2),
-        &offset(&u.p, &c2, h2),
-        k,
-    );
-    let (x4, y4, a4, b4, c4) = deriv(
-        &offset(&u.psi, &a3, dt),
-        &offset(&u.phi, &b3, dt),
-        &offset(&u.p, &c3, dt),
-        k,
-    );
+    let (x2, y2, a2, b2, c2) = deriv(&offset(&u.psi, &a1, h2), &offset(&u.phi, &b1, h2), &offset(&u.p, &c1, h2), k);
+    let (x3, y3, a3, b3, c3) = deriv(&offset(&u.psi, &a2, h2), &offset(&u.phi, &b2, h2), &offset(&u.p, &c2, h2), k);
+    let (x4, y4, a4, b4, c4) = deriv(&offset(&u.psi, &a3, dt), &offset(&u.phi, &b3, dt), &offset(&u.p, &c3, dt), k);
     let w = dt / 6.0;
     for l in 0..LANES {
         u.x[l] += w * (x1[l] + 2.0 * (x2[l] + x3[l]) + x4[l]);
@@ -307,15 +273,7 @@ mod tests {
     const G: f64 = 9.8;
 
     fn calm(setpoint: f64) -> Held {
-        Held {
-            airspeed: 10.0,
-            eta_x: 0.0,
-            eta_y: 0.0,
-            eta_psi: 0.0,
-            omega_n: 6.3,
-            zeta: 0.5561,
-            setpoint,
-        }
+        Held { airspeed: 10.0, eta_x: 0.0, eta_y: 0.0, eta_psi: 0.0, omega_n: 6.3, zeta: 0.5561, setpoint }
     }
 
     #[test]
@@ -323,21 +281,8 @@ mod tests {
         let mut f = Fleet::new(3, G);
         let headings = [0.0, 1.0, -2.5];
         for (i, &psi) in headings.iter().enumerate() {
-            f.set_state(
-                i,
-                UavState {
-                    psi,
-                    ..Default::default()
-                },
-            );
-            f.set_held(
-                i,
-                &Held {
-                    airspeed: 12.5,
-                    ..calm(0.0)
-                },
-                G,
-            );
+            f.set_state(i, UavState { psi, ..Default::default() });
+            f.set_held(i, &Held { airspeed: 12.5, ..calm(0.0) }, G);
         }
         for period in 1..=5 {
             f.fly(0.05, 20);
@@ -354,21 +299,10 @@ mod tests {
     #[test]
     fn wind_adds_its_drift() {
         let mut f = Fleet::new(1, G);
-        f.set_held(
-            0,
-            &Held {
-                eta_x: 0.7,
-                eta_y: -0.3,
-                ..calm(0.0)
-            },
-            G,
-        );
+        f.set_held(0, &Held { eta_x: 0.7, eta_y: -0.3, ..calm(0.0) }, G);
         f.fly(0.05, 20);
         let s = f.state(0);
-        assert!(
-            (s.x - 10.7).abs() < 1e-12 && (s.y + 0.3).abs() < 1e-12,
-            "{s:?}"
-        );
+        assert!((s.x - 10.7).abs() < 1e-12 && (s.y + 0.3).abs() < 1e-12, "{s:?}");
     }
 
     #[test]
@@ -377,22 +311,12 @@ mod tests {
         // rate is exactly -(g/s) tan(phi): positive roll turns clockwise (Eq. 1).
         for &phi in &[0.2f64, -0.35, 0.5] {
             let mut f = Fleet::new(1, G);
-            f.set_state(
-                0,
-                UavState {
-                    phi,
-                    ..Default::default()
-                },
-            );
+            f.set_state(0, UavState { phi, ..Default::default() });
             f.set_held(0, &calm(phi), G);
             f.fly(0.05, 20);
             let s = f.state(0);
             let rate = -(G / 10.0) * phi.tan();
-            assert!(
-                (s.psi - rate).abs() < 1e-12,
-                "phi {phi}: psi {} want {rate}",
-                s.psi
-            );
+            assert!((s.psi - rate).abs() < 1e-12, "phi {phi}: psi {} want {rate}", s.psi);
             assert!((s.phi - phi).abs() < 1e-15);
             // And the path is the arc of radius s / |rate|.
             let radius = 10.0 / rate.abs();
@@ -420,15 +344,9 @@ mod tests {
         }
         let want = (-zeta * std::f64::consts::PI / (1.0 - zeta * zeta).sqrt()).exp();
         let got = peak / step - 1.0;
-        assert!(
-            (got - want).abs() < 0.01 * want,
-            "overshoot {got} want {want}"
-        );
+        assert!((got - want).abs() < 0.01 * want, "overshoot {got} want {want}");
         let t_want = std::f64::consts::PI / (wn * (1.0 - zeta * zeta).sqrt());
-        assert!(
-            (t_peak - t_want).abs() < 2e-3,
-            "peak time {t_peak} want {t_want}"
-        );
+        assert!((t_peak - t_want).abs() < 2e-3, "peak time {t_peak} want {t_want}");
         // The production step (dt = 0.05) tracks the analytic response too.
         let mut g = Fleet::new(1, G);
         g.set_held(0, &calm(step), G);
@@ -438,8 +356,7 @@ mod tests {
             let t = 0.05 * i as f64;
             let analytic = step
                 * (1.0
-                    - (-zeta * wn * t).exp()
-                        * ((wd * t).cos() + zeta / (1.0 - zeta * zeta).sqrt() * (wd * t).sin()));
+                    - (-zeta * wn * t).exp() * ((wd * t).cos() + zeta / (1.0 - zeta * zeta).sqrt() * (wd * t).sin()));
             assert!((g.state(0).phi - analytic).abs() < 2e-4 * step, "t {t}");
         }
     }
@@ -447,22 +364,9 @@ mod tests {
     #[test]
     fn lanes_are_independent_of_their_neighbours() {
         // The same UAV gives the same bits whether it flies alone or among others.
-        let u = UavState {
-            x: 3.0,
-            y: -4.0,
-            psi: 0.4,
-            phi: 0.1,
-            phi_dot: -0.2,
-        };
-        let h = Held {
-            airspeed: 9.3,
-            eta_x: 0.5,
-            eta_y: -1.1,
-            eta_psi: 0.01,
-            omega_n: 6.25,
-            zeta: 0.56,
-            setpoint: 0.3,
-        };
+        let u = UavState { x: 3.0, y: -4.0, psi: 0.4, phi: 0.1, phi_dot: -0.2 };
+        let h =
+            Held { airspeed: 9.3, eta_x: 0.5, eta_y: -1.1, eta_psi: 0.01, omega_n: 6.25, zeta: 0.56, setpoint: 0.3 };
         let mut alone = Fleet::new(1, G);
         alone.set_state(0, u);
         alone.set_held(0, &h, G);
@@ -470,14 +374,7 @@ mod tests {
         let mut many = Fleet::new(7, G);
         for i in 0..7 {
             many.set_state(i, UavState { psi: i as f64, ..u });
-            many.set_held(
-                i,
-                &Held {
-                    setpoint: -0.2 * i as f64,
-                    ..h
-                },
-                G,
-            );
+            many.set_held(i, &Held { setpoint: -0.2 * i as f64, ..h }, G);
         }
         many.set_state(5, u);
         many.set_held(5, &h, G);

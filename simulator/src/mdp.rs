@@ -14,14 +14,7 @@ pub type Observation = [f64; 6];
 pub fn observe(leader: &UavState, leader_setpoint: f64, follower: &UavState) -> Observation {
     let (dx, dy) = (follower.x - leader.x, follower.y - leader.y);
     let (s, c) = crate::trig::sin_cos(leader.psi);
-    [
-        c * dx + s * dy,
-        -s * dx + c * dy,
-        wrap(follower.psi - leader.psi),
-        follower.phi,
-        leader.phi,
-        leader_setpoint,
-    ]
+    [c * dx + s * dy, -s * dx + c * dy, wrap(follower.psi - leader.psi), follower.phi, leader.phi, leader_setpoint]
 }
 
 /// Eq. 3: a roll command clipped to A = [-bound, bound].
@@ -67,11 +60,7 @@ pub fn reward(z: &Observation, p: &RewardParams) -> f64 {
 mod tests {
     use super::*;
 
-    const P: RewardParams = RewardParams {
-        d1: 40.0,
-        d2: 65.0,
-        omega: 0.05,
-    };
+    const P: RewardParams = RewardParams { d1: 40.0, d2: 65.0, omega: 0.05 };
 
     fn z(z1: f64, z2: f64, z3: f64) -> Observation {
         [z1, z2, z3, 0.0, 0.0, 0.0]
@@ -81,47 +70,18 @@ mod tests {
     fn eq2_rotates_into_the_leader_frame() {
         // Leader heading +90 deg (along +y); a follower 10 m further along +y is 10 m
         // ahead (z1 = 10), one 10 m along +x is to the leader's right (z2 = -10).
-        let leader = UavState {
-            x: 5.0,
-            y: 5.0,
-            psi: PI / 2.0,
-            phi: 0.1,
-            phi_dot: 0.0,
-        };
-        let ahead = UavState {
-            x: 5.0,
-            y: 15.0,
-            psi: PI / 2.0 + 0.3,
-            phi: -0.2,
-            phi_dot: 0.0,
-        };
+        let leader = UavState { x: 5.0, y: 5.0, psi: PI / 2.0, phi: 0.1, phi_dot: 0.0 };
+        let ahead = UavState { x: 5.0, y: 15.0, psi: PI / 2.0 + 0.3, phi: -0.2, phi_dot: 0.0 };
         let zz = observe(&leader, 0.25, &ahead);
-        assert!(
-            (zz[0] - 10.0).abs() < 1e-12 && zz[1].abs() < 1e-12,
-            "{zz:?}"
-        );
+        assert!((zz[0] - 10.0).abs() < 1e-12 && zz[1].abs() < 1e-12, "{zz:?}");
         assert!((zz[2] - 0.3).abs() < 1e-12);
         assert_eq!((zz[3], zz[4], zz[5]), (-0.2, 0.1, 0.25));
-        let right = UavState {
-            x: 15.0,
-            y: 5.0,
-            ..ahead
-        };
+        let right = UavState { x: 15.0, y: 5.0, ..ahead };
         let zz = observe(&leader, 0.0, &right);
-        assert!(
-            zz[0].abs() < 1e-12 && (zz[1] + 10.0).abs() < 1e-12,
-            "{zz:?}"
-        );
+        assert!(zz[0].abs() < 1e-12 && (zz[1] + 10.0).abs() < 1e-12, "{zz:?}");
         // At 30 deg: (dx, dy) = (3, 4) -> (3c + 4s, -3s + 4c).
-        let l30 = UavState {
-            psi: PI / 6.0,
-            ..Default::default()
-        };
-        let f = UavState {
-            x: 3.0,
-            y: 4.0,
-            ..Default::default()
-        };
+        let l30 = UavState { psi: PI / 6.0, ..Default::default() };
+        let f = UavState { x: 3.0, y: 4.0, ..Default::default() };
         let zz = observe(&l30, 0.0, &f);
         let (s, c) = (0.5, 3f64.sqrt() / 2.0);
         assert!((zz[0] - (3.0 * c + 4.0 * s)).abs() < 1e-12);
@@ -130,14 +90,8 @@ mod tests {
 
     #[test]
     fn eq2_heading_difference_is_wrapped() {
-        let l = UavState {
-            psi: 3.0,
-            ..Default::default()
-        };
-        let f = UavState {
-            psi: -3.0,
-            ..Default::default()
-        };
+        let l = UavState { psi: 3.0, ..Default::default() };
+        let f = UavState { psi: -3.0, ..Default::default() };
         let zz = observe(&l, 0.0, &f);
         assert!((zz[2] - (2.0 * PI - 6.0)).abs() < 1e-12, "{}", zz[2]);
     }

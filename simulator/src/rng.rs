@@ -30,6 +30,12 @@ pub enum Purpose {
     InitialState = 3,
     /// A follower's exploration noise (and the draws of the `random` policy).
     Exploration = 4,
+    /// The learner's network initialisation (episode 0, UAV 0 of the run's train family).
+    NetworkInit = 5,
+    /// The learner's mini-batch sampling from the actor's buffer (or the only buffer).
+    ActorReplay = 6,
+    /// The learner's mini-batch sampling from the critic's buffer.
+    CriticReplay = 7,
 }
 
 /// The address of one random stream.
@@ -73,13 +79,7 @@ mod tests {
     use rand::Rng;
 
     fn key(uav: u32, purpose: Purpose) -> StreamKey {
-        StreamKey {
-            family: Family::Train,
-            seed: 7,
-            episode: 3,
-            uav,
-            purpose,
-        }
+        StreamKey { family: Family::Train, seed: 7, episode: 3, uav, purpose }
     }
 
     #[test]
@@ -88,27 +88,18 @@ mod tests {
             let mut r = k.rng();
             (0..8).map(|_| r.random::<u64>()).collect::<Vec<_>>()
         };
-        assert_eq!(
-            draws(key(1, Purpose::Disturbance)),
-            draws(key(1, Purpose::Disturbance))
-        );
+        assert_eq!(draws(key(1, Purpose::Disturbance)), draws(key(1, Purpose::Disturbance)));
     }
 
     #[test]
     fn every_component_of_the_key_separates_streams() {
         let base = key(1, Purpose::Disturbance);
         let variants = [
-            StreamKey {
-                family: Family::Test,
-                ..base
-            },
+            StreamKey { family: Family::Test, ..base },
             StreamKey { seed: 8, ..base },
             StreamKey { episode: 4, ..base },
             StreamKey { uav: 2, ..base },
-            StreamKey {
-                purpose: Purpose::Exploration,
-                ..base
-            },
+            StreamKey { purpose: Purpose::Exploration, ..base },
         ];
         let first: u64 = base.rng().random();
         for v in variants {

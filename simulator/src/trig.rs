@@ -43,8 +43,7 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
 
     let z = r * r;
     let sin_r = r + r * z * (S3 + z * (S5 + z * (S7 + z * (S9 + z * (S11 + z * (S13 + z * S15))))));
-    let cos_r = 1.0 - 0.5 * z
-        + z * z * (C4 + z * (C6 + z * (C8 + z * (C10 + z * (C12 + z * (C14 + z * C16))))));
+    let cos_r = 1.0 - 0.5 * z + z * z * (C4 + z * (C6 + z * (C8 + z * (C10 + z * (C12 + z * (C14 + z * C16))))));
 
     // Quadrant q mod 4: (sin, cos) = (s, c), (c, -s), (-s, -c), (-c, s).
     let swap = 0u64.wrapping_sub(q & 1); // all ones in odd quadrants
@@ -53,10 +52,7 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
     let cos_bits = (sb & swap) | (cb & !swap);
     let sin_sign = (q & 2) << 62;
     let cos_sign = (q.wrapping_add(1) & 2) << 62;
-    (
-        f64::from_bits(sin_bits ^ sin_sign),
-        f64::from_bits(cos_bits ^ cos_sign),
-    )
+    (f64::from_bits(sin_bits ^ sin_sign), f64::from_bits(cos_bits ^ cos_sign))
 }
 
 /// tan x as sin x / cos x.
@@ -87,31 +83,16 @@ mod tests {
         for i in -1000..=1000 {
             let x = i as f64 * 1.2e-3; // +-69 degrees
             let t = tan(x);
-            assert!(
-                (t - x.tan()).abs() <= 4e-16 * (1.0 + x.tan().abs()),
-                "x {x}"
-            );
+            assert!((t - x.tan()).abs() <= 4e-16 * (1.0 + x.tan().abs()), "x {x}");
         }
     }
 
     #[test]
     fn quadrant_boundaries_and_signs() {
         use std::f64::consts::{FRAC_PI_2, PI};
-        for &x in &[
-            0.0,
-            FRAC_PI_2,
-            PI,
-            -FRAC_PI_2,
-            -PI,
-            3.0 * FRAC_PI_2,
-            1e-300,
-            -1e-300,
-        ] {
+        for &x in &[0.0, FRAC_PI_2, PI, -FRAC_PI_2, -PI, 3.0 * FRAC_PI_2, 1e-300, -1e-300] {
             let (s, c) = sin_cos(x);
-            assert!(
-                (s - x.sin()).abs() < 1e-15 && (c - x.cos()).abs() < 1e-15,
-                "x {x}: {s} {c}"
-            );
+            assert!((s - x.sin()).abs() < 1e-15 && (c - x.cos()).abs() < 1e-15, "x {x}: {s} {c}");
         }
     }
 }

@@ -33,32 +33,17 @@ pub struct EpisodeId {
 impl EpisodeId {
     /// Training episode `episode` of run seed `seed`.
     pub fn train(seed: u64, episode: u64) -> Self {
-        EpisodeId {
-            family: Family::Train,
-            seed,
-            episode,
-        }
+        EpisodeId { family: Family::Train, seed, episode }
     }
 
     /// Test episode of the Table 2 protocol: test seed `seed` (0..99 there).
     pub fn test(seed: u64) -> Self {
-        EpisodeId {
-            family: Family::Test,
-            seed,
-            episode: 0,
-        }
+        EpisodeId { family: Family::Test, seed, episode: 0 }
     }
 
     /// The stream of one purpose for one UAV in this episode.
     pub fn stream(&self, uav: u32, purpose: Purpose) -> ChaCha8Rng {
-        StreamKey {
-            family: self.family,
-            seed: self.seed,
-            episode: self.episode,
-            uav,
-            purpose,
-        }
-        .rng()
+        StreamKey { family: self.family, seed: self.seed, episode: self.episode, uav, purpose }.rng()
     }
 }
 
@@ -148,11 +133,7 @@ impl Params {
             zeta_mean: d.zeta_mean,
             zeta_std: d.zeta_std,
             roll_bound: cfg.mdp.roll_bound_deg.to_radians(),
-            reward: RewardParams {
-                d1: cfg.mdp.d1_m,
-                d2: cfg.mdp.d2_m,
-                omega: cfg.mdp.omega_per_m,
-            },
+            reward: RewardParams { d1: cfg.mdp.d1_m, d2: cfg.mdp.d2_m, omega: cfg.mdp.omega_per_m },
             steps: match family {
                 Family::Train => cfg.episode.train_steps,
                 Family::Test => cfg.episode.test_steps,
@@ -202,10 +183,7 @@ impl World {
         let mut fleet = Fleet::new(n, params.gravity);
 
         let mut rng = episode.stream(LEADER_ID, Purpose::InitialState);
-        let leader = UavState {
-            psi: uniform(&mut rng, -PI, PI),
-            ..Default::default()
-        };
+        let leader = UavState { psi: uniform(&mut rng, -PI, PI), ..Default::default() };
         fleet.set_state(0, leader);
         for k in 1..n {
             let mut rng = episode.stream(k as u32, Purpose::InitialState);
@@ -214,20 +192,12 @@ impl World {
             let spread = params.start_heading_spread;
             let dpsi = uniform(&mut rng, -spread, spread);
             let s = match start {
-                Start::Random => UavState {
-                    x: dx,
-                    y: dy,
-                    psi: wrap(leader.psi + dpsi),
-                    phi: 0.0,
-                    phi_dot: 0.0,
-                },
+                Start::Random => UavState { x: dx, y: dy, psi: wrap(leader.psi + dpsi), phi: 0.0, phi_dot: 0.0 },
                 Start::AtLeader => leader,
             };
             fleet.set_state(k, s);
         }
-        let disturbance_rngs = (0..n)
-            .map(|k| episode.stream(k as u32, Purpose::Disturbance))
-            .collect();
+        let disturbance_rngs = (0..n).map(|k| episode.stream(k as u32, Purpose::Disturbance)).collect();
         World {
             held: vec![Held::default(); n],
             params,
@@ -298,11 +268,7 @@ impl World {
 
     /// Eq. 2 for follower `f` (0-based).
     pub fn observe(&self, f: usize) -> Observation {
-        mdp::observe(
-            &self.fleet.state(0),
-            self.leader_setpoint,
-            &self.fleet.state(f + 1),
-        )
+        mdp::observe(&self.fleet.state(0), self.leader_setpoint, &self.fleet.state(f + 1))
     }
 
     /// Eq. 5 for follower `f` at the current state.
@@ -313,18 +279,10 @@ impl World {
     /// Flies one control period: follower f holds `follower_setpoints[f]` (clamped to
     /// +-r_bd), the leader its current setpoint; every UAV draws its disturbances.
     pub fn advance(&mut self, follower_setpoints: &[f64]) {
-        assert_eq!(
-            follower_setpoints.len(),
-            self.followers(),
-            "one setpoint per follower is needed"
-        );
+        assert_eq!(follower_setpoints.len(), self.followers(), "one setpoint per follower is needed");
         let bd = self.params.roll_bound;
         for id in 0..self.fleet.len() {
-            let r = if id == 0 {
-                self.leader_setpoint
-            } else {
-                follower_setpoints[id - 1].clamp(-bd, bd)
-            };
+            let r = if id == 0 { self.leader_setpoint } else { follower_setpoints[id - 1].clamp(-bd, bd) };
             let h = self.params.draw(&mut self.disturbance_rngs[id], r);
             self.fleet.set_held(id, &h, self.params.gravity);
             self.held[id] = h;
@@ -351,9 +309,7 @@ mod tests {
         let mut leader = RandomLeader::new(cfg, ep);
         let mut out = vec![];
         while !w.is_done() {
-            let r: Vec<f64> = (0..followers)
-                .map(|f| w.observe(f)[5] + 0.01 * f as f64)
-                .collect();
+            let r: Vec<f64> = (0..followers).map(|f| w.observe(f)[5] + 0.01 * f as f64).collect();
             w.step(&r, &mut leader);
             out.push((0..=followers).map(|i| w.uav(i)).collect());
         }
@@ -364,14 +320,8 @@ mod tests {
     fn same_episode_is_bit_identical() {
         let cfg = SimConfig::default();
         let ep = EpisodeId::train(42, 7);
-        assert_eq!(
-            fly(&cfg, 3, ep, Start::Random),
-            fly(&cfg, 3, ep, Start::Random)
-        );
-        assert_ne!(
-            fly(&cfg, 3, ep, Start::Random),
-            fly(&cfg, 3, EpisodeId::train(42, 8), Start::Random)
-        );
+        assert_eq!(fly(&cfg, 3, ep, Start::Random), fly(&cfg, 3, ep, Start::Random));
+        assert_ne!(fly(&cfg, 3, ep, Start::Random), fly(&cfg, 3, EpisodeId::train(42, 8), Start::Random));
     }
 
     #[test]
@@ -380,10 +330,7 @@ mod tests {
         for e in 0..50 {
             let w = World::new(&cfg, 4, EpisodeId::train(1, e), Start::Random);
             let l = w.leader();
-            assert_eq!(
-                (l.x, l.y, l.phi, l.phi_dot, w.leader_setpoint()),
-                (0.0, 0.0, 0.0, 0.0, 0.0)
-            );
+            assert_eq!((l.x, l.y, l.phi, l.phi_dot, w.leader_setpoint()), (0.0, 0.0, 0.0, 0.0, 0.0));
             assert!((-PI..PI).contains(&l.psi));
             for f in 0..4 {
                 let s = w.follower(f);
@@ -433,10 +380,7 @@ mod tests {
             (m, v.sqrt())
         };
         let close = |(m, s): (f64, f64), (wm, ws): (f64, f64)| {
-            assert!(
-                (m - wm).abs() < 4.0 * ws / (n as f64).sqrt() + 1e-12,
-                "mean {m} want {wm}"
-            );
+            assert!((m - wm).abs() < 4.0 * ws / (n as f64).sqrt() + 1e-12, "mean {m} want {wm}");
             assert!((s - ws).abs() < 0.03 * ws, "std {s} want {ws}");
         };
         close(mean_std(&|h| h.airspeed), (10.0, 0.8));

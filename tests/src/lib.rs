@@ -8,10 +8,7 @@ use std::sync::OnceLock;
 /// found from the running test executable (target/<profile>/deps/<test>).
 pub fn bin_dir() -> PathBuf {
     let exe = std::env::current_exe().expect("test executable path");
-    exe.parent()
-        .and_then(|deps| deps.parent())
-        .expect("target/<profile> directory")
-        .to_path_buf()
+    exe.parent().and_then(|deps| deps.parent()).expect("target/<profile> directory").to_path_buf()
 }
 
 /// Path of workspace binary `name`, built (once per test process) with the same cargo

@@ -1,0 +1,161 @@
+//! `flock experiment table2`: the paper's comparison of the six methods.
+
+use crate::progress::Reporter;
+use anyhow::Result;
+use learner::MethodKind;
+use learner::experiment::{self, Event, ExperimentOptions, PAPER_EPISODES, PAPER_TABLE2};
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::PathBuf;
+
+/// Default training budget per method and seed: fits the whole default comparison in
+/// under 15 minutes on 2 cores (BENCHMARKS.md has the measured rates).
+pub const DEFAULT_EPISODES: u64 = 600;
+pub const DEFAULT_SEEDS: u64 = 3;
+
+#[derive(Debug, clap::Subcommand)]
+pub enum Experiment {
+    /// Train every method, evaluate each with the Table 2 protocol, print a table shaped like
+    /// the paper's (mean and spread over seeds), write curves and results to a run folder.
+    Table2(Table2Args),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct Table2Args {
+    /// Training episodes per method and seed (the paper used 50,000).
+    #[arg(long, default_value_t = DEFAULT_EPISODES, value_parser = clap::value_parser!(u64).range(1..))]
+    pub episodes: u64,
+    /// Seeds per learning method (0..K-1).
+    #[arg(long, default_value_t = DEFAULT_SEEDS, value_parser = clap::value_parser!(u64).range(1..=1000))]
+    pub seeds: u64,
+    /// Training jobs run at once [default: the number of cores].
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=256))]
+    pub jobs: Option<u64>,
+    /// Methods to compare (comma-separated) [default: all six].
+    #[arg(long, value_delimiter = ',')]
+    pub methods: Vec<String>,
+    /// TOML file overriding any parameter (see README: Configuration).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Run folder [default: runs/table2-<UTC time>].
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+}
+
+pub fn run(which: Experiment) -> Result<()> {
+    match which {
+        Experiment::Table2(a) => table2(a),
+    }
+}
+
+fn table2(a: Table2Args) -> Result<()> {
+    let cfg = crate::cli::load_config(a.config.as_ref())?;
+    let methods: Vec<MethodKind> = if a.methods.is_empty() {
+        MethodKind::ALL.to_vec()
+    } else {
+        a.methods.iter().map(|m| m.parse()).collect::<Result<_, _>>()?
+    };
+    let jobs =
+        a.jobs.map(|j| j as usize).unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let opts = ExperimentOptions { methods: methods.clone(), episodes: a.episodes, seeds: a.seeds, jobs, envs: 1 };
+    let dir = crate::run_dir::create(a.out.as_deref(), "table2")?;
+    std::fs::write(dir.join("config.toml"), cfg.to_toml())?;
+
+    let learning = methods.iter().filter(|m| m.learns()).count() as u64;
+    let total_episodes = learning * a.seeds * a.episodes;
+    let mut bar = Reporter::new("table2", total_episodes, "episodes");
+    let mut done_per_job: BTreeMap<(MethodKind, u64), u64> = BTreeMap::new();
+    let mut on_event = |ev: &Event| match ev {
+        Event::Started { .. } => {}
+        Event::Progress { method, seed, progress } => {
+            done_per_job.insert((*method, *seed), progress.episodes_done);
+            let done: u64 = done_per_job.values().sum();
+            bar.update(done, &format!("{method} seed {seed} G {:.1}", progress.last_round_g));
+        }
+        Event::Finished(r) => {
+            if r.method.learns() {
+                done_per_job.insert((r.method, r.seed), a.episodes);
+            }
+            eprintln!(
+                "finished {} seed {}: G_Ave {:.2}, Var {:.2} ({} updates in {:.0} s)",
+                r.method, r.seed, r.eval.g_ave, r.eval.var, r.updates, r.train_seconds
+            );
+        }
+    };
+    let result = experiment::run(&cfg, &opts, &mut on_event)?;
+    bar.finish("");
+
+    // Curves and per-job results.
+    let mut curves = std::io::BufWriter::new(std::fs::File::create(dir.join("curves.csv"))?);
+    writeln!(curves, "method,seed,episodes,g_ave,updates")?;
+    let mut jobs_csv = std::io::BufWriter::new(std::fs::File::create(dir.join("results.csv"))?);
+    writeln!(jobs_csv, "method,seed,g_ave,var,in_band_fraction,updates,train_seconds")?;
+    for r in &result.jobs {
+        for c in &r.curve {
+            writeln!(curves, "{},{},{},{},{}", r.method, r.seed, c.episodes, c.g_ave, c.updates)?;
+        }
+        writeln!(
+            jobs_csv,
+            "{},{},{},{},{},{},{}",
+            r.method, r.seed, r.eval.g_ave, r.eval.var, r.eval.in_band, r.updates, r.train_seconds
+        )?;
+    }
+    curves.flush()?;
+    jobs_csv.flush()?;
+
+    let table = format_table(&result, &opts);
+    print!("{table}");
+    std::fs::write(dir.join("table2.md"), &table)?;
+    println!("run folder: {}", dir.display());
+    Ok(())
+}
+
+/// The table, the budget it used, and what the paper's budget would cost at the measured rate.
+fn format_table(r: &experiment::ExperimentResult, o: &ExperimentOptions) -> String {
+    let mut s = String::new();
+    s.push_str(&format!(
+        "Table 2 protocol: 100 test episodes x 120 steps, exploration off; {} training episodes per method and seed, {} seed(s)\n\n",
+        o.episodes, o.seeds
+    ));
+    s.push_str(
+        "| method | G_Ave (mean +- std over seeds) | Var (mean) | in band | seeds | paper G_Ave | paper Var |\n",
+    );
+    s.push_str("| --- | --- | --- | --- | --- | --- | --- |\n");
+    for m in &r.summary {
+        let (pg, pv) = PAPER_TABLE2
+            .iter()
+            .find(|(k, _, _)| *k == m.method)
+            .map(|(_, g, v)| (*g, *v))
+            .unwrap_or((f64::NAN, f64::NAN));
+        s.push_str(&format!(
+            "| {} | {:.2} +- {:.2} | {:.2} | {:.1} % | {} | {:.2} | {:.2} |\n",
+            m.method.paper_name(),
+            m.g_ave_mean,
+            m.g_ave_std,
+            m.var_mean,
+            100.0 * m.in_band_mean,
+            m.seeds,
+            pg,
+            pv
+        ));
+    }
+    let updates: u64 = r.jobs.iter().map(|j| j.updates).sum();
+    let train_s: f64 = r.jobs.iter().map(|j| j.train_seconds).sum();
+    s.push_str(&format!(
+        "\nBudget: {} jobs, {updates} learner updates, {train_s:.0} s of training on {} worker(s), {:.0} s wall.\n",
+        r.jobs.len(),
+        o.jobs,
+        r.wall_seconds
+    ));
+    let deep: Vec<_> = r.jobs.iter().filter(|j| j.method.learns() && j.method != MethodKind::Cacla).collect();
+    if !deep.is_empty() {
+        let rate =
+            deep.iter().map(|j| j.updates as f64).sum::<f64>() / deep.iter().map(|j| j.train_seconds).sum::<f64>();
+        let paper_updates = PAPER_EPISODES as f64 * 30.0;
+        s.push_str(&format!(
+            "The paper's 50,000 episodes ({paper_updates:.0} updates) would take about {:.1} h per deep method and seed at the {rate:.0} updates/s measured here.\n",
+            paper_updates / rate / 3600.0
+        ));
+    }
+    s
+}

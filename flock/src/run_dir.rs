@@ -1,0 +1,54 @@
+//! Every run writes one folder, named so that runs never overwrite each other.
+
+use anyhow::{Context, Result};
+use std::path::{Path, PathBuf};
+use std::time::{SystemTime, UNIX_EPOCH};
+
+/// UTC date and time as `YYYYMMDD-HHMMSS` (civil-from-days, proleptic Gregorian).
+fn utc_stamp() -> String {
+    let secs = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+    let (days, rem) = ((secs / 86_400) as i64, secs % 86_400);
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + (m <= 2) as i64;
+    format!("{y:04}{m:02}{d:02}-{:02}{:02}{:02}", rem / 3600, rem % 3600 / 60, rem % 60)
+}
+
+/// Creates `explicit` if given (it must not hold a previous run), or a fresh
+/// `runs/<name>-<UTC stamp>[-k]` folder.
+pub fn create(explicit: Option<&Path>, name: &str) -> Result<PathBuf> {
+    if let Some(dir) = explicit {
+        if dir.join("summary.json").exists() {
+            anyhow::bail!("{} already holds a finished run; choose another --out", dir.display());
+        }
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        return Ok(dir.to_path_buf());
+    }
+    let base = PathBuf::from("runs").join(format!("{name}-{}", utc_stamp()));
+    for k in 0.. {
+        let dir = if k == 0 { base.clone() } else { PathBuf::from(format!("{}-{k}", base.display())) };
+        std::fs::create_dir_all(dir.parent().unwrap()).with_context(|| "cannot create runs/".to_string())?;
+        match std::fs::create_dir(&dir) {
+            Ok(()) => return Ok(dir),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+            Err(e) => return Err(e).with_context(|| format!("cannot create {}", dir.display())),
+        }
+    }
+    unreachable!()
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn stamp_has_the_documented_shape() {
+        let s = super::utc_stamp();
+        assert_eq!(s.len(), 15);
+        assert!(s.starts_with("20") && s.as_bytes()[8] == b'-', "{s}");
+    }
+}

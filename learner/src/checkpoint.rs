@@ -1,0 +1,281 @@
+//! Checkpoints: everything a stopped run needs to resume where it stood (networks,
+//! optimiser state, schedules and counters, replay buffers, RNG states), in one
+//! safetensors file: arrays as tensors, scalars and settings in its metadata.
+
+use crate::nets::Trained;
+use rand_chacha::ChaCha8Rng;
+use replay::{PrioritizedState, RingState, Transition};
+use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+
+pub const CHECKPOINT_FORMAT: &str = "flock-checkpoint";
+pub const CHECKPOINT_VERSION: &str = "1";
+
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    #[error("cannot read checkpoint {path}: {source}")]
+    Read { path: String, source: std::io::Error },
+    #[error("cannot write checkpoint {path}: {source}")]
+    Write { path: String, source: std::io::Error },
+    #[error("not a flock checkpoint: {0}")]
+    Format(String),
+    #[error("checkpoint lacks {0}")]
+    Missing(String),
+    #[error("checkpoint entry {name}: {message}")]
+    Invalid { name: String, message: String },
+}
+
+enum Array {
+    F32(Vec<f32>),
+    F64(Vec<f64>),
+    U64(Vec<u64>),
+}
+
+/// A checkpoint being written or read.
+#[derive(Default)]
+pub struct Checkpoint {
+    arrays: BTreeMap<String, Array>,
+    meta: BTreeMap<String, String>,
+}
+
+fn bytes_of<T: Copy, const N: usize>(v: &[T], to: impl Fn(T) -> [u8; N]) -> Vec<u8> {
+    v.iter().flat_map(|x| to(*x)).collect()
+}
+
+impl Checkpoint {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    pub fn put_f32(&mut self, name: &str, v: &[f32]) {
+        self.arrays.insert(name.into(), Array::F32(v.to_vec()));
+    }
+    pub fn put_f64(&mut self, name: &str, v: &[f64]) {
+        self.arrays.insert(name.into(), Array::F64(v.to_vec()));
+    }
+    pub fn put_u64(&mut self, name: &str, v: &[u64]) {
+        self.arrays.insert(name.into(), Array::U64(v.to_vec()));
+    }
+    pub fn put_meta(&mut self, name: &str, value: impl ToString) {
+        self.meta.insert(name.into(), value.to_string());
+    }
+
+    pub fn f32(&self, name: &str) -> Result<&[f32], CheckpointError> {
+        match self.arrays.get(name) {
+            Some(Array::F32(v)) => Ok(v),
+            Some(_) => Err(CheckpointError::Invalid { name: name.into(), message: "expected F32".into() }),
+            None => Err(CheckpointError::Missing(name.into())),
+        }
+    }
+    pub fn f64(&self, name: &str) -> Result<&[f64], CheckpointError> {
+        match self.arrays.get(name) {
+            Some(Array::F64(v)) => Ok(v),
+            Some(_) => Err(CheckpointError::Invalid { name: name.into(), message: "expected F64".into() }),
+            None => Err(CheckpointError::Missing(name.into())),
+        }
+    }
+    pub fn u64(&self, name: &str) -> Result<&[u64], CheckpointError> {
+        match self.arrays.get(name) {
+            Some(Array::U64(v)) => Ok(v),
+            Some(_) => Err(CheckpointError::Invalid { name: name.into(), message: "expected U64".into() }),
+            None => Err(CheckpointError::Missing(name.into())),
+        }
+    }
+    pub fn meta(&self, name: &str) -> Result<&str, CheckpointError> {
+        self.meta.get(name).map(String::as_str).ok_or_else(|| CheckpointError::Missing(format!("metadata {name}")))
+    }
+    /// A metadata value parsed as `T`.
+    pub fn meta_parse<T: std::str::FromStr>(&self, name: &str) -> Result<T, CheckpointError> {
+        self.meta(name)?
+            .parse()
+            .map_err(|_| CheckpointError::Invalid { name: name.into(), message: "cannot parse".into() })
+    }
+    /// One u64 scalar stored as a one-element array.
+    pub fn scalar_u64(&self, name: &str) -> Result<u64, CheckpointError> {
+        match self.u64(name)? {
+            [v] => Ok(*v),
+            _ => Err(CheckpointError::Invalid { name: name.into(), message: "expected one value".into() }),
+        }
+    }
+
+    /// A network with its Adam state, under `prefix`.
+    pub fn put_trained(&mut self, prefix: &str, t: &Trained) {
+        self.put_f32(&format!("{prefix}.params"), t.net.params());
+        self.put_f32(&format!("{prefix}.adam_m"), &t.adam.m);
+        self.put_f32(&format!("{prefix}.adam_v"), &t.adam.v);
+        self.put_u64(&format!("{prefix}.adam_t"), &[t.adam.t]);
+    }
+
+    /// Restores a network stored by `put_trained` into `t` (same architecture).
+    pub fn load_trained(&self, prefix: &str, t: &mut Trained) -> Result<(), CheckpointError> {
+        let n = t.net.params().len();
+        let get = |suffix: &str| -> Result<&[f32], CheckpointError> {
+            let name = format!("{prefix}.{suffix}");
+            let v = self.f32(&name)?;
+            if v.len() != n {
+                return Err(CheckpointError::Invalid {
+                    name,
+                    message: format!("{} values, the network has {n} parameters", v.len()),
+                });
+            }
+            Ok(v)
+        };
+        t.net.params_mut().copy_from_slice(get("params")?);
+        t.adam.m.copy_from_slice(get("adam_m")?);
+        t.adam.v.copy_from_slice(get("adam_v")?);
+        t.adam.t = self.scalar_u64(&format!("{prefix}.adam_t"))?;
+        Ok(())
+    }
+
+    /// A ChaCha8 generator's seed, stream and position.
+    pub fn put_rng(&mut self, name: &str, rng: &ChaCha8Rng) {
+        let seed = rng.get_seed();
+        let mut v: Vec<u64> = seed.chunks_exact(8).map(|c| u64::from_le_bytes(c.try_into().unwrap())).collect();
+        v.push(rng.get_stream());
+        let pos = rng.get_word_pos();
+        v.push(pos as u64);
+        v.push((pos >> 64) as u64);
+        self.put_u64(name, &v);
+    }
+
+    pub fn rng(&self, name: &str) -> Result<ChaCha8Rng, CheckpointError> {
+        use rand::SeedableRng;
+        let v = self.u64(name)?;
+        if v.len() != 7 {
+            return Err(CheckpointError::Invalid { name: name.into(), message: "expected 7 words".into() });
+        }
+        let mut seed = [0u8; 32];
+        for (i, w) in v[..4].iter().enumerate() {
+            seed[8 * i..8 * i + 8].copy_from_slice(&w.to_le_bytes());
+        }
+        let mut rng = ChaCha8Rng::from_seed(seed);
+        rng.set_stream(v[4]);
+        rng.set_word_pos(v[5] as u128 | ((v[6] as u128) << 64));
+        Ok(rng)
+    }
+
+    /// A ring of transitions: 14 f32 per transition (z, action, reward, z_next) and the next slot.
+    pub fn put_ring(&mut self, prefix: &str, r: &RingState) {
+        let flat: Vec<f32> = r.data.iter().flat_map(transition_to_row).collect();
+        self.put_f32(&format!("{prefix}.transitions"), &flat);
+        self.put_u64(&format!("{prefix}.next"), &[r.next as u64]);
+    }
+
+    pub fn ring(&self, prefix: &str) -> Result<RingState, CheckpointError> {
+        let name = format!("{prefix}.transitions");
+        let flat = self.f32(&name)?;
+        if flat.len() % 14 != 0 {
+            return Err(CheckpointError::Invalid { name, message: "length is not a multiple of 14".into() });
+        }
+        let data = flat.chunks_exact(14).map(row_to_transition).collect();
+        Ok(RingState { data, next: self.scalar_u64(&format!("{prefix}.next"))? as usize })
+    }
+
+    /// A prioritised buffer: its ring, the raw priority of every stored slot, the max seen.
+    pub fn put_prioritized(&mut self, prefix: &str, p: &PrioritizedState) {
+        self.put_ring(prefix, &p.ring);
+        self.put_f64(&format!("{prefix}.priorities"), &p.priorities);
+        self.put_f64(&format!("{prefix}.max_priority"), &[p.max_priority]);
+    }
+
+    pub fn prioritized(&self, prefix: &str) -> Result<PrioritizedState, CheckpointError> {
+        let max = format!("{prefix}.max_priority");
+        let max_priority = match self.f64(&max)? {
+            [m] => *m,
+            _ => return Err(CheckpointError::Invalid { name: max, message: "expected one value".into() }),
+        };
+        Ok(PrioritizedState {
+            ring: self.ring(prefix)?,
+            priorities: self.f64(&format!("{prefix}.priorities"))?.to_vec(),
+            max_priority,
+        })
+    }
+
+    pub fn to_bytes(&self) -> Result<Vec<u8>, CheckpointError> {
+        let encoded: Vec<(String, Dtype, Vec<u8>, usize)> = self
+            .arrays
+            .iter()
+            .map(|(k, a)| match a {
+                Array::F32(v) => (k.clone(), Dtype::F32, bytes_of(v, f32::to_le_bytes), v.len()),
+                Array::F64(v) => (k.clone(), Dtype::F64, bytes_of(v, f64::to_le_bytes), v.len()),
+                Array::U64(v) => (k.clone(), Dtype::U64, bytes_of(v, u64::to_le_bytes), v.len()),
+            })
+            .collect();
+        let views = encoded
+            .iter()
+            .map(|(k, d, b, n)| {
+                TensorView::new(*d, vec![*n], b)
+                    .map(|v| (k.clone(), v))
+                    .map_err(|e| CheckpointError::Format(format!("{k}: {e}")))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let mut meta: HashMap<String, String> = self.meta.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+        meta.insert("format".into(), CHECKPOINT_FORMAT.into());
+        meta.insert("format_version".into(), CHECKPOINT_VERSION.into());
+        safetensors::serialize(views, &Some(meta)).map_err(|e| CheckpointError::Format(e.to_string()))
+    }
+
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self, CheckpointError> {
+        let st = SafeTensors::deserialize(bytes).map_err(|e| CheckpointError::Format(format!("{e:?}")))?;
+        let (_, header) = SafeTensors::read_metadata(bytes).map_err(|e| CheckpointError::Format(format!("{e:?}")))?;
+        let meta: BTreeMap<String, String> = header.metadata().clone().unwrap_or_default().into_iter().collect();
+        match (meta.get("format").map(String::as_str), meta.get("format_version").map(String::as_str)) {
+            (Some(CHECKPOINT_FORMAT), Some(CHECKPOINT_VERSION)) => {}
+            (Some(CHECKPOINT_FORMAT), v) => {
+                return Err(CheckpointError::Format(format!(
+                    "format version {v:?}, this build reads version {CHECKPOINT_VERSION}"
+                )));
+            }
+            (f, _) => return Err(CheckpointError::Format(format!("format {f:?}, expected {CHECKPOINT_FORMAT}"))),
+        }
+        let mut arrays = BTreeMap::new();
+        for (name, view) in st.tensors() {
+            let d = view.data();
+            let a = match view.dtype() {
+                Dtype::F32 => {
+                    Array::F32(d.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect())
+                }
+                Dtype::F64 => {
+                    Array::F64(d.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap())).collect())
+                }
+                Dtype::U64 => {
+                    Array::U64(d.chunks_exact(8).map(|c| u64::from_le_bytes(c.try_into().unwrap())).collect())
+                }
+                other => {
+                    return Err(CheckpointError::Invalid { name, message: format!("unexpected dtype {other:?}") });
+                }
+            };
+            arrays.insert(name, a);
+        }
+        Ok(Checkpoint { arrays, meta })
+    }
+
+    /// Writes atomically: a temporary file beside `path`, then a rename.
+    pub fn save(&self, path: &Path) -> Result<(), CheckpointError> {
+        let bytes = self.to_bytes()?;
+        let tmp = path.with_extension("tmp");
+        let werr = |source| CheckpointError::Write { path: path.display().to_string(), source };
+        std::fs::write(&tmp, &bytes).map_err(werr)?;
+        std::fs::rename(&tmp, path).map_err(werr)
+    }
+
+    pub fn load(path: &Path) -> Result<Self, CheckpointError> {
+        let bytes =
+            std::fs::read(path).map_err(|source| CheckpointError::Read { path: path.display().to_string(), source })?;
+        Self::from_bytes(&bytes)
+    }
+}
+
+fn transition_to_row(t: &Transition) -> [f32; 14] {
+    let mut r = [0.0; 14];
+    r[..6].copy_from_slice(&t.z);
+    r[6] = t.action;
+    r[7] = t.reward;
+    r[8..].copy_from_slice(&t.z_next);
+    r
+}
+
+fn row_to_transition(r: &[f32]) -> Transition {
+    Transition { z: r[..6].try_into().unwrap(), action: r[6], reward: r[7], z_next: r[8..14].try_into().unwrap() }
+}

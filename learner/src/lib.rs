@@ -1,0 +1,21 @@
+//! The learning core: the six methods of the paper (CACLA, CACER, CACER-P, CACER-DP,
+//! DDPG, Imitation) over the `nn` networks and the `replay` buffers, the in-process
+//! trainer, the Table 2 evaluation, checkpoints and the paper's experiment.
+
+pub mod checkpoint;
+pub mod config;
+pub mod eval;
+pub mod experiment;
+pub mod method;
+pub mod methods;
+pub mod nets;
+pub mod run_config;
+pub mod schedule;
+pub mod trainer;
+
+pub use config::LearnerConfig;
+pub use eval::{EvalResult, evaluate};
+pub use method::{Method, MethodKind, build};
+pub use run_config::RunConfig;
+pub use schedule::Schedule;
+pub use trainer::{CurvePoint, Progress, TrainOptions, Trainer};

@@ -1,0 +1,165 @@
+//! The six methods of the paper behind one trait; one file each in `methods/`.
+
+use crate::checkpoint::{Checkpoint, CheckpointError};
+use crate::config::LearnerConfig;
+use crate::schedule::Schedule;
+use nn::Mlp;
+use replay::Transition;
+use std::fmt;
+use std::str::FromStr;
+
+/// Which method: the names users type.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum MethodKind {
+    Cacla,
+    Cacer,
+    CacerP,
+    CacerDp,
+    Ddpg,
+    Imitation,
+}
+
+impl MethodKind {
+    pub const ALL: [MethodKind; 6] = [
+        MethodKind::Cacla,
+        MethodKind::Imitation,
+        MethodKind::Ddpg,
+        MethodKind::Cacer,
+        MethodKind::CacerP,
+        MethodKind::CacerDp,
+    ];
+
+    pub fn name(&self) -> &'static str {
+        match self {
+            MethodKind::Cacla => "cacla",
+            MethodKind::Cacer => "cacer",
+            MethodKind::CacerP => "cacer-p",
+            MethodKind::CacerDp => "cacer-dp",
+            MethodKind::Ddpg => "ddpg",
+            MethodKind::Imitation => "imitation",
+        }
+    }
+
+    /// The name as the paper prints it.
+    pub fn paper_name(&self) -> &'static str {
+        match self {
+            MethodKind::Cacla => "CACLA",
+            MethodKind::Cacer => "CACER",
+            MethodKind::CacerP => "CACER-P",
+            MethodKind::CacerDp => "CACER-DP",
+            MethodKind::Ddpg => "DDPG",
+            MethodKind::Imitation => "Imitation",
+        }
+    }
+
+    /// False only for Imitation, which copies the leader and has nothing to train.
+    pub fn learns(&self) -> bool {
+        !matches!(self, MethodKind::Imitation)
+    }
+}
+
+impl fmt::Display for MethodKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+#[derive(Debug, Clone, thiserror::Error)]
+#[error("unknown method '{0}': expected one of cacla, cacer, cacer-p, cacer-dp, ddpg, imitation")]
+pub struct UnknownMethod(pub String);
+
+impl FromStr for MethodKind {
+    type Err = UnknownMethod;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        MethodKind::ALL
+            .into_iter()
+            .find(|m| m.name().eq_ignore_ascii_case(s) || m.paper_name().eq_ignore_ascii_case(s))
+            .ok_or_else(|| UnknownMethod(s.to_string()))
+    }
+}
+
+/// What one learner update did.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct UpdateStats {
+    pub actor_loss: f32,
+    pub critic_loss: f32,
+    /// Mean |delta| of the critic's batch.
+    pub td_abs_mean: f32,
+}
+
+/// The learner's counters and buffer fill levels, for progress lines and metrics.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct MethodMetrics {
+    pub updates: u64,
+    /// Transitions in the actor's buffer (D1 of CACER-DP; the one buffer otherwise).
+    pub actor_buffer: usize,
+    /// Transitions in the critic's buffer (D2 of CACER-DP; the one buffer otherwise).
+    pub critic_buffer: usize,
+    /// Bias-corrected running TD variance of Eq. 14 (CACER-DP), 0 otherwise.
+    pub td_variance: f64,
+    pub last: UpdateStats,
+}
+
+/// A learning method: the actor it trains, where transitions go, what one update does.
+pub trait Method: Send {
+    fn kind(&self) -> MethodKind;
+    /// The deterministic actor Act(z) (tanh output in [-1, 1]; times the action bound it
+    /// is the roll command a_r).
+    fn actor(&self) -> &Mlp;
+    /// Stores one transition (CACLA, which has no replay, learns from it here).
+    fn insert(&mut self, t: &Transition, s: &Schedule);
+    /// One learner update; None while the buffers hold less than a batch.
+    fn update(&mut self, s: &Schedule) -> Option<UpdateStats>;
+    fn metrics(&self) -> MethodMetrics;
+    fn save(&self, ck: &mut Checkpoint);
+    fn load(&mut self, ck: &Checkpoint) -> Result<(), CheckpointError>;
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum BuildError {
+    #[error("imitation copies the leader's setpoint and has nothing to train")]
+    NothingToTrain,
+    #[error(transparent)]
+    Hyperparameter(#[from] crate::config::InvalidHyperparameter),
+    #[error(transparent)]
+    Replay(#[from] replay::ReplayError),
+}
+
+/// Builds a fresh learner of `kind`. `seed` fixes the network initialisation and the
+/// replay sampling (streams NetworkInit, ActorReplay and CriticReplay of the run seed).
+pub fn build(kind: MethodKind, cfg: &LearnerConfig, gamma: f64, seed: u64) -> Result<Box<dyn Method>, BuildError> {
+    cfg.validate()?;
+    let rngs = crate::methods::Rngs::new(seed);
+    Ok(match kind {
+        MethodKind::Imitation => return Err(BuildError::NothingToTrain),
+        MethodKind::Cacla => Box::new(crate::methods::cacla::Cacla::new(cfg, gamma, rngs)),
+        MethodKind::Cacer => Box::new(crate::methods::cacer::Cacer::new(cfg, gamma, rngs)?),
+        MethodKind::CacerP => Box::new(crate::methods::cacer_p::CacerP::new(cfg, gamma, rngs)?),
+        MethodKind::CacerDp => Box::new(crate::methods::cacer_dp::CacerDp::new(cfg, gamma, rngs)?),
+        MethodKind::Ddpg => Box::new(crate::methods::ddpg::Ddpg::new(cfg, gamma, rngs)?),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_round_trip_and_unknown_is_an_error() {
+        for m in MethodKind::ALL {
+            assert_eq!(m.name().parse::<MethodKind>().unwrap(), m);
+            assert_eq!(m.paper_name().parse::<MethodKind>().unwrap(), m);
+        }
+        let e = "cacer-q".parse::<MethodKind>().unwrap_err().to_string();
+        assert!(e.contains("cacer-q") && e.contains("cacer-dp"), "{e}");
+    }
+
+    #[test]
+    fn imitation_and_bad_hyperparameters_do_not_build() {
+        let cfg = LearnerConfig::default();
+        assert!(matches!(build(MethodKind::Imitation, &cfg, 0.95, 0), Err(BuildError::NothingToTrain)));
+        let bad = LearnerConfig { batch: 0, ..Default::default() };
+        let e = build(MethodKind::CacerDp, &bad, 0.95, 0).err().unwrap().to_string();
+        assert!(e.contains("learner.batch"), "{e}");
+    }
+}

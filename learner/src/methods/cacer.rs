@@ -1,0 +1,116 @@
+//! CACER: Algorithm 1 with Algorithm 2, uniform experience replay over one buffer D.
+
+use super::{Rngs, load_rngs, save_rngs};
+use crate::checkpoint::{Checkpoint, CheckpointError};
+use crate::config::LearnerConfig;
+use crate::method::{Method, MethodKind, MethodMetrics, UpdateStats};
+use crate::nets::{Batch, Trained, actor_step, critic_gradient, mean_abs, td_errors};
+use crate::schedule::Schedule;
+use nn::{Activation, Mlp, MlpSpec, Workspace};
+use rand_chacha::ChaCha8Rng;
+use replay::{Transition, UniformBuffer};
+
+pub struct Cacer {
+    gamma: f32,
+    batch_size: usize,
+    reward_scale: f32,
+    actor: Trained,
+    critic: Trained,
+    ws_next: Workspace,
+    buffer: UniformBuffer,
+    rng: ChaCha8Rng,
+    critic_rng: ChaCha8Rng,
+    slots: Vec<usize>,
+    batch: Batch,
+    positive: Batch,
+    delta: Vec<f32>,
+    keep: Vec<bool>,
+    d_out: Vec<f32>,
+    metrics: MethodMetrics,
+}
+
+impl Cacer {
+    pub fn new(cfg: &LearnerConfig, gamma: f64, mut rngs: Rngs) -> Result<Self, replay::ReplayError> {
+        Ok(Cacer {
+            gamma: gamma as f32,
+            batch_size: cfg.batch,
+            reward_scale: cfg.reward_scale as f32,
+            actor: Trained::new(MlpSpec::deep(6, Activation::Tanh), &mut rngs.init),
+            critic: Trained::new(MlpSpec::deep(6, Activation::Identity), &mut rngs.init),
+            ws_next: Workspace::new(),
+            // Algorithm 1, line 1: an empty buffer D of capacity N.
+            buffer: UniformBuffer::new(cfg.capacity)?,
+            rng: rngs.actor,
+            critic_rng: rngs.critic,
+            slots: Vec::new(),
+            batch: Batch::default(),
+            positive: Batch::default(),
+            delta: Vec::new(),
+            keep: Vec::new(),
+            d_out: Vec::new(),
+            metrics: MethodMetrics::default(),
+        })
+    }
+}
+
+impl Method for Cacer {
+    fn kind(&self) -> MethodKind {
+        MethodKind::Cacer
+    }
+
+    fn actor(&self) -> &Mlp {
+        &self.actor.net
+    }
+
+    fn insert(&mut self, t: &Transition, _s: &Schedule) {
+        // Algorithm 2, lines 1-2: the ring drops the oldest tuple when full.
+        self.buffer.push(*t);
+    }
+
+    fn update(&mut self, s: &Schedule) -> Option<UpdateStats> {
+        if self.buffer.len() < self.batch_size {
+            return None;
+        }
+        // Line 4: a uniform mini-batch of N_b tuples.
+        self.buffer.sample(self.batch_size, &mut self.rng, &mut self.slots);
+        let buffer = &self.buffer;
+        self.batch.gather(self.slots.iter().map(|&i| (buffer.get(i), 1.0)), self.reward_scale);
+        // Lines 5-8: TD errors (Eq. 7); D' keeps the tuples with delta > 0.
+        td_errors(&self.critic.net, &mut self.critic.ws, &mut self.ws_next, &self.batch, self.gamma, &mut self.delta);
+        self.keep.clear();
+        self.keep.extend(self.delta.iter().map(|d| *d > 0.0));
+        self.batch.select_into(&self.keep, &mut self.positive);
+        // Line 9: the actor toward the actions of D' (Eq. 8).
+        let actor_loss = actor_step(&mut self.actor, &self.positive, s.alpha, &mut self.d_out);
+        // Line 10: the critic on the whole batch (Eq. 6).
+        let c = &mut self.critic;
+        let critic_loss = critic_gradient(&c.net, &mut c.ws, &mut c.grads, &self.batch, &self.delta, &mut self.d_out);
+        self.critic.apply(s.beta);
+        let stats = UpdateStats { actor_loss, critic_loss, td_abs_mean: mean_abs(&self.delta) };
+        self.metrics.updates += 1;
+        self.metrics.last = stats;
+        Some(stats)
+    }
+
+    fn metrics(&self) -> MethodMetrics {
+        MethodMetrics { actor_buffer: self.buffer.len(), critic_buffer: self.buffer.len(), ..self.metrics }
+    }
+
+    fn save(&self, ck: &mut Checkpoint) {
+        ck.put_trained("actor", &self.actor);
+        ck.put_trained("critic", &self.critic);
+        ck.put_ring("buffer", &self.buffer.state());
+        save_rngs(ck, &self.rng, &self.critic_rng);
+        ck.put_u64("method.updates", &[self.metrics.updates]);
+    }
+
+    fn load(&mut self, ck: &Checkpoint) -> Result<(), CheckpointError> {
+        ck.load_trained("actor", &mut self.actor)?;
+        ck.load_trained("critic", &mut self.critic)?;
+        self.buffer = UniformBuffer::from_state(self.buffer.capacity(), ck.ring("buffer")?)
+            .map_err(|e| CheckpointError::Invalid { name: "buffer".into(), message: e.to_string() })?;
+        (self.rng, self.critic_rng) = load_rngs(ck)?;
+        self.metrics.updates = ck.scalar_u64("method.updates")?;
+        Ok(())
+    }
+}

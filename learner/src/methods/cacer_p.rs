@@ -1,0 +1,123 @@
+//! CACER-P: CACER with standard proportional prioritised replay (Schaul et al.) on one
+//! buffer, Eqs. 10-12. One mini-batch per update serves the actor (its delta > 0 part) and
+//! the critic, both weighted by Eq. 12; every sampled tuple gets priority |delta| + eps
+//! (Eq. 11).
+
+use super::{Rngs, load_rngs, save_rngs};
+use crate::checkpoint::{Checkpoint, CheckpointError};
+use crate::config::LearnerConfig;
+use crate::method::{Method, MethodKind, MethodMetrics, UpdateStats};
+use crate::nets::{Batch, Trained, actor_step, critic_gradient, mean_abs, td_errors};
+use crate::schedule::Schedule;
+use nn::{Activation, Mlp, MlpSpec, Workspace};
+use rand_chacha::ChaCha8Rng;
+use replay::{PrioritizedBuffer, Sampled, Transition};
+
+pub struct CacerP {
+    gamma: f32,
+    batch_size: usize,
+    reward_scale: f32,
+    eps: f64,
+    lambda: f64,
+    actor: Trained,
+    critic: Trained,
+    ws_next: Workspace,
+    buffer: PrioritizedBuffer,
+    rng: ChaCha8Rng,
+    critic_rng: ChaCha8Rng,
+    sampled: Vec<Sampled>,
+    batch: Batch,
+    positive: Batch,
+    delta: Vec<f32>,
+    keep: Vec<bool>,
+    d_out: Vec<f32>,
+    metrics: MethodMetrics,
+}
+
+impl CacerP {
+    pub fn new(cfg: &LearnerConfig, gamma: f64, mut rngs: Rngs) -> Result<Self, replay::ReplayError> {
+        Ok(CacerP {
+            gamma: gamma as f32,
+            batch_size: cfg.batch,
+            reward_scale: cfg.reward_scale as f32,
+            eps: cfg.priority_eps,
+            lambda: cfg.lambda,
+            actor: Trained::new(MlpSpec::deep(6, Activation::Tanh), &mut rngs.init),
+            critic: Trained::new(MlpSpec::deep(6, Activation::Identity), &mut rngs.init),
+            ws_next: Workspace::new(),
+            buffer: PrioritizedBuffer::new(cfg.capacity, cfg.lambda)?,
+            rng: rngs.actor,
+            critic_rng: rngs.critic,
+            sampled: Vec::new(),
+            batch: Batch::default(),
+            positive: Batch::default(),
+            delta: Vec::new(),
+            keep: Vec::new(),
+            d_out: Vec::new(),
+            metrics: MethodMetrics::default(),
+        })
+    }
+}
+
+impl Method for CacerP {
+    fn kind(&self) -> MethodKind {
+        MethodKind::CacerP
+    }
+
+    fn actor(&self) -> &Mlp {
+        &self.actor.net
+    }
+
+    fn insert(&mut self, t: &Transition, _s: &Schedule) {
+        // New tuples enter with the largest priority seen so far.
+        self.buffer.push(*t);
+    }
+
+    fn update(&mut self, s: &Schedule) -> Option<UpdateStats> {
+        if self.buffer.len() < self.batch_size {
+            return None;
+        }
+        // Eq. 10 sampling with the Eq. 12 weights.
+        self.buffer.sample(self.batch_size, s.eta, &mut self.rng, &mut self.sampled);
+        let buffer = &self.buffer;
+        self.batch.gather(self.sampled.iter().map(|x| (buffer.get(x.slot), x.weight)), self.reward_scale);
+        td_errors(&self.critic.net, &mut self.critic.ws, &mut self.ws_next, &self.batch, self.gamma, &mut self.delta);
+        // Eq. 11: p = |delta| + eps.
+        for (x, d) in self.sampled.iter().zip(&self.delta) {
+            self.buffer.update_priority(x.slot, d.abs() as f64 + self.eps);
+        }
+        self.keep.clear();
+        self.keep.extend(self.delta.iter().map(|d| *d > 0.0));
+        self.batch.select_into(&self.keep, &mut self.positive);
+        let actor_loss = actor_step(&mut self.actor, &self.positive, s.alpha, &mut self.d_out);
+        let c = &mut self.critic;
+        let critic_loss = critic_gradient(&c.net, &mut c.ws, &mut c.grads, &self.batch, &self.delta, &mut self.d_out);
+        self.critic.apply(s.beta);
+        let stats = UpdateStats { actor_loss, critic_loss, td_abs_mean: mean_abs(&self.delta) };
+        self.metrics.updates += 1;
+        self.metrics.last = stats;
+        Some(stats)
+    }
+
+    fn metrics(&self) -> MethodMetrics {
+        MethodMetrics { actor_buffer: self.buffer.len(), critic_buffer: self.buffer.len(), ..self.metrics }
+    }
+
+    fn save(&self, ck: &mut Checkpoint) {
+        ck.put_trained("actor", &self.actor);
+        ck.put_trained("critic", &self.critic);
+        ck.put_prioritized("buffer", &self.buffer.state());
+        save_rngs(ck, &self.rng, &self.critic_rng);
+        ck.put_u64("method.updates", &[self.metrics.updates]);
+    }
+
+    fn load(&mut self, ck: &Checkpoint) -> Result<(), CheckpointError> {
+        ck.load_trained("actor", &mut self.actor)?;
+        ck.load_trained("critic", &mut self.critic)?;
+        self.buffer = PrioritizedBuffer::from_state(self.buffer.capacity(), self.lambda, ck.prioritized("buffer")?)
+            .map_err(|e| CheckpointError::Invalid { name: "buffer".into(), message: e.to_string() })?;
+        (self.rng, self.critic_rng) = load_rngs(ck)?;
+        self.metrics.updates = ck.scalar_u64("method.updates")?;
+        Ok(())
+    }
+}

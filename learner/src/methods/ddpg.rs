@@ -1,0 +1,183 @@
+//! DDPG (Lillicrap et al.) as SPEC.md sets it up: a deterministic actor mu(z), a critic
+//! Q(z, a) whose input layer takes the action beside z, target networks mu' and Q' with
+//! soft updates (tau = 0.001), uniform replay of capacity N, and the same Gaussian
+//! exploration and hidden sizes as the CACER family.
+
+use super::{Rngs, load_rngs, save_rngs};
+use crate::checkpoint::{Checkpoint, CheckpointError};
+use crate::config::LearnerConfig;
+use crate::method::{Method, MethodKind, MethodMetrics, UpdateStats};
+use crate::nets::{Batch, Trained, critic_gradient, mean_abs};
+use crate::schedule::Schedule;
+use nn::{Activation, Mlp, MlpSpec, Workspace};
+use rand_chacha::ChaCha8Rng;
+use replay::{Transition, UniformBuffer};
+
+pub struct Ddpg {
+    gamma: f32,
+    batch_size: usize,
+    reward_scale: f32,
+    tau: f32,
+    actor: Trained,
+    critic: Trained,
+    target_actor: Mlp,
+    target_critic: Mlp,
+    buffer: UniformBuffer,
+    rng: ChaCha8Rng,
+    critic_rng: ChaCha8Rng,
+    slots: Vec<usize>,
+    batch: Batch,
+    za: Vec<f32>,
+    target: Vec<f32>,
+    delta: Vec<f32>,
+    d_out: Vec<f32>,
+    d_input: Vec<f32>,
+    d_action: Vec<f32>,
+    scratch_grads: Vec<f32>,
+    ws: Workspace,
+    ws2: Workspace,
+    metrics: MethodMetrics,
+}
+
+/// Rows of [z (6), a (1)]: the critic's input.
+fn join_action(z: &[f32], a: &[f32], out: &mut Vec<f32>) {
+    out.clear();
+    for (row, act) in z.chunks_exact(6).zip(a) {
+        out.extend_from_slice(row);
+        out.push(*act);
+    }
+}
+
+/// theta' <- tau theta + (1 - tau) theta'.
+fn soft_update(target: &mut Mlp, online: &Mlp, tau: f32) {
+    for (t, o) in target.params_mut().iter_mut().zip(online.params()) {
+        *t += tau * (o - *t);
+    }
+}
+
+impl Ddpg {
+    pub fn new(cfg: &LearnerConfig, gamma: f64, mut rngs: Rngs) -> Result<Self, replay::ReplayError> {
+        let actor = Trained::new(MlpSpec::deep(6, Activation::Tanh), &mut rngs.init);
+        let critic = Trained::new(MlpSpec::deep(7, Activation::Identity), &mut rngs.init);
+        let n_critic = critic.net.params().len();
+        Ok(Ddpg {
+            gamma: gamma as f32,
+            batch_size: cfg.batch,
+            reward_scale: cfg.reward_scale as f32,
+            tau: cfg.target_tau as f32,
+            target_actor: actor.net.clone(),
+            target_critic: critic.net.clone(),
+            actor,
+            critic,
+            buffer: UniformBuffer::new(cfg.capacity)?,
+            rng: rngs.actor,
+            critic_rng: rngs.critic,
+            slots: Vec::new(),
+            batch: Batch::default(),
+            za: Vec::new(),
+            target: Vec::new(),
+            delta: Vec::new(),
+            d_out: Vec::new(),
+            d_input: Vec::new(),
+            d_action: Vec::new(),
+            scratch_grads: vec![0.0; n_critic],
+            ws: Workspace::new(),
+            ws2: Workspace::new(),
+            metrics: MethodMetrics::default(),
+        })
+    }
+}
+
+impl Method for Ddpg {
+    fn kind(&self) -> MethodKind {
+        MethodKind::Ddpg
+    }
+
+    fn actor(&self) -> &Mlp {
+        &self.actor.net
+    }
+
+    fn insert(&mut self, t: &Transition, _s: &Schedule) {
+        self.buffer.push(*t);
+    }
+
+    fn update(&mut self, s: &Schedule) -> Option<UpdateStats> {
+        let n = self.batch_size;
+        if self.buffer.len() < n {
+            return None;
+        }
+        self.buffer.sample(n, &mut self.rng, &mut self.slots);
+        let buffer = &self.buffer;
+        self.batch.gather(self.slots.iter().map(|&i| (buffer.get(i), 1.0)), self.reward_scale);
+        let b = &self.batch;
+
+        // Critic target y = g + gamma Q'(z', mu'(z')) (time limits bootstrap too).
+        let a_next = self.target_actor.forward(&b.z_next, n, &mut self.ws).to_vec();
+        join_action(&b.z_next, &a_next, &mut self.za);
+        let q_next = self.target_critic.forward(&self.za, n, &mut self.ws2);
+        self.target.clear();
+        self.target.extend(b.reward.iter().zip(q_next).map(|(g, q)| g + self.gamma * q));
+        // Critic step on (y - Q(z, a))^2.
+        join_action(&b.z, &b.action, &mut self.za);
+        let q = self.critic.net.forward(&self.za, n, &mut self.critic.ws);
+        self.delta.clear();
+        self.delta.extend(self.target.iter().zip(q).map(|(y, q)| y - q));
+        let c = &mut self.critic;
+        let critic_loss = critic_gradient(&c.net, &mut c.ws, &mut c.grads, b, &self.delta, &mut self.d_out);
+        c.apply(s.beta);
+
+        // Actor step: ascend Q(z, mu(z)); dQ/da from the critic's input gradient.
+        let a_pi = self.actor.net.forward(&b.z, n, &mut self.actor.ws).to_vec();
+        join_action(&b.z, &a_pi, &mut self.za);
+        let q_pi = self.critic.net.forward(&self.za, n, &mut self.ws);
+        let actor_loss = -q_pi.iter().sum::<f32>() / n as f32;
+        self.d_out.clear();
+        self.d_out.resize(n, -1.0 / n as f32);
+        self.d_input.resize(n * 7, 0.0);
+        self.critic.net.backward(&mut self.ws, &self.d_out, &mut self.scratch_grads, Some(&mut self.d_input));
+        self.d_action.clear();
+        self.d_action.extend(self.d_input.chunks_exact(7).map(|r| r[6]));
+        self.actor.net.backward(&mut self.actor.ws, &self.d_action, &mut self.actor.grads, None);
+        self.actor.apply(s.alpha);
+
+        soft_update(&mut self.target_actor, &self.actor.net, self.tau);
+        soft_update(&mut self.target_critic, &self.critic.net, self.tau);
+        let stats = UpdateStats { actor_loss, critic_loss, td_abs_mean: mean_abs(&self.delta) };
+        self.metrics.updates += 1;
+        self.metrics.last = stats;
+        Some(stats)
+    }
+
+    fn metrics(&self) -> MethodMetrics {
+        MethodMetrics { actor_buffer: self.buffer.len(), critic_buffer: self.buffer.len(), ..self.metrics }
+    }
+
+    fn save(&self, ck: &mut Checkpoint) {
+        ck.put_trained("actor", &self.actor);
+        ck.put_trained("critic", &self.critic);
+        ck.put_f32("target_actor.params", self.target_actor.params());
+        ck.put_f32("target_critic.params", self.target_critic.params());
+        ck.put_ring("buffer", &self.buffer.state());
+        save_rngs(ck, &self.rng, &self.critic_rng);
+        ck.put_u64("method.updates", &[self.metrics.updates]);
+    }
+
+    fn load(&mut self, ck: &Checkpoint) -> Result<(), CheckpointError> {
+        ck.load_trained("actor", &mut self.actor)?;
+        ck.load_trained("critic", &mut self.critic)?;
+        for (name, net) in
+            [("target_actor.params", &mut self.target_actor), ("target_critic.params", &mut self.target_critic)]
+        {
+            let v = ck.f32(name)?;
+            if v.len() != net.params().len() {
+                return Err(CheckpointError::Invalid { name: name.into(), message: "wrong length".into() });
+            }
+            net.params_mut().copy_from_slice(v);
+        }
+        self.buffer = UniformBuffer::from_state(self.buffer.capacity(), ck.ring("buffer")?)
+            .map_err(|e| CheckpointError::Invalid { name: "buffer".into(), message: e.to_string() })?;
+        (self.rng, self.critic_rng) = load_rngs(ck)?;
+        self.metrics.updates = ck.scalar_u64("method.updates")?;
+        Ok(())
+    }
+}

@@ -1,0 +1,149 @@
+//! What every method shares: input normalisation, a network trained with Adam, mini-batch
+//! gathering, the TD error (Eq. 7), and the weighted actor and critic steps.
+
+use nn::{Adam, Mlp, MlpSpec, Workspace};
+use replay::Transition;
+use std::f32::consts::PI;
+
+/// SPEC.md's network input: z1, z2 divided by 100 m, angles divided by pi.
+pub const INPUT_SCALE: [f32; 6] = [0.01, 0.01, 1.0 / PI, 1.0 / PI, 1.0 / PI, 1.0 / PI];
+
+/// Normalises one raw state into `out` (6 values).
+#[inline]
+pub fn normalise(z: &[f32; 6], out: &mut [f32]) {
+    for i in 0..6 {
+        out[i] = z[i] * INPUT_SCALE[i];
+    }
+}
+
+/// A network with its optimiser, gradient buffer and scratch space.
+#[derive(Clone)]
+pub struct Trained {
+    pub net: Mlp,
+    pub adam: Adam,
+    pub grads: Vec<f32>,
+    pub ws: Workspace,
+}
+
+impl Trained {
+    pub fn new(spec: MlpSpec, rng: &mut impl rand::Rng) -> Self {
+        let net = Mlp::new(spec, rng);
+        let n = net.params().len();
+        Trained { net, adam: Adam::new(n), grads: vec![0.0; n], ws: Workspace::new() }
+    }
+
+    /// One Adam step with the gradients in `grads`.
+    pub fn apply(&mut self, lr: f64) {
+        self.adam.step(self.net.params_mut(), &self.grads, lr);
+    }
+}
+
+/// One mini-batch, gathered and normalised, row-major.
+#[derive(Default, Clone)]
+pub struct Batch {
+    pub len: usize,
+    pub z: Vec<f32>,
+    pub z_next: Vec<f32>,
+    pub action: Vec<f32>,
+    pub reward: Vec<f32>,
+    pub weight: Vec<f32>,
+}
+
+impl Batch {
+    /// Gathers transitions with their importance weights (1 for uniform replay).
+    pub fn gather<'a>(&mut self, items: impl Iterator<Item = (&'a Transition, f32)>, reward_scale: f32) {
+        self.len = 0;
+        self.z.clear();
+        self.z_next.clear();
+        self.action.clear();
+        self.reward.clear();
+        self.weight.clear();
+        let mut buf = [0.0f32; 6];
+        for (t, w) in items {
+            normalise(&t.z, &mut buf);
+            self.z.extend_from_slice(&buf);
+            normalise(&t.z_next, &mut buf);
+            self.z_next.extend_from_slice(&buf);
+            self.action.push(t.action);
+            self.reward.push(t.reward * reward_scale);
+            self.weight.push(w);
+            self.len += 1;
+        }
+    }
+
+    /// The rows where `keep[i]` holds, into `out` (the temporal buffer D' of Algorithms 2-3).
+    pub fn select_into(&self, keep: &[bool], out: &mut Batch) {
+        out.len = 0;
+        out.z.clear();
+        out.z_next.clear();
+        out.action.clear();
+        out.reward.clear();
+        out.weight.clear();
+        for (i, _) in keep.iter().enumerate().filter(|(_, k)| **k) {
+            out.z.extend_from_slice(&self.z[6 * i..6 * i + 6]);
+            out.z_next.extend_from_slice(&self.z_next[6 * i..6 * i + 6]);
+            out.action.push(self.action[i]);
+            out.reward.push(self.reward[i]);
+            out.weight.push(self.weight[i]);
+            out.len += 1;
+        }
+    }
+}
+
+/// Eq. 7 for every row: delta = g + gamma V(z') - V(z). Leaves V(z)'s forward pass cached in
+/// `ws` so that a critic step can follow; `ws_next` is scratch for V(z'). The last transition
+/// of an episode is a time limit, not a terminal state, so every target bootstraps.
+pub fn td_errors(
+    critic: &Mlp,
+    ws: &mut Workspace,
+    ws_next: &mut Workspace,
+    b: &Batch,
+    gamma: f32,
+    delta: &mut Vec<f32>,
+) {
+    delta.clear();
+    let v_next = critic.forward(&b.z_next, b.len, ws_next);
+    delta.extend(b.reward.iter().zip(v_next).map(|(g, v)| g + gamma * v));
+    let v = critic.forward(&b.z, b.len, ws);
+    for (d, v) in delta.iter_mut().zip(v) {
+        *d -= v;
+    }
+}
+
+/// Critic gradient for the loss (1/N_b) sum_i w_i delta_i^2 (Eqs. 6 and 12), using the
+/// forward pass `td_errors` cached in `ws`; the target is held fixed (semi-gradient).
+/// Writes the gradient into `grads`; the caller applies it. Returns the loss.
+pub fn critic_gradient(
+    net: &Mlp,
+    ws: &mut Workspace,
+    grads: &mut [f32],
+    b: &Batch,
+    delta: &[f32],
+    d_out: &mut Vec<f32>,
+) -> f32 {
+    let n = b.len as f32;
+    d_out.clear();
+    d_out.extend(delta.iter().zip(&b.weight).map(|(d, w)| -2.0 * w * d / n));
+    let loss = delta.iter().zip(&b.weight).map(|(d, w)| w * d * d).sum::<f32>() / n;
+    net.backward(ws, d_out, grads, None);
+    loss
+}
+
+/// Mean |delta|.
+pub fn mean_abs(delta: &[f32]) -> f32 {
+    if delta.is_empty() { 0.0 } else { delta.iter().map(|d| d.abs()).sum::<f32>() / delta.len() as f32 }
+}
+
+/// Actor step of Eq. 8 on the rows of `b` (already restricted to delta > 0): moves Act(z)
+/// toward the action taken with loss (1/|D'|) sum_j w_j (a_j - Act(z_j))^2. Returns the loss.
+pub fn actor_step(a: &mut Trained, b: &Batch, lr: f64, d_out: &mut Vec<f32>) -> f32 {
+    if b.len == 0 {
+        return 0.0;
+    }
+    let pred = a.net.forward(&b.z, b.len, &mut a.ws);
+    d_out.resize(b.len, 0.0);
+    let loss = nn::weighted_mse_grad(pred, &b.action, Some(&b.weight), b.len as f32, d_out);
+    a.net.backward(&mut a.ws, d_out, &mut a.grads, None);
+    a.apply(lr);
+    loss
+}

@@ -1,0 +1,91 @@
+//! The one configuration file of a run: the simulator's sections and the learner's.
+
+use crate::config::LearnerConfig;
+use serde::{Deserialize, Serialize};
+use simulator::SimConfig;
+use simulator::config::{DisturbanceConfig, EpisodeConfig, MdpConfig, UavConfig};
+use std::path::Path;
+
+/// `[uav]`, `[disturbance]`, `[mdp]`, `[episode]` (see `SimConfig`) and `[learner]`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RunConfig {
+    pub uav: UavConfig,
+    pub disturbance: DisturbanceConfig,
+    pub mdp: MdpConfig,
+    pub episode: EpisodeConfig,
+    pub learner: LearnerConfig,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RunConfigError {
+    #[error("cannot read config file {path}: {source}")]
+    Read { path: String, source: std::io::Error },
+    #[error("config file {path}: {message}")]
+    Parse { path: String, message: String },
+    #[error(transparent)]
+    Sim(#[from] simulator::ConfigError),
+    #[error(transparent)]
+    Learner(#[from] crate::config::InvalidHyperparameter),
+}
+
+impl RunConfig {
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, RunConfigError> {
+        let cfg: RunConfig =
+            toml::from_str(text).map_err(|e| RunConfigError::Parse { path: origin.into(), message: e.to_string() })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    pub fn from_toml_file(path: &Path) -> Result<Self, RunConfigError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| RunConfigError::Read { path: path.display().to_string(), source })?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// The defaults, or the defaults overridden by `path`.
+    pub fn load(path: Option<&Path>) -> Result<Self, RunConfigError> {
+        match path {
+            Some(p) => Self::from_toml_file(p),
+            None => Ok(Self::default()),
+        }
+    }
+
+    pub fn validate(&self) -> Result<(), RunConfigError> {
+        self.sim().validate()?;
+        self.learner.validate()?;
+        Ok(())
+    }
+
+    pub fn sim(&self) -> SimConfig {
+        SimConfig {
+            uav: self.uav.clone(),
+            disturbance: self.disturbance.clone(),
+            mdp: self.mdp.clone(),
+            episode: self.episode.clone(),
+        }
+    }
+
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).expect("a RunConfig always serialises")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sections_of_both_parts_parse_and_errors_name_keys() {
+        let c = RunConfig::from_toml_str("[mdp]\nd2_m = 70\n[learner]\nbatch = 64\n", "t").unwrap();
+        assert_eq!((c.mdp.d2_m, c.learner.batch), (70.0, 64));
+        let e = RunConfig::from_toml_str("[learner]\nbatchsize = 64\n", "t").unwrap_err().to_string();
+        assert!(e.contains("batchsize"), "{e}");
+        let e = RunConfig::from_toml_str("[learner]\nlambda = -1\n", "t").unwrap_err().to_string();
+        assert!(e.contains("learner.lambda"), "{e}");
+        let e = RunConfig::from_toml_str("[uav]\ndt_s = 0\n", "t").unwrap_err().to_string();
+        assert!(e.contains("uav.dt_s"), "{e}");
+        let back = RunConfig::from_toml_str(&c.to_toml(), "t").unwrap();
+        assert_eq!(back, c);
+    }
+}

@@ -1,0 +1,153 @@
+//! The methods and the trainer against hand-checkable facts: checkpoints resume bit for
+//! bit, two threads give the same bits as one, the TD error is Eq. 7, D1 takes only
+//! positive-delta transitions, and learning improves the training curve.
+
+use learner::nets::{Batch, INPUT_SCALE, Trained, td_errors};
+use learner::{LearnerConfig, MethodKind, Schedule, TrainOptions, Trainer, build};
+use nn::{Activation, MlpSpec, Workspace};
+use replay::Transition;
+use simulator::SimConfig;
+
+fn opts(method: MethodKind, episodes: u64, envs: usize) -> TrainOptions {
+    TrainOptions { method, episodes, envs, seed: 3 }
+}
+
+fn small() -> LearnerConfig {
+    LearnerConfig { capacity: 2000, ..Default::default() }
+}
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("flock-learner-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn checkpoint_resume_is_bit_identical_for_every_method() {
+    for method in [MethodKind::Cacla, MethodKind::Cacer, MethodKind::CacerP, MethodKind::CacerDp, MethodKind::Ddpg] {
+        let mut straight = Trainer::new(SimConfig::default(), small(), opts(method, 6, 2)).unwrap();
+        straight.run(&mut |_| {});
+        let mut first = Trainer::new(SimConfig::default(), small(), opts(method, 6, 2)).unwrap();
+        first.run_until(4, &mut |_| {});
+        let ck = tmp(method.name()).join("ck.safetensors");
+        first.save_checkpoint(&ck).unwrap();
+        drop(first);
+        let mut resumed = Trainer::resume(&ck, None).unwrap();
+        assert_eq!(resumed.episodes_done(), 4);
+        resumed.run(&mut |_| {});
+        assert_eq!(
+            straight.method().actor().params(),
+            resumed.method().actor().params(),
+            "{method}: resumed run differs"
+        );
+        assert_eq!(straight.curve(), resumed.curve(), "{method}");
+        assert_eq!(straight.method().metrics(), resumed.method().metrics(), "{method}");
+    }
+}
+
+#[test]
+fn resume_rejects_a_damaged_checkpoint() {
+    let mut t = Trainer::new(SimConfig::default(), small(), opts(MethodKind::Cacer, 2, 1)).unwrap();
+    t.run(&mut |_| {});
+    let ck = tmp("damaged").join("ck.safetensors");
+    t.save_checkpoint(&ck).unwrap();
+    let bytes = std::fs::read(&ck).unwrap();
+    std::fs::write(&ck, &bytes[..bytes.len() / 2]).unwrap();
+    let e = Trainer::resume(&ck, None).err().expect("a truncated checkpoint must not load").to_string();
+    assert!(e.contains("checkpoint"), "{e}");
+    std::fs::write(&ck, b"not a checkpoint at all").unwrap();
+    assert!(Trainer::resume(&ck, None).is_err());
+}
+
+#[test]
+fn two_threads_give_the_same_bits_as_one() {
+    let run = |threads| {
+        let cfg = LearnerConfig { threads, ..small() };
+        let mut t = Trainer::new(SimConfig::default(), cfg, opts(MethodKind::CacerDp, 8, 2)).unwrap();
+        t.run(&mut |_| {});
+        (t.method().actor().params().to_vec(), t.method().metrics())
+    };
+    assert_eq!(run(1), run(2));
+}
+
+#[test]
+fn different_seeds_train_different_policies() {
+    let mut a = Trainer::new(SimConfig::default(), small(), opts(MethodKind::Cacer, 3, 1)).unwrap();
+    let mut b =
+        Trainer::new(SimConfig::default(), small(), TrainOptions { seed: 4, ..opts(MethodKind::Cacer, 3, 1) }).unwrap();
+    a.run(&mut |_| {});
+    b.run(&mut |_| {});
+    assert_ne!(a.method().actor().params(), b.method().actor().params());
+}
+
+fn transition(i: usize) -> Transition {
+    let f = i as f32;
+    Transition {
+        z: [30.0 + f, -20.0 + 0.5 * f, 0.1, 0.05, -0.02, 0.1],
+        action: (0.37 * f).sin(),
+        reward: if i.is_multiple_of(3) { 0.5 } else { -(f % 7.0) * 3.0 },
+        z_next: [31.0 + f, -19.0 + 0.5 * f, 0.12, 0.07, -0.01, 0.0],
+    }
+}
+
+#[test]
+fn td_error_is_eq7_with_normalised_inputs() {
+    let mut rng = simulator::EpisodeId::train(0, 0).stream(0, simulator::Purpose::NetworkInit);
+    let mut critic = Trained::new(MlpSpec::deep(6, Activation::Identity), &mut rng);
+    let ts: Vec<Transition> = (0..5).map(transition).collect();
+    let mut b = Batch::default();
+    b.gather(ts.iter().map(|t| (t, 1.0)), 1.0);
+    let (mut ws, mut ws2, mut delta) = (Workspace::new(), Workspace::new(), Vec::new());
+    td_errors(&critic.net, &mut critic.ws, &mut ws2, &b, 0.95, &mut delta);
+    for (t, d) in ts.iter().zip(&delta) {
+        let norm = |z: &[f32; 6]| -> Vec<f32> { z.iter().zip(INPUT_SCALE).map(|(v, s)| v * s).collect() };
+        let v = critic.net.forward(&norm(&t.z), 1, &mut ws)[0];
+        let v_next = critic.net.forward(&norm(&t.z_next), 1, &mut ws)[0];
+        let want = t.reward + 0.95 * v_next - v;
+        assert!((d - want).abs() <= 1e-4 * (1.0 + want.abs()), "{d} vs {want}");
+    }
+    // The normalisation is SPEC.md's: metres / 100, angles / pi.
+    assert_eq!(INPUT_SCALE[0], 0.01);
+    assert!((INPUT_SCALE[2] * std::f32::consts::PI - 1.0).abs() < 1e-7);
+    let _ = &mut critic;
+}
+
+#[test]
+fn cacer_dp_puts_only_positive_delta_transitions_into_d1() {
+    let cfg = small();
+    let mut m = build(MethodKind::CacerDp, &cfg, 0.95, 1).unwrap();
+    let s = Schedule::at(&cfg, 0, 0);
+    for i in 0..200 {
+        m.insert(&transition(i), &s);
+    }
+    let metrics = m.metrics();
+    assert_eq!(metrics.critic_buffer, 200);
+    // Recompute every delta with a critic initialised as the method's was, and count.
+    let mut rng = simulator::EpisodeId::train(1, 0).stream(0, simulator::Purpose::NetworkInit);
+    let _actor = Trained::new(MlpSpec::deep(6, Activation::Tanh), &mut rng);
+    let critic = Trained::new(MlpSpec::deep(6, Activation::Identity), &mut rng);
+    let mut positive = 0;
+    let (mut ws, mut ws2, mut delta) = (Workspace::new(), Workspace::new(), Vec::new());
+    for i in 0..200 {
+        let mut b = Batch::default();
+        b.gather(std::iter::once((&transition(i), 1.0)), 1.0);
+        td_errors(&critic.net, &mut ws, &mut ws2, &b, 0.95, &mut delta);
+        positive += (delta[0] > 0.0) as usize;
+    }
+    assert_eq!(metrics.actor_buffer, positive, "D1 {} vs positive {positive}", metrics.actor_buffer);
+    assert!(positive > 0 && positive < 200);
+    // The actor is not updated before D1 holds a batch; updates then run.
+    assert!(m.update(&s).is_some());
+    assert!(m.metrics().td_variance > 0.0);
+}
+
+#[test]
+fn learning_improves_the_training_curve() {
+    // 300 episodes of CACER-DP: the last block of 100 must beat the first by a margin.
+    let mut t =
+        Trainer::new(SimConfig::default(), LearnerConfig::default(), opts(MethodKind::CacerDp, 300, 1)).unwrap();
+    t.run(&mut |_| {});
+    let c = t.curve();
+    assert_eq!(c.len(), 3);
+    assert!(c[2].g_ave > c[0].g_ave + 5.0, "no learning: {c:?}");
+}
