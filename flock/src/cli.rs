@@ -69,7 +69,8 @@ pub struct RolloutArgs {
     #[arg(long, value_enum, default_value_t = FamilyArg::Train)]
     pub family: FamilyArg,
     /// Follower policy: imitation (copy the leader's roll setpoint), random (uniform roll
-    /// command in +-15 deg), hold (constant setpoint, see --hold-roll-deg).
+    /// command in +-15 deg), hold (constant setpoint, see --hold-roll-deg), or the path of a
+    /// policy file written by `flock train`.
     #[arg(long, default_value = "imitation")]
     pub policy: String,
     /// Roll setpoint of the hold policy (degrees; clamped to +-mdp.roll_bound_deg).

@@ -10,7 +10,7 @@ use std::path::PathBuf;
 
 /// Default training budget per method and seed: fits the whole default comparison in
 /// under 15 minutes on 2 cores (BENCHMARKS.md has the measured rates).
-pub const DEFAULT_EPISODES: u64 = 600;
+pub const DEFAULT_EPISODES: u64 = 3000;
 pub const DEFAULT_SEEDS: u64 = 3;
 
 #[derive(Debug, clap::Subcommand)]

@@ -9,6 +9,7 @@ pub mod experiment;
 pub mod method;
 pub mod methods;
 pub mod nets;
+pub mod pair_worker;
 pub mod run_config;
 pub mod schedule;
 pub mod trainer;

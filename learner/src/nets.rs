@@ -147,3 +147,39 @@ pub fn actor_step(a: &mut Trained, b: &Batch, lr: f64, d_out: &mut Vec<f32>) -> 
     a.apply(lr);
     loss
 }
+
+/// The one-batch update of CACER and CACER-P (Algorithm 2, lines 5-10) and its scratch:
+/// TD errors of the gathered batch (Eq. 7), D' = the tuples with delta > 0, the actor
+/// toward the actions of D' (Eq. 8), the critic on the whole batch (Eq. 6), both weighted
+/// by the batch's importance weights (1 for uniform replay).
+#[derive(Default)]
+pub struct OneBatchUpdate {
+    /// Gather the mini-batch here before calling `run`.
+    pub batch: Batch,
+    /// The TD errors `run` computed, batch order.
+    pub delta: Vec<f32>,
+    positive: Batch,
+    keep: Vec<bool>,
+    d_out: Vec<f32>,
+    ws_next: Workspace,
+}
+
+impl OneBatchUpdate {
+    pub fn run(
+        &mut self,
+        actor: &mut Trained,
+        critic: &mut Trained,
+        gamma: f32,
+        s: &crate::schedule::Schedule,
+    ) -> crate::method::UpdateStats {
+        td_errors(&critic.net, &mut critic.ws, &mut self.ws_next, &self.batch, gamma, &mut self.delta);
+        self.keep.clear();
+        self.keep.extend(self.delta.iter().map(|d| *d > 0.0));
+        self.batch.select_into(&self.keep, &mut self.positive);
+        let actor_loss = actor_step(actor, &self.positive, s.alpha, &mut self.d_out);
+        let critic_loss =
+            critic_gradient(&critic.net, &mut critic.ws, &mut critic.grads, &self.batch, &self.delta, &mut self.d_out);
+        critic.apply(s.beta);
+        crate::method::UpdateStats { actor_loss, critic_loss, td_abs_mean: mean_abs(&self.delta) }
+    }
+}

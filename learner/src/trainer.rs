@@ -132,6 +132,11 @@ impl Trainer {
         self.method.as_ref()
     }
 
+    /// The method, to drive updates directly (benchmarks, tools).
+    pub fn method_mut(&mut self) -> &mut dyn Method {
+        self.method.as_mut()
+    }
+
     pub fn episodes_done(&self) -> u64 {
         self.episodes_done
     }

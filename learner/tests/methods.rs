@@ -151,3 +151,44 @@ fn learning_improves_the_training_curve() {
     assert_eq!(c.len(), 3);
     assert!(c[2].g_ave > c[0].g_ave + 5.0, "no learning: {c:?}");
 }
+
+#[test]
+fn one_batch_update_moves_the_actor_toward_positive_delta_actions_only_and_cuts_the_td_loss() {
+    use learner::nets::OneBatchUpdate;
+    let mut rng = simulator::EpisodeId::train(2, 0).stream(0, simulator::Purpose::NetworkInit);
+    let mut actor = Trained::new(MlpSpec::deep(6, Activation::Tanh), &mut rng);
+    let mut critic = Trained::new(MlpSpec::deep(6, Activation::Identity), &mut rng);
+    // Rewards far above and below what a fresh critic predicts: delta's sign is the reward's.
+    let ts: Vec<Transition> = (0..32)
+        .map(|i| {
+            let (reward, action) = if i % 2 == 0 { (30.0, 0.8) } else { (-30.0, -0.8) };
+            Transition { reward, action, ..transition(i) }
+        })
+        .collect();
+    let mut step = OneBatchUpdate::default();
+    step.batch.gather(ts.iter().map(|t| (t, 1.0)), 1.0);
+    let norm: Vec<f32> = step.batch.z.clone();
+    let mut ws = Workspace::new();
+    let before: Vec<f32> = actor.net.forward(&norm, 32, &mut ws).to_vec();
+    let v_before: Vec<f32> = critic.net.forward(&norm, 32, &mut ws).to_vec();
+    let next: Vec<f32> = step.batch.z_next.clone();
+    let targets: Vec<f32> =
+        critic.net.forward(&next, 32, &mut ws).iter().zip(&ts).map(|(v, t)| t.reward + 0.95 * v).collect();
+    let s = Schedule { sigma: 0.0, alpha: 1e-4, beta: 1e-3, eta: 1.0 };
+    step.run(&mut actor, &mut critic, 0.95, &s);
+    for (i, d) in step.delta.iter().enumerate() {
+        assert_eq!(*d > 0.0, i % 2 == 0, "delta {i} = {d}");
+    }
+    let after: Vec<f32> = actor.net.forward(&norm, 32, &mut ws).to_vec();
+    let v_after: Vec<f32> = critic.net.forward(&norm, 32, &mut ws).to_vec();
+    // Eq. 8: the actor output moves toward a = 0.8 on the delta > 0 rows (on average: one
+    // shared network moves every row).
+    let gap = |v: &[f32]| (0..32).step_by(2).map(|i| (0.8 - v[i]).abs()).sum::<f32>();
+    assert!(gap(&after) < gap(&before), "actor did not move toward the positive-delta actions");
+    // The delta < 0 rows asked for -0.8; were they used, the pulls would cancel.
+    let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
+    assert!(mean(&after) > mean(&before) + 1e-3, "the actor followed delta <= 0 rows too");
+    // Eq. 6: the squared TD error against the (fixed) targets g + gamma V(z') shrinks.
+    let loss = |v: &[f32]| v.iter().zip(&targets).map(|(v, y)| (y - v).powi(2)).sum::<f32>();
+    assert!(loss(&v_after) < loss(&v_before), "critic step did not reduce the TD loss");
+}

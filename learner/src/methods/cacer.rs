@@ -4,9 +4,9 @@ use super::{Rngs, load_rngs, save_rngs};
 use crate::checkpoint::{Checkpoint, CheckpointError};
 use crate::config::LearnerConfig;
 use crate::method::{Method, MethodKind, MethodMetrics, UpdateStats};
-use crate::nets::{Batch, Trained, actor_step, critic_gradient, mean_abs, td_errors};
+use crate::nets::{OneBatchUpdate, Trained};
 use crate::schedule::Schedule;
-use nn::{Activation, Mlp, MlpSpec, Workspace};
+use nn::{Activation, Mlp, MlpSpec};
 use rand_chacha::ChaCha8Rng;
 use replay::{Transition, UniformBuffer};
 
@@ -16,16 +16,11 @@ pub struct Cacer {
     reward_scale: f32,
     actor: Trained,
     critic: Trained,
-    ws_next: Workspace,
     buffer: UniformBuffer,
     rng: ChaCha8Rng,
     critic_rng: ChaCha8Rng,
     slots: Vec<usize>,
-    batch: Batch,
-    positive: Batch,
-    delta: Vec<f32>,
-    keep: Vec<bool>,
-    d_out: Vec<f32>,
+    step: OneBatchUpdate,
     metrics: MethodMetrics,
 }
 
@@ -37,17 +32,12 @@ impl Cacer {
             reward_scale: cfg.reward_scale as f32,
             actor: Trained::new(MlpSpec::deep(6, Activation::Tanh), &mut rngs.init),
             critic: Trained::new(MlpSpec::deep(6, Activation::Identity), &mut rngs.init),
-            ws_next: Workspace::new(),
             // Algorithm 1, line 1: an empty buffer D of capacity N.
             buffer: UniformBuffer::new(cfg.capacity)?,
             rng: rngs.actor,
             critic_rng: rngs.critic,
             slots: Vec::new(),
-            batch: Batch::default(),
-            positive: Batch::default(),
-            delta: Vec::new(),
-            keep: Vec::new(),
-            d_out: Vec::new(),
+            step: OneBatchUpdate::default(),
             metrics: MethodMetrics::default(),
         })
     }
@@ -74,19 +64,9 @@ impl Method for Cacer {
         // Line 4: a uniform mini-batch of N_b tuples.
         self.buffer.sample(self.batch_size, &mut self.rng, &mut self.slots);
         let buffer = &self.buffer;
-        self.batch.gather(self.slots.iter().map(|&i| (buffer.get(i), 1.0)), self.reward_scale);
-        // Lines 5-8: TD errors (Eq. 7); D' keeps the tuples with delta > 0.
-        td_errors(&self.critic.net, &mut self.critic.ws, &mut self.ws_next, &self.batch, self.gamma, &mut self.delta);
-        self.keep.clear();
-        self.keep.extend(self.delta.iter().map(|d| *d > 0.0));
-        self.batch.select_into(&self.keep, &mut self.positive);
-        // Line 9: the actor toward the actions of D' (Eq. 8).
-        let actor_loss = actor_step(&mut self.actor, &self.positive, s.alpha, &mut self.d_out);
-        // Line 10: the critic on the whole batch (Eq. 6).
-        let c = &mut self.critic;
-        let critic_loss = critic_gradient(&c.net, &mut c.ws, &mut c.grads, &self.batch, &self.delta, &mut self.d_out);
-        self.critic.apply(s.beta);
-        let stats = UpdateStats { actor_loss, critic_loss, td_abs_mean: mean_abs(&self.delta) };
+        self.step.batch.gather(self.slots.iter().map(|&i| (buffer.get(i), 1.0)), self.reward_scale);
+        // Lines 5-10: delta (Eq. 7), D', the actor (Eq. 8) and the critic (Eq. 6).
+        let stats = self.step.run(&mut self.actor, &mut self.critic, self.gamma, s);
         self.metrics.updates += 1;
         self.metrics.last = stats;
         Some(stats)

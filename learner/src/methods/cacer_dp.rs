@@ -15,6 +15,7 @@ use crate::checkpoint::{Checkpoint, CheckpointError};
 use crate::config::LearnerConfig;
 use crate::method::{Method, MethodKind, MethodMetrics, UpdateStats};
 use crate::nets::{Batch, Trained, actor_step, critic_gradient, mean_abs, td_errors};
+use crate::pair_worker::PairWorker;
 use crate::schedule::Schedule;
 use nn::{Activation, Mlp, MlpSpec, Workspace};
 use rand_chacha::ChaCha8Rng;
@@ -61,7 +62,8 @@ struct Settings {
 pub struct CacerDp {
     settings: Settings,
     lambda: f64,
-    threads: usize,
+    /// The helper thread of the actor's half when `threads = 2`.
+    worker: Option<PairWorker>,
     critic: Trained,
     actor_side: ActorSide,
     critic_side: CriticSide,
@@ -81,7 +83,7 @@ impl CacerDp {
                 eps: cfg.priority_eps,
             },
             lambda: cfg.lambda,
-            threads: cfg.threads,
+            worker: (cfg.threads >= 2).then(PairWorker::new),
             critic,
             // Algorithm 1, line 1: D1 of capacity N/2 and D2 of capacity N.
             actor_side: ActorSide {
@@ -186,12 +188,8 @@ impl Method for CacerDp {
         let Trained { net, adam, grads, ws } = &mut self.critic;
         let critic: &Mlp = net;
         let (actor_side, critic_side) = (&mut self.actor_side, &mut self.critic_side);
-        let (actor_loss, critic_result) = if self.threads >= 2 {
-            std::thread::scope(|scope| {
-                let a = scope.spawn(|| actor_side.update(critic, st, s));
-                let c = critic_side.gradient(critic, ws, grads, st, s);
-                (a.join().expect("actor update thread panicked"), c)
-            })
+        let (actor_loss, critic_result) = if let Some(worker) = &self.worker {
+            worker.join(|| actor_side.update(critic, st, s), || critic_side.gradient(critic, ws, grads, st, s))
         } else {
             let a = actor_side.update(critic, st, s);
             (a, critic_side.gradient(critic, ws, grads, st, s))

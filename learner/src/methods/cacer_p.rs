@@ -7,9 +7,9 @@ use super::{Rngs, load_rngs, save_rngs};
 use crate::checkpoint::{Checkpoint, CheckpointError};
 use crate::config::LearnerConfig;
 use crate::method::{Method, MethodKind, MethodMetrics, UpdateStats};
-use crate::nets::{Batch, Trained, actor_step, critic_gradient, mean_abs, td_errors};
+use crate::nets::{OneBatchUpdate, Trained};
 use crate::schedule::Schedule;
-use nn::{Activation, Mlp, MlpSpec, Workspace};
+use nn::{Activation, Mlp, MlpSpec};
 use rand_chacha::ChaCha8Rng;
 use replay::{PrioritizedBuffer, Sampled, Transition};
 
@@ -21,16 +21,11 @@ pub struct CacerP {
     lambda: f64,
     actor: Trained,
     critic: Trained,
-    ws_next: Workspace,
     buffer: PrioritizedBuffer,
     rng: ChaCha8Rng,
     critic_rng: ChaCha8Rng,
     sampled: Vec<Sampled>,
-    batch: Batch,
-    positive: Batch,
-    delta: Vec<f32>,
-    keep: Vec<bool>,
-    d_out: Vec<f32>,
+    step: OneBatchUpdate,
     metrics: MethodMetrics,
 }
 
@@ -44,16 +39,11 @@ impl CacerP {
             lambda: cfg.lambda,
             actor: Trained::new(MlpSpec::deep(6, Activation::Tanh), &mut rngs.init),
             critic: Trained::new(MlpSpec::deep(6, Activation::Identity), &mut rngs.init),
-            ws_next: Workspace::new(),
             buffer: PrioritizedBuffer::new(cfg.capacity, cfg.lambda)?,
             rng: rngs.actor,
             critic_rng: rngs.critic,
             sampled: Vec::new(),
-            batch: Batch::default(),
-            positive: Batch::default(),
-            delta: Vec::new(),
-            keep: Vec::new(),
-            d_out: Vec::new(),
+            step: OneBatchUpdate::default(),
             metrics: MethodMetrics::default(),
         })
     }
@@ -80,20 +70,12 @@ impl Method for CacerP {
         // Eq. 10 sampling with the Eq. 12 weights.
         self.buffer.sample(self.batch_size, s.eta, &mut self.rng, &mut self.sampled);
         let buffer = &self.buffer;
-        self.batch.gather(self.sampled.iter().map(|x| (buffer.get(x.slot), x.weight)), self.reward_scale);
-        td_errors(&self.critic.net, &mut self.critic.ws, &mut self.ws_next, &self.batch, self.gamma, &mut self.delta);
-        // Eq. 11: p = |delta| + eps.
-        for (x, d) in self.sampled.iter().zip(&self.delta) {
+        self.step.batch.gather(self.sampled.iter().map(|x| (buffer.get(x.slot), x.weight)), self.reward_scale);
+        let stats = self.step.run(&mut self.actor, &mut self.critic, self.gamma, s);
+        // Eq. 11: p = |delta| + eps, from the TD errors of the critic before this update.
+        for (x, d) in self.sampled.iter().zip(&self.step.delta) {
             self.buffer.update_priority(x.slot, d.abs() as f64 + self.eps);
         }
-        self.keep.clear();
-        self.keep.extend(self.delta.iter().map(|d| *d > 0.0));
-        self.batch.select_into(&self.keep, &mut self.positive);
-        let actor_loss = actor_step(&mut self.actor, &self.positive, s.alpha, &mut self.d_out);
-        let c = &mut self.critic;
-        let critic_loss = critic_gradient(&c.net, &mut c.ws, &mut c.grads, &self.batch, &self.delta, &mut self.d_out);
-        self.critic.apply(s.beta);
-        let stats = UpdateStats { actor_loss, critic_loss, td_abs_mean: mean_abs(&self.delta) };
         self.metrics.updates += 1;
         self.metrics.last = stats;
         Some(stats)

@@ -1,0 +1,147 @@
+//! `flock train`, `flock eval` and `flock experiment` as a user runs them.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn flock(args: &[&str], cwd: &Path) -> Output {
+    Command::new(flock_tests::bin("flock")).args(args).current_dir(cwd).output().expect("run flock")
+}
+
+fn ok(args: &[&str], cwd: &Path) -> String {
+    let out = flock(args, cwd);
+    assert!(out.status.success(), "flock {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8(out.stdout).unwrap()
+}
+
+fn fresh_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("flock-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn train_leaves_a_run_folder_that_eval_and_rollout_can_use() {
+    let dir = fresh_dir("train");
+    let out =
+        ok(&["train", "--method", "cacer-dp", "--episodes", "4", "--out", "run", "--checkpoint-every", "2"], &dir);
+    assert!(out.contains("G_Ave"), "{out}");
+    let run = dir.join("run");
+    for f in ["policy.safetensors", "checkpoint.safetensors", "curve.csv", "config.toml", "summary.json"] {
+        assert!(run.join(f).exists(), "{f} missing");
+    }
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["episodes"], 4);
+    assert!(summary["eval"]["g_ave"].as_f64().unwrap() <= 0.0);
+    let curve = std::fs::read_to_string(run.join("curve.csv")).unwrap();
+    assert_eq!(curve.lines().count(), 2, "{curve}");
+
+    let policy = run.join("policy.safetensors");
+    let eval = ok(&["eval", "--policy", policy.to_str().unwrap(), "--episodes", "3"], &dir);
+    assert!(eval.contains("G_Ave") && eval.contains("Var"), "{eval}");
+    let csv = ok(&["rollout", "--policy", policy.to_str().unwrap(), "--steps", "5"], &dir);
+    assert_eq!(csv.lines().count(), 1 + 5 * 2);
+
+    // A finished run folder is not overwritten.
+    let again = flock(&["train", "--episodes", "2", "--out", "run"], &dir);
+    assert!(!again.status.success());
+    assert!(String::from_utf8_lossy(&again.stderr).contains("already holds"));
+
+    // Resume extends the budget in the same folder.
+    let ck = run.join("checkpoint.safetensors");
+    let out = ok(&["train", "--resume", ck.to_str().unwrap(), "--episodes", "6"], &dir);
+    assert!(out.contains("G_Ave"));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["episodes"], 6);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn train_refuses_bad_input_and_writes_nothing() {
+    let dir = fresh_dir("bad");
+    std::fs::write(dir.join("batch0.toml"), "[learner]\nbatch = 0\n").unwrap();
+    std::fs::write(dir.join("cap.toml"), "[learner]\ncapacity = 10\n").unwrap();
+    std::fs::write(dir.join("lambda.toml"), "[learner]\nlambda = -0.5\n").unwrap();
+    let cases: [(&[&str], &str); 5] = [
+        (&["train", "--method", "cacer-x", "--out", "r"], "cacer-x"),
+        (&["train", "--method", "imitation", "--out", "r"], "nothing to train"),
+        (&["train", "--config", "batch0.toml", "--out", "r"], "learner.batch"),
+        (&["train", "--config", "cap.toml", "--out", "r"], "learner.capacity"),
+        (&["train", "--config", "lambda.toml", "--out", "r"], "learner.lambda"),
+    ];
+    for (args, needle) in cases {
+        let out = flock(args, &dir);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(needle), "{args:?}: {err}");
+        assert!(!dir.join("r").exists(), "{args:?} created a run folder");
+        assert!(!dir.join("runs").exists(), "{args:?} created a run folder");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn eval_refuses_a_policy_of_another_shape_or_a_damaged_file() {
+    use rand::SeedableRng;
+    let dir = fresh_dir("policy");
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    // A valid policy file, but for 5 inputs: not a flock follower actor.
+    let mlp = nn::Mlp::new(nn::MlpSpec::cacla(5, nn::Activation::Tanh), &mut rng);
+    let file = nn::PolicyFile { mlp, input_scale: vec![1.0; 5], metadata: Default::default() };
+    file.save(&dir.join("five.safetensors")).unwrap();
+    let out = flock(&["eval", "--policy", "five.safetensors"], &dir);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("inputs"), "{}", String::from_utf8_lossy(&out.stderr));
+    // Truncated.
+    let mlp = nn::Mlp::new(nn::MlpSpec::deep(6, nn::Activation::Tanh), &mut rng);
+    let good = nn::PolicyFile { mlp, input_scale: nn::spec_input_scale(), metadata: Default::default() };
+    let bytes = good.to_bytes().unwrap();
+    std::fs::write(dir.join("cut.safetensors"), &bytes[..bytes.len() - 100]).unwrap();
+    let out = flock(&["eval", "--policy", "cut.safetensors"], &dir);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("cut.safetensors"));
+    // The untruncated one works.
+    std::fs::write(dir.join("good.safetensors"), &bytes).unwrap();
+    ok(&["eval", "--policy", "good.safetensors", "--episodes", "2"], &dir);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn imitation_eval_needs_no_file_and_is_reproducible() {
+    let dir = fresh_dir("imitation");
+    let a = ok(&["eval", "--policy", "imitation"], &dir);
+    let b = ok(&["eval", "--policy", "imitation"], &dir);
+    assert_eq!(a, b);
+    assert!(a.contains("G_Ave"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn experiment_table2_runs_a_tiny_budget() {
+    let dir = fresh_dir("table2");
+    let out = ok(
+        &[
+            "experiment",
+            "table2",
+            "--episodes",
+            "3",
+            "--seeds",
+            "2",
+            "--methods",
+            "cacla,cacer,imitation",
+            "--out",
+            "t",
+        ],
+        &dir,
+    );
+    for needle in ["CACLA", "CACER", "Imitation", "paper G_Ave", "Budget"] {
+        assert!(out.contains(needle), "table lacks {needle}: {out}");
+    }
+    let results = std::fs::read_to_string(dir.join("t/results.csv")).unwrap();
+    // 2 seeds x 2 learning methods + imitation once.
+    assert_eq!(results.lines().count(), 1 + 5, "{results}");
+    assert!(dir.join("t/curves.csv").exists() && dir.join("t/table2.md").exists());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
