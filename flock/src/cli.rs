@@ -35,6 +35,9 @@ pub enum Command {
     /// Evaluate a policy with the paper's Table 2 protocol (100 test episodes of 120 s,
     /// exploration off) and print G_Ave and Var.
     Eval(crate::eval_cmd::EvalArgs),
+    /// Fly a policy with separate processes (simulator, leader, N followers) over iceoryx2
+    /// shared memory, in lockstep, without learning.
+    Fly(crate::fly_cmd::FlyArgs),
     /// The paper's experiments.
     Experiment {
         #[command(subcommand)]
@@ -102,6 +105,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Rollout(a) => run_rollout(a),
         Command::Train(a) => crate::train_cmd::run(a),
         Command::Eval(a) => crate::eval_cmd::run(a),
+        Command::Fly(a) => crate::fly_cmd::run(a),
         Command::Experiment { which } => crate::experiment_cmd::run(which),
     }
 }

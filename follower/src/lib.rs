@@ -2,5 +2,6 @@
 //! setpoint: the baselines that need no training, and the trained actor of a policy file.
 
 pub mod policy;
+pub mod process;
 
 pub use policy::{Actor, Command, FollowerPolicy, PolicyError, PolicyKind, UnknownPolicy};

@@ -188,6 +188,22 @@ impl SimConfig {
         })
     }
 
+    /// Reads the simulator's sections of a whole run file (whose `[learner]` section belongs
+    /// to the learner) and validates them; unknown keys are still errors.
+    pub fn from_run_file(path: &Path) -> Result<Self, ConfigError> {
+        let origin = path.display().to_string();
+        let text =
+            std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: origin.clone(), source })?;
+        let mut table: toml::Table =
+            toml::from_str(&text).map_err(|e| ConfigError::Parse { path: origin.clone(), message: e.to_string() })?;
+        table.remove("learner");
+        let cfg: SimConfig = table
+            .try_into()
+            .map_err(|e: toml::de::Error| ConfigError::Parse { path: origin, message: e.to_string() })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
     /// Parses TOML text whose keys override the defaults, and validates the result.
     pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
         let cfg: SimConfig =

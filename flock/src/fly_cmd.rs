@@ -1,0 +1,142 @@
+//! `flock fly`: a flock of separate processes (simulator, leader, N followers) talking over
+//! iceoryx2 shared memory in lockstep, flying a policy without learning.
+
+use anyhow::{Context, Result, bail};
+use follower::PolicyKind;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+#[derive(Debug, clap::Args)]
+pub struct FlyArgs {
+    /// Follower policy: a policy file from `flock train`, or imitation, random, hold.
+    #[arg(long)]
+    pub policy: String,
+    /// Number of follower processes.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=256))]
+    pub followers: u32,
+    /// Episodes to fly.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    pub episodes: u64,
+    /// Seed family: test (episode e uses test seed S + e; 120 steps) or train (30 steps).
+    #[arg(long, default_value = "test", value_parser = ["train", "test"])]
+    pub family: String,
+    /// Run seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Leader mission: random or racetrack.
+    #[arg(long, default_value = "random")]
+    pub leader: String,
+    /// Follower start: auto (at the leader for imitation, random otherwise), random, at-leader.
+    #[arg(long, default_value = "auto", value_parser = ["auto", "random", "at-leader"])]
+    pub start: String,
+    /// How long a control step waits for a missing command (milliseconds); the UAV holds
+    /// its last setpoint meanwhile.
+    #[arg(long, default_value_t = 2000)]
+    pub command_timeout_ms: u64,
+    /// TOML file overriding any parameter (see README: Configuration).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Print the simulator's JSON report instead of the summary.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// A sibling binary of the running `flock` (cargo puts all of a workspace's binaries in
+/// one folder).
+pub fn sibling(name: &str) -> Result<PathBuf> {
+    let me = std::env::current_exe().context("cannot locate the flock binary")?;
+    let p = me.with_file_name(name);
+    if !p.exists() {
+        bail!(
+            "{} not found beside {}: build every binary with `cargo build --release --workspace --bins`",
+            name,
+            me.display()
+        );
+    }
+    Ok(p)
+}
+
+/// Kills the children that are still running when dropped (an error path must not leave
+/// processes behind).
+struct Flock(Vec<(String, Child)>);
+
+impl Drop for Flock {
+    fn drop(&mut self) {
+        for (_, c) in &mut self.0 {
+            if let Ok(None) = c.try_wait() {
+                let _ = c.kill();
+                let _ = c.wait();
+            }
+        }
+    }
+}
+
+pub fn run(a: FlyArgs) -> Result<()> {
+    let cfg = crate::cli::load_config(a.config.as_ref())?.sim();
+    // Check everything before starting anything.
+    let policy = PolicyKind::parse_or_load(&a.policy, &cfg)?;
+    let _: leader::MissionKind = a.leader.parse()?;
+    let start = match a.start.as_str() {
+        "auto" if policy.starts_at_leader() => "at-leader",
+        "auto" => "random",
+        s => s,
+    };
+    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.subsec_nanos());
+    let run_id = format!("fly-{}-{nanos}", std::process::id());
+    let common = |cmd: &mut Command| {
+        cmd.arg("--run-id").arg(&run_id);
+        if let Some(c) = &a.config {
+            cmd.arg("--config").arg(c);
+        }
+    };
+    let mut sim = Command::new(sibling("simulator")?);
+    common(&mut sim);
+    sim.args(["--followers", &a.followers.to_string(), "--episodes", &a.episodes.to_string()])
+        .args(["--family", &a.family, "--seed", &a.seed.to_string(), "--start", start])
+        .args(["--command-timeout-ms", &a.command_timeout_ms.to_string()])
+        .stdout(Stdio::piped());
+    let mut flock = Flock(Vec::new());
+    flock.0.push(("simulator".into(), sim.spawn().context("cannot start the simulator")?));
+    let mut lead = Command::new(sibling("leader")?);
+    common(&mut lead);
+    lead.args(["--mission", &a.leader]);
+    flock.0.push(("leader".into(), lead.spawn().context("cannot start the leader")?));
+    for k in 1..=a.followers {
+        let mut f = Command::new(sibling("follower")?);
+        common(&mut f);
+        f.args(["--id", &k.to_string(), "--policy", &a.policy]);
+        flock.0.push((format!("follower {k}"), f.spawn().with_context(|| format!("cannot start follower {k}"))?));
+    }
+
+    let (_, sim) = &mut flock.0[0];
+    let mut out = String::new();
+    use std::io::Read;
+    sim.stdout.take().expect("piped").read_to_string(&mut out)?;
+    let status = sim.wait()?;
+    if !status.success() {
+        bail!("the simulator failed ({status}); see its message above");
+    }
+    // The others leave on the shutdown the simulator sent; give them a moment.
+    let deadline = Instant::now() + Duration::from_secs(10);
+    for (name, c) in flock.0.iter_mut().skip(1) {
+        loop {
+            match c.try_wait()? {
+                Some(s) if s.success() => break,
+                Some(s) => bail!("{name} failed ({s})"),
+                None if Instant::now() > deadline => bail!("{name} did not stop after the simulator finished"),
+                None => std::thread::sleep(Duration::from_millis(20)),
+            }
+        }
+    }
+    let report: serde_json::Value = serde_json::from_str(out.trim()).context("cannot read the simulator's report")?;
+    if a.json {
+        println!("{}", out.trim());
+        return Ok(());
+    }
+    println!("flew        {} episode(s), {} follower process(es), policy {policy}", a.episodes, a.followers);
+    println!("G_Ave       {:.3}", report["g_ave"].as_f64().unwrap_or(f64::NAN));
+    println!("steps       {}", report["steps"]);
+    println!("missed      {} command(s) per UAV (leader first)", report["missed"]);
+    Ok(())
+}

@@ -1,0 +1,59 @@
+//! `follower`: one follower as a process (iceoryx2). `flock fly` starts N of them; they run
+//! by hand too.
+
+use clap::Parser;
+use follower::PolicyKind;
+use follower::process::{self, FollowerProcessOptions};
+use simulator::SimConfig;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "follower",
+    version,
+    about = "A flock follower process: z from its state and the leader's broadcast, a roll setpoint out"
+)]
+struct Args {
+    /// Run id of the simulator to join.
+    #[arg(long)]
+    run_id: String,
+    /// This follower's UAV id (1..=N).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=4096))]
+    id: u32,
+    /// Policy: imitation, random, hold, or a policy file from `flock train`.
+    #[arg(long, default_value = "imitation")]
+    policy: String,
+    /// How long to wait for the simulator, and for each next step (milliseconds).
+    #[arg(long, default_value_t = 30_000)]
+    timeout_ms: u64,
+    /// TOML run file overriding simulator parameters (its [learner] section is ignored).
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+}
+
+fn main() -> ExitCode {
+    let a = Args::parse();
+    let run = || -> anyhow::Result<u64> {
+        let cfg = match &a.config {
+            Some(p) => SimConfig::from_run_file(p)?,
+            None => SimConfig::default(),
+        };
+        let policy = PolicyKind::parse_or_load(&a.policy, &cfg)?;
+        let o = FollowerProcessOptions {
+            run_id: a.run_id.clone(),
+            id: a.id,
+            policy,
+            timeout: Duration::from_millis(a.timeout_ms),
+        };
+        Ok(process::run(&cfg, &o)?)
+    };
+    match run() {
+        Ok(_) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("follower {}: error: {e:#}", a.id);
+            ExitCode::from(1)
+        }
+    }
+}

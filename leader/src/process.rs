@@ -1,0 +1,81 @@
+//! The leader process: on every tick it reads its own state from the simulator, chooses
+//! its roll setpoint with its mission, broadcasts state and setpoint to the followers (as
+//! the paper's leader does) and commands the simulator.
+
+use crate::MissionKind;
+use messages::bus::{Bus, BusError, Topic, refresh, send, wait};
+use messages::{LeaderBroadcast, PROTOCOL_VERSION, RollCommand, Tick, check_protocol, flags};
+use simulator::process::episode_of;
+use simulator::{LeaderPolicy, SimConfig, UavState};
+use std::time::Duration;
+
+#[derive(Debug, Clone)]
+pub struct LeaderProcessOptions {
+    pub run_id: String,
+    pub mission: MissionKind,
+    /// How long to wait for the simulator to appear, and then for each next tick.
+    pub timeout: Duration,
+}
+
+/// Runs until the simulator shuts down; returns the number of steps flown.
+pub fn run(cfg: &SimConfig, o: &LeaderProcessOptions) -> Result<u64, BusError> {
+    let bus = Bus::new(&o.run_id)?;
+    bus.wait_for_services(o.timeout)?;
+    let states = bus.state_subscriber()?;
+    let state_ev = bus.listener(Topic::State)?;
+    let broadcast = bus.broadcast_publisher()?;
+    let broadcast_ev = bus.notifier(Topic::Broadcast)?;
+    let command = bus.command_publisher()?;
+    let command_ev = bus.notifier(Topic::Command)?;
+    let hello = Tick { protocol: PROTOCOL_VERSION, flags: flags::HELLO, ..Default::default() };
+    send(&command, &command_ev, RollCommand { tick: hello, uav: 0, ..Default::default() })?;
+
+    let mut mission: Option<Box<dyn LeaderPolicy>> = None;
+    let mut steps = 0;
+    loop {
+        if !wait(&state_ev, o.timeout)? {
+            return Err(BusError::Iceoryx {
+                context: format!("no state from the simulator for {:?}", o.timeout),
+                message: "is it still running?".into(),
+            });
+        }
+        while let Some(sample) = states
+            .receive()
+            .map_err(|e| BusError::Iceoryx { context: "receive states".into(), message: e.to_string() })?
+        {
+            let all = sample.payload();
+            let Some(me) = all.first() else { continue };
+            check_protocol(&me.tick)?;
+            let tick = me.tick;
+            if tick.flags & flags::SHUTDOWN != 0 {
+                // Pass the shutdown on to the followers, which listen to the broadcast.
+                refresh(&broadcast)?;
+                send(&broadcast, &broadcast_ev, LeaderBroadcast { tick, ..Default::default() })?;
+                return Ok(steps);
+            }
+            let state = UavState { x: me.x, y: me.y, psi: me.psi, phi: me.phi, phi_dot: 0.0 };
+            if tick.flags & flags::EPISODE_START != 0 || mission.is_none() {
+                let ep = episode_of(&tick).ok_or_else(|| BusError::Iceoryx {
+                    context: "state message".into(),
+                    message: format!("unknown seed family {}", tick.family),
+                })?;
+                mission = Some(o.mission.build(cfg, ep));
+            }
+            // The random mission starts at r_l = 0 and draws its first command at the end of
+            // the first period (SPEC.md); scripted missions choose from the first step on.
+            let setpoint = if tick.step == 0 && o.mission == MissionKind::Random {
+                0.0
+            } else {
+                mission.as_mut().expect("built above").setpoint(&state, tick.step)
+            };
+            refresh(&broadcast)?;
+            send(
+                &broadcast,
+                &broadcast_ev,
+                LeaderBroadcast { tick, x: me.x, y: me.y, psi: me.psi, phi: me.phi, setpoint },
+            )?;
+            send(&command, &command_ev, RollCommand { tick, uav: 0, setpoint, ..Default::default() })?;
+            steps += 1;
+        }
+    }
+}

@@ -1,0 +1,279 @@
+//! The iceoryx2 side: one node per process, services named by run id, each pub-sub
+//! topic paired with an event service of the same name so that readers block on an event
+//! instead of polling.
+//!
+//! The simulator creates every service, sized for its N followers (iceoryx2's defaults of
+//! 2 publishers and a buffer of 2 would drop commands of a many-to-one channel). The other
+//! processes open them; what they ask for is a minimum, so they need not know N. Nothing
+//! here overwrites unread samples: overflow is off and full buffers make the sender retry.
+
+use crate::types::{LeaderBroadcast, RollCommand, UavState};
+use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::{event, publish_subscribe as pubsub};
+use std::fmt::Display;
+use std::time::{Duration, Instant};
+
+pub type Ipc = ipc::Service;
+
+#[derive(Debug, thiserror::Error)]
+pub enum BusError {
+    #[error("{context}: {message}")]
+    Iceoryx { context: String, message: String },
+    #[error("invalid run id '{0}': use letters, digits, '-' and '_' (at most 64)")]
+    RunId(String),
+    #[error("{0}")]
+    Protocol(#[from] crate::types::ProtocolMismatch),
+}
+
+fn iox<E: Display>(context: impl Into<String>) -> impl FnOnce(E) -> BusError {
+    let context = context.into();
+    move |e| BusError::Iceoryx { context, message: e.to_string() }
+}
+
+/// The topics of the runtime.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Topic {
+    /// Simulator -> everyone: every UAV's state at the start of a step.
+    State,
+    /// Leader -> followers: its state and setpoint.
+    Broadcast,
+    /// Leader and followers -> simulator: roll setpoints.
+    Command,
+}
+
+impl Topic {
+    fn suffix(self) -> &'static str {
+        match self {
+            Topic::State => "state",
+            Topic::Broadcast => "leader/broadcast",
+            Topic::Command => "command",
+        }
+    }
+}
+
+/// Subscribers a topic may have beyond the ones the runtime needs (recorders, tools).
+const SPARE_SUBSCRIBERS: usize = 4;
+/// Samples one subscriber buffers per publisher in lockstep (one per tick, plus slack).
+const BUFFER: usize = 4;
+
+pub struct Bus {
+    node: Node<Ipc>,
+    run: String,
+}
+
+/// A run id becomes part of every service name.
+pub fn check_run_id(run: &str) -> Result<(), BusError> {
+    let ok =
+        !run.is_empty() && run.len() <= 64 && run.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
+    if ok { Ok(()) } else { Err(BusError::RunId(run.to_string())) }
+}
+
+impl Bus {
+    /// A node for this process in run `run`.
+    pub fn new(run: &str) -> Result<Bus, BusError> {
+        check_run_id(run)?;
+        set_log_level(LogLevel::Error);
+        let node = NodeBuilder::new().create::<Ipc>().map_err(iox("cannot create the iceoryx2 node"))?;
+        Ok(Bus { node, run: run.to_string() })
+    }
+
+    pub fn run_id(&self) -> &str {
+        &self.run
+    }
+
+    fn name(&self, t: Topic) -> Result<ServiceName, BusError> {
+        let n = format!("flock/{}/{}", self.run, t.suffix());
+        ServiceName::new(&n).map_err(iox(format!("service name {n}")))
+    }
+
+    /// Simulator side: creates every service for `uavs` UAVs (leader included).
+    pub fn create_services(&self, uavs: usize) -> Result<SimulatorPorts, BusError> {
+        let subs = uavs + SPARE_SUBSCRIBERS;
+        let state = self
+            .node
+            .service_builder(&self.name(Topic::State)?)
+            .publish_subscribe::<[UavState]>()
+            .max_publishers(1)
+            .max_subscribers(subs)
+            .subscriber_max_buffer_size(BUFFER)
+            .enable_safe_overflow(false)
+            .create()
+            .map_err(iox("cannot create the state service (is another simulator running with this run id?)"))?;
+        let broadcast = self
+            .node
+            .service_builder(&self.name(Topic::Broadcast)?)
+            .publish_subscribe::<LeaderBroadcast>()
+            .max_publishers(2)
+            .max_subscribers(subs)
+            .subscriber_max_buffer_size(BUFFER)
+            .enable_safe_overflow(false)
+            .create()
+            .map_err(iox("cannot create the broadcast service"))?;
+        let command = self
+            .node
+            .service_builder(&self.name(Topic::Command)?)
+            .publish_subscribe::<RollCommand>()
+            .max_publishers(uavs + SPARE_SUBSCRIBERS)
+            .max_subscribers(1 + SPARE_SUBSCRIBERS)
+            .subscriber_max_buffer_size(BUFFER * 2)
+            .enable_safe_overflow(false)
+            .create()
+            .map_err(iox("cannot create the command service"))?;
+        let mut events = Vec::new();
+        for t in [Topic::State, Topic::Broadcast, Topic::Command] {
+            events.push(
+                self.node
+                    .service_builder(&self.name(t)?)
+                    .event()
+                    .max_notifiers(uavs + SPARE_SUBSCRIBERS)
+                    .max_listeners(uavs + SPARE_SUBSCRIBERS)
+                    .create()
+                    .map_err(iox(format!("cannot create the {} event service", t.suffix())))?,
+            );
+        }
+        let state_pub = state
+            .publisher_builder()
+            .initial_max_slice_len(uavs)
+            .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+            .create()
+            .map_err(iox("state publisher"))?;
+        let command_sub = command.subscriber_builder().create().map_err(iox("command subscriber"))?;
+        Ok(SimulatorPorts {
+            state: state_pub,
+            state_ev: self.notifier(Topic::State)?,
+            commands: command_sub,
+            command_ev: self.listener(Topic::Command)?,
+            _services: Services { _state: state, _broadcast: broadcast, _command: command, _events: events },
+        })
+    }
+
+    /// Waits (up to `timeout`) until the simulator has created the services of this run.
+    pub fn wait_for_services(&self, timeout: Duration) -> Result<(), BusError> {
+        let start = Instant::now();
+        loop {
+            let r = self.node.service_builder(&self.name(Topic::Command)?).event().open();
+            match r {
+                Ok(_) => return Ok(()),
+                Err(e) if start.elapsed() >= timeout => {
+                    return Err(BusError::Iceoryx {
+                        context: format!("no simulator of run '{}' appeared within {timeout:?}", self.run),
+                        message: e.to_string(),
+                    });
+                }
+                Err(_) => std::thread::sleep(Duration::from_millis(20)),
+            }
+        }
+    }
+
+    pub fn notifier(&self, t: Topic) -> Result<Notifier<Ipc>, BusError> {
+        let s = self
+            .node
+            .service_builder(&self.name(t)?)
+            .event()
+            .open()
+            .map_err(iox(format!("open {} events", t.suffix())))?;
+        s.notifier_builder().create().map_err(iox(format!("{} notifier", t.suffix())))
+    }
+
+    pub fn listener(&self, t: Topic) -> Result<Listener<Ipc>, BusError> {
+        let s = self
+            .node
+            .service_builder(&self.name(t)?)
+            .event()
+            .open()
+            .map_err(iox(format!("open {} events", t.suffix())))?;
+        s.listener_builder().create().map_err(iox(format!("{} listener", t.suffix())))
+    }
+
+    pub fn state_subscriber(&self) -> Result<Subscriber<Ipc, [UavState], ()>, BusError> {
+        let s = self
+            .node
+            .service_builder(&self.name(Topic::State)?)
+            .publish_subscribe::<[UavState]>()
+            .open()
+            .map_err(iox("open the state service"))?;
+        s.subscriber_builder().create().map_err(iox("state subscriber"))
+    }
+
+    pub fn broadcast_publisher(&self) -> Result<Publisher<Ipc, LeaderBroadcast, ()>, BusError> {
+        let s = self
+            .node
+            .service_builder(&self.name(Topic::Broadcast)?)
+            .publish_subscribe::<LeaderBroadcast>()
+            .open()
+            .map_err(iox("open the broadcast service"))?;
+        s.publisher_builder()
+            .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+            .create()
+            .map_err(iox("broadcast publisher"))
+    }
+
+    pub fn broadcast_subscriber(&self) -> Result<Subscriber<Ipc, LeaderBroadcast, ()>, BusError> {
+        let s = self
+            .node
+            .service_builder(&self.name(Topic::Broadcast)?)
+            .publish_subscribe::<LeaderBroadcast>()
+            .open()
+            .map_err(iox("open the broadcast service"))?;
+        s.subscriber_builder().create().map_err(iox("broadcast subscriber"))
+    }
+
+    pub fn command_publisher(&self) -> Result<Publisher<Ipc, RollCommand, ()>, BusError> {
+        let s = self
+            .node
+            .service_builder(&self.name(Topic::Command)?)
+            .publish_subscribe::<RollCommand>()
+            .open()
+            .map_err(iox("open the command service"))?;
+        s.publisher_builder()
+            .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+            .create()
+            .map_err(iox("command publisher"))
+    }
+}
+
+/// The simulator's ports.
+pub struct SimulatorPorts {
+    pub state: Publisher<Ipc, [UavState], ()>,
+    pub state_ev: Notifier<Ipc>,
+    pub commands: Subscriber<Ipc, RollCommand, ()>,
+    pub command_ev: Listener<Ipc>,
+    /// A service lives while someone holds it: the simulator holds all of its run's.
+    _services: Services,
+}
+
+struct Services {
+    _state: pubsub::PortFactory<Ipc, [UavState], ()>,
+    _broadcast: pubsub::PortFactory<Ipc, LeaderBroadcast, ()>,
+    _command: pubsub::PortFactory<Ipc, RollCommand, ()>,
+    _events: Vec<event::PortFactory<Ipc>>,
+}
+
+/// Sends one value and wakes the topic's listeners.
+pub fn send<T: std::fmt::Debug + ZeroCopySend + Copy>(
+    p: &Publisher<Ipc, T, ()>,
+    ev: &Notifier<Ipc>,
+    value: T,
+) -> Result<(), BusError> {
+    p.send_copy(value).map_err(iox("send"))?;
+    ev.notify().map_err(iox("notify"))?;
+    Ok(())
+}
+
+/// Refreshes a publisher's view of its subscribers (after a handshake: a subscriber that
+/// connected since the last send would otherwise miss the next sample).
+pub fn refresh<P: UpdateConnections>(p: &P) -> Result<(), BusError> {
+    p.update_connections().map_err(iox("update connections"))
+}
+
+/// Blocks until the listener is notified or `timeout` passes; true if notified.
+pub fn wait(l: &Listener<Ipc>, timeout: Duration) -> Result<bool, BusError> {
+    let n = l.timed_wait(|_| {}, timeout).map_err(iox("wait for an event"))?;
+    Ok(n > 0)
+}

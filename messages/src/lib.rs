@@ -1,0 +1,13 @@
+//! The message contract of the flock runtime, defined once for every process.
+//!
+//! Every message is a fixed-layout `#[repr(C)]` type with an explicit iceoryx2 type name
+//! that carries its version (`flock.UavState.v1`), and starts with the protocol version,
+//! so that a process built from another contract refuses it with a clear message instead
+//! of reading garbage. Service names are namespaced by a run id (`flock/<run>/state`), so
+//! two runs on one machine never mix.
+
+pub mod bus;
+pub mod types;
+
+pub use bus::{Bus, BusError, Topic};
+pub use types::*;

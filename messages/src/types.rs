@@ -1,0 +1,131 @@
+//! The messages. Units: metres, radians, seconds; `f64` throughout the plant state.
+
+use iceoryx2::prelude::*;
+
+/// Bumped whenever any message below changes layout or meaning.
+pub const PROTOCOL_VERSION: u32 = 1;
+
+/// Bits of `flags`.
+pub mod flags {
+    /// The first control step of an episode.
+    pub const EPISODE_START: u32 = 1;
+    /// The simulator is shutting down: no more steps follow.
+    pub const SHUTDOWN: u32 = 2;
+    /// A command that only announces its sender (the start-up handshake).
+    pub const HELLO: u32 = 4;
+}
+
+/// Which seed family an episode belongs to (mirrors `simulator::Family`).
+pub const FAMILY_TRAIN: u32 = 1;
+pub const FAMILY_TEST: u32 = 2;
+
+/// Where one episode step stands: sent with every state, broadcast and command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[repr(C)]
+pub struct Tick {
+    pub protocol: u32,
+    pub family: u32,
+    pub seed: u64,
+    pub episode: u64,
+    /// Control step within the episode, from 0.
+    pub step: u32,
+    pub flags: u32,
+}
+
+impl Tick {
+    pub fn same_step(&self, other: &Tick) -> bool {
+        self.family == other.family
+            && self.seed == other.seed
+            && self.episode == other.episode
+            && self.step == other.step
+    }
+}
+
+/// One UAV's state at the start of a control step, as the simulator publishes it
+/// (all UAVs of a tick travel together as one `[UavState]` slice).
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("flock.UavState.v1")]
+pub struct UavState {
+    pub tick: Tick,
+    /// 0 = leader, 1..N followers.
+    pub uav: u32,
+    pub _pad: u32,
+    pub x: f64,
+    pub y: f64,
+    pub psi: f64,
+    pub phi: f64,
+    /// Airspeed drawn for the period that just ended (0 at the start of an episode).
+    pub airspeed: f64,
+}
+
+/// What the paper's leader broadcasts: its state and its roll setpoint for this step.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("flock.LeaderBroadcast.v1")]
+pub struct LeaderBroadcast {
+    pub tick: Tick,
+    pub x: f64,
+    pub y: f64,
+    pub psi: f64,
+    pub phi: f64,
+    pub setpoint: f64,
+}
+
+/// A roll setpoint for one UAV for one control step.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("flock.RollCommand.v1")]
+pub struct RollCommand {
+    pub tick: Tick,
+    pub uav: u32,
+    pub _pad: u32,
+    /// Roll setpoint r (rad).
+    pub setpoint: f64,
+    /// The roll command a_r it came from (rad).
+    pub action: f64,
+    /// Version of the actor weights that chose it (0: not a learned policy).
+    pub weights_version: u64,
+}
+
+/// A refused message: another protocol version.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "message of protocol version {found}, this build speaks version {expected}: run processes of one build together"
+)]
+pub struct ProtocolMismatch {
+    pub found: u32,
+    pub expected: u32,
+}
+
+/// Checks a received tick's protocol version.
+pub fn check_protocol(t: &Tick) -> Result<(), ProtocolMismatch> {
+    if t.protocol == PROTOCOL_VERSION {
+        Ok(())
+    } else {
+        Err(ProtocolMismatch { found: t.protocol, expected: PROTOCOL_VERSION })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn layouts_are_fixed() {
+        // These sizes are part of the contract (PROTOCOL.md will list the byte layouts).
+        assert_eq!(std::mem::size_of::<Tick>(), 32);
+        assert_eq!(std::mem::size_of::<UavState>(), 32 + 8 + 5 * 8);
+        assert_eq!(std::mem::size_of::<LeaderBroadcast>(), 32 + 5 * 8);
+        assert_eq!(std::mem::size_of::<RollCommand>(), 32 + 8 + 3 * 8);
+        assert_eq!(std::mem::align_of::<UavState>(), 8);
+    }
+
+    #[test]
+    fn other_protocol_versions_are_refused() {
+        let t = Tick { protocol: PROTOCOL_VERSION + 1, ..Default::default() };
+        let e = check_protocol(&t).unwrap_err().to_string();
+        assert!(e.contains("version 2") && e.contains("version 1"), "{e}");
+        assert!(check_protocol(&Tick { protocol: PROTOCOL_VERSION, ..Default::default() }).is_ok());
+    }
+}

@@ -1,0 +1,89 @@
+//! `simulator`: the plant as a process. Flies one leader and N followers in lockstep with
+//! the commands the `leader` and `follower` processes send over iceoryx2, then prints a
+//! one-line JSON report on standard output. `flock fly` starts it; it runs by hand too.
+
+use clap::Parser;
+use simulator::process::{self, SimProcessOptions};
+use simulator::{Family, SimConfig, Start};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+#[derive(Debug, Parser)]
+#[command(name = "simulator", version, about = "The flock plant process (iceoryx2, lockstep)")]
+struct Args {
+    /// Run id: namespaces every service, so runs on one machine never mix.
+    #[arg(long)]
+    run_id: String,
+    /// Number of followers (UAV ids 1..=N; the leader is UAV 0).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=4096))]
+    followers: u32,
+    /// Episodes to fly.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    episodes: u64,
+    /// Seed family: train (episode e of seed S) or test (test seed S + e).
+    #[arg(long, default_value = "test", value_parser = ["train", "test"])]
+    family: String,
+    /// Run seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Follower start: random, or at-leader (the imitation protocol).
+    #[arg(long, default_value = "random", value_parser = ["random", "at-leader"])]
+    start: String,
+    /// How long one control step waits for a missing command before the UAV holds its
+    /// last setpoint (milliseconds).
+    #[arg(long, default_value_t = 2000)]
+    command_timeout_ms: u64,
+    /// How long start-up waits for the leader and every follower to connect (milliseconds).
+    #[arg(long, default_value_t = 30_000)]
+    start_timeout_ms: u64,
+    /// TOML run file overriding simulator parameters (its [learner] section is ignored).
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+}
+
+fn main() -> ExitCode {
+    let a = Args::parse();
+    let cfg = match &a.config {
+        Some(p) => match SimConfig::from_run_file(p) {
+            Ok(c) => c,
+            Err(e) => {
+                eprintln!("simulator: error: {e}");
+                return ExitCode::from(2);
+            }
+        },
+        None => SimConfig::default(),
+    };
+    let o = SimProcessOptions {
+        run_id: a.run_id,
+        followers: a.followers as usize,
+        episodes: a.episodes,
+        family: if a.family == "train" { Family::Train } else { Family::Test },
+        seed: a.seed,
+        start: if a.start == "at-leader" { Start::AtLeader } else { Start::Random },
+        command_timeout: Duration::from_millis(a.command_timeout_ms),
+        start_timeout: Duration::from_millis(a.start_timeout_ms),
+    };
+    match process::run(&cfg, &o) {
+        Ok(r) => {
+            let means: Vec<String> = r
+                .episode_means
+                .iter()
+                .map(|e| format!("[{}]", e.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(",")))
+                .collect();
+            let missed: Vec<String> = r.missed.iter().map(|m| m.to_string()).collect();
+            println!(
+                "{{\"g_ave\":{},\"steps\":{},\"missed\":[{}],\"episode_means\":[{}]}}",
+                r.g_ave,
+                r.steps,
+                missed.join(","),
+                means.join(",")
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("simulator: error: {e}");
+            ExitCode::from(1)
+        }
+    }
+}

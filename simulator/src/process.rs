@@ -1,0 +1,233 @@
+//! The simulator process: owns the plant, steps every UAV in lockstep with the commands
+//! that the leader and follower processes send over iceoryx2.
+//!
+//! A tick is one control step: publish every UAV's state (one `[UavState]` slice), then
+//! block on the command event until the leader and every follower have sent their roll
+//! setpoint for this step, or until the command timeout: a UAV whose command is missing
+//! holds its last setpoint and the miss is counted. Then fly the period. The order is the
+//! in-process `World::step`'s, so a lockstep run flies the same trajectories.
+
+use crate::world::{EpisodeId, Start, World};
+use crate::{Family, SimConfig};
+use messages::bus::{Bus, BusError, SimulatorPorts, refresh, wait};
+use messages::{FAMILY_TEST, FAMILY_TRAIN, PROTOCOL_VERSION, RollCommand, Tick, UavState, check_protocol, flags};
+use std::time::{Duration, Instant};
+
+#[derive(Debug, Clone)]
+pub struct SimProcessOptions {
+    pub run_id: String,
+    pub followers: usize,
+    pub episodes: u64,
+    pub family: Family,
+    pub seed: u64,
+    pub start: Start,
+    /// How long one tick waits for missing commands.
+    pub command_timeout: Duration,
+    /// How long the start-up handshake waits for every process to say hello.
+    pub start_timeout: Duration,
+}
+
+/// What a run flew.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimReport {
+    /// Mean reward per step of each episode, per follower: `[episode][follower]`.
+    pub episode_means: Vec<Vec<f64>>,
+    /// G_Ave over every follower step (Eq. 15).
+    pub g_ave: f64,
+    /// Commands that did not arrive within the timeout, per UAV (index 0 = leader).
+    pub missed: Vec<u64>,
+    /// Control steps flown.
+    pub steps: u64,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ProcessError {
+    #[error(transparent)]
+    Bus(#[from] BusError),
+    #[error("start-up: {0}")]
+    Handshake(String),
+}
+
+impl SimProcessOptions {
+    pub fn episode(&self, e: u64) -> EpisodeId {
+        match self.family {
+            Family::Train => EpisodeId::train(self.seed, e),
+            Family::Test => EpisodeId::test(self.seed + e),
+        }
+    }
+}
+
+fn tick_of(ep: EpisodeId, step: u32, flags: u32) -> Tick {
+    Tick {
+        protocol: PROTOCOL_VERSION,
+        family: match ep.family {
+            Family::Train => FAMILY_TRAIN,
+            Family::Test => FAMILY_TEST,
+        },
+        seed: ep.seed,
+        episode: ep.episode,
+        step,
+        flags,
+    }
+}
+
+/// The episode a tick names.
+pub fn episode_of(t: &Tick) -> Option<EpisodeId> {
+    let family = match t.family {
+        FAMILY_TRAIN => Family::Train,
+        FAMILY_TEST => Family::Test,
+        _ => return None,
+    };
+    Some(EpisodeId { family, seed: t.seed, episode: t.episode })
+}
+
+fn publish(ports: &SimulatorPorts, world: &World, tick: Tick) -> Result<(), BusError> {
+    let n = world.followers() + 1;
+    let sample = ports
+        .state
+        .loan_slice_uninit(n)
+        .map_err(|e| BusError::Iceoryx { context: "loan a state slice".into(), message: e.to_string() })?;
+    let sample = sample.write_from_fn(|i| {
+        let s = world.uav(i);
+        let airspeed = if tick.step == 0 { 0.0 } else { world.held(i).airspeed };
+        UavState { tick, uav: i as u32, _pad: 0, x: s.x, y: s.y, psi: s.psi, phi: s.phi, airspeed }
+    });
+    sample.send().map_err(|e| BusError::Iceoryx { context: "send states".into(), message: e.to_string() })?;
+    ports
+        .state_ev
+        .notify()
+        .map_err(|e| BusError::Iceoryx { context: "notify states".into(), message: e.to_string() })?;
+    Ok(())
+}
+
+/// Waits until every UAV 0..n has said hello.
+fn handshake(ports: &SimulatorPorts, n: usize, timeout: Duration) -> Result<(), ProcessError> {
+    let mut seen = vec![false; n];
+    let start = Instant::now();
+    while seen.iter().any(|s| !s) {
+        while let Some(c) = ports
+            .commands
+            .receive()
+            .map_err(|e| BusError::Iceoryx { context: "receive".into(), message: e.to_string() })?
+        {
+            check_protocol(&c.tick).map_err(BusError::from)?;
+            if c.tick.flags & flags::HELLO != 0 && (c.uav as usize) < n {
+                seen[c.uav as usize] = true;
+            }
+        }
+        let left = timeout.saturating_sub(start.elapsed());
+        if left.is_zero() {
+            let missing: Vec<usize> = (0..n).filter(|&i| !seen[i]).collect();
+            return Err(ProcessError::Handshake(format!(
+                "no hello from UAV(s) {missing:?} within {timeout:?} (0 is the leader; start a leader and one follower per id)"
+            )));
+        }
+        if seen.iter().any(|s| !s) {
+            wait(&ports.command_ev, left.min(Duration::from_millis(200)))?;
+        }
+    }
+    // Every subscriber exists now: make sure the first states reach them.
+    refresh(&ports.state)?;
+    Ok(())
+}
+
+/// Collects this tick's commands into `setpoints`; returns which UAVs were heard from.
+///
+/// A UAV that missed a tick is marked absent, and later ticks do not wait for it (a dead
+/// follower must not slow the flock down by a timeout per step); anything it sends marks
+/// it present again, so a restarted process rejoins.
+fn collect(
+    ports: &SimulatorPorts,
+    tick: &Tick,
+    setpoints: &mut [f64],
+    present: &mut [bool],
+    timeout: Duration,
+) -> Result<Vec<bool>, BusError> {
+    let mut got = vec![false; setpoints.len()];
+    let deadline = Instant::now() + timeout;
+    loop {
+        while let Some(c) = ports
+            .commands
+            .receive()
+            .map_err(|e| BusError::Iceoryx { context: "receive".into(), message: e.to_string() })?
+        {
+            let c: &RollCommand = c.payload();
+            check_protocol(&c.tick)?;
+            let i = c.uav as usize;
+            if i >= setpoints.len() {
+                continue;
+            }
+            if !present[i] {
+                // A (re)joining process: let the next states reach its new subscriber.
+                present[i] = true;
+                refresh(&ports.state)?;
+            }
+            // Late commands of earlier ticks and hellos carry no setpoint for this tick.
+            if c.tick.same_step(tick) && c.setpoint.is_finite() {
+                setpoints[i] = c.setpoint;
+                got[i] = true;
+            }
+        }
+        let now = Instant::now();
+        let waiting = got.iter().zip(present.iter()).any(|(g, p)| *p && !*g);
+        if !waiting || now >= deadline {
+            for (p, g) in present.iter_mut().zip(&got) {
+                *p &= *g;
+            }
+            return Ok(got);
+        }
+        wait(&ports.command_ev, deadline - now)?;
+    }
+}
+
+/// Runs the simulator process until every episode is flown.
+pub fn run(cfg: &SimConfig, o: &SimProcessOptions) -> Result<SimReport, ProcessError> {
+    let bus = Bus::new(&o.run_id)?;
+    let n = o.followers + 1;
+    let ports = bus.create_services(n)?;
+    handshake(&ports, n, o.start_timeout)?;
+
+    let mut report = SimReport { episode_means: Vec::new(), g_ave: 0.0, missed: vec![0; n], steps: 0 };
+    let mut setpoints = vec![0.0; n];
+    let mut present = vec![true; n];
+    let mut last_tick = tick_of(o.episode(0), 0, 0);
+    for e in 0..o.episodes {
+        let ep = o.episode(e);
+        let mut world = World::new(cfg, o.followers, ep, o.start);
+        let mut sums = vec![0.0; o.followers];
+        setpoints.iter_mut().for_each(|s| *s = 0.0);
+        while !world.is_done() {
+            let step = world.step_index();
+            let tick = tick_of(ep, step, if step == 0 { flags::EPISODE_START } else { 0 });
+            publish(&ports, &world, tick)?;
+            let got = collect(&ports, &tick, &mut setpoints, &mut present, o.command_timeout)?;
+            for (i, g) in got.iter().enumerate() {
+                report.missed[i] += (!g) as u64;
+            }
+            world.set_leader_setpoint(setpoints[0]);
+            world.advance(&setpoints[1..]);
+            for (f, s) in sums.iter_mut().enumerate() {
+                *s += world.reward(f);
+            }
+            report.steps += 1;
+            last_tick = tick;
+        }
+        report.episode_means.push(sums.iter().map(|s| s / world.episode_steps() as f64).collect());
+    }
+    publish_shutdown(&ports, last_tick, n)?;
+    let all: Vec<f64> = report.episode_means.iter().flatten().copied().collect();
+    report.g_ave = if all.is_empty() { 0.0 } else { all.iter().sum::<f64>() / all.len() as f64 };
+    Ok(report)
+}
+
+fn publish_shutdown(ports: &SimulatorPorts, last: Tick, n: usize) -> Result<(), BusError> {
+    let tick = Tick { flags: flags::SHUTDOWN, step: last.step + 1, ..last };
+    let sample = ports
+        .state
+        .loan_slice_uninit(n)
+        .map_err(|e| BusError::Iceoryx { context: "loan".into(), message: e.to_string() })?;
+    let sample = sample.write_from_fn(|i| UavState { tick, uav: i as u32, ..Default::default() });
+    sample.send().map_err(|e| BusError::Iceoryx { context: "send shutdown".into(), message: e.to_string() })?;
+    ports.state_ev.notify().map_err(|e| BusError::Iceoryx { context: "notify".into(), message: e.to_string() })?;
+    Ok(())
+}

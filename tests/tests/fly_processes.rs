@@ -1,0 +1,108 @@
+//! The multi-process flock over iceoryx2: the real simulator, leader and follower binaries.
+
+use follower::PolicyKind;
+use learner::eval::evaluate;
+use simulator::{SimConfig, Start};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn flock(args: &[&str]) -> Output {
+    Command::new(flock_tests::bin("flock")).args(args).output().expect("run flock")
+}
+
+fn fly_json(args: &[&str]) -> serde_json::Value {
+    let mut all = vec!["fly", "--json"];
+    all.extend_from_slice(args);
+    let out = flock(&all);
+    assert!(out.status.success(), "flock {all:?} failed: {}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).expect("JSON report")
+}
+
+fn means(report: &serde_json::Value, follower: usize) -> Vec<f64> {
+    report["episode_means"].as_array().unwrap().iter().map(|e| e[follower].as_f64().unwrap()).collect()
+}
+
+#[test]
+fn processes_fly_exactly_what_the_in_process_world_flies() {
+    let sim = SimConfig::default();
+    for (policy, start) in [("imitation", Start::AtLeader), ("random", Start::Random)] {
+        let report = fly_json(&["--policy", policy, "--followers", "1", "--episodes", "3"]);
+        let kind: PolicyKind = policy.parse().unwrap();
+        let mut make = |ep| kind.build(&sim, ep, 1);
+        let inproc = evaluate(&sim, 3, 0, start, &mut make);
+        assert_eq!(report["missed"], serde_json::json!([0, 0]), "{policy}");
+        assert_eq!(means(&report, 0), inproc.episode_means, "{policy}: processes and in-process differ");
+    }
+}
+
+#[test]
+fn more_follower_processes_leave_follower_1_unchanged() {
+    let one = fly_json(&["--policy", "random", "--followers", "1", "--episodes", "2", "--family", "train"]);
+    let four = fly_json(&["--policy", "random", "--followers", "4", "--episodes", "2", "--family", "train"]);
+    assert_eq!(means(&one, 0), means(&four, 0));
+    assert_ne!(means(&four, 0), means(&four, 1));
+    assert_eq!(four["steps"], 60);
+}
+
+#[test]
+fn a_trained_policy_file_flies_over_processes() {
+    let dir = std::env::temp_dir().join(format!("flock-fly-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = Command::new(flock_tests::bin("flock"))
+        .args(["train", "--method", "cacer", "--episodes", "3", "--out"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let policy = dir.join("policy.safetensors");
+    let report = fly_json(&["--policy", policy.to_str().unwrap(), "--followers", "2", "--episodes", "2"]);
+    let sim = SimConfig::default();
+    let kind = PolicyKind::parse_or_load(policy.to_str().unwrap(), &sim).unwrap();
+    let mut make = |ep| kind.build(&sim, ep, 1);
+    let inproc = evaluate(&sim, 2, 0, Start::Random, &mut make);
+    assert_eq!(means(&report, 0), inproc.episode_means);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn bad_input_starts_no_process() {
+    let out = flock(&["fly", "--policy", "no-such-policy"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no-such-policy"));
+    let out = flock(&["fly", "--policy", "imitation", "--leader", "zigzag"]);
+    assert_eq!(out.status.code(), Some(2));
+}
+
+fn spawn(name: &str, args: &[&str]) -> Child {
+    Command::new(flock_tests::bin(name)).args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap()
+}
+
+#[test]
+fn a_killed_follower_costs_one_timeout_and_the_flock_flies_on() {
+    let run = format!("kill-test-{}", std::process::id());
+    let sim = spawn(
+        "simulator",
+        &["--run-id", &run, "--followers", "2", "--episodes", "200", "--family", "test", "--command-timeout-ms", "200"],
+    );
+    let mut leader = spawn("leader", &["--run-id", &run]);
+    let mut f1 = spawn("follower", &["--run-id", &run, "--id", "1", "--policy", "random"]);
+    let mut f2 = spawn("follower", &["--run-id", &run, "--id", "2", "--policy", "random"]);
+    std::thread::sleep(Duration::from_millis(100));
+    // kill -9, by PID.
+    let status = Command::new("kill").args(["-9", &f2.id().to_string()]).status().unwrap();
+    assert!(status.success());
+    let _ = f2.wait();
+    let started = Instant::now();
+    let out = sim.wait_with_output().unwrap();
+    assert!(out.status.success(), "simulator: {}", String::from_utf8_lossy(&out.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(report["steps"], 200 * 120);
+    let missed: Vec<u64> = report["missed"].as_array().unwrap().iter().map(|m| m.as_u64().unwrap()).collect();
+    assert_eq!(missed[0], 0, "the leader missed commands: {missed:?}");
+    assert_eq!(missed[1], 0, "follower 1 missed commands: {missed:?}");
+    assert!(missed[2] > 0, "the killed follower's misses were not counted: {missed:?}");
+    // One timeout, not one per step: the rest of the run is fast.
+    assert!(started.elapsed() < Duration::from_secs(20), "took {:?}", started.elapsed());
+    assert!(leader.wait().unwrap().success());
+    assert!(f1.wait().unwrap().success());
+}
