@@ -42,6 +42,12 @@ pub struct FlyArgs {
     pub json: bool,
 }
 
+/// A run id no other run on this machine has: the prefix, this process id, and the time.
+pub fn new_run_id(prefix: &str) -> String {
+    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.subsec_nanos());
+    format!("{prefix}-{}-{nanos}", std::process::id())
+}
+
 /// A sibling binary of the running `flock` (cargo puts all of a workspace's binaries in
 /// one folder).
 pub fn sibling(name: &str) -> Result<PathBuf> {
@@ -59,7 +65,33 @@ pub fn sibling(name: &str) -> Result<PathBuf> {
 
 /// Kills the children that are still running when dropped (an error path must not leave
 /// processes behind).
-struct Flock(Vec<(String, Child)>);
+pub struct Flock(pub Vec<(String, Child)>);
+
+impl Flock {
+    /// Waits (up to `grace` in all) for every child but the first to exit successfully,
+    /// returning their standard output.
+    pub fn wait_rest(&mut self, grace: Duration) -> Result<Vec<String>> {
+        let deadline = Instant::now() + grace;
+        let mut outs = Vec::new();
+        for (name, c) in self.0.iter_mut().skip(1) {
+            loop {
+                match c.try_wait()? {
+                    Some(s) if s.success() => break,
+                    Some(s) => bail!("{name} failed ({s})"),
+                    None if Instant::now() > deadline => bail!("{name} did not stop after the simulator finished"),
+                    None => std::thread::sleep(Duration::from_millis(20)),
+                }
+            }
+            let mut out = String::new();
+            if let Some(mut o) = c.stdout.take() {
+                use std::io::Read;
+                o.read_to_string(&mut out)?;
+            }
+            outs.push(out);
+        }
+        Ok(outs)
+    }
+}
 
 impl Drop for Flock {
     fn drop(&mut self) {
@@ -82,8 +114,7 @@ pub fn run(a: FlyArgs) -> Result<()> {
         "auto" => "random",
         s => s,
     };
-    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.subsec_nanos());
-    let run_id = format!("fly-{}-{nanos}", std::process::id());
+    let run_id = new_run_id("fly");
     let common = |cmd: &mut Command| {
         cmd.arg("--run-id").arg(&run_id);
         if let Some(c) = &a.config {
@@ -100,12 +131,12 @@ pub fn run(a: FlyArgs) -> Result<()> {
     flock.0.push(("simulator".into(), sim.spawn().context("cannot start the simulator")?));
     let mut lead = Command::new(sibling("leader")?);
     common(&mut lead);
-    lead.args(["--mission", &a.leader]);
+    lead.args(["--mission", &a.leader]).stdout(Stdio::null());
     flock.0.push(("leader".into(), lead.spawn().context("cannot start the leader")?));
     for k in 1..=a.followers {
         let mut f = Command::new(sibling("follower")?);
         common(&mut f);
-        f.args(["--id", &k.to_string(), "--policy", &a.policy]);
+        f.args(["--id", &k.to_string(), "--policy", &a.policy]).stdout(Stdio::null());
         flock.0.push((format!("follower {k}"), f.spawn().with_context(|| format!("cannot start follower {k}"))?));
     }
 
@@ -118,17 +149,7 @@ pub fn run(a: FlyArgs) -> Result<()> {
         bail!("the simulator failed ({status}); see its message above");
     }
     // The others leave on the shutdown the simulator sent; give them a moment.
-    let deadline = Instant::now() + Duration::from_secs(10);
-    for (name, c) in flock.0.iter_mut().skip(1) {
-        loop {
-            match c.try_wait()? {
-                Some(s) if s.success() => break,
-                Some(s) => bail!("{name} failed ({s})"),
-                None if Instant::now() > deadline => bail!("{name} did not stop after the simulator finished"),
-                None => std::thread::sleep(Duration::from_millis(20)),
-            }
-        }
-    }
+    flock.wait_rest(Duration::from_secs(10))?;
     let report: serde_json::Value = serde_json::from_str(out.trim()).context("cannot read the simulator's report")?;
     if a.json {
         println!("{}", out.trim());

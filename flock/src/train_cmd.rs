@@ -41,12 +41,25 @@ pub struct TrainArgs {
     /// may extend the budget; the other options come from the checkpoint).
     #[arg(long, value_name = "CHECKPOINT")]
     pub resume: Option<PathBuf>,
+    /// Train with separate processes over iceoryx2: a simulator, a leader, the learner and
+    /// --followers follower processes that push transitions to the learner and fly its newest
+    /// weights. --episodes counts follower-episodes. (Checkpoints and --resume are for the
+    /// in-process trainer only, for now.)
+    #[arg(long)]
+    pub processes: bool,
+    /// Follower processes (with --processes).
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u32).range(1..=256), requires = "processes")]
+    pub followers: u32,
     /// Write a checkpoint every this many episodes (and always at the end).
     #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(1..))]
     pub checkpoint_every: u64,
 }
 
 pub fn run(a: TrainArgs) -> Result<()> {
+    if a.processes {
+        anyhow::ensure!(a.resume.is_none(), "--resume works with the in-process trainer only");
+        return run_processes(a);
+    }
     let (mut trainer, dir, cfg) = match &a.resume {
         Some(ck) => {
             let trainer =
@@ -136,5 +149,100 @@ pub fn write_curve(path: &Path, method: MethodKind, seed: u64, curve: &[learner:
         writeln!(f, "{method},{seed},{},{},{}", c.episodes, c.g_ave, c.updates)?;
     }
     f.flush()?;
+    Ok(())
+}
+
+/// `flock train --processes`: the runtime's shape, one process each.
+fn run_processes(a: TrainArgs) -> Result<()> {
+    use crate::fly_cmd::{Flock, new_run_id, sibling};
+    use std::process::{Command, Stdio};
+    let method: MethodKind = a.method.parse()?;
+    let mut cfg = crate::cli::load_config(a.config.as_ref())?;
+    if let Some(t) = a.threads {
+        cfg.learner.threads = t as usize;
+    }
+    cfg.validate()?;
+    // Builds the method once here so that bad input fails before anything starts.
+    learner::build(method, &cfg.learner, cfg.mdp.gamma, a.seed)?;
+    let n = a.followers as u64;
+    let episodes = a.episodes.unwrap_or(DEFAULT_EPISODES);
+    let world_episodes = episodes.div_ceil(n);
+    let dir = crate::run_dir::create(a.out.as_deref(), &format!("train-{}-seed{}-processes", method, a.seed))?;
+    let config = dir.join("config.toml");
+    std::fs::write(&config, cfg.to_toml())?;
+    let policy_path = dir.join("policy.safetensors");
+    let run_id = new_run_id("train");
+    let with = |name: &str| -> Result<Command> {
+        let mut c = Command::new(sibling(name)?);
+        c.arg("--run-id").arg(&run_id).arg("--config").arg(&config).stdout(Stdio::piped());
+        Ok(c)
+    };
+    let started = std::time::Instant::now();
+    let mut flock = Flock(Vec::new());
+    let mut sim = with("simulator")?;
+    sim.args(["--followers", &n.to_string(), "--episodes", &world_episodes.to_string()]).args([
+        "--family",
+        "train",
+        "--seed",
+        &a.seed.to_string(),
+        "--start",
+        "random",
+    ]);
+    flock.0.push(("simulator".into(), sim.spawn().context("cannot start the simulator")?));
+    let mut learner_cmd = with("learner")?;
+    learner_cmd.args(["--method", method.name(), "--seed", &a.seed.to_string()]).arg("--policy-out").arg(&policy_path);
+    flock.0.push(("learner".into(), learner_cmd.spawn().context("cannot start the learner")?));
+    flock.0.push(("leader".into(), with("leader")?.spawn().context("cannot start the leader")?));
+    for k in 1..=n {
+        let mut f = with("follower")?;
+        f.args(["--id", &k.to_string(), "--train"]);
+        flock.0.push((format!("follower {k}"), f.spawn().with_context(|| format!("cannot start follower {k}"))?));
+    }
+    eprintln!("train {method}: {n} follower process(es), {world_episodes} episode(s) each, run id {run_id}");
+    let (_, sim) = &mut flock.0[0];
+    let mut sim_out = String::new();
+    std::io::Read::read_to_string(&mut sim.stdout.take().expect("piped"), &mut sim_out)?;
+    let status = sim.wait()?;
+    anyhow::ensure!(status.success(), "the simulator failed ({status})");
+    let outs = flock.wait_rest(std::time::Duration::from_secs(120))?;
+    let learner_report: serde_json::Value =
+        serde_json::from_str(outs[0].trim()).context("cannot read the learner's report")?;
+    let followers: Vec<serde_json::Value> = outs[2..]
+        .iter()
+        .map(|o| serde_json::from_str(o.trim()))
+        .collect::<Result<_, _>>()
+        .context("follower reports")?;
+    let sent: u64 = followers.iter().map(|f| f["transitions_sent"].as_u64().unwrap_or(0)).sum();
+    let received = learner_report["transitions"].as_u64().unwrap_or(0);
+    let seconds = started.elapsed().as_secs_f64();
+
+    let sim_cfg = cfg.sim();
+    let kind = PolicyKind::parse_or_load(&policy_path.display().to_string(), &sim_cfg)?;
+    let mut make = |ep| kind.build(&sim_cfg, ep, 1);
+    let eval = evaluate(&sim_cfg, TEST_EPISODES, 0, Start::Random, &mut make);
+    let summary = serde_json::json!({
+        "method": method.name(),
+        "seed": a.seed,
+        "mode": "processes",
+        "follower_processes": n,
+        "episodes": world_episodes * n,
+        "seconds": seconds,
+        "learner": learner_report,
+        "followers": followers,
+        "simulator": serde_json::from_str::<serde_json::Value>(sim_out.trim()).unwrap_or_default(),
+        "transitions_sent": sent,
+        "transitions_received": received,
+        "eval": { "protocol": "Table 2: 100 test episodes x 120 steps, exploration off",
+                  "g_ave": eval.g_ave, "var": eval.var, "in_band_fraction": eval.in_band },
+    });
+    std::fs::write(dir.join("summary.json"), serde_json::to_string_pretty(&summary)? + "\n")?;
+    println!("run folder  {}", dir.display());
+    println!("policy      {}", policy_path.display());
+    println!("processes   simulator, leader, learner, {n} follower(s); {seconds:.1} s");
+    println!("transitions {sent} sent, {received} received by the learner");
+    println!("weights     version {} reached the followers", learner_report["newest_version_in_transitions"]);
+    println!("G_Ave       {:.3}  (Table 2 protocol)", eval.g_ave);
+    println!("Var         {:.3}", eval.var);
+    anyhow::ensure!(sent == received, "{} transition(s) sent were not received", sent.abs_diff(received));
     Ok(())
 }

@@ -1,25 +1,52 @@
 //! The follower process: on every tick it builds z (Eq. 2) from its own state, which the
 //! simulator publishes, and the leader's broadcast, runs its policy, and sends its roll
-//! setpoint to the simulator.
+//! setpoint to the simulator. In training mode it flies the learner's actor with
+//! exploration and sends its transitions to the learner.
 
 use crate::PolicyKind;
-use messages::bus::{Bus, BusError, Topic, send, wait};
-use messages::{PROTOCOL_VERSION, RollCommand, Tick, check_protocol, flags};
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use messages::bus::{Bus, BusError, Ipc, Topic, send, wait};
+use messages::{PROTOCOL_VERSION, RollCommand, Tick, TransitionMsg, WeightsHeader, check_protocol, flags};
+use nn::{Activation, Mlp, MlpSpec, Workspace};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
 use simulator::process::episode_of;
-use simulator::{SimConfig, UavState, mdp};
+use simulator::{Observation, Purpose, SimConfig, UavState, mdp};
 use std::time::Duration;
+
+/// What the follower flies with.
+#[derive(Debug, Clone)]
+pub enum Mode {
+    /// A fixed policy, no learning.
+    Fly(PolicyKind),
+    /// The learner's actor with Gaussian exploration (Eq. 9), sending its transitions to
+    /// the learner and swapping in every newer weights blob the learner publishes.
+    Train,
+}
 
 #[derive(Debug, Clone)]
 pub struct FollowerProcessOptions {
     pub run_id: String,
     /// UAV id, 1..=N.
     pub id: u32,
-    pub policy: PolicyKind,
+    pub mode: Mode,
     pub timeout: Duration,
 }
 
-/// Runs until the leader passes on the simulator's shutdown; returns the steps flown.
-pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<u64, BusError> {
+/// What one follower process did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct FollowerReport {
+    pub steps: u64,
+    pub transitions_sent: u64,
+    /// Newest weights version the follower flew with (Train mode).
+    pub weights_version: u64,
+}
+
+/// Runs until the leader passes on the simulator's shutdown.
+pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<FollowerReport, BusError> {
     let bus = Bus::new(&o.run_id)?;
     bus.wait_for_services(o.timeout)?;
     let states = bus.state_subscriber()?;
@@ -31,21 +58,30 @@ pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<u64, BusError>
     send(&command, &command_ev, RollCommand { tick: hello, uav: o.id, ..Default::default() })?;
 
     let rx = |e: iceoryx2::port::ReceiveError| BusError::Iceoryx { context: "receive".into(), message: e.to_string() };
-    let mut policy = None;
+    let mut brain = match &o.mode {
+        Mode::Fly(kind) => Brain::Fly { kind: kind.clone(), policy: None },
+        Mode::Train => Brain::Learn(Box::new(Learning::connect(&bus, cfg, o)?)),
+    };
     let mut own: Option<messages::UavState> = None;
-    let mut steps = 0;
+    let mut report = FollowerReport::default();
+    let mut last_heard = std::time::Instant::now();
     loop {
-        if !wait(&broadcast_ev, o.timeout)? {
+        wait(&broadcast_ev, o.timeout)?;
+        if last_heard.elapsed() > o.timeout {
             return Err(BusError::Iceoryx {
                 context: format!("no broadcast from the leader for {:?}", o.timeout),
                 message: "is it still running?".into(),
             });
         }
         while let Some(b) = broadcasts.receive().map_err(rx)? {
+            last_heard = std::time::Instant::now();
             let b = *b.payload();
             check_protocol(&b.tick)?;
             if b.tick.flags & flags::SHUTDOWN != 0 {
-                return Ok(steps);
+                if let Brain::Learn(l) = &brain {
+                    report.weights_version = l.version;
+                }
+                return Ok(report);
             }
             // The simulator published this step's states before the leader read them, so
             // our own state for the step is already in the buffer.
@@ -62,17 +98,27 @@ pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<u64, BusError>
                     message: format!("no state of UAV {} for step {} of episode {}", o.id, b.tick.step, b.tick.episode),
                 });
             };
-            if b.tick.flags & flags::EPISODE_START != 0 || policy.is_none() {
-                let ep = episode_of(&b.tick).ok_or_else(|| BusError::Iceoryx {
-                    context: "broadcast".into(),
-                    message: format!("unknown seed family {}", b.tick.family),
-                })?;
-                policy = Some(o.policy.build(cfg, ep, o.id));
-            }
+            let ep = episode_of(&b.tick).ok_or_else(|| BusError::Iceoryx {
+                context: "broadcast".into(),
+                message: format!("unknown seed family {}", b.tick.family),
+            })?;
             let leader = UavState { x: b.x, y: b.y, psi: b.psi, phi: b.phi, phi_dot: 0.0 };
             let mine = UavState { x: me.x, y: me.y, psi: me.psi, phi: me.phi, phi_dot: 0.0 };
             let z = mdp::observe(&leader, b.setpoint, &mine);
-            let c = policy.as_mut().expect("built above").command(&z);
+            let c = match &mut brain {
+                Brain::Fly { kind, policy } => {
+                    if b.tick.flags & flags::EPISODE_START != 0 || policy.is_none() {
+                        *policy = Some(kind.build(cfg, ep, o.id));
+                    }
+                    policy.as_mut().expect("built above").command(&z)
+                }
+                Brain::Learn(l) => {
+                    if l.step(&b.tick, ep, &z)? {
+                        report.transitions_sent += 1;
+                    }
+                    l.command
+                }
+            };
             send(
                 &command,
                 &command_ev,
@@ -82,10 +128,163 @@ pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<u64, BusError>
                     _pad: 0,
                     setpoint: c.setpoint,
                     action: c.action,
-                    weights_version: 0,
+                    weights_version: brain.version(),
                 },
             )?;
-            steps += 1;
+            report.steps += 1;
         }
+    }
+}
+
+enum Brain {
+    Fly { kind: PolicyKind, policy: Option<Box<dyn crate::FollowerPolicy>> },
+    Learn(Box<Learning>),
+}
+
+impl Brain {
+    fn version(&self) -> u64 {
+        match self {
+            Brain::Fly { .. } => 0,
+            Brain::Learn(l) => l.version,
+        }
+    }
+}
+
+/// The learning follower: the actor as the learner last published it, exploration, and
+/// the transition of the previous step waiting for its reward and next state.
+struct Learning {
+    id: u32,
+    weights: Subscriber<Ipc, [f32], WeightsHeader>,
+    transitions: Publisher<Ipc, TransitionMsg, ()>,
+    transition_ev: Notifier<Ipc>,
+    actor: Mlp,
+    ws: Workspace,
+    scale: Vec<f32>,
+    version: u64,
+    sigma: f64,
+    explore: Option<(u64, ChaCha8Rng)>,
+    pending: Option<(Tick, Observation, f32, u64)>,
+    reward: mdp::RewardParams,
+    action_bound: f64,
+    roll_bound: f64,
+    command: crate::Command,
+}
+
+impl Learning {
+    fn connect(bus: &Bus, cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<Learning, BusError> {
+        let weights = bus.weights_subscriber()?;
+        let weights_ev = bus.listener(Topic::Weights)?;
+        let spec = MlpSpec::deep(6, Activation::Tanh);
+        let mut l = Learning {
+            id: o.id,
+            weights,
+            transitions: bus.transition_publisher()?,
+            transition_ev: bus.notifier(Topic::Transition)?,
+            actor: Mlp::from_params(spec.clone(), vec![0.0; spec.num_params()]).expect("length matches the spec"),
+            ws: Workspace::new(),
+            scale: nn::spec_input_scale(),
+            version: 0,
+            sigma: 0.0,
+            explore: None,
+            pending: None,
+            reward: mdp::RewardParams { d1: cfg.mdp.d1_m, d2: cfg.mdp.d2_m, omega: cfg.mdp.omega_per_m },
+            action_bound: cfg.mdp.action_bound_deg.to_radians(),
+            roll_bound: cfg.mdp.roll_bound_deg.to_radians(),
+            command: crate::Command { action: 0.0, setpoint: 0.0 },
+        };
+        // The learner publishes its initial actor before anything flies: wait for it.
+        let start = std::time::Instant::now();
+        while !l.refresh_weights()? {
+            if start.elapsed() > o.timeout {
+                return Err(BusError::Iceoryx {
+                    context: format!("follower {}", o.id),
+                    message: format!("no weights from a learner within {:?}: start the learner process", o.timeout),
+                });
+            }
+            wait(&weights_ev, o.timeout)?;
+        }
+        Ok(l)
+    }
+
+    /// Takes the newest blob the learner has published, if any is new; true if one was.
+    fn refresh_weights(&mut self) -> Result<bool, BusError> {
+        let mut fresh = false;
+        while let Some(s) = self
+            .weights
+            .receive()
+            .map_err(|e| BusError::Iceoryx { context: "receive weights".into(), message: e.to_string() })?
+        {
+            let h = *s.user_header();
+            if h.protocol != messages::PROTOCOL_VERSION {
+                return Err(
+                    messages::ProtocolMismatch { found: h.protocol, expected: messages::PROTOCOL_VERSION }.into()
+                );
+            }
+            let spec = self.actor.spec();
+            if h.layout_hash != spec.layout_hash() || s.payload().len() != spec.num_params() {
+                return Err(BusError::Iceoryx {
+                    context: format!("follower {}", self.id),
+                    message: format!(
+                        "weights of layout {:#x} with {} values, this follower flies {} ({} values, layout {:#x})",
+                        h.layout_hash,
+                        s.payload().len(),
+                        spec.describe(),
+                        spec.num_params(),
+                        spec.layout_hash()
+                    ),
+                });
+            }
+            if !fresh || h.version > self.version {
+                self.actor.params_mut().copy_from_slice(s.payload());
+                self.version = h.version;
+                self.sigma = h.sigma;
+                fresh = true;
+            }
+        }
+        Ok(fresh)
+    }
+
+    /// One step: send the previous step's transition now that its reward and next state
+    /// are known (true if one was sent), and choose this step's command (none is due at
+    /// the end of an episode; the ack carries the last one).
+    fn step(&mut self, tick: &Tick, ep: simulator::EpisodeId, z: &Observation) -> Result<bool, BusError> {
+        let mut sent = false;
+        // The previous step's transition, now that its reward and next state are known.
+        if let Some((prev, z_prev, a_prev, v_prev)) = self.pending.take()
+            && prev.family == tick.family
+            && prev.seed == tick.seed
+            && prev.episode == tick.episode
+            && prev.step + 1 == tick.step
+        {
+            let t = TransitionMsg {
+                tick: prev,
+                follower: self.id,
+                _pad: 0,
+                z: z_prev.map(|v| v as f32),
+                action: a_prev,
+                // Eq. 5 from the state reached.
+                reward: mdp::reward(z, &self.reward) as f32,
+                z_next: z.map(|v| v as f32),
+                weights_version: v_prev,
+            };
+            send(&self.transitions, &self.transition_ev, t)?;
+            sent = true;
+        }
+        if tick.flags & flags::EPISODE_END != 0 {
+            return Ok(sent);
+        }
+        self.refresh_weights()?;
+        if self.explore.as_ref().is_none_or(|(e, _)| *e != tick.episode) || tick.flags & flags::EPISODE_START != 0 {
+            self.explore = Some((tick.episode, ep.stream(self.id, Purpose::Exploration)));
+        }
+        let input: Vec<f32> = z.iter().zip(&self.scale).map(|(v, s)| (*v as f32) * s).collect();
+        let mu = self.actor.forward(&input, 1, &mut self.ws)[0];
+        let noise: f64 = self.explore.as_mut().expect("set above").1.sample(StandardNormal);
+        // Eq. 9, clipped to the action range; then Eq. 4.
+        let a = (mu as f64 + self.sigma * noise).clamp(-1.0, 1.0) as f32;
+        let a_r = a as f64 * self.action_bound;
+        self.command = crate::Command { action: a_r, setpoint: mdp::roll_setpoint(z[3], a_r, self.roll_bound) };
+        self.pending = Some((*tick, *z, a, self.version));
+        Ok(sent)
     }
 }

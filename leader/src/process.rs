@@ -32,8 +32,10 @@ pub fn run(cfg: &SimConfig, o: &LeaderProcessOptions) -> Result<u64, BusError> {
 
     let mut mission: Option<Box<dyn LeaderPolicy>> = None;
     let mut steps = 0;
+    let mut last_heard = std::time::Instant::now();
     loop {
-        if !wait(&state_ev, o.timeout)? {
+        wait(&state_ev, o.timeout)?;
+        if last_heard.elapsed() > o.timeout {
             return Err(BusError::Iceoryx {
                 context: format!("no state from the simulator for {:?}", o.timeout),
                 message: "is it still running?".into(),
@@ -43,6 +45,7 @@ pub fn run(cfg: &SimConfig, o: &LeaderProcessOptions) -> Result<u64, BusError> {
             .receive()
             .map_err(|e| BusError::Iceoryx { context: "receive states".into(), message: e.to_string() })?
         {
+            last_heard = std::time::Instant::now();
             let all = sample.payload();
             let Some(me) = all.first() else { continue };
             check_protocol(&me.tick)?;

@@ -10,6 +10,7 @@ pub mod method;
 pub mod methods;
 pub mod nets;
 pub mod pair_worker;
+pub mod process;
 pub mod run_config;
 pub mod schedule;
 pub mod trainer;

@@ -248,25 +248,9 @@ impl Trainer {
         self.block.clear();
     }
 
-    /// The trained actor as a policy file, with the normalisation and the settings that
-    /// matter to whoever flies it.
+    /// The trained actor as a policy file.
     pub fn policy(&self) -> Result<PolicyFile, TrainError> {
-        let mut metadata = BTreeMap::new();
-        let mut put = |k: &str, v: String| {
-            metadata.insert(k.to_string(), v);
-        };
-        put("method", self.opts.method.name().into());
-        put("seed", self.opts.seed.to_string());
-        put("episodes", self.episodes_done.to_string());
-        put("updates", self.method.metrics().updates.to_string());
-        put("action_bound_deg", self.sim.mdp.action_bound_deg.to_string());
-        put("roll_bound_deg", self.sim.mdp.roll_bound_deg.to_string());
-        put("d1_m", self.sim.mdp.d1_m.to_string());
-        put("d2_m", self.sim.mdp.d2_m.to_string());
-        put("control_period_s", self.sim.uav.control_period_s.to_string());
-        put("airspeed_mean_m_s", self.sim.disturbance.airspeed_mean_m_s.to_string());
-        put("sim_config_toml", self.sim.to_toml());
-        Ok(PolicyFile { mlp: self.method.actor().clone(), input_scale: INPUT_SCALE.to_vec(), metadata })
+        Ok(policy_file(self.method.as_ref(), &self.sim, self.opts.seed, self.episodes_done))
     }
 
     /// Everything needed to resume, written atomically. Call between rounds (any time
@@ -327,4 +311,25 @@ impl Trainer {
         }
         Ok(t)
     }
+}
+
+/// A method's actor as a policy file, with the normalisation and the settings that matter
+/// to whoever flies it.
+pub fn policy_file(method: &dyn Method, sim: &SimConfig, seed: u64, episodes: u64) -> PolicyFile {
+    let mut metadata = BTreeMap::new();
+    let mut put = |k: &str, v: String| {
+        metadata.insert(k.to_string(), v);
+    };
+    put("method", method.kind().name().into());
+    put("seed", seed.to_string());
+    put("episodes", episodes.to_string());
+    put("updates", method.metrics().updates.to_string());
+    put("action_bound_deg", sim.mdp.action_bound_deg.to_string());
+    put("roll_bound_deg", sim.mdp.roll_bound_deg.to_string());
+    put("d1_m", sim.mdp.d1_m.to_string());
+    put("d2_m", sim.mdp.d2_m.to_string());
+    put("control_period_s", sim.uav.control_period_s.to_string());
+    put("airspeed_mean_m_s", sim.disturbance.airspeed_mean_m_s.to_string());
+    put("sim_config_toml", sim.to_toml());
+    PolicyFile { mlp: method.actor().clone(), input_scale: INPUT_SCALE.to_vec(), metadata }
 }

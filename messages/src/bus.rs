@@ -4,10 +4,16 @@
 //!
 //! The simulator creates every service, sized for its N followers (iceoryx2's defaults of
 //! 2 publishers and a buffer of 2 would drop commands of a many-to-one channel). The other
-//! processes open them; what they ask for is a minimum, so they need not know N. Nothing
-//! here overwrites unread samples: overflow is off and full buffers make the sender retry.
+//! processes open them; what they ask for is a minimum, so they need not know N.
+//!
+//! States, broadcasts and commands are one-per-step values in lockstep: a reader's buffer
+//! holds several steps, and should it ever fill (a reader that died or stalls), the oldest
+//! is overwritten rather than the writer blocked, since a publisher that retried on a dead
+//! reader's full buffer would stall the whole flock; the simulator's command timeout counts
+//! what goes missing. Transitions are different: never overwritten, a full buffer makes the
+//! follower wait (backpressure), so every transition sent is received.
 
-use crate::types::{LeaderBroadcast, RollCommand, UavState};
+use crate::types::{LeaderBroadcast, RollCommand, TransitionMsg, UavState, WeightsHeader};
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -45,6 +51,10 @@ pub enum Topic {
     Broadcast,
     /// Leader and followers -> simulator: roll setpoints.
     Command,
+    /// Followers -> learner: transitions.
+    Transition,
+    /// Learner -> followers: actor weights.
+    Weights,
 }
 
 impl Topic {
@@ -53,6 +63,8 @@ impl Topic {
             Topic::State => "state",
             Topic::Broadcast => "leader/broadcast",
             Topic::Command => "command",
+            Topic::Transition => "learner/transition",
+            Topic::Weights => "learner/weights",
         }
     }
 }
@@ -61,6 +73,8 @@ impl Topic {
 const SPARE_SUBSCRIBERS: usize = 4;
 /// Samples one subscriber buffers per publisher in lockstep (one per tick, plus slack).
 const BUFFER: usize = 4;
+/// Transitions the learner buffers per follower before the follower has to wait.
+const TRANSITION_BUFFER: usize = 256;
 
 pub struct Bus {
     node: Node<Ipc>,
@@ -102,7 +116,7 @@ impl Bus {
             .max_publishers(1)
             .max_subscribers(subs)
             .subscriber_max_buffer_size(BUFFER)
-            .enable_safe_overflow(false)
+            .enable_safe_overflow(true)
             .create()
             .map_err(iox("cannot create the state service (is another simulator running with this run id?)"))?;
         let broadcast = self
@@ -112,7 +126,7 @@ impl Bus {
             .max_publishers(2)
             .max_subscribers(subs)
             .subscriber_max_buffer_size(BUFFER)
-            .enable_safe_overflow(false)
+            .enable_safe_overflow(true)
             .create()
             .map_err(iox("cannot create the broadcast service"))?;
         let command = self
@@ -122,11 +136,35 @@ impl Bus {
             .max_publishers(uavs + SPARE_SUBSCRIBERS)
             .max_subscribers(1 + SPARE_SUBSCRIBERS)
             .subscriber_max_buffer_size(BUFFER * 2)
-            .enable_safe_overflow(false)
+            .enable_safe_overflow(true)
             .create()
             .map_err(iox("cannot create the command service"))?;
+        let transition = self
+            .node
+            .service_builder(&self.name(Topic::Transition)?)
+            .publish_subscribe::<TransitionMsg>()
+            .max_publishers(uavs + SPARE_SUBSCRIBERS)
+            .max_subscribers(1 + SPARE_SUBSCRIBERS)
+            .subscriber_max_buffer_size(TRANSITION_BUFFER)
+            .enable_safe_overflow(false)
+            .create()
+            .map_err(iox("cannot create the transition service"))?;
+        // Weights: the newest blob is all a follower needs, so a new one may replace an
+        // unread old one; history 1 hands the newest to a follower that joins late.
+        let weights = self
+            .node
+            .service_builder(&self.name(Topic::Weights)?)
+            .publish_subscribe::<[f32]>()
+            .user_header::<WeightsHeader>()
+            .max_publishers(1 + SPARE_SUBSCRIBERS)
+            .max_subscribers(subs)
+            .subscriber_max_buffer_size(2)
+            .history_size(1)
+            .enable_safe_overflow(true)
+            .create()
+            .map_err(iox("cannot create the weights service"))?;
         let mut events = Vec::new();
-        for t in [Topic::State, Topic::Broadcast, Topic::Command] {
+        for t in [Topic::State, Topic::Broadcast, Topic::Command, Topic::Transition, Topic::Weights] {
             events.push(
                 self.node
                     .service_builder(&self.name(t)?)
@@ -137,19 +175,23 @@ impl Bus {
                     .map_err(iox(format!("cannot create the {} event service", t.suffix())))?,
             );
         }
-        let state_pub = state
-            .publisher_builder()
-            .initial_max_slice_len(uavs)
-            .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
-            .create()
-            .map_err(iox("state publisher"))?;
+        let state_pub =
+            state.publisher_builder().initial_max_slice_len(uavs).create().map_err(iox("state publisher"))?;
         let command_sub = command.subscriber_builder().create().map_err(iox("command subscriber"))?;
         Ok(SimulatorPorts {
             state: state_pub,
             state_ev: self.notifier(Topic::State)?,
             commands: command_sub,
             command_ev: self.listener(Topic::Command)?,
-            _services: Services { _state: state, _broadcast: broadcast, _command: command, _events: events },
+            transition_ev: self.notifier(Topic::Transition)?,
+            _services: Services {
+                _state: state,
+                _broadcast: broadcast,
+                _command: command,
+                _transition: transition,
+                _weights: weights,
+                _events: events,
+            },
         })
     }
 
@@ -208,10 +250,7 @@ impl Bus {
             .publish_subscribe::<LeaderBroadcast>()
             .open()
             .map_err(iox("open the broadcast service"))?;
-        s.publisher_builder()
-            .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
-            .create()
-            .map_err(iox("broadcast publisher"))
+        s.publisher_builder().create().map_err(iox("broadcast publisher"))
     }
 
     pub fn broadcast_subscriber(&self) -> Result<Subscriber<Ipc, LeaderBroadcast, ()>, BusError> {
@@ -231,11 +270,72 @@ impl Bus {
             .publish_subscribe::<RollCommand>()
             .open()
             .map_err(iox("open the command service"))?;
+        s.publisher_builder().create().map_err(iox("command publisher"))
+    }
+}
+
+impl Bus {
+    pub fn transition_publisher(&self) -> Result<Publisher<Ipc, TransitionMsg, ()>, BusError> {
+        let s = self
+            .node
+            .service_builder(&self.name(Topic::Transition)?)
+            .publish_subscribe::<TransitionMsg>()
+            .open()
+            .map_err(iox("open the transition service"))?;
+        // Backpressure, not loss: a follower waits while the learner's buffer is full.
         s.publisher_builder()
             .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
             .create()
-            .map_err(iox("command publisher"))
+            .map_err(iox("transition publisher"))
     }
+
+    pub fn transition_subscriber(&self) -> Result<Subscriber<Ipc, TransitionMsg, ()>, BusError> {
+        let s = self
+            .node
+            .service_builder(&self.name(Topic::Transition)?)
+            .publish_subscribe::<TransitionMsg>()
+            .open()
+            .map_err(iox("open the transition service"))?;
+        s.subscriber_builder().buffer_size(TRANSITION_BUFFER).create().map_err(iox("transition subscriber"))
+    }
+
+    /// The learner's weights publisher for a network of `len` parameters.
+    pub fn weights_publisher(&self, len: usize) -> Result<Publisher<Ipc, [f32], WeightsHeader>, BusError> {
+        let s = self
+            .node
+            .service_builder(&self.name(Topic::Weights)?)
+            .publish_subscribe::<[f32]>()
+            .user_header::<WeightsHeader>()
+            .open()
+            .map_err(iox("open the weights service"))?;
+        s.publisher_builder().initial_max_slice_len(len).create().map_err(iox("weights publisher"))
+    }
+
+    pub fn weights_subscriber(&self) -> Result<Subscriber<Ipc, [f32], WeightsHeader>, BusError> {
+        let s = self
+            .node
+            .service_builder(&self.name(Topic::Weights)?)
+            .publish_subscribe::<[f32]>()
+            .user_header::<WeightsHeader>()
+            .open()
+            .map_err(iox("open the weights service"))?;
+        s.subscriber_builder().history_request(1).create().map_err(iox("weights subscriber"))
+    }
+}
+
+/// Publishes one weights blob (loaned from shared memory, written once) and wakes readers.
+pub fn publish_weights(
+    p: &Publisher<Ipc, [f32], WeightsHeader>,
+    ev: &Notifier<Ipc>,
+    header: WeightsHeader,
+    params: &[f32],
+) -> Result<(), BusError> {
+    let mut sample = p.loan_slice_uninit(params.len()).map_err(iox("loan a weights blob"))?;
+    *sample.user_header_mut() = header;
+    let sample = sample.write_from_slice(params);
+    sample.send().map_err(iox("send weights"))?;
+    ev.notify().map_err(iox("notify weights"))?;
+    Ok(())
 }
 
 /// The simulator's ports.
@@ -244,6 +344,8 @@ pub struct SimulatorPorts {
     pub state_ev: Notifier<Ipc>,
     pub commands: Subscriber<Ipc, RollCommand, ()>,
     pub command_ev: Listener<Ipc>,
+    /// Wakes the learner (at shutdown, so that it sees the final state).
+    pub transition_ev: Notifier<Ipc>,
     /// A service lives while someone holds it: the simulator holds all of its run's.
     _services: Services,
 }
@@ -252,6 +354,8 @@ struct Services {
     _state: pubsub::PortFactory<Ipc, [UavState], ()>,
     _broadcast: pubsub::PortFactory<Ipc, LeaderBroadcast, ()>,
     _command: pubsub::PortFactory<Ipc, RollCommand, ()>,
+    _transition: pubsub::PortFactory<Ipc, TransitionMsg, ()>,
+    _weights: pubsub::PortFactory<Ipc, [f32], WeightsHeader>,
     _events: Vec<event::PortFactory<Ipc>>,
 }
 
@@ -272,8 +376,18 @@ pub fn refresh<P: UpdateConnections>(p: &P) -> Result<(), BusError> {
     p.update_connections().map_err(iox("update connections"))
 }
 
-/// Blocks until the listener is notified or `timeout` passes; true if notified.
+/// The longest a reader sleeps on an event before it looks at its buffers anyway.
+///
+/// Seen here: after a process of a run was killed with SIGKILL and another process on the
+/// machine created a node (which cleans up dead nodes), a live listener could miss a
+/// notification while the sample sat in its subscriber's buffer. Readers therefore wait in
+/// slices and check their buffers after each: a lost wake-up costs at most one slice,
+/// never a stalled flock, and an idle reader still wakes only 20 times a second.
+pub const WAIT_SLICE: Duration = Duration::from_millis(50);
+
+/// Blocks until the listener is notified or `timeout` (at most [`WAIT_SLICE`]) passes;
+/// true if notified. Callers check their subscribers either way.
 pub fn wait(l: &Listener<Ipc>, timeout: Duration) -> Result<bool, BusError> {
-    let n = l.timed_wait(|_| {}, timeout).map_err(iox("wait for an event"))?;
+    let n = l.timed_wait(|_| {}, timeout.min(WAIT_SLICE)).map_err(iox("wait for an event"))?;
     Ok(n > 0)
 }

@@ -13,6 +13,9 @@ pub mod flags {
     pub const SHUTDOWN: u32 = 2;
     /// A command that only announces its sender (the start-up handshake).
     pub const HELLO: u32 = 4;
+    /// The state after an episode's last control step: no command is due, but followers
+    /// that learn send the episode's last transition.
+    pub const EPISODE_END: u32 = 8;
 }
 
 /// Which seed family an episode belongs to (mirrors `simulator::Family`).
@@ -86,6 +89,41 @@ pub struct RollCommand {
     pub action: f64,
     /// Version of the actor weights that chose it (0: not a learned policy).
     pub weights_version: u64,
+}
+
+/// One transition (z, a, g, z') of one follower, for the learner's buffers.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("flock.Transition.v1")]
+pub struct TransitionMsg {
+    /// The tick of z (the step the action was taken in).
+    pub tick: Tick,
+    pub follower: u32,
+    pub _pad: u32,
+    /// Raw MDP state z (metres, radians), as the replay buffers store it.
+    pub z: [f32; 6],
+    /// Action in actor units, [-1, 1].
+    pub action: f32,
+    /// Reward g of the step (Eq. 5).
+    pub reward: f32,
+    pub z_next: [f32; 6],
+    /// Version of the weights that chose the action.
+    pub weights_version: u64,
+}
+
+/// Header of a weights blob (the payload is the actor's flat `[f32]` parameter buffer).
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("flock.WeightsHeader.v1")]
+pub struct WeightsHeader {
+    pub protocol: u32,
+    pub _pad: u32,
+    /// Increases by one with every blob the learner publishes; 0 is the initial actor.
+    pub version: u64,
+    /// `nn::MlpSpec::layout_hash` of the network the blob belongs to.
+    pub layout_hash: u64,
+    /// Exploration sigma the learner's schedule sets now (actor-output units).
+    pub sigma: f64,
 }
 
 /// A refused message: another protocol version.

@@ -186,6 +186,7 @@ pub fn run(cfg: &SimConfig, o: &SimProcessOptions) -> Result<SimReport, ProcessE
     let n = o.followers + 1;
     let ports = bus.create_services(n)?;
     handshake(&ports, n, o.start_timeout)?;
+    eprintln!("simulator: run {}: the leader and {} follower(s) connected", o.run_id, o.followers);
 
     let mut report = SimReport { episode_means: Vec::new(), g_ave: 0.0, missed: vec![0; n], steps: 0 };
     let mut setpoints = vec![0.0; n];
@@ -210,11 +211,21 @@ pub fn run(cfg: &SimConfig, o: &SimProcessOptions) -> Result<SimReport, ProcessE
                 *s += world.reward(f);
             }
             report.steps += 1;
-            last_tick = tick;
         }
+        // The state after the last step: nothing to fly, but followers that learn send the
+        // episode's last transition before they acknowledge, so none is in flight later.
+        let end = tick_of(ep, world.step_index(), flags::EPISODE_END);
+        publish(&ports, &world, end)?;
+        let got = collect(&ports, &end, &mut setpoints, &mut present, o.command_timeout)?;
+        for (i, g) in got.iter().enumerate() {
+            report.missed[i] += (!g) as u64;
+        }
+        last_tick = end;
         report.episode_means.push(sums.iter().map(|s| s / world.episode_steps() as f64).collect());
     }
     publish_shutdown(&ports, last_tick, n)?;
+    // The learner waits on transitions: wake it so that it sees the shutdown.
+    ports.transition_ev.notify().map_err(|e| BusError::Iceoryx { context: "notify".into(), message: e.to_string() })?;
     let all: Vec<f64> = report.episode_means.iter().flatten().copied().collect();
     report.g_ave = if all.is_empty() { 0.0 } else { all.iter().sum::<f64>() / all.len() as f64 };
     Ok(report)

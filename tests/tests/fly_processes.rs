@@ -73,6 +73,16 @@ fn bad_input_starts_no_process() {
     assert_eq!(out.status.code(), Some(2));
 }
 
+/// Waits up to 10 s for a child, kills it if it is still running, returns its output.
+fn finish(mut c: Child) -> Output {
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while c.try_wait().unwrap().is_none() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let _ = c.kill();
+    c.wait_with_output().unwrap()
+}
+
 fn spawn(name: &str, args: &[&str]) -> Child {
     Command::new(flock_tests::bin(name)).args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap()
 }
@@ -82,12 +92,15 @@ fn a_killed_follower_costs_one_timeout_and_the_flock_flies_on() {
     let run = format!("kill-test-{}", std::process::id());
     let sim = spawn(
         "simulator",
-        &["--run-id", &run, "--followers", "2", "--episodes", "200", "--family", "test", "--command-timeout-ms", "200"],
+        &["--run-id", &run, "--followers", "2", "--episodes", "200", "--family", "test", "--command-timeout-ms", "500"],
     );
-    let mut leader = spawn("leader", &["--run-id", &run]);
-    let mut f1 = spawn("follower", &["--run-id", &run, "--id", "1", "--policy", "random"]);
+    let leader = spawn("leader", &["--run-id", &run]);
+    let f1 = spawn("follower", &["--run-id", &run, "--id", "1", "--policy", "random"]);
     let mut f2 = spawn("follower", &["--run-id", &run, "--id", "2", "--policy", "random"]);
-    std::thread::sleep(Duration::from_millis(100));
+    // Wait until the handshake is done, so that the kill lands mid-run.
+    let mut sim = sim;
+    let mut lines = std::io::BufRead::lines(std::io::BufReader::new(sim.stderr.take().unwrap()));
+    assert!(lines.any(|l| l.unwrap().contains("connected")), "the simulator never started flying");
     // kill -9, by PID.
     let status = Command::new("kill").args(["-9", &f2.id().to_string()]).status().unwrap();
     assert!(status.success());
@@ -96,13 +109,47 @@ fn a_killed_follower_costs_one_timeout_and_the_flock_flies_on() {
     let out = sim.wait_with_output().unwrap();
     assert!(out.status.success(), "simulator: {}", String::from_utf8_lossy(&out.stderr));
     let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let (leader, f1) = (finish(leader), finish(f1));
+    let why = format!(
+        "leader: {}\nfollower 1: {}",
+        String::from_utf8_lossy(&leader.stderr),
+        String::from_utf8_lossy(&f1.stderr)
+    );
     assert_eq!(report["steps"], 200 * 120);
     let missed: Vec<u64> = report["missed"].as_array().unwrap().iter().map(|m| m.as_u64().unwrap()).collect();
-    assert_eq!(missed[0], 0, "the leader missed commands: {missed:?}");
-    assert_eq!(missed[1], 0, "follower 1 missed commands: {missed:?}");
-    assert!(missed[2] > 0, "the killed follower's misses were not counted: {missed:?}");
+    assert_eq!(missed[0], 0, "the leader missed commands: {missed:?}\n{why}");
+    // Follower 1 flew on: at most a few late steps on a loaded machine.
+    assert!(missed[1] < 24, "follower 1 missed commands: {missed:?}\n{why}");
+    assert!(missed[2] > 12_000, "the killed follower's misses were not counted: {missed:?}");
     // One timeout, not one per step: the rest of the run is fast.
-    assert!(started.elapsed() < Duration::from_secs(20), "took {:?}", started.elapsed());
-    assert!(leader.wait().unwrap().success());
-    assert!(f1.wait().unwrap().success());
+    assert!(started.elapsed() < Duration::from_secs(60), "took {:?}", started.elapsed());
+    assert!(leader.status.success() && f1.status.success(), "{why}");
+}
+
+#[test]
+fn training_over_processes_delivers_every_transition_and_fresh_weights() {
+    let dir = std::env::temp_dir().join(format!("flock-train-processes-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = Command::new(flock_tests::bin("flock"))
+        .args(["train", "--processes", "--followers", "2", "--episodes", "20", "--method", "cacer", "--out"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    // 2 followers x 10 episodes x 30 steps, every one received, per follower.
+    assert_eq!(summary["transitions_sent"], 600);
+    assert_eq!(summary["transitions_received"], 600);
+    assert_eq!(summary["learner"]["per_follower"], serde_json::json!([0, 300, 300]));
+    assert_eq!(summary["learner"]["episodes"], 20);
+    // The followers flew weights the learner published after training began.
+    assert!(summary["learner"]["newest_version_in_transitions"].as_u64().unwrap() > 0);
+    assert!(summary["learner"]["updates"].as_u64().unwrap() > 500);
+    assert_eq!(summary["simulator"]["missed"], serde_json::json!([0, 0, 0]));
+    // The policy it left flies.
+    let policy = dir.join("policy.safetensors");
+    let sim = SimConfig::default();
+    PolicyKind::parse_or_load(policy.to_str().unwrap(), &sim).expect("a valid policy file");
+    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -3,7 +3,7 @@
 
 use clap::Parser;
 use follower::PolicyKind;
-use follower::process::{self, FollowerProcessOptions};
+use follower::process::{self, FollowerProcessOptions, Mode};
 use simulator::SimConfig;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -23,8 +23,12 @@ struct Args {
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..=4096))]
     id: u32,
     /// Policy: imitation, random, hold, or a policy file from `flock train`.
-    #[arg(long, default_value = "imitation")]
+    #[arg(long, default_value = "imitation", conflicts_with = "train")]
     policy: String,
+    /// Learn instead: fly the learner's actor with exploration, send transitions to the
+    /// learner process of this run, take every newer weights blob it publishes.
+    #[arg(long)]
+    train: bool,
     /// How long to wait for the simulator, and for each next step (milliseconds).
     #[arg(long, default_value_t = 30_000)]
     timeout_ms: u64,
@@ -35,22 +39,28 @@ struct Args {
 
 fn main() -> ExitCode {
     let a = Args::parse();
-    let run = || -> anyhow::Result<u64> {
+    let run = || -> anyhow::Result<follower::process::FollowerReport> {
         let cfg = match &a.config {
             Some(p) => SimConfig::from_run_file(p)?,
             None => SimConfig::default(),
         };
-        let policy = PolicyKind::parse_or_load(&a.policy, &cfg)?;
+        let mode = if a.train { Mode::Train } else { Mode::Fly(PolicyKind::parse_or_load(&a.policy, &cfg)?) };
         let o = FollowerProcessOptions {
             run_id: a.run_id.clone(),
             id: a.id,
-            policy,
+            mode,
             timeout: Duration::from_millis(a.timeout_ms),
         };
         Ok(process::run(&cfg, &o)?)
     };
     match run() {
-        Ok(_) => ExitCode::SUCCESS,
+        Ok(r) => {
+            println!(
+                "{{\"follower\":{},\"steps\":{},\"transitions_sent\":{},\"weights_version\":{}}}",
+                a.id, r.steps, r.transitions_sent, r.weights_version
+            );
+            ExitCode::SUCCESS
+        }
         Err(e) => {
             eprintln!("follower {}: error: {e:#}", a.id);
             ExitCode::from(1)
