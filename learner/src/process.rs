@@ -42,6 +42,15 @@ pub struct LearnerReport {
     pub weights_version: u64,
     /// The newest weights version any transition was chosen with.
     pub newest_version_in_transitions: u64,
+    /// Transitions refused (not finite, action outside [-1, 1], follower id 0 or above
+    /// 4096), never inserted.
+    pub rejected: u64,
+}
+
+/// What the learner accepts: finite numbers, an action in the actor's range, a follower id.
+pub fn is_valid(t: &messages::TransitionMsg) -> bool {
+    let finite = t.z.iter().chain(&t.z_next).all(|v| v.is_finite()) && t.reward.is_finite();
+    finite && (-1.0..=1.0).contains(&t.action) && (1..=4096).contains(&t.follower)
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -87,9 +96,12 @@ pub fn run(
             .map_err(|e| BusError::Iceoryx { context: "receive transitions".into(), message: e.to_string() })?
         {
             let t = *t.payload();
-            check_protocol(&t.tick).map_err(BusError::from)?;
             got_any = true;
             last_heard = std::time::Instant::now();
+            if check_protocol(&t.tick).is_err() || !is_valid(&t) {
+                report.rejected += 1;
+                continue;
+            }
             let s = Schedule::at(learn, report.episodes, transitions_seen);
             m.insert(&Transition { z: t.z, action: t.action, reward: t.reward, z_next: t.z_next }, &s);
             transitions_seen += 1;
@@ -150,4 +162,23 @@ pub fn run(
     policy_file(m.as_ref(), sim, o.seed, report.episodes).save(&o.policy_out)?;
     report.updates = m.metrics().updates;
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use messages::TransitionMsg;
+
+    #[test]
+    fn malformed_transitions_are_refused() {
+        let good = TransitionMsg { follower: 1, action: 0.5, reward: -3.0, ..Default::default() };
+        assert!(is_valid(&good));
+        assert!(!is_valid(&TransitionMsg { reward: f32::NAN, ..good }));
+        let mut z = good;
+        z.z_next[2] = f32::INFINITY;
+        assert!(!is_valid(&z));
+        assert!(!is_valid(&TransitionMsg { action: 1.5, ..good }));
+        assert!(!is_valid(&TransitionMsg { follower: 0, ..good }));
+        assert!(!is_valid(&TransitionMsg { follower: 5000, ..good }));
+    }
 }

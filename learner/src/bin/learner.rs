@@ -53,13 +53,14 @@ fn main() -> ExitCode {
         Ok(r) => {
             let per: Vec<String> = r.per_follower.iter().map(|v| v.to_string()).collect();
             println!(
-                "{{\"transitions\":{},\"per_follower\":[{}],\"updates\":{},\"episodes\":{},\"weights_version\":{},\"newest_version_in_transitions\":{}}}",
+                "{{\"transitions\":{},\"per_follower\":[{}],\"updates\":{},\"episodes\":{},\"weights_version\":{},\"newest_version_in_transitions\":{},\"rejected\":{}}}",
                 r.transitions,
                 per.join(","),
                 r.updates,
                 r.episodes,
                 r.weights_version,
-                r.newest_version_in_transitions
+                r.newest_version_in_transitions,
+                r.rejected
             );
             ExitCode::SUCCESS
         }
