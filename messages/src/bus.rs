@@ -109,12 +109,16 @@ impl Bus {
     /// Simulator side: creates every service for `uavs` UAVs (leader included).
     pub fn create_services(&self, uavs: usize) -> Result<SimulatorPorts, BusError> {
         let subs = uavs + SPARE_SUBSCRIBERS;
+        // Every process opens every service it uses: the simulator, the learner, the leader,
+        // the followers, and spare tools (iceoryx2's default allows 20 nodes per service).
+        let nodes = uavs + 2 + SPARE_SUBSCRIBERS;
         let state = self
             .node
             .service_builder(&self.name(Topic::State)?)
             .publish_subscribe::<[UavState]>()
             .max_publishers(1)
             .max_subscribers(subs)
+            .max_nodes(nodes)
             .subscriber_max_buffer_size(BUFFER)
             .enable_safe_overflow(true)
             .create()
@@ -125,6 +129,7 @@ impl Bus {
             .publish_subscribe::<LeaderBroadcast>()
             .max_publishers(2)
             .max_subscribers(subs)
+            .max_nodes(nodes)
             .subscriber_max_buffer_size(BUFFER)
             .enable_safe_overflow(true)
             .create()
@@ -135,6 +140,7 @@ impl Bus {
             .publish_subscribe::<RollCommand>()
             .max_publishers(uavs + SPARE_SUBSCRIBERS)
             .max_subscribers(1 + SPARE_SUBSCRIBERS)
+            .max_nodes(nodes)
             .subscriber_max_buffer_size(BUFFER * 2)
             .enable_safe_overflow(true)
             .create()
@@ -145,6 +151,7 @@ impl Bus {
             .publish_subscribe::<TransitionMsg>()
             .max_publishers(uavs + SPARE_SUBSCRIBERS)
             .max_subscribers(1 + SPARE_SUBSCRIBERS)
+            .max_nodes(nodes)
             .subscriber_max_buffer_size(TRANSITION_BUFFER)
             .enable_safe_overflow(false)
             .create()
@@ -158,6 +165,7 @@ impl Bus {
             .user_header::<WeightsHeader>()
             .max_publishers(1 + SPARE_SUBSCRIBERS)
             .max_subscribers(subs)
+            .max_nodes(nodes)
             .subscriber_max_buffer_size(2)
             .history_size(1)
             .enable_safe_overflow(true)
@@ -171,6 +179,7 @@ impl Bus {
                     .event()
                     .max_notifiers(uavs + SPARE_SUBSCRIBERS)
                     .max_listeners(uavs + SPARE_SUBSCRIBERS)
+                    .max_nodes(nodes)
                     .create()
                     .map_err(iox(format!("cannot create the {} event service", t.suffix())))?,
             );

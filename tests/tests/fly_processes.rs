@@ -153,3 +153,11 @@ fn training_over_processes_delivers_every_transition_and_fresh_weights() {
     PolicyKind::parse_or_load(policy.to_str().unwrap(), &sim).expect("a valid policy file");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_flock_larger_than_iceoryx2_defaults_flies() {
+    // iceoryx2 allows 20 nodes per service unless told otherwise; 24 followers need more.
+    let report = fly_json(&["--policy", "hold", "--followers", "24", "--episodes", "1"]);
+    assert_eq!(report["steps"], 120);
+    assert!(report["missed"].as_array().unwrap().iter().all(|m| m == 0), "{}", report["missed"]);
+}
