@@ -7,8 +7,8 @@ use crate::PolicyKind;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
-use messages::bus::{Bus, BusError, Ipc, Topic, send, wait};
-use messages::{PROTOCOL_VERSION, RollCommand, Tick, TransitionMsg, WeightsHeader, check_protocol, flags};
+use messages::bus::{Bus, BusError, Hello, Ipc, Topic, send, wait};
+use messages::{RollCommand, Tick, TransitionMsg, WeightsHeader, check_protocol, flags};
 use nn::{Activation, Mlp, MlpSpec, Workspace};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -54,8 +54,7 @@ pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<FollowerReport
     let broadcast_ev = bus.listener(Topic::Broadcast)?;
     let command = bus.command_publisher()?;
     let command_ev = bus.notifier(Topic::Command)?;
-    let hello = Tick { protocol: PROTOCOL_VERSION, flags: flags::HELLO, ..Default::default() };
-    send(&command, &command_ev, RollCommand { tick: hello, uav: o.id, ..Default::default() })?;
+    let mut hello = Some(Hello::new(o.id));
 
     let rx = |e: iceoryx2::port::ReceiveError| BusError::Iceoryx { context: "receive".into(), message: e.to_string() };
     let mut brain = match &o.mode {
@@ -66,6 +65,9 @@ pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<FollowerReport
     let mut report = FollowerReport::default();
     let mut last_heard = std::time::Instant::now();
     loop {
+        if let Some(h) = &mut hello {
+            h.poke(&command, &command_ev)?;
+        }
         wait(&broadcast_ev, o.timeout)?;
         if last_heard.elapsed() > o.timeout {
             return Err(BusError::Iceoryx {
@@ -75,6 +77,7 @@ pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<FollowerReport
         }
         while let Some(b) = broadcasts.receive().map_err(rx)? {
             last_heard = std::time::Instant::now();
+            hello = None;
             let b = *b.payload();
             check_protocol(&b.tick)?;
             if b.tick.flags & flags::SHUTDOWN != 0 {

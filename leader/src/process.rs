@@ -3,8 +3,8 @@
 //! the paper's leader does) and commands the simulator.
 
 use crate::MissionKind;
-use messages::bus::{Bus, BusError, Topic, refresh, send, wait};
-use messages::{LeaderBroadcast, PROTOCOL_VERSION, RollCommand, Tick, check_protocol, flags};
+use messages::bus::{Bus, BusError, Hello, Topic, refresh, send, wait};
+use messages::{LeaderBroadcast, RollCommand, check_protocol, flags};
 use simulator::process::episode_of;
 use simulator::{LeaderPolicy, SimConfig, UavState};
 use std::time::Duration;
@@ -27,13 +27,15 @@ pub fn run(cfg: &SimConfig, o: &LeaderProcessOptions) -> Result<u64, BusError> {
     let broadcast_ev = bus.notifier(Topic::Broadcast)?;
     let command = bus.command_publisher()?;
     let command_ev = bus.notifier(Topic::Command)?;
-    let hello = Tick { protocol: PROTOCOL_VERSION, flags: flags::HELLO, ..Default::default() };
-    send(&command, &command_ev, RollCommand { tick: hello, uav: 0, ..Default::default() })?;
+    let mut hello = Some(Hello::new(0));
 
     let mut mission: Option<Box<dyn LeaderPolicy>> = None;
     let mut steps = 0;
     let mut last_heard = std::time::Instant::now();
     loop {
+        if let Some(h) = &mut hello {
+            h.poke(&command, &command_ev)?;
+        }
         wait(&state_ev, o.timeout)?;
         if last_heard.elapsed() > o.timeout {
             return Err(BusError::Iceoryx {
@@ -46,6 +48,7 @@ pub fn run(cfg: &SimConfig, o: &LeaderProcessOptions) -> Result<u64, BusError> {
             .map_err(|e| BusError::Iceoryx { context: "receive states".into(), message: e.to_string() })?
         {
             last_heard = std::time::Instant::now();
+            hello = None;
             let all = sample.payload();
             let Some(me) = all.first() else { continue };
             check_protocol(&me.tick)?;

@@ -106,8 +106,36 @@ impl Bus {
         ServiceName::new(&n).map_err(iox(format!("service name {n}")))
     }
 
-    /// Simulator side: creates every service for `uavs` UAVs (leader included).
+    /// Removes what processes that died without cleaning up (SIGKILL, a crash) left in
+    /// shared memory; returns how many dead nodes it removed.
+    pub fn clean_dead_nodes() -> usize {
+        let mut dead = Vec::new();
+        let _ = Node::<Ipc>::list(Config::global_config(), |state| {
+            if let NodeState::Dead(view) = state {
+                dead.push(view);
+            }
+            CallbackProgression::Continue
+        });
+        dead.into_iter().filter(|v| v.clone().try_remove_stale_resources().is_ok()).count()
+    }
+
+    /// Simulator side: creates every service for `uavs` UAVs (leader included). A crashed
+    /// run's services that are still in the way are cleaned up first.
     pub fn create_services(&self, uavs: usize) -> Result<SimulatorPorts, BusError> {
+        let deadline = Instant::now() + Duration::from_secs(5);
+        loop {
+            Self::clean_dead_nodes();
+            match self.try_create_services(uavs) {
+                Err(e) if Instant::now() < deadline && e.to_string().contains("AlreadyExists") => {
+                    // Another process may be in the middle of removing the same dead node.
+                    std::thread::sleep(Duration::from_millis(50));
+                }
+                other => return other,
+            }
+        }
+    }
+
+    fn try_create_services(&self, uavs: usize) -> Result<SimulatorPorts, BusError> {
         let subs = uavs + SPARE_SUBSCRIBERS;
         // Every process opens every service it uses: the simulator, the learner, the leader,
         // the followers, and spare tools (iceoryx2's default allows 20 nodes per service).
@@ -377,6 +405,39 @@ pub fn send<T: std::fmt::Debug + ZeroCopySend + Copy>(
     p.send_copy(value).map_err(iox("send"))?;
     ev.notify().map_err(iox("notify"))?;
     Ok(())
+}
+
+/// A process's hello to the simulator (the start-up handshake). A new publisher can count
+/// the simulator's subscriber before the connection is really up, and a sample sent then is
+/// dropped without a word (the field notes saw it; so did our tests under load): callers
+/// repeat the hello until the simulator's first message shows it was heard.
+pub struct Hello {
+    uav: u32,
+    last: Option<Instant>,
+}
+
+/// How often an unanswered hello is repeated.
+const HELLO_EVERY: Duration = Duration::from_millis(100);
+
+impl Hello {
+    pub fn new(uav: u32) -> Self {
+        Hello { uav, last: None }
+    }
+
+    /// Sends the hello if it is due (the first time, then every 100 ms until `answered`).
+    pub fn poke(&mut self, p: &Publisher<Ipc, RollCommand, ()>, ev: &Notifier<Ipc>) -> Result<(), BusError> {
+        if self.last.is_none_or(|t| t.elapsed() >= HELLO_EVERY) {
+            refresh(p)?;
+            let tick = crate::types::Tick {
+                protocol: crate::types::PROTOCOL_VERSION,
+                flags: crate::types::flags::HELLO,
+                ..Default::default()
+            };
+            send(p, ev, RollCommand { tick, uav: self.uav, ..Default::default() })?;
+            self.last = Some(Instant::now());
+        }
+        Ok(())
+    }
 }
 
 /// Refreshes a publisher's view of its subscribers (after a handshake: a subscriber that

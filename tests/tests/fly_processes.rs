@@ -161,3 +161,27 @@ fn a_flock_larger_than_iceoryx2_defaults_flies() {
     assert_eq!(report["steps"], 120);
     assert!(report["missed"].as_array().unwrap().iter().all(|m| m == 0), "{}", report["missed"]);
 }
+
+#[test]
+fn a_crashed_runs_shared_memory_does_not_block_the_next_start() {
+    let run = format!("stale-test-{}", std::process::id());
+    let mut sim = spawn("simulator", &["--run-id", &run, "--followers", "1", "--episodes", "1000"]);
+    let mut leader = spawn("leader", &["--run-id", &run]);
+    let mut f1 = spawn("follower", &["--run-id", &run, "--id", "1", "--policy", "hold"]);
+    let mut lines = std::io::BufRead::lines(std::io::BufReader::new(sim.stderr.take().unwrap()));
+    assert!(lines.any(|l| l.unwrap().contains("connected")));
+    // The whole run crashes: kill -9 every process, by PID.
+    for c in [&mut sim, &mut leader, &mut f1] {
+        assert!(Command::new("kill").args(["-9", &c.id().to_string()]).status().unwrap().success());
+        let _ = c.wait();
+    }
+    // The same run id starts again: the dead nodes' services are cleaned up, not in the way.
+    let sim = spawn("simulator", &["--run-id", &run, "--followers", "1", "--episodes", "2"]);
+    let leader = spawn("leader", &["--run-id", &run]);
+    let f1 = spawn("follower", &["--run-id", &run, "--id", "1", "--policy", "hold"]);
+    let out = sim.wait_with_output().unwrap();
+    assert!(out.status.success(), "restart failed: {}", String::from_utf8_lossy(&out.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(report["steps"], 240);
+    assert!(finish(leader).status.success() && finish(f1).status.success());
+}
