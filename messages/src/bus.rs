@@ -270,6 +270,15 @@ impl Bus {
         s.listener_builder().create().map_err(iox(format!("{} listener", t.suffix())))
     }
 
+    /// Opens an existing pub-sub service of this run (the simulator created it).
+    fn open<T: std::fmt::Debug + ZeroCopySend>(&self, t: Topic) -> Result<pubsub::PortFactory<Ipc, T, ()>, BusError> {
+        self.node
+            .service_builder(&self.name(t)?)
+            .publish_subscribe::<T>()
+            .open()
+            .map_err(iox(format!("open the {} service", t.suffix())))
+    }
+
     pub fn state_subscriber(&self) -> Result<Subscriber<Ipc, [UavState], ()>, BusError> {
         let s = self
             .node
@@ -281,44 +290,24 @@ impl Bus {
     }
 
     pub fn broadcast_publisher(&self) -> Result<Publisher<Ipc, LeaderBroadcast, ()>, BusError> {
-        let s = self
-            .node
-            .service_builder(&self.name(Topic::Broadcast)?)
-            .publish_subscribe::<LeaderBroadcast>()
-            .open()
-            .map_err(iox("open the broadcast service"))?;
+        let s = self.open::<LeaderBroadcast>(Topic::Broadcast)?;
         s.publisher_builder().create().map_err(iox("broadcast publisher"))
     }
 
     pub fn broadcast_subscriber(&self) -> Result<Subscriber<Ipc, LeaderBroadcast, ()>, BusError> {
-        let s = self
-            .node
-            .service_builder(&self.name(Topic::Broadcast)?)
-            .publish_subscribe::<LeaderBroadcast>()
-            .open()
-            .map_err(iox("open the broadcast service"))?;
+        let s = self.open::<LeaderBroadcast>(Topic::Broadcast)?;
         s.subscriber_builder().create().map_err(iox("broadcast subscriber"))
     }
 
     pub fn command_publisher(&self) -> Result<Publisher<Ipc, RollCommand, ()>, BusError> {
-        let s = self
-            .node
-            .service_builder(&self.name(Topic::Command)?)
-            .publish_subscribe::<RollCommand>()
-            .open()
-            .map_err(iox("open the command service"))?;
+        let s = self.open::<RollCommand>(Topic::Command)?;
         s.publisher_builder().create().map_err(iox("command publisher"))
     }
 }
 
 impl Bus {
     pub fn transition_publisher(&self) -> Result<Publisher<Ipc, TransitionMsg, ()>, BusError> {
-        let s = self
-            .node
-            .service_builder(&self.name(Topic::Transition)?)
-            .publish_subscribe::<TransitionMsg>()
-            .open()
-            .map_err(iox("open the transition service"))?;
+        let s = self.open::<TransitionMsg>(Topic::Transition)?;
         // Backpressure, not loss: a follower waits while the learner's buffer is full.
         s.publisher_builder()
             .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
@@ -327,36 +316,26 @@ impl Bus {
     }
 
     pub fn transition_subscriber(&self) -> Result<Subscriber<Ipc, TransitionMsg, ()>, BusError> {
-        let s = self
-            .node
-            .service_builder(&self.name(Topic::Transition)?)
-            .publish_subscribe::<TransitionMsg>()
-            .open()
-            .map_err(iox("open the transition service"))?;
+        let s = self.open::<TransitionMsg>(Topic::Transition)?;
         s.subscriber_builder().buffer_size(TRANSITION_BUFFER).create().map_err(iox("transition subscriber"))
+    }
+
+    fn open_weights(&self) -> Result<pubsub::PortFactory<Ipc, [f32], WeightsHeader>, BusError> {
+        self.node
+            .service_builder(&self.name(Topic::Weights)?)
+            .publish_subscribe::<[f32]>()
+            .user_header::<WeightsHeader>()
+            .open()
+            .map_err(iox("open the weights service"))
     }
 
     /// The learner's weights publisher for a network of `len` parameters.
     pub fn weights_publisher(&self, len: usize) -> Result<Publisher<Ipc, [f32], WeightsHeader>, BusError> {
-        let s = self
-            .node
-            .service_builder(&self.name(Topic::Weights)?)
-            .publish_subscribe::<[f32]>()
-            .user_header::<WeightsHeader>()
-            .open()
-            .map_err(iox("open the weights service"))?;
-        s.publisher_builder().initial_max_slice_len(len).create().map_err(iox("weights publisher"))
+        self.open_weights()?.publisher_builder().initial_max_slice_len(len).create().map_err(iox("weights publisher"))
     }
 
     pub fn weights_subscriber(&self) -> Result<Subscriber<Ipc, [f32], WeightsHeader>, BusError> {
-        let s = self
-            .node
-            .service_builder(&self.name(Topic::Weights)?)
-            .publish_subscribe::<[f32]>()
-            .user_header::<WeightsHeader>()
-            .open()
-            .map_err(iox("open the weights service"))?;
-        s.subscriber_builder().history_request(1).create().map_err(iox("weights subscriber"))
+        self.open_weights()?.subscriber_builder().history_request(1).create().map_err(iox("weights subscriber"))
     }
 }
 
