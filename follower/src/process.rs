@@ -95,12 +95,9 @@ pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<FollowerReport
                     own = Some(*s);
                 }
             }
-            let Some(me) = own.filter(|s| s.tick.same_step(&b.tick)) else {
-                return Err(BusError::Iceoryx {
-                    context: format!("follower {}", o.id),
-                    message: format!("no state of UAV {} for step {} of episode {}", o.id, b.tick.step, b.tick.episode),
-                });
-            };
+            // A follower that (re)joins mid-run can see a broadcast whose state went out
+            // before it subscribed: it skips that step (the simulator holds its setpoint).
+            let Some(me) = own.filter(|s| s.tick.same_step(&b.tick)) else { continue };
             let ep = episode_of(&b.tick).ok_or_else(|| BusError::Iceoryx {
                 context: "broadcast".into(),
                 message: format!("unknown seed family {}", b.tick.family),

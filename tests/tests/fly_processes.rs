@@ -185,3 +185,43 @@ fn a_crashed_runs_shared_memory_does_not_block_the_next_start() {
     assert_eq!(report["steps"], 240);
     assert!(finish(leader).status.success() && finish(f1).status.success());
 }
+
+#[test]
+fn a_restarted_follower_rejoins_training_with_the_latest_weights() {
+    let run = format!("rejoin-test-{}", std::process::id());
+    let dir = std::env::temp_dir().join(&run);
+    std::fs::create_dir_all(&dir).unwrap();
+    let policy = dir.join("policy.safetensors");
+    let mut sim = spawn("simulator", &["--run-id", &run, "--followers", "2", "--episodes", "120", "--family", "train"]);
+    let learner = spawn("learner", &["--run-id", &run, "--method", "cacer", "--policy-out", policy.to_str().unwrap()]);
+    let leader = spawn("leader", &["--run-id", &run]);
+    let f1 = spawn("follower", &["--run-id", &run, "--id", "1", "--train"]);
+    let mut f2 = spawn("follower", &["--run-id", &run, "--id", "2", "--train"]);
+    let mut lines = std::io::BufRead::lines(std::io::BufReader::new(sim.stderr.take().unwrap()));
+    assert!(lines.any(|l| l.unwrap().contains("connected")));
+    std::thread::sleep(Duration::from_millis(1500));
+    assert!(Command::new("kill").args(["-9", &f2.id().to_string()]).status().unwrap().success());
+    let _ = f2.wait();
+    std::thread::sleep(Duration::from_millis(300));
+    let f2b = spawn("follower", &["--run-id", &run, "--id", "2", "--train"]);
+    let out = sim.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let (learner, leader, f1, f2b) = (finish(learner), finish(leader), finish(f1), finish(f2b));
+    let why = format!(
+        "learner: {}\nfollower 2: {}",
+        String::from_utf8_lossy(&learner.stderr),
+        String::from_utf8_lossy(&f2b.stderr)
+    );
+    assert!(
+        learner.status.success() && leader.status.success() && f1.status.success() && f2b.status.success(),
+        "{why}"
+    );
+    let l: serde_json::Value = serde_json::from_slice(&learner.stdout).unwrap();
+    let again: serde_json::Value = serde_json::from_slice(&f2b.stdout).unwrap();
+    // The restarted follower flew and learned again, with weights the learner had trained.
+    assert!(again["transitions_sent"].as_u64().unwrap() > 0, "{again}");
+    assert!(again["weights_version"].as_u64().unwrap() > 0, "{again}");
+    assert!(l["per_follower"][2].as_u64().unwrap() > again["transitions_sent"].as_u64().unwrap(), "{l}");
+    assert!(policy.exists());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
