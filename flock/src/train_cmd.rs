@@ -213,6 +213,7 @@ fn run_processes(a: TrainArgs) -> Result<()> {
         .collect::<Result<_, _>>()
         .context("follower reports")?;
     let sent: u64 = followers.iter().map(|f| f["transitions_sent"].as_u64().unwrap_or(0)).sum();
+    let dropped: u64 = followers.iter().map(|f| f["transitions_dropped"].as_u64().unwrap_or(0)).sum();
     let received = learner_report["transitions"].as_u64().unwrap_or(0);
     let seconds = started.elapsed().as_secs_f64();
 
@@ -231,6 +232,7 @@ fn run_processes(a: TrainArgs) -> Result<()> {
         "followers": followers,
         "simulator": serde_json::from_str::<serde_json::Value>(sim_out.trim()).unwrap_or_default(),
         "transitions_sent": sent,
+        "transitions_dropped": dropped,
         "transitions_received": received,
         "eval": { "protocol": "Table 2: 100 test episodes x 120 steps, exploration off",
                   "g_ave": eval.g_ave, "var": eval.var, "in_band_fraction": eval.in_band },
@@ -239,7 +241,7 @@ fn run_processes(a: TrainArgs) -> Result<()> {
     println!("run folder  {}", dir.display());
     println!("policy      {}", policy_path.display());
     println!("processes   simulator, leader, learner, {n} follower(s); {seconds:.1} s");
-    println!("transitions {sent} sent, {received} received by the learner");
+    println!("transitions {sent} sent, {received} received by the learner, {dropped} dropped (no learner)");
     println!("weights     version {} reached the followers", learner_report["newest_version_in_transitions"]);
     println!("G_Ave       {:.3}  (Table 2 protocol)", eval.g_ave);
     println!("Var         {:.3}", eval.var);

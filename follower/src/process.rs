@@ -7,7 +7,7 @@ use crate::PolicyKind;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
-use messages::bus::{Bus, BusError, Hello, Ipc, Topic, send, wait};
+use messages::bus::{Bus, BusError, Hello, Ipc, Topic, deliver, send, wait};
 use messages::{RollCommand, Tick, TransitionMsg, WeightsHeader, check_protocol, flags};
 use nn::{Activation, Mlp, MlpSpec, Workspace};
 use rand::Rng;
@@ -41,6 +41,9 @@ pub struct FollowerProcessOptions {
 pub struct FollowerReport {
     pub steps: u64,
     pub transitions_sent: u64,
+    /// Transitions dropped because no learner took them within its patience (counted,
+    /// never silently lost).
+    pub transitions_dropped: u64,
     /// Newest weights version the follower flew with (Train mode).
     pub weights_version: u64,
 }
@@ -113,8 +116,10 @@ pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<FollowerReport
                     policy.as_mut().expect("built above").command(&z)
                 }
                 Brain::Learn(l) => {
-                    if l.step(&b.tick, ep, &z)? {
-                        report.transitions_sent += 1;
+                    match l.step(&b.tick, ep, &z)? {
+                        Some(true) => report.transitions_sent += 1,
+                        Some(false) => report.transitions_dropped += 1,
+                        None => {}
                     }
                     l.command
                 }
@@ -163,6 +168,8 @@ struct Learning {
     version: u64,
     sigma: f64,
     explore: Option<(u64, ChaCha8Rng)>,
+    /// False once the learner stopped taking transitions (until it takes one again).
+    learner_patient: bool,
     pending: Option<(Tick, Observation, f32, u64)>,
     reward: mdp::RewardParams,
     action_bound: f64,
@@ -186,6 +193,7 @@ impl Learning {
             version: 0,
             sigma: 0.0,
             explore: None,
+            learner_patient: true,
             pending: None,
             reward: mdp::RewardParams { d1: cfg.mdp.d1_m, d2: cfg.mdp.d2_m, omega: cfg.mdp.omega_per_m },
             action_bound: cfg.mdp.action_bound_deg.to_radians(),
@@ -245,10 +253,10 @@ impl Learning {
     }
 
     /// One step: send the previous step's transition now that its reward and next state
-    /// are known (true if one was sent), and choose this step's command (none is due at
-    /// the end of an episode; the ack carries the last one).
-    fn step(&mut self, tick: &Tick, ep: simulator::EpisodeId, z: &Observation) -> Result<bool, BusError> {
-        let mut sent = false;
+    /// are known (Some(delivered) if there was one), and choose this step's command (none
+    /// is due at the end of an episode; the ack carries the last one).
+    fn step(&mut self, tick: &Tick, ep: simulator::EpisodeId, z: &Observation) -> Result<Option<bool>, BusError> {
+        let mut sent = None;
         // The previous step's transition, now that its reward and next state are known.
         if let Some((prev, z_prev, a_prev, v_prev)) = self.pending.take()
             && prev.family == tick.family
@@ -267,8 +275,7 @@ impl Learning {
                 z_next: z.map(|v| v as f32),
                 weights_version: v_prev,
             };
-            send(&self.transitions, &self.transition_ev, t)?;
-            sent = true;
+            sent = Some(deliver(&self.transitions, &self.transition_ev, t, &mut self.learner_patient)?);
         }
         if tick.flags & flags::EPISODE_END != 0 {
             return Ok(sent);

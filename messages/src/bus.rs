@@ -308,9 +308,10 @@ impl Bus {
 impl Bus {
     pub fn transition_publisher(&self) -> Result<Publisher<Ipc, TransitionMsg, ()>, BusError> {
         let s = self.open::<TransitionMsg>(Topic::Transition)?;
-        // Backpressure, not loss: a follower waits while the learner's buffer is full.
+        // Never overwritten: a full buffer refuses the sample, and the follower decides
+        // (see `deliver`): wait while the learner is alive, drop and count when it is not.
         s.publisher_builder()
-            .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
             .create()
             .map_err(iox("transition publisher"))
     }
@@ -384,6 +385,38 @@ pub fn send<T: std::fmt::Debug + ZeroCopySend + Copy>(
     p.send_copy(value).map_err(iox("send"))?;
     ev.notify().map_err(iox("notify"))?;
     Ok(())
+}
+
+/// How long a follower waits for room in the learner's buffer before it takes the learner
+/// for gone (a learner killed with SIGKILL keeps its full buffer forever).
+pub const LEARNER_PATIENCE: Duration = Duration::from_secs(2);
+
+/// Delivers one transition to the learner. While the learner's buffer is full the follower
+/// waits (backpressure: nothing is lost while the learner lives); after `LEARNER_PATIENCE`
+/// without room it returns false, and the caller counts the transition as dropped and stops
+/// waiting (`patient = false`) until a delivery succeeds again (a restarted learner).
+pub fn deliver(
+    p: &Publisher<Ipc, TransitionMsg, ()>,
+    ev: &Notifier<Ipc>,
+    t: TransitionMsg,
+    patient: &mut bool,
+) -> Result<bool, BusError> {
+    let start = Instant::now();
+    loop {
+        let n = p.send_copy(t).map_err(iox("send a transition"))?;
+        if n > 0 {
+            ev.notify().map_err(iox("notify"))?;
+            *patient = true;
+            return Ok(true);
+        }
+        if !*patient || start.elapsed() >= LEARNER_PATIENCE {
+            *patient = false;
+            // Look for a (new) learner before the next try.
+            refresh(p)?;
+            return Ok(false);
+        }
+        std::thread::sleep(Duration::from_micros(100));
+    }
 }
 
 /// A process's hello to the simulator (the start-up handshake). A new publisher can count

@@ -225,3 +225,37 @@ fn a_restarted_follower_rejoins_training_with_the_latest_weights() {
     assert!(policy.exists());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_killed_learner_leaves_the_followers_flying_and_every_transition_accounted() {
+    let run = format!("learner-kill-test-{}", std::process::id());
+    let dir = std::env::temp_dir().join(&run);
+    std::fs::create_dir_all(&dir).unwrap();
+    let policy = dir.join("policy.safetensors");
+    let mut sim = spawn("simulator", &["--run-id", &run, "--followers", "2", "--episodes", "60", "--family", "train"]);
+    let mut learner =
+        spawn("learner", &["--run-id", &run, "--method", "cacer", "--policy-out", policy.to_str().unwrap()]);
+    let leader = spawn("leader", &["--run-id", &run]);
+    let f1 = spawn("follower", &["--run-id", &run, "--id", "1", "--train"]);
+    let f2 = spawn("follower", &["--run-id", &run, "--id", "2", "--train"]);
+    let mut lines = std::io::BufRead::lines(std::io::BufReader::new(sim.stderr.take().unwrap()));
+    assert!(lines.any(|l| l.unwrap().contains("connected")));
+    std::thread::sleep(Duration::from_millis(1000));
+    assert!(Command::new("kill").args(["-9", &learner.id().to_string()]).status().unwrap().success());
+    let _ = learner.wait();
+    let out = sim.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(report["steps"], 60 * 30, "the flock did not fly every step");
+    let (leader, f1, f2) = (finish(leader), finish(f1), finish(f2));
+    assert!(leader.status.success());
+    for f in [f1, f2] {
+        assert!(f.status.success(), "{}", String::from_utf8_lossy(&f.stderr));
+        let r: serde_json::Value = serde_json::from_slice(&f.stdout).unwrap();
+        let (sent, dropped) = (r["transitions_sent"].as_u64().unwrap(), r["transitions_dropped"].as_u64().unwrap());
+        // Every transition of the run was either delivered or counted as dropped.
+        assert_eq!(sent + dropped, 60 * 30, "{r}");
+        assert!(dropped > 0 && sent > 0, "{r}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

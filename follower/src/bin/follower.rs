@@ -56,8 +56,8 @@ fn main() -> ExitCode {
     match run() {
         Ok(r) => {
             println!(
-                "{{\"follower\":{},\"steps\":{},\"transitions_sent\":{},\"weights_version\":{}}}",
-                a.id, r.steps, r.transitions_sent, r.weights_version
+                "{{\"follower\":{},\"steps\":{},\"transitions_sent\":{},\"transitions_dropped\":{},\"weights_version\":{}}}",
+                a.id, r.steps, r.transitions_sent, r.transitions_dropped, r.weights_version
             );
             ExitCode::SUCCESS
         }
