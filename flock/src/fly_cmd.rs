@@ -34,6 +34,10 @@ pub struct FlyArgs {
     /// its last setpoint meanwhile.
     #[arg(long, default_value_t = 2000)]
     pub command_timeout_ms: u64,
+    /// Real-time clock: one control step per control period (1 s), sped up this many times
+    /// (e.g. 10); without it the flock flies lockstep as fast as its processes answer.
+    #[arg(long, value_name = "SPEEDUP")]
+    pub realtime: Option<f64>,
     /// TOML file overriding any parameter (see README: Configuration).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
@@ -109,6 +113,9 @@ pub fn run(a: FlyArgs) -> Result<()> {
     // Check everything before starting anything.
     let policy = PolicyKind::parse_or_load(&a.policy, &cfg)?;
     let _: leader::MissionKind = a.leader.parse()?;
+    if let Some(k) = a.realtime {
+        anyhow::ensure!(k.is_finite() && k > 0.0, "--realtime {k}: the speed-up must be a positive number");
+    }
     let start = match a.start.as_str() {
         "auto" if policy.starts_at_leader() => "at-leader",
         "auto" => "random",
@@ -127,6 +134,9 @@ pub fn run(a: FlyArgs) -> Result<()> {
         .args(["--family", &a.family, "--seed", &a.seed.to_string(), "--start", start])
         .args(["--command-timeout-ms", &a.command_timeout_ms.to_string()])
         .stdout(Stdio::piped());
+    if let Some(k) = a.realtime {
+        sim.args(["--realtime", &k.to_string()]);
+    }
     let mut flock = Flock(Vec::new());
     flock.0.push(("simulator".into(), sim.spawn().context("cannot start the simulator")?));
     let mut lead = Command::new(sibling("leader")?);

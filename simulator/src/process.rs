@@ -25,6 +25,9 @@ pub struct SimProcessOptions {
     pub command_timeout: Duration,
     /// How long the start-up handshake waits for every process to say hello.
     pub start_timeout: Duration,
+    /// Clock mode: None flies lockstep as fast as the processes answer; Some(k) paces the
+    /// control steps at real time sped up k times (k = 1: one step per control period).
+    pub realtime: Option<f64>,
 }
 
 /// What a run flew.
@@ -192,12 +195,23 @@ pub fn run(cfg: &SimConfig, o: &SimProcessOptions) -> Result<SimReport, ProcessE
     let mut setpoints = vec![0.0; n];
     let mut present = vec![true; n];
     let mut last_tick = tick_of(o.episode(0), 0, 0);
+    // Real time: step k of the run starts at start + k * period / speed-up.
+    let pace = o.realtime.map(|k| (Instant::now(), Duration::from_secs_f64(cfg.uav.control_period_s / k)));
+    let mut ticks: u32 = 0;
     for e in 0..o.episodes {
         let ep = o.episode(e);
         let mut world = World::new(cfg, o.followers, ep, o.start);
         let mut sums = vec![0.0; o.followers];
         setpoints.iter_mut().for_each(|s| *s = 0.0);
         while !world.is_done() {
+            if let Some((start, period)) = pace {
+                let due = start + period * ticks;
+                let now = Instant::now();
+                if due > now {
+                    std::thread::sleep(due - now);
+                }
+            }
+            ticks += 1;
             let step = world.step_index();
             let tick = tick_of(ep, step, if step == 0 { flags::EPISODE_START } else { 0 });
             publish(&ports, &world, tick)?;

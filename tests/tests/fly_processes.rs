@@ -259,3 +259,16 @@ fn a_killed_learner_leaves_the_followers_flying_and_every_transition_accounted()
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn the_real_time_clock_paces_steps_and_flies_the_same_flight() {
+    let start = Instant::now();
+    let paced = fly_json(&["--policy", "random", "--followers", "2", "--episodes", "1", "--realtime", "200"]);
+    let took = start.elapsed();
+    // 120 steps at 1 s / 200 = 5 ms each.
+    assert!(took >= Duration::from_millis(595), "took only {took:?}");
+    let lockstep = fly_json(&["--policy", "random", "--followers", "2", "--episodes", "1"]);
+    assert_eq!(paced["episode_means"], lockstep["episode_means"]);
+    let out = flock(&["fly", "--policy", "random", "--realtime", "0"]);
+    assert_eq!(out.status.code(), Some(2));
+}

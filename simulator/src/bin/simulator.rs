@@ -37,6 +37,10 @@ struct Args {
     /// How long start-up waits for the leader and every follower to connect (milliseconds).
     #[arg(long, default_value_t = 30_000)]
     start_timeout_ms: u64,
+    /// Pace the control steps in real time, sped up this many times (1 = one step per control
+    /// period of uav.control_period_s); without it the flock flies lockstep as fast as it can.
+    #[arg(long, value_name = "SPEEDUP")]
+    realtime: Option<f64>,
     /// TOML run file overriding simulator parameters (its [learner] section is ignored).
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
@@ -63,7 +67,14 @@ fn main() -> ExitCode {
         start: if a.start == "at-leader" { Start::AtLeader } else { Start::Random },
         command_timeout: Duration::from_millis(a.command_timeout_ms),
         start_timeout: Duration::from_millis(a.start_timeout_ms),
+        realtime: a.realtime,
     };
+    if let Some(k) = o.realtime
+        && !(k.is_finite() && k > 0.0)
+    {
+        eprintln!("simulator: error: --realtime {k}: the speed-up must be a positive number");
+        return ExitCode::from(2);
+    }
     match process::run(&cfg, &o) {
         Ok(r) => {
             let means: Vec<String> = r
