@@ -71,7 +71,52 @@ pub fn sibling(name: &str) -> Result<PathBuf> {
 /// processes behind).
 pub struct Flock(pub Vec<(String, Child)>);
 
+/// PIDs of the children of this `flock`, for the Ctrl-C handler.
+static CHILDREN: std::sync::Mutex<Vec<u32>> = std::sync::Mutex::new(Vec::new());
+static INTERRUPTED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// When the children failed because Ctrl-C is stopping them, leave the exit to the handler
+/// (status 130) instead of reporting their failure.
+pub fn defer_to_interrupt() {
+    if INTERRUPTED.load(std::sync::atomic::Ordering::SeqCst) {
+        loop {
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+}
+
+/// On Ctrl-C (or SIGTERM): kill every child, remove what they leave in shared memory, and
+/// exit with 130. Installed once per process.
+pub fn stop_children_on_interrupt() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let _ = ctrlc::set_handler(|| {
+            INTERRUPTED.store(true, std::sync::atomic::Ordering::SeqCst);
+            let pids = CHILDREN.lock().map(|v| v.clone()).unwrap_or_default();
+            for pid in &pids {
+                let _ = Command::new("kill").args(["-9", &pid.to_string()]).status();
+            }
+            // Let the kernel reap them, then clean the dead nodes' shared memory.
+            std::thread::sleep(Duration::from_millis(100));
+            let cleaned = messages::Bus::clean_dead_nodes();
+            eprintln!("flock: interrupted: stopped {} process(es), cleaned {cleaned} dead node(s)", pids.len());
+            std::process::exit(130);
+        });
+    });
+}
+
 impl Flock {
+    /// Starts a child and remembers it for the Ctrl-C handler.
+    pub fn spawn(&mut self, name: &str, cmd: &mut Command) -> Result<()> {
+        stop_children_on_interrupt();
+        let child = cmd.spawn().with_context(|| format!("cannot start the {name}"))?;
+        if let Ok(mut v) = CHILDREN.lock() {
+            v.push(child.id());
+        }
+        self.0.push((name.to_string(), child));
+        Ok(())
+    }
+
     /// Waits (up to `grace` in all) for every child but the first to exit successfully,
     /// returning their standard output.
     pub fn wait_rest(&mut self, grace: Duration) -> Result<Vec<String>> {
@@ -138,16 +183,16 @@ pub fn run(a: FlyArgs) -> Result<()> {
         sim.args(["--realtime", &k.to_string()]);
     }
     let mut flock = Flock(Vec::new());
-    flock.0.push(("simulator".into(), sim.spawn().context("cannot start the simulator")?));
+    flock.spawn("simulator", &mut sim)?;
     let mut lead = Command::new(sibling("leader")?);
     common(&mut lead);
     lead.args(["--mission", &a.leader]).stdout(Stdio::null());
-    flock.0.push(("leader".into(), lead.spawn().context("cannot start the leader")?));
+    flock.spawn("leader", &mut lead)?;
     for k in 1..=a.followers {
         let mut f = Command::new(sibling("follower")?);
         common(&mut f);
         f.args(["--id", &k.to_string(), "--policy", &a.policy]).stdout(Stdio::null());
-        flock.0.push((format!("follower {k}"), f.spawn().with_context(|| format!("cannot start follower {k}"))?));
+        flock.spawn(&format!("follower {k}"), &mut f)?;
     }
 
     let (_, sim) = &mut flock.0[0];
@@ -156,6 +201,7 @@ pub fn run(a: FlyArgs) -> Result<()> {
     sim.stdout.take().expect("piped").read_to_string(&mut out)?;
     let status = sim.wait()?;
     if !status.success() {
+        defer_to_interrupt();
         bail!("the simulator failed ({status}); see its message above");
     }
     // The others leave on the shutdown the simulator sent; give them a moment.

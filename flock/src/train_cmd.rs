@@ -188,22 +188,25 @@ fn run_processes(a: TrainArgs) -> Result<()> {
         "--start",
         "random",
     ]);
-    flock.0.push(("simulator".into(), sim.spawn().context("cannot start the simulator")?));
+    flock.spawn("simulator", &mut sim)?;
     let mut learner_cmd = with("learner")?;
     learner_cmd.args(["--method", method.name(), "--seed", &a.seed.to_string()]).arg("--policy-out").arg(&policy_path);
-    flock.0.push(("learner".into(), learner_cmd.spawn().context("cannot start the learner")?));
-    flock.0.push(("leader".into(), with("leader")?.spawn().context("cannot start the leader")?));
+    flock.spawn("learner", &mut learner_cmd)?;
+    flock.spawn("leader", &mut with("leader")?)?;
     for k in 1..=n {
         let mut f = with("follower")?;
         f.args(["--id", &k.to_string(), "--train"]);
-        flock.0.push((format!("follower {k}"), f.spawn().with_context(|| format!("cannot start follower {k}"))?));
+        flock.spawn(&format!("follower {k}"), &mut f)?;
     }
     eprintln!("train {method}: {n} follower process(es), {world_episodes} episode(s) each, run id {run_id}");
     let (_, sim) = &mut flock.0[0];
     let mut sim_out = String::new();
     std::io::Read::read_to_string(&mut sim.stdout.take().expect("piped"), &mut sim_out)?;
     let status = sim.wait()?;
-    anyhow::ensure!(status.success(), "the simulator failed ({status})");
+    if !status.success() {
+        crate::fly_cmd::defer_to_interrupt();
+        anyhow::bail!("the simulator failed ({status})");
+    }
     let outs = flock.wait_rest(std::time::Duration::from_secs(120))?;
     let learner_report: serde_json::Value =
         serde_json::from_str(outs[0].trim()).context("cannot read the learner's report")?;

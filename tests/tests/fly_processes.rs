@@ -272,3 +272,24 @@ fn the_real_time_clock_paces_steps_and_flies_the_same_flight() {
     let out = flock(&["fly", "--policy", "random", "--realtime", "0"]);
     assert_eq!(out.status.code(), Some(2));
 }
+
+#[test]
+fn ctrl_c_stops_every_process_of_the_flock() {
+    let mut fly = Command::new(flock_tests::bin("flock"))
+        .args(["fly", "--policy", "hold", "--followers", "2", "--episodes", "10", "--realtime", "1"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = fly.id();
+    let mut lines = std::io::BufRead::lines(std::io::BufReader::new(fly.stderr.take().unwrap()));
+    assert!(lines.any(|l| l.unwrap().contains("connected")));
+    assert!(Command::new("kill").args(["-INT", &pid.to_string()]).status().unwrap().success());
+    let started = Instant::now();
+    let status = fly.wait().unwrap();
+    assert_eq!(status.code(), Some(130));
+    assert!(started.elapsed() < Duration::from_secs(5));
+    // None of its children is left: their command lines carry the run id fly-<pid>-...
+    let left = Command::new("pgrep").args(["-f", &format!("run-id fly-{pid}-")]).output().unwrap();
+    assert!(left.stdout.is_empty(), "processes left: {}", String::from_utf8_lossy(&left.stdout));
+}
