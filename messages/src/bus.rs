@@ -76,6 +76,17 @@ const BUFFER: usize = 4;
 /// Transitions the learner buffers per follower before the follower has to wait.
 const TRANSITION_BUFFER: usize = 256;
 
+/// The limits a service is created with.
+struct Qos {
+    publishers: usize,
+    subscribers: usize,
+    /// Samples buffered per publisher-subscriber connection.
+    buffer: usize,
+    /// Whether a full buffer drops its oldest sample (else the new one is refused).
+    overwrite: bool,
+    nodes: usize,
+}
+
 pub struct Bus {
     node: Node<Ipc>,
     run: String,
@@ -151,39 +162,30 @@ impl Bus {
             .enable_safe_overflow(true)
             .create()
             .map_err(iox("cannot create the state service (is another simulator running with this run id?)"))?;
-        let broadcast = self
-            .node
-            .service_builder(&self.name(Topic::Broadcast)?)
-            .publish_subscribe::<LeaderBroadcast>()
-            .max_publishers(2)
-            .max_subscribers(subs)
-            .max_nodes(nodes)
-            .subscriber_max_buffer_size(BUFFER)
-            .enable_safe_overflow(true)
-            .create()
-            .map_err(iox("cannot create the broadcast service"))?;
-        let command = self
-            .node
-            .service_builder(&self.name(Topic::Command)?)
-            .publish_subscribe::<RollCommand>()
-            .max_publishers(uavs + SPARE_SUBSCRIBERS)
-            .max_subscribers(1 + SPARE_SUBSCRIBERS)
-            .max_nodes(nodes)
-            .subscriber_max_buffer_size(BUFFER * 2)
-            .enable_safe_overflow(true)
-            .create()
-            .map_err(iox("cannot create the command service"))?;
-        let transition = self
-            .node
-            .service_builder(&self.name(Topic::Transition)?)
-            .publish_subscribe::<TransitionMsg>()
-            .max_publishers(uavs + SPARE_SUBSCRIBERS)
-            .max_subscribers(1 + SPARE_SUBSCRIBERS)
-            .max_nodes(nodes)
-            .subscriber_max_buffer_size(TRANSITION_BUFFER)
-            .enable_safe_overflow(false)
-            .create()
-            .map_err(iox("cannot create the transition service"))?;
+        let broadcast = self.create::<LeaderBroadcast>(
+            Topic::Broadcast,
+            Qos { publishers: 2, subscribers: subs, buffer: BUFFER, overwrite: true, nodes },
+        )?;
+        let command = self.create::<RollCommand>(
+            Topic::Command,
+            Qos {
+                publishers: uavs + SPARE_SUBSCRIBERS,
+                subscribers: 1 + SPARE_SUBSCRIBERS,
+                buffer: BUFFER * 2,
+                overwrite: true,
+                nodes,
+            },
+        )?;
+        let transition = self.create::<TransitionMsg>(
+            Topic::Transition,
+            Qos {
+                publishers: uavs + SPARE_SUBSCRIBERS,
+                subscribers: 1 + SPARE_SUBSCRIBERS,
+                buffer: TRANSITION_BUFFER,
+                overwrite: false,
+                nodes,
+            },
+        )?;
         // Weights: the newest blob is all a follower needs, so a new one may replace an
         // unread old one; history 1 hands the newest to a follower that joins late.
         let weights = self
@@ -268,6 +270,24 @@ impl Bus {
             .open()
             .map_err(iox(format!("open {} events", t.suffix())))?;
         s.listener_builder().create().map_err(iox(format!("{} listener", t.suffix())))
+    }
+
+    /// Creates a pub-sub service of this run with the given limits.
+    fn create<T: std::fmt::Debug + ZeroCopySend>(
+        &self,
+        t: Topic,
+        q: Qos,
+    ) -> Result<pubsub::PortFactory<Ipc, T, ()>, BusError> {
+        self.node
+            .service_builder(&self.name(t)?)
+            .publish_subscribe::<T>()
+            .max_publishers(q.publishers)
+            .max_subscribers(q.subscribers)
+            .max_nodes(q.nodes)
+            .subscriber_max_buffer_size(q.buffer)
+            .enable_safe_overflow(q.overwrite)
+            .create()
+            .map_err(iox(format!("cannot create the {} service", t.suffix())))
     }
 
     /// Opens an existing pub-sub service of this run (the simulator created it).
