@@ -194,17 +194,19 @@ impl Trainer {
         let steps = envs[0].world.episode_steps();
         let mut input = vec![0.0f32; 6 * n];
         let mut mu = vec![0.0f32; n];
+        let mut zs = Vec::with_capacity(n);
         for _ in 0..steps {
             // Act(z) for every environment in one batch.
-            for (e, env) in envs.iter().enumerate() {
-                let z = env.world.observe(0);
+            zs.clear();
+            zs.extend(envs.iter().map(|env| env.world.observe(0)));
+            for (e, z) in zs.iter().enumerate() {
                 for i in 0..6 {
                     input[6 * e + i] = z[i] as f32 * INPUT_SCALE[i];
                 }
             }
             self.method.actor().predict(&input, n, &mut self.ws, &mut mu);
             for (e, env) in envs.iter_mut().enumerate() {
-                let z = env.world.observe(0);
+                let z = zs[e];
                 // Eq. 9: Gaussian exploration around Act(z), clipped to the action range.
                 let noise: f64 = env.explore.sample(StandardNormal);
                 let a = (mu[e] as f64 + s.sigma * noise).clamp(-1.0, 1.0) as f32;

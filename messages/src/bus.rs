@@ -252,24 +252,16 @@ impl Bus {
         }
     }
 
+    fn open_events(&self, t: Topic) -> Result<event::PortFactory<Ipc>, BusError> {
+        self.node.service_builder(&self.name(t)?).event().open().map_err(iox(format!("open {} events", t.suffix())))
+    }
+
     pub fn notifier(&self, t: Topic) -> Result<Notifier<Ipc>, BusError> {
-        let s = self
-            .node
-            .service_builder(&self.name(t)?)
-            .event()
-            .open()
-            .map_err(iox(format!("open {} events", t.suffix())))?;
-        s.notifier_builder().create().map_err(iox(format!("{} notifier", t.suffix())))
+        self.open_events(t)?.notifier_builder().create().map_err(iox(format!("{} notifier", t.suffix())))
     }
 
     pub fn listener(&self, t: Topic) -> Result<Listener<Ipc>, BusError> {
-        let s = self
-            .node
-            .service_builder(&self.name(t)?)
-            .event()
-            .open()
-            .map_err(iox(format!("open {} events", t.suffix())))?;
-        s.listener_builder().create().map_err(iox(format!("{} listener", t.suffix())))
+        self.open_events(t)?.listener_builder().create().map_err(iox(format!("{} listener", t.suffix())))
     }
 
     /// Creates a pub-sub service of this run with the given limits.

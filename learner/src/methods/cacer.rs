@@ -1,6 +1,6 @@
 //! CACER: Algorithm 1 with Algorithm 2, uniform experience replay over one buffer D.
 
-use super::{Rngs, load_rngs, save_rngs};
+use super::{ACTOR_REPLAY_RNG, Rngs};
 use crate::checkpoint::{Checkpoint, CheckpointError};
 use crate::config::LearnerConfig;
 use crate::method::{Method, MethodKind, MethodMetrics, UpdateStats};
@@ -18,7 +18,6 @@ pub struct Cacer {
     critic: Trained,
     buffer: UniformBuffer,
     rng: ChaCha8Rng,
-    critic_rng: ChaCha8Rng,
     slots: Vec<usize>,
     step: OneBatchUpdate,
     metrics: MethodMetrics,
@@ -35,7 +34,6 @@ impl Cacer {
             // Algorithm 1, line 1: an empty buffer D of capacity N.
             buffer: UniformBuffer::new(cfg.capacity)?,
             rng: rngs.actor,
-            critic_rng: rngs.critic,
             slots: Vec::new(),
             step: OneBatchUpdate::default(),
             metrics: MethodMetrics::default(),
@@ -80,7 +78,7 @@ impl Method for Cacer {
         ck.put_trained("actor", &self.actor);
         ck.put_trained("critic", &self.critic);
         ck.put_ring("buffer", &self.buffer.state());
-        save_rngs(ck, &self.rng, &self.critic_rng);
+        ck.put_rng(ACTOR_REPLAY_RNG, &self.rng);
         ck.put_u64("method.updates", &[self.metrics.updates]);
     }
 
@@ -89,7 +87,7 @@ impl Method for Cacer {
         ck.load_trained("critic", &mut self.critic)?;
         self.buffer = UniformBuffer::from_state(self.buffer.capacity(), ck.ring("buffer")?)
             .map_err(|e| CheckpointError::Invalid { name: "buffer".into(), message: e.to_string() })?;
-        (self.rng, self.critic_rng) = load_rngs(ck)?;
+        self.rng = ck.rng(ACTOR_REPLAY_RNG)?;
         self.metrics.updates = ck.scalar_u64("method.updates")?;
         Ok(())
     }

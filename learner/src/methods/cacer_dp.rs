@@ -10,7 +10,7 @@
 //! run in parallel on two threads (`threads = 2`) with the Adam step after both: the
 //! results are the same bits as on one thread.
 
-use super::{Rngs, load_rngs, save_rngs};
+use super::{ACTOR_REPLAY_RNG, CRITIC_REPLAY_RNG, Rngs};
 use crate::checkpoint::{Checkpoint, CheckpointError};
 use crate::config::LearnerConfig;
 use crate::method::{Method, MethodKind, MethodMetrics, UpdateStats};
@@ -222,7 +222,8 @@ impl Method for CacerDp {
         let v = &self.actor_side.variance;
         ck.put_f64("variance.var", &[v.var]);
         ck.put_u64("variance.updates", &[v.updates]);
-        save_rngs(ck, &self.actor_side.rng, &self.critic_side.rng);
+        ck.put_rng(ACTOR_REPLAY_RNG, &self.actor_side.rng);
+        ck.put_rng(CRITIC_REPLAY_RNG, &self.critic_side.rng);
         ck.put_u64("method.updates", &[self.metrics.updates]);
     }
 
@@ -246,7 +247,8 @@ impl Method for CacerDp {
             }
         };
         a.variance.updates = ck.scalar_u64("variance.updates")?;
-        (a.rng, c.rng) = load_rngs(ck)?;
+        a.rng = ck.rng(ACTOR_REPLAY_RNG)?;
+        c.rng = ck.rng(CRITIC_REPLAY_RNG)?;
         self.metrics.updates = ck.scalar_u64("method.updates")?;
         Ok(())
     }

@@ -3,7 +3,7 @@
 //! the critic, both weighted by Eq. 12; every sampled tuple gets priority |delta| + eps
 //! (Eq. 11).
 
-use super::{Rngs, load_rngs, save_rngs};
+use super::{ACTOR_REPLAY_RNG, Rngs};
 use crate::checkpoint::{Checkpoint, CheckpointError};
 use crate::config::LearnerConfig;
 use crate::method::{Method, MethodKind, MethodMetrics, UpdateStats};
@@ -23,7 +23,6 @@ pub struct CacerP {
     critic: Trained,
     buffer: PrioritizedBuffer,
     rng: ChaCha8Rng,
-    critic_rng: ChaCha8Rng,
     sampled: Vec<Sampled>,
     step: OneBatchUpdate,
     metrics: MethodMetrics,
@@ -41,7 +40,6 @@ impl CacerP {
             critic: Trained::new(MlpSpec::deep(6, Activation::Identity), &mut rngs.init),
             buffer: PrioritizedBuffer::new(cfg.capacity, cfg.lambda)?,
             rng: rngs.actor,
-            critic_rng: rngs.critic,
             sampled: Vec::new(),
             step: OneBatchUpdate::default(),
             metrics: MethodMetrics::default(),
@@ -89,7 +87,7 @@ impl Method for CacerP {
         ck.put_trained("actor", &self.actor);
         ck.put_trained("critic", &self.critic);
         ck.put_prioritized("buffer", &self.buffer.state());
-        save_rngs(ck, &self.rng, &self.critic_rng);
+        ck.put_rng(ACTOR_REPLAY_RNG, &self.rng);
         ck.put_u64("method.updates", &[self.metrics.updates]);
     }
 
@@ -98,7 +96,7 @@ impl Method for CacerP {
         ck.load_trained("critic", &mut self.critic)?;
         self.buffer = PrioritizedBuffer::from_state(self.buffer.capacity(), self.lambda, ck.prioritized("buffer")?)
             .map_err(|e| CheckpointError::Invalid { name: "buffer".into(), message: e.to_string() })?;
-        (self.rng, self.critic_rng) = load_rngs(ck)?;
+        self.rng = ck.rng(ACTOR_REPLAY_RNG)?;
         self.metrics.updates = ck.scalar_u64("method.updates")?;
         Ok(())
     }

@@ -3,7 +3,7 @@
 //! soft updates (tau = 0.001), uniform replay of capacity N, and the same Gaussian
 //! exploration and hidden sizes as the CACER family.
 
-use super::{Rngs, load_rngs, save_rngs};
+use super::{ACTOR_REPLAY_RNG, Rngs};
 use crate::checkpoint::{Checkpoint, CheckpointError};
 use crate::config::LearnerConfig;
 use crate::method::{Method, MethodKind, MethodMetrics, UpdateStats};
@@ -24,7 +24,6 @@ pub struct Ddpg {
     target_critic: Mlp,
     buffer: UniformBuffer,
     rng: ChaCha8Rng,
-    critic_rng: ChaCha8Rng,
     slots: Vec<usize>,
     batch: Batch,
     za: Vec<f32>,
@@ -71,7 +70,6 @@ impl Ddpg {
             critic,
             buffer: UniformBuffer::new(cfg.capacity)?,
             rng: rngs.actor,
-            critic_rng: rngs.critic,
             slots: Vec::new(),
             batch: Batch::default(),
             za: Vec::new(),
@@ -158,7 +156,7 @@ impl Method for Ddpg {
         ck.put_f32("target_actor.params", self.target_actor.params());
         ck.put_f32("target_critic.params", self.target_critic.params());
         ck.put_ring("buffer", &self.buffer.state());
-        save_rngs(ck, &self.rng, &self.critic_rng);
+        ck.put_rng(ACTOR_REPLAY_RNG, &self.rng);
         ck.put_u64("method.updates", &[self.metrics.updates]);
     }
 
@@ -176,7 +174,7 @@ impl Method for Ddpg {
         }
         self.buffer = UniformBuffer::from_state(self.buffer.capacity(), ck.ring("buffer")?)
             .map_err(|e| CheckpointError::Invalid { name: "buffer".into(), message: e.to_string() })?;
-        (self.rng, self.critic_rng) = load_rngs(ck)?;
+        self.rng = ck.rng(ACTOR_REPLAY_RNG)?;
         self.metrics.updates = ck.scalar_u64("method.updates")?;
         Ok(())
     }

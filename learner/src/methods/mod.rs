@@ -6,13 +6,12 @@ pub mod cacer_p;
 pub mod cacla;
 pub mod ddpg;
 
-use crate::checkpoint::{Checkpoint, CheckpointError};
 use rand_chacha::ChaCha8Rng;
 use simulator::{EpisodeId, Purpose};
 
 /// The learner's random streams: network initialisation, and mini-batch sampling for the
-/// actor's and the critic's buffers (separate, so that the two updates can run in parallel
-/// without changing what either draws).
+/// actor's (or the only) buffer and for the critic's buffer of CACER-DP (separate, so that
+/// the two halves can run in parallel without changing what either draws).
 pub struct Rngs {
     pub init: ChaCha8Rng,
     pub actor: ChaCha8Rng,
@@ -30,11 +29,6 @@ impl Rngs {
     }
 }
 
-pub(crate) fn save_rngs(ck: &mut Checkpoint, actor: &ChaCha8Rng, critic: &ChaCha8Rng) {
-    ck.put_rng("rng.actor_replay", actor);
-    ck.put_rng("rng.critic_replay", critic);
-}
-
-pub(crate) fn load_rngs(ck: &Checkpoint) -> Result<(ChaCha8Rng, ChaCha8Rng), CheckpointError> {
-    Ok((ck.rng("rng.actor_replay")?, ck.rng("rng.critic_replay")?))
-}
+/// The checkpoint name of the actor's (or the only) replay stream and of the critic's.
+pub(crate) const ACTOR_REPLAY_RNG: &str = "rng.actor_replay";
+pub(crate) const CRITIC_REPLAY_RNG: &str = "rng.critic_replay";
