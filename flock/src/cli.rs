@@ -29,8 +29,9 @@ pub struct Cli {
 pub enum Command {
     /// Fly episodes with a chosen follower policy and write one CSV row per UAV per control step.
     Rollout(RolloutArgs),
-    /// Train a follower policy in one process (simulator and learner together), evaluate it,
-    /// and leave policy, checkpoint, curve and summary in a run folder.
+    /// Train a follower policy: simulator, leader, learner and N follower processes over
+    /// iceoryx2 (or all in this process with --in-process); evaluate it, and leave policy,
+    /// checkpoint, curve and summary in a run folder.
     Train(crate::train_cmd::TrainArgs),
     /// Evaluate a policy with the paper's Table 2 protocol (100 test episodes of 120 s,
     /// exploration off) and print G_Ave and Var.

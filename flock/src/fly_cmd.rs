@@ -117,6 +117,17 @@ impl Flock {
         Ok(())
     }
 
+    /// Starts child `i` again (the old one has exited) under the same name.
+    pub fn replace(&mut self, i: usize, cmd: &mut Command) -> Result<()> {
+        let name = self.0[i].0.clone();
+        let child = cmd.spawn().with_context(|| format!("cannot start the {name} again"))?;
+        if let Ok(mut v) = CHILDREN.lock() {
+            v.push(child.id());
+        }
+        self.0[i].1 = child;
+        Ok(())
+    }
+
     /// Waits (up to `grace` in all) for every child but the first to exit successfully,
     /// returning their standard output.
     pub fn wait_rest(&mut self, grace: Duration) -> Result<Vec<String>> {

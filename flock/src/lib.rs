@@ -9,3 +9,4 @@ pub mod progress;
 pub mod rollout;
 pub mod run_dir;
 pub mod train_cmd;
+pub mod train_processes;

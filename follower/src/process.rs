@@ -4,6 +4,7 @@
 //! exploration and sends its transitions to the learner.
 
 use crate::PolicyKind;
+use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -23,8 +24,10 @@ pub enum Mode {
     /// A fixed policy, no learning.
     Fly(PolicyKind),
     /// The learner's actor with Gaussian exploration (Eq. 9), sending its transitions to
-    /// the learner and swapping in every newer weights blob the learner publishes.
-    Train,
+    /// the learner and swapping in every newer weights blob the learner publishes. With
+    /// `deterministic`, every step waits for the blob the learner publishes after the
+    /// previous step (the learner's deterministic mode), instead of flying the newest one.
+    Train { deterministic: bool },
 }
 
 #[derive(Debug, Clone)]
@@ -62,7 +65,7 @@ pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<FollowerReport
     let rx = |e: iceoryx2::port::ReceiveError| BusError::Iceoryx { context: "receive".into(), message: e.to_string() };
     let mut brain = match &o.mode {
         Mode::Fly(kind) => Brain::Fly { kind: kind.clone(), policy: None },
-        Mode::Train => Brain::Learn(Box::new(Learning::connect(&bus, cfg, o)?)),
+        Mode::Train { deterministic } => Brain::Learn(Box::new(Learning::connect(&bus, cfg, o, *deterministic)?)),
     };
     let mut own: Option<messages::UavState> = None;
     let mut report = FollowerReport::default();
@@ -160,6 +163,10 @@ impl Brain {
 struct Learning {
     id: u32,
     weights: Subscriber<Ipc, [f32], WeightsHeader>,
+    weights_ev: Listener<Ipc>,
+    /// Deterministic mode: the version flown last (each step needs the next one).
+    lockstep: Option<Option<u64>>,
+    timeout: Duration,
     transitions: Publisher<Ipc, TransitionMsg, ()>,
     transition_ev: Notifier<Ipc>,
     actor: Mlp,
@@ -178,13 +185,19 @@ struct Learning {
 }
 
 impl Learning {
-    fn connect(bus: &Bus, cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<Learning, BusError> {
-        let weights = bus.weights_subscriber()?;
-        let weights_ev = bus.listener(Topic::Weights)?;
+    fn connect(
+        bus: &Bus,
+        cfg: &SimConfig,
+        o: &FollowerProcessOptions,
+        deterministic: bool,
+    ) -> Result<Learning, BusError> {
         let spec = MlpSpec::deep(6, Activation::Tanh);
         let mut l = Learning {
             id: o.id,
-            weights,
+            weights: bus.weights_subscriber()?,
+            weights_ev: bus.listener(Topic::Weights)?,
+            lockstep: deterministic.then_some(None),
+            timeout: o.timeout,
             transitions: bus.transition_publisher()?,
             transition_ev: bus.notifier(Topic::Transition)?,
             actor: Mlp::from_params(spec.clone(), vec![0.0; spec.num_params()]).expect("length matches the spec"),
@@ -209,7 +222,7 @@ impl Learning {
                     message: format!("no weights from a learner within {:?}: start the learner process", o.timeout),
                 });
             }
-            wait(&weights_ev, o.timeout)?;
+            wait(&l.weights_ev, o.timeout)?;
         }
         Ok(l)
     }
@@ -281,6 +294,25 @@ impl Learning {
             return Ok(sent);
         }
         self.refresh_weights()?;
+        if let Some(last) = self.lockstep {
+            // The learner publishes one blob per step, after every follower's transition of
+            // the previous step: fly exactly that one.
+            let start = std::time::Instant::now();
+            while last.is_some_and(|v| self.version <= v) {
+                if start.elapsed() > self.timeout {
+                    return Err(BusError::Iceoryx {
+                        context: format!("follower {} (deterministic)", self.id),
+                        message: format!(
+                            "no weights after version {} within {:?}: is the learner running with --deterministic?",
+                            self.version, self.timeout
+                        ),
+                    });
+                }
+                wait(&self.weights_ev, self.timeout)?;
+                self.refresh_weights()?;
+            }
+            self.lockstep = Some(Some(self.version));
+        }
         if self.explore.as_ref().is_none_or(|(e, _)| *e != tick.episode) || tick.flags & flags::EPISODE_START != 0 {
             self.explore = Some((tick.episode, ep.stream(self.id, Purpose::Exploration)));
         }

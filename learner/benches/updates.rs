@@ -24,7 +24,7 @@ fn bench(c: &mut Criterion) {
     ];
     for (kind, threads) in cases {
         let cfg = LearnerConfig { threads, ..Default::default() };
-        let opts = TrainOptions { method: kind, episodes: 200, envs: 1, seed: 1 };
+        let opts = TrainOptions::new(kind, 200, 1, 1);
         let mut trainer = Trainer::new(SimConfig::default(), cfg, opts).unwrap();
         trainer.run(&mut |_| {});
         let s = trainer.schedule();

@@ -86,6 +86,14 @@ impl Checkpoint {
         self.meta.get(name).map(String::as_str).ok_or_else(|| CheckpointError::Missing(format!("metadata {name}")))
     }
     /// A metadata value parsed as `T`.
+    pub fn has_array(&self, name: &str) -> bool {
+        self.arrays.contains_key(name)
+    }
+
+    pub fn has_meta(&self, name: &str) -> bool {
+        self.meta.contains_key(name)
+    }
+
     pub fn meta_parse<T: std::str::FromStr>(&self, name: &str) -> Result<T, CheckpointError> {
         self.meta(name)?
             .parse()

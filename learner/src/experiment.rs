@@ -4,10 +4,11 @@
 //! worker threads, one job per thread; every job is a pure function of its method, seed
 //! and budget, so the results do not depend on the number of workers.
 
+use crate::curve::CurvePoint;
 use crate::eval::{EvalResult, TEST_EPISODES, evaluate};
 use crate::method::MethodKind;
 use crate::run_config::RunConfig;
-use crate::trainer::{CurvePoint, Progress, TrainError, TrainOptions, Trainer};
+use crate::trainer::{Progress, TrainError, TrainOptions, Trainer};
 use follower::PolicyKind;
 use simulator::Start;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -93,11 +94,8 @@ fn run_job(
         return Ok(JobResult { method, seed, eval, curve: Vec::new(), updates: 0, train_seconds: 0.0 });
     }
     let started = Instant::now();
-    let mut trainer = Trainer::new(
-        sim.clone(),
-        cfg.learner.clone(),
-        TrainOptions { method, episodes: opts.episodes, envs: opts.envs, seed },
-    )?;
+    let mut trainer =
+        Trainer::new(sim.clone(), cfg.learner.clone(), TrainOptions::new(method, opts.episodes, opts.envs, seed))?;
     let mut last_report = Instant::now();
     trainer.run(&mut |p| {
         if last_report.elapsed().as_millis() >= 250 || p.episodes_done == p.episodes_total {
@@ -114,7 +112,7 @@ fn run_job(
         method,
         seed,
         eval,
-        curve: trainer.curve().to_vec(),
+        curve: trainer.curve().points().to_vec(),
         updates: trainer.method().metrics().updates,
         train_seconds,
     })

@@ -4,8 +4,10 @@
 
 pub mod checkpoint;
 pub mod config;
+pub mod curve;
 pub mod eval;
 pub mod experiment;
+pub mod intake;
 pub mod method;
 pub mod methods;
 pub mod nets;
@@ -16,8 +18,9 @@ pub mod schedule;
 pub mod trainer;
 
 pub use config::LearnerConfig;
+pub use curve::{CURVE_BLOCK, Curve, CurvePoint};
 pub use eval::{EvalResult, evaluate};
 pub use method::{Method, MethodKind, build};
 pub use run_config::RunConfig;
 pub use schedule::Schedule;
-pub use trainer::{CurvePoint, Progress, TrainOptions, Trainer};
+pub use trainer::{Progress, TrainOptions, Trainer};

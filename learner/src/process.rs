@@ -1,56 +1,54 @@
 //! The learner process: receives every follower's transitions, feeds the method's buffers,
-//! trains at the configured replay ratio, and publishes the actor's weights (one loaned
-//! `[f32]` blob with a version and the layout hash) every K updates.
+//! trains at the configured replay ratio, publishes the actor's weights (one loaned `[f32]`
+//! blob with a version and the layout hash) and writes checkpoints.
 //!
 //! Nothing is lost silently: the transition service never overwrites (a follower waits
-//! while the learner's buffer is full), and the report counts every transition received,
-//! per follower, so that a launcher can compare with what the followers sent.
+//! while the learner's buffer is full), malformed transitions are refused and counted by
+//! reason, and the report counts every transition inserted, per follower, so that a
+//! launcher can compare with what the followers sent.
+//!
+//! Two orders: free running (insert as transitions come, publish every K updates) and
+//! deterministic (hold each control step until every follower's transition is in, insert
+//! them in follower order, publish after every step): the latter trains the in-process
+//! trainer's policy bit for bit.
 
+use crate::checkpoint::CheckpointError;
 use crate::config::LearnerConfig;
-use crate::method::{self, Method, MethodKind};
+use crate::intake::Intake;
+pub use crate::intake::LearnerReport;
+use crate::method::{self, MethodKind};
 use crate::schedule::Schedule;
 use crate::trainer::policy_file;
 use messages::bus::{Bus, BusError, Topic, publish_weights, refresh, wait};
-use messages::{PROTOCOL_VERSION, WeightsHeader, check_protocol, flags};
-use replay::Transition;
+use messages::{PROTOCOL_VERSION, TransitionMsg, WeightsHeader, flags};
 use simulator::SimConfig;
+use std::collections::BTreeMap;
 use std::path::PathBuf;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 #[derive(Debug, Clone)]
 pub struct LearnerProcessOptions {
     pub run_id: String,
     pub method: MethodKind,
     pub seed: u64,
-    /// Publish new weights every this many updates.
+    /// Followers of the run (ids 1..=followers).
+    pub followers: usize,
+    /// Free running: publish new weights every this many updates.
     pub publish_every: u64,
+    /// Insert in follower order per control step and publish after every step.
+    pub deterministic: bool,
     /// How long to wait for the simulator, and then for the next transition.
     pub timeout: Duration,
     /// Where the trained policy goes at the end.
     pub policy_out: PathBuf,
-}
-
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct LearnerReport {
-    pub transitions: u64,
-    /// Transitions received per follower id (index 0 unused: the leader sends none).
-    pub per_follower: Vec<u64>,
-    pub updates: u64,
-    /// Follower-episodes completed (a follower's last transition of an episode).
-    pub episodes: u64,
-    /// Weights versions published (the last one).
-    pub weights_version: u64,
-    /// The newest weights version any transition was chosen with.
-    pub newest_version_in_transitions: u64,
-    /// Transitions refused (not finite, action outside [-1, 1], follower id 0 or above
-    /// 4096), never inserted.
-    pub rejected: u64,
-}
-
-/// What the learner accepts: finite numbers, an action in the actor's range, a follower id.
-pub fn is_valid(t: &messages::TransitionMsg) -> bool {
-    let finite = t.z.iter().chain(&t.z_next).all(|v| v.is_finite()) && t.reward.is_finite();
-    finite && (-1.0..=1.0).contains(&t.action) && (1..=4096).contains(&t.follower)
+    /// Where the training curve (CSV) goes at the end.
+    pub curve_out: Option<PathBuf>,
+    /// The checkpoint: written every `checkpoint_every` follower-episodes (at the end of a
+    /// world episode) and at the end.
+    pub checkpoint: Option<PathBuf>,
+    pub checkpoint_every: u64,
+    /// Start from `checkpoint` instead of fresh networks.
+    pub resume: bool,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -61,6 +59,28 @@ pub enum LearnerProcessError {
     Build(#[from] method::BuildError),
     #[error(transparent)]
     Policy(#[from] nn::NnError),
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    #[error("{0}")]
+    Run(String),
+}
+
+/// How often the learner tells a launcher where it stands (one line on standard error).
+const PROGRESS_EVERY: Duration = Duration::from_millis(500);
+
+/// `progress episodes=E updates=U transitions=T g=G version=V`: what `flock train` reads
+/// for its progress bar (G: the newest curve point's G_Ave, `-` before the first).
+fn progress_line(i: &Intake) {
+    let r = &i.report;
+    let g = i.curve().points().last().map_or("-".to_string(), |p| format!("{:.2}", p.g_ave));
+    eprintln!(
+        "progress episodes={} updates={} transitions={} g={g} version={}",
+        r.episodes, r.updates, r.transitions, r.weights_version
+    );
+}
+
+fn rx<E: std::fmt::Display>(what: &'static str) -> impl Fn(E) -> BusError {
+    move |e| BusError::Iceoryx { context: what.into(), message: e.to_string() }
 }
 
 pub fn run(
@@ -68,81 +88,121 @@ pub fn run(
     learn: &LearnerConfig,
     o: &LearnerProcessOptions,
 ) -> Result<LearnerReport, LearnerProcessError> {
-    let mut m: Box<dyn Method> = method::build(o.method, learn, sim.mdp.gamma, o.seed)?;
+    let mut intake = match (&o.checkpoint, o.resume) {
+        (Some(ck), true) => {
+            let i = Intake::resume(ck, o.method, learn, sim, o.seed, o.followers)?;
+            eprintln!(
+                "learner: resumed {} at {} follower-episodes, {} updates",
+                ck.display(),
+                i.report.episodes,
+                i.report.updates
+            );
+            i
+        }
+        (None, true) => return Err(LearnerProcessError::Run("--resume needs --checkpoint FILE".into())),
+        _ => Intake::new(o.method, learn, sim, o.seed, o.followers)?,
+    };
     let bus = Bus::new(&o.run_id)?;
     bus.wait_for_services(o.timeout)?;
     let transitions = bus.transition_subscriber()?;
     let transition_ev = bus.listener(Topic::Transition)?;
     let states = bus.state_subscriber()?;
-    let layout = m.actor().spec().layout_hash();
-    let weights = bus.weights_publisher(m.actor().params().len())?;
+    let layout = intake.method().actor().spec().layout_hash();
+    let weights = bus.weights_publisher(intake.method().actor().params().len())?;
     let weights_ev = bus.notifier(Topic::Weights)?;
-    let mut report = LearnerReport::default();
-    let mut transitions_seen = 0u64;
-    let mut credit = 0.0;
-    let publish = |m: &dyn Method, version: u64, s: &Schedule| {
+    let publish = |i: &Intake, s: &Schedule| {
+        let version = i.report.weights_version;
         let h = WeightsHeader { protocol: PROTOCOL_VERSION, _pad: 0, version, layout_hash: layout, sigma: s.sigma };
-        publish_weights(&weights, &weights_ev, h, m.actor().params())
+        publish_weights(&weights, &weights_ev, h, i.method().actor().params())
     };
-    publish(m.as_ref(), 0, &Schedule::at(learn, 0, 0))?;
-    let last_step = sim.episode.train_steps.max(sim.episode.test_steps);
-    let mut shutdown = false;
-    let mut last_heard = std::time::Instant::now();
-    loop {
-        // Drain everything queued, then see whether the simulator has finished.
-        let mut got_any = false;
-        while let Some(t) = transitions
-            .receive()
-            .map_err(|e| BusError::Iceoryx { context: "receive transitions".into(), message: e.to_string() })?
+    // The schedule of the world episode in progress (deterministic mode fixes it per
+    // episode, as the trainer fixes it per round).
+    let mut round = intake.schedule();
+    publish(&intake, &round)?;
+    let mut last_checkpoint = intake.report.episodes;
+    let mut maybe_checkpoint = |i: &mut Intake| -> Result<(), CheckpointError> {
+        if let Some(ck) = &o.checkpoint
+            && i.report.episodes >= last_checkpoint + o.checkpoint_every
         {
-            let t = *t.payload();
+            i.save_checkpoint(ck)?;
+            last_checkpoint = i.report.episodes;
+        }
+        Ok(())
+    };
+    // Deterministic mode: the transitions of each step, by (episode, step).
+    let mut held: BTreeMap<(u64, u32), Vec<TransitionMsg>> = BTreeMap::new();
+    let mut held_since = Instant::now();
+    let mut shutdown = false;
+    let mut last_heard = Instant::now();
+    let mut last_progress = Instant::now();
+    loop {
+        if last_progress.elapsed() >= PROGRESS_EVERY {
+            last_progress = Instant::now();
+            progress_line(&intake);
+        }
+        let mut got_any = false;
+        while let Some(sample) = transitions.receive().map_err(rx("receive transitions"))? {
+            let t = *sample.payload();
             got_any = true;
-            last_heard = std::time::Instant::now();
-            if check_protocol(&t.tick).is_err() || !is_valid(&t) {
-                report.rejected += 1;
+            last_heard = Instant::now();
+            if let Err(why) = intake.check(&t) {
+                intake.refuse(why);
                 continue;
             }
-            let s = Schedule::at(learn, report.episodes, transitions_seen);
-            m.insert(&Transition { z: t.z, action: t.action, reward: t.reward, z_next: t.z_next }, &s);
-            transitions_seen += 1;
-            report.transitions += 1;
-            let f = t.follower as usize;
-            if report.per_follower.len() <= f {
-                report.per_follower.resize(f + 1, 0);
-            }
-            report.per_follower[f] += 1;
-            report.newest_version_in_transitions = report.newest_version_in_transitions.max(t.weights_version);
-            // The episode's last transition: its tick is the last control step.
-            let episode_steps =
-                if t.tick.family == messages::FAMILY_TRAIN { sim.episode.train_steps } else { last_step };
-            if t.tick.step + 1 == episode_steps {
-                report.episodes += 1;
-            }
-            credit += learn.replay_ratio;
-            while credit >= 1.0 {
-                credit -= 1.0;
-                if m.update(&s).is_some() {
-                    report.updates += 1;
-                    if report.updates % o.publish_every == 0 {
-                        report.weights_version += 1;
-                        publish(
-                            m.as_ref(),
-                            report.weights_version,
-                            &Schedule::at(learn, report.episodes, transitions_seen),
-                        )?;
-                    }
+            if o.deterministic {
+                if held.is_empty() {
+                    held_since = Instant::now();
                 }
+                held.entry((t.tick.episode, t.tick.step)).or_default().push(t);
+                continue;
+            }
+            let before = intake.report.updates;
+            let s = intake.schedule();
+            let closed = intake.ingest(&t, &s);
+            if intake.report.updates / o.publish_every > before / o.publish_every {
+                intake.report.weights_version += 1;
+                publish(&intake, &intake.schedule())?;
+            }
+            if closed {
+                maybe_checkpoint(&mut intake)?;
             }
         }
-        while let Some(s) = states
-            .receive()
-            .map_err(|e| BusError::Iceoryx { context: "receive states".into(), message: e.to_string() })?
+        // Deterministic mode: every complete step, oldest first.
+        while let Some(mut entry) = held.first_entry() {
+            if entry.get().len() < o.followers && !shutdown {
+                break;
+            }
+            let step = entry.get_mut();
+            step.sort_by_key(|t| t.follower);
+            let mut closed = false;
+            for t in step.iter() {
+                closed |= intake.ingest(t, &round);
+            }
+            entry.remove();
+            held_since = Instant::now();
+            if closed {
+                round = intake.schedule();
+                maybe_checkpoint(&mut intake)?;
+            }
+            intake.report.weights_version += 1;
+            publish(&intake, &round)?;
+        }
+        if let Some(((episode, step), ts)) = held.first_key_value()
+            && held_since.elapsed() > o.timeout
         {
+            let have: Vec<u32> = ts.iter().map(|t| t.follower).collect();
+            return Err(LearnerProcessError::Run(format!(
+                "deterministic mode: episode {episode} step {step} has transitions from followers {have:?} only after {:?}; \
+                 every one of the {} followers must fly every step (a killed follower breaks determinism)",
+                o.timeout, o.followers
+            )));
+        }
+        while let Some(s) = states.receive().map_err(rx("receive states"))? {
             if s.payload().first().is_some_and(|u| u.tick.flags & flags::SHUTDOWN != 0) {
                 shutdown = true;
             }
         }
-        if shutdown && !got_any {
+        if shutdown && !got_any && held.is_empty() {
             break;
         }
         if !got_any {
@@ -152,33 +212,23 @@ pub fn run(
             wait(&transition_ev, o.timeout)?;
         }
         if last_heard.elapsed() > o.timeout {
-            return Err(BusError::Iceoryx {
-                context: format!("no transition for {:?}", o.timeout),
-                message: "are the followers running with --train?".into(),
-            }
-            .into());
+            return Err(LearnerProcessError::Run(format!(
+                "no transition for {:?}: are the followers running with --train?",
+                o.timeout
+            )));
         }
     }
-    policy_file(m.as_ref(), sim, o.seed, report.episodes).save(&o.policy_out)?;
-    report.updates = m.metrics().updates;
-    Ok(report)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use messages::TransitionMsg;
-
-    #[test]
-    fn malformed_transitions_are_refused() {
-        let good = TransitionMsg { follower: 1, action: 0.5, reward: -3.0, ..Default::default() };
-        assert!(is_valid(&good));
-        assert!(!is_valid(&TransitionMsg { reward: f32::NAN, ..good }));
-        let mut z = good;
-        z.z_next[2] = f32::INFINITY;
-        assert!(!is_valid(&z));
-        assert!(!is_valid(&TransitionMsg { action: 1.5, ..good }));
-        assert!(!is_valid(&TransitionMsg { follower: 0, ..good }));
-        assert!(!is_valid(&TransitionMsg { follower: 5000, ..good }));
+    intake.finish();
+    progress_line(&intake);
+    policy_file(intake.method(), sim, o.seed, intake.report.episodes).save(&o.policy_out)?;
+    if let Some(path) = &o.curve_out {
+        intake
+            .curve()
+            .write_csv(path, o.method, o.seed)
+            .map_err(|e| LearnerProcessError::Run(format!("cannot write {}: {e}", path.display())))?;
     }
+    if let Some(ck) = &o.checkpoint {
+        intake.save_checkpoint(ck)?;
+    }
+    Ok(intake.report.clone())
 }

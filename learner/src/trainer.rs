@@ -4,12 +4,16 @@
 //! Episodes are handed out in rounds: a round starts `envs` episodes with consecutive
 //! indices, flies them in lockstep (they all last N_s steps) and feeds every transition to
 //! the method in environment order, each followed by the updates the replay ratio owes
-//! (Algorithm 1, line 13). Every random draw of an episode comes from that episode's own
+//! (Algorithm 1, line 13). An environment is one leader and `followers` followers (the
+//! paper trains with one; several fly the formation the multi-process runtime flies, and
+//! their transitions go in follower order, so `flock train --deterministic` over processes
+//! gives the same bits). Episodes count follower-episodes. Every random draw of an episode comes from that episode's own
 //! streams, so a run is a pure function of its seed and settings, and a checkpoint taken
 //! between rounds resumes bit-identically.
 
 use crate::checkpoint::{Checkpoint, CheckpointError};
 use crate::config::LearnerConfig;
+use crate::curve::Curve;
 use crate::method::{self, BuildError, Method, MethodKind, MethodMetrics};
 use crate::nets::INPUT_SCALE;
 use crate::schedule::Schedule;
@@ -31,19 +35,17 @@ pub struct TrainOptions {
     pub episodes: u64,
     /// Environments flown in lockstep.
     pub envs: usize,
+    /// Followers per environment, behind its one leader (1 in the paper).
+    pub followers: usize,
     /// Run seed.
     pub seed: u64,
 }
 
-/// One point of the training curve (the paper's Figure 4).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct CurvePoint {
-    /// Episodes completed at the end of the block.
-    pub episodes: u64,
-    /// G_Ave over the block (Eq. 15 with N_e = block size, exploration on).
-    pub g_ave: f64,
-    /// Learner updates so far.
-    pub updates: u64,
+impl TrainOptions {
+    /// The paper's shape: one follower per environment.
+    pub fn new(method: MethodKind, episodes: u64, envs: usize, seed: u64) -> TrainOptions {
+        TrainOptions { method, episodes, envs, followers: 1, seed }
+    }
 }
 
 /// A snapshot for progress reports.
@@ -71,9 +73,6 @@ pub enum TrainError {
     Policy(#[from] nn::NnError),
 }
 
-/// Episodes per point of the training curve (N_e = 100 in the paper).
-pub const CURVE_BLOCK: u64 = 100;
-
 pub struct Trainer {
     sim: SimConfig,
     learn: LearnerConfig,
@@ -82,9 +81,7 @@ pub struct Trainer {
     episodes_done: u64,
     transitions: u64,
     update_credit: f64,
-    curve: Vec<CurvePoint>,
-    /// Per-episode mean rewards of the block in progress.
-    block: Vec<f64>,
+    curve: Curve,
     ws: Workspace,
     started: Instant,
     elapsed_before: f64,
@@ -94,8 +91,10 @@ pub struct Trainer {
 struct Env {
     world: World,
     leader: RandomLeader,
-    explore: ChaCha8Rng,
-    reward_sum: f64,
+    /// Exploration stream per follower.
+    explore: Vec<ChaCha8Rng>,
+    /// Reward sum per follower.
+    reward_sum: Vec<f64>,
 }
 
 impl Trainer {
@@ -104,8 +103,14 @@ impl Trainer {
         if opts.envs == 0 || opts.envs > 4096 {
             return Err(TrainError::Options(format!("envs = {} must be between 1 and 4096", opts.envs)));
         }
-        if opts.episodes == 0 {
-            return Err(TrainError::Options("episodes must be >= 1".into()));
+        if opts.followers == 0 || opts.followers > 256 {
+            return Err(TrainError::Options(format!("followers = {} must be between 1 and 256", opts.followers)));
+        }
+        if opts.episodes == 0 || !opts.episodes.is_multiple_of(opts.followers as u64) {
+            return Err(TrainError::Options(format!(
+                "episodes = {} must be a positive multiple of the followers per environment ({})",
+                opts.episodes, opts.followers
+            )));
         }
         let method = method::build(opts.method, &learn, sim.mdp.gamma, opts.seed)?;
         Ok(Trainer {
@@ -116,8 +121,7 @@ impl Trainer {
             episodes_done: 0,
             transitions: 0,
             update_credit: 0.0,
-            curve: Vec::new(),
-            block: Vec::new(),
+            curve: Curve::default(),
             ws: Workspace::new(),
             started: Instant::now(),
             elapsed_before: 0.0,
@@ -145,7 +149,7 @@ impl Trainer {
         self.episodes_done >= self.opts.episodes
     }
 
-    pub fn curve(&self) -> &[CurvePoint] {
+    pub fn curve(&self) -> &Curve {
         &self.curve
     }
 
@@ -161,8 +165,9 @@ impl Trainer {
     /// Trains until `episodes` episodes are done (at most the budget), in whole rounds.
     pub fn run_until(&mut self, episodes: u64, progress: &mut dyn FnMut(&Progress)) {
         let stop = episodes.min(self.opts.episodes);
+        let per_env = self.opts.followers as u64;
         while self.episodes_done < stop {
-            let n = (self.opts.envs as u64).min(stop - self.episodes_done);
+            let n = (self.opts.envs as u64).min((stop - self.episodes_done).div_ceil(per_env));
             let g = self.round(n as usize);
             progress(&Progress {
                 episodes_done: self.episodes_done,
@@ -176,78 +181,89 @@ impl Trainer {
         }
     }
 
-    /// Flies episodes episodes_done .. episodes_done + n; returns their mean reward per step.
+    /// Flies n environments (world episodes episodes_done / followers ..); returns the
+    /// mean reward per follower step.
     fn round(&mut self, n: usize) -> f64 {
         let s = self.schedule();
         let action_bound = self.sim.mdp.action_bound_deg.to_radians();
+        let f = self.opts.followers;
+        let first = self.episodes_done / f as u64;
         let mut envs: Vec<Env> = (0..n)
             .map(|k| {
-                let ep = EpisodeId::train(self.opts.seed, self.episodes_done + k as u64);
+                let ep = EpisodeId::train(self.opts.seed, first + k as u64);
                 Env {
-                    world: World::new(&self.sim, 1, ep, Start::Random),
+                    world: World::new(&self.sim, f, ep, Start::Random),
                     leader: RandomLeader::new(&self.sim, ep),
-                    explore: ep.stream(1, Purpose::Exploration),
-                    reward_sum: 0.0,
+                    explore: (1..=f as u32).map(|id| ep.stream(id, Purpose::Exploration)).collect(),
+                    reward_sum: vec![0.0; f],
                 }
             })
             .collect();
         let steps = envs[0].world.episode_steps();
-        let mut input = vec![0.0f32; 6 * n];
-        let mut mu = vec![0.0f32; n];
-        let mut zs = Vec::with_capacity(n);
+        let rows = n * f;
+        let mut input = vec![0.0f32; 6 * rows];
+        let mut mu = vec![0.0f32; rows];
+        let mut zs = Vec::with_capacity(rows);
+        let mut setpoints = vec![0.0f64; f];
         for _ in 0..steps {
-            // Act(z) for every environment in one batch.
+            // Act(z) for every follower of every environment.
             zs.clear();
-            zs.extend(envs.iter().map(|env| env.world.observe(0)));
-            for (e, z) in zs.iter().enumerate() {
+            zs.extend(envs.iter().flat_map(|env| (0..f).map(|k| env.world.observe(k))));
+            for (r, z) in zs.iter().enumerate() {
                 for i in 0..6 {
-                    input[6 * e + i] = z[i] as f32 * INPUT_SCALE[i];
+                    input[6 * r + i] = z[i] as f32 * INPUT_SCALE[i];
                 }
             }
-            self.method.actor().predict(&input, n, &mut self.ws, &mut mu);
+            if f == 1 {
+                self.method.actor().predict(&input, rows, &mut self.ws, &mut mu);
+            } else {
+                // One row at a time, as each follower process runs its actor.
+                for r in 0..rows {
+                    self.method.actor().predict(&input[6 * r..6 * r + 6], 1, &mut self.ws, &mut mu[r..r + 1]);
+                }
+            }
             for (e, env) in envs.iter_mut().enumerate() {
-                let z = zs[e];
-                // Eq. 9: Gaussian exploration around Act(z), clipped to the action range.
-                let noise: f64 = env.explore.sample(StandardNormal);
-                let a = (mu[e] as f64 + s.sigma * noise).clamp(-1.0, 1.0) as f32;
-                // Eq. 4 from the roll command a_r = a x 15 deg.
-                let r = mdp::roll_setpoint(z[3], a as f64 * action_bound, env.world.roll_bound());
-                env.world.step(&[r], &mut env.leader);
-                let g = env.world.reward(0);
-                env.reward_sum += g;
-                let t = Transition {
-                    z: z.map(|v| v as f32),
-                    action: a,
-                    reward: g as f32,
-                    z_next: env.world.observe(0).map(|v| v as f32),
-                };
-                self.method.insert(&t, &s);
-                self.transitions += 1;
-                self.update_credit += self.learn.replay_ratio;
-                while self.update_credit >= 1.0 {
-                    self.update_credit -= 1.0;
-                    self.method.update(&s);
+                let mut actions = [0.0f32; 256];
+                for k in 0..f {
+                    let z = zs[e * f + k];
+                    // Eq. 9: Gaussian exploration around Act(z), clipped to the action range.
+                    let noise: f64 = env.explore[k].sample(StandardNormal);
+                    let a = (mu[e * f + k] as f64 + s.sigma * noise).clamp(-1.0, 1.0) as f32;
+                    actions[k] = a;
+                    // Eq. 4 from the roll command a_r = a x 15 deg.
+                    setpoints[k] = mdp::roll_setpoint(z[3], a as f64 * action_bound, env.world.roll_bound());
+                }
+                env.world.step(&setpoints, &mut env.leader);
+                for k in 0..f {
+                    let z_next = env.world.observe(k);
+                    let g = env.world.reward(k);
+                    env.reward_sum[k] += g;
+                    let t = Transition {
+                        z: zs[e * f + k].map(|v| v as f32),
+                        action: actions[k],
+                        reward: g as f32,
+                        z_next: z_next.map(|v| v as f32),
+                    };
+                    self.method.insert(&t, &s);
+                    self.transitions += 1;
+                    self.update_credit += self.learn.replay_ratio;
+                    while self.update_credit >= 1.0 {
+                        self.update_credit -= 1.0;
+                        self.method.update(&s);
+                    }
                 }
             }
         }
-        let means: Vec<f64> = envs.iter().map(|e| e.reward_sum / steps as f64).collect();
+        let means: Vec<f64> = envs.iter().flat_map(|e| e.reward_sum.iter().map(|r| r / steps as f64)).collect();
+        let updates = self.method.metrics().updates;
         for m in &means {
-            self.block.push(*m);
+            self.curve.push(*m, updates);
             self.episodes_done += 1;
-            if self.episodes_done.is_multiple_of(CURVE_BLOCK) {
-                self.close_block();
-            }
         }
-        if self.episodes_done == self.opts.episodes && !self.block.is_empty() {
-            self.close_block();
+        if self.episodes_done == self.opts.episodes {
+            self.curve.close(updates);
         }
-        means.iter().sum::<f64>() / n as f64
-    }
-
-    fn close_block(&mut self) {
-        let g_ave = self.block.iter().sum::<f64>() / self.block.len() as f64;
-        self.curve.push(CurvePoint { episodes: self.episodes_done, g_ave, updates: self.method.metrics().updates });
-        self.block.clear();
+        means.iter().sum::<f64>() / means.len() as f64
     }
 
     /// The trained actor as a policy file.
@@ -262,16 +278,14 @@ impl Trainer {
         ck.put_meta("method", self.opts.method.name());
         ck.put_meta("seed", self.opts.seed);
         ck.put_meta("envs", self.opts.envs);
+        ck.put_meta("followers", self.opts.followers);
         ck.put_meta("episodes_total", self.opts.episodes);
         ck.put_meta("sim_config", self.sim.to_toml());
         ck.put_meta("learner_config", toml::to_string(&self.learn).expect("a LearnerConfig always serialises"));
         ck.put_u64("trainer.counters", &[self.episodes_done, self.transitions]);
         ck.put_f64("trainer.update_credit", &[self.update_credit]);
         ck.put_f64("trainer.elapsed_s", &[self.elapsed_before + self.started.elapsed().as_secs_f64()]);
-        ck.put_f64("trainer.block", &self.block);
-        ck.put_u64("curve.episodes", &self.curve.iter().map(|c| c.episodes).collect::<Vec<_>>());
-        ck.put_u64("curve.updates", &self.curve.iter().map(|c| c.updates).collect::<Vec<_>>());
-        ck.put_f64("curve.g_ave", &self.curve.iter().map(|c| c.g_ave).collect::<Vec<_>>());
+        self.curve.save(&mut ck);
         self.method.save(&mut ck);
         Ok(ck.save(path)?)
     }
@@ -289,6 +303,7 @@ impl Trainer {
             method,
             episodes: episodes.unwrap_or(ck.meta_parse("episodes_total")?),
             envs: ck.meta_parse("envs")?,
+            followers: if ck.has_meta("followers") { ck.meta_parse("followers")? } else { 1 },
             seed: ck.meta_parse("seed")?,
         };
         let mut t = Trainer::new(sim, learn, opts)?;
@@ -299,12 +314,7 @@ impl Trainer {
         }
         t.update_credit = ck.f64("trainer.update_credit")?.first().copied().unwrap_or(0.0);
         t.elapsed_before = ck.f64("trainer.elapsed_s")?.first().copied().unwrap_or(0.0);
-        t.block = ck.f64("trainer.block")?.to_vec();
-        let (eps, ups, gs) = (ck.u64("curve.episodes")?, ck.u64("curve.updates")?, ck.f64("curve.g_ave")?);
-        if eps.len() != gs.len() || ups.len() != gs.len() {
-            return Err(bad("curve", "columns of different lengths".into()).into());
-        }
-        t.curve = (0..gs.len()).map(|i| CurvePoint { episodes: eps[i], g_ave: gs[i], updates: ups[i] }).collect();
+        t.curve = Curve::load(&ck, t.episodes_done)?;
         if t.episodes_done > t.opts.episodes {
             return Err(TrainError::Options(format!(
                 "the checkpoint has {} episodes done, more than the budget of {}",

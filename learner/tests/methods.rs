@@ -9,7 +9,7 @@ use replay::Transition;
 use simulator::SimConfig;
 
 fn opts(method: MethodKind, episodes: u64, envs: usize) -> TrainOptions {
-    TrainOptions { method, episodes, envs, seed: 3 }
+    TrainOptions::new(method, episodes, envs, 3)
 }
 
 fn small() -> LearnerConfig {
@@ -43,6 +43,29 @@ fn checkpoint_resume_is_bit_identical_for_every_method() {
         assert_eq!(straight.curve(), resumed.curve(), "{method}");
         assert_eq!(straight.method().metrics(), resumed.method().metrics(), "{method}");
     }
+}
+
+#[test]
+fn a_formation_counts_follower_episodes_and_resumes_bit_identically() {
+    // Two environments of three followers each: a round is 6 follower-episodes.
+    let formation = TrainOptions { followers: 3, ..opts(MethodKind::CacerDp, 12, 2) };
+    let mut straight = Trainer::new(SimConfig::default(), small(), formation.clone()).unwrap();
+    let mut rounds = Vec::new();
+    straight.run(&mut |p| rounds.push((p.episodes_done, p.transitions)));
+    assert_eq!(rounds, [(6, 180), (12, 360)], "30 steps x 3 followers x 2 environments per round");
+    let mut first = Trainer::new(SimConfig::default(), small(), formation).unwrap();
+    first.run_until(6, &mut |_| {});
+    let ck = tmp("formation").join("ck.safetensors");
+    first.save_checkpoint(&ck).unwrap();
+    let mut resumed = Trainer::resume(&ck, None).unwrap();
+    assert_eq!(resumed.options().followers, 3);
+    resumed.run(&mut |_| {});
+    assert_eq!(straight.method().actor().params(), resumed.method().actor().params());
+    assert_eq!(straight.curve(), resumed.curve());
+    // Episodes that are no multiple of the formation are refused, naming both.
+    let odd = TrainOptions { followers: 3, ..opts(MethodKind::Cacer, 10, 1) };
+    let e = Trainer::new(SimConfig::default(), small(), odd).err().expect("10 is no multiple of 3").to_string();
+    assert!(e.contains("10") && e.contains("(3)"), "{e}");
 }
 
 #[test]
@@ -147,7 +170,7 @@ fn learning_improves_the_training_curve() {
     let mut t =
         Trainer::new(SimConfig::default(), LearnerConfig::default(), opts(MethodKind::CacerDp, 300, 1)).unwrap();
     t.run(&mut |_| {});
-    let c = t.curve();
+    let c = t.curve().points();
     assert_eq!(c.len(), 3);
     assert!(c[2].g_ave > c[0].g_ave + 5.0, "no learning: {c:?}");
 }

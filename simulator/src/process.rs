@@ -18,6 +18,8 @@ pub struct SimProcessOptions {
     pub run_id: String,
     pub followers: usize,
     pub episodes: u64,
+    /// Index of the first episode (a resumed training run goes on from its checkpoint's).
+    pub first_episode: u64,
     pub family: Family,
     pub seed: u64,
     pub start: Start,
@@ -52,7 +54,9 @@ pub enum ProcessError {
 }
 
 impl SimProcessOptions {
+    /// The run's e-th episode (from 0), after `first_episode`.
     pub fn episode(&self, e: u64) -> EpisodeId {
+        let e = self.first_episode + e;
         match self.family {
             Family::Train => EpisodeId::train(self.seed, e),
             Family::Test => EpisodeId::test(self.seed + e),

@@ -49,7 +49,7 @@ fn a_trained_policy_file_flies_over_processes() {
     let dir = std::env::temp_dir().join(format!("flock-fly-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let out = Command::new(flock_tests::bin("flock"))
-        .args(["train", "--method", "cacer", "--episodes", "3", "--out"])
+        .args(["train", "--in-process", "--method", "cacer", "--episodes", "3", "--out"])
         .arg(&dir)
         .output()
         .unwrap();
@@ -131,7 +131,7 @@ fn training_over_processes_delivers_every_transition_and_fresh_weights() {
     let dir = std::env::temp_dir().join(format!("flock-train-processes-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let out = Command::new(flock_tests::bin("flock"))
-        .args(["train", "--processes", "--followers", "2", "--episodes", "20", "--method", "cacer", "--out"])
+        .args(["train", "--followers", "2", "--episodes", "20", "--method", "cacer", "--out"])
         .arg(&dir)
         .output()
         .unwrap();
@@ -193,7 +193,10 @@ fn a_restarted_follower_rejoins_training_with_the_latest_weights() {
     std::fs::create_dir_all(&dir).unwrap();
     let policy = dir.join("policy.safetensors");
     let mut sim = spawn("simulator", &["--run-id", &run, "--followers", "2", "--episodes", "120", "--family", "train"]);
-    let learner = spawn("learner", &["--run-id", &run, "--method", "cacer", "--policy-out", policy.to_str().unwrap()]);
+    let learner = spawn(
+        "learner",
+        &["--run-id", &run, "--followers", "2", "--method", "cacer", "--policy-out", policy.to_str().unwrap()],
+    );
     let leader = spawn("leader", &["--run-id", &run]);
     let f1 = spawn("follower", &["--run-id", &run, "--id", "1", "--train"]);
     let mut f2 = spawn("follower", &["--run-id", &run, "--id", "2", "--train"]);
@@ -233,8 +236,10 @@ fn a_killed_learner_leaves_the_followers_flying_and_every_transition_accounted()
     std::fs::create_dir_all(&dir).unwrap();
     let policy = dir.join("policy.safetensors");
     let mut sim = spawn("simulator", &["--run-id", &run, "--followers", "2", "--episodes", "60", "--family", "train"]);
-    let mut learner =
-        spawn("learner", &["--run-id", &run, "--method", "cacer", "--policy-out", policy.to_str().unwrap()]);
+    let mut learner = spawn(
+        "learner",
+        &["--run-id", &run, "--followers", "2", "--method", "cacer", "--policy-out", policy.to_str().unwrap()],
+    );
     let leader = spawn("leader", &["--run-id", &run]);
     let f1 = spawn("follower", &["--run-id", &run, "--id", "1", "--train"]);
     let f2 = spawn("follower", &["--run-id", &run, "--id", "2", "--train"]);

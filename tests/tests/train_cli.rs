@@ -23,8 +23,21 @@ fn fresh_dir(name: &str) -> PathBuf {
 #[test]
 fn train_leaves_a_run_folder_that_eval_and_rollout_can_use() {
     let dir = fresh_dir("train");
-    let out =
-        ok(&["train", "--method", "cacer-dp", "--episodes", "4", "--out", "run", "--checkpoint-every", "2"], &dir);
+    let out = ok(
+        &[
+            "train",
+            "--in-process",
+            "--method",
+            "cacer-dp",
+            "--episodes",
+            "4",
+            "--out",
+            "run",
+            "--checkpoint-every",
+            "2",
+        ],
+        &dir,
+    );
     assert!(out.contains("G_Ave"), "{out}");
     let run = dir.join("run");
     for f in ["policy.safetensors", "checkpoint.safetensors", "curve.csv", "config.toml", "summary.json"] {
@@ -44,13 +57,13 @@ fn train_leaves_a_run_folder_that_eval_and_rollout_can_use() {
     assert_eq!(csv.lines().count(), 1 + 5 * 2);
 
     // A finished run folder is not overwritten.
-    let again = flock(&["train", "--episodes", "2", "--out", "run"], &dir);
+    let again = flock(&["train", "--in-process", "--episodes", "2", "--out", "run"], &dir);
     assert!(!again.status.success());
     assert!(String::from_utf8_lossy(&again.stderr).contains("already holds"));
 
     // Resume extends the budget in the same folder.
     let ck = run.join("checkpoint.safetensors");
-    let out = ok(&["train", "--resume", ck.to_str().unwrap(), "--episodes", "6"], &dir);
+    let out = ok(&["train", "--in-process", "--resume", ck.to_str().unwrap(), "--episodes", "6"], &dir);
     assert!(out.contains("G_Ave"));
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();

@@ -29,6 +29,10 @@ struct Args {
     /// learner process of this run, take every newer weights blob it publishes.
     #[arg(long)]
     train: bool,
+    /// With --train: fly each step with the weights the learner (run with --deterministic)
+    /// publishes after the previous step, waiting for them.
+    #[arg(long, requires = "train")]
+    deterministic: bool,
     /// How long to wait for the simulator, and for each next step (milliseconds).
     #[arg(long, default_value_t = 30_000)]
     timeout_ms: u64,
@@ -44,7 +48,11 @@ fn main() -> ExitCode {
             Some(p) => SimConfig::from_run_file(p)?,
             None => SimConfig::default(),
         };
-        let mode = if a.train { Mode::Train } else { Mode::Fly(PolicyKind::parse_or_load(&a.policy, &cfg)?) };
+        let mode = if a.train {
+            Mode::Train { deterministic: a.deterministic }
+        } else {
+            Mode::Fly(PolicyKind::parse_or_load(&a.policy, &cfg)?)
+        };
         let o = FollowerProcessOptions {
             run_id: a.run_id.clone(),
             id: a.id,

@@ -20,12 +20,32 @@ struct Args {
     /// Seed of the network initialisation and the replay sampling.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Followers of the run (ids 1..=N; transitions from other ids are refused).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=4096))]
+    followers: u32,
     /// Publish new weights every this many updates.
     #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u64).range(1..))]
     publish_every: u64,
+    /// Hold each control step's transitions until every follower's is in, insert them in
+    /// follower order, publish weights after every step (followers started with
+    /// --deterministic wait for them): the in-process trainer's order, bit for bit.
+    #[arg(long)]
+    deterministic: bool,
     /// Where to write the trained policy (safetensors).
     #[arg(long, value_name = "FILE")]
     policy_out: PathBuf,
+    /// Where to write the training curve (CSV) at the end.
+    #[arg(long, value_name = "FILE")]
+    curve_out: Option<PathBuf>,
+    /// Checkpoint file, written every --checkpoint-every follower-episodes and at the end.
+    #[arg(long, value_name = "FILE")]
+    checkpoint: Option<PathBuf>,
+    /// Follower-episodes between checkpoints.
+    #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..))]
+    checkpoint_every: u64,
+    /// Start from --checkpoint instead of fresh networks (a restarted learner).
+    #[arg(long, requires = "checkpoint")]
+    resume: bool,
     /// How long to wait for the simulator, and then for each next transition (milliseconds).
     #[arg(long, default_value_t = 30_000)]
     timeout_ms: u64,
@@ -43,25 +63,21 @@ fn main() -> ExitCode {
             run_id: a.run_id.clone(),
             method,
             seed: a.seed,
+            followers: a.followers as usize,
             publish_every: a.publish_every,
+            deterministic: a.deterministic,
             timeout: Duration::from_millis(a.timeout_ms),
             policy_out: a.policy_out.clone(),
+            curve_out: a.curve_out.clone(),
+            checkpoint: a.checkpoint.clone(),
+            checkpoint_every: a.checkpoint_every,
+            resume: a.resume,
         };
         Ok(process::run(&cfg.sim(), &cfg.learner, &o)?)
     };
     match run() {
         Ok(r) => {
-            let per: Vec<String> = r.per_follower.iter().map(|v| v.to_string()).collect();
-            println!(
-                "{{\"transitions\":{},\"per_follower\":[{}],\"updates\":{},\"episodes\":{},\"weights_version\":{},\"newest_version_in_transitions\":{},\"rejected\":{}}}",
-                r.transitions,
-                per.join(","),
-                r.updates,
-                r.episodes,
-                r.weights_version,
-                r.newest_version_in_transitions,
-                r.rejected
-            );
+            println!("{}", serde_json::to_string(&r).expect("a report always serialises"));
             ExitCode::SUCCESS
         }
         Err(e) => {

@@ -21,6 +21,9 @@ struct Args {
     /// Episodes to fly.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
     episodes: u64,
+    /// Index of the first episode: episodes first .. first + episodes are flown.
+    #[arg(long, default_value_t = 0)]
+    first_episode: u64,
     /// Seed family: train (episode e of seed S) or test (test seed S + e).
     #[arg(long, default_value = "test", value_parser = ["train", "test"])]
     family: String,
@@ -62,6 +65,7 @@ fn main() -> ExitCode {
         run_id: a.run_id,
         followers: a.followers as usize,
         episodes: a.episodes,
+        first_episode: a.first_episode,
         family: if a.family == "train" { Family::Train } else { Family::Test },
         seed: a.seed,
         start: if a.start == "at-leader" { Start::AtLeader } else { Start::Random },

@@ -1,0 +1,317 @@
+//! `flock train` over processes: starts a simulator, a leader, the learner and N follower
+//! processes on this machine, supervises them, and leaves the run folder.
+//!
+//! Supervision: a follower, the leader or the learner that dies while the simulator still
+//! flies is started again (up to [`MAX_RESTARTS`] times each): a follower rejoins with the
+//! newest weights, a learner resumes from the run's last checkpoint. In deterministic mode
+//! any death fails the run instead (a restart would break the bit-for-bit order).
+
+use crate::fly_cmd::{Flock, defer_to_interrupt, new_run_id, sibling};
+use crate::progress::Reporter;
+use crate::train_cmd::{TrainArgs, evaluate_into_summary};
+use anyhow::{Context, Result, bail, ensure};
+use learner::intake::{CheckpointInfo, is_trainer_checkpoint};
+use learner::{MethodKind, RunConfig};
+use std::io::{BufRead, BufReader, Read};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// Restarts allowed per process before the run gives up.
+pub const MAX_RESTARTS: u32 = 3;
+
+/// What the learner's progress lines said last.
+#[derive(Debug, Default, Clone)]
+struct LearnerProgress {
+    episodes: u64,
+    message: String,
+}
+
+/// Forwards a learner's standard error, turning its `progress ...` lines into the bar.
+fn forward_learner_stderr(child: &mut Child, progress: Arc<Mutex<LearnerProgress>>) {
+    let Some(err) = child.stderr.take() else { return };
+    std::thread::spawn(move || {
+        for line in BufReader::new(err).lines().map_while(Result::ok) {
+            let Some(rest) = line.strip_prefix("progress ") else {
+                eprintln!("{line}");
+                continue;
+            };
+            let field = |k: &str| rest.split(' ').find_map(|kv| kv.strip_prefix(k)).unwrap_or("?").to_string();
+            if let Ok(mut p) = progress.lock() {
+                p.episodes = field("episodes=").parse().unwrap_or(p.episodes);
+                p.message = format!("G {} updates {} weights v{}", field("g="), field("updates="), field("version="));
+            }
+        }
+    });
+}
+
+/// Reads a child's standard output to the end on a thread (a report longer than a pipe's
+/// buffer must not block the child).
+fn collect_stdout(child: &mut Child) -> std::thread::JoinHandle<String> {
+    let out = child.stdout.take();
+    std::thread::spawn(move || {
+        let mut s = String::new();
+        if let Some(mut o) = out {
+            let _ = o.read_to_string(&mut s);
+        }
+        s
+    })
+}
+
+struct Plan {
+    method: MethodKind,
+    seed: u64,
+    followers: u64,
+    /// Total follower-episodes of the run (a multiple of followers).
+    episodes: u64,
+    /// World episodes already flown (resume) and to fly now.
+    first_world_episode: u64,
+    world_episodes: u64,
+    /// Transitions the checkpoint resumed from had inserted (0 for a fresh run).
+    transitions_before: u64,
+    dir: PathBuf,
+    config: PathBuf,
+    cfg: RunConfig,
+    resume: bool,
+}
+
+fn plan(a: &TrainArgs) -> Result<Plan> {
+    let n = a.followers.unwrap_or(2) as u64;
+    if let Some(ck) = &a.resume {
+        ensure!(a.config.is_none(), "--resume takes the run's own config.toml; --config cannot change it");
+        if is_trainer_checkpoint(ck).with_context(|| format!("cannot resume from {}", ck.display()))? {
+            bail!("{} is a checkpoint of the in-process trainer: add --in-process", ck.display());
+        }
+        let info = CheckpointInfo::read(ck).with_context(|| format!("cannot resume from {}", ck.display()))?;
+        let dir = ck.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."));
+        let config = dir.join("config.toml");
+        let cfg = RunConfig::load(Some(&config)).with_context(|| format!("the run's {}", config.display()))?;
+        let followers = info.followers as u64;
+        ensure!(
+            a.followers.is_none_or(|f| f as u64 == followers),
+            "the checkpoint was trained with {followers} followers"
+        );
+        let total_world = a.episodes.unwrap_or(crate::train_cmd::DEFAULT_EPISODES).div_ceil(followers);
+        ensure!(
+            total_world > info.world_episodes,
+            "the checkpoint has {} follower-episodes done; give a larger --episodes to go on",
+            info.episodes
+        );
+        eprintln!(
+            "resuming {} at follower-episode {} (world episode {})",
+            ck.display(),
+            info.episodes,
+            info.world_episodes
+        );
+        return Ok(Plan {
+            method: info.method,
+            seed: info.seed,
+            followers,
+            episodes: total_world * followers,
+            first_world_episode: info.world_episodes,
+            world_episodes: total_world - info.world_episodes,
+            transitions_before: info.transitions,
+            dir,
+            config,
+            cfg,
+            resume: true,
+        });
+    }
+    let method: MethodKind = a.method.parse()?;
+    let mut cfg = crate::cli::load_config(a.config.as_ref())?;
+    if let Some(t) = a.threads {
+        cfg.learner.threads = t as usize;
+    }
+    cfg.validate()?;
+    // Builds the method once here so that bad input fails before anything starts.
+    learner::build(method, &cfg.learner, cfg.mdp.gamma, a.seed)?;
+    let world_episodes = a.episodes.unwrap_or(crate::train_cmd::DEFAULT_EPISODES).div_ceil(n);
+    let suffix = if a.deterministic { "-deterministic" } else { "" };
+    let dir = crate::run_dir::create(a.out.as_deref(), &format!("train-{method}-seed{}-{n}f{suffix}", a.seed))?;
+    let config = dir.join("config.toml");
+    std::fs::write(&config, cfg.to_toml())?;
+    Ok(Plan {
+        method,
+        seed: a.seed,
+        followers: n,
+        episodes: world_episodes * n,
+        first_world_episode: 0,
+        world_episodes,
+        transitions_before: 0,
+        dir,
+        config,
+        cfg,
+        resume: false,
+    })
+}
+
+pub fn run(a: TrainArgs) -> Result<()> {
+    let p = plan(&a)?;
+    let n = p.followers;
+    let policy_path = p.dir.join("policy.safetensors");
+    let checkpoint = p.dir.join("checkpoint.safetensors");
+    let run_id = new_run_id("train");
+    let with = |name: &str| -> Result<Command> {
+        let mut c = Command::new(sibling(name)?);
+        c.arg("--run-id").arg(&run_id).arg("--config").arg(&p.config).stdout(Stdio::piped());
+        Ok(c)
+    };
+    let learner_cmd = |resume: bool| -> Result<Command> {
+        let mut c = with("learner")?;
+        c.args(["--method", p.method.name(), "--seed", &p.seed.to_string(), "--followers", &n.to_string()])
+            .args(["--publish-every", &a.publish_every.to_string()])
+            .args(["--checkpoint-every", &a.checkpoint_every.to_string()])
+            .arg("--policy-out")
+            .arg(&policy_path)
+            .arg("--curve-out")
+            .arg(p.dir.join("curve.csv"))
+            .arg("--checkpoint")
+            .arg(&checkpoint)
+            .stderr(Stdio::piped());
+        if a.deterministic {
+            c.arg("--deterministic");
+        }
+        if resume {
+            c.arg("--resume");
+        }
+        Ok(c)
+    };
+    let follower_cmd = |k: u64| -> Result<Command> {
+        let mut c = with("follower")?;
+        c.args(["--id", &k.to_string(), "--train"]);
+        if a.deterministic {
+            c.arg("--deterministic");
+        }
+        Ok(c)
+    };
+    let started = Instant::now();
+    let mut flock = Flock(Vec::new());
+    let mut sim = with("simulator")?;
+    sim.args(["--followers", &n.to_string(), "--episodes", &p.world_episodes.to_string()])
+        .args(["--first-episode", &p.first_world_episode.to_string()])
+        .args(["--family", "train", "--seed", &p.seed.to_string(), "--start", "random"]);
+    if a.deterministic {
+        // Every command must come: a step waits as long as the learner may take.
+        sim.args(["--command-timeout-ms", "30000"]);
+    }
+    flock.spawn("simulator", &mut sim)?;
+    let sim_out = collect_stdout(&mut flock.0[0].1);
+    let progress = Arc::new(Mutex::new(LearnerProgress::default()));
+    flock.spawn("learner", &mut learner_cmd(p.resume)?)?;
+    forward_learner_stderr(&mut flock.0[1].1, progress.clone());
+    flock.spawn("leader", &mut with("leader")?)?;
+    for k in 1..=n {
+        flock.spawn(&format!("follower {k}"), &mut follower_cmd(k)?)?;
+    }
+    let mode = if a.deterministic { "deterministic" } else { "free running" };
+    eprintln!(
+        "train {}: simulator, leader, learner and {n} follower process(es) ({mode}), {} world episode(s), run id {run_id}",
+        p.method, p.world_episodes
+    );
+
+    // Supervise until the simulator has flown every episode.
+    let done_before = p.first_world_episode * n;
+    let mut bar = Reporter::new(&format!("train {}", p.method), p.episodes, "episodes");
+    let mut restarts = vec![0u32; flock.0.len()];
+    let sim_status = loop {
+        if let Some(s) = flock.0[0].1.try_wait()? {
+            break s;
+        }
+        for i in 1..flock.0.len() {
+            let Some(status) = flock.0[i].1.try_wait()? else { continue };
+            let name = flock.0[i].0.clone();
+            if status.success() {
+                bail!("the {name} stopped before the simulator finished");
+            }
+            if a.deterministic {
+                bail!("the {name} died ({status}): a deterministic run cannot go on without it");
+            }
+            if restarts[i] == MAX_RESTARTS {
+                bail!("the {name} died {} times; giving up", MAX_RESTARTS + 1);
+            }
+            restarts[i] += 1;
+            let mut cmd = match name.as_str() {
+                "learner" => learner_cmd(checkpoint.exists())?,
+                "leader" => with("leader")?,
+                f => follower_cmd(f.trim_start_matches("follower ").parse()?)?,
+            };
+            eprintln!("flock: the {name} died ({status}); starting it again ({} of {MAX_RESTARTS})", restarts[i]);
+            // Its ports would count against the services' limits until removed.
+            messages::Bus::clean_dead_nodes();
+            flock.replace(i, &mut cmd)?;
+            if name == "learner" {
+                forward_learner_stderr(&mut flock.0[i].1, progress.clone());
+            }
+        }
+        if let Ok(pr) = progress.lock() {
+            bar.update(pr.episodes.max(done_before), &pr.message);
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let sim_out = sim_out.join().unwrap_or_default();
+    if !sim_status.success() {
+        defer_to_interrupt();
+        bail!("the simulator failed ({sim_status})");
+    }
+    let outs = flock.wait_rest(Duration::from_secs(120))?;
+    bar.finish("");
+    let learner_report: serde_json::Value =
+        serde_json::from_str(outs[0].trim()).context("cannot read the learner's report")?;
+    let followers: Vec<serde_json::Value> = outs[2..]
+        .iter()
+        .map(|o| serde_json::from_str(o.trim()))
+        .collect::<Result<_, _>>()
+        .context("follower reports")?;
+    let num = |v: &serde_json::Value, k: &str| v[k].as_u64().unwrap_or(0);
+    let sent: u64 = followers.iter().map(|f| num(f, "transitions_sent")).sum();
+    let dropped: u64 = followers.iter().map(|f| num(f, "transitions_dropped")).sum();
+    // The learner's counter is cumulative over the run; this invocation's share:
+    let received = num(&learner_report, "transitions").saturating_sub(p.transitions_before);
+    let rejected: u64 = ["rejected_protocol", "rejected_values", "rejected_follower", "rejected_family"]
+        .iter()
+        .map(|k| num(&learner_report, k))
+        .sum();
+    let seconds = started.elapsed().as_secs_f64();
+    let mut simulator: serde_json::Value = serde_json::from_str(sim_out.trim()).unwrap_or_default();
+    if let Some(o) = simulator.as_object_mut() {
+        o.remove("episode_means");
+    }
+    let names: Vec<&str> = flock.0.iter().map(|(n, _)| n.as_str()).collect();
+    let restarted: serde_json::Map<String, serde_json::Value> =
+        names.iter().zip(&restarts).filter(|(_, r)| **r > 0).map(|(n, r)| (n.to_string(), (*r).into())).collect();
+    let learner_restarts = restarts[1];
+    let follower_restarts: u32 = restarts[3..].iter().sum();
+    let summary = serde_json::json!({
+        "method": p.method.name(),
+        "seed": p.seed,
+        "mode": if a.deterministic { "processes, deterministic" } else { "processes" },
+        "follower_processes": n,
+        "episodes": num(&learner_report, "episodes"),
+        "budget_episodes": p.episodes,
+        "updates": num(&learner_report, "updates"),
+        "seconds": seconds,
+        "restarts": restarted,
+        "learner": learner_report,
+        "followers": followers,
+        "simulator": simulator,
+        "transitions_sent": sent,
+        "transitions_dropped": dropped,
+        "transitions_received": received,
+        "transitions_rejected": rejected,
+        "transitions_lost_with_killed_learners": if follower_restarts == 0 { sent.saturating_sub(received) } else { 0 },
+    });
+    evaluate_into_summary(&p.cfg.sim(), &policy_path, &p.dir, summary)?;
+    println!("processes   simulator, leader, learner, {n} follower(s); {seconds:.1} s");
+    println!("transitions {sent} sent, {received} inserted by the learner, {dropped} dropped (no learner)");
+    if !restarted.is_empty() {
+        println!("restarts    {}", serde_json::Value::Object(restarted));
+    }
+    // Every transition sent reached the learner's buffers, unless a learner was killed (its
+    // transitions since the last checkpoint are gone; counted above) or a follower (its
+    // report died with it).
+    if learner_restarts == 0 && follower_restarts == 0 {
+        ensure!(sent == received, "{} transition(s) sent were not received", sent.abs_diff(received));
+    }
+    Ok(())
+}

@@ -1,0 +1,203 @@
+//! `flock train` over processes: deterministic mode against the in-process trainer, the
+//! supervisor restarting a killed learner (from its checkpoint) and a killed follower,
+//! resuming a stopped run, and malformed transitions injected into a running learner.
+
+use messages::bus::{Bus, Topic};
+use messages::{FAMILY_TEST, FAMILY_TRAIN, PROTOCOL_VERSION, Tick, TransitionMsg};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn flock(args: &[&str], cwd: &Path) -> Output {
+    Command::new(flock_tests::bin("flock")).args(args).current_dir(cwd).output().expect("run flock")
+}
+
+fn fresh_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("flock-train-processes-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn summary(run: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap()
+}
+
+fn ok(args: &[&str], cwd: &Path) {
+    let out = flock(args, cwd);
+    assert!(out.status.success(), "flock {args:?}: {}", String::from_utf8_lossy(&out.stderr));
+}
+
+#[test]
+fn deterministic_processes_train_the_in_process_policy_bit_for_bit() {
+    let dir = fresh_dir("deterministic");
+    for method in ["cacer-dp", "ddpg"] {
+        let common = ["--method", method, "--followers", "3", "--episodes", "45", "--seed", "5"];
+        let p = format!("p-{method}");
+        let i = format!("i-{method}");
+        ok(&[&["train", "--deterministic", "--out", &p][..], &common].concat(), &dir);
+        ok(&[&["train", "--in-process", "--out", &i][..], &common].concat(), &dir);
+        let (sp, si) = (summary(&dir.join(&p)), summary(&dir.join(&i)));
+        assert!(sp["updates"].as_u64().unwrap() > 1000, "{method}: too few updates to mean anything: {sp}");
+        assert_eq!(sp["updates"], si["updates"], "{method}");
+        let a = std::fs::read(dir.join(&p).join("policy.safetensors")).unwrap();
+        let b = std::fs::read(dir.join(&i).join("policy.safetensors")).unwrap();
+        assert!(a == b, "{method}: the deterministic processes and the in-process trainer differ");
+    }
+    // Free running, the same seed trains another policy: the followers fly newer or older
+    // weights depending on timing (a sanity check that the comparison above can fail).
+    ok(&["train", "--method", "ddpg", "--followers", "3", "--episodes", "45", "--seed", "5", "--out", "free"], &dir);
+    let a = std::fs::read(dir.join("free/policy.safetensors")).unwrap();
+    let b = std::fs::read(dir.join("i-ddpg/policy.safetensors")).unwrap();
+    assert!(a != b);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The PID of the child of `parent` whose command line matches `pattern`.
+fn child_pid(parent: u32, pattern: &str) -> Option<String> {
+    let out = Command::new("pgrep").args(["-P", &parent.to_string(), "-f", pattern]).output().unwrap();
+    String::from_utf8_lossy(&out.stdout).lines().next().map(str::to_string)
+}
+
+fn kill9(pid: &str) {
+    assert!(Command::new("kill").args(["-9", pid]).status().unwrap().success());
+}
+
+fn wait_for(what: &str, timeout: Duration, mut done: impl FnMut() -> bool) {
+    let start = Instant::now();
+    while !done() {
+        assert!(start.elapsed() < timeout, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn flock_train_restarts_a_killed_learner_from_its_checkpoint_and_a_killed_follower() {
+    let dir = fresh_dir("supervisor");
+    let run = dir.join("run");
+    let train: Child = Command::new(flock_tests::bin("flock"))
+        .args(["train", "--method", "cacer", "--followers", "2", "--episodes", "300", "--checkpoint-every", "20"])
+        .arg("--out")
+        .arg(&run)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = train.id();
+    let checkpoint = run.join("checkpoint.safetensors");
+    wait_for("the first checkpoint", Duration::from_secs(60), || checkpoint.exists());
+    let learner = child_pid(pid, "release/learner ").expect("the learner runs");
+    kill9(&learner);
+    // The new learner takes over (another PID), then a follower dies too.
+    wait_for("a new learner", Duration::from_secs(20), || {
+        child_pid(pid, "release/learner ").is_some_and(|p| p != learner)
+    });
+    std::thread::sleep(Duration::from_millis(500));
+    kill9(&child_pid(pid, "--id 2 --train").expect("follower 2 runs"));
+    let out = train.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("the learner died") && err.contains("the follower 2 died"), "{err}");
+    let s = summary(&run);
+    assert_eq!(s["restarts"], serde_json::json!({"learner": 1, "follower 2": 1}), "{s}");
+    let resumed = s["learner"]["resumed_at_episodes"].as_u64().expect("the learner resumed from a checkpoint");
+    assert!(resumed >= 20 && resumed % 2 == 0, "resumed at {resumed}");
+    // Training went on after the restart: the budget's episodes, minus at most what the
+    // killed learner held since its checkpoint.
+    let episodes = s["learner"]["episodes"].as_u64().unwrap();
+    assert!(episodes > resumed + 100, "{s}");
+    assert!(episodes <= 300);
+    assert!(s["updates"].as_u64().unwrap() > 3000, "{s}");
+    assert_eq!(s["simulator"]["steps"], 150 * 30);
+    for f in ["policy.safetensors", "curve.csv", "checkpoint.safetensors"] {
+        assert!(run.join(f).exists(), "{f}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_process_run_resumes_from_its_checkpoint() {
+    let dir = fresh_dir("resume");
+    ok(&["train", "--method", "cacer-dp", "--followers", "2", "--episodes", "20", "--out", "r"], &dir);
+    let first = summary(&dir.join("r"));
+    assert_eq!(first["learner"]["episodes"], 20);
+    let ck = dir.join("r/checkpoint.safetensors");
+    ok(&["train", "--resume", ck.to_str().unwrap(), "--episodes", "40"], &dir);
+    let s = summary(&dir.join("r"));
+    assert_eq!(s["learner"]["resumed_at_episodes"], 20);
+    assert_eq!(s["learner"]["episodes"], 40);
+    assert_eq!(s["learner"]["per_follower"], serde_json::json!([0, 600, 600]));
+    assert!(s["updates"].as_u64().unwrap() > first["updates"].as_u64().unwrap());
+    // The simulator flew episodes 10..20 of the seed, not 0..10 again.
+    assert_eq!(s["simulator"]["steps"], 10 * 30);
+    // Nothing left to do, another formation, or the in-process trainer: refused.
+    for (args, needle) in [
+        (vec!["--episodes", "40"], "larger --episodes"),
+        (vec!["--episodes", "80", "--followers", "3"], "2 followers"),
+        (vec!["--episodes", "80", "--in-process"], "without --in-process"),
+    ] {
+        let all = [&["train", "--resume", ck.to_str().unwrap()][..], &args].concat();
+        let out = flock(&all, &dir);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && err.contains(needle), "{all:?}: {err}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+fn spawn(name: &str, args: &[&str]) -> Child {
+    Command::new(flock_tests::bin(name)).args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap()
+}
+
+#[test]
+fn malformed_transitions_are_refused_counted_and_never_inserted() {
+    let run = format!("inject-test-{}", std::process::id());
+    let dir = fresh_dir("inject");
+    let policy = dir.join("policy.safetensors");
+    let mut sim = spawn("simulator", &["--run-id", &run, "--followers", "1", "--episodes", "40", "--family", "train"]);
+    let learner = spawn(
+        "learner",
+        &["--run-id", &run, "--followers", "1", "--method", "cacer", "--policy-out", policy.to_str().unwrap()],
+    );
+    let leader = spawn("leader", &["--run-id", &run]);
+    let follower = spawn("follower", &["--run-id", &run, "--id", "1", "--train"]);
+    let mut lines = std::io::BufRead::lines(std::io::BufReader::new(sim.stderr.take().unwrap()));
+    assert!(lines.any(|l| l.unwrap().contains("connected")));
+    // A rogue publisher on the run's transition service.
+    let bus = Bus::new(&run).unwrap();
+    let rogue = bus.transition_publisher().unwrap();
+    let ev = bus.notifier(Topic::Transition).unwrap();
+    let tick = Tick { protocol: PROTOCOL_VERSION, family: FAMILY_TRAIN, seed: 0, episode: 0, step: 3, flags: 0 };
+    let good = TransitionMsg { tick, follower: 1, action: 0.1, reward: -1.0, ..Default::default() };
+    let mut bad = vec![
+        TransitionMsg { tick: Tick { protocol: 99, ..tick }, ..good },
+        TransitionMsg { reward: f32::NAN, ..good },
+        TransitionMsg { action: 7.0, ..good },
+        TransitionMsg { follower: 5, ..good },
+        TransitionMsg { follower: 0, ..good },
+        TransitionMsg { tick: Tick { family: FAMILY_TEST, ..tick }, ..good },
+    ];
+    let mut inf = good;
+    inf.z[0] = f32::INFINITY;
+    bad.push(inf);
+    for t in &bad {
+        let mut patient = true;
+        assert!(messages::bus::deliver(&rogue, &ev, *t, &mut patient).unwrap(), "the learner takes samples");
+    }
+    let out = sim.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let finish = |c: Child| c.wait_with_output().unwrap();
+    let (l, f) = (finish(learner), finish(follower));
+    assert!(finish(leader).status.success());
+    assert!(l.status.success(), "{}", String::from_utf8_lossy(&l.stderr));
+    let l: serde_json::Value = serde_json::from_slice(&l.stdout).unwrap();
+    let f: serde_json::Value = serde_json::from_slice(&f.stdout).unwrap();
+    let counts: Vec<u64> = ["rejected_protocol", "rejected_values", "rejected_follower", "rejected_family"]
+        .iter()
+        .map(|k| l[k].as_u64().unwrap())
+        .collect();
+    assert_eq!(counts, [1, 3, 2, 1], "{l}");
+    // Exactly the follower's transitions went in.
+    assert_eq!(l["transitions"], f["transitions_sent"]);
+    assert_eq!(l["transitions"], 40 * 30);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
