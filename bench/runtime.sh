@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Runtime figures of issue 4 (BENCHMARKS.md): lockstep ticks per second of `flock fly` for
-# N = 1, 4, 16, 64 follower processes, and training throughput of `flock train --processes`
-# with 4 followers against the in-process trainer with 4 environments (same replay ratio).
+# N = 1, 4, 16, 64 follower processes, training throughput of `flock train` with 4 follower
+# processes against the in-process trainer with the same formation (`--in-process --followers
+# 4`, same replay ratio), and `flock bench transport` (push and weights latency).
 # Medians of RUNS runs; wall-clock times include process start-up and the final evaluation.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -23,14 +24,18 @@ done
 tmp=$(mktemp -d)
 echo "training throughput, cacer-dp, 400 follower-episodes, median of $RUNS"
 proc=$(for i in $(seq "$RUNS"); do
-  rm -rf "$tmp/p"; t0=$(now); $F train --processes --followers 4 --episodes 400 --out "$tmp/p" >/dev/null 2>&1; t1=$(now)
+  rm -rf "$tmp/p"; t0=$(now); $F train --followers 4 --episodes 400 --out "$tmp/p" >/dev/null 2>&1; t1=$(now)
   u=$(python3 -c "import json; print(json.load(open('$tmp/p/summary.json'))['learner']['updates'])")
   echo "$u / ($t1 - $t0)" | bc -l
 done | median)
 inproc=$(for i in $(seq "$RUNS"); do
-  rm -rf "$tmp/i"; t0=$(now); $F train --envs 4 --episodes 400 --out "$tmp/i" >/dev/null 2>&1; t1=$(now)
+  rm -rf "$tmp/i"; t0=$(now); $F train --in-process --followers 4 --episodes 400 --out "$tmp/i" >/dev/null 2>&1; t1=$(now)
   u=$(python3 -c "import json; print(json.load(open('$tmp/i/summary.json'))['updates'])")
   echo "$u / ($t1 - $t0)" | bc -l
 done | median)
-printf "  processes (4 followers): %6.0f updates/s\n  in-process (4 envs):     %6.0f updates/s\n  ratio: %.2f\n" "$proc" "$inproc" "$(echo "$proc / $inproc" | bc -l)"
+printf "  processes (4 followers):  %6.0f updates/s\n  in-process (4 followers): %6.0f updates/s\n  ratio: %.2f\n" "$proc" "$inproc" "$(echo "$proc / $inproc" | bc -l)"
 rm -rf "$tmp"
+for i in $(seq "$RUNS"); do
+  echo "flock bench transport, run $i"
+  $F bench transport
+done

@@ -44,6 +44,11 @@ pub enum Command {
         #[command(subcommand)]
         which: crate::experiment_cmd::Experiment,
     },
+    /// Benchmarks that need real processes (the others are `cargo bench` targets).
+    Bench {
+        #[command(subcommand)]
+        which: crate::bench_cmd::Bench,
+    },
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -108,6 +113,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Eval(a) => crate::eval_cmd::run(a),
         Command::Fly(a) => crate::fly_cmd::run(a),
         Command::Experiment { which } => crate::experiment_cmd::run(which),
+        Command::Bench { which } => crate::bench_cmd::run(which),
     }
 }
 

@@ -52,9 +52,13 @@ impl Reporter {
             self.last_line = Instant::now();
             let t = self.started.elapsed().as_secs_f64();
             let rate = done as f64 / t.max(1e-9);
-            let eta = if rate > 0.0 { (self.total.saturating_sub(done)) as f64 / rate } else { f64::NAN };
+            let eta = if rate > 0.0 {
+                format!("{:.0} s", self.total.saturating_sub(done) as f64 / rate)
+            } else {
+                "?".to_string()
+            };
             eprintln!(
-                "{}: {done}/{} {} ({rate:.1}/s, {t:.0} s elapsed, ETA {eta:.0} s) {msg}",
+                "{}: {done}/{} {} ({rate:.1}/s, {t:.0} s elapsed, ETA {eta}) {msg}",
                 self.label, self.total, self.unit
             );
         }

@@ -3,5 +3,6 @@
 
 pub mod policy;
 pub mod process;
+pub mod weights;
 
 pub use policy::{Actor, Command, FollowerPolicy, PolicyError, PolicyKind, UnknownPolicy};

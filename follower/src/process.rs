@@ -7,9 +7,8 @@ use crate::PolicyKind;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::subscriber::Subscriber;
 use messages::bus::{Bus, BusError, Hello, Ipc, Topic, deliver, send, wait};
-use messages::{RollCommand, Tick, TransitionMsg, WeightsHeader, check_protocol, flags};
+use messages::{RollCommand, Tick, TransitionMsg, check_protocol, flags};
 use nn::{Activation, Mlp, MlpSpec, Workspace};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -162,7 +161,8 @@ impl Brain {
 /// the transition of the previous step waiting for its reward and next state.
 struct Learning {
     id: u32,
-    weights: Subscriber<Ipc, [f32], WeightsHeader>,
+    /// The newest weights blob, in shared memory, and the actor's shape to run it with.
+    weights: crate::weights::LiveWeights,
     weights_ev: Listener<Ipc>,
     /// Deterministic mode: the version flown last (each step needs the next one).
     lockstep: Option<Option<u64>>,
@@ -194,7 +194,7 @@ impl Learning {
         let spec = MlpSpec::deep(6, Activation::Tanh);
         let mut l = Learning {
             id: o.id,
-            weights: bus.weights_subscriber()?,
+            weights: crate::weights::LiveWeights::subscribe(bus, spec.clone(), o.id)?,
             weights_ev: bus.listener(Topic::Weights)?,
             lockstep: deterministic.then_some(None),
             timeout: o.timeout,
@@ -229,40 +229,10 @@ impl Learning {
 
     /// Takes the newest blob the learner has published, if any is new; true if one was.
     fn refresh_weights(&mut self) -> Result<bool, BusError> {
-        let mut fresh = false;
-        while let Some(s) = self
-            .weights
-            .receive()
-            .map_err(|e| BusError::Iceoryx { context: "receive weights".into(), message: e.to_string() })?
-        {
-            let h = *s.user_header();
-            if h.protocol != messages::PROTOCOL_VERSION {
-                return Err(
-                    messages::ProtocolMismatch { found: h.protocol, expected: messages::PROTOCOL_VERSION }.into()
-                );
-            }
-            let spec = self.actor.spec();
-            if h.layout_hash != spec.layout_hash() || s.payload().len() != spec.num_params() {
-                return Err(BusError::Iceoryx {
-                    context: format!("follower {}", self.id),
-                    message: format!(
-                        "weights of layout {:#x} with {} values, this follower flies {} ({} values, layout {:#x})",
-                        h.layout_hash,
-                        s.payload().len(),
-                        spec.describe(),
-                        spec.num_params(),
-                        spec.layout_hash()
-                    ),
-                });
-            }
-            if !fresh || h.version > self.version {
-                self.actor.params_mut().copy_from_slice(s.payload());
-                self.version = h.version;
-                self.sigma = h.sigma;
-                fresh = true;
-            }
-        }
-        Ok(fresh)
+        let Some(h) = self.weights.take_newest()? else { return Ok(false) };
+        self.version = h.version;
+        self.sigma = h.sigma;
+        Ok(true)
     }
 
     /// One step: send the previous step's transition now that its reward and next state
@@ -317,7 +287,12 @@ impl Learning {
             self.explore = Some((tick.episode, ep.stream(self.id, Purpose::Exploration)));
         }
         let input: Vec<f32> = z.iter().zip(&self.scale).map(|(v, s)| (*v as f32) * s).collect();
-        let mu = self.actor.forward(&input, 1, &mut self.ws)[0];
+        // `connect` waited for the first blob, so one is always held.
+        let params = self.weights.params().ok_or_else(|| BusError::Iceoryx {
+            context: format!("follower {}", self.id),
+            message: "no weights held".into(),
+        })?;
+        let mu = self.actor.forward_with(params, &input, 1, &mut self.ws)[0];
         let noise: f64 = self.explore.as_mut().expect("set above").1.sample(StandardNormal);
         // Eq. 9, clipped to the action range; then Eq. 4.
         let a = (mu as f64 + self.sigma * noise).clamp(-1.0, 1.0) as f32;

@@ -136,15 +136,16 @@ pub fn run(
     let mut last_heard = Instant::now();
     let mut last_progress = Instant::now();
     loop {
-        if last_progress.elapsed() >= PROGRESS_EVERY {
-            last_progress = Instant::now();
-            progress_line(&intake);
-        }
         let mut got_any = false;
         while let Some(sample) = transitions.receive().map_err(rx("receive transitions"))? {
             let t = *sample.payload();
             got_any = true;
             last_heard = Instant::now();
+            // Here, not outside the loop: a busy learner may not empty its queue for a while.
+            if last_heard.duration_since(last_progress) >= PROGRESS_EVERY {
+                last_progress = last_heard;
+                progress_line(&intake);
+            }
             if let Err(why) = intake.check(&t) {
                 intake.refuse(why);
                 continue;

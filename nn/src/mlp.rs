@@ -110,14 +110,27 @@ impl Mlp {
 
     /// Weight and bias slices of layer `l`.
     fn layer(&self, l: usize) -> (&[f32], &[f32]) {
+        self.layer_of(&self.params, l)
+    }
+
+    /// Weight and bias slices of layer `l` in a parameter buffer of this layout.
+    fn layer_of<'p>(&self, params: &'p [f32], l: usize) -> (&'p [f32], &'p [f32]) {
         let (wo, bo) = self.offsets[l];
         let out = self.spec.sizes[l + 1];
-        (&self.params[wo..bo], &self.params[bo..bo + out])
+        (&params[wo..bo], &params[bo..bo + out])
     }
 
     /// Forward pass for `batch` rows of x (row-major batch x inputs); caches what
     /// backward needs in ws; returns batch x outputs.
     pub fn forward<'w>(&self, x: &[f32], batch: usize, ws: &'w mut Workspace) -> &'w [f32] {
+        self.forward_with(&self.params, x, batch, ws)
+    }
+
+    /// [`Mlp::forward`] with another parameter buffer of this network's layout (a weights
+    /// blob in shared memory, read where it lies: no copy). Panics if its length differs
+    /// from `spec().num_params()`.
+    pub fn forward_with<'w>(&self, params: &[f32], x: &[f32], batch: usize, ws: &'w mut Workspace) -> &'w [f32] {
+        assert_eq!(params.len(), self.params.len(), "forward_with: parameter buffer of another length");
         let sizes = &self.spec.sizes;
         assert!(batch > 0, "forward needs at least one row");
         assert_eq!(
@@ -127,11 +140,11 @@ impl Mlp {
             x.len(),
             sizes[0]
         );
-        ws.prepare(sizes, batch, self.params.as_ptr() as usize);
+        ws.prepare(sizes, batch, params.as_ptr() as usize);
         ws.acts[0][..x.len()].copy_from_slice(x);
         for l in 0..self.spec.num_layers() {
             let (fan_in, out) = (sizes[l], sizes[l + 1]);
-            let (w, b) = self.layer(l);
+            let (w, b) = self.layer_of(params, l);
             let (done, rest) = ws.acts.split_at_mut(l + 1);
             let y = &mut rest[0][..batch * out];
             x_wt(&done[l][..batch * fan_in], w, y, batch, fan_in, out);

@@ -69,3 +69,18 @@ fn wrong_input_length_panics() {
     let net = random_mlp(small_spec(Activation::Relu, Activation::Identity), 1);
     net.forward(&[0.0; 5], 2, &mut Workspace::new());
 }
+
+#[test]
+fn forward_with_runs_another_parameter_buffer_in_place() {
+    use rand::SeedableRng;
+    let spec = MlpSpec::deep(6, Activation::Tanh);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let a = nn::Mlp::new(spec.clone(), &mut rng);
+    let b = nn::Mlp::new(spec, &mut rng);
+    let x = [0.5f32, -0.2, 0.1, 0.3, -0.4, 0.05, 0.0, 0.2, -0.1, 0.7, 0.3, -0.6];
+    let (mut wa, mut wb) = (Workspace::new(), Workspace::new());
+    let want = b.forward(&x, 2, &mut wb).to_vec();
+    let got = a.forward_with(b.params(), &x, 2, &mut wa).to_vec();
+    assert_eq!(got, want);
+    assert_ne!(a.forward(&x, 2, &mut wa).to_vec(), want);
+}

@@ -34,3 +34,15 @@ pub fn bin(name: &str) -> PathBuf {
     assert!(p.exists(), "binary {} not found", p.display());
     p
 }
+
+/// Interrupts a launcher (SIGINT, as Ctrl-C would: it stops its children and cleans up)
+/// if the test panics before it finished, so that a failed test leaves no processes behind.
+pub struct InterruptOnPanic(pub u32);
+
+impl Drop for InterruptOnPanic {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            let _ = Command::new("kill").args(["-INT", &self.0.to_string()]).status();
+        }
+    }
+}

@@ -55,7 +55,7 @@ fn deterministic_processes_train_the_in_process_policy_bit_for_bit() {
 
 /// The PID of the child of `parent` whose command line matches `pattern`.
 fn child_pid(parent: u32, pattern: &str) -> Option<String> {
-    let out = Command::new("pgrep").args(["-P", &parent.to_string(), "-f", pattern]).output().unwrap();
+    let out = Command::new("pgrep").args(["-P", &parent.to_string(), "-f", "--", pattern]).output().unwrap();
     String::from_utf8_lossy(&out.stdout).lines().next().map(str::to_string)
 }
 
@@ -76,7 +76,7 @@ fn flock_train_restarts_a_killed_learner_from_its_checkpoint_and_a_killed_follow
     let dir = fresh_dir("supervisor");
     let run = dir.join("run");
     let train: Child = Command::new(flock_tests::bin("flock"))
-        .args(["train", "--method", "cacer", "--followers", "2", "--episodes", "300", "--checkpoint-every", "20"])
+        .args(["train", "--method", "cacer", "--followers", "2", "--episodes", "600", "--checkpoint-every", "20"])
         .arg("--out")
         .arg(&run)
         .stdout(Stdio::piped())
@@ -84,6 +84,7 @@ fn flock_train_restarts_a_killed_learner_from_its_checkpoint_and_a_killed_follow
         .spawn()
         .unwrap();
     let pid = train.id();
+    let _guard = flock_tests::InterruptOnPanic(pid);
     let checkpoint = run.join("checkpoint.safetensors");
     wait_for("the first checkpoint", Duration::from_secs(60), || checkpoint.exists());
     let learner = child_pid(pid, "release/learner ").expect("the learner runs");
@@ -92,7 +93,7 @@ fn flock_train_restarts_a_killed_learner_from_its_checkpoint_and_a_killed_follow
     wait_for("a new learner", Duration::from_secs(20), || {
         child_pid(pid, "release/learner ").is_some_and(|p| p != learner)
     });
-    std::thread::sleep(Duration::from_millis(500));
+    // (While no learner runs, the simulator flies on fast: kill at once.)
     kill9(&child_pid(pid, "--id 2 --train").expect("follower 2 runs"));
     let out = train.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
@@ -102,13 +103,13 @@ fn flock_train_restarts_a_killed_learner_from_its_checkpoint_and_a_killed_follow
     assert_eq!(s["restarts"], serde_json::json!({"learner": 1, "follower 2": 1}), "{s}");
     let resumed = s["learner"]["resumed_at_episodes"].as_u64().expect("the learner resumed from a checkpoint");
     assert!(resumed >= 20 && resumed % 2 == 0, "resumed at {resumed}");
-    // Training went on after the restart: the budget's episodes, minus at most what the
-    // killed learner held since its checkpoint.
+    // Training went on after the restart: the budget's episodes, minus what the killed
+    // learner held since its checkpoint and what was flown while no learner ran.
     let episodes = s["learner"]["episodes"].as_u64().unwrap();
     assert!(episodes > resumed + 100, "{s}");
-    assert!(episodes <= 300);
+    assert!(episodes <= 600);
     assert!(s["updates"].as_u64().unwrap() > 3000, "{s}");
-    assert_eq!(s["simulator"]["steps"], 150 * 30);
+    assert_eq!(s["simulator"]["steps"], 300 * 30);
     for f in ["policy.safetensors", "curve.csv", "checkpoint.safetensors"] {
         assert!(run.join(f).exists(), "{f}");
     }

@@ -1,0 +1,27 @@
+//! `flock bench transport` runs between real processes and reports every figure with the
+//! samples it was asked for.
+
+use std::process::Command;
+
+#[test]
+fn the_transport_benchmark_measures_every_channel() {
+    let out = Command::new(flock_tests::bin("flock"))
+        .args(["bench", "transport", "--followers", "2", "--transitions", "300", "--weights", "100", "--json"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for (key, samples) in [
+        ("transition_push_1_follower", 300),
+        ("transition_send_call_1_follower", 300),
+        ("transition_push_n_followers", 600),
+        ("weights_to_every_follower", 100),
+        ("weights_publish_call", 100),
+    ] {
+        let f = &r[key];
+        assert_eq!(f["samples"], samples, "{key}: {r}");
+        let (p50, p99) = (f["p50_us"].as_f64().unwrap(), f["p99_us"].as_f64().unwrap());
+        assert!(p50 > 0.0 && p50 <= p99 && p99 <= f["max_us"].as_f64().unwrap(), "{key}: {f}");
+    }
+    assert_eq!(r["actor_parameters"], 100_609);
+}
