@@ -24,7 +24,7 @@ done
 tmp=$(mktemp -d)
 echo "training throughput, cacer-dp, 400 follower-episodes, median of $RUNS"
 proc=$(for i in $(seq "$RUNS"); do
-  rm -rf "$tmp/p"; t0=$(now); $F train --followers 4 --episodes 400 --out "$tmp/p" >/dev/null 2>&1; t1=$(now)
+  rm -rf "$tmp/p"; t0=$(now); $F train --followers 4 --episodes 400 --out "$tmp/p" >/dev/null 2>"$tmp/p.err" || { cat "$tmp/p.err" >&2; exit 1; }; t1=$(now)
   u=$(python3 -c "import json; print(json.load(open('$tmp/p/summary.json'))['learner']['updates'])")
   echo "$u / ($t1 - $t0)" | bc -l
 done | median)

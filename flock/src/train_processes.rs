@@ -214,15 +214,22 @@ pub fn run(a: TrainArgs) -> Result<()> {
     let done_before = p.first_world_episode * n;
     let mut bar = Reporter::new(&format!("train {}", p.method), p.episodes, "episodes");
     let mut restarts = vec![0u32; flock.0.len()];
+    let mut finished = vec![false; flock.0.len()];
     let sim_status = loop {
         if let Some(s) = flock.0[0].1.try_wait()? {
             break s;
         }
         for i in 1..flock.0.len() {
+            if finished[i] {
+                continue;
+            }
             let Some(status) = flock.0[i].1.try_wait()? else { continue };
             let name = flock.0[i].0.clone();
             if status.success() {
-                bail!("the {name} stopped before the simulator finished");
+                // It saw the simulator's final state (a process exits cleanly only then);
+                // the simulator itself may take a moment longer to exit.
+                finished[i] = true;
+                continue;
             }
             if a.deterministic {
                 bail!("the {name} died ({status}): a deterministic run cannot go on without it");

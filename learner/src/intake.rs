@@ -175,7 +175,7 @@ impl Intake {
         // several episodes ahead of another's.) A follower that was down for some episodes
         // rejoins at a newer one, so a gap does not hold the count back.
         let Some(oldest) = self.ended.iter().copied().min().flatten() else { return false };
-        if oldest + 1 <= self.report.world_episodes {
+        if oldest < self.report.world_episodes {
             return false;
         }
         self.report.world_episodes = oldest + 1;

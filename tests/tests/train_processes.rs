@@ -102,7 +102,8 @@ fn flock_train_restarts_a_killed_learner_from_its_checkpoint_and_a_killed_follow
     let s = summary(&run);
     assert_eq!(s["restarts"], serde_json::json!({"learner": 1, "follower 2": 1}), "{s}");
     let resumed = s["learner"]["resumed_at_episodes"].as_u64().expect("the learner resumed from a checkpoint");
-    assert!(resumed >= 20 && resumed % 2 == 0, "resumed at {resumed}");
+    // (Not a multiple of 2: one follower's transitions can run episodes ahead of the other's.)
+    assert!(resumed >= 20, "resumed at {resumed}");
     // Training went on after the restart: the budget's episodes, minus what the killed
     // learner held since its checkpoint and what was flown while no learner ran.
     let episodes = s["learner"]["episodes"].as_u64().unwrap();
