@@ -44,6 +44,9 @@ pub enum Command {
         #[command(subcommand)]
         which: crate::experiment_cmd::Experiment,
     },
+    /// Draw the paper's figures (training curves, trajectories, g / rho / z3 over time) from
+    /// a run folder's files, as PNG and SVG.
+    Plot(crate::plot_cmd::PlotArgs),
     /// Benchmarks that need real processes (the others are `cargo bench` targets).
     Bench {
         #[command(subcommand)]
@@ -114,6 +117,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Fly(a) => crate::fly_cmd::run(a),
         Command::Experiment { which } => crate::experiment_cmd::run(which),
         Command::Bench { which } => crate::bench_cmd::run(which),
+        Command::Plot(a) => crate::plot_cmd::run(a),
     }
 }
 

@@ -102,11 +102,22 @@ fn table2(a: Table2Args) -> Result<()> {
     }
     curves.flush()?;
     jobs_csv.flush()?;
+    drop(curves);
+    let config = crate::plot_cmd::PlotConfig::of(&cfg.sim());
+    // (No learning method, no curve: then no figure.)
+    let figure = if result.jobs.iter().any(|r| !r.curve.is_empty()) {
+        crate::plot_cmd::plot_file(&dir.join("curves.csv"), &dir, config)?
+    } else {
+        Vec::new()
+    };
 
     let table = format_table(&result, &opts);
     print!("{table}");
     std::fs::write(dir.join("table2.md"), &table)?;
     println!("run folder: {}", dir.display());
+    for f in figure {
+        println!("figure 4:   {}", f.display());
+    }
     Ok(())
 }
 

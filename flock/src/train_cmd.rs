@@ -1,7 +1,9 @@
 //! `flock train`: over processes (see `train_processes`), or with `--in-process` the
 //! in-process trainer, with checkpoints, evaluation and a run folder.
 
+use crate::plot_cmd::PlotConfig;
 use crate::progress::Reporter;
+use crate::rollout::{RolloutOptions, StartChoice};
 use anyhow::{Context, Result};
 use follower::PolicyKind;
 use learner::eval::{TEST_EPISODES, evaluate};
@@ -140,7 +142,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         "followers_per_env": opts.followers,
         "updates": m.updates,
     });
-    evaluate_into_summary(&cfg.sim(), &policy_path, &dir, summary)
+    evaluate_into_summary(&cfg.sim(), &policy_path, &dir, opts.followers, summary)
 }
 
 /// Evaluates the run's policy with the Table 2 protocol, writes summary.json (the given
@@ -149,9 +151,29 @@ pub fn evaluate_into_summary(
     sim: &simulator::SimConfig,
     policy_path: &Path,
     dir: &Path,
+    followers: usize,
     mut summary: serde_json::Value,
 ) -> Result<()> {
     let kind = PolicyKind::parse_or_load(&policy_path.display().to_string(), sim)?;
+    // One test episode of the formation, flown with the policy: the trajectories and the
+    // station keeping of Figures 5 and 6.
+    let flight = RolloutOptions {
+        followers,
+        episodes: 1,
+        seed: 0,
+        family: simulator::Family::Test,
+        policy: kind.clone(),
+        mission: leader::MissionKind::Random,
+        start: StartChoice::Random,
+    };
+    let mut csv = std::io::BufWriter::new(std::fs::File::create(dir.join("flight.csv"))?);
+    crate::rollout::write_csv(sim, &flight, &mut csv)?;
+    std::io::Write::flush(&mut csv)?;
+    drop(csv);
+    let mut figures = Vec::new();
+    for f in ["curve.csv", "flight.csv"] {
+        figures.extend(crate::plot_cmd::plot_file(&dir.join(f), dir, PlotConfig::of(sim))?);
+    }
     let mut make = |ep| kind.build(sim, ep, 1);
     let eval = evaluate(sim, TEST_EPISODES, 0, Start::Random, &mut make);
     summary["eval"] = serde_json::json!({
@@ -159,12 +181,17 @@ pub fn evaluate_into_summary(
         "g_ave": eval.g_ave, "var": eval.var, "in_band_fraction": eval.in_band });
     summary["files"] = serde_json::json!({
         "policy": "policy.safetensors", "checkpoint": "checkpoint.safetensors",
-        "curve": "curve.csv", "config": "config.toml" });
+        "curve": "curve.csv", "config": "config.toml", "flight": "flight.csv",
+        "figures": figures.iter().filter_map(|p| p.file_name()).map(|n| n.to_string_lossy()).collect::<Vec<_>>() });
     std::fs::write(dir.join("summary.json"), serde_json::to_string_pretty(&summary)? + "\n")?;
     println!("run folder  {}", dir.display());
     println!("policy      {}", policy_path.display());
     println!("G_Ave       {:.3}  (Table 2 protocol)", eval.g_ave);
     println!("Var         {:.3}", eval.var);
     println!("in band     {:.1} % of test steps", 100.0 * eval.in_band);
+    println!(
+        "figures     {}",
+        figures.iter().filter_map(|p| p.file_name()).map(|n| n.to_string_lossy()).collect::<Vec<_>>().join(" ")
+    );
     Ok(())
 }

@@ -308,7 +308,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         "transitions_rejected": rejected,
         "transitions_lost_with_killed_learners": if follower_restarts == 0 { sent.saturating_sub(received) } else { 0 },
     });
-    evaluate_into_summary(&p.cfg.sim(), &policy_path, &p.dir, summary)?;
+    evaluate_into_summary(&p.cfg.sim(), &policy_path, &p.dir, n as usize, summary)?;
     println!("processes   simulator, leader, learner, {n} follower(s); {seconds:.1} s");
     println!("transitions {sent} sent, {received} inserted by the learner, {dropped} dropped (no learner)");
     if !restarted.is_empty() {

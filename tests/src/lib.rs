@@ -46,3 +46,19 @@ impl Drop for InterruptOnPanic {
         }
     }
 }
+
+/// Width, height and the variance of the grey level of a PNG file: a blank image has 0.
+pub fn png_stats(path: &std::path::Path) -> (u32, u32, f64) {
+    let decoder = png::Decoder::new(std::fs::File::open(path).expect("open the PNG"));
+    let mut reader = decoder.read_info().expect("a PNG header");
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut buf).expect("a PNG frame");
+    let px = info.color_type.samples();
+    let grey: Vec<f64> = buf[..info.buffer_size()]
+        .chunks(px)
+        .map(|c| c.iter().take(3).map(|v| *v as f64).sum::<f64>() / c.len().min(3) as f64)
+        .collect();
+    let mean = grey.iter().sum::<f64>() / grey.len() as f64;
+    let var = grey.iter().map(|g| (g - mean).powi(2)).sum::<f64>() / grey.len() as f64;
+    (info.width, info.height, var)
+}

@@ -49,6 +49,26 @@ fn train_leaves_a_run_folder_that_eval_and_rollout_can_use() {
     assert!(summary["eval"]["g_ave"].as_f64().unwrap() <= 0.0);
     let curve = std::fs::read_to_string(run.join("curve.csv")).unwrap();
     assert_eq!(curve.lines().count(), 2, "{curve}");
+    // One test episode flown with the policy (leader + 1 follower, 120 steps), and the figures.
+    let flight = std::fs::read_to_string(run.join("flight.csv")).unwrap();
+    assert_eq!(flight.lines().count(), 1 + 2 * 120);
+    for (name, w, h) in [
+        ("figure4-training-curves", 1000, 420),
+        ("figure5-trajectories", 1000, 800),
+        ("figure6-station-keeping", 1000, 990),
+    ] {
+        let (pw, ph, var) = flock_tests::png_stats(&run.join(format!("{name}.png")));
+        assert_eq!((pw, ph), (w, h), "{name}");
+        assert!(var > 100.0, "{name} looks blank (grey variance {var})");
+        let svg = std::fs::read_to_string(run.join(format!("{name}.svg"))).unwrap();
+        assert!(svg.starts_with("<svg") && svg.contains("Figure"), "{name}");
+    }
+    // flock plot draws them again from the folder, elsewhere.
+    let again = ok(&["plot", run.to_str().unwrap(), "--out", "replot"], &dir);
+    assert_eq!(again.lines().count(), 6, "{again}");
+    assert!(dir.join("replot/figure6-station-keeping.png").exists());
+    let bad = flock(&["plot", dir.to_str().unwrap()], &dir);
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("none of curve.csv"));
 
     let policy = run.join("policy.safetensors");
     let eval = ok(&["eval", "--policy", policy.to_str().unwrap(), "--episodes", "3"], &dir);
@@ -156,5 +176,8 @@ fn experiment_table2_runs_a_tiny_budget() {
     // 2 seeds x 2 learning methods + imitation once.
     assert_eq!(results.lines().count(), 1 + 5, "{results}");
     assert!(dir.join("t/curves.csv").exists() && dir.join("t/table2.md").exists());
+    for ext in ["png", "svg"] {
+        assert!(dir.join(format!("t/figure4-training-curves.{ext}")).exists());
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }
