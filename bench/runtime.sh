@@ -15,7 +15,7 @@ echo "lockstep ticks per second (one tick = one control step of every UAV), medi
 for n in 1 4 16 64; do
   eps=$(( n >= 16 ? 10 : 40 ))
   rates=$(for i in $(seq "$RUNS"); do
-    t0=$(now); out=$($F fly --json --policy hold --followers "$n" --episodes "$eps"); t1=$(now)
+    t0=$(now); out=$($F fly --json --no-record --policy hold --followers "$n" --episodes "$eps"); t1=$(now)
     steps=$(echo "$out" | python3 -c 'import json,sys; print(json.load(sys.stdin)["steps"])')
     echo "$steps / ($t1 - $t0)" | bc -l
   done | median)

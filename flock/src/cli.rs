@@ -47,6 +47,9 @@ pub enum Command {
     /// Draw the paper's figures (training curves, trajectories, g / rho / z3 over time) from
     /// a run folder's files, as PNG and SVG.
     Plot(crate::plot_cmd::PlotArgs),
+    /// The actor of a policy file on observations from standard input (z1_m,z2_m,z3_deg,
+    /// z4_deg,z5_deg,z6_deg per line): prints u, a_r_deg and setpoint_deg per line.
+    Act(crate::act_cmd::ActArgs),
     /// Benchmarks that need real processes (the others are `cargo bench` targets).
     Bench {
         #[command(subcommand)]
@@ -102,6 +105,9 @@ pub struct RolloutArgs {
     /// Output CSV file [default: standard output].
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
+    /// Also record the flight as MCAP (Foxglove: 3D scene, states, rewards).
+    #[arg(long, value_name = "FILE")]
+    pub record: Option<PathBuf>,
 }
 
 /// Loads `--config FILE` over the defaults, or the defaults alone.
@@ -118,6 +124,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Experiment { which } => crate::experiment_cmd::run(which),
         Command::Bench { which } => crate::bench_cmd::run(which),
         Command::Plot(a) => crate::plot_cmd::run(a),
+        Command::Act(a) => crate::act_cmd::run(a),
     }
 }
 
@@ -148,20 +155,29 @@ fn run_rollout(a: RolloutArgs) -> Result<()> {
         mission,
         start: a.start,
     };
-    // Everything is validated before the output file is created.
+    // Everything is validated before the output files are created.
+    let mut recorder = a
+        .record
+        .as_deref()
+        .map(|p| recording::Recorder::create(p, simulator::record::record_config(&cfg)))
+        .transpose()?;
     match &a.out {
         Some(path) => {
             let file = File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
             let mut w = BufWriter::new(file);
-            rollout::write_csv(&cfg, &opts, &mut w)?;
+            rollout::write_csv(&cfg, &opts, &mut w, recorder.as_mut())?;
             w.flush().with_context(|| format!("cannot write {}", path.display()))?;
         }
         None => {
             let stdout = std::io::stdout();
             let mut w = BufWriter::new(stdout.lock());
-            rollout::write_csv(&cfg, &opts, &mut w)?;
+            rollout::write_csv(&cfg, &opts, &mut w, recorder.as_mut())?;
             w.flush()?;
         }
+    }
+    if let Some(r) = recorder {
+        let s = r.finish()?;
+        eprintln!("recording {}: {} steps", s.path.display(), s.frames);
     }
     Ok(())
 }

@@ -44,6 +44,13 @@ pub struct FlyArgs {
     /// Print the simulator's JSON report instead of the summary.
     #[arg(long)]
     pub json: bool,
+    /// Run folder: the recording, the simulator's report (summary.json) and the config used
+    /// [default: runs/fly-<policy>-<UTC time>].
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Write no run folder and no recording.
+    #[arg(long, conflicts_with = "out")]
+    pub no_record: bool,
 }
 
 /// A run id no other run on this machine has: the prefix, this process id, and the time.
@@ -177,6 +184,15 @@ pub fn run(a: FlyArgs) -> Result<()> {
         "auto" => "random",
         s => s,
     };
+    // The run folder and its recording (on unless --no-record).
+    let dir = if a.no_record {
+        None
+    } else {
+        let name = std::path::Path::new(&a.policy).file_stem().map_or("policy".into(), |s| s.to_string_lossy());
+        let dir = crate::run_dir::create(a.out.as_deref(), &format!("fly-{name}-{}f", a.followers))?;
+        std::fs::write(dir.join("config.toml"), crate::cli::load_config(a.config.as_ref())?.to_toml())?;
+        Some(dir)
+    };
     let run_id = new_run_id("fly");
     let common = |cmd: &mut Command| {
         cmd.arg("--run-id").arg(&run_id);
@@ -192,6 +208,9 @@ pub fn run(a: FlyArgs) -> Result<()> {
         .stdout(Stdio::piped());
     if let Some(k) = a.realtime {
         sim.args(["--realtime", &k.to_string()]);
+    }
+    if let Some(d) = &dir {
+        sim.arg("--record").arg(d.join("recording.mcap"));
     }
     let mut flock = Flock(Vec::new());
     flock.spawn("simulator", &mut sim)?;
@@ -218,6 +237,13 @@ pub fn run(a: FlyArgs) -> Result<()> {
     // The others leave on the shutdown the simulator sent; give them a moment.
     flock.wait_rest(Duration::from_secs(10))?;
     let report: serde_json::Value = serde_json::from_str(out.trim()).context("cannot read the simulator's report")?;
+    if let Some(d) = &dir {
+        let summary = serde_json::json!({ "policy": a.policy, "followers": a.followers, "episodes": a.episodes,
+            "family": a.family, "seed": a.seed, "leader": a.leader, "simulator": report,
+            "files": { "recording": "recording.mcap", "config": "config.toml" } });
+        std::fs::write(d.join("summary.json"), serde_json::to_string_pretty(&summary)? + "\n")?;
+        eprintln!("run folder  {}", d.display());
+    }
     if a.json {
         println!("{}", out.trim());
         return Ok(());

@@ -1,6 +1,7 @@
 //! The library behind the `flock` command, so that tests and other tools can run
 //! every subcommand in-process.
 
+pub mod act_cmd;
 pub mod bench_cmd;
 pub mod cli;
 pub mod eval_cmd;

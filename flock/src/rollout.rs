@@ -9,7 +9,8 @@
 use clap::ValueEnum;
 use follower::PolicyKind;
 use leader::MissionKind;
-use simulator::{EpisodeId, Family, SimConfig, Start, World, mdp};
+use recording::{Frame, Recorder};
+use simulator::{EpisodeId, Family, SimConfig, Start, World};
 use std::io::Write;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -52,12 +53,16 @@ impl RolloutOptions {
     }
 }
 
-/// Flies every episode and writes the table to `out`.
-pub fn write_csv(cfg: &SimConfig, opts: &RolloutOptions, out: &mut dyn Write) -> std::io::Result<()> {
-    writeln!(out, "{CSV_HEADER}")?;
+/// Flies every episode and hands each control step to `on_frame`: the state at the moment
+/// the step's decision is taken, the setpoints chosen, and (after the step) each follower's
+/// reward and the airspeed drawn for the period.
+pub fn fly(
+    cfg: &SimConfig,
+    opts: &RolloutOptions,
+    on_frame: &mut dyn FnMut(&Frame) -> std::io::Result<()>,
+) -> std::io::Result<()> {
     let n = opts.followers;
-    let mut setpoints = vec![0.0; n];
-    let mut before = Vec::with_capacity(n + 1);
+    let mut setpoints = vec![0.0; n + 1];
     for e in 0..opts.episodes {
         let ep = opts.episode(e);
         let mut world = World::new(cfg, n, ep, opts.start());
@@ -70,33 +75,47 @@ pub fn write_csv(cfg: &SimConfig, opts: &RolloutOptions, out: &mut dyn Write) ->
             world.set_leader_setpoint(r);
         }
         while !world.is_done() {
-            let t = world.step_index();
-            before.clear();
-            before.push((world.leader(), world.leader_setpoint(), None));
+            setpoints[0] = world.leader_setpoint();
             for (f, policy) in policies.iter_mut().enumerate() {
-                let z = world.observe(f);
-                setpoints[f] = policy.command(&z).setpoint;
-                before.push((world.follower(f), setpoints[f], Some(z)));
+                setpoints[f + 1] = policy.command(&world.observe(f)).setpoint;
             }
-            world.step(&setpoints, leader.as_mut());
-            for (id, (s, r, z)) in before.iter().enumerate() {
-                let role = if id == 0 { "leader" } else { "follower" };
-                write!(out, "{e},{t},{id},{role}")?;
-                let airspeed = world.held(id).airspeed;
-                write_numbers(out, &[s.x, s.y, s.psi.to_degrees(), s.phi.to_degrees(), r.to_degrees(), airspeed])?;
-                match z {
-                    Some(z) => {
-                        let (rho, g) = (mdp::distance(z), world.reward(id - 1));
-                        let deg = |v: f64| v.to_degrees();
-                        write_numbers(out, &[z[0], z[1], deg(z[2]), deg(z[3]), deg(z[4]), deg(z[5]), rho, g])?
-                    }
-                    None => write!(out, ",,,,,,,,")?,
-                }
-                writeln!(out)?;
-            }
+            let mut frame = simulator::record::capture(&world, e, &setpoints);
+            world.step(&setpoints[1..], leader.as_mut());
+            simulator::record::complete(&mut frame, &world);
+            on_frame(&frame)?;
         }
     }
     Ok(())
+}
+
+/// Flies every episode and writes the table to `out`; and each step to `record`, if given.
+pub fn write_csv(
+    cfg: &SimConfig,
+    opts: &RolloutOptions,
+    out: &mut dyn Write,
+    mut record: Option<&mut Recorder>,
+) -> std::io::Result<()> {
+    writeln!(out, "{CSV_HEADER}")?;
+    fly(cfg, opts, &mut |f| {
+        for u in &f.uavs {
+            let role = if u.id == 0 { "leader" } else { "follower" };
+            write!(out, "{},{},{},{role}", f.episode, f.step, u.id)?;
+            let deg = |v: f64| v.to_degrees();
+            write_numbers(out, &[u.x_m, u.y_m, deg(u.psi_rad), deg(u.phi_rad), deg(u.setpoint_rad), u.airspeed_m_s])?;
+            match &u.station {
+                Some(s) => {
+                    let z = &s.z;
+                    write_numbers(out, &[z[0], z[1], deg(z[2]), deg(z[3]), deg(z[4]), deg(z[5]), s.rho_m, s.g])?
+                }
+                None => write!(out, ",,,,,,,,")?,
+            }
+            writeln!(out)?;
+        }
+        if let Some(r) = record.as_deref_mut() {
+            r.frame(f).map_err(std::io::Error::other)?;
+        }
+        Ok(())
+    })
 }
 
 /// Writes `,v` for each value: shortest round-trip decimal, and no "-0".

@@ -167,9 +167,11 @@ pub fn evaluate_into_summary(
         start: StartChoice::Random,
     };
     let mut csv = std::io::BufWriter::new(std::fs::File::create(dir.join("flight.csv"))?);
-    crate::rollout::write_csv(sim, &flight, &mut csv)?;
+    let mut rec = recording::Recorder::create(&dir.join("flight.mcap"), simulator::record::record_config(sim))?;
+    crate::rollout::write_csv(sim, &flight, &mut csv, Some(&mut rec))?;
     std::io::Write::flush(&mut csv)?;
     drop(csv);
+    rec.finish()?;
     let mut figures = Vec::new();
     for f in ["curve.csv", "flight.csv"] {
         figures.extend(crate::plot_cmd::plot_file(&dir.join(f), dir, PlotConfig::of(sim))?);
@@ -181,7 +183,7 @@ pub fn evaluate_into_summary(
         "g_ave": eval.g_ave, "var": eval.var, "in_band_fraction": eval.in_band });
     summary["files"] = serde_json::json!({
         "policy": "policy.safetensors", "checkpoint": "checkpoint.safetensors",
-        "curve": "curve.csv", "config": "config.toml", "flight": "flight.csv",
+        "curve": "curve.csv", "config": "config.toml", "flight": "flight.csv", "flight_recording": "flight.mcap",
         "figures": figures.iter().filter_map(|p| p.file_name()).map(|n| n.to_string_lossy()).collect::<Vec<_>>() });
     std::fs::write(dir.join("summary.json"), serde_json::to_string_pretty(&summary)? + "\n")?;
     println!("run folder  {}", dir.display());

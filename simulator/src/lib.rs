@@ -9,6 +9,7 @@ pub mod config;
 pub mod dynamics;
 pub mod mdp;
 pub mod process;
+pub mod record;
 pub mod rng;
 pub mod trig;
 pub mod world;

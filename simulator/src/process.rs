@@ -30,6 +30,8 @@ pub struct SimProcessOptions {
     /// Clock mode: None flies lockstep as fast as the processes answer; Some(k) paces the
     /// control steps at real time sped up k times (k = 1: one step per control period).
     pub realtime: Option<f64>,
+    /// Record every control step (MCAP) to this file.
+    pub record: Option<std::path::PathBuf>,
 }
 
 /// What a run flew.
@@ -51,6 +53,8 @@ pub enum ProcessError {
     Bus(#[from] BusError),
     #[error("start-up: {0}")]
     Handshake(String),
+    #[error(transparent)]
+    Record(#[from] recording::RecordError),
 }
 
 impl SimProcessOptions {
@@ -191,6 +195,9 @@ fn collect(
 pub fn run(cfg: &SimConfig, o: &SimProcessOptions) -> Result<SimReport, ProcessError> {
     let bus = Bus::new(&o.run_id)?;
     let n = o.followers + 1;
+    // Before anything starts: a path that cannot be written fails at once.
+    let mut recorder =
+        o.record.as_deref().map(|p| recording::Recorder::create(p, crate::record::record_config(cfg))).transpose()?;
     let ports = bus.create_services(n)?;
     handshake(&ports, n, o.start_timeout)?;
     eprintln!("simulator: run {}: the leader and {} follower(s) connected", o.run_id, o.followers);
@@ -224,7 +231,12 @@ pub fn run(cfg: &SimConfig, o: &SimProcessOptions) -> Result<SimReport, ProcessE
                 report.missed[i] += (!g) as u64;
             }
             world.set_leader_setpoint(setpoints[0]);
+            let frame = recorder.is_some().then(|| crate::record::capture(&world, o.first_episode + e, &setpoints));
             world.advance(&setpoints[1..]);
+            if let (Some(r), Some(mut f)) = (recorder.as_mut(), frame) {
+                crate::record::complete(&mut f, &world);
+                r.frame(&f)?;
+            }
             for (f, s) in sums.iter_mut().enumerate() {
                 *s += world.reward(f);
             }
@@ -242,6 +254,10 @@ pub fn run(cfg: &SimConfig, o: &SimProcessOptions) -> Result<SimReport, ProcessE
         report.episode_means.push(sums.iter().map(|s| s / world.episode_steps() as f64).collect());
     }
     publish_shutdown(&ports, last_tick, n)?;
+    if let Some(r) = recorder {
+        let s = r.finish()?;
+        eprintln!("simulator: recorded {} steps to {}", s.frames, s.path.display());
+    }
     // The learner waits on transitions: wake it so that it sees the shutdown.
     ports.transition_ev.notify().map_err(|e| BusError::Iceoryx { context: "notify".into(), message: e.to_string() })?;
     let all: Vec<f64> = report.episode_means.iter().flatten().copied().collect();

@@ -11,7 +11,7 @@ fn flock(args: &[&str]) -> Output {
 }
 
 fn fly_json(args: &[&str]) -> serde_json::Value {
-    let mut all = vec!["fly", "--json"];
+    let mut all = vec!["fly", "--json", "--no-record"];
     all.extend_from_slice(args);
     let out = flock(&all);
     assert!(out.status.success(), "flock {all:?} failed: {}", String::from_utf8_lossy(&out.stderr));
@@ -281,7 +281,7 @@ fn the_real_time_clock_paces_steps_and_flies_the_same_flight() {
 #[test]
 fn ctrl_c_stops_every_process_of_the_flock() {
     let mut fly = Command::new(flock_tests::bin("flock"))
-        .args(["fly", "--policy", "hold", "--followers", "2", "--episodes", "10", "--realtime", "1"])
+        .args(["fly", "--no-record", "--policy", "hold", "--followers", "2", "--episodes", "10", "--realtime", "1"])
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()

@@ -44,6 +44,10 @@ struct Args {
     /// period of uav.control_period_s); without it the flock flies lockstep as fast as it can.
     #[arg(long, value_name = "SPEEDUP")]
     realtime: Option<f64>,
+    /// Record every control step (every UAV's state and setpoint, every follower's reward,
+    /// rho and z3; Foxglove's 3D scene) to this MCAP file.
+    #[arg(long, value_name = "FILE")]
+    record: Option<PathBuf>,
     /// TOML run file overriding simulator parameters (its [learner] section is ignored).
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
@@ -72,6 +76,7 @@ fn main() -> ExitCode {
         command_timeout: Duration::from_millis(a.command_timeout_ms),
         start_timeout: Duration::from_millis(a.start_timeout_ms),
         realtime: a.realtime,
+        record: a.record,
     };
     if let Some(k) = o.realtime
         && !(k.is_finite() && k > 0.0)

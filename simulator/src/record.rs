@@ -1,0 +1,44 @@
+//! A control step of the world as a recording frame (`recording::Frame`): what `flock
+//! rollout`, `flock train`'s flight and the simulator process record.
+
+use crate::{World, mdp};
+use recording::{Frame, RecordConfig, Station, UavFrame};
+
+pub fn record_config(cfg: &crate::SimConfig) -> RecordConfig {
+    RecordConfig { control_period_s: cfg.uav.control_period_s, d1_m: cfg.mdp.d1_m, d2_m: cfg.mdp.d2_m }
+}
+
+/// The world before it flies step `world.step_index()`, with this step's setpoints (index
+/// 0: the leader). Call [`complete`] after the step.
+pub fn capture(world: &World, episode: u64, setpoints: &[f64]) -> Frame {
+    let uavs = (0..=world.followers())
+        .map(|id| {
+            let s = world.uav(id);
+            let station = (id > 0).then(|| {
+                let z = world.observe(id - 1);
+                Station { z, rho_m: mdp::distance(&z), g: f64::NAN }
+            });
+            UavFrame {
+                id: id as u32,
+                x_m: s.x,
+                y_m: s.y,
+                psi_rad: s.psi,
+                phi_rad: s.phi,
+                setpoint_rad: setpoints.get(id).copied().unwrap_or(0.0),
+                airspeed_m_s: f64::NAN,
+                station,
+            }
+        })
+        .collect();
+    Frame { episode, step: world.step_index(), uavs }
+}
+
+/// After the step: each follower's reward (Eq. 5) and the airspeed drawn for the period.
+pub fn complete(frame: &mut Frame, world: &World) {
+    for u in &mut frame.uavs {
+        u.airspeed_m_s = world.held(u.id as usize).airspeed;
+        if let Some(s) = &mut u.station {
+            s.g = world.reward(u.id as usize - 1);
+        }
+    }
+}

@@ -1,0 +1,122 @@
+//! Readers nobody here wrote: Python's `mcap` package opens a recording of `flock fly`, and
+//! a numpy forward pass written from README.md's layout of the policy file (read with the
+//! `safetensors` package) gives flock's actions. `.ci/run` installs the packages; the test
+//! installs them itself (pip --user) where they are missing.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::OnceLock;
+
+fn python() -> &'static str {
+    static READY: OnceLock<()> = OnceLock::new();
+    READY.get_or_init(|| {
+        let has = || {
+            Command::new("python3").args(["-c", "import mcap, safetensors, numpy"]).status().is_ok_and(|s| s.success())
+        };
+        if !has() {
+            let _ = Command::new("python3")
+                .args(["-m", "pip", "install", "--quiet", "--user", "mcap", "safetensors", "numpy"])
+                .status();
+        }
+        assert!(
+            has(),
+            "python3 with the mcap, safetensors and numpy packages is needed (pip install mcap safetensors numpy)"
+        );
+    });
+    "python3"
+}
+
+fn script(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("python").join(name)
+}
+
+fn fresh_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("flock-python-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn run_ok(cmd: &mut Command) -> String {
+    let out = cmd.output().unwrap();
+    assert!(out.status.success(), "{cmd:?}: {}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8(out.stdout).unwrap()
+}
+
+#[test]
+fn pythons_mcap_reader_finds_every_channel_and_one_state_per_uav_per_step() {
+    let dir = fresh_dir("mcap");
+    let run = dir.join("fly");
+    run_ok(Command::new(flock_tests::bin("flock")).args(["fly", "--policy", "imitation", "--followers", "2"]).args([
+        "--episodes",
+        "2",
+        "--out",
+        run.to_str().unwrap(),
+    ]));
+    let file = run.join("recording.mcap");
+    let out = run_ok(Command::new(python()).arg(script("read_mcap.py")).arg(&file));
+    let r: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let ch = &r["channels"];
+    for (topic, schema) in [
+        ("/uav/0/state", "flock.UavState"),
+        ("/uav/2/state", "flock.UavState"),
+        ("/leader/broadcast", "flock.LeaderBroadcast"),
+        ("/follower/1/station", "flock.Station"),
+        ("/follower/2/station", "flock.Station"),
+        ("/scene", "foxglove.SceneUpdate"),
+        ("/tf", "foxglove.FrameTransform"),
+        ("/poses", "foxglove.PosesInFrame"),
+    ] {
+        assert_eq!(ch[topic]["schema"], schema, "{topic}: {ch}");
+        assert_eq!(ch[topic]["schema_encoding"], "jsonschema", "{topic}");
+        assert_eq!(ch[topic]["message_encoding"], "json", "{topic}");
+    }
+    let fields = ch["/follower/1/station"]["schema_fields"].as_array().unwrap();
+    for f in ["g", "rho_m", "z3_deg"] {
+        assert!(fields.iter().any(|x| x == f), "{f}");
+    }
+    // 2 test episodes of 120 steps, 3 UAVs.
+    let counts = r["counts"].as_object().unwrap();
+    let states: u64 = counts
+        .iter()
+        .filter(|(t, _)| t.starts_with("/uav/") && t.ends_with("/state"))
+        .map(|(_, n)| n.as_u64().unwrap())
+        .sum();
+    assert_eq!(states, 3 * 240, "{counts:?}");
+    assert_eq!(counts["/tf"], 3 * 240);
+    assert_eq!(counts["/scene"], 240);
+    assert_eq!(r["bad"], serde_json::json!([]), "{r}");
+    assert_eq!(r["compression"], serde_json::json!(["zstd"]));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_numpy_forward_pass_from_the_documented_layout_gives_flocks_actions() {
+    let dir = fresh_dir("policy");
+    run_ok(
+        Command::new(flock_tests::bin("flock"))
+            .args(["train", "--in-process", "--episodes", "4", "--out", "run"])
+            .current_dir(&dir),
+    );
+    let policy = dir.join("run/policy.safetensors");
+    let states = "50,0,10,0,0,0\n30,-20,-45,5,3,2\n-80,120,170,-30,25,-10\n0.5,0.5,0,0,0,0\n200,-200,-179,44,-44,30\n";
+    let feed = |cmd: &mut Command| -> String {
+        let mut child = cmd.stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+        child.stdin.take().unwrap().write_all(states.as_bytes()).unwrap();
+        let out = child.wait_with_output().unwrap();
+        assert!(out.status.success(), "{cmd:?}: {}", String::from_utf8_lossy(&out.stderr));
+        String::from_utf8(out.stdout).unwrap()
+    };
+    let ours = feed(Command::new(flock_tests::bin("flock")).arg("act").arg("--policy").arg(&policy));
+    let theirs = feed(Command::new(python()).arg(script("policy_forward.py")).arg(&policy));
+    let ours: Vec<f64> = ours.lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect();
+    let theirs: Vec<f64> = theirs.lines().map(|l| l.parse().unwrap()).collect();
+    assert_eq!(ours.len(), 5);
+    assert_eq!(theirs.len(), 5);
+    for (a, b) in ours.iter().zip(&theirs) {
+        assert!((a - b).abs() < 1e-5, "flock {a} numpy {b}");
+        assert!((-1.0..=1.0).contains(a));
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
