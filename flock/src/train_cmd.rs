@@ -60,6 +60,11 @@ pub struct TrainArgs {
     /// memory): the fast path for experiments.
     #[arg(long)]
     pub in_process: bool,
+    /// Record the training as MCAP: over processes every UAV's state and setpoint per step,
+    /// every follower's reward, rho and z3, and the learner's metrics at each
+    /// follower-episode's end; in-process the learner's metrics per round.
+    #[arg(long, value_name = "FILE")]
+    pub record: Option<PathBuf>,
     /// Environments flown in lockstep (--in-process), each one leader and --followers followers.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=4096), requires = "in_process")]
     pub envs: u64,
@@ -112,11 +117,40 @@ pub fn run(a: TrainArgs) -> Result<()> {
     };
     let opts = trainer.options().clone();
     let checkpoint = dir.join("checkpoint.safetensors");
+    let sim = cfg.sim();
+    let mut recorder = a
+        .record
+        .as_deref()
+        .map(|p| recording::Recorder::create(p, simulator::record::record_config(&sim)))
+        .transpose()?;
+    let mut record_error = None;
+    // Simulated time of the round's end: world episodes flown (per environment) x their length.
+    let episode_s = sim.episode.train_steps as f64 * sim.uav.control_period_s;
     let mut bar = Reporter::new(&format!("train {}", opts.method), opts.episodes, "episodes");
     while !trainer.is_done() {
         let next = (trainer.episodes_done() / a.checkpoint_every + 1) * a.checkpoint_every;
         trainer.run_until(next, &mut |p| {
             let m = p.metrics;
+            if let Some(r) = recorder.as_mut() {
+                let rounds = p.episodes_done as f64 / (opts.followers * opts.envs) as f64;
+                let ns = (rounds * episode_s * 1e9) as u64;
+                let values = [
+                    ("updates", m.updates as f64),
+                    ("transitions", p.transitions as f64),
+                    ("follower_episodes", p.episodes_done as f64),
+                    ("round_g", p.last_round_g),
+                    ("sigma", p.schedule.sigma),
+                    ("actor_buffer", m.actor_buffer as f64),
+                    ("critic_buffer", m.critic_buffer as f64),
+                    ("td_variance", m.td_variance),
+                    ("actor_loss", m.last.actor_loss as f64),
+                    ("critic_loss", m.last.critic_loss as f64),
+                    ("td_abs_mean", m.last.td_abs_mean as f64),
+                ];
+                if let Err(e) = r.metrics("/learner/metrics", ns, &values) {
+                    record_error.get_or_insert(e);
+                }
+            }
             bar.update(
                 p.episodes_done,
                 &format!(
@@ -126,8 +160,19 @@ pub fn run(a: TrainArgs) -> Result<()> {
             );
         });
         trainer.save_checkpoint(&checkpoint)?;
+        if let Some(e) = record_error.take() {
+            return Err(e.into());
+        }
     }
     bar.finish("");
+    if let Some(r) = recorder {
+        let s = r.finish()?;
+        eprintln!(
+            "recording {}: the learner's metrics of {} rounds",
+            s.path.display(),
+            s.messages.values().sum::<u64>()
+        );
+    }
 
     let policy_path = dir.join("policy.safetensors");
     trainer.policy()?.save(&policy_path)?;

@@ -195,6 +195,9 @@ pub fn run(a: TrainArgs) -> Result<()> {
         // Every command must come: a step waits as long as the learner may take.
         sim.args(["--command-timeout-ms", "30000"]);
     }
+    if let Some(r) = &a.record {
+        sim.arg("--record").arg(r);
+    }
     flock.spawn("simulator", &mut sim)?;
     let sim_out = collect_stdout(&mut flock.0[0].1);
     let progress = Arc::new(Mutex::new(LearnerProgress::default()));

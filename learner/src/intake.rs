@@ -74,6 +74,8 @@ pub struct Intake {
     sums: Vec<(u64, f64)>,
     /// Per follower (index id - 1): the newest episode whose last transition is in.
     ended: Vec<Option<u64>>,
+    /// Mean reward per step of the latest follower-episode that ended.
+    pub last_episode_g: f64,
 }
 
 impl Intake {
@@ -96,6 +98,7 @@ impl Intake {
             curve: Curve::default(),
             sums: vec![(u64::MAX, 0.0); followers],
             ended: vec![None; followers],
+            last_episode_g: f64::NAN,
         })
     }
 
@@ -166,7 +169,8 @@ impl Intake {
             return false;
         }
         // The follower's last transition of the episode.
-        self.curve.push(sum.1 / steps as f64, self.report.updates);
+        self.last_episode_g = sum.1 / steps as f64;
+        self.curve.push(self.last_episode_g, self.report.updates);
         self.report.episodes += 1;
         let ended = &mut self.ended[t.follower as usize - 1];
         *ended = Some(ended.map_or(t.tick.episode, |e| e.max(t.tick.episode)));
@@ -180,6 +184,32 @@ impl Intake {
         }
         self.report.world_episodes = oldest + 1;
         true
+    }
+
+    /// Where training stands after `t` (the transition that ended a follower-episode).
+    pub fn metrics_msg(&self, t: &TransitionMsg) -> messages::LearnerMetricsMsg {
+        let r = &self.report;
+        let m = self.method.metrics();
+        messages::LearnerMetricsMsg {
+            protocol: messages::PROTOCOL_VERSION,
+            _pad: 0,
+            episode: t.tick.episode,
+            step: t.tick.step,
+            follower: t.follower,
+            updates: r.updates,
+            transitions: r.transitions,
+            episodes: r.episodes,
+            weights_version: r.weights_version,
+            policy_lag: r.weights_version.saturating_sub(t.weights_version),
+            rejected: r.rejected(),
+            actor_buffer: m.actor_buffer as u64,
+            critic_buffer: m.critic_buffer as u64,
+            td_variance: m.td_variance,
+            actor_loss: m.last.actor_loss,
+            critic_loss: m.last.critic_loss,
+            td_abs_mean: m.last.td_abs_mean,
+            episode_g: self.last_episode_g as f32,
+        }
     }
 
     /// Closes the curve's last partial block (the end of the run).

@@ -110,6 +110,10 @@ pub fn run(
     let layout = intake.method().actor().spec().layout_hash();
     let weights = bus.weights_publisher(intake.method().actor().params().len())?;
     let weights_ev = bus.notifier(Topic::Weights)?;
+    let metrics = bus.metrics_publisher()?;
+    // At each follower-episode's end: for recordings (lossy by design: newest wins).
+    let send_metrics =
+        |i: &Intake, t: &TransitionMsg| metrics.send_copy(i.metrics_msg(t)).map(|_| ()).map_err(rx("send metrics"));
     let publish = |i: &Intake, s: &Schedule| {
         let version = i.report.weights_version;
         let h = WeightsHeader { protocol: PROTOCOL_VERSION, _pad: 0, version, layout_hash: layout, sigma: s.sigma };
@@ -157,9 +161,12 @@ pub fn run(
                 held.entry((t.tick.episode, t.tick.step)).or_default().push(t);
                 continue;
             }
-            let before = intake.report.updates;
+            let (before, episodes) = (intake.report.updates, intake.report.episodes);
             let s = intake.schedule();
             let closed = intake.ingest(&t, &s);
+            if intake.report.episodes > episodes {
+                send_metrics(&intake, &t)?;
+            }
             if intake.report.updates / o.publish_every > before / o.publish_every {
                 intake.report.weights_version += 1;
                 publish(&intake, &intake.schedule())?;
@@ -177,7 +184,11 @@ pub fn run(
             step.sort_by_key(|t| t.follower);
             let mut closed = false;
             for t in step.iter() {
+                let episodes = intake.report.episodes;
                 closed |= intake.ingest(t, &round);
+                if intake.report.episodes > episodes {
+                    send_metrics(&intake, t)?;
+                }
             }
             entry.remove();
             held_since = Instant::now();

@@ -13,7 +13,7 @@
 //! what goes missing. Transitions are different: never overwritten, a full buffer makes the
 //! follower wait (backpressure), so every transition sent is received.
 
-use crate::types::{LeaderBroadcast, RollCommand, TransitionMsg, UavState, WeightsHeader};
+use crate::types::{LeaderBroadcast, LearnerMetricsMsg, RollCommand, TransitionMsg, UavState, WeightsHeader};
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -55,6 +55,8 @@ pub enum Topic {
     Transition,
     /// Learner -> followers: actor weights.
     Weights,
+    /// Learner -> recorders: training metrics.
+    Metrics,
 }
 
 impl Topic {
@@ -65,6 +67,7 @@ impl Topic {
             Topic::Command => "command",
             Topic::Transition => "learner/transition",
             Topic::Weights => "learner/weights",
+            Topic::Metrics => "learner/metrics",
         }
     }
 }
@@ -186,6 +189,17 @@ impl Bus {
                 nodes,
             },
         )?;
+        // Metrics feed recordings: newest wins if a reader falls behind.
+        let metrics = self.create::<LearnerMetricsMsg>(
+            Topic::Metrics,
+            Qos {
+                publishers: 1 + SPARE_SUBSCRIBERS,
+                subscribers: 1 + SPARE_SUBSCRIBERS,
+                buffer: 256,
+                overwrite: true,
+                nodes,
+            },
+        )?;
         // Weights: the newest blob is all a follower needs, so a new one may replace an
         // unread old one; history 1 hands the newest to a follower that joins late.
         let weights = self
@@ -229,6 +243,7 @@ impl Bus {
                 _command: command,
                 _transition: transition,
                 _weights: weights,
+                _metrics: metrics,
                 _events: events,
             },
         })
@@ -333,6 +348,14 @@ impl Bus {
         s.subscriber_builder().buffer_size(TRANSITION_BUFFER).create().map_err(iox("transition subscriber"))
     }
 
+    pub fn metrics_publisher(&self) -> Result<Publisher<Ipc, LearnerMetricsMsg, ()>, BusError> {
+        self.open::<LearnerMetricsMsg>(Topic::Metrics)?.publisher_builder().create().map_err(iox("metrics publisher"))
+    }
+
+    pub fn metrics_subscriber(&self) -> Result<Subscriber<Ipc, LearnerMetricsMsg, ()>, BusError> {
+        self.open::<LearnerMetricsMsg>(Topic::Metrics)?.subscriber_builder().create().map_err(iox("metrics subscriber"))
+    }
+
     fn open_weights(&self) -> Result<pubsub::PortFactory<Ipc, [f32], WeightsHeader>, BusError> {
         self.node
             .service_builder(&self.name(Topic::Weights)?)
@@ -385,6 +408,7 @@ struct Services {
     _command: pubsub::PortFactory<Ipc, RollCommand, ()>,
     _transition: pubsub::PortFactory<Ipc, TransitionMsg, ()>,
     _weights: pubsub::PortFactory<Ipc, [f32], WeightsHeader>,
+    _metrics: pubsub::PortFactory<Ipc, LearnerMetricsMsg, ()>,
     _events: Vec<event::PortFactory<Ipc>>,
 }
 

@@ -111,6 +111,37 @@ pub struct TransitionMsg {
     pub weights_version: u64,
 }
 
+/// Learner -> recorders: where training stands, sent at the end of every follower-episode.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("flock.LearnerMetrics.v1")]
+pub struct LearnerMetricsMsg {
+    pub protocol: u32,
+    pub _pad: u32,
+    /// The world episode and step of the transition that ended the follower-episode.
+    pub episode: u64,
+    pub step: u32,
+    pub follower: u32,
+    pub updates: u64,
+    pub transitions: u64,
+    /// Follower-episodes done.
+    pub episodes: u64,
+    pub weights_version: u64,
+    /// Versions between the newest weights and the ones that chose the latest transition.
+    pub policy_lag: u64,
+    /// Transitions refused so far (every reason).
+    pub rejected: u64,
+    pub actor_buffer: u64,
+    pub critic_buffer: u64,
+    /// Running TD variance of Eq. 14 (CACER-DP; 0 otherwise).
+    pub td_variance: f64,
+    pub actor_loss: f32,
+    pub critic_loss: f32,
+    pub td_abs_mean: f32,
+    /// Mean reward per step of the follower-episode that just ended.
+    pub episode_g: f32,
+}
+
 /// Header of a weights blob (the payload is the actor's flat `[f32]` parameter buffer).
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]

@@ -199,6 +199,8 @@ pub fn run(cfg: &SimConfig, o: &SimProcessOptions) -> Result<SimReport, ProcessE
     let mut recorder =
         o.record.as_deref().map(|p| recording::Recorder::create(p, crate::record::record_config(cfg))).transpose()?;
     let ports = bus.create_services(n)?;
+    // A recording also holds the learner's metrics (a fly run has no learner: none come).
+    let learner_metrics = if recorder.is_some() { Some(bus.metrics_subscriber()?) } else { None };
     handshake(&ports, n, o.start_timeout)?;
     eprintln!("simulator: run {}: the leader and {} follower(s) connected", o.run_id, o.followers);
 
@@ -235,7 +237,22 @@ pub fn run(cfg: &SimConfig, o: &SimProcessOptions) -> Result<SimReport, ProcessE
             world.advance(&setpoints[1..]);
             if let (Some(r), Some(mut f)) = (recorder.as_mut(), frame) {
                 crate::record::complete(&mut f, &world);
+                let ns = r.now_ns();
                 r.frame(&f)?;
+                let missed: u64 = report.missed.iter().sum();
+                r.metrics(
+                    "/simulator/metrics",
+                    ns,
+                    &[("missed_commands", missed as f64), ("steps", report.steps as f64)],
+                )?;
+                if let Some(sub) = &learner_metrics {
+                    while let Some(m) = sub
+                        .receive()
+                        .map_err(|e| BusError::Iceoryx { context: "receive metrics".into(), message: e.to_string() })?
+                    {
+                        crate::record::learner_metrics(r, ns, m.payload())?;
+                    }
+                }
             }
             for (f, s) in sums.iter_mut().enumerate() {
                 *s += world.reward(f);
@@ -254,6 +271,24 @@ pub fn run(cfg: &SimConfig, o: &SimProcessOptions) -> Result<SimReport, ProcessE
         report.episode_means.push(sums.iter().map(|s| s / world.episode_steps() as f64).collect());
     }
     publish_shutdown(&ports, last_tick, n)?;
+    if let Some(r) = recorder.as_mut()
+        && let Some(sub) = &learner_metrics
+    {
+        // A learner still works through its queue when the flight ends: its last metrics
+        // come after the last frame. Take them until none came for a moment.
+        let ns = r.now_ns();
+        let (start, mut last) = (Instant::now(), Instant::now());
+        while last.elapsed() < Duration::from_millis(300) && start.elapsed() < Duration::from_secs(10) {
+            while let Some(m) = sub
+                .receive()
+                .map_err(|e| BusError::Iceoryx { context: "receive metrics".into(), message: e.to_string() })?
+            {
+                crate::record::learner_metrics(r, ns, m.payload())?;
+                last = Instant::now();
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
     if let Some(r) = recorder {
         let s = r.finish()?;
         eprintln!("simulator: recorded {} steps to {}", s.frames, s.path.display());

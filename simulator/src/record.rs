@@ -42,3 +42,32 @@ pub fn complete(frame: &mut Frame, world: &World) {
         }
     }
 }
+
+/// Records one learner metrics message on `/learner/metrics` at simulated time `ns`.
+pub fn learner_metrics(
+    r: &mut recording::Recorder,
+    ns: u64,
+    m: &messages::LearnerMetricsMsg,
+) -> Result<(), recording::RecordError> {
+    r.metrics(
+        "/learner/metrics",
+        ns,
+        &[
+            ("episode", m.episode as f64),
+            ("follower", m.follower as f64),
+            ("updates", m.updates as f64),
+            ("transitions", m.transitions as f64),
+            ("follower_episodes", m.episodes as f64),
+            ("weights_version", m.weights_version as f64),
+            ("policy_lag", m.policy_lag as f64),
+            ("rejected", m.rejected as f64),
+            ("actor_buffer", m.actor_buffer as f64),
+            ("critic_buffer", m.critic_buffer as f64),
+            ("td_variance", m.td_variance),
+            ("actor_loss", m.actor_loss as f64),
+            ("critic_loss", m.critic_loss as f64),
+            ("td_abs_mean", m.td_abs_mean as f64),
+            ("episode_g", m.episode_g as f64),
+        ],
+    )
+}

@@ -120,3 +120,28 @@ fn a_numpy_forward_pass_from_the_documented_layout_gives_flocks_actions() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_recorded_training_run_holds_the_flight_and_the_learners_metrics() {
+    let dir = fresh_dir("train");
+    let file = dir.join("train.mcap");
+    run_ok(
+        Command::new(flock_tests::bin("flock"))
+            .args(["train", "--followers", "2", "--episodes", "10", "--out", "run", "--record"])
+            .arg(&file)
+            .current_dir(&dir),
+    );
+    let out = run_ok(Command::new(python()).arg(script("read_mcap.py")).arg(&file));
+    let r: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let counts = &r["counts"];
+    // 5 world episodes of 30 steps, 3 UAVs; one metrics message per follower-episode.
+    for uav in 0..3 {
+        assert_eq!(counts[format!("/uav/{uav}/state")], 150, "{counts}");
+    }
+    assert_eq!(counts["/learner/metrics"], 10, "{counts}");
+    assert_eq!(r["channels"]["/learner/metrics"]["schema"], "flock.Metrics");
+    assert_eq!(r["bad"], serde_json::json!([]), "{r}");
+    // The run folder's evaluation flight is recorded too.
+    assert!(dir.join("run/flight.mcap").exists());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
