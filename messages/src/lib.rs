@@ -9,5 +9,7 @@
 pub mod bus;
 pub mod types;
 
+pub mod wire;
+
 pub use bus::{Bus, BusError, Topic};
 pub use types::*;

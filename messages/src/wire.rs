@@ -1,0 +1,350 @@
+//! The byte layout of the messages on the network (Zenoh payloads), written field by field
+//! in little-endian order. It is the `#[repr(C)]` layout of the types on a little-endian
+//! 64-bit machine (the same offsets, padding fields written as zeros), so a reader can map
+//! it onto a C struct; PROTOCOL.md gives every offset. Decoding checks the length and the
+//! protocol version before anything else.
+
+use crate::types::*;
+
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum WireError {
+    #[error("{what}: {found} bytes, expected {expected}")]
+    Length { what: &'static str, found: usize, expected: usize },
+    #[error("{0}: {1}")]
+    Protocol(&'static str, ProtocolMismatch),
+}
+
+/// Appends little-endian fields.
+#[derive(Debug, Default)]
+pub struct Writer(pub Vec<u8>);
+
+impl Writer {
+    fn u32(&mut self, v: u32) {
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+    fn u64(&mut self, v: u64) {
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+    fn f32(&mut self, v: f32) {
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+    fn f64(&mut self, v: f64) {
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+}
+
+/// Reads little-endian fields from a slice whose length was checked.
+pub struct Reader<'a>(&'a [u8]);
+
+impl Reader<'_> {
+    fn take<const N: usize>(&mut self) -> [u8; N] {
+        let (head, rest) = self.0.split_at(N);
+        self.0 = rest;
+        head.try_into().expect("length checked by the caller")
+    }
+    fn u32(&mut self) -> u32 {
+        u32::from_le_bytes(self.take())
+    }
+    fn u64(&mut self) -> u64 {
+        u64::from_le_bytes(self.take())
+    }
+    fn f32(&mut self) -> f32 {
+        f32::from_le_bytes(self.take())
+    }
+    fn f64(&mut self) -> f64 {
+        f64::from_le_bytes(self.take())
+    }
+}
+
+/// A message with a fixed wire size.
+pub trait Wire: Sized {
+    const NAME: &'static str;
+    const SIZE: usize;
+    fn put(&self, w: &mut Writer);
+    fn get(r: &mut Reader) -> Self;
+    /// The protocol version the message carries.
+    fn protocol(&self) -> u32;
+
+    fn encode(&self) -> Vec<u8> {
+        let mut w = Writer(Vec::with_capacity(Self::SIZE));
+        self.put(&mut w);
+        w.0
+    }
+
+    fn decode(bytes: &[u8]) -> Result<Self, WireError> {
+        if bytes.len() != Self::SIZE {
+            return Err(WireError::Length { what: Self::NAME, found: bytes.len(), expected: Self::SIZE });
+        }
+        let m = Self::get(&mut Reader(bytes));
+        let found = m.protocol();
+        if found != PROTOCOL_VERSION {
+            return Err(WireError::Protocol(Self::NAME, ProtocolMismatch { found, expected: PROTOCOL_VERSION }));
+        }
+        Ok(m)
+    }
+}
+
+fn put_tick(w: &mut Writer, t: &Tick) {
+    w.u32(t.protocol);
+    w.u32(t.family);
+    w.u64(t.seed);
+    w.u64(t.episode);
+    w.u32(t.step);
+    w.u32(t.flags);
+}
+
+fn get_tick(r: &mut Reader) -> Tick {
+    Tick { protocol: r.u32(), family: r.u32(), seed: r.u64(), episode: r.u64(), step: r.u32(), flags: r.u32() }
+}
+
+impl Wire for UavState {
+    const NAME: &'static str = "flock.UavState.v1";
+    const SIZE: usize = 80;
+    fn put(&self, w: &mut Writer) {
+        put_tick(w, &self.tick);
+        w.u32(self.uav);
+        w.u32(0);
+        for v in [self.x, self.y, self.psi, self.phi, self.airspeed] {
+            w.f64(v);
+        }
+    }
+    fn get(r: &mut Reader) -> Self {
+        let tick = get_tick(r);
+        let uav = r.u32();
+        let _pad = r.u32();
+        UavState { tick, uav, _pad: 0, x: r.f64(), y: r.f64(), psi: r.f64(), phi: r.f64(), airspeed: r.f64() }
+    }
+    fn protocol(&self) -> u32 {
+        self.tick.protocol
+    }
+}
+
+impl Wire for LeaderBroadcast {
+    const NAME: &'static str = "flock.LeaderBroadcast.v1";
+    const SIZE: usize = 72;
+    fn put(&self, w: &mut Writer) {
+        put_tick(w, &self.tick);
+        for v in [self.x, self.y, self.psi, self.phi, self.setpoint] {
+            w.f64(v);
+        }
+    }
+    fn get(r: &mut Reader) -> Self {
+        let tick = get_tick(r);
+        LeaderBroadcast { tick, x: r.f64(), y: r.f64(), psi: r.f64(), phi: r.f64(), setpoint: r.f64() }
+    }
+    fn protocol(&self) -> u32 {
+        self.tick.protocol
+    }
+}
+
+impl Wire for TransitionMsg {
+    const NAME: &'static str = "flock.Transition.v1";
+    const SIZE: usize = 104;
+    fn put(&self, w: &mut Writer) {
+        put_tick(w, &self.tick);
+        w.u32(self.follower);
+        w.u32(0);
+        self.z.iter().for_each(|v| w.f32(*v));
+        w.f32(self.action);
+        w.f32(self.reward);
+        self.z_next.iter().for_each(|v| w.f32(*v));
+        w.u64(self.weights_version);
+    }
+    fn get(r: &mut Reader) -> Self {
+        let tick = get_tick(r);
+        let follower = r.u32();
+        let _pad = r.u32();
+        let z = std::array::from_fn(|_| r.f32());
+        let (action, reward) = (r.f32(), r.f32());
+        let z_next = std::array::from_fn(|_| r.f32());
+        TransitionMsg { tick, follower, _pad: 0, z, action, reward, z_next, weights_version: r.u64() }
+    }
+    fn protocol(&self) -> u32 {
+        self.tick.protocol
+    }
+}
+
+impl Wire for WeightsHeader {
+    const NAME: &'static str = "flock.WeightsHeader.v1";
+    const SIZE: usize = 32;
+    fn put(&self, w: &mut Writer) {
+        w.u32(self.protocol);
+        w.u32(0);
+        w.u64(self.version);
+        w.u64(self.layout_hash);
+        w.f64(self.sigma);
+    }
+    fn get(r: &mut Reader) -> Self {
+        let protocol = r.u32();
+        let _pad = r.u32();
+        WeightsHeader { protocol, _pad: 0, version: r.u64(), layout_hash: r.u64(), sigma: r.f64() }
+    }
+    fn protocol(&self) -> u32 {
+        self.protocol
+    }
+}
+
+impl Wire for LearnerMetricsMsg {
+    const NAME: &'static str = "flock.LearnerMetrics.v1";
+    const SIZE: usize = 112;
+    fn put(&self, w: &mut Writer) {
+        w.u32(self.protocol);
+        w.u32(0);
+        w.u64(self.episode);
+        w.u32(self.step);
+        w.u32(self.follower);
+        for v in [
+            self.updates,
+            self.transitions,
+            self.episodes,
+            self.weights_version,
+            self.policy_lag,
+            self.rejected,
+            self.actor_buffer,
+            self.critic_buffer,
+        ] {
+            w.u64(v);
+        }
+        w.f64(self.td_variance);
+        for v in [self.actor_loss, self.critic_loss, self.td_abs_mean, self.episode_g] {
+            w.f32(v);
+        }
+    }
+    fn get(r: &mut Reader) -> Self {
+        let protocol = r.u32();
+        let _pad = r.u32();
+        LearnerMetricsMsg {
+            protocol,
+            _pad: 0,
+            episode: r.u64(),
+            step: r.u32(),
+            follower: r.u32(),
+            updates: r.u64(),
+            transitions: r.u64(),
+            episodes: r.u64(),
+            weights_version: r.u64(),
+            policy_lag: r.u64(),
+            rejected: r.u64(),
+            actor_buffer: r.u64(),
+            critic_buffer: r.u64(),
+            td_variance: r.f64(),
+            actor_loss: r.f32(),
+            critic_loss: r.f32(),
+            td_abs_mean: r.f32(),
+            episode_g: r.f32(),
+        }
+    }
+    fn protocol(&self) -> u32 {
+        self.protocol
+    }
+}
+
+/// Every UAV's state of one tick: the states one after another.
+pub fn encode_states(states: &[UavState]) -> Vec<u8> {
+    let mut w = Writer(Vec::with_capacity(states.len() * UavState::SIZE));
+    states.iter().for_each(|s| s.put(&mut w));
+    w.0
+}
+
+pub fn decode_states(bytes: &[u8]) -> Result<Vec<UavState>, WireError> {
+    if bytes.is_empty() || !bytes.len().is_multiple_of(UavState::SIZE) {
+        return Err(WireError::Length { what: "[flock.UavState.v1]", found: bytes.len(), expected: UavState::SIZE });
+    }
+    bytes.chunks(UavState::SIZE).map(UavState::decode).collect()
+}
+
+/// A weights blob: the 32-byte header, then the parameters as little-endian f32.
+pub fn encode_weights(h: &WeightsHeader, params: &[f32]) -> Vec<u8> {
+    let mut w = Writer(Vec::with_capacity(WeightsHeader::SIZE + 4 * params.len()));
+    h.put(&mut w);
+    params.iter().for_each(|v| w.f32(*v));
+    w.0
+}
+
+pub fn decode_weights(bytes: &[u8]) -> Result<(WeightsHeader, Vec<f32>), WireError> {
+    if bytes.len() < WeightsHeader::SIZE || !(bytes.len() - WeightsHeader::SIZE).is_multiple_of(4) {
+        let expected = WeightsHeader::SIZE;
+        return Err(WireError::Length {
+            what: "weights blob (header + 4 bytes per parameter)",
+            found: bytes.len(),
+            expected,
+        });
+    }
+    let h = WeightsHeader::decode(&bytes[..WeightsHeader::SIZE])?;
+    let params =
+        bytes[WeightsHeader::SIZE..].chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect();
+    Ok((h, params))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The wire bytes are the in-memory bytes of the #[repr(C)] struct (this machine is
+    /// little-endian): what PROTOCOL.md promises.
+    fn raw<T: Copy>(v: &T) -> Vec<u8> {
+        let p = v as *const T as *const u8;
+        // SAFETY: reading size_of::<T>() bytes of a live value; the types have explicit
+        // padding fields, so every byte is initialised.
+        unsafe { std::slice::from_raw_parts(p, std::mem::size_of::<T>()) }.to_vec()
+    }
+
+    fn tick() -> Tick {
+        Tick { protocol: PROTOCOL_VERSION, family: FAMILY_TRAIN, seed: 7, episode: 3, step: 29, flags: 8 }
+    }
+
+    #[test]
+    #[cfg(target_endian = "little")]
+    fn the_wire_layout_is_the_repr_c_layout() {
+        let s = UavState { tick: tick(), uav: 2, _pad: 0, x: 1.5, y: -2.0, psi: 0.3, phi: -0.1, airspeed: 10.2 };
+        assert_eq!(s.encode(), raw(&s));
+        let b = LeaderBroadcast { tick: tick(), x: 1.0, y: 2.0, psi: 3.0, phi: 4.0, setpoint: 0.5 };
+        assert_eq!(b.encode(), raw(&b));
+        let t = TransitionMsg {
+            tick: tick(),
+            follower: 4,
+            _pad: 0,
+            z: [1.0, 2.0, 3.0, 4.0, 5.0, 6.0],
+            action: 0.25,
+            reward: -3.5,
+            z_next: [6.0, 5.0, 4.0, 3.0, 2.0, 1.0],
+            weights_version: 99,
+        };
+        assert_eq!(t.encode(), raw(&t));
+        let h = WeightsHeader { protocol: PROTOCOL_VERSION, _pad: 0, version: 5, layout_hash: 0xabc, sigma: 0.2 };
+        assert_eq!(h.encode(), raw(&h));
+        let m = LearnerMetricsMsg {
+            protocol: PROTOCOL_VERSION,
+            episode: 4,
+            step: 29,
+            follower: 1,
+            updates: 10,
+            td_variance: 0.5,
+            episode_g: -2.0,
+            ..Default::default()
+        };
+        assert_eq!(m.encode(), raw(&m));
+        assert_eq!(std::mem::size_of::<LearnerMetricsMsg>(), LearnerMetricsMsg::SIZE);
+    }
+
+    #[test]
+    fn messages_round_trip_and_bad_bytes_are_refused() {
+        let t = TransitionMsg { tick: tick(), follower: 1, action: 0.5, ..Default::default() };
+        assert_eq!(TransitionMsg::decode(&t.encode()), Ok(t));
+        assert!(matches!(TransitionMsg::decode(&t.encode()[..50]), Err(WireError::Length { found: 50, .. })));
+        let mut other = t;
+        other.tick.protocol = 9;
+        let e = TransitionMsg::decode(&other.encode()).unwrap_err();
+        assert!(e.to_string().contains("protocol version 9"), "{e}");
+        let states = vec![
+            UavState { tick: tick(), uav: 0, ..Default::default() },
+            UavState { tick: tick(), uav: 1, ..Default::default() },
+        ];
+        assert_eq!(decode_states(&encode_states(&states)), Ok(states));
+        assert!(decode_states(&[0; 81]).is_err());
+        let h = WeightsHeader { protocol: PROTOCOL_VERSION, _pad: 0, version: 5, layout_hash: 1, sigma: 0.2 };
+        let (h2, p) = decode_weights(&encode_weights(&h, &[1.0, -2.5])).unwrap();
+        assert_eq!((h2, p), (h, vec![1.0, -2.5]));
+        assert!(decode_weights(&[0; 33]).is_err());
+    }
+}
