@@ -96,6 +96,31 @@ pub struct Bus {
 }
 
 /// A run id becomes part of every service name.
+/// The environment variable that separates shared-memory domains: processes with different
+/// values (or one with and one without) never see each other's services, as if they ran
+/// on different hosts (the network tests run two "hosts" on one machine this way).
+pub const SHM_DOMAIN_ENV: &str = "FLOCK_SHM_DOMAIN";
+
+/// iceoryx2's configuration for this process: the default one, with the file prefix of
+/// the shared-memory domain if `FLOCK_SHM_DOMAIN` is set.
+fn shm_config() -> Result<&'static Config, BusError> {
+    static CONFIG: std::sync::OnceLock<Result<Config, String>> = std::sync::OnceLock::new();
+    let c = CONFIG.get_or_init(|| {
+        let mut c = Config::global_config().clone();
+        if let Ok(domain) = std::env::var(SHM_DOMAIN_ENV) {
+            let ok = !domain.is_empty()
+                && domain.len() <= 32
+                && domain.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
+            if !ok {
+                return Err(format!("{SHM_DOMAIN_ENV}={domain:?}: use 1-32 letters, digits or '_'"));
+            }
+            c.global.prefix = FileName::new(format!("iox2_{domain}_").as_bytes()).map_err(|e| format!("{e:?}"))?;
+        }
+        Ok(c)
+    });
+    c.as_ref().map_err(|m| BusError::Iceoryx { context: "shared-memory domain".into(), message: m.clone() })
+}
+
 pub fn check_run_id(run: &str) -> Result<(), BusError> {
     let ok =
         !run.is_empty() && run.len() <= 64 && run.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
@@ -107,7 +132,8 @@ impl Bus {
     pub fn new(run: &str) -> Result<Bus, BusError> {
         check_run_id(run)?;
         set_log_level(LogLevel::Error);
-        let node = NodeBuilder::new().create::<Ipc>().map_err(iox("cannot create the iceoryx2 node"))?;
+        let node =
+            NodeBuilder::new().config(shm_config()?).create::<Ipc>().map_err(iox("cannot create the iceoryx2 node"))?;
         Ok(Bus { node, run: run.to_string() })
     }
 
@@ -124,7 +150,8 @@ impl Bus {
     /// shared memory; returns how many dead nodes it removed.
     pub fn clean_dead_nodes() -> usize {
         let mut dead = Vec::new();
-        let _ = Node::<Ipc>::list(Config::global_config(), |state| {
+        let Ok(config) = shm_config() else { return 0 };
+        let _ = Node::<Ipc>::list(config, |state| {
             if let NodeState::Dead(view) = state {
                 dead.push(view);
             }

@@ -1,0 +1,389 @@
+//! One gateway per host mirrors a run's iceoryx2 services to Zenoh key expressions and
+//! back, so that the same simulator, leader, follower and learner binaries run on several
+//! hosts: processes on one host keep talking over shared memory, and a host with 8
+//! followers holds one network session (its gateway's), not 8.
+//!
+//! Two sides, by what runs on the host:
+//! - `flock`: the host of the simulator (which created the run's services), the leader and
+//!   the followers. Sends the states, the leader broadcast and the followers' transitions;
+//!   takes the learner's weights and metrics.
+//! - `learner`: the host of the learner. Creates the run's services locally (no simulator
+//!   runs there), takes states and transitions, sends weights and metrics.
+//!
+//! Keys and byte layouts are in PROTOCOL.md (`messages::wire` writes them).
+
+pub mod config;
+pub mod keys;
+
+use anyhow::{Result, bail};
+use messages::bus::{Bus, Topic, deliver, publish_weights, refresh, wait};
+use messages::wire::{self, Wire};
+use messages::{LeaderBroadcast, LearnerMetricsMsg, TransitionMsg, flags};
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, sync_channel};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use zenoh::Wait;
+use zenoh::qos::CongestionControl;
+
+pub use config::ZenohOptions;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Side {
+    /// Simulator, leader and followers run here.
+    Flock,
+    /// The learner runs here.
+    Learner,
+}
+
+#[derive(Debug, Clone)]
+pub struct GatewayOptions {
+    pub run_id: String,
+    pub side: Side,
+    /// Learner side: the run's followers (the services are sized for them).
+    pub followers: usize,
+    pub zenoh: ZenohOptions,
+    /// After the simulator's final state has passed: exit once nothing has moved for this long.
+    pub idle_exit: Duration,
+    /// How long to wait for the local services (flock side) at start.
+    pub timeout: Duration,
+}
+
+/// What went through the gateway.
+#[derive(Debug, Default, Clone, serde::Serialize)]
+pub struct GatewayReport {
+    /// Messages sent to the network, per key suffix.
+    pub sent: BTreeMap<String, u64>,
+    /// Messages taken from the network into shared memory, per key suffix.
+    pub received: BTreeMap<String, u64>,
+    /// Transitions taken locally while no remote learner subscribed: counted, not sent.
+    pub transitions_dropped_no_learner: u64,
+    /// Network messages refused (wrong length or protocol version).
+    pub refused: u64,
+}
+
+/// Shared counters of the gateway's threads.
+#[derive(Default)]
+struct Counters {
+    sent: Mutex<BTreeMap<String, u64>>,
+    received: Mutex<BTreeMap<String, u64>>,
+    dropped: AtomicU64,
+    refused: AtomicU64,
+    /// Last time anything moved (ms since start).
+    last_traffic_ms: AtomicU64,
+    shutdown_seen: AtomicBool,
+    stop: AtomicBool,
+}
+
+impl Counters {
+    fn count(&self, map: &Mutex<BTreeMap<String, u64>>, key: &str, start: Instant) {
+        if let Ok(mut m) = map.lock() {
+            *m.entry(key.to_string()).or_default() += 1;
+        }
+        self.last_traffic_ms.store(start.elapsed().as_millis() as u64, Ordering::Relaxed);
+    }
+}
+
+/// Runs until the run is over (see `idle_exit`) or `stop` is set.
+pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
+    messages::bus::check_run_id(&o.run_id)?;
+    let session =
+        zenoh::open(o.zenoh.to_config()?).wait().map_err(|e| anyhow::anyhow!("cannot open the Zenoh session: {e}"))?;
+    let keys = keys::Keys::new(&o.run_id);
+    let c = Arc::new(Counters::default());
+    let start = Instant::now();
+    let mut threads = Vec::new();
+    // On the learner side the local writer creates the run's services (and holds them while
+    // it runs); everyone else waits for them.
+    let (ready_tx, ready_rx) = sync_channel::<Result<(), String>>(1);
+    let (tx, rx) = sync_channel::<(String, Vec<u8>)>(4096);
+    // Network -> shared memory: one subscriber per key, one thread that writes locally.
+    let wanted: Vec<&str> = match o.side {
+        Side::Flock => vec![keys::WEIGHTS, keys::METRICS],
+        Side::Learner => vec![keys::STATE, keys::TRANSITION],
+    };
+    let mut subscribers = Vec::new();
+    for suffix in wanted {
+        let tx: SyncSender<(String, Vec<u8>)> = tx.clone();
+        let s = session
+            .declare_subscriber(keys.of(suffix))
+            .callback(move |sample| {
+                // Blocks while the local writer is behind: backpressure onto the network.
+                let _ = tx.send((suffix.to_string(), sample.payload().to_bytes().into_owned()));
+            })
+            .wait()
+            .map_err(|e| anyhow::anyhow!("cannot subscribe to {}: {e}", keys.of(suffix)))?;
+        subscribers.push(s);
+    }
+    drop(tx);
+    {
+        let (run, side, followers, c, stop) = (o.run_id.clone(), o.side, o.followers, c.clone(), stop.clone());
+        threads.push(std::thread::spawn(move || write_local(&run, side, followers, rx, ready_tx, &c, &stop, start)));
+    }
+    match ready_rx.recv_timeout(o.timeout) {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => bail!("{e}"),
+        Err(_) => bail!("the run's services did not come up within {:?}", o.timeout),
+    }
+    // Shared memory -> network: a thread per local topic, each asleep on its event.
+    let outgoing: Vec<&str> = match o.side {
+        Side::Flock => vec![keys::TRANSITION, keys::STATE, keys::BROADCAST],
+        Side::Learner => vec![keys::WEIGHTS, keys::METRICS],
+    };
+    for suffix in outgoing {
+        let publisher = session
+            .declare_publisher(keys.of(suffix))
+            .congestion_control(CongestionControl::Block)
+            .wait()
+            .map_err(|e| anyhow::anyhow!("cannot publish {}: {e}", keys.of(suffix)))?;
+        let (run, c, stop) = (o.run_id.clone(), c.clone(), stop.clone());
+        threads.push(std::thread::spawn(move || read_local(&run, suffix, publisher, &c, &stop, start)));
+    }
+    // Until the run is over: the final state passed and nothing moved for a while.
+    loop {
+        std::thread::sleep(Duration::from_millis(50));
+        let idle = start.elapsed().as_millis() as u64 - c.last_traffic_ms.load(Ordering::Relaxed);
+        if stop.load(Ordering::Relaxed)
+            || (c.shutdown_seen.load(Ordering::Relaxed) && idle > o.idle_exit.as_millis() as u64)
+        {
+            break;
+        }
+        if threads.iter().any(|t| t.is_finished()) {
+            break;
+        }
+    }
+    c.stop.store(true, Ordering::Relaxed);
+    let mut first_error = None;
+    drop(subscribers);
+    for t in threads {
+        match t.join() {
+            Ok(Err(e)) => {
+                first_error.get_or_insert(e);
+            }
+            Err(_) => {
+                first_error.get_or_insert(anyhow::anyhow!("a gateway thread panicked"));
+            }
+            Ok(Ok(())) => {}
+        }
+    }
+    let _ = session.close().wait();
+    if let Some(e) = first_error {
+        return Err(e);
+    }
+    let sent = c.sent.lock().map(|m| m.clone()).unwrap_or_default();
+    let received = c.received.lock().map(|m| m.clone()).unwrap_or_default();
+    Ok(GatewayReport {
+        sent,
+        received,
+        transitions_dropped_no_learner: c.dropped.load(Ordering::Relaxed),
+        refused: c.refused.load(Ordering::Relaxed),
+    })
+}
+
+/// Writes what the network brings into the local services.
+#[allow(clippy::too_many_arguments)]
+fn write_local(
+    run: &str,
+    side: Side,
+    followers: usize,
+    rx: Receiver<(String, Vec<u8>)>,
+    ready: SyncSender<Result<(), String>>,
+    c: &Counters,
+    stop: &AtomicBool,
+    start: Instant,
+) -> Result<()> {
+    let bus = Bus::new(run)?;
+    let ports = match side {
+        Side::Learner => match bus.create_services(followers + 1) {
+            Ok(p) => Some(p),
+            Err(e) => {
+                let _ = ready.send(Err(format!("cannot create the run's services: {e}")));
+                return Err(e.into());
+            }
+        },
+        Side::Flock => {
+            if let Err(e) = bus.wait_for_services(Duration::from_secs(30)) {
+                let _ = ready.send(Err(e.to_string()));
+                return Err(e.into());
+            }
+            None
+        }
+    };
+    let _ = ready.send(Ok(()));
+    // Opened lazily: the weights publisher needs the blob's length.
+    let mut weights = None;
+    let weights_ev = bus.notifier(Topic::Weights)?;
+    let metrics = if side == Side::Flock { Some(bus.metrics_publisher()?) } else { None };
+    let transitions = if side == Side::Learner { Some(bus.transition_publisher()?) } else { None };
+    let transition_ev = bus.notifier(Topic::Transition)?;
+    let mut patient = true;
+    while !(stop.load(Ordering::Relaxed) || c.stop.load(Ordering::Relaxed)) {
+        let (suffix, bytes) = match rx.recv_timeout(Duration::from_millis(50)) {
+            Ok(m) => m,
+            Err(RecvTimeoutError::Timeout) => {
+                // A follower that subscribed since the last blob gets it (history 1) only once
+                // the publisher looks at its connections again.
+                if let Some((_, p)) = &weights {
+                    refresh(p)?;
+                }
+                continue;
+            }
+            Err(RecvTimeoutError::Disconnected) => break,
+        };
+        let ok = match suffix.as_str() {
+            keys::WEIGHTS => match wire::decode_weights(&bytes) {
+                Ok((h, params)) => {
+                    if weights.as_ref().is_none_or(|(n, _)| *n != params.len()) {
+                        weights = Some((params.len(), bus.weights_publisher(params.len())?));
+                    }
+                    let (_, p) = weights.as_ref().expect("opened above");
+                    publish_weights(p, &weights_ev, h, &params)?;
+                    true
+                }
+                Err(_) => false,
+            },
+            keys::METRICS => match LearnerMetricsMsg::decode(&bytes) {
+                Ok(m) => {
+                    if let Some(p) = &metrics {
+                        p.send_copy(m).map_err(|e| anyhow::anyhow!("send metrics: {e}"))?;
+                    }
+                    true
+                }
+                Err(_) => false,
+            },
+            keys::TRANSITION => match TransitionMsg::decode(&bytes) {
+                Ok(t) => {
+                    if let Some(p) = &transitions {
+                        // Backpressure while the learner lives; counted as dropped when not.
+                        if !deliver(p, &transition_ev, t, &mut patient)? {
+                            c.dropped.fetch_add(1, Ordering::Relaxed);
+                        }
+                    }
+                    true
+                }
+                Err(_) => false,
+            },
+            keys::STATE => match wire::decode_states(&bytes) {
+                Ok(s) => {
+                    if s.first().is_some_and(|u| u.tick.flags & flags::SHUTDOWN != 0) {
+                        c.shutdown_seen.store(true, Ordering::Relaxed);
+                    }
+                    if let Some(p) = &ports {
+                        let sample =
+                            p.state.loan_slice_uninit(s.len()).map_err(|e| anyhow::anyhow!("loan states: {e}"))?;
+                        sample.write_from_fn(|i| s[i]).send().map_err(|e| anyhow::anyhow!("send states: {e}"))?;
+                        p.state_ev.notify().map_err(|e| anyhow::anyhow!("notify states: {e}"))?;
+                    }
+                    true
+                }
+                Err(_) => false,
+            },
+            other => bail!("no local writer for key {other}"),
+        };
+        if ok {
+            c.count(&c.received, &suffix, start);
+        } else {
+            c.refused.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+    Ok(())
+}
+
+/// Sends one local topic to the network.
+fn read_local(
+    run: &str,
+    suffix: &'static str,
+    publisher: zenoh::pubsub::Publisher<'static>,
+    c: &Counters,
+    stop: &AtomicBool,
+    start: Instant,
+) -> Result<()> {
+    let bus = Bus::new(run)?;
+    let done = || stop.load(Ordering::Relaxed) || c.stop.load(Ordering::Relaxed);
+    let put = |bytes: Vec<u8>| -> Result<()> {
+        publisher.put(bytes).wait().map_err(|e| anyhow::anyhow!("put {suffix}: {e}"))?;
+        c.count(&c.sent, suffix, start);
+        Ok(())
+    };
+    match suffix {
+        keys::TRANSITION => {
+            let sub = bus.transition_subscriber()?;
+            let ev = bus.listener(Topic::Transition)?;
+            while !done() {
+                wait(&ev, Duration::from_millis(50))?;
+                while let Some(s) = sub.receive().map_err(|e| anyhow::anyhow!("receive transitions: {e}"))? {
+                    // No remote learner: counted, not sent into the void.
+                    let learner = publisher.matching_status().wait().map(|m| m.matching()).unwrap_or(false);
+                    if learner {
+                        put(s.payload().encode())?;
+                    } else {
+                        c.dropped.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+            }
+        }
+        keys::STATE => {
+            let sub = bus.state_subscriber()?;
+            let ev = bus.listener(Topic::State)?;
+            while !done() {
+                wait(&ev, Duration::from_millis(50))?;
+                while let Some(s) = sub.receive().map_err(|e| anyhow::anyhow!("receive states: {e}"))? {
+                    if s.payload().first().is_some_and(|u| u.tick.flags & flags::SHUTDOWN != 0) {
+                        c.shutdown_seen.store(true, Ordering::Relaxed);
+                    }
+                    put(wire::encode_states(s.payload()))?;
+                }
+            }
+        }
+        keys::BROADCAST => {
+            let sub = bus.broadcast_subscriber()?;
+            let ev = bus.listener(Topic::Broadcast)?;
+            while !done() {
+                wait(&ev, Duration::from_millis(50))?;
+                while let Some(s) = sub.receive().map_err(|e| anyhow::anyhow!("receive broadcasts: {e}"))? {
+                    let b: LeaderBroadcast = *s.payload();
+                    put(b.encode())?;
+                }
+            }
+        }
+        keys::WEIGHTS => {
+            let sub = bus.weights_subscriber()?;
+            let ev = bus.listener(Topic::Weights)?;
+            // Zenoh keeps no history: a flock host that connects (or reconnects) after a blob
+            // was put gets the newest one again, or its followers would wait for ever.
+            let (mut last, mut matched) = (None::<Vec<u8>>, false);
+            while !done() {
+                wait(&ev, Duration::from_millis(50))?;
+                // Only the newest blob matters: skip any older one still queued.
+                let mut newest = None;
+                while let Some(s) = sub.receive().map_err(|e| anyhow::anyhow!("receive weights: {e}"))? {
+                    newest = Some(wire::encode_weights(s.user_header(), s.payload()));
+                }
+                let now = publisher.matching_status().wait().map(|m| m.matching()).unwrap_or(false);
+                if let Some(bytes) = newest {
+                    put(bytes.clone())?;
+                    last = Some(bytes);
+                } else if now
+                    && !matched
+                    && let Some(bytes) = &last
+                {
+                    put(bytes.clone())?;
+                }
+                matched = now;
+            }
+        }
+        keys::METRICS => {
+            // Metrics have no event service: look 20 times a second.
+            let sub = bus.metrics_subscriber()?;
+            while !done() {
+                while let Some(s) = sub.receive().map_err(|e| anyhow::anyhow!("receive metrics: {e}"))? {
+                    put(s.payload().encode())?;
+                }
+                std::thread::sleep(Duration::from_millis(50));
+            }
+        }
+        other => bail!("no local reader for key {other}"),
+    }
+    Ok(())
+}

@@ -1,0 +1,214 @@
+//! Two hosts made of network namespaces (a veth pair, addresses of the test's own): the
+//! learner on one, simulator + leader + followers on the other, a gateway on each, Zenoh
+//! between them; each "host" has its own shared-memory domain (FLOCK_SHM_DOMAIN). A Python
+//! `eclipse-zenoh` subscriber decodes the leader broadcast and a follower's state from
+//! PROTOCOL.md alone. Needs root (ip netns); without it the test says so and passes.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+/// Two namespaces joined by a veth pair; removed on drop.
+struct Hosts {
+    ns: [String; 2],
+    addr: [String; 2],
+}
+
+fn ip(args: &[&str]) -> bool {
+    Command::new("ip").args(args).stdout(Stdio::null()).stderr(Stdio::null()).status().is_ok_and(|s| s.success())
+}
+
+impl Hosts {
+    fn create(tag: &str) -> Option<Hosts> {
+        let id = std::process::id() % 10_000;
+        let ns = [format!("fl{tag}a{id}"), format!("fl{tag}b{id}")];
+        let net = 20 + (id % 200);
+        let addr = [format!("10.{net}.7.1"), format!("10.{net}.7.2")];
+        let (va, vb) = (format!("v{tag}a{id}"), format!("v{tag}b{id}"));
+        if !ip(&["netns", "add", &ns[0]]) {
+            eprintln!("SKIPPED: cannot create network namespaces here (needs root and iproute2)");
+            return None;
+        }
+        let h = Hosts { ns, addr };
+        let ok = ip(&["netns", "add", &h.ns[1]])
+            && ip(&["link", "add", &va, "type", "veth", "peer", "name", &vb])
+            && ip(&["link", "set", &va, "netns", &h.ns[0]])
+            && ip(&["link", "set", &vb, "netns", &h.ns[1]])
+            && ip(&["-n", &h.ns[0], "addr", "add", &format!("{}/24", h.addr[0]), "dev", &va])
+            && ip(&["-n", &h.ns[1], "addr", "add", &format!("{}/24", h.addr[1]), "dev", &vb])
+            && ip(&["-n", &h.ns[0], "link", "set", &va, "up"])
+            && ip(&["-n", &h.ns[1], "link", "set", &vb, "up"])
+            && ip(&["-n", &h.ns[0], "link", "set", "lo", "up"])
+            && ip(&["-n", &h.ns[1], "link", "set", "lo", "up"]);
+        assert!(ok, "setting up the namespaces failed");
+        Some(h)
+    }
+
+    /// `program args` on host `k` in its own shared-memory domain.
+    fn cmd(&self, k: usize, program: &Path) -> Command {
+        let mut c = Command::new("ip");
+        c.args(["netns", "exec", &self.ns[k], "env", &format!("FLOCK_SHM_DOMAIN={}", self.ns[k])]).arg(program);
+        c
+    }
+}
+
+impl Drop for Hosts {
+    fn drop(&mut self) {
+        for n in &self.ns {
+            ip(&["netns", "del", n]);
+        }
+    }
+}
+
+fn bin(name: &str) -> PathBuf {
+    flock_tests::bin(name)
+}
+
+/// Kills the children on drop (a failed test leaves nothing running).
+struct Procs(Vec<(String, Child)>);
+
+impl Procs {
+    fn start(&mut self, name: &str, c: &mut Command) {
+        let child = c.stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("spawn");
+        self.0.push((name.to_string(), child));
+    }
+
+    fn finish(&mut self, name: &str, timeout: Duration) -> Output {
+        let i = self.0.iter().position(|(n, _)| n == name).expect("started");
+        let (_, mut child) = self.0.remove(i);
+        let start = Instant::now();
+        while child.try_wait().unwrap().is_none() {
+            if start.elapsed() > timeout {
+                let _ = child.kill();
+                let out = child.wait_with_output().unwrap();
+                panic!("{name} did not finish: {}", String::from_utf8_lossy(&out.stderr));
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let out = child.wait_with_output().unwrap();
+        assert!(out.status.success(), "{name} failed: {}", String::from_utf8_lossy(&out.stderr));
+        out
+    }
+}
+
+impl Drop for Procs {
+    fn drop(&mut self) {
+        for (_, c) in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+fn json(o: &Output) -> serde_json::Value {
+    let text = String::from_utf8_lossy(&o.stdout);
+    serde_json::from_str(text.trim().lines().last().unwrap_or("")).unwrap_or_else(|_| panic!("not JSON: {text}"))
+}
+
+fn python_zenoh() -> bool {
+    let has = || Command::new("python3").args(["-c", "import zenoh"]).status().is_ok_and(|s| s.success());
+    if !has() {
+        let _ = Command::new("python3")
+            .args(["-m", "pip", "install", "--quiet", "--user", "eclipse-zenoh==1.10.2"])
+            .status();
+    }
+    has()
+}
+
+#[test]
+fn training_runs_across_two_hosts_and_a_python_client_reads_the_flock() {
+    let Some(h) = Hosts::create("t") else { return };
+    assert!(python_zenoh(), "python3 with eclipse-zenoh==1.10.2 is needed (pip install eclipse-zenoh==1.10.2)");
+    let dir = std::env::temp_dir().join(format!("flock-net-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let run = format!("net{}", std::process::id());
+    let (a, b) = (&h.addr[0], &h.addr[1]);
+    let mut p = Procs(Vec::new());
+    // The learner host.
+    p.start(
+        "gateway A",
+        h.cmd(0, &bin("gateway"))
+            .args(["--run-id", &run, "--side", "learner", "--followers", "2"])
+            .args(["--listen", &format!("tcp/{a}:7447")]),
+    );
+    p.start(
+        "learner",
+        h.cmd(0, &bin("learner"))
+            .args(["--run-id", &run, "--followers", "2", "--timeout-ms", "60000", "--policy-out"])
+            .arg(dir.join("policy.safetensors")),
+    );
+    // The flock host: the simulator first (it creates the services), then its gateway.
+    p.start(
+        "simulator",
+        h.cmd(1, &bin("simulator")).args([
+            "--run-id",
+            &run,
+            "--followers",
+            "2",
+            "--episodes",
+            "40",
+            "--family",
+            "train",
+        ]),
+    );
+    p.start(
+        "gateway B",
+        h.cmd(1, &bin("gateway"))
+            .args(["--run-id", &run, "--side", "flock", "--connect", &format!("tcp/{a}:7447")])
+            .args(["--listen", &format!("tcp/{b}:7448")]),
+    );
+    // A client nobody here wrote, on the flock host's gateway.
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/zenoh_listen.py");
+    let mut py = h
+        .cmd(1, Path::new("python3"))
+        .arg(&script)
+        .args([&format!("tcp/{b}:7448"), &run, "1", "6"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut err = BufReader::new(py.stderr.take().unwrap());
+    let mut line = String::new();
+    err.read_line(&mut line).unwrap();
+    assert_eq!(line.trim(), "ready", "the Python subscriber: {line}");
+    p.start("leader", h.cmd(1, &bin("leader")).args(["--run-id", &run]));
+    for k in ["1", "2"] {
+        p.start(&format!("follower {k}"), h.cmd(1, &bin("follower")).args(["--run-id", &run, "--id", k, "--train"]));
+    }
+    let long = Duration::from_secs(90);
+    p.finish("simulator", long);
+    let f1 = json(&p.finish("follower 1", long));
+    let f2 = json(&p.finish("follower 2", long));
+    p.finish("leader", long);
+    let learner = json(&p.finish("learner", long));
+    let gb = json(&p.finish("gateway B", long));
+    let ga = json(&p.finish("gateway A", long));
+    let py = py.wait_with_output().unwrap();
+    assert!(py.status.success());
+    let heard: serde_json::Value = serde_json::from_slice(&py.stdout).unwrap();
+
+    // Every transition crossed: 40 world episodes x 30 steps x 2 followers.
+    assert_eq!(learner["transitions"], 2400, "{learner}");
+    assert_eq!(learner["per_follower"], serde_json::json!([0, 1200, 1200]));
+    assert_eq!(gb["sent"]["learner/transition"], 2400, "{gb}");
+    assert_eq!(ga["received"]["learner/transition"], 2400, "{ga}");
+    assert_eq!(gb["transitions_dropped_no_learner"], 0);
+    // Weights reached the remote followers (they flew versions past the initial actor).
+    assert!(ga["sent"]["learner/weights"].as_u64().unwrap() > 1, "{ga}");
+    assert!(f1["weights_version"].as_u64().unwrap() > 0 && f2["weights_version"].as_u64().unwrap() > 0, "{f1} {f2}");
+    assert!(learner["newest_version_in_transitions"].as_u64().unwrap() > 0);
+    // The Python client decoded broadcasts and follower 1's state.
+    assert!(heard["broadcasts"].as_u64().unwrap() > 10 && heard["states"].as_u64().unwrap() > 10, "{heard}");
+    assert_eq!(heard["bad"], 0);
+    let b = &heard["last_broadcast"];
+    let s = &heard["last_follower_state"];
+    assert_eq!(b["protocol"], 1);
+    assert_eq!(s["uav"], 1);
+    for v in [&b["x"], &b["y"], &s["x"], &s["y"]] {
+        assert!(v.as_f64().unwrap().abs() < 5_000.0, "{heard}");
+    }
+    assert!(b["setpoint"].as_f64().unwrap().abs() <= 30f64.to_radians() + 1e-9, "{b}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
