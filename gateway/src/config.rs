@@ -90,7 +90,7 @@ impl ZenohOptions {
             let rules = serde_json::json!([{
                 "id": "flock-peers",
                 "messages": ["put", "delete", "declare_subscriber", "declare_queryable", "query", "reply",
-                    "declare_token", "liveliness_token", "liveliness_query", "declare_liveliness_subscriber"],
+                    "liveliness_token", "liveliness_query", "declare_liveliness_subscriber"],
                 "flows": ["ingress", "egress"],
                 "permission": "allow",
                 "key_exprs": ["flock/**"],

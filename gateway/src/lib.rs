@@ -74,6 +74,9 @@ struct Counters {
     last_traffic_ms: AtomicU64,
     shutdown_seen: AtomicBool,
     stop: AtomicBool,
+    /// Messages taken from the network and not yet written locally (the run is not over
+    /// while any is left, however long the local learner makes them wait).
+    in_flight: AtomicU64,
 }
 
 impl Counters {
@@ -106,11 +109,15 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
     let mut subscribers = Vec::new();
     for suffix in wanted {
         let tx: SyncSender<(String, Vec<u8>)> = tx.clone();
+        let cc = c.clone();
         let s = session
             .declare_subscriber(keys.of(suffix))
             .callback(move |sample| {
                 // Blocks while the local writer is behind: backpressure onto the network.
-                let _ = tx.send((suffix.to_string(), sample.payload().to_bytes().into_owned()));
+                cc.in_flight.fetch_add(1, Ordering::SeqCst);
+                if tx.send((suffix.to_string(), sample.payload().to_bytes().into_owned())).is_err() {
+                    cc.in_flight.fetch_sub(1, Ordering::SeqCst);
+                }
             })
             .wait()
             .map_err(|e| anyhow::anyhow!("cannot subscribe to {}: {e}", keys.of(suffix)))?;
@@ -144,9 +151,10 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
     loop {
         std::thread::sleep(Duration::from_millis(50));
         let idle = start.elapsed().as_millis() as u64 - c.last_traffic_ms.load(Ordering::Relaxed);
-        if stop.load(Ordering::Relaxed)
-            || (c.shutdown_seen.load(Ordering::Relaxed) && idle > o.idle_exit.as_millis() as u64)
-        {
+        let over = c.shutdown_seen.load(Ordering::Relaxed)
+            && idle > o.idle_exit.as_millis() as u64
+            && c.in_flight.load(Ordering::SeqCst) == 0;
+        if stop.load(Ordering::Relaxed) || over {
             break;
         }
         if threads.iter().any(|t| t.is_finished()) {
@@ -286,6 +294,7 @@ fn write_local(
         } else {
             c.refused.fetch_add(1, Ordering::Relaxed);
         }
+        c.in_flight.fetch_sub(1, Ordering::SeqCst);
     }
     Ok(())
 }
@@ -310,11 +319,21 @@ fn read_local(
         keys::TRANSITION => {
             let sub = bus.transition_subscriber()?;
             let ev = bus.listener(Topic::Transition)?;
+            let matching = || publisher.matching_status().wait().map(|m| m.matching()).unwrap_or(false);
+            // Like a follower with its learner: wait for a remote learner (backpressure onto
+            // the followers) up to LEARNER_PATIENCE, then count transitions as dropped
+            // without waiting until one is there again.
+            let mut patient = true;
             while !done() {
                 wait(&ev, Duration::from_millis(50))?;
                 while let Some(s) = sub.receive().map_err(|e| anyhow::anyhow!("receive transitions: {e}"))? {
-                    // No remote learner: counted, not sent into the void.
-                    let learner = publisher.matching_status().wait().map(|m| m.matching()).unwrap_or(false);
+                    let since = Instant::now();
+                    let mut learner = matching();
+                    while !learner && patient && since.elapsed() < messages::bus::LEARNER_PATIENCE && !done() {
+                        std::thread::sleep(Duration::from_millis(10));
+                        learner = matching();
+                    }
+                    patient = learner;
                     if learner {
                         put(s.payload().encode())?;
                     } else {

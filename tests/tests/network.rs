@@ -212,3 +212,138 @@ fn training_runs_across_two_hosts_and_a_python_client_reads_the_flock() {
     assert!(b["setpoint"].as_f64().unwrap().abs() <= 30f64.to_radians() + 1e-9, "{b}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A certificate authority and certificates it signed, made with openssl.
+struct Certs {
+    dir: PathBuf,
+}
+
+impl Certs {
+    fn make(dir: &Path) -> Certs {
+        std::fs::create_dir_all(dir).unwrap();
+        let sh = |script: &str| {
+            let ok = Command::new("sh").arg("-c").arg(script).current_dir(dir).stderr(Stdio::null()).status().unwrap();
+            assert!(ok.success(), "openssl: {script}");
+        };
+        for ca in ["ca", "rogue-ca"] {
+            sh(&format!(
+                "openssl req -x509 -newkey rsa:2048 -nodes -keyout {ca}.key -out {ca}.pem -days 2 -subj /CN={ca}"
+            ));
+        }
+        // Version 3 certificates (rustls refuses version 1): give them extensions.
+        std::fs::write(dir.join("ext.cnf"), "basicConstraints=CA:FALSE\nsubjectAltName=DNS:localhost\n").unwrap();
+        for (name, ca) in [("learner-host", "ca"), ("flock-host", "ca"), ("rogue", "rogue-ca")] {
+            sh(&format!(
+                "openssl req -newkey rsa:2048 -nodes -keyout {name}.key -out {name}.csr -subj /CN={name} && \
+                 openssl x509 -req -in {name}.csr -CA {ca}.pem -CAkey {ca}.key -CAcreateserial -out {name}.pem -days 2 -extfile ext.cnf"
+            ));
+        }
+        Certs { dir: dir.to_path_buf() }
+    }
+
+    /// The gateway flags of `name` (signed by the run's CA).
+    fn flags(&self, name: &str) -> Vec<String> {
+        let p = |f: &str| self.dir.join(f).display().to_string();
+        vec![
+            "--tls-ca".into(),
+            p("ca.pem"),
+            "--tls-cert".into(),
+            p(&format!("{name}.pem")),
+            "--tls-key".into(),
+            p(&format!("{name}.key")),
+        ]
+    }
+}
+
+#[test]
+fn over_mutual_tls_training_runs_and_a_peer_without_the_runs_certificate_injects_nothing() {
+    let Some(h) = Hosts::create("s") else { return };
+    assert!(python_zenoh(), "python3 with eclipse-zenoh==1.10.2 is needed");
+    let dir = std::env::temp_dir().join(format!("flock-tls-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let certs = Certs::make(&dir.join("certs"));
+    let run = format!("tls{}", std::process::id());
+    let a = &h.addr[0];
+    let mut p = Procs(Vec::new());
+    p.start(
+        "gateway A",
+        h.cmd(0, &bin("gateway"))
+            .args(["--run-id", &run, "--side", "learner", "--followers", "2", "--listen", &format!("tls/{a}:7447")])
+            .args(certs.flags("learner-host")),
+    );
+    p.start(
+        "learner",
+        h.cmd(0, &bin("learner"))
+            .args(["--run-id", &run, "--followers", "2", "--timeout-ms", "60000", "--policy-out"])
+            .arg(dir.join("policy.safetensors")),
+    );
+    // Intruders on the flock's host, both trying the learner host's endpoint the whole run:
+    // one with a certificate of another authority, one speaking plain TCP.
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/zenoh_inject.py");
+    let c = |f: &str| certs.dir.join(f).display().to_string();
+    let rogue = h
+        .cmd(1, Path::new("python3"))
+        .arg(&script)
+        .args([&format!("tls/{a}:7447"), &run, "8", &c("rogue-ca.pem"), &c("rogue.pem"), &c("rogue.key")])
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let plain = h
+        .cmd(1, Path::new("python3"))
+        .arg(&script)
+        .args([&format!("tcp/{a}:7447"), &run, "8"])
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    p.start(
+        "simulator",
+        h.cmd(1, &bin("simulator")).args([
+            "--run-id",
+            &run,
+            "--followers",
+            "2",
+            "--episodes",
+            "40",
+            "--family",
+            "train",
+        ]),
+    );
+    p.start(
+        "gateway B",
+        h.cmd(1, &bin("gateway"))
+            .args(["--run-id", &run, "--side", "flock", "--connect", &format!("tls/{a}:7447")])
+            .args(certs.flags("flock-host")),
+    );
+    p.start("leader", h.cmd(1, &bin("leader")).args(["--run-id", &run]));
+    for k in ["1", "2"] {
+        p.start(&format!("follower {k}"), h.cmd(1, &bin("follower")).args(["--run-id", &run, "--id", k, "--train"]));
+    }
+    let long = Duration::from_secs(90);
+    p.finish("simulator", long);
+    for k in ["follower 1", "follower 2", "leader"] {
+        p.finish(k, long);
+    }
+    let learner = json(&p.finish("learner", long));
+    let gb = json(&p.finish("gateway B", long));
+    let ga = json(&p.finish("gateway A", long));
+    let rogue: serde_json::Value = serde_json::from_slice(&rogue.wait_with_output().unwrap().stdout).unwrap();
+    let plain: serde_json::Value = serde_json::from_slice(&plain.wait_with_output().unwrap().stdout).unwrap();
+    // The intruders did try (their puts went nowhere) ...
+    assert!(rogue["puts"].as_u64().unwrap() > 100 && plain["puts"].as_u64().unwrap() > 100, "{rogue} {plain}");
+    // ... and the learner got the flock's transitions and nothing else: an injected one
+    // (follower 1, the last step of episode 1000) would push follower 1 past its 40 x 30
+    // and count a follower-episode the run never flew. (Over TLS on
+    // this 2-core machine, with the intruders retrying, Zenoh has lost up to 1 % of the
+    // messages it had taken; see the issue's notes. The accounting below allows that and
+    // no more.)
+    let per = learner["per_follower"].as_array().unwrap();
+    assert!(per[1].as_u64().unwrap() <= 1200 && per[2].as_u64().unwrap() <= 1200, "{learner}");
+    let got = learner["transitions"].as_u64().unwrap();
+    assert!(got >= 2376, "{learner}\n{ga}\n{gb}");
+    assert_eq!(ga["received"]["learner/transition"].as_u64(), Some(got), "{ga}");
+    assert_eq!(gb["sent"]["learner/transition"], 2400, "{gb}");
+    assert_eq!(ga["refused"], 0);
+    assert_eq!(learner["rejected_follower"], 0);
+    assert!(learner["episodes"].as_u64().unwrap() <= 80, "{learner}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
