@@ -6,6 +6,9 @@ pub const BROADCAST: &str = "leader/broadcast";
 pub const TRANSITION: &str = "learner/transition";
 pub const WEIGHTS: &str = "learner/weights";
 pub const METRICS: &str = "learner/metrics";
+/// Learner side -> flock side: transitions it has taken from the network so far (u64 LE),
+/// every 200 ms: what was sent and never acknowledged was lost in transit, and is counted.
+pub const ACK: &str = "learner/ack";
 
 #[derive(Debug, Clone)]
 pub struct Keys {

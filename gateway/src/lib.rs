@@ -61,6 +61,13 @@ pub struct GatewayReport {
     pub transitions_dropped_no_learner: u64,
     /// Network messages refused (wrong length or protocol version).
     pub refused: u64,
+    /// Network messages dropped because the gateway's queue was full (the local learner
+    /// fell that far behind).
+    pub network_queue_full: u64,
+    /// Flock side: transitions the learner side acknowledged having taken.
+    pub transitions_acked: Option<u64>,
+    /// Flock side: transitions sent and never acknowledged (lost with a cut link).
+    pub transitions_lost_in_transit: Option<u64>,
 }
 
 /// Shared counters of the gateway's threads.
@@ -77,7 +84,13 @@ struct Counters {
     /// Messages taken from the network and not yet written locally (the run is not over
     /// while any is left, however long the local learner makes them wait).
     in_flight: AtomicU64,
+    /// Network messages that found the gateway's queue full (counted, dropped).
+    queue_full: AtomicU64,
 }
+
+/// Messages from the network waiting to be written locally, at most (bounded memory: the
+/// small messages are 72-112 bytes; weights keep only the newest blob).
+const NETWORK_QUEUE: usize = 65_536;
 
 impl Counters {
     fn count(&self, map: &Mutex<BTreeMap<String, u64>>, key: &str, start: Instant) {
@@ -100,7 +113,9 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
     // On the learner side the local writer creates the run's services (and holds them while
     // it runs); everyone else waits for them.
     let (ready_tx, ready_rx) = sync_channel::<Result<(), String>>(1);
-    let (tx, rx) = sync_channel::<(String, Vec<u8>)>(4096);
+    let (tx, rx) = sync_channel::<(String, Vec<u8>)>(NETWORK_QUEUE);
+    // The newest weights blob from the network (older ones are worth nothing once it is here).
+    let newest_weights: Arc<Mutex<Option<Vec<u8>>>> = Arc::new(Mutex::new(None));
     // Network -> shared memory: one subscriber per key, one thread that writes locally.
     let wanted: Vec<&str> = match o.side {
         Side::Flock => vec![keys::WEIGHTS, keys::METRICS],
@@ -109,14 +124,25 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
     let mut subscribers = Vec::new();
     for suffix in wanted {
         let tx: SyncSender<(String, Vec<u8>)> = tx.clone();
-        let cc = c.clone();
+        let (cc, slot) = (c.clone(), newest_weights.clone());
         let s = session
             .declare_subscriber(keys.of(suffix))
             .callback(move |sample| {
-                // Blocks while the local writer is behind: backpressure onto the network.
+                // Never blocks Zenoh's receiving thread (a stalled link is closed and what it
+                // carried is lost): the bounded queue takes it, or it is counted as dropped.
+                let mut bytes = sample.payload().to_bytes().into_owned();
+                if suffix == keys::WEIGHTS {
+                    if let Ok(mut s) = slot.lock() {
+                        *s = Some(bytes);
+                    }
+                    bytes = Vec::new(); // a wake-up: the writer takes the slot
+                }
                 cc.in_flight.fetch_add(1, Ordering::SeqCst);
-                if tx.send((suffix.to_string(), sample.payload().to_bytes().into_owned())).is_err() {
+                if tx.try_send((suffix.to_string(), bytes)).is_err() {
                     cc.in_flight.fetch_sub(1, Ordering::SeqCst);
+                    if suffix != keys::WEIGHTS {
+                        cc.queue_full.fetch_add(1, Ordering::Relaxed);
+                    }
                 }
             })
             .wait()
@@ -126,7 +152,10 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
     drop(tx);
     {
         let (run, side, followers, c, stop) = (o.run_id.clone(), o.side, o.followers, c.clone(), stop.clone());
-        threads.push(std::thread::spawn(move || write_local(&run, side, followers, rx, ready_tx, &c, &stop, start)));
+        let slot = newest_weights.clone();
+        threads.push(std::thread::spawn(move || {
+            write_local(&run, side, followers, rx, &slot, ready_tx, &c, &stop, start)
+        }));
     }
     match ready_rx.recv_timeout(o.timeout) {
         Ok(Ok(())) => {}
@@ -147,13 +176,57 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
         let (run, c, stop) = (o.run_id.clone(), c.clone(), stop.clone());
         threads.push(std::thread::spawn(move || read_local(&run, suffix, publisher, &c, &stop, start)));
     }
-    // Until the run is over: the final state passed and nothing moved for a while.
+    // Acknowledgements of transitions: the learner side says how many it took; the flock
+    // side compares with what it sent (the difference at the end was lost in transit).
+    let acked = Arc::new(AtomicU64::new(0));
+    let ack_pub = match o.side {
+        Side::Learner => Some(
+            session
+                .declare_publisher(keys.of(keys::ACK))
+                .wait()
+                .map_err(|e| anyhow::anyhow!("cannot publish {}: {e}", keys.of(keys::ACK)))?,
+        ),
+        Side::Flock => None,
+    };
+    let _ack_sub = match o.side {
+        Side::Flock => {
+            let acked = acked.clone();
+            Some(
+                session
+                    .declare_subscriber(keys.of(keys::ACK))
+                    .callback(move |s| {
+                        if let Ok(b) = <[u8; 8]>::try_from(&*s.payload().to_bytes()) {
+                            acked.fetch_max(u64::from_le_bytes(b), Ordering::SeqCst);
+                        }
+                    })
+                    .wait()
+                    .map_err(|e| anyhow::anyhow!("cannot subscribe to {}: {e}", keys.of(keys::ACK)))?,
+            )
+        }
+        Side::Learner => None,
+    };
+    let transitions_of =
+        |m: &Mutex<BTreeMap<String, u64>>| m.lock().ok().and_then(|m| m.get(keys::TRANSITION).copied()).unwrap_or(0);
+    // Until the run is over: the final state passed and nothing moved for a while (and, on
+    // the flock side, every transition sent was acknowledged, or long enough went by).
+    let mut tick = 0u64;
     loop {
         std::thread::sleep(Duration::from_millis(50));
+        tick += 1;
+        if let Some(p) = &ack_pub
+            && tick.is_multiple_of(4)
+        {
+            let n = transitions_of(&c.received);
+            p.put(n.to_le_bytes().to_vec()).wait().map_err(|e| anyhow::anyhow!("put ack: {e}"))?;
+        }
         let idle = start.elapsed().as_millis() as u64 - c.last_traffic_ms.load(Ordering::Relaxed);
+        let settled = o.side == Side::Learner
+            || acked.load(Ordering::SeqCst) >= transitions_of(&c.sent)
+            || idle > 3 * o.idle_exit.as_millis() as u64;
         let over = c.shutdown_seen.load(Ordering::Relaxed)
             && idle > o.idle_exit.as_millis() as u64
-            && c.in_flight.load(Ordering::SeqCst) == 0;
+            && c.in_flight.load(Ordering::SeqCst) == 0
+            && settled;
         if stop.load(Ordering::Relaxed) || over {
             break;
         }
@@ -181,11 +254,20 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
     }
     let sent = c.sent.lock().map(|m| m.clone()).unwrap_or_default();
     let received = c.received.lock().map(|m| m.clone()).unwrap_or_default();
+    let sent_transitions = sent.get(keys::TRANSITION).copied().unwrap_or(0);
+    let acked = acked.load(Ordering::SeqCst);
     Ok(GatewayReport {
+        transitions_acked: if o.side == Side::Flock { Some(acked) } else { None },
+        transitions_lost_in_transit: if o.side == Side::Flock {
+            Some(sent_transitions.saturating_sub(acked))
+        } else {
+            None
+        },
         sent,
         received,
         transitions_dropped_no_learner: c.dropped.load(Ordering::Relaxed),
         refused: c.refused.load(Ordering::Relaxed),
+        network_queue_full: c.queue_full.load(Ordering::Relaxed),
     })
 }
 
@@ -196,6 +278,7 @@ fn write_local(
     side: Side,
     followers: usize,
     rx: Receiver<(String, Vec<u8>)>,
+    newest_weights: &Mutex<Option<Vec<u8>>>,
     ready: SyncSender<Result<(), String>>,
     c: &Counters,
     stop: &AtomicBool,
@@ -240,16 +323,23 @@ fn write_local(
             Err(RecvTimeoutError::Disconnected) => break,
         };
         let ok = match suffix.as_str() {
-            keys::WEIGHTS => match wire::decode_weights(&bytes) {
-                Ok((h, params)) => {
-                    if weights.as_ref().is_none_or(|(n, _)| *n != params.len()) {
-                        weights = Some((params.len(), bus.weights_publisher(params.len())?));
-                    }
-                    let (_, p) = weights.as_ref().expect("opened above");
-                    publish_weights(p, &weights_ev, h, &params)?;
-                    true
+            keys::WEIGHTS => match newest_weights.lock().ok().and_then(|mut s| s.take()) {
+                // Taken already by an earlier wake-up.
+                None => {
+                    c.in_flight.fetch_sub(1, Ordering::SeqCst);
+                    continue;
                 }
-                Err(_) => false,
+                Some(bytes) => match wire::decode_weights(&bytes) {
+                    Ok((h, params)) => {
+                        if weights.as_ref().is_none_or(|(n, _)| *n != params.len()) {
+                            weights = Some((params.len(), bus.weights_publisher(params.len())?));
+                        }
+                        let (_, p) = weights.as_ref().expect("opened above");
+                        publish_weights(p, &weights_ev, h, &params)?;
+                        true
+                    }
+                    Err(_) => false,
+                },
             },
             keys::METRICS => match LearnerMetricsMsg::decode(&bytes) {
                 Ok(m) => {

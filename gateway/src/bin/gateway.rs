@@ -32,6 +32,8 @@ struct Args {
 
 fn main() -> ExitCode {
     let a = Args::parse();
+    // Zenoh's own warnings and errors (links closed, handshakes refused); RUST_LOG overrides.
+    zenoh::init_log_from_env_or("warn");
     let stop = Arc::new(AtomicBool::new(false));
     {
         let stop = stop.clone();
