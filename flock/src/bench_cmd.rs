@@ -17,7 +17,9 @@
 
 use crate::fly_cmd::new_run_id;
 use anyhow::{Context, Result, bail, ensure};
-use messages::bus::{Bus, Topic, deliver, publish_weights, refresh, wait};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::subscriber::Subscriber;
+use messages::bus::{Bus, Ipc, Topic, deliver, publish_weights, refresh, wait};
 use messages::{FAMILY_TRAIN, PROTOCOL_VERSION, Tick, TransitionMsg, WeightsHeader};
 use nn::{Activation, Mlp, MlpSpec};
 use std::process::{Child, Command, Stdio};
@@ -151,6 +153,22 @@ impl Stage {
         Ok(Stage { bus, _ports: ports, peers })
     }
 
+    /// Waits until every peer has sent its READY mark on the transition channel.
+    fn wait_ready(&self, sub: &Subscriber<Ipc, TransitionMsg, ()>, ev: &Listener<Ipc>) -> Result<()> {
+        let mut ready = vec![false; self.peers.len() + 1];
+        let start = Instant::now();
+        while ready[1..].iter().any(|r| !r) {
+            ensure!(start.elapsed() < PATIENCE, "benchmark peers did not come up");
+            wait(ev, Duration::from_millis(20))?;
+            while let Some(s) = sub.receive().map_err(|e| anyhow::anyhow!("receive: {e}"))? {
+                if s.payload().tick.step == READY {
+                    ready[s.payload().follower as usize] = true;
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// Each peer's standard output (its report), once all have exited.
     fn finish(mut self) -> Result<Vec<String>> {
         let mut outs = Vec::new();
@@ -214,18 +232,8 @@ fn push_figure(n: u32, a: &TransportArgs) -> Result<(Latency, Latency)> {
     let ev = stage.bus.listener(Topic::Transition)?;
     let weights = stage.bus.weights_publisher(1)?;
     let weights_ev = stage.bus.notifier(Topic::Weights)?;
-    // Ready: every peer has sent a READY mark; the go signal is a weights blob (version 1).
-    let mut ready = vec![false; n as usize + 1];
-    let start = Instant::now();
-    while ready[1..].iter().any(|r| !r) {
-        ensure!(start.elapsed() < PATIENCE, "benchmark peers did not come up");
-        wait(&ev, Duration::from_millis(20))?;
-        while let Some(s) = sub.receive().map_err(|e| anyhow::anyhow!("receive: {e}"))? {
-            if s.payload().tick.step == READY {
-                ready[s.payload().follower as usize] = true;
-            }
-        }
-    }
+    // The go signal is a weights blob (version 1).
+    stage.wait_ready(&sub, &ev)?;
     refresh(&weights)?;
     let go = WeightsHeader { protocol: PROTOCOL_VERSION, _pad: 0, version: 1, layout_hash: 0, sigma: 0.0 };
     publish_weights(&weights, &weights_ev, go, &[0.0])?;
@@ -271,17 +279,7 @@ fn weights_figure(n: u32, count: u64, spec: &MlpSpec) -> Result<(Latency, Latenc
         layout_hash: spec.layout_hash(),
         sigma: 0.1,
     };
-    let mut ready = vec![false; n as usize + 1];
-    let start = Instant::now();
-    while ready[1..].iter().any(|r| !r) {
-        ensure!(start.elapsed() < PATIENCE, "benchmark peers did not come up");
-        wait(&ev, Duration::from_millis(20))?;
-        while let Some(s) = sub.receive().map_err(|e| anyhow::anyhow!("receive: {e}"))? {
-            if s.payload().tick.step == READY {
-                ready[s.payload().follower as usize] = true;
-            }
-        }
-    }
+    stage.wait_ready(&sub, &ev)?;
     refresh(&weights)?;
     publish_weights(&weights, &weights_ev, header(1), &params)?;
     let mut lat = Vec::with_capacity(count as usize);

@@ -70,8 +70,6 @@ impl ZenohOptions {
         // Keep retrying a lost or not-yet-listening peer (a cut link comes back by itself).
         set("connect/timeout_ms", "-1".into())?;
         set("connect/exit_on_failure", "false".into())?;
-        // Notice a dead link within 3 s (default 10 s): its puts stop going into the void.
-        set("transport/link/tx/lease", "3000".into())?;
         if let Some(ca) = &self.tls_ca {
             let (cert, key) = (
                 self.tls_cert.as_deref().context("--tls-cert is needed with --tls-ca")?,

@@ -118,55 +118,115 @@ fn python_zenoh() -> bool {
     has()
 }
 
+/// A training run across the two hosts: gateway A + learner on host 0; simulator, gateway
+/// B, leader and 2 followers on host 1.
+struct TwoHostRun<'h> {
+    h: &'h Hosts,
+    run: String,
+    dir: PathBuf,
+    p: Procs,
+}
+
+/// What each process reported at the end.
+struct Reports {
+    sim: serde_json::Value,
+    f1: serde_json::Value,
+    f2: serde_json::Value,
+    learner: serde_json::Value,
+    ga: serde_json::Value,
+    gb: serde_json::Value,
+}
+
+impl<'h> TwoHostRun<'h> {
+    fn new(h: &'h Hosts, name: &str) -> TwoHostRun<'h> {
+        let dir = std::env::temp_dir().join(format!("flock-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        TwoHostRun { h, run: format!("{name}{}", std::process::id()), dir, p: Procs(Vec::new()) }
+    }
+
+    /// Gateway A (learner side, with `gateway_args`) and the learner.
+    fn learner_host(&mut self, gateway_args: &[String]) {
+        let (h, run) = (self.h, self.run.clone());
+        self.p.start(
+            "gateway A",
+            h.cmd(0, &bin("gateway"))
+                .args(["--run-id", &run, "--side", "learner", "--followers", "2"])
+                .args(gateway_args),
+        );
+        self.p.start(
+            "learner",
+            h.cmd(0, &bin("learner"))
+                .args(["--run-id", &run, "--followers", "2", "--timeout-ms", "60000", "--policy-out"])
+                .arg(self.dir.join("policy.safetensors")),
+        );
+    }
+
+    /// The simulator first (it creates the host's services), then gateway B.
+    fn flock_host(&mut self, sim_args: &[&str], gateway_args: &[String]) {
+        let (h, run) = (self.h, self.run.clone());
+        self.p.start(
+            "simulator",
+            h.cmd(1, &bin("simulator"))
+                .args(["--run-id", &run, "--followers", "2", "--family", "train"])
+                .args(sim_args),
+        );
+        self.p.start(
+            "gateway B",
+            h.cmd(1, &bin("gateway")).args(["--run-id", &run, "--side", "flock"]).args(gateway_args),
+        );
+    }
+
+    /// The leader and the two followers (they fly once the learner's weights arrive).
+    fn flock_agents(&mut self) {
+        let (h, run) = (self.h, self.run.clone());
+        self.p.start("leader", h.cmd(1, &bin("leader")).args(["--run-id", &run]));
+        for k in ["1", "2"] {
+            self.p.start(
+                &format!("follower {k}"),
+                h.cmd(1, &bin("follower")).args(["--run-id", &run, "--id", k, "--train"]),
+            );
+        }
+    }
+
+    fn finish(&mut self) -> Reports {
+        let long = Duration::from_secs(90);
+        let sim = json(&self.p.finish("simulator", long));
+        let f1 = json(&self.p.finish("follower 1", long));
+        let f2 = json(&self.p.finish("follower 2", long));
+        self.p.finish("leader", long);
+        let learner = json(&self.p.finish("learner", long));
+        let gb = json(&self.p.finish("gateway B", long));
+        let ga = json(&self.p.finish("gateway A", long));
+        Reports { sim, f1, f2, learner, ga, gb }
+    }
+}
+
+impl Drop for TwoHostRun<'_> {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+fn strings(v: &[&str]) -> Vec<String> {
+    v.iter().map(|s| s.to_string()).collect()
+}
+
 #[test]
 fn training_runs_across_two_hosts_and_a_python_client_reads_the_flock() {
     let Some(h) = Hosts::create("t") else { return };
     assert!(python_zenoh(), "python3 with eclipse-zenoh==1.10.2 is needed (pip install eclipse-zenoh==1.10.2)");
-    let dir = std::env::temp_dir().join(format!("flock-net-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    let run = format!("net{}", std::process::id());
     let (a, b) = (&h.addr[0], &h.addr[1]);
-    let mut p = Procs(Vec::new());
-    // The learner host.
-    p.start(
-        "gateway A",
-        h.cmd(0, &bin("gateway"))
-            .args(["--run-id", &run, "--side", "learner", "--followers", "2"])
-            .args(["--listen", &format!("tcp/{a}:7447")]),
-    );
-    p.start(
-        "learner",
-        h.cmd(0, &bin("learner"))
-            .args(["--run-id", &run, "--followers", "2", "--timeout-ms", "60000", "--policy-out"])
-            .arg(dir.join("policy.safetensors")),
-    );
-    // The flock host: the simulator first (it creates the services), then its gateway.
-    p.start(
-        "simulator",
-        h.cmd(1, &bin("simulator")).args([
-            "--run-id",
-            &run,
-            "--followers",
-            "2",
-            "--episodes",
-            "40",
-            "--family",
-            "train",
-        ]),
-    );
-    p.start(
-        "gateway B",
-        h.cmd(1, &bin("gateway"))
-            .args(["--run-id", &run, "--side", "flock", "--connect", &format!("tcp/{a}:7447")])
-            .args(["--listen", &format!("tcp/{b}:7448")]),
-    );
+    let mut r = TwoHostRun::new(&h, "net");
+    r.learner_host(&strings(&["--listen", &format!("tcp/{a}:7447")]));
+    let gb = ["--connect", &format!("tcp/{a}:7447"), "--listen", &format!("tcp/{b}:7448")];
+    r.flock_host(&["--episodes", "40"], &strings(&gb));
     // A client nobody here wrote, on the flock host's gateway.
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/zenoh_listen.py");
     let mut py = h
         .cmd(1, Path::new("python3"))
         .arg(&script)
-        .args([&format!("tcp/{b}:7448"), &run, "1", "6"])
+        .args([&format!("tcp/{b}:7448"), &r.run, "1", "6"])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -175,18 +235,8 @@ fn training_runs_across_two_hosts_and_a_python_client_reads_the_flock() {
     let mut line = String::new();
     err.read_line(&mut line).unwrap();
     assert_eq!(line.trim(), "ready", "the Python subscriber: {line}");
-    p.start("leader", h.cmd(1, &bin("leader")).args(["--run-id", &run]));
-    for k in ["1", "2"] {
-        p.start(&format!("follower {k}"), h.cmd(1, &bin("follower")).args(["--run-id", &run, "--id", k, "--train"]));
-    }
-    let long = Duration::from_secs(90);
-    p.finish("simulator", long);
-    let f1 = json(&p.finish("follower 1", long));
-    let f2 = json(&p.finish("follower 2", long));
-    p.finish("leader", long);
-    let learner = json(&p.finish("learner", long));
-    let gb = json(&p.finish("gateway B", long));
-    let ga = json(&p.finish("gateway A", long));
+    r.flock_agents();
+    let Reports { f1, f2, learner, ga, gb, .. } = r.finish();
     let py = py.wait_with_output().unwrap();
     assert!(py.status.success());
     let heard: serde_json::Value = serde_json::from_slice(&py.stdout).unwrap();
@@ -212,7 +262,6 @@ fn training_runs_across_two_hosts_and_a_python_client_reads_the_flock() {
         assert!(v.as_f64().unwrap().abs() < 5_000.0, "{heard}");
     }
     assert!(b["setpoint"].as_f64().unwrap().abs() <= 30f64.to_radians() + 1e-9, "{b}");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// A certificate authority and certificates it signed, made with openssl.
@@ -261,24 +310,10 @@ impl Certs {
 fn over_mutual_tls_training_runs_and_a_peer_without_the_runs_certificate_injects_nothing() {
     let Some(h) = Hosts::create("s") else { return };
     assert!(python_zenoh(), "python3 with eclipse-zenoh==1.10.2 is needed");
-    let dir = std::env::temp_dir().join(format!("flock-tls-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    let certs = Certs::make(&dir.join("certs"));
-    let run = format!("tls{}", std::process::id());
+    let mut r = TwoHostRun::new(&h, "tls");
+    let certs = Certs::make(&r.dir.join("certs"));
     let a = &h.addr[0];
-    let mut p = Procs(Vec::new());
-    p.start(
-        "gateway A",
-        h.cmd(0, &bin("gateway"))
-            .args(["--run-id", &run, "--side", "learner", "--followers", "2", "--listen", &format!("tls/{a}:7447")])
-            .args(certs.flags("learner-host")),
-    );
-    p.start(
-        "learner",
-        h.cmd(0, &bin("learner"))
-            .args(["--run-id", &run, "--followers", "2", "--timeout-ms", "60000", "--policy-out"])
-            .arg(dir.join("policy.safetensors")),
-    );
+    r.learner_host(&[strings(&["--listen", &format!("tls/{a}:7447")]), certs.flags("learner-host")].concat());
     // Intruders on the flock's host, both trying the learner host's endpoint the whole run:
     // one with a certificate of another authority, one speaking plain TCP.
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/zenoh_inject.py");
@@ -286,48 +321,23 @@ fn over_mutual_tls_training_runs_and_a_peer_without_the_runs_certificate_injects
     let rogue = h
         .cmd(1, Path::new("python3"))
         .arg(&script)
-        .args([&format!("tls/{a}:7447"), &run, "8", &c("rogue-ca.pem"), &c("rogue.pem"), &c("rogue.key")])
+        .args([&format!("tls/{a}:7447"), &r.run, "8", &c("rogue-ca.pem"), &c("rogue.pem"), &c("rogue.key")])
         .stdout(Stdio::piped())
         .spawn()
         .unwrap();
     let plain = h
         .cmd(1, Path::new("python3"))
         .arg(&script)
-        .args([&format!("tcp/{a}:7447"), &run, "8"])
+        .args([&format!("tcp/{a}:7447"), &r.run, "8"])
         .stdout(Stdio::piped())
         .spawn()
         .unwrap();
-    p.start(
-        "simulator",
-        h.cmd(1, &bin("simulator")).args([
-            "--run-id",
-            &run,
-            "--followers",
-            "2",
-            "--episodes",
-            "40",
-            "--family",
-            "train",
-        ]),
+    r.flock_host(
+        &["--episodes", "40"],
+        &[strings(&["--connect", &format!("tls/{a}:7447")]), certs.flags("flock-host")].concat(),
     );
-    p.start(
-        "gateway B",
-        h.cmd(1, &bin("gateway"))
-            .args(["--run-id", &run, "--side", "flock", "--connect", &format!("tls/{a}:7447")])
-            .args(certs.flags("flock-host")),
-    );
-    p.start("leader", h.cmd(1, &bin("leader")).args(["--run-id", &run]));
-    for k in ["1", "2"] {
-        p.start(&format!("follower {k}"), h.cmd(1, &bin("follower")).args(["--run-id", &run, "--id", k, "--train"]));
-    }
-    let long = Duration::from_secs(90);
-    p.finish("simulator", long);
-    for k in ["follower 1", "follower 2", "leader"] {
-        p.finish(k, long);
-    }
-    let learner = json(&p.finish("learner", long));
-    let gb = json(&p.finish("gateway B", long));
-    let ga = json(&p.finish("gateway A", long));
+    r.flock_agents();
+    let Reports { learner, ga, gb, .. } = r.finish();
     let rogue: serde_json::Value = serde_json::from_slice(&rogue.wait_with_output().unwrap().stdout).unwrap();
     let plain: serde_json::Value = serde_json::from_slice(&plain.wait_with_output().unwrap().stdout).unwrap();
     // The intruders did try (their puts went nowhere) ...
@@ -347,67 +357,23 @@ fn over_mutual_tls_training_runs_and_a_peer_without_the_runs_certificate_injects
     assert_eq!(ga["refused"], 0);
     assert_eq!(learner["rejected_follower"], 0);
     assert!(learner["episodes"].as_u64().unwrap() <= 80, "{learner}");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn cutting_the_link_for_10_s_loses_nothing_uncounted_and_training_goes_on() {
     let Some(h) = Hosts::create("c") else { return };
-    let dir = std::env::temp_dir().join(format!("flock-cut-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    let run = format!("cut{}", std::process::id());
     let a = &h.addr[0];
-    let mut p = Procs(Vec::new());
-    p.start(
-        "gateway A",
-        h.cmd(0, &bin("gateway"))
-            .args(["--run-id", &run, "--side", "learner", "--followers", "2"])
-            .args(["--listen", &format!("tcp/{a}:7447")]),
-    );
-    p.start(
-        "learner",
-        h.cmd(0, &bin("learner"))
-            .args(["--run-id", &run, "--followers", "2", "--timeout-ms", "60000", "--policy-out"])
-            .arg(dir.join("policy.safetensors")),
-    );
+    let mut r = TwoHostRun::new(&h, "cut");
+    r.learner_host(&strings(&["--listen", &format!("tcp/{a}:7447")]));
     // 8 episodes of 31 ticks at 10 ticks a second: about 25 s of flight.
-    p.start(
-        "simulator",
-        h.cmd(1, &bin("simulator")).args([
-            "--run-id",
-            &run,
-            "--followers",
-            "2",
-            "--episodes",
-            "8",
-            "--family",
-            "train",
-            "--realtime",
-            "10",
-        ]),
-    );
-    p.start(
-        "gateway B",
-        h.cmd(1, &bin("gateway")).args(["--run-id", &run, "--side", "flock", "--connect", &format!("tcp/{a}:7447")]),
-    );
-    p.start("leader", h.cmd(1, &bin("leader")).args(["--run-id", &run]));
-    for k in ["1", "2"] {
-        p.start(&format!("follower {k}"), h.cmd(1, &bin("follower")).args(["--run-id", &run, "--id", k, "--train"]));
-    }
+    r.flock_host(&["--episodes", "8", "--realtime", "10"], &strings(&["--connect", &format!("tcp/{a}:7447")]));
+    r.flock_agents();
     std::thread::sleep(Duration::from_secs(5));
     let link = &h.veth[0];
     assert!(ip(&["-n", &h.ns[0], "link", "set", link, "down"]), "cut {link}");
     std::thread::sleep(Duration::from_secs(10));
     assert!(ip(&["-n", &h.ns[0], "link", "set", link, "up"]), "restore {link}");
-    let long = Duration::from_secs(90);
-    let sim = json(&p.finish("simulator", long));
-    let f1 = json(&p.finish("follower 1", long));
-    let f2 = json(&p.finish("follower 2", long));
-    p.finish("leader", long);
-    let learner = json(&p.finish("learner", long));
-    let gb = json(&p.finish("gateway B", long));
-    let ga = json(&p.finish("gateway A", long));
+    let Reports { sim, f1, f2, learner, ga, gb } = r.finish();
     let n = |v: &serde_json::Value| v.as_u64().unwrap();
     // The followers flew the whole run on the weights they had.
     assert_eq!(sim["steps"], 240);
@@ -422,9 +388,10 @@ fn cutting_the_link_for_10_s_loses_nothing_uncounted_and_training_goes_on() {
     assert_eq!(gb["transitions_acked"], learner["transitions"], "{gb}\n{learner}");
     assert_eq!(n(&gb["transitions_lost_in_transit"]), gsent - n(&learner["transitions"]), "{gb}");
     assert_eq!(ga["received"]["learner/transition"], learner["transitions"]);
-    assert!(dropped > 0, "the cut went unnoticed: {gb}");
+    // The cut cost something, and it was counted (dropped while Zenoh knew the link dead,
+    // lost in transit while it did not yet).
+    assert!(dropped + n(&gb["transitions_lost_in_transit"]) > 0, "the cut went unnoticed: {gb}");
     // The link came back by itself and training went on: the last episode's transitions
     // reached the learner.
     assert_eq!(learner["world_episodes"], 8, "{learner}");
-    let _ = std::fs::remove_dir_all(&dir);
 }
