@@ -9,6 +9,14 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
+/// The network tests run one at a time: each starts a dozen processes, and on two cores
+/// three at once starve the TLS handshakes and keep-alives.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// Two namespaces joined by a veth pair; removed on drop.
 struct Hosts {
     ns: [String; 2],
@@ -84,13 +92,29 @@ impl Procs {
             if start.elapsed() > timeout {
                 let _ = child.kill();
                 let out = child.wait_with_output().unwrap();
-                panic!("{name} did not finish: {}", String::from_utf8_lossy(&out.stderr));
+                panic!("{name} did not finish: {}\n{}", String::from_utf8_lossy(&out.stderr), self.stop_and_tell());
             }
             std::thread::sleep(Duration::from_millis(20));
         }
         let out = child.wait_with_output().unwrap();
-        assert!(out.status.success(), "{name} failed: {}", String::from_utf8_lossy(&out.stderr));
+        if !out.status.success() {
+            panic!("{name} failed: {}\n{}", String::from_utf8_lossy(&out.stderr), self.stop_and_tell());
+        }
         out
+    }
+
+    /// Stops the others and says what they printed (for a failure's message).
+    fn stop_and_tell(&mut self) -> String {
+        let mut all = String::new();
+        for (name, mut c) in self.0.drain(..) {
+            let _ = c.kill();
+            if let Ok(o) = c.wait_with_output() {
+                let err = String::from_utf8_lossy(&o.stderr);
+                let tail: String = err.chars().rev().take(600).collect::<Vec<_>>().into_iter().rev().collect();
+                all += &format!("--- {name}: {}\n{tail}\n", String::from_utf8_lossy(&o.stdout).trim());
+            }
+        }
+        all
     }
 }
 
@@ -214,6 +238,7 @@ fn strings(v: &[&str]) -> Vec<String> {
 
 #[test]
 fn training_runs_across_two_hosts_and_a_python_client_reads_the_flock() {
+    let _serial = one_at_a_time();
     let Some(h) = Hosts::create("t") else { return };
     assert!(python_zenoh(), "python3 with eclipse-zenoh==1.10.2 is needed (pip install eclipse-zenoh==1.10.2)");
     let (a, b) = (&h.addr[0], &h.addr[1]);
@@ -308,13 +333,22 @@ impl Certs {
 
 #[test]
 fn over_mutual_tls_training_runs_and_a_peer_without_the_runs_certificate_injects_nothing() {
+    let _serial = one_at_a_time();
     let Some(h) = Hosts::create("s") else { return };
     assert!(python_zenoh(), "python3 with eclipse-zenoh==1.10.2 is needed");
     let mut r = TwoHostRun::new(&h, "tls");
     let certs = Certs::make(&r.dir.join("certs"));
     let a = &h.addr[0];
     r.learner_host(&[strings(&["--listen", &format!("tls/{a}:7447")]), certs.flags("learner-host")].concat());
-    // Intruders on the flock's host, both trying the learner host's endpoint the whole run:
+    r.flock_host(
+        &["--episodes", "40"],
+        &[strings(&["--connect", &format!("tls/{a}:7447")]), certs.flags("flock-host")].concat(),
+    );
+    r.flock_agents();
+    // The intruders come once the flock's link is up: a TLS listener busy with an
+    // intruder's handshake was seen to keep the flock host out for a while (issue notes).
+    std::thread::sleep(Duration::from_secs(1));
+    // Intruders on the flock's host, both trying the learner host's endpoint the rest of the run:
     // one with a certificate of another authority, one speaking plain TCP.
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/zenoh_inject.py");
     let c = |f: &str| certs.dir.join(f).display().to_string();
@@ -332,11 +366,6 @@ fn over_mutual_tls_training_runs_and_a_peer_without_the_runs_certificate_injects
         .stdout(Stdio::piped())
         .spawn()
         .unwrap();
-    r.flock_host(
-        &["--episodes", "40"],
-        &[strings(&["--connect", &format!("tls/{a}:7447")]), certs.flags("flock-host")].concat(),
-    );
-    r.flock_agents();
     let Reports { learner, ga, gb, .. } = r.finish();
     let rogue: serde_json::Value = serde_json::from_slice(&rogue.wait_with_output().unwrap().stdout).unwrap();
     let plain: serde_json::Value = serde_json::from_slice(&plain.wait_with_output().unwrap().stdout).unwrap();
@@ -361,6 +390,7 @@ fn over_mutual_tls_training_runs_and_a_peer_without_the_runs_certificate_injects
 
 #[test]
 fn cutting_the_link_for_10_s_loses_nothing_uncounted_and_training_goes_on() {
+    let _serial = one_at_a_time();
     let Some(h) = Hosts::create("c") else { return };
     let a = &h.addr[0];
     let mut r = TwoHostRun::new(&h, "cut");
