@@ -280,7 +280,10 @@ impl Bus {
     pub fn wait_for_services(&self, timeout: Duration) -> Result<(), BusError> {
         let start = Instant::now();
         loop {
-            let r = self.node.service_builder(&self.name(Topic::Command)?).event().open();
+            // The weights event is the last service `create_services` makes: once it can be
+            // opened, every service of the run can (opening an earlier one raced with the
+            // simulator still creating the rest).
+            let r = self.node.service_builder(&self.name(Topic::Weights)?).event().open();
             match r {
                 Ok(_) => return Ok(()),
                 Err(e) if start.elapsed() >= timeout => {
