@@ -14,15 +14,17 @@
 
 pub mod config;
 pub mod keys;
+pub mod reliable;
 
 use anyhow::{Result, bail};
 use messages::bus::{Bus, Topic, deliver, publish_weights, refresh, wait};
 use messages::wire::{self, Wire};
 use messages::{LeaderBroadcast, LearnerMetricsMsg, TransitionMsg, flags};
+use reliable::{Ack, Inbox, Outbox, SeqHeader, Verdict};
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, sync_channel};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
 use zenoh::qos::CongestionControl;
@@ -48,7 +50,14 @@ pub struct GatewayOptions {
     pub idle_exit: Duration,
     /// How long to wait for the local services (flock side) at start.
     pub timeout: Duration,
+    /// Flock side: transitions held until the learner host acknowledges them (bounded
+    /// memory: about 130 bytes each); when full, the oldest is dropped and counted.
+    pub outbox: usize,
 }
+
+/// The default `outbox`: 65,536 transitions (about 8.5 MB), over a minute of a 16-follower
+/// flock training at full speed.
+pub const DEFAULT_OUTBOX: usize = 65_536;
 
 /// What went through the gateway.
 #[derive(Debug, Default, Clone, serde::Serialize)]
@@ -57,17 +66,26 @@ pub struct GatewayReport {
     pub sent: BTreeMap<String, u64>,
     /// Messages taken from the network into shared memory, per key suffix.
     pub received: BTreeMap<String, u64>,
-    /// Transitions taken locally while no remote learner subscribed: counted, not sent.
+    /// Learner side: transitions that found no learner process on this host (counted).
     pub transitions_dropped_no_learner: u64,
     /// Network messages refused (wrong length or protocol version).
     pub refused: u64,
     /// Network messages dropped because the gateway's queue was full (the local learner
     /// fell that far behind).
     pub network_queue_full: u64,
-    /// Flock side: transitions the learner side acknowledged having taken.
+    /// Flock side: transitions the learner host acknowledged having written for its learner.
     pub transitions_acked: Option<u64>,
-    /// Flock side: transitions sent and never acknowledged (lost with a cut link).
+    /// Flock side: transitions still unacknowledged when the gateway exited (the learner
+    /// host was unreachable to the end).
     pub transitions_lost_in_transit: Option<u64>,
+    /// Flock side: puts made again after a loss (a cut link, a lost message).
+    pub transitions_resent: Option<u64>,
+    /// Flock side: the oldest transitions dropped because the outbox was full.
+    pub transitions_dropped_outbox_full: Option<u64>,
+    /// Learner side: resent transitions that had arrived already (ignored).
+    pub transitions_duplicate: Option<u64>,
+    /// Learner side: transitions that came after a missing one (ignored, sent again).
+    pub transitions_out_of_order: Option<u64>,
 }
 
 /// Shared counters of the gateway's threads.
@@ -113,7 +131,9 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
     // On the learner side the local writer creates the run's services (and holds them while
     // it runs); everyone else waits for them.
     let (ready_tx, ready_rx) = sync_channel::<Result<(), String>>(1);
-    let (tx, rx) = sync_channel::<(String, Vec<u8>)>(NETWORK_QUEUE);
+    let (tx, rx) = sync_channel::<Incoming>(NETWORK_QUEUE);
+    // The learner side's order of each flock host's numbered transitions.
+    let inbox = Arc::new(Mutex::new(Inbox::default()));
     // The newest weights blob from the network (older ones are worth nothing once it is here).
     let newest_weights: Arc<Mutex<Option<Vec<u8>>>> = Arc::new(Mutex::new(None));
     // Network -> shared memory: one subscriber per key, one thread that writes locally.
@@ -123,8 +143,8 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
     };
     let mut subscribers = Vec::new();
     for suffix in wanted {
-        let tx: SyncSender<(String, Vec<u8>)> = tx.clone();
-        let (cc, slot) = (c.clone(), newest_weights.clone());
+        let tx: SyncSender<Incoming> = tx.clone();
+        let (cc, slot, inbox) = (c.clone(), newest_weights.clone(), inbox.clone());
         let s = session
             .declare_subscriber(keys.of(suffix))
             .callback(move |sample| {
@@ -137,10 +157,28 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
                     }
                     bytes = Vec::new(); // a wake-up: the writer takes the slot
                 }
+                // A numbered transition is taken only in its turn (a resend fills any gap);
+                // one without a number (a third party's) is taken as it comes.
+                let seq = match sample.attachment().map(|a| SeqHeader::decode(&a.to_bytes())) {
+                    None => None,
+                    Some(Some(h)) => Some(h),
+                    Some(None) => {
+                        cc.refused.fetch_add(1, Ordering::Relaxed);
+                        return;
+                    }
+                };
+                let Ok(mut inbox) = inbox.lock() else { return };
+                if let Some(h) = &seq
+                    && inbox.offer(h) != Verdict::Take
+                {
+                    return;
+                }
                 cc.in_flight.fetch_add(1, Ordering::SeqCst);
-                if tx.try_send((suffix.to_string(), bytes)).is_err() {
+                if tx.try_send(Incoming { suffix, bytes, seq }).is_err() {
                     cc.in_flight.fetch_sub(1, Ordering::SeqCst);
-                    if suffix != keys::WEIGHTS {
+                    if let Some(h) = &seq {
+                        inbox.untake(h); // wanted again: the sender resends it
+                    } else if suffix != keys::WEIGHTS {
                         cc.queue_full.fetch_add(1, Ordering::Relaxed);
                     }
                 }
@@ -152,9 +190,9 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
     drop(tx);
     {
         let (run, side, followers, c, stop) = (o.run_id.clone(), o.side, o.followers, c.clone(), stop.clone());
-        let slot = newest_weights.clone();
+        let (slot, inbox) = (newest_weights.clone(), inbox.clone());
         threads.push(std::thread::spawn(move || {
-            write_local(&run, side, followers, rx, &slot, ready_tx, &c, &stop, start)
+            write_local(&run, side, followers, rx, &slot, &inbox, ready_tx, &c, &stop, start)
         }));
     }
     match ready_rx.recv_timeout(o.timeout) {
@@ -162,9 +200,23 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
         Ok(Err(e)) => bail!("{e}"),
         Err(_) => bail!("the run's services did not come up within {:?}", o.timeout),
     }
+    // Flock side: transitions go through the outbox (one thread fills it from shared memory
+    // and never blocks, one puts them and may wait on the network).
+    let outbox = Arc::new((Mutex::new(Outbox::new(sender_id(), o.outbox.max(1))), Condvar::new()));
+    if o.side == Side::Flock {
+        let publisher = session
+            .declare_publisher(keys.of(keys::TRANSITION))
+            .congestion_control(CongestionControl::Block)
+            .wait()
+            .map_err(|e| anyhow::anyhow!("cannot publish {}: {e}", keys.of(keys::TRANSITION)))?;
+        let (run, c2, stop2, ob) = (o.run_id.clone(), c.clone(), stop.clone(), outbox.clone());
+        threads.push(std::thread::spawn(move || fill_outbox(&run, &ob, &c2, &stop2, start)));
+        let (c2, stop2, ob) = (c.clone(), stop.clone(), outbox.clone());
+        threads.push(std::thread::spawn(move || send_outbox(publisher, &ob, &c2, &stop2, start)));
+    }
     // Shared memory -> network: a thread per local topic, each asleep on its event.
     let outgoing: Vec<&str> = match o.side {
-        Side::Flock => vec![keys::TRANSITION, keys::STATE, keys::BROADCAST],
+        Side::Flock => vec![keys::STATE, keys::BROADCAST],
         Side::Learner => vec![keys::WEIGHTS, keys::METRICS],
     };
     for suffix in outgoing {
@@ -173,11 +225,11 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
             .congestion_control(CongestionControl::Block)
             .wait()
             .map_err(|e| anyhow::anyhow!("cannot publish {}: {e}", keys.of(suffix)))?;
-        let (run, c, stop) = (o.run_id.clone(), c.clone(), stop.clone());
-        threads.push(std::thread::spawn(move || read_local(&run, suffix, publisher, &c, &stop, start)));
+        let (run, c, stop, ob) = (o.run_id.clone(), c.clone(), stop.clone(), outbox.clone());
+        threads.push(std::thread::spawn(move || read_local(&run, suffix, publisher, &ob, &c, &stop, start)));
     }
-    // Acknowledgements of transitions: the learner side says how many it took; the flock
-    // side compares with what it sent (the difference at the end was lost in transit).
+    // Acknowledgements of transitions: the learner side says what it wrote and what it
+    // misses; the flock side forgets the one and sends the other again.
     let acked = Arc::new(AtomicU64::new(0));
     let ack_pub = match o.side {
         Side::Learner => Some(
@@ -190,13 +242,18 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
     };
     let _ack_sub = match o.side {
         Side::Flock => {
-            let acked = acked.clone();
+            let (acked, ob) = (acked.clone(), outbox.clone());
             Some(
                 session
                     .declare_subscriber(keys.of(keys::ACK))
                     .callback(move |s| {
-                        if let Ok(b) = <[u8; 8]>::try_from(&*s.payload().to_bytes()) {
-                            acked.fetch_max(u64::from_le_bytes(b), Ordering::SeqCst);
+                        let Some(a) = Ack::decode(&s.payload().to_bytes()) else { return };
+                        if let Ok(mut o) = ob.0.lock()
+                            && a.sender == o.sender()
+                        {
+                            o.ack(&a, Instant::now());
+                            acked.fetch_max(a.taken, Ordering::SeqCst);
+                            ob.1.notify_one();
                         }
                     })
                     .wait()
@@ -205,23 +262,22 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
         }
         Side::Learner => None,
     };
-    let transitions_of =
-        |m: &Mutex<BTreeMap<String, u64>>| m.lock().ok().and_then(|m| m.get(keys::TRANSITION).copied()).unwrap_or(0);
     // Until the run is over: the final state passed and nothing moved for a while (and, on
     // the flock side, every transition sent was acknowledged, or long enough went by).
     let mut tick = 0u64;
     loop {
         std::thread::sleep(Duration::from_millis(50));
         tick += 1;
-        if let Some(p) = &ack_pub
-            && tick.is_multiple_of(4)
-        {
-            let n = transitions_of(&c.received);
-            p.put(n.to_le_bytes().to_vec()).wait().map_err(|e| anyhow::anyhow!("put ack: {e}"))?;
+        // Every 200 ms what was written; at once (within 50 ms) what is missing.
+        if let Some(p) = &ack_pub {
+            let acks = inbox.lock().map(|mut i| i.acks(tick.is_multiple_of(4))).unwrap_or_default();
+            for a in acks {
+                p.put(a.encode().to_vec()).wait().map_err(|e| anyhow::anyhow!("put ack: {e}"))?;
+            }
         }
         let idle = start.elapsed().as_millis() as u64 - c.last_traffic_ms.load(Ordering::Relaxed);
         let settled = o.side == Side::Learner
-            || acked.load(Ordering::SeqCst) >= transitions_of(&c.sent)
+            || outbox.0.lock().map(|o| o.is_empty()).unwrap_or(true)
             || idle > 3 * o.idle_exit.as_millis() as u64;
         let over = c.shutdown_seen.load(Ordering::Relaxed)
             && idle > o.idle_exit.as_millis() as u64
@@ -254,15 +310,15 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
     }
     let sent = c.sent.lock().map(|m| m.clone()).unwrap_or_default();
     let received = c.received.lock().map(|m| m.clone()).unwrap_or_default();
-    let sent_transitions = sent.get(keys::TRANSITION).copied().unwrap_or(0);
-    let acked = acked.load(Ordering::SeqCst);
+    let flock = o.side == Side::Flock;
+    let (held, resent, full) = outbox.0.lock().map(|o| (o.len() as u64, o.resent, o.dropped_full)).unwrap_or_default();
     Ok(GatewayReport {
-        transitions_acked: if o.side == Side::Flock { Some(acked) } else { None },
-        transitions_lost_in_transit: if o.side == Side::Flock {
-            Some(sent_transitions.saturating_sub(acked))
-        } else {
-            None
-        },
+        transitions_acked: flock.then(|| acked.load(Ordering::SeqCst)),
+        transitions_lost_in_transit: flock.then_some(held),
+        transitions_resent: flock.then_some(resent),
+        transitions_dropped_outbox_full: flock.then_some(full),
+        transitions_duplicate: (!flock).then(|| inbox.lock().map(|i| i.duplicates).unwrap_or(0)),
+        transitions_out_of_order: (!flock).then(|| inbox.lock().map(|i| i.out_of_order).unwrap_or(0)),
         sent,
         received,
         transitions_dropped_no_learner: c.dropped.load(Ordering::Relaxed),
@@ -271,14 +327,103 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
     })
 }
 
+/// A message from the network on its way into shared memory.
+struct Incoming {
+    suffix: &'static str,
+    bytes: Vec<u8>,
+    /// A numbered transition's attachment.
+    seq: Option<SeqHeader>,
+}
+
+/// This gateway's identity as a sender of transitions: different for every start, so that a
+/// restarted flock host's numbers are never taken for an old one's.
+fn sender_id() -> u64 {
+    use std::hash::BuildHasher;
+    let t = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos());
+    std::collections::hash_map::RandomState::new().hash_one((std::process::id(), t))
+}
+
+/// The outbox and the condition its sender sleeps on.
+type SharedOutbox = (Mutex<Outbox>, Condvar);
+
+/// Flock side: the followers' transitions from shared memory into the outbox. Never waits
+/// for the network: followers keep flying while the link is down.
+fn fill_outbox(run: &str, outbox: &SharedOutbox, c: &Counters, stop: &AtomicBool, start: Instant) -> Result<()> {
+    let bus = Bus::new(run)?;
+    let sub = bus.transition_subscriber()?;
+    let ev = bus.listener(Topic::Transition)?;
+    while !(stop.load(Ordering::Relaxed) || c.stop.load(Ordering::Relaxed)) {
+        wait(&ev, Duration::from_millis(50))?;
+        let mut took = false;
+        while let Some(s) = sub.receive().map_err(|e| anyhow::anyhow!("receive transitions: {e}"))? {
+            let bytes = s.payload().encode();
+            outbox.0.lock().map_err(|_| anyhow::anyhow!("the outbox lock was poisoned"))?.push(bytes);
+            took = true;
+        }
+        if took {
+            outbox.1.notify_one();
+            c.last_traffic_ms.store(start.elapsed().as_millis() as u64, Ordering::Relaxed);
+        }
+    }
+    Ok(())
+}
+
+/// Flock side: puts the outbox's transitions, each with its number, while a learner host
+/// listens; sends again what the learner host misses or leaves unacknowledged.
+fn send_outbox(
+    publisher: zenoh::pubsub::Publisher<'static>,
+    outbox: &SharedOutbox,
+    c: &Counters,
+    stop: &AtomicBool,
+    start: Instant,
+) -> Result<()> {
+    let poisoned = || anyhow::anyhow!("the outbox lock was poisoned");
+    // Numbers below this were put once already (a put of one again is a resend).
+    let mut first_unput = 0u64;
+    while !(stop.load(Ordering::Relaxed) || c.stop.load(Ordering::Relaxed)) {
+        let batch = {
+            let mut o = outbox.0.lock().map_err(|_| poisoned())?;
+            let now = Instant::now();
+            o.resend_if_stalled(now);
+            let batch = o.to_put(256, now);
+            if batch.is_empty() {
+                drop(outbox.1.wait_timeout(o, Duration::from_millis(50)).map_err(|_| poisoned())?);
+                continue;
+            }
+            batch
+        };
+        // Nobody to put to: keep them (the outbox is bounded) and look again shortly.
+        if !publisher.matching_status().wait().map(|m| m.matching()).unwrap_or(false) {
+            outbox.0.lock().map_err(|_| poisoned())?.unput(batch[0].0.seq);
+            std::thread::sleep(Duration::from_millis(20));
+            continue;
+        }
+        for (h, bytes) in batch {
+            publisher
+                .put(bytes)
+                .attachment(h.encode().to_vec())
+                .wait()
+                .map_err(|e| anyhow::anyhow!("put {}: {e}", keys::TRANSITION))?;
+            if h.seq >= first_unput {
+                first_unput = h.seq + 1;
+                c.count(&c.sent, keys::TRANSITION, start);
+            } else {
+                c.last_traffic_ms.store(start.elapsed().as_millis() as u64, Ordering::Relaxed);
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Writes what the network brings into the local services.
 #[allow(clippy::too_many_arguments)]
 fn write_local(
     run: &str,
     side: Side,
     followers: usize,
-    rx: Receiver<(String, Vec<u8>)>,
+    rx: Receiver<Incoming>,
     newest_weights: &Mutex<Option<Vec<u8>>>,
+    inbox: &Mutex<Inbox>,
     ready: SyncSender<Result<(), String>>,
     c: &Counters,
     stop: &AtomicBool,
@@ -310,7 +455,7 @@ fn write_local(
     let transition_ev = bus.notifier(Topic::Transition)?;
     let mut patient = true;
     while !(stop.load(Ordering::Relaxed) || c.stop.load(Ordering::Relaxed)) {
-        let (suffix, bytes) = match rx.recv_timeout(Duration::from_millis(50)) {
+        let Incoming { suffix, bytes, seq } = match rx.recv_timeout(Duration::from_millis(50)) {
             Ok(m) => m,
             Err(RecvTimeoutError::Timeout) => {
                 // A follower that subscribed since the last blob gets it (history 1) only once
@@ -322,7 +467,7 @@ fn write_local(
             }
             Err(RecvTimeoutError::Disconnected) => break,
         };
-        let ok = match suffix.as_str() {
+        let ok = match suffix {
             keys::WEIGHTS => match newest_weights.lock().ok().and_then(|mut s| s.take()) {
                 // Taken already by an earlier wake-up.
                 None => {
@@ -350,18 +495,28 @@ fn write_local(
                 }
                 Err(_) => false,
             },
-            keys::TRANSITION => match TransitionMsg::decode(&bytes) {
-                Ok(t) => {
-                    if let Some(p) = &transitions {
+            keys::TRANSITION => {
+                let delivered = match TransitionMsg::decode(&bytes) {
+                    Ok(t) => match &transitions {
                         // Backpressure while the learner lives; counted as dropped when not.
-                        if !deliver(p, &transition_ev, t, &mut patient)? {
-                            c.dropped.fetch_add(1, Ordering::Relaxed);
+                        Some(p) => {
+                            let ok = deliver(p, &transition_ev, t, &mut patient)?;
+                            if !ok {
+                                c.dropped.fetch_add(1, Ordering::Relaxed);
+                            }
+                            Some(ok)
                         }
-                    }
-                    true
+                        None => Some(false),
+                    },
+                    Err(_) => None,
+                };
+                if let Some(h) = &seq
+                    && let Ok(mut i) = inbox.lock()
+                {
+                    i.written(h, delivered == Some(true));
                 }
-                Err(_) => false,
-            },
+                delivered.is_some()
+            }
             keys::STATE => match wire::decode_states(&bytes) {
                 Ok(s) => {
                     if s.first().is_some_and(|u| u.tick.flags & flags::SHUTDOWN != 0) {
@@ -380,7 +535,7 @@ fn write_local(
             other => bail!("no local writer for key {other}"),
         };
         if ok {
-            c.count(&c.received, &suffix, start);
+            c.count(&c.received, suffix, start);
         } else {
             c.refused.fetch_add(1, Ordering::Relaxed);
         }
@@ -394,6 +549,7 @@ fn read_local(
     run: &str,
     suffix: &'static str,
     publisher: zenoh::pubsub::Publisher<'static>,
+    outbox: &SharedOutbox,
     c: &Counters,
     stop: &AtomicBool,
     start: Instant,
@@ -406,32 +562,6 @@ fn read_local(
         Ok(())
     };
     match suffix {
-        keys::TRANSITION => {
-            let sub = bus.transition_subscriber()?;
-            let ev = bus.listener(Topic::Transition)?;
-            let matching = || publisher.matching_status().wait().map(|m| m.matching()).unwrap_or(false);
-            // Like a follower with its learner: wait for a remote learner (backpressure onto
-            // the followers) up to LEARNER_PATIENCE, then count transitions as dropped
-            // without waiting until one is there again.
-            let mut patient = true;
-            while !done() {
-                wait(&ev, Duration::from_millis(50))?;
-                while let Some(s) = sub.receive().map_err(|e| anyhow::anyhow!("receive transitions: {e}"))? {
-                    let since = Instant::now();
-                    let mut learner = matching();
-                    while !learner && patient && since.elapsed() < messages::bus::LEARNER_PATIENCE && !done() {
-                        std::thread::sleep(Duration::from_millis(10));
-                        learner = matching();
-                    }
-                    patient = learner;
-                    if learner {
-                        put(s.payload().encode())?;
-                    } else {
-                        c.dropped.fetch_add(1, Ordering::Relaxed);
-                    }
-                }
-            }
-        }
         keys::STATE => {
             let sub = bus.state_subscriber()?;
             let ev = bus.listener(Topic::State)?;
@@ -440,6 +570,11 @@ fn read_local(
                 while let Some(s) = sub.receive().map_err(|e| anyhow::anyhow!("receive states: {e}"))? {
                     if s.payload().first().is_some_and(|u| u.tick.flags & flags::SHUTDOWN != 0) {
                         c.shutdown_seen.store(true, Ordering::Relaxed);
+                        // The final state goes once the learner host has every transition:
+                        // a learner that sees it takes the run for over.
+                        while !done() && !outbox.0.lock().map(|o| o.is_empty()).unwrap_or(true) {
+                            std::thread::sleep(Duration::from_millis(10));
+                        }
                     }
                     put(wire::encode_states(s.payload()))?;
                 }

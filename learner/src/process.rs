@@ -137,6 +137,7 @@ pub fn run(
     let mut held: BTreeMap<(u64, u32), Vec<TransitionMsg>> = BTreeMap::new();
     let mut held_since = Instant::now();
     let mut shutdown = false;
+    let mut final_look = false;
     let mut last_heard = Instant::now();
     let mut last_progress = Instant::now();
     loop {
@@ -215,7 +216,12 @@ pub fn run(
             }
         }
         if shutdown && !got_any && held.is_empty() {
-            break;
+            if final_look {
+                break;
+            }
+            // One more look: a transition written just before the final state came.
+            final_look = true;
+            continue;
         }
         if !got_any {
             // A follower that subscribed since the last blob gets it (history 1) only once

@@ -271,7 +271,8 @@ fn training_runs_across_two_hosts_and_a_python_client_reads_the_flock() {
     assert_eq!(learner["per_follower"], serde_json::json!([0, 1200, 1200]));
     assert_eq!(gb["sent"]["learner/transition"], 2400, "{gb}");
     assert_eq!(ga["received"]["learner/transition"], 2400, "{ga}");
-    assert_eq!(gb["transitions_dropped_no_learner"], 0);
+    assert_eq!(gb["transitions_acked"], 2400, "{gb}");
+    assert_eq!((&gb["transitions_lost_in_transit"], &gb["transitions_dropped_outbox_full"]), (&0.into(), &0.into()));
     // Weights reached the remote followers (they flew versions past the initial actor).
     assert!(ga["sent"]["learner/weights"].as_u64().unwrap() > 1, "{ga}");
     assert!(f1["weights_version"].as_u64().unwrap() > 0 && f2["weights_version"].as_u64().unwrap() > 0, "{f1} {f2}");
@@ -308,7 +309,7 @@ impl Certs {
         }
         // Version 3 certificates (rustls refuses version 1): give them extensions.
         std::fs::write(dir.join("ext.cnf"), "basicConstraints=CA:FALSE\nsubjectAltName=DNS:localhost\n").unwrap();
-        for (name, ca) in [("learner-host", "ca"), ("flock-host", "ca"), ("rogue", "rogue-ca")] {
+        for (name, ca) in [("learner-host", "ca"), ("flock-host", "ca"), ("stranger", "ca"), ("rogue", "rogue-ca")] {
             sh(&format!(
                 "openssl req -newkey rsa:2048 -nodes -keyout {name}.key -out {name}.csr -subj /CN={name} && \
                  openssl x509 -req -in {name}.csr -CA {ca}.pem -CAkey {ca}.key -CAcreateserial -out {name}.pem -days 2 -extfile ext.cnf"
@@ -331,36 +332,47 @@ impl Certs {
     }
 }
 
-/// Ignored in the default run: over TLS, Zenoh 1.10.2 links in these namespaces lose
-/// messages and were seen to stall under the suite's load (issue 5's notes), which makes the
-/// test fail at times for reasons outside flock. Run it with `cargo test --release -p
-/// flock-tests --test network -- --ignored`.
+/// Over TLS links between these namespaces Zenoh 1.10.2 loses a few messages now and then
+/// (bursts of 2-4 puts, seen at every second run; plain TCP loses none): the gateways' resend
+/// makes up for it, and the test demands every transition.
 #[test]
-#[ignore = "TLS links of Zenoh 1.10.2 are flaky under load here; see issue 5's notes"]
-fn over_mutual_tls_training_runs_and_a_peer_without_the_runs_certificate_injects_nothing() {
+fn over_mutual_tls_training_runs_and_peers_without_the_runs_certificate_or_name_inject_nothing() {
     let _serial = one_at_a_time();
     let Some(h) = Hosts::create("s") else { return };
     assert!(python_zenoh(), "python3 with eclipse-zenoh==1.10.2 is needed");
     let mut r = TwoHostRun::new(&h, "tls");
     let certs = Certs::make(&r.dir.join("certs"));
     let a = &h.addr[0];
-    r.learner_host(&[strings(&["--listen", &format!("tls/{a}:7447")]), certs.flags("learner-host")].concat());
+    // Access control on top: each host takes the run's data only from the other's name.
+    r.learner_host(
+        &[strings(&["--listen", &format!("tls/{a}:7447"), "--allow", "flock-host"]), certs.flags("learner-host")]
+            .concat(),
+    );
     r.flock_host(
         &["--episodes", "40"],
-        &[strings(&["--connect", &format!("tls/{a}:7447")]), certs.flags("flock-host")].concat(),
+        &[strings(&["--connect", &format!("tls/{a}:7447"), "--allow", "learner-host"]), certs.flags("flock-host")]
+            .concat(),
     );
     r.flock_agents();
     // The intruders come once the flock's link is up: a TLS listener busy with an
     // intruder's handshake was seen to keep the flock host out for a while (issue notes).
     std::thread::sleep(Duration::from_secs(1));
-    // Intruders on the flock's host, both trying the learner host's endpoint the rest of the run:
-    // one with a certificate of another authority, one speaking plain TCP.
+    // Intruders on the flock's host, all trying the learner host's endpoint the rest of the
+    // run: one with a certificate of another authority, one speaking plain TCP, and one with
+    // a certificate of the run's own authority but a name the learner host does not allow.
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/zenoh_inject.py");
     let c = |f: &str| certs.dir.join(f).display().to_string();
     let rogue = h
         .cmd(1, Path::new("python3"))
         .arg(&script)
         .args([&format!("tls/{a}:7447"), &r.run, "8", &c("rogue-ca.pem"), &c("rogue.pem"), &c("rogue.key")])
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stranger = h
+        .cmd(1, Path::new("python3"))
+        .arg(&script)
+        .args([&format!("tls/{a}:7447"), &r.run, "8", &c("ca.pem"), &c("stranger.pem"), &c("stranger.key")])
         .stdout(Stdio::piped())
         .spawn()
         .unwrap();
@@ -372,29 +384,29 @@ fn over_mutual_tls_training_runs_and_a_peer_without_the_runs_certificate_injects
         .spawn()
         .unwrap();
     let Reports { learner, ga, gb, .. } = r.finish();
+    eprintln!("over TLS: {gb}\n{ga}");
     let rogue: serde_json::Value = serde_json::from_slice(&rogue.wait_with_output().unwrap().stdout).unwrap();
     let plain: serde_json::Value = serde_json::from_slice(&plain.wait_with_output().unwrap().stdout).unwrap();
+    let stranger: serde_json::Value = serde_json::from_slice(&stranger.wait_with_output().unwrap().stdout).unwrap();
     // The intruders did try (their puts went nowhere) ...
-    assert!(rogue["puts"].as_u64().unwrap() > 100 && plain["puts"].as_u64().unwrap() > 100, "{rogue} {plain}");
-    // ... and the learner got the flock's transitions and nothing else: an injected one
-    // (follower 1, the last step of episode 1000) would push follower 1 past its 40 x 30
-    // and count a follower-episode the run never flew. (Known, not yet explained: over TLS
-    // links between these namespaces Zenoh 1.10.2 lost 0.2-2.5 % of the messages put, with
-    // or without intruders, where plain TCP loses none (the test above); the gateways'
-    // reports show it (sent by one, not received by the other). The bound below allows it.)
-    let per = learner["per_follower"].as_array().unwrap();
-    assert!(per[1].as_u64().unwrap() <= 1200 && per[2].as_u64().unwrap() <= 1200, "{learner}");
-    let got = learner["transitions"].as_u64().unwrap();
-    assert!(got >= 2280, "{learner}\n{ga}\n{gb}");
-    assert_eq!(ga["received"]["learner/transition"].as_u64(), Some(got), "{ga}");
+    for i in [&rogue, &plain, &stranger] {
+        assert!(i["puts"].as_u64().unwrap() > 100, "{rogue} {plain} {stranger}");
+    }
+    // ... and the learner got the flock's transitions, every one (what a TLS link lost on
+    // the way was sent again), and nothing else: an injected one (follower 1, the last step
+    // of episode 1000) would push follower 1 past its 40 x 30 and count a follower-episode
+    // the run never flew.
+    assert_eq!(learner["per_follower"], serde_json::json!([0, 1200, 1200]), "{learner}\n{ga}\n{gb}");
+    assert_eq!(ga["received"]["learner/transition"], 2400, "{ga}");
     assert_eq!(gb["sent"]["learner/transition"], 2400, "{gb}");
+    assert_eq!(gb["transitions_acked"], 2400, "{gb}");
     assert_eq!(ga["refused"], 0);
     assert_eq!(learner["rejected_follower"], 0);
     assert!(learner["episodes"].as_u64().unwrap() <= 80, "{learner}");
 }
 
 #[test]
-fn cutting_the_link_for_10_s_loses_nothing_uncounted_and_training_goes_on() {
+fn cutting_the_link_for_10_s_loses_no_transition_and_training_goes_on() {
     let _serial = one_at_a_time();
     let Some(h) = Hosts::create("c") else { return };
     let a = &h.addr[0];
@@ -410,22 +422,22 @@ fn cutting_the_link_for_10_s_loses_nothing_uncounted_and_training_goes_on() {
     assert!(ip(&["-n", &h.ns[0], "link", "set", link, "up"]), "restore {link}");
     let Reports { sim, f1, f2, learner, ga, gb } = r.finish();
     let n = |v: &serde_json::Value| v.as_u64().unwrap();
-    // The followers flew the whole run on the weights they had.
+    // The followers flew the whole run on the weights they had, and never had to drop a
+    // transition (their gateway takes them whatever the link does).
     assert_eq!(sim["steps"], 240);
-    let sent = n(&f1["transitions_sent"]) + n(&f2["transitions_sent"]);
-    let dropped_by_followers = n(&f1["transitions_dropped"]) + n(&f2["transitions_dropped"]);
-    assert_eq!(sent + dropped_by_followers, 480, "{f1} {f2}");
-    // Every transition is accounted for: inserted by the learner, dropped while no learner
-    // was reachable, or sent and never acknowledged (lost with the link): all counted.
-    let gsent = n(&gb["sent"]["learner/transition"]);
-    let dropped = n(&gb["transitions_dropped_no_learner"]);
-    assert_eq!(gsent + dropped, sent, "{gb}");
-    assert_eq!(gb["transitions_acked"], learner["transitions"], "{gb}\n{learner}");
-    assert_eq!(n(&gb["transitions_lost_in_transit"]), gsent - n(&learner["transitions"]), "{gb}");
-    assert_eq!(ga["received"]["learner/transition"], learner["transitions"]);
-    // The cut cost something, and it was counted (dropped while Zenoh knew the link dead,
-    // lost in transit while it did not yet).
-    assert!(dropped + n(&gb["transitions_lost_in_transit"]) > 0, "the cut went unnoticed: {gb}");
+    assert_eq!(n(&f1["transitions_sent"]) + n(&f2["transitions_sent"]), 480, "{f1} {f2}");
+    assert_eq!(n(&f1["transitions_dropped"]) + n(&f2["transitions_dropped"]), 0, "{f1} {f2}");
+    // Nothing was lost: the gateway held what the cut link could not carry and sent again
+    // what it had put into the dead link; the learner took every transition once.
+    assert_eq!(learner["transitions"], 480, "{learner}\n{gb}\n{ga}");
+    assert_eq!(gb["sent"]["learner/transition"], 480, "{gb}");
+    assert_eq!(gb["transitions_acked"], 480, "{gb}");
+    assert_eq!((n(&gb["transitions_lost_in_transit"]), n(&gb["transitions_dropped_outbox_full"])), (0, 0), "{gb}");
+    assert_eq!(ga["received"]["learner/transition"], 480, "{ga}");
+    eprintln!(
+        "after the cut: {} transitions resent, {} duplicates ignored",
+        gb["transitions_resent"], ga["transitions_duplicate"]
+    );
     // The link came back by itself and training went on: the last episode's transitions
     // reached the learner.
     assert_eq!(learner["world_episodes"], 8, "{learner}");

@@ -25,6 +25,10 @@ struct Args {
     /// Once the simulator's final state has passed, exit after this long without traffic.
     #[arg(long, default_value_t = 3000)]
     idle_exit_ms: u64,
+    /// Flock side: transitions held until the learner host acknowledges them; when full
+    /// (the learner host unreachable for long), the oldest is dropped and counted.
+    #[arg(long, default_value_t = gateway::DEFAULT_OUTBOX as u64, value_parser = clap::value_parser!(u64).range(1..=16_777_216))]
+    outbox: u64,
     /// How long to wait for the run's services to come up (milliseconds).
     #[arg(long, default_value_t = 30_000)]
     timeout_ms: u64,
@@ -46,6 +50,7 @@ fn main() -> ExitCode {
         zenoh: a.zenoh.with_defaults(a.side == Side::Learner),
         idle_exit: Duration::from_millis(a.idle_exit_ms),
         timeout: Duration::from_millis(a.timeout_ms),
+        outbox: a.outbox as usize,
     };
     match gateway::run(&o, stop) {
         Ok(r) => {
