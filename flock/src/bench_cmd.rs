@@ -9,20 +9,32 @@
 //!   taken the blob (`follower::weights::LiveWeights`, the follower's code) and run one
 //!   forward pass of its actor over it, in place.
 //!
+//! - throughput: N followers push as fast as they can; transitions per second the learner
+//!   takes, from the first to the last.
+//!
 //! The driver plays the simulator (it owns the services) and the learner; it starts itself
 //! again as hidden `flock bench peer` processes that play the followers. Times are
 //! CLOCK_REALTIME nanoseconds, one clock for every process of the machine; a sender stamps
 //! its send time into the transition's `tick.seed` (the benchmark's own convention: these
 //! transitions never reach a learner's buffers).
+//!
+//! `--across veth` measures every figure again with the learner on another "host": two
+//! network namespaces joined by a veth pair (made by the benchmark; needs root), a gateway
+//! on each, Zenoh over TCP between them, each host its own shared-memory domain. The driver
+//! plays the simulator in the flock host's domain and the learner in the learner host's
+//! (`Bus::in_domain`); the followers run in the flock host's domain.
 
 use crate::fly_cmd::new_run_id;
+use crate::netns::Hosts;
 use anyhow::{Context, Result, bail, ensure};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::subscriber::Subscriber;
 use messages::bus::{Bus, Ipc, Topic, deliver, publish_weights, refresh, wait};
 use messages::{FAMILY_TRAIN, PROTOCOL_VERSION, Tick, TransitionMsg, WeightsHeader};
 use nn::{Activation, Mlp, MlpSpec};
+use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicU16, Ordering};
 use std::time::{Duration, Instant};
 
 #[derive(Debug, clap::Subcommand)]
@@ -49,9 +61,21 @@ pub struct TransportArgs {
     /// asleep when a transition comes, as between a flock's control steps.
     #[arg(long, default_value_t = 50)]
     pub gap_us: u64,
+    /// Transitions each follower pushes, without pause, for the throughput figure.
+    #[arg(long, default_value_t = 20_000, value_parser = clap::value_parser!(u64).range(100..))]
+    pub burst: u64,
+    /// Measure every figure again with the learner on another host across this link.
+    #[arg(long, value_enum)]
+    pub across: Option<Across>,
     /// Print one JSON object instead of the table.
     #[arg(long)]
     pub json: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Across {
+    /// Two network namespaces on this machine joined by a veth pair (needs root).
+    Veth,
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -127,30 +151,99 @@ pub fn run(b: Bench) -> Result<()> {
     }
 }
 
+/// Where a figure's processes run.
+enum Topology {
+    /// All on this machine's shared memory.
+    Local,
+    /// The learner on host 0, the followers on host 1, a gateway on each.
+    Veth { hosts: Hosts, gateway: PathBuf },
+}
+
+impl Topology {
+    fn veth() -> Result<Topology> {
+        let me = std::env::current_exe().context("cannot locate the flock binary")?;
+        let gateway = me.with_file_name("gateway");
+        ensure!(
+            gateway.exists(),
+            "{} not found: build every binary first (cargo build --release --workspace --bins)",
+            gateway.display()
+        );
+        let hosts = Hosts::create("bn").context("--across veth")?;
+        Ok(Topology::Veth { hosts, gateway })
+    }
+}
+
+/// A fresh port for each figure's learner host (a closed listener's port can linger).
+static NEXT_PORT: AtomicU16 = AtomicU16::new(7447);
+
 /// The driver's side of one figure: a fresh run (services sized for `n` followers), `n`
 /// peers of `role`, ready once every peer said so.
 struct Stage {
-    bus: Bus,
+    /// Where the driver plays the learner (the same bus as the simulator's when local).
+    learner: Bus,
+    /// The simulator's bus on the flock host, when that is another domain.
+    _flock: Option<Bus>,
     _ports: messages::bus::SimulatorPorts,
     peers: Vec<Child>,
+    gateways: Vec<Child>,
 }
 
 impl Stage {
-    fn start(n: u32, role: &str, count: u64, gap_us: u64) -> Result<Stage> {
-        let bus = Bus::new(&new_run_id("bench"))?;
-        let ports = bus.create_services(n as usize + 1)?;
+    fn start(n: u32, role: &str, count: u64, gap_us: u64, topology: &Topology) -> Result<Stage> {
+        let run = new_run_id("bench");
         let me = std::env::current_exe().context("cannot locate the flock binary")?;
-        let mut peers = Vec::new();
+        let mut peer = Command::new(&me);
+        let (learner, flock, ports, gateways) = match topology {
+            Topology::Local => {
+                let bus = Bus::new(&run)?;
+                let ports = bus.create_services(n as usize + 1)?;
+                (bus, None, ports, Vec::new())
+            }
+            Topology::Veth { hosts, gateway } => {
+                let flock = Bus::in_domain(&run, &hosts.ns[1])?;
+                let ports = flock.create_services(n as usize + 1)?;
+                let endpoint = format!("tcp/{}:{}", hosts.addr[0], NEXT_PORT.fetch_add(1, Ordering::Relaxed));
+                let spawn = |c: &mut Command| c.stdout(Stdio::null()).stderr(Stdio::null()).spawn();
+                let mut gateways = vec![
+                    spawn(
+                        hosts
+                            .cmd(0, gateway)
+                            .args(["--run-id", &run, "--side", "learner", "--followers", &n.to_string()])
+                            .args(["--listen", &endpoint]),
+                    )
+                    .context("cannot start the learner host's gateway")?,
+                ];
+                let learner = Bus::in_domain(&run, &hosts.ns[0])?;
+                learner.wait_for_services(PATIENCE).context("the learner host's gateway did not come up")?;
+                // An outbox big enough for the throughput figure's burst: nothing is dropped.
+                gateways.push(
+                    spawn(
+                        hosts
+                            .cmd(1, gateway)
+                            .args(["--run-id", &run, "--side", "flock", "--connect", &endpoint])
+                            .args(["--outbox", "16000000"]),
+                    )
+                    .context("cannot start the flock host's gateway")?,
+                );
+                peer.env(messages::bus::SHM_DOMAIN_ENV, &hosts.ns[1]);
+                (learner, Some(flock), ports, gateways)
+            }
+        };
+        let mut stage = Stage { learner, _flock: flock, _ports: ports, peers: Vec::new(), gateways };
         for id in 1..=n {
-            let child = Command::new(&me)
-                .args(["bench", "peer", "--run-id", bus.run_id(), "--role", role])
+            let child = peer
+                .args(["bench", "peer", "--run-id", &run, "--role", role])
                 .args(["--id", &id.to_string(), "--count", &count.to_string(), "--gap-us", &gap_us.to_string()])
                 .stdout(Stdio::piped())
                 .spawn()
                 .context("cannot start a benchmark peer")?;
-            peers.push(child);
+            stage.peers.push(child);
+            peer = Command::new(&me);
+            if let Topology::Veth { hosts, .. } = topology {
+                peer.env(messages::bus::SHM_DOMAIN_ENV, &hosts.ns[1]);
+            }
         }
-        Ok(Stage { bus, _ports: ports, peers })
+        Ok(stage)
     }
 
     /// Waits until every peer has sent its READY mark on the transition channel.
@@ -187,59 +280,130 @@ impl Drop for Stage {
             let _ = c.kill();
             let _ = c.wait();
         }
+        // Gateways stop cleanly on SIGINT (and leave their shared memory tidy).
+        for c in &mut self.gateways {
+            let _ = Command::new("kill").args(["-INT", &c.id().to_string()]).status();
+        }
+        let since = Instant::now();
+        for c in &mut self.gateways {
+            while c.try_wait().ok().flatten().is_none() && since.elapsed() < Duration::from_secs(5) {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            let _ = c.kill();
+            let _ = c.wait();
+        }
     }
+}
+
+/// Every figure over one topology.
+#[derive(Debug, serde::Serialize)]
+struct Figures {
+    transition_push_1_follower: Latency,
+    transition_send_call_1_follower: Latency,
+    transition_push_n_followers: Latency,
+    weights_to_every_follower: Latency,
+    weights_publish_call: Latency,
+    /// Transitions per second the learner took from N followers pushing without pause.
+    throughput_transitions_per_s: f64,
+}
+
+fn figures(a: &TransportArgs, spec: &MlpSpec, t: &Topology) -> Result<Figures> {
+    let one = push_figure(1, a.transitions, a.gap_us, t)?;
+    let many = push_figure(a.followers, a.transitions, a.gap_us, t)?;
+    let weights = weights_figure(a.followers, a.weights, spec, t)?;
+    let burst = push_figure(a.followers, a.burst, 0, t)?;
+    Ok(Figures {
+        transition_push_1_follower: one.latency,
+        transition_send_call_1_follower: one.send_call,
+        transition_push_n_followers: many.latency,
+        weights_to_every_follower: weights.0,
+        weights_publish_call: weights.1,
+        throughput_transitions_per_s: burst.per_second,
+    })
 }
 
 fn transport(a: TransportArgs) -> Result<()> {
     let spec = actor_spec();
-    let one = push_figure(1, &a)?;
-    let many = push_figure(a.followers, &a)?;
-    let weights = weights_figure(a.followers, a.weights, &spec)?;
-    let report = serde_json::json!({
-        "transition_push_1_follower": one.0,
-        "transition_send_call_1_follower": one.1,
-        "transition_push_n_followers": many.0,
-        "followers": a.followers,
-        "weights_to_every_follower": weights.0,
-        "weights_publish_call": weights.1,
-        "actor_parameters": spec.num_params(),
-        "gap_us": a.gap_us,
-    });
+    let local = figures(&a, &spec, &Topology::Local)?;
+    let across = match a.across {
+        Some(Across::Veth) => Some(figures(&a, &spec, &Topology::veth()?)?),
+        None => None,
+    };
     if a.json {
+        let mut report = serde_json::to_value(&local)?;
+        report["followers"] = a.followers.into();
+        report["actor_parameters"] = spec.num_params().into();
+        report["gap_us"] = a.gap_us.into();
+        if let Some(x) = &across {
+            report["across_veth"] = serde_json::to_value(x)?;
+        }
         println!("{report}");
         return Ok(());
     }
-    let row = |name: &str, l: &Latency| {
-        println!("{name:<52} {:>9.2} {:>9.2} {:>9.1} {:>8}", l.p50_us, l.p99_us, l.max_us, l.samples)
+    let mut head = format!("{:<50} {:>18}", "p50 / p99 in us", "iceoryx2, 1 host");
+    if across.is_some() {
+        head += &format!(" {:>24}", "Zenoh across veth");
+    }
+    println!("{head}");
+    let row = |name: &str, f: fn(&Figures) -> &Latency| {
+        let cell = |l: &Latency| format!("{:.1} / {:.1}", l.p50_us, l.p99_us);
+        let mut line = format!("{name:<50} {:>18}", cell(f(&local)));
+        if let Some(x) = &across {
+            line += &format!(" {:>24}", cell(f(x)));
+        }
+        println!("{line}");
     };
-    println!(
-        "{:<52} {:>9} {:>9} {:>9} {:>8}",
-        "iceoryx2, processes on this machine", "p50 us", "p99 us", "max us", "samples"
+    row("transition push, 1 follower -> sleeping learner", |f| &f.transition_push_1_follower);
+    row("  of which the follower's deliver() call", |f| &f.transition_send_call_1_follower);
+    row(&format!("transition push, {} followers at once", a.followers), |f| &f.transition_push_n_followers);
+    row(&format!("weights ({} f32) -> all {} followers run them", spec.num_params(), a.followers), |f| {
+        &f.weights_to_every_follower
+    });
+    row("  of which the learner's publish_weights() call", |f| &f.weights_publish_call);
+    let mut line = format!(
+        "{:<50} {:>18.0}",
+        format!("throughput, {} followers (transitions/s)", a.followers),
+        local.throughput_transitions_per_s
     );
-    row("transition push, 1 follower -> sleeping learner", &one.0);
-    row("  of which the follower's deliver() call", &one.1);
-    row(&format!("transition push, {} followers at once", a.followers), &many.0);
-    row(&format!("weights ({} f32) -> all {} followers run them", spec.num_params(), a.followers), &weights.0);
-    row("  of which the learner's publish_weights() call", &weights.1);
+    if let Some(x) = &across {
+        line += &format!(
+            " {:>24}",
+            format!(
+                "{:.0} ({:.2}x)",
+                x.throughput_transitions_per_s,
+                x.throughput_transitions_per_s / local.throughput_transitions_per_s
+            )
+        );
+    }
+    println!("{line}");
     Ok(())
 }
 
-/// Transition push latency with `n` followers pushing at once; with the first follower's
-/// own cost of the send call.
-fn push_figure(n: u32, a: &TransportArgs) -> Result<(Latency, Latency)> {
-    let stage = Stage::start(n, "push", a.transitions, a.gap_us)?;
-    let sub = stage.bus.transition_subscriber()?;
-    let ev = stage.bus.listener(Topic::Transition)?;
-    let weights = stage.bus.weights_publisher(1)?;
-    let weights_ev = stage.bus.notifier(Topic::Weights)?;
+/// What one push figure measured.
+struct Pushed {
+    latency: Latency,
+    /// The first follower's own cost of its send calls.
+    send_call: Latency,
+    /// Transitions taken per second, first to last.
+    per_second: f64,
+}
+
+/// Transition push latency with `n` followers pushing `count` each at once, `gap_us` apart.
+fn push_figure(n: u32, count: u64, gap_us: u64, t: &Topology) -> Result<Pushed> {
+    let stage = Stage::start(n, "push", count, gap_us, t)?;
+    let sub = stage.learner.transition_subscriber()?;
+    let ev = stage.learner.listener(Topic::Transition)?;
+    let weights = stage.learner.weights_publisher(1)?;
+    let weights_ev = stage.learner.notifier(Topic::Weights)?;
     // The go signal is a weights blob (version 1).
     stage.wait_ready(&sub, &ev)?;
     refresh(&weights)?;
     let go = WeightsHeader { protocol: PROTOCOL_VERSION, _pad: 0, version: 1, layout_hash: 0, sigma: 0.0 };
     publish_weights(&weights, &weights_ev, go, &[0.0])?;
-    let want = n as u64 * a.transitions;
+    let want = n as u64 * count;
     let mut lat = Vec::with_capacity(want as usize);
     let mut last = Instant::now();
+    let mut first = None;
     while (lat.len() as u64) < want {
         ensure!(last.elapsed() < PATIENCE, "transitions stopped coming ({} of {want})", lat.len());
         wait(&ev, Duration::from_millis(50))?;
@@ -248,29 +412,32 @@ fn push_figure(n: u32, a: &TransportArgs) -> Result<(Latency, Latency)> {
             if s.payload().tick.step == DATA {
                 lat.push(t.saturating_sub(s.payload().tick.seed));
                 last = Instant::now();
+                first.get_or_insert(last);
             }
         }
     }
+    let span = first.map_or(0.0, |f| (last - f).as_secs_f64());
     let outs = stage.finish()?;
-    let first: serde_json::Value = serde_json::from_str(outs[0].trim()).context("a peer's report")?;
-    let send: Latency = Latency {
-        samples: first["samples"].as_u64().unwrap_or(0) as usize,
-        p50_us: first["p50_us"].as_f64().unwrap_or(f64::NAN),
-        p99_us: first["p99_us"].as_f64().unwrap_or(f64::NAN),
-        max_us: first["max_us"].as_f64().unwrap_or(f64::NAN),
+    let report: serde_json::Value = serde_json::from_str(outs[0].trim()).context("a peer's report")?;
+    let send_call: Latency = Latency {
+        samples: report["samples"].as_u64().unwrap_or(0) as usize,
+        p50_us: report["p50_us"].as_f64().unwrap_or(f64::NAN),
+        p99_us: report["p99_us"].as_f64().unwrap_or(f64::NAN),
+        max_us: report["max_us"].as_f64().unwrap_or(f64::NAN),
     };
-    Ok((Latency::of(lat)?, send))
+    let per_second = if span > 0.0 { (want - 1) as f64 / span } else { f64::NAN };
+    Ok(Pushed { latency: Latency::of(lat)?, send_call, per_second })
 }
 
 /// Time from publishing a weights blob until every one of `n` followers has copied it into
 /// its actor, over `count` blobs (one at a time).
-fn weights_figure(n: u32, count: u64, spec: &MlpSpec) -> Result<(Latency, Latency)> {
+fn weights_figure(n: u32, count: u64, spec: &MlpSpec, t: &Topology) -> Result<(Latency, Latency)> {
     // Versions 2..=count+1 are measured; version 1 is the go signal.
-    let stage = Stage::start(n, "weights", count + 1, 0)?;
-    let sub = stage.bus.transition_subscriber()?;
-    let ev = stage.bus.listener(Topic::Transition)?;
-    let weights = stage.bus.weights_publisher(spec.num_params())?;
-    let weights_ev = stage.bus.notifier(Topic::Weights)?;
+    let stage = Stage::start(n, "weights", count + 1, 0, t)?;
+    let sub = stage.learner.transition_subscriber()?;
+    let ev = stage.learner.listener(Topic::Transition)?;
+    let weights = stage.learner.weights_publisher(spec.num_params())?;
+    let weights_ev = stage.learner.notifier(Topic::Weights)?;
     let params: Vec<f32> = (0..spec.num_params()).map(|i| (i % 97) as f32 * 1e-3).collect();
     let header = |version| WeightsHeader {
         protocol: PROTOCOL_VERSION,

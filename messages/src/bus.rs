@@ -105,20 +105,26 @@ pub const SHM_DOMAIN_ENV: &str = "FLOCK_SHM_DOMAIN";
 /// the shared-memory domain if `FLOCK_SHM_DOMAIN` is set.
 fn shm_config() -> Result<&'static Config, BusError> {
     static CONFIG: std::sync::OnceLock<Result<Config, String>> = std::sync::OnceLock::new();
-    let c = CONFIG.get_or_init(|| {
-        let mut c = Config::global_config().clone();
-        if let Ok(domain) = std::env::var(SHM_DOMAIN_ENV) {
-            let ok = !domain.is_empty()
-                && domain.len() <= 32
-                && domain.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
-            if !ok {
-                return Err(format!("{SHM_DOMAIN_ENV}={domain:?}: use 1-32 letters, digits or '_'"));
-            }
-            c.global.prefix = FileName::new(format!("iox2_{domain}_").as_bytes()).map_err(|e| format!("{e:?}"))?;
+    CONFIG
+        .get_or_init(|| domain_config(std::env::var(SHM_DOMAIN_ENV).ok().as_deref()).map_err(|e| e.to_string()))
+        .as_ref()
+        .map_err(|m| BusError::Iceoryx { context: "shared-memory domain".into(), message: m.clone() })
+}
+
+/// iceoryx2's default configuration, with the file prefix of shared-memory `domain` if any.
+fn domain_config(domain: Option<&str>) -> Result<Config, BusError> {
+    set_log_level(LogLevel::Error); // before iceoryx2 warns that it found no config file
+    let mut c = Config::global_config().clone();
+    if let Some(domain) = domain {
+        let bad = |why: String| BusError::Iceoryx { context: "shared-memory domain".into(), message: why };
+        let ok =
+            !domain.is_empty() && domain.len() <= 32 && domain.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
+        if !ok {
+            return Err(bad(format!("{SHM_DOMAIN_ENV}={domain:?}: use 1-32 letters, digits or '_'")));
         }
-        Ok(c)
-    });
-    c.as_ref().map_err(|m| BusError::Iceoryx { context: "shared-memory domain".into(), message: m.clone() })
+        c.global.prefix = FileName::new(format!("iox2_{domain}_").as_bytes()).map_err(|e| bad(format!("{e:?}")))?;
+    }
+    Ok(c)
 }
 
 pub fn check_run_id(run: &str) -> Result<(), BusError> {
@@ -129,11 +135,21 @@ pub fn check_run_id(run: &str) -> Result<(), BusError> {
 
 impl Bus {
     /// A node for this process in run `run`.
+    /// The run's bus in this process's shared-memory domain (`FLOCK_SHM_DOMAIN`, if set).
     pub fn new(run: &str) -> Result<Bus, BusError> {
+        Bus::with_config(run, shm_config()?)
+    }
+
+    /// The run's bus in shared-memory domain `domain`, whatever this process's own is (a
+    /// process that plays a part on two "hosts" of one machine, as a benchmark does).
+    pub fn in_domain(run: &str, domain: &str) -> Result<Bus, BusError> {
+        Bus::with_config(run, &domain_config(Some(domain))?)
+    }
+
+    fn with_config(run: &str, config: &Config) -> Result<Bus, BusError> {
         check_run_id(run)?;
         set_log_level(LogLevel::Error);
-        let node =
-            NodeBuilder::new().config(shm_config()?).create::<Ipc>().map_err(iox("cannot create the iceoryx2 node"))?;
+        let node = NodeBuilder::new().config(config).create::<Ipc>().map_err(iox("cannot create the iceoryx2 node"))?;
         Ok(Bus { node, run: run.to_string() })
     }
 

@@ -4,6 +4,7 @@
 //! `eclipse-zenoh` subscriber decodes the leader broadcast and a follower's state from
 //! PROTOCOL.md alone. Needs root (ip netns); without it the test says so and passes.
 
+use flock::netns::{Hosts, NetnsError, ip};
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
@@ -17,57 +18,15 @@ fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
     ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-/// Two namespaces joined by a veth pair; removed on drop.
-struct Hosts {
-    ns: [String; 2],
-    addr: [String; 2],
-    /// The veth end in each namespace.
-    veth: [String; 2],
-}
-
-fn ip(args: &[&str]) -> bool {
-    Command::new("ip").args(args).stdout(Stdio::null()).stderr(Stdio::null()).status().is_ok_and(|s| s.success())
-}
-
-impl Hosts {
-    fn create(tag: &str) -> Option<Hosts> {
-        let id = std::process::id() % 10_000;
-        let ns = [format!("fl{tag}a{id}"), format!("fl{tag}b{id}")];
-        let net = 20 + (id % 200);
-        let addr = [format!("10.{net}.7.1"), format!("10.{net}.7.2")];
-        let (va, vb) = (format!("v{tag}a{id}"), format!("v{tag}b{id}"));
-        if !ip(&["netns", "add", &ns[0]]) {
+/// The two hosts, or None (and a word) where namespaces cannot be made.
+fn hosts(tag: &str) -> Option<Hosts> {
+    match Hosts::create(tag) {
+        Ok(h) => Some(h),
+        Err(NetnsError::Unavailable) => {
             eprintln!("SKIPPED: cannot create network namespaces here (needs root and iproute2)");
-            return None;
+            None
         }
-        let h = Hosts { ns, addr, veth: [va.clone(), vb.clone()] };
-        let ok = ip(&["netns", "add", &h.ns[1]])
-            && ip(&["link", "add", &va, "type", "veth", "peer", "name", &vb])
-            && ip(&["link", "set", &va, "netns", &h.ns[0]])
-            && ip(&["link", "set", &vb, "netns", &h.ns[1]])
-            && ip(&["-n", &h.ns[0], "addr", "add", &format!("{}/24", h.addr[0]), "dev", &va])
-            && ip(&["-n", &h.ns[1], "addr", "add", &format!("{}/24", h.addr[1]), "dev", &vb])
-            && ip(&["-n", &h.ns[0], "link", "set", &va, "up"])
-            && ip(&["-n", &h.ns[1], "link", "set", &vb, "up"])
-            && ip(&["-n", &h.ns[0], "link", "set", "lo", "up"])
-            && ip(&["-n", &h.ns[1], "link", "set", "lo", "up"]);
-        assert!(ok, "setting up the namespaces failed");
-        Some(h)
-    }
-
-    /// `program args` on host `k` in its own shared-memory domain.
-    fn cmd(&self, k: usize, program: &Path) -> Command {
-        let mut c = Command::new("ip");
-        c.args(["netns", "exec", &self.ns[k], "env", &format!("FLOCK_SHM_DOMAIN={}", self.ns[k])]).arg(program);
-        c
-    }
-}
-
-impl Drop for Hosts {
-    fn drop(&mut self) {
-        for n in &self.ns {
-            ip(&["netns", "del", n]);
-        }
+        Err(e) => panic!("{e}"),
     }
 }
 
@@ -239,7 +198,7 @@ fn strings(v: &[&str]) -> Vec<String> {
 #[test]
 fn training_runs_across_two_hosts_and_a_python_client_reads_the_flock() {
     let _serial = one_at_a_time();
-    let Some(h) = Hosts::create("t") else { return };
+    let Some(h) = hosts("t") else { return };
     assert!(python_zenoh(), "python3 with eclipse-zenoh==1.10.2 is needed (pip install eclipse-zenoh==1.10.2)");
     let (a, b) = (&h.addr[0], &h.addr[1]);
     let mut r = TwoHostRun::new(&h, "net");
@@ -338,7 +297,7 @@ impl Certs {
 #[test]
 fn over_mutual_tls_training_runs_and_peers_without_the_runs_certificate_or_name_inject_nothing() {
     let _serial = one_at_a_time();
-    let Some(h) = Hosts::create("s") else { return };
+    let Some(h) = hosts("s") else { return };
     assert!(python_zenoh(), "python3 with eclipse-zenoh==1.10.2 is needed");
     let mut r = TwoHostRun::new(&h, "tls");
     let certs = Certs::make(&r.dir.join("certs"));
@@ -408,7 +367,7 @@ fn over_mutual_tls_training_runs_and_peers_without_the_runs_certificate_or_name_
 #[test]
 fn cutting_the_link_for_10_s_loses_no_transition_and_training_goes_on() {
     let _serial = one_at_a_time();
-    let Some(h) = Hosts::create("c") else { return };
+    let Some(h) = hosts("c") else { return };
     let a = &h.addr[0];
     let mut r = TwoHostRun::new(&h, "cut");
     r.learner_host(&strings(&["--listen", &format!("tcp/{a}:7447")]));
