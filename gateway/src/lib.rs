@@ -380,6 +380,18 @@ fn send_outbox(
     let poisoned = || anyhow::anyhow!("the outbox lock was poisoned");
     // Numbers below this were put once already (a put of one again is a resend).
     let mut first_unput = 0u64;
+    // Whether a learner host subscribes, kept up to date by Zenoh (asking it before every
+    // batch costs a round through its runtime on the hot path).
+    let learner = Arc::new(AtomicBool::new(false));
+    let _matching = {
+        let learner = learner.clone();
+        publisher
+            .matching_listener()
+            .callback(move |m| learner.store(m.matching(), Ordering::SeqCst))
+            .wait()
+            .map_err(|e| anyhow::anyhow!("cannot watch the subscribers of {}: {e}", keys::TRANSITION))?
+    };
+    learner.fetch_or(publisher.matching_status().wait().map(|m| m.matching()).unwrap_or(false), Ordering::SeqCst);
     while !(stop.load(Ordering::Relaxed) || c.stop.load(Ordering::Relaxed)) {
         let batch = {
             let mut o = outbox.0.lock().map_err(|_| poisoned())?;
@@ -393,7 +405,7 @@ fn send_outbox(
             batch
         };
         // Nobody to put to: keep them (the outbox is bounded) and look again shortly.
-        if !publisher.matching_status().wait().map(|m| m.matching()).unwrap_or(false) {
+        if !learner.load(Ordering::SeqCst) {
             outbox.0.lock().map_err(|_| poisoned())?.unput(batch[0].0.seq);
             std::thread::sleep(Duration::from_millis(20));
             continue;
