@@ -249,6 +249,39 @@ fn training_runs_across_two_hosts_and_a_python_client_reads_the_flock() {
     assert!(b["setpoint"].as_f64().unwrap().abs() <= 30f64.to_radians() + 1e-9, "{b}");
 }
 
+/// Zenoh's optional router: both gateways join as clients of a router (Python
+/// `eclipse-zenoh` in router mode, on the learner's host) instead of meeting as peers.
+#[test]
+fn training_runs_with_both_gateways_as_clients_of_a_zenoh_router() {
+    let _serial = one_at_a_time();
+    let Some(h) = hosts("r") else { return };
+    assert!(python_zenoh(), "python3 with eclipse-zenoh==1.10.2 is needed");
+    let router_at = format!("tcp/{}:7450", h.addr[0]);
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/zenoh_router.py");
+    let mut router = h
+        .cmd(0, Path::new("python3"))
+        .arg(&script)
+        .arg(&router_at)
+        .stdin(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(router.stderr.take().unwrap()).read_line(&mut line).unwrap();
+    assert_eq!(line.trim(), "ready", "the router: {line}");
+    let client = strings(&["--mode", "client", "--connect", &router_at]);
+    let mut r = TwoHostRun::new(&h, "rtr");
+    r.learner_host(&client);
+    r.flock_host(&["--episodes", "40"], &client);
+    r.flock_agents();
+    let Reports { f1, learner, gb, .. } = r.finish();
+    drop(router.stdin.take()); // the router's end
+    let _ = router.wait();
+    assert_eq!(learner["transitions"], 2400, "{learner}\n{gb}");
+    assert_eq!(gb["transitions_acked"], 2400, "{gb}");
+    assert!(f1["weights_version"].as_u64().unwrap() > 0, "{f1}");
+}
+
 /// A certificate authority and certificates it signed, made with openssl.
 struct Certs {
     dir: PathBuf,
