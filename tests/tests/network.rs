@@ -340,18 +340,11 @@ fn over_mutual_tls_training_runs_and_peers_without_the_runs_certificate_or_name_
         &[strings(&["--listen", &format!("tls/{a}:7447"), "--allow", "flock-host"]), certs.flags("learner-host")]
             .concat(),
     );
-    r.flock_host(
-        &["--episodes", "40"],
-        &[strings(&["--connect", &format!("tls/{a}:7447"), "--allow", "learner-host"]), certs.flags("flock-host")]
-            .concat(),
-    );
-    r.flock_agents();
-    // The intruders come once the flock's link is up: a TLS listener busy with an
-    // intruder's handshake was seen to keep the flock host out for a while (issue notes).
-    std::thread::sleep(Duration::from_secs(1));
-    // Intruders on the flock's host, all trying the learner host's endpoint the rest of the
-    // run: one with a certificate of another authority, one speaking plain TCP, and one with
-    // a certificate of the run's own authority but a name the learner host does not allow.
+    // Intruders on the flock's host, all trying the learner host's endpoint from before the
+    // flock's gateway starts to the end of the run: one with a certificate of another
+    // authority, one speaking plain TCP, and one with a certificate of the run's own
+    // authority but a name the learner host does not allow. (They must not keep the flock
+    // out either.)
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/zenoh_inject.py");
     let c = |f: &str| certs.dir.join(f).display().to_string();
     let rogue = h
@@ -375,6 +368,13 @@ fn over_mutual_tls_training_runs_and_peers_without_the_runs_certificate_or_name_
         .stdout(Stdio::piped())
         .spawn()
         .unwrap();
+    std::thread::sleep(Duration::from_secs(1));
+    r.flock_host(
+        &["--episodes", "40"],
+        &[strings(&["--connect", &format!("tls/{a}:7447"), "--allow", "learner-host"]), certs.flags("flock-host")]
+            .concat(),
+    );
+    r.flock_agents();
     let Reports { learner, ga, gb, .. } = r.finish();
     eprintln!("over TLS: {gb}\n{ga}");
     let rogue: serde_json::Value = serde_json::from_slice(&rogue.wait_with_output().unwrap().stdout).unwrap();
