@@ -340,8 +340,8 @@ fn over_mutual_tls_training_runs_and_peers_without_the_runs_certificate_or_name_
         &[strings(&["--listen", &format!("tls/{a}:7447"), "--allow", "flock-host"]), certs.flags("learner-host")]
             .concat(),
     );
-    // Intruders on the flock's host, all trying the learner host's endpoint from before the
-    // flock's gateway starts to the end of the run: one with a certificate of another
+    // Intruders on the flock's host, all trying the learner host's endpoint for 8 s from before the
+    // flock's gateway starts (most of the run): one with a certificate of another
     // authority, one speaking plain TCP, and one with a certificate of the run's own
     // authority but a name the learner host does not allow. (They must not keep the flock
     // out either.)
