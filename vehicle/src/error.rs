@@ -1,0 +1,21 @@
+use std::io;
+use std::net::SocketAddr;
+
+/// Everything that can go wrong on a vehicle link.
+#[derive(Debug, thiserror::Error)]
+pub enum VehicleError {
+    #[error("bad endpoint {input:?}: {reason} (expected e.g. \"udp:127.0.0.1:14580\")")]
+    BadEndpoint { input: String, reason: String },
+    #[error("cannot bind UDP socket to {addr}: {source}")]
+    Bind { addr: SocketAddr, source: io::Error },
+    #[error("UDP send to {addr} failed: {source}")]
+    Send { addr: SocketAddr, source: io::Error },
+    #[error("cannot start the {what} thread: {source}")]
+    Thread { what: &'static str, source: io::Error },
+    #[error("cannot encode MAVLink message: {0}")]
+    Encode(String),
+    #[error("{what} must be finite, got {value}")]
+    NonFinite { what: &'static str, value: f64 },
+    #[error("bad link configuration: {0}")]
+    Config(String),
+}

@@ -1,0 +1,28 @@
+//! The Rust side of a MAVLink link to one fixed-wing aircraft that behaves like a PX4 in offboard mode
+//! (a JSBSim plant speaking MAVLink, or a real PX4).
+//!
+//! A follower or leader process opens a [`VehicleLink`], reads the newest [`VehicleState`] each control
+//! step (never blocking on the network) and commands a roll-angle setpoint with
+//! [`VehicleLink::send_roll_setpoint`]. [`RollCommander`] holds the wings level while the link is lost.
+//!
+//! Conventions: SI units, angles in radians, positions and velocities in NED (north, east, down).
+
+mod commander;
+mod config;
+mod decode;
+mod error;
+pub mod geo;
+mod link;
+pub mod setpoint;
+mod state;
+
+pub use commander::{LinkStatus, RollCommander};
+pub use config::{LinkConfig, parse_endpoint};
+pub use decode::{Decoded, decode_datagram};
+pub use error::VehicleError;
+pub use geo::GeoPoint;
+pub use link::{LinkStats, VehicleLink};
+pub use state::{Attitude, GlobalPosition, Heartbeat, LocalPosition, PX4_MAIN_MODE_OFFBOARD, Stamped, VehicleState};
+
+/// The MAVLink dialect this crate speaks, re-exported so users (and test doubles) build the same messages.
+pub use mavlink::dialects::common as dialect;
