@@ -50,6 +50,11 @@ pub enum Command {
     /// The actor of a policy file on observations from standard input (z1_m,z2_m,z3_deg,
     /// z4_deg,z5_deg,z6_deg per line): prints u, a_r_deg and setpoint_deg per line.
     Act(crate::act_cmd::ActArgs),
+    /// The JSBSim 6-DoF plant over MAVLink: measure it and fit the kinematic model to it.
+    Plant {
+        #[command(subcommand)]
+        which: crate::plant_cmd::PlantCommand,
+    },
     /// Benchmarks that need real processes (the others are `cargo bench` targets).
     Bench {
         #[command(subcommand)]
@@ -123,6 +128,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Fly(a) => crate::fly_cmd::run(a),
         Command::Experiment { which } => crate::experiment_cmd::run(which),
         Command::Bench { which } => crate::bench_cmd::run(which),
+        Command::Plant { which } => crate::plant_cmd::run(which),
         Command::Plot(a) => crate::plot_cmd::run(a),
         Command::Act(a) => crate::act_cmd::run(a),
     }

@@ -8,6 +8,7 @@ pub mod eval_cmd;
 pub mod experiment_cmd;
 pub mod fly_cmd;
 pub mod netns;
+pub mod plant_cmd;
 pub mod plot_cmd;
 pub mod progress;
 pub mod rollout;

@@ -1,0 +1,128 @@
+//! The JSBSim plant over MAVLink (issue 7): `flock plant measure` flies it in lockstep and
+//! fits the kinematic model to it; a link to the plant in real time notices a lost link
+//! within 2 s, commands wings level, and resumes when the link returns. Needs python3 with
+//! jsbsim and pymavlink (the test tries to pip-install them, and says so and passes where
+//! that is impossible).
+
+use plant::{PlantOptions, PlantProcess};
+use std::process::Command;
+use std::time::{Duration, Instant};
+use vehicle::{LinkConfig, RollCommander, VehicleLink};
+
+fn python_plant() -> bool {
+    if plant::launch::check_python("python3").is_ok() {
+        return true;
+    }
+    let _ = Command::new("python3").args(["-m", "pip", "install", "--quiet", "jsbsim", "pymavlink"]).status();
+    match plant::launch::check_python("python3") {
+        Ok(()) => true,
+        Err(e) => {
+            eprintln!("SKIPPED: {e}");
+            false
+        }
+    }
+}
+
+fn temp_dir(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("flock-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+#[test]
+fn the_plant_follows_roll_steps_and_the_fit_describes_it() {
+    if !python_plant() {
+        return;
+    }
+    let out = temp_dir("plant-measure");
+    let run = Command::new(flock_tests::bin("flock")).args(["plant", "measure", "--out"]).arg(&out).output().unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let p: serde_json::Value = serde_json::from_slice(&run.stdout).unwrap();
+    let f = |k: &str| p[k].as_f64().unwrap();
+    // Straight flight holds the speed it was started at (fixed trimmed throttle).
+    assert!((f("airspeed_mps") - 40.0).abs() < 3.0, "{p}");
+    // A roll loop of an aircraft, and a model that follows it to within a few degrees.
+    assert!((1.0..12.0).contains(&f("omega_n")) && (0.3..1.5).contains(&f("zeta")), "{p}");
+    assert!(f("roll_rms_deg") < 3.0, "{p}");
+    // The plant reached every setpoint: +-15 and +-30 deg, within a degree.
+    let csv = std::fs::read_to_string(out.join("roll-steps.csv")).unwrap();
+    let rows: Vec<Vec<f64>> = csv.lines().skip(1).map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect();
+    assert!(rows.len() > 3000, "{} rows", rows.len());
+    for target in [15.0, -15.0, 30.0, -30.0] {
+        let held: Vec<&Vec<f64>> = rows.iter().filter(|r| r[1] == target).collect();
+        let settled = held[held.len() - 1][2];
+        assert!((settled - target).abs() < 1.0, "roll {settled} for setpoint {target}");
+    }
+    assert!(std::fs::read_to_string(out.join("plant-profile.toml")).unwrap().contains("omega_n"));
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// Real time: a lost link (the plant frozen with SIGSTOP) is noticed within 2 s and the
+/// commander falls back to wings level; when the plant runs again the policy's roll returns
+/// and the aircraft rolls to it.
+#[test]
+fn a_lost_link_is_noticed_within_2_s_and_flight_resumes_when_it_returns() {
+    if !python_plant() {
+        return;
+    }
+    let dir = temp_dir("plant-link");
+    let o = PlantOptions::local(&dir).unwrap();
+    let link = VehicleLink::connect(LinkConfig::new(o.peer, o.bind)).unwrap();
+    let mut plant = PlantProcess::start(&o).unwrap();
+    let mut commander = RollCommander::new(&link);
+    let policy = 20f64.to_radians();
+    // Fly the policy's roll until the aircraft holds it.
+    let fly = |commander: &mut RollCommander<&VehicleLink>, secs: f64| -> Vec<(f64, f64)> {
+        let start = Instant::now();
+        let mut seen = Vec::new();
+        while start.elapsed().as_secs_f64() < secs {
+            let r = commander.command(Some(policy));
+            link.send_roll_setpoint(r).unwrap();
+            seen.push((r, link.state().attitude.map_or(f64::NAN, |a| a.value.roll)));
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        seen
+    };
+    let start = Instant::now();
+    while !link.link_alive() {
+        plant.check_alive().unwrap();
+        assert!(start.elapsed() < Duration::from_secs(60), "the plant never spoke");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let before = fly(&mut commander, 5.0);
+    let roll = before.last().unwrap().1;
+    assert!((roll - policy).abs() < 2f64.to_radians(), "roll {} deg", roll.to_degrees());
+    // The link goes (the plant freezes): within 2 s (+ one control period) wings level.
+    let pid = plant.pid().to_string();
+    assert!(Command::new("kill").args(["-STOP", &pid]).status().unwrap().success());
+    let lost = Instant::now();
+    while commander.command(Some(policy)) != 0.0 {
+        assert!(lost.elapsed() < Duration::from_millis(2300), "the lost link went unnoticed");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let noticed = lost.elapsed();
+    assert!(noticed >= Duration::from_millis(1500), "noticed after {noticed:?}: too soon for a 2 s timeout");
+    assert!(commander.failsafe_active());
+    std::thread::sleep(Duration::from_secs(1));
+    assert!(Command::new("kill").args(["-CONT", &pid]).status().unwrap().success());
+    // The link returns by itself; the policy flies again.
+    let after = fly(&mut commander, 5.0);
+    assert!(!commander.failsafe_active() && commander.link_losses() == 1);
+    assert_eq!(after.last().unwrap().0, policy);
+    let roll = after.last().unwrap().1;
+    assert!((roll - policy).abs() < 2f64.to_radians(), "roll {} deg after the link returned", roll.to_degrees());
+    drop(plant);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The plant script's own end-to-end tests (Python, over UDP with pymavlink), so that one
+/// `cargo test` runs them too.
+#[test]
+fn the_plant_scripts_own_tests_pass() {
+    if !python_plant() {
+        return;
+    }
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../plant/tests/test_plant.py");
+    let out = Command::new("python3").arg(&script).output().unwrap();
+    assert!(out.status.success(), "{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+}
