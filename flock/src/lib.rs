@@ -9,6 +9,7 @@ pub mod experiment_cmd;
 pub mod fly_cmd;
 pub mod netns;
 pub mod plant_cmd;
+pub mod plant_fly;
 pub mod plot_cmd;
 pub mod progress;
 pub mod rollout;

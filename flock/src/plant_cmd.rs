@@ -14,6 +14,37 @@ use std::path::PathBuf;
 pub enum PlantCommand {
     /// Measure the plant's straight-flight airspeed and roll step response; fit the model.
     Measure(MeasureArgs),
+    /// Fly the formation on the plant: a leader and N followers, each a JSBSim c172x over
+    /// MAVLink, in lockstep, with a mission and a follower policy; leaves flight.csv,
+    /// recording.mcap, the figures and summary.json in a run folder.
+    Fly(FlyArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct FlyArgs {
+    /// Follower policy: a policy file, or imitation, random, hold:<deg>.
+    #[arg(long, default_value = "imitation")]
+    pub policy: String,
+    /// Leader mission: random (the paper's random roll commands) or racetrack.
+    #[arg(long, default_value = "random")]
+    pub mission: String,
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=8))]
+    pub followers: u32,
+    /// Control steps (one control period each).
+    #[arg(long, default_value_t = 120, value_parser = clap::value_parser!(u32).range(1..=100_000))]
+    pub steps: u32,
+    /// The kinematic profile the policy was trained on (`kinematic-profile.toml` of `flock
+    /// plant measure`): its airspeed, band and control period [default: SPEC.md's, 10 m/s].
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// How far behind the leader the followers start, in outer band radii.
+    #[arg(long, default_value_t = 1.5)]
+    pub start_behind: f64,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output folder [default: runs/plant-fly-<time>].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -35,6 +66,7 @@ pub struct MeasureArgs {
 pub fn run(c: PlantCommand) -> Result<()> {
     match c {
         PlantCommand::Measure(a) => measure_cmd(a),
+        PlantCommand::Fly(a) => fly_cmd(a),
     }
 }
 
@@ -81,6 +113,67 @@ fn measure_cmd(a: MeasureArgs) -> Result<()> {
         profile.roll_rms_deg,
         out.join("plant-profile.toml").display()
     );
+    Ok(())
+}
+
+fn fly_cmd(a: FlyArgs) -> Result<()> {
+    let cfg = crate::cli::load_config(a.config.as_ref())?.sim();
+    ensure!(
+        (25.0..=70.0).contains(&cfg.disturbance.airspeed_mean_m_s),
+        "the profile's airspeed {} m/s is not one the c172x flies (25-70 m/s): give the \
+         kinematic-profile.toml of flock plant measure with --config",
+        cfg.disturbance.airspeed_mean_m_s
+    );
+    ensure!(a.start_behind.is_finite() && (0.0..=20.0).contains(&a.start_behind), "--start-behind must be 0-20");
+    let policy = follower::PolicyKind::parse_or_load(&a.policy, &cfg)?;
+    let mission: leader::MissionKind = a.mission.parse()?;
+    let out = a.out.unwrap_or_else(|| PathBuf::from("runs").join(crate::fly_cmd::new_run_id("plant-fly")));
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    std::fs::write(out.join("config.toml"), cfg.to_toml())?;
+    let flight = crate::plant_fly::PlantFlight {
+        followers: a.followers as usize,
+        steps: a.steps,
+        policy,
+        mission,
+        seed: a.seed,
+        start_behind_d2: a.start_behind,
+    };
+    let mut csv = std::io::BufWriter::new(std::fs::File::create(out.join("flight.csv"))?);
+    writeln!(csv, "{}", crate::rollout::CSV_HEADER)?;
+    let mut rec = recording::Recorder::create(&out.join("recording.mcap"), simulator::record::record_config(&cfg))?;
+    let (mut in_band, mut cost, mut samples, mut last_rho) = (0u64, 0.0, 0u64, vec![f64::NAN; a.followers as usize]);
+    eprintln!("flying {} follower(s) and the leader on the JSBSim plant for {} steps ...", a.followers, a.steps);
+    crate::plant_fly::fly(&cfg, &flight, &out.join("plant"), &mut |f| {
+        crate::rollout::write_frame(&mut csv, f)?;
+        rec.frame(f)?;
+        for u in f.uavs.iter().filter(|u| u.id > 0) {
+            if let Some(s) = &u.station {
+                in_band += (cfg.mdp.d1_m..=cfg.mdp.d2_m).contains(&s.rho_m) as u64;
+                cost += -s.g;
+                samples += 1;
+                last_rho[u.id as usize - 1] = s.rho_m;
+            }
+        }
+        Ok(())
+    })?;
+    csv.flush()?;
+    drop(csv);
+    rec.finish()?;
+    let figures = crate::plot_cmd::plot_file(&out.join("flight.csv"), &out, crate::plot_cmd::PlotConfig::of(&cfg))?;
+    let summary = serde_json::json!({
+        "plant": "JSBSim c172x over MAVLink, lockstep",
+        "policy": a.policy,
+        "mission": a.mission,
+        "followers": a.followers,
+        "steps": a.steps,
+        "band_m": [cfg.mdp.d1_m, cfg.mdp.d2_m],
+        "in_band_fraction": in_band as f64 / samples.max(1) as f64,
+        "mean_cost_per_step": cost / samples.max(1) as f64,
+        "final_rho_m": last_rho,
+    });
+    std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
+    println!("{summary}");
+    eprintln!("-> {} ({} figures)", out.display(), figures.len());
     Ok(())
 }
 

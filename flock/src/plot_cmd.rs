@@ -212,7 +212,7 @@ pub fn flight_figures(csv: &str, cfg: PlotConfig) -> Result<(Figure, Figure)> {
             x_label: time.clone(),
             y_label: "rho (m)".into(),
             lines: series(|t| &t.rho),
-            bands: vec![Band { label: format!("{}-{} m band", cfg.d1_m, cfg.d2_m), lo: cfg.d1_m, hi: cfg.d2_m }],
+            bands: vec![Band { label: format!("{:.0}-{:.0} m band", cfg.d1_m, cfg.d2_m), lo: cfg.d1_m, hi: cfg.d2_m }],
             ..Default::default()
         },
         Chart {

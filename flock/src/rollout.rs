@@ -97,25 +97,31 @@ pub fn write_csv(
 ) -> std::io::Result<()> {
     writeln!(out, "{CSV_HEADER}")?;
     fly(cfg, opts, &mut |f| {
-        for u in &f.uavs {
-            let role = if u.id == 0 { "leader" } else { "follower" };
-            write!(out, "{},{},{},{role}", f.episode, f.step, u.id)?;
-            let deg = |v: f64| v.to_degrees();
-            write_numbers(out, &[u.x_m, u.y_m, deg(u.psi_rad), deg(u.phi_rad), deg(u.setpoint_rad), u.airspeed_m_s])?;
-            match &u.station {
-                Some(s) => {
-                    let z = &s.z;
-                    write_numbers(out, &[z[0], z[1], deg(z[2]), deg(z[3]), deg(z[4]), deg(z[5]), s.rho_m, s.g])?
-                }
-                None => write!(out, ",,,,,,,,")?,
-            }
-            writeln!(out)?;
-        }
+        write_frame(out, f)?;
         if let Some(r) = record.as_deref_mut() {
             r.frame(f).map_err(std::io::Error::other)?;
         }
         Ok(())
     })
+}
+
+/// One control step's rows of the table (`CSV_HEADER`).
+pub fn write_frame(out: &mut dyn Write, f: &Frame) -> std::io::Result<()> {
+    for u in &f.uavs {
+        let role = if u.id == 0 { "leader" } else { "follower" };
+        write!(out, "{},{},{},{role}", f.episode, f.step, u.id)?;
+        let deg = |v: f64| v.to_degrees();
+        write_numbers(out, &[u.x_m, u.y_m, deg(u.psi_rad), deg(u.phi_rad), deg(u.setpoint_rad), u.airspeed_m_s])?;
+        match &u.station {
+            Some(s) => {
+                let z = &s.z;
+                write_numbers(out, &[z[0], z[1], deg(z[2]), deg(z[3]), deg(z[4]), deg(z[5]), s.rho_m, s.g])?
+            }
+            None => write!(out, ",,,,,,,,")?,
+        }
+        writeln!(out)?;
+    }
+    Ok(())
 }
 
 /// Writes `,v` for each value: shortest round-trip decimal, and no "-0".

@@ -126,3 +126,46 @@ fn the_plant_scripts_own_tests_pass() {
     let out = Command::new("python3").arg(&script).output().unwrap();
     assert!(out.status.success(), "{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
 }
+
+/// The transfer, end to end: measure the plant, train on the kinematic model matched to it,
+/// fly the trained policy on the plant without any tuning. The follower starts 1.5 outer
+/// band radii behind the leader and closes in (everything here is deterministic: a seeded
+/// in-process training, the plant in lockstep).
+#[test]
+fn a_follower_flying_a_policy_trained_on_the_matched_profile_closes_in_on_the_plant() {
+    if !python_plant() {
+        return;
+    }
+    let dir = temp_dir("plant-transfer");
+    let flock = flock_tests::bin("flock");
+    let ok = |c: &mut Command| {
+        let o = c.output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        o
+    };
+    ok(Command::new(&flock).args(["plant", "measure", "--out"]).arg(dir.join("measure")));
+    let profile = dir.join("measure/kinematic-profile.toml");
+    ok(Command::new(&flock)
+        .args(["train", "--in-process", "--episodes", "2000", "--config"])
+        .arg(&profile)
+        .arg("--out")
+        .arg(dir.join("train")));
+    let fly = ok(Command::new(&flock)
+        .args(["plant", "fly", "--steps", "120", "--policy"])
+        .arg(dir.join("train/policy.safetensors"))
+        .arg("--config")
+        .arg(&profile)
+        .arg("--out")
+        .arg(dir.join("fly")));
+    let s: serde_json::Value = serde_json::from_slice(&fly.stdout).unwrap();
+    let band = s["band_m"].as_array().unwrap();
+    let (d1, d2) = (band[0].as_f64().unwrap(), band[1].as_f64().unwrap());
+    assert!((d1 / 40.0 - d2 / 65.0).abs() < 1e-9 && d1 > 120.0, "the band scales with the speed: {s}");
+    let final_rho = s["final_rho_m"][0].as_f64().unwrap();
+    assert!(final_rho < 1.5 * d2 * 0.75, "the follower did not close in: {s}");
+    assert!(s["in_band_fraction"].as_f64().unwrap() > 0.1, "{s}");
+    for f in ["flight.csv", "recording.mcap", "figure6-station-keeping.png", "summary.json"] {
+        assert!(dir.join("fly").join(f).exists(), "{f}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,0 +1,148 @@
+//! The formation on the JSBSim plant: a leader and N followers, each a 6-DoF c172x behind
+//! its own MAVLink link, flown in lockstep (every plant advances one control period per
+//! setpoint), with the same mission and follower policy code as the kinematic simulator.
+//! Each control step becomes a `recording::Frame`, as in `flock rollout`, so the table, the
+//! recording and the figures are the same.
+//!
+//! Frames: the plants fly in one local NED frame (north, east, down) about a shared origin;
+//! the kinematic model's x is east, y is north, psi is counter-clockwise from east
+//! (psi = pi/2 - yaw) and a positive roll turns clockwise in both.
+
+use anyhow::{Context, Result, ensure};
+use follower::PolicyKind;
+use leader::MissionKind;
+use plant::{PlantOptions, PlantProcess};
+use recording::{Frame, Station, UavFrame};
+use simulator::{EpisodeId, SimConfig, UavState, mdp};
+use std::path::Path;
+use std::time::Duration;
+use vehicle::{LinkConfig, VehicleLink, VehicleState};
+
+/// What to fly on the plant.
+#[derive(Debug, Clone)]
+pub struct PlantFlight {
+    pub followers: usize,
+    /// Control steps.
+    pub steps: u32,
+    pub policy: PolicyKind,
+    pub mission: MissionKind,
+    pub seed: u64,
+    /// How far behind the leader each follower starts, in band outer radii (d2).
+    pub start_behind_d2: f64,
+}
+
+/// The kinematic state of one plant (x east, y north, psi counter-clockwise from east).
+fn kinematic(s: &VehicleState) -> Result<UavState> {
+    let (Some(p), Some(a)) = (s.local, s.attitude) else {
+        anyhow::bail!("a plant reported no position or attitude");
+    };
+    let [north, east, _] = p.value.position_ned;
+    let psi = simulator::angles::wrap(std::f64::consts::FRAC_PI_2 - a.value.yaw);
+    Ok(UavState { x: east, y: north, psi, phi: a.value.roll, phi_dot: a.value.roll_rate })
+}
+
+/// Flies the formation once and hands every control step to `on_frame`.
+pub fn fly(
+    cfg: &SimConfig,
+    o: &PlantFlight,
+    work: &Path,
+    on_frame: &mut dyn FnMut(&Frame) -> Result<()>,
+) -> Result<()> {
+    ensure!(o.followers >= 1 && o.followers <= 8, "the plant flies 1 to 8 followers ({} asked)", o.followers);
+    let period_ms = (cfg.uav.control_period_s * 1000.0).round() as u32;
+    ensure!(period_ms >= 10 && period_ms.is_multiple_of(10), "the plant steps in multiples of 10 ms");
+    let n = o.followers;
+    // Everyone heads east; followers start behind the leader, side by side, each 30 m
+    // higher than the one before (the station keeping is planar; separate altitudes keep
+    // the aircraft apart, as the paper's flights do).
+    let mut links = Vec::new();
+    let mut plants = Vec::new();
+    for id in 0..=n {
+        let mut p = PlantOptions::local(work)?;
+        p.sysid = id as u8 + 1;
+        p.lockstep_ms = Some(period_ms);
+        p.speed_mps = cfg.disturbance.airspeed_mean_m_s;
+        p.heading_deg = 90.0;
+        p.alt_m = 100.0 + 30.0 * id as f64;
+        if id > 0 {
+            p.east_m = -o.start_behind_d2 * cfg.mdp.d2_m;
+            p.north_m = (id as f64 - (n as f64 + 1.0) / 2.0) * cfg.mdp.d1_m;
+        }
+        let mut lc = LinkConfig::new(p.peer, p.bind);
+        lc.target_sysid = p.sysid;
+        links.push(VehicleLink::connect(lc)?);
+        plants.push(PlantProcess::start(&p)?);
+    }
+    // Each plant says its t = 0 state once it has loaded.
+    let since = std::time::Instant::now();
+    for (link, plant) in links.iter().zip(plants.iter_mut()) {
+        while link.state().attitude.is_none() || link.state().local.is_none() {
+            plant.check_alive()?;
+            ensure!(since.elapsed() < Duration::from_secs(90), "a plant did not come up within 90 s");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+    let ep = EpisodeId::test(o.seed);
+    let mut mission = o.mission.build(cfg, ep);
+    let mut policies: Vec<_> = (1..=n).map(|f| o.policy.build(cfg, ep, f as u32)).collect();
+    let reward = mdp::RewardParams { d1: cfg.mdp.d1_m, d2: cfg.mdp.d2_m, omega: cfg.mdp.omega_per_m };
+    let mut states: Vec<VehicleState> = links.iter().map(|l| l.state()).collect();
+    let mut uavs = states.iter().map(kinematic).collect::<Result<Vec<_>>>()?;
+    // As in the kinematic world: the random mission starts at r_l = 0, a scripted one with
+    // its first setpoint.
+    let mut r_l = match o.mission {
+        MissionKind::Random => 0.0,
+        _ => mission.setpoint(&uavs[0], 0),
+    };
+    for step in 0..o.steps {
+        let mut setpoints = vec![r_l];
+        let mut frame = Frame { episode: 0, step, uavs: Vec::new() };
+        for (f, policy) in policies.iter_mut().enumerate() {
+            let z = mdp::observe(&uavs[0], r_l, &uavs[f + 1]);
+            setpoints.push(policy.command(&z).setpoint);
+        }
+        for (id, u) in uavs.iter().enumerate() {
+            let station = (id > 0).then(|| {
+                let z = mdp::observe(&uavs[0], r_l, u);
+                Station { z, rho_m: mdp::distance(&z), g: f64::NAN }
+            });
+            let (x_m, y_m, psi_rad, phi_rad) = (u.x, u.y, u.psi, u.phi);
+            let setpoint_rad = setpoints[id];
+            frame.uavs.push(UavFrame {
+                id: id as u32,
+                x_m,
+                y_m,
+                psi_rad,
+                phi_rad,
+                setpoint_rad,
+                airspeed_m_s: 0.0,
+                station,
+            });
+        }
+        // Every plant flies the period at once (one process each), then reports.
+        for (link, r) in links.iter().zip(&setpoints) {
+            link.send_roll_setpoint(*r)?;
+        }
+        for (i, link) in links.iter().enumerate() {
+            let after = states[i].time_boot_ms.unwrap_or(0);
+            states[i] = match link.wait_newer_than(after, Duration::from_secs(10)) {
+                Some(s) => s,
+                None => {
+                    plants[i].check_alive()?;
+                    anyhow::bail!("plant {} gave no state for step {step} within 10 s", i + 1);
+                }
+            };
+        }
+        uavs = states.iter().map(kinematic).collect::<Result<Vec<_>>>()?;
+        r_l = mission.setpoint(&uavs[0], step + 1);
+        // The step's reward (Eq. 5) from the state it reached; the airspeed it flew.
+        for (id, u) in frame.uavs.iter_mut().enumerate() {
+            u.airspeed_m_s = states[id].ground_speed().unwrap_or(f64::NAN);
+            if let Some(s) = &mut u.station {
+                s.g = mdp::reward(&mdp::observe(&uavs[0], r_l, &uavs[id]), &reward);
+            }
+        }
+        on_frame(&frame).with_context(|| format!("step {step}"))?;
+    }
+    Ok(())
+}
