@@ -141,25 +141,19 @@ fn fly_cmd(a: FlyArgs) -> Result<()> {
     let mut csv = std::io::BufWriter::new(std::fs::File::create(out.join("flight.csv"))?);
     writeln!(csv, "{}", crate::rollout::CSV_HEADER)?;
     let mut rec = recording::Recorder::create(&out.join("recording.mcap"), simulator::record::record_config(&cfg))?;
-    let (mut in_band, mut cost, mut samples, mut last_rho) = (0u64, 0.0, 0u64, vec![f64::NAN; a.followers as usize]);
+    let mut score = crate::plant_fly::StationScore::default();
     eprintln!("flying {} follower(s) and the leader on the JSBSim plant for {} steps ...", a.followers, a.steps);
-    crate::plant_fly::fly(&cfg, &flight, &out.join("plant"), &mut |f| {
+    let start = crate::plant_fly::fly(&cfg, &flight, &out.join("plant"), &mut |f| {
         crate::rollout::write_frame(&mut csv, f)?;
         rec.frame(f)?;
-        for u in f.uavs.iter().filter(|u| u.id > 0) {
-            if let Some(s) = &u.station {
-                in_band += (cfg.mdp.d1_m..=cfg.mdp.d2_m).contains(&s.rho_m) as u64;
-                cost += -s.g;
-                samples += 1;
-                last_rho[u.id as usize - 1] = s.rho_m;
-            }
-        }
+        score.add(&cfg, f);
         Ok(())
     })?;
     csv.flush()?;
     drop(csv);
     rec.finish()?;
     let figures = crate::plot_cmd::plot_file(&out.join("flight.csv"), &out, crate::plot_cmd::PlotConfig::of(&cfg))?;
+    let twin = crate::plant_fly::kinematic_twin(&cfg, &flight, &start);
     let summary = serde_json::json!({
         "plant": "JSBSim c172x over MAVLink, lockstep",
         "policy": a.policy,
@@ -167,9 +161,10 @@ fn fly_cmd(a: FlyArgs) -> Result<()> {
         "followers": a.followers,
         "steps": a.steps,
         "band_m": [cfg.mdp.d1_m, cfg.mdp.d2_m],
-        "in_band_fraction": in_band as f64 / samples.max(1) as f64,
-        "mean_cost_per_step": cost / samples.max(1) as f64,
-        "final_rho_m": last_rho,
+        "in_band_fraction": score.in_band_fraction,
+        "mean_cost_per_step": score.mean_cost_per_step,
+        "final_rho_m": score.final_rho_m,
+        "kinematic_model_same_start": twin,
     });
     std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
     println!("{summary}");

@@ -41,13 +41,14 @@ fn kinematic(s: &VehicleState) -> Result<UavState> {
     Ok(UavState { x: east, y: north, psi, phi: a.value.roll, phi_dot: a.value.roll_rate })
 }
 
-/// Flies the formation once and hands every control step to `on_frame`.
+/// Flies the formation once and hands every control step to `on_frame`; returns the
+/// kinematic states the plants started from.
 pub fn fly(
     cfg: &SimConfig,
     o: &PlantFlight,
     work: &Path,
     on_frame: &mut dyn FnMut(&Frame) -> Result<()>,
-) -> Result<()> {
+) -> Result<Vec<UavState>> {
     ensure!(o.followers >= 1 && o.followers <= 8, "the plant flies 1 to 8 followers ({} asked)", o.followers);
     let period_ms = (cfg.uav.control_period_s * 1000.0).round() as u32;
     ensure!(period_ms >= 10 && period_ms.is_multiple_of(10), "the plant steps in multiples of 10 ms");
@@ -88,6 +89,7 @@ pub fn fly(
     let reward = mdp::RewardParams { d1: cfg.mdp.d1_m, d2: cfg.mdp.d2_m, omega: cfg.mdp.omega_per_m };
     let mut states: Vec<VehicleState> = links.iter().map(|l| l.state()).collect();
     let mut uavs = states.iter().map(kinematic).collect::<Result<Vec<_>>>()?;
+    let start = uavs.clone();
     // As in the kinematic world: the random mission starts at r_l = 0, a scripted one with
     // its first setpoint.
     let mut r_l = match o.mission {
@@ -144,5 +146,71 @@ pub fn fly(
         }
         on_frame(&frame).with_context(|| format!("step {step}"))?;
     }
-    Ok(())
+    Ok(start)
+}
+
+/// How a flight kept station: the share of follower decisions taken inside the band, the
+/// mean cost per step (-g, Eq. 5) and each follower's last distance.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct StationScore {
+    pub in_band_fraction: f64,
+    pub mean_cost_per_step: f64,
+    pub final_rho_m: Vec<f64>,
+    #[serde(skip)]
+    in_band: u64,
+    #[serde(skip)]
+    cost: f64,
+    #[serde(skip)]
+    samples: u64,
+}
+
+impl StationScore {
+    pub fn add(&mut self, cfg: &SimConfig, f: &Frame) {
+        for u in f.uavs.iter().filter(|u| u.id > 0) {
+            if let Some(s) = &u.station {
+                self.in_band += (cfg.mdp.d1_m..=cfg.mdp.d2_m).contains(&s.rho_m) as u64;
+                self.cost += -s.g;
+                self.samples += 1;
+                let i = u.id as usize - 1;
+                if self.final_rho_m.len() <= i {
+                    self.final_rho_m.resize(i + 1, f64::NAN);
+                }
+                self.final_rho_m[i] = s.rho_m;
+            }
+        }
+        self.in_band_fraction = self.in_band as f64 / self.samples.max(1) as f64;
+        self.mean_cost_per_step = self.cost / self.samples.max(1) as f64;
+    }
+}
+
+/// The same flight on the kinematic model (its profile `cfg`), from the plants' start: the
+/// comparison of the transfer experiment. At most the model's test episode length.
+pub fn kinematic_twin(cfg: &SimConfig, o: &PlantFlight, start: &[UavState]) -> StationScore {
+    let ep = EpisodeId::test(o.seed);
+    let mut world = simulator::World::new(cfg, o.followers, ep, simulator::Start::Random);
+    for (id, s) in start.iter().enumerate() {
+        world.set_state(id, *s);
+    }
+    let mut mission = o.mission.build(cfg, ep);
+    let mut policies: Vec<_> = (1..=o.followers).map(|f| o.policy.build(cfg, ep, f as u32)).collect();
+    if !matches!(o.mission, MissionKind::Random) {
+        let r = mission.setpoint(&world.leader(), 0);
+        world.set_leader_setpoint(r);
+    }
+    let mut score = StationScore::default();
+    let mut setpoints = vec![0.0; o.followers + 1];
+    for _ in 0..o.steps {
+        if world.is_done() {
+            break;
+        }
+        setpoints[0] = world.leader_setpoint();
+        for (f, p) in policies.iter_mut().enumerate() {
+            setpoints[f + 1] = p.command(&world.observe(f)).setpoint;
+        }
+        let mut frame = simulator::record::capture(&world, 0, &setpoints);
+        world.step(&setpoints[1..], mission.as_mut());
+        simulator::record::complete(&mut frame, &world);
+        score.add(cfg, &frame);
+    }
+    score
 }

@@ -209,6 +209,13 @@ impl World {
         }
     }
 
+    /// Puts UAV `id` (0 = the leader) into `state` before the episode's first step: a start
+    /// other than SPEC.md's (e.g. the one another plant flew from, for a comparison).
+    pub fn set_state(&mut self, id: usize, state: UavState) {
+        assert!(id <= self.followers(), "no UAV {id} in a world of {} followers", self.followers());
+        self.fleet.set_state(id, state);
+    }
+
     pub fn episode(&self) -> EpisodeId {
         self.episode
     }
