@@ -268,14 +268,17 @@ class LocalFrame:
 # aircraft generation
 
 
+def find_channel(root, name, where):
+    """The autopilot's <channel> called `name`, or a PlantError saying it is missing."""
+    for ch in root.findall("channel"):
+        if ch.get("name") == name:
+            return ch
+    raise PlantError("%s: no <channel name=\"%s\">" % (where, name))
+
+
 def patch_pitch_channel(root, where, bank_ff):
     """Add a bank-angle feed-forward to the altitude hold's elevator command."""
-    channel = None
-    for ch in root.findall("channel"):
-        if ch.get("name") == "Pitch altitude hold":
-            channel = ch
-    if channel is None:
-        raise PlantError("%s: no <channel name=\"Pitch altitude hold\">" % where)
+    channel = find_channel(root, "Pitch altitude hold", where)
     children = list(channel)
     names = [c.get("name") for c in children]
     if "fcs/altitude-hold-pid" not in names or "fcs/elevator" not in names:
@@ -334,12 +337,7 @@ def patch_autopilot(src_path, dst_path, kp, ki, kd, bank_ff=BANK_FF):
     if ROLL_SETPOINT_PROP in props:
         raise PlantError("%s already declares %s; unexpected stock file" % (where, ROLL_SETPOINT_PROP))
 
-    channel = None
-    for ch in root.findall("channel"):
-        if ch.get("name") == "Roll wing leveler":
-            channel = ch
-    if channel is None:
-        raise PlantError("%s: no <channel name=\"Roll wing leveler\">" % where)
+    channel = find_channel(root, "Roll wing leveler", where)
     children = list(channel)
     pid = None
     for idx, el in enumerate(children):
