@@ -316,16 +316,23 @@ def patch_pitch_channel(root, where, bank_ff):
     inp.text = " fcs/altitude-hold-cmd "
 
 
-def patch_autopilot(src_path, dst_path, kp, ki, kd, bank_ff=BANK_FF):
-    """Write a copy of c172ap.xml whose wing leveler holds ap/roll-setpoint-rad."""
-    where = "stock file %s" % src_path
+def read_stock(src_path, root_tag):
+    """The parsed stock JSBSim file, or a PlantError if it is unreadable or not a <root_tag>."""
     try:
         tree = ET.parse(src_path)
     except (OSError, ET.ParseError) as exc:
-        raise PlantError("cannot read %s: %s" % (where, exc))
+        raise PlantError("cannot read stock file %s: %s" % (src_path, exc))
+    if tree.getroot().tag != root_tag:
+        raise PlantError("stock file %s: root element is <%s>, expected <%s>"
+                         % (src_path, tree.getroot().tag, root_tag))
+    return tree
+
+
+def patch_autopilot(src_path, dst_path, kp, ki, kd, bank_ff=BANK_FF):
+    """Write a copy of c172ap.xml whose wing leveler holds ap/roll-setpoint-rad."""
+    where = "stock file %s" % src_path
+    tree = read_stock(src_path, "autopilot")
     root = tree.getroot()
-    if root.tag != "autopilot":
-        raise PlantError("%s: root element is <%s>, expected <autopilot>" % (where, root.tag))
 
     def prop_elements():
         return {(e.text or "").strip(): e for e in root.findall("property")}
@@ -406,14 +413,8 @@ def strip_outputs(src_path, dst_path):
 
     The stock file writes JSBout172B.csv into the current directory and sends
     to localhost sockets 1138/1140; the plant must do neither."""
-    try:
-        tree = ET.parse(src_path)
-    except (OSError, ET.ParseError) as exc:
-        raise PlantError("cannot read stock file %s: %s" % (src_path, exc))
+    tree = read_stock(src_path, "fdm_config")
     root = tree.getroot()
-    if root.tag != "fdm_config":
-        raise PlantError("stock file %s: root element is <%s>, expected <fdm_config>"
-                         % (src_path, root.tag))
     for el in root.findall("output"):
         root.remove(el)
     try:
