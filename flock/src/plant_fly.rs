@@ -97,17 +97,12 @@ pub fn fly(
         _ => mission.setpoint(&uavs[0], 0),
     };
     for step in 0..o.steps {
+        let zs: Vec<_> = uavs[1..].iter().map(|u| mdp::observe(&uavs[0], r_l, u)).collect();
         let mut setpoints = vec![r_l];
+        setpoints.extend(policies.iter_mut().zip(&zs).map(|(p, z)| p.command(z).setpoint));
         let mut frame = Frame { episode: 0, step, uavs: Vec::new() };
-        for (f, policy) in policies.iter_mut().enumerate() {
-            let z = mdp::observe(&uavs[0], r_l, &uavs[f + 1]);
-            setpoints.push(policy.command(&z).setpoint);
-        }
         for (id, u) in uavs.iter().enumerate() {
-            let station = (id > 0).then(|| {
-                let z = mdp::observe(&uavs[0], r_l, u);
-                Station { z, rho_m: mdp::distance(&z), g: f64::NAN }
-            });
+            let station = (id > 0).then(|| Station { z: zs[id - 1], rho_m: mdp::distance(&zs[id - 1]), g: f64::NAN });
             let (x_m, y_m, psi_rad, phi_rad) = (u.x, u.y, u.psi, u.phi);
             let setpoint_rad = setpoints[id];
             frame.uavs.push(UavFrame {
@@ -186,31 +181,15 @@ impl StationScore {
 /// The same flight on the kinematic model (its profile `cfg`), from the plants' start: the
 /// comparison of the transfer experiment. At most the model's test episode length.
 pub fn kinematic_twin(cfg: &SimConfig, o: &PlantFlight, start: &[UavState]) -> StationScore {
-    let ep = EpisodeId::test(o.seed);
-    let mut world = simulator::World::new(cfg, o.followers, ep, simulator::Start::Random);
+    let mut world = simulator::World::new(cfg, o.followers, EpisodeId::test(o.seed), simulator::Start::Random);
     for (id, s) in start.iter().enumerate() {
         world.set_state(id, *s);
     }
-    let mut mission = o.mission.build(cfg, ep);
-    let mut policies: Vec<_> = (1..=o.followers).map(|f| o.policy.build(cfg, ep, f as u32)).collect();
-    if !matches!(o.mission, MissionKind::Random) {
-        let r = mission.setpoint(&world.leader(), 0);
-        world.set_leader_setpoint(r);
-    }
     let mut score = StationScore::default();
-    let mut setpoints = vec![0.0; o.followers + 1];
-    for _ in 0..o.steps {
-        if world.is_done() {
-            break;
-        }
-        setpoints[0] = world.leader_setpoint();
-        for (f, p) in policies.iter_mut().enumerate() {
-            setpoints[f + 1] = p.command(&world.observe(f)).setpoint;
-        }
-        let mut frame = simulator::record::capture(&world, 0, &setpoints);
-        world.step(&setpoints[1..], mission.as_mut());
-        simulator::record::complete(&mut frame, &world);
-        score.add(cfg, &frame);
-    }
+    let flown = crate::rollout::fly_episode(cfg, &mut world, 0, o.mission, &o.policy, o.steps, &mut |f| {
+        score.add(cfg, f);
+        Ok(())
+    });
+    flown.expect("scoring a frame cannot fail");
     score
 }

@@ -61,29 +61,48 @@ pub fn fly(
     opts: &RolloutOptions,
     on_frame: &mut dyn FnMut(&Frame) -> std::io::Result<()>,
 ) -> std::io::Result<()> {
-    let n = opts.followers;
-    let mut setpoints = vec![0.0; n + 1];
     for e in 0..opts.episodes {
         let ep = opts.episode(e);
-        let mut world = World::new(cfg, n, ep, opts.start());
-        let mut leader = opts.mission.build(cfg, ep);
-        let mut policies: Vec<_> = (0..n).map(|f| opts.policy.build(cfg, ep, f as u32 + 1)).collect();
-        // The leader's first setpoint comes from its mission (the random mission starts at
-        // r_l = 0 as SPEC.md says: its first command is drawn at the end of period 1).
-        if !matches!(opts.mission, MissionKind::Random) {
-            let r = leader.setpoint(&world.leader(), 0);
-            world.set_leader_setpoint(r);
+        let mut world = World::new(cfg, opts.followers, ep, opts.start());
+        fly_episode(cfg, &mut world, e, opts.mission, &opts.policy, u32::MAX, on_frame)?;
+    }
+    Ok(())
+}
+
+/// Flies `world` (set up for its episode) with `mission` and `policy` until the episode
+/// ends or `max_steps` steps have flown, handing each step to `on_frame` (as `fly` does);
+/// frames say episode `e`.
+pub fn fly_episode(
+    cfg: &SimConfig,
+    world: &mut World,
+    e: u64,
+    mission: MissionKind,
+    policy: &PolicyKind,
+    max_steps: u32,
+    on_frame: &mut dyn FnMut(&Frame) -> std::io::Result<()>,
+) -> std::io::Result<()> {
+    let (ep, n) = (world.episode(), world.followers());
+    let mut leader = mission.build(cfg, ep);
+    let mut policies: Vec<_> = (0..n).map(|f| policy.build(cfg, ep, f as u32 + 1)).collect();
+    // The leader's first setpoint comes from its mission (the random mission starts at
+    // r_l = 0 as SPEC.md says: its first command is drawn at the end of period 1).
+    if !matches!(mission, MissionKind::Random) {
+        let r = leader.setpoint(&world.leader(), 0);
+        world.set_leader_setpoint(r);
+    }
+    let mut setpoints = vec![0.0; n + 1];
+    for _ in 0..max_steps {
+        if world.is_done() {
+            break;
         }
-        while !world.is_done() {
-            setpoints[0] = world.leader_setpoint();
-            for (f, policy) in policies.iter_mut().enumerate() {
-                setpoints[f + 1] = policy.command(&world.observe(f)).setpoint;
-            }
-            let mut frame = simulator::record::capture(&world, e, &setpoints);
-            world.step(&setpoints[1..], leader.as_mut());
-            simulator::record::complete(&mut frame, &world);
-            on_frame(&frame)?;
+        setpoints[0] = world.leader_setpoint();
+        for (f, policy) in policies.iter_mut().enumerate() {
+            setpoints[f + 1] = policy.command(&world.observe(f)).setpoint;
         }
+        let mut frame = simulator::record::capture(world, e, &setpoints);
+        world.step(&setpoints[1..], leader.as_mut());
+        simulator::record::complete(&mut frame, world);
+        on_frame(&frame)?;
     }
     Ok(())
 }
