@@ -18,6 +18,10 @@ pub enum PlantCommand {
     /// MAVLink, in lockstep, with a mission and a follower policy; leaves flight.csv,
     /// recording.mcap, the figures and summary.json in a run folder.
     Fly(FlyArgs),
+    /// The paper's Section 4.3 experiment: the leader and follower processes fly a plant
+    /// each over MAVLink, real-time paced (or --speedup); MISSION, OFFBOARD 120 s, RETURN;
+    /// the leader on another host with --role leader|followers (its broadcast over Zenoh).
+    Formation(crate::formation_cmd::FormationArgs),
 }
 
 #[derive(Debug, clap::Args)]
@@ -67,6 +71,7 @@ pub fn run(c: PlantCommand) -> Result<()> {
     match c {
         PlantCommand::Measure(a) => measure_cmd(a),
         PlantCommand::Fly(a) => fly_cmd(a),
+        PlantCommand::Formation(a) => crate::formation_cmd::run(a),
     }
 }
 

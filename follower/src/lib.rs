@@ -3,6 +3,7 @@
 
 pub mod policy;
 pub mod process;
+pub mod vehicle_flight;
 pub mod weights;
 
 pub use policy::{Actor, Command, FollowerPolicy, PolicyError, PolicyKind, UnknownPolicy};

@@ -9,6 +9,9 @@
 //!   takes the learner's weights and metrics.
 //! - `learner`: the host of the learner. Creates the run's services locally (no simulator
 //!   runs there), takes states and transitions, sends weights and metrics.
+//! - `followers`: a host of followers flying vehicles whose leader flies on another host
+//!   (the paper's Section 4.3: the leader sends its state to the follower over the network).
+//!   Creates the run's services locally and takes the leader's broadcasts.
 //!
 //! Keys and byte layouts are in PROTOCOL.md (`messages::wire` writes them).
 
@@ -37,6 +40,9 @@ pub enum Side {
     Flock,
     /// The learner runs here.
     Learner,
+    /// Followers flying vehicles run here; their leader on another host (whose gateway is a
+    /// `flock` side: the leader process creates its run's services there).
+    Followers,
 }
 
 #[derive(Debug, Clone)]
@@ -140,6 +146,7 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
     let wanted: Vec<&str> = match o.side {
         Side::Flock => vec![keys::WEIGHTS, keys::METRICS],
         Side::Learner => vec![keys::STATE, keys::TRANSITION],
+        Side::Followers => vec![keys::BROADCAST],
     };
     let mut subscribers = Vec::new();
     for suffix in wanted {
@@ -218,6 +225,7 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
     let outgoing: Vec<&str> = match o.side {
         Side::Flock => vec![keys::STATE, keys::BROADCAST],
         Side::Learner => vec![keys::WEIGHTS, keys::METRICS],
+        Side::Followers => vec![],
     };
     for suffix in outgoing {
         let publisher = session
@@ -238,7 +246,7 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
                 .wait()
                 .map_err(|e| anyhow::anyhow!("cannot publish {}: {e}", keys.of(keys::ACK)))?,
         ),
-        Side::Flock => None,
+        Side::Flock | Side::Followers => None,
     };
     let _ack_sub = match o.side {
         Side::Flock => {
@@ -260,7 +268,7 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
                     .map_err(|e| anyhow::anyhow!("cannot subscribe to {}: {e}", keys.of(keys::ACK)))?,
             )
         }
-        Side::Learner => None,
+        Side::Learner | Side::Followers => None,
     };
     // Until the run is over: the final state passed and nothing moved for a while (and, on
     // the flock side, every transition sent was acknowledged, or long enough went by).
@@ -276,7 +284,7 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
             }
         }
         let idle = start.elapsed().as_millis() as u64 - c.last_traffic_ms.load(Ordering::Relaxed);
-        let settled = o.side == Side::Learner
+        let settled = o.side != Side::Flock
             || outbox.0.lock().map(|o| o.is_empty()).unwrap_or(true)
             || idle > 3 * o.idle_exit.as_millis() as u64;
         let over = c.shutdown_seen.load(Ordering::Relaxed)
@@ -310,15 +318,15 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
     }
     let sent = c.sent.lock().map(|m| m.clone()).unwrap_or_default();
     let received = c.received.lock().map(|m| m.clone()).unwrap_or_default();
-    let flock = o.side == Side::Flock;
+    let (flock, learner) = (o.side == Side::Flock, o.side == Side::Learner);
     let (held, resent, full) = outbox.0.lock().map(|o| (o.len() as u64, o.resent, o.dropped_full)).unwrap_or_default();
     Ok(GatewayReport {
         transitions_acked: flock.then(|| acked.load(Ordering::SeqCst)),
         transitions_lost_in_transit: flock.then_some(held),
         transitions_resent: flock.then_some(resent),
         transitions_dropped_outbox_full: flock.then_some(full),
-        transitions_duplicate: (!flock).then(|| inbox.lock().map(|i| i.duplicates).unwrap_or(0)),
-        transitions_out_of_order: (!flock).then(|| inbox.lock().map(|i| i.out_of_order).unwrap_or(0)),
+        transitions_duplicate: learner.then(|| inbox.lock().map(|i| i.duplicates).unwrap_or(0)),
+        transitions_out_of_order: learner.then(|| inbox.lock().map(|i| i.out_of_order).unwrap_or(0)),
         sent,
         received,
         transitions_dropped_no_learner: c.dropped.load(Ordering::Relaxed),
@@ -443,7 +451,7 @@ fn write_local(
 ) -> Result<()> {
     let bus = Bus::new(run)?;
     let ports = match side {
-        Side::Learner => match bus.create_services(followers + 1) {
+        Side::Learner | Side::Followers => match bus.create_services(followers + 1) {
             Ok(p) => Some(p),
             Err(e) => {
                 let _ = ready.send(Err(format!("cannot create the run's services: {e}")));
@@ -464,6 +472,11 @@ fn write_local(
     let weights_ev = bus.notifier(Topic::Weights)?;
     let metrics = if side == Side::Flock { Some(bus.metrics_publisher()?) } else { None };
     let transitions = if side == Side::Learner { Some(bus.transition_publisher()?) } else { None };
+    let broadcast = if side == Side::Followers {
+        Some((bus.broadcast_publisher()?, bus.notifier(Topic::Broadcast)?))
+    } else {
+        None
+    };
     let transition_ev = bus.notifier(Topic::Transition)?;
     let mut patient = true;
     while !(stop.load(Ordering::Relaxed) || c.stop.load(Ordering::Relaxed)) {
@@ -539,6 +552,19 @@ fn write_local(
                             p.state.loan_slice_uninit(s.len()).map_err(|e| anyhow::anyhow!("loan states: {e}"))?;
                         sample.write_from_fn(|i| s[i]).send().map_err(|e| anyhow::anyhow!("send states: {e}"))?;
                         p.state_ev.notify().map_err(|e| anyhow::anyhow!("notify states: {e}"))?;
+                    }
+                    true
+                }
+                Err(_) => false,
+            },
+            keys::BROADCAST => match LeaderBroadcast::decode(&bytes) {
+                Ok(b) => {
+                    if b.tick.flags & flags::SHUTDOWN != 0 {
+                        c.shutdown_seen.store(true, Ordering::Relaxed);
+                    }
+                    if let Some((p, ev)) = &broadcast {
+                        refresh(p)?;
+                        messages::bus::send(p, ev, b)?;
                     }
                     true
                 }

@@ -5,6 +5,7 @@
 
 pub mod process;
 pub mod racetrack;
+pub mod vehicle_flight;
 
 pub use racetrack::Racetrack;
 pub use simulator::{LeaderPolicy, RandomLeader};

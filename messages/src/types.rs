@@ -3,7 +3,7 @@
 use iceoryx2::prelude::*;
 
 /// Bumped whenever any message below changes layout or meaning.
-pub const PROTOCOL_VERSION: u32 = 1;
+pub const PROTOCOL_VERSION: u32 = 2;
 
 /// Bits of `flags`.
 pub mod flags {
@@ -16,6 +16,11 @@ pub mod flags {
     /// The state after an episode's last control step: no command is due, but followers
     /// that learn send the episode's last transition.
     pub const EPISODE_END: u32 = 8;
+    /// A step of a flight's MISSION phase (the paper's Section 4.3: every UAV flies its own
+    /// predefined path). Neither phase bit: OFFBOARD, the formation flies (as in training).
+    pub const PHASE_MISSION: u32 = 16;
+    /// A step of a flight's RETURN phase: every UAV flies home.
+    pub const PHASE_RETURN: u32 = 32;
 }
 
 /// Which seed family an episode belongs to (mirrors `simulator::Family`).
@@ -194,7 +199,8 @@ mod tests {
     fn other_protocol_versions_are_refused() {
         let t = Tick { protocol: PROTOCOL_VERSION + 1, ..Default::default() };
         let e = check_protocol(&t).unwrap_err().to_string();
-        assert!(e.contains("version 2") && e.contains("version 1"), "{e}");
+        let (theirs, ours) = (format!("version {}", PROTOCOL_VERSION + 1), format!("version {PROTOCOL_VERSION}"));
+        assert!(e.contains(&theirs) && e.contains(&ours), "{e}");
         assert!(check_protocol(&Tick { protocol: PROTOCOL_VERSION, ..Default::default() }).is_ok());
     }
 }

@@ -8,6 +8,7 @@ pub mod angles;
 pub mod config;
 pub mod dynamics;
 pub mod mdp;
+pub mod phases;
 pub mod process;
 pub mod record;
 pub mod rng;

@@ -68,7 +68,8 @@ impl SimProcessOptions {
     }
 }
 
-fn tick_of(ep: EpisodeId, step: u32, flags: u32) -> Tick {
+/// The tick of step `step` of episode `ep`.
+pub fn tick_of(ep: EpisodeId, step: u32, flags: u32) -> Tick {
     Tick {
         protocol: PROTOCOL_VERSION,
         family: match ep.family {

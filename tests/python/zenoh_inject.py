@@ -13,7 +13,8 @@ import zenoh
 
 def transition():
     # An episode end (step 29) of an episode the run never flies: the learner would count it.
-    tick = struct.pack("<IIQQII", 1, 1, 0, 1000, 29, 0)
+    # Protocol 2 (messages::PROTOCOL_VERSION): a well-formed message, refused only for who sent it.
+    tick = struct.pack("<IIQQII", 2, 1, 0, 1000, 29, 0)
     z = struct.pack("<6f", 50.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     return tick + struct.pack("<II", 1, 0) + z + struct.pack("<ff", 0.5, -1.0) + z + struct.pack("<Q", 0)
 

@@ -241,7 +241,7 @@ fn training_runs_across_two_hosts_and_a_python_client_reads_the_flock() {
     assert_eq!(heard["bad"], 0);
     let b = &heard["last_broadcast"];
     let s = &heard["last_follower_state"];
-    assert_eq!(b["protocol"], 1);
+    assert_eq!(b["protocol"], messages::PROTOCOL_VERSION);
     assert_eq!(s["uav"], 1);
     for v in [&b["x"], &b["y"], &s["x"], &s["y"]] {
         assert!(v.as_f64().unwrap().abs() < 5_000.0, "{heard}");

@@ -169,3 +169,126 @@ fn a_follower_flying_a_policy_trained_on_the_matched_profile_closes_in_on_the_pl
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The paper's Section 4.3 experiment, as `flock plant formation` flies it: the real leader
+/// and follower binaries, one plant each, MISSION -> OFFBOARD -> RETURN at 5x real time, the
+/// leader on another host (a network namespace; where none can be made, both on this host)
+/// sending its broadcast over Zenoh. The follower flies imitation (r_f = z6, the leader's
+/// setpoint), so every OFFBOARD roll it flew must be one the leader broadcast for that step.
+#[test]
+fn the_formation_flies_mission_offboard_return_with_the_leader_on_another_host() {
+    if !python_plant() {
+        return;
+    }
+    let flock = flock_tests::bin("flock");
+    let dir = temp_dir("formation");
+    std::fs::create_dir_all(&dir).unwrap();
+    // The kinematic profile of a 40 m/s plant: the band is 160-260 m.
+    let m = Command::new(&flock).args(["plant", "measure", "--out"]).arg(dir.join("measure")).output().unwrap();
+    assert!(m.status.success(), "{}", String::from_utf8_lossy(&m.stderr));
+    let profile = dir.join("measure/kinematic-profile.toml");
+    let phases = ["--mission-s", "5", "--offboard-s", "40", "--return-s", "8", "--speedup", "5"];
+    let run_id = format!("formation-test-{}", std::process::id());
+    let out = dir.join("followers");
+    let formation = |c: &mut Command, role: &str, out: &std::path::Path| {
+        c.args(["plant", "formation", "--role", role, "--run-id", &run_id, "--policy", "imitation"]);
+        c.arg("--config").arg(&profile).args(phases).arg("--out").arg(out);
+    };
+    let hosts = flock::netns::Hosts::create("fm");
+    let (followers, leader) = match &hosts {
+        Ok(h) => {
+            let endpoint = format!("tcp/{}:7447", h.addr[0]);
+            let mut f = h.cmd(1, &flock);
+            formation(&mut f, "followers", &out);
+            f.args(["--connect", &endpoint]);
+            let mut l = h.cmd(0, &flock);
+            formation(&mut l, "leader", &dir.join("leader"));
+            l.args(["--listen", &endpoint]);
+            (f.spawn().unwrap(), Some(l.spawn().unwrap()))
+        }
+        Err(e) => {
+            eprintln!("no second host ({e}): the formation flies on this host");
+            let mut c = Command::new(&flock);
+            c.args(["plant", "formation", "--policy", "imitation", "--config"]).arg(&profile);
+            c.args(phases).arg("--out").arg(&out);
+            (c.spawn().unwrap(), None)
+        }
+    };
+    let wait = |mut c: std::process::Child, what: &str| {
+        let since = Instant::now();
+        loop {
+            if let Some(s) = c.try_wait().unwrap() {
+                assert!(s.success(), "the {what} failed ({s})");
+                return;
+            }
+            if since.elapsed() > Duration::from_secs(240) {
+                let _ = c.kill();
+                panic!("the {what} did not finish in 240 s");
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    };
+    wait(followers, "followers' host");
+    if let Some(l) = leader {
+        wait(l, "leader's host");
+    }
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let logged = &summary["steps_logged"];
+    // Every OFFBOARD step reached the follower; MISSION too, but for the start-up.
+    assert_eq!(logged["OFFBOARD"], 40, "{summary}");
+    assert!(logged["MISSION"].as_u64().unwrap() >= 2 && logged["RETURN"].as_u64().unwrap() >= 6, "{summary}");
+    let log = std::fs::read_to_string(out.join("follower-1.csv")).unwrap();
+    let header: Vec<&str> = log.lines().next().unwrap().split(',').collect();
+    let col = |n: &str| header.iter().position(|h| *h == n).unwrap();
+    let rows: Vec<Vec<&str>> = log.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    let num = |r: &Vec<&str>, n: &str| r[col(n)].parse::<f64>().unwrap();
+    let mut steps = Vec::new();
+    for r in &rows {
+        steps.push(num(r, "step") as u32);
+        assert_eq!(r[col("link_alive")], "1", "the plant's link never dropped: {r:?}");
+        assert_eq!(r[col("failsafe")], "0");
+        if r[col("phase")] == "OFFBOARD" {
+            assert_eq!(num(r, "roll_setpoint_deg"), num(r, "leader_setpoint_deg"), "imitation flies z6: {r:?}");
+        }
+    }
+    assert!(steps.windows(2).all(|w| w[0] < w[1]), "one decision per broadcast, in order: {steps:?}");
+    // The leader's random commands (U(-15, 15) deg, a new one each 10 s) did reach it...
+    let offboard: Vec<&Vec<&str>> = rows.iter().filter(|r| r[col("phase")] == "OFFBOARD").collect();
+    assert!(offboard.iter().any(|r| num(r, "leader_setpoint_deg").abs() > 1.0), "no leader command came through");
+    // ... and the plants flew: the leader went east at about 40 m/s in MISSION.
+    let mission: Vec<&Vec<&str>> = rows.iter().filter(|r| r[col("phase")] == "MISSION").collect();
+    let (a, b) = (mission[0], mission[mission.len() - 1]);
+    let speed = (num(b, "leader_x_m") - num(a, "leader_x_m")) / (num(b, "step") - num(a, "step"));
+    assert!((30.0..50.0).contains(&speed), "leader flew {speed} m/s east");
+    // MISSION holds the start heading, RETURN flies home (where the follower first was):
+    // each scripted roll is the heading hold's for the state logged beside it.
+    let at = |r: &Vec<&str>| simulator::UavState {
+        x: num(r, "x_m"),
+        y: num(r, "y_m"),
+        psi: num(r, "psi_deg").to_radians(),
+        phi: 0.0,
+        phi_dot: 0.0,
+    };
+    let (home, bound) = (at(&rows[0]), 30f64.to_radians());
+    for r in rows.iter().filter(|r| r[col("phase")] != "OFFBOARD") {
+        let want = simulator::phases::scripted_roll(
+            if r[col("phase")] == "MISSION" {
+                simulator::phases::Phase::Mission
+            } else {
+                simulator::phases::Phase::Return
+            },
+            &at(r),
+            &home,
+            bound,
+        )
+        .unwrap();
+        assert!((num(r, "roll_setpoint_deg") - want.to_degrees()).abs() < 0.01, "{r:?}: want {}", want.to_degrees());
+    }
+    for f in ["recording.mcap", "flight.csv", "figure5-trajectories.svg", "figure6-station-keeping.svg"] {
+        assert!(out.join(f).exists(), "{f} missing");
+    }
+    assert!(summary["kinematic_model_same_start"]["in_band_fraction"].is_number(), "{summary}");
+    drop(hosts);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -16,6 +16,8 @@ pub enum VehicleError {
     Encode(String),
     #[error("{what} must be finite, got {value}")]
     NonFinite { what: &'static str, value: f64 },
+    #[error("no position and attitude from the vehicle at {addr} within {waited:?}: is it running, and sending to us?")]
+    NotHeard { addr: SocketAddr, waited: std::time::Duration },
     #[error("bad link configuration: {0}")]
     Config(String),
 }

@@ -72,6 +72,17 @@ fn wrap_deg(lon: f64) -> f64 {
     (lon + 180.0).rem_euclid(360.0) - 180.0
 }
 
+/// Parses "LAT,LON" (degrees) as a point at altitude 0 (a command-line origin).
+pub fn parse_origin(s: &str) -> Result<GeoPoint, String> {
+    let (lat, lon) = s.split_once(',').ok_or("expected LAT,LON in degrees")?;
+    let lat: f64 = lat.trim().parse().map_err(|e| format!("latitude: {e}"))?;
+    let lon: f64 = lon.trim().parse().map_err(|e| format!("longitude: {e}"))?;
+    if !(lat.abs() <= 90.0 && lon.abs() <= 180.0) {
+        return Err(format!("{lat},{lon} is not a latitude and longitude"));
+    }
+    Ok(GeoPoint::new(lat, lon, 0.0))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -130,6 +141,15 @@ mod tests {
                     assert!(dist(&p, &again) < 0.01);
                 }
             }
+        }
+    }
+
+    #[test]
+    fn origins_parse_or_say_why() {
+        let o = parse_origin("47.397742, 8.545594").unwrap();
+        assert_eq!((o.lat_deg, o.lon_deg), (47.397742, 8.545594));
+        for bad in ["47.4", "north,8", "47,east", "91,0", "0,181", "NaN,0"] {
+            assert!(parse_origin(bad).is_err(), "{bad}");
         }
     }
 }

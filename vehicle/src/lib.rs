@@ -13,6 +13,7 @@ mod decode;
 mod error;
 pub mod geo;
 mod link;
+mod pilot;
 pub mod setpoint;
 mod state;
 
@@ -22,7 +23,10 @@ pub use decode::{Decoded, decode_datagram};
 pub use error::VehicleError;
 pub use geo::GeoPoint;
 pub use link::{LinkStats, VehicleLink};
-pub use state::{Attitude, GlobalPosition, Heartbeat, LocalPosition, PX4_MAIN_MODE_OFFBOARD, Stamped, VehicleState};
+pub use pilot::{Pilot, STREAM_INTERVAL};
+pub use state::{
+    Attitude, GlobalPosition, Heartbeat, LocalPosition, PX4_MAIN_MODE_OFFBOARD, Planar, Stamped, VehicleState,
+};
 
 /// The MAVLink dialect this crate speaks, re-exported so users (and test doubles) build the same messages.
 pub use mavlink::dialects::common as dialect;

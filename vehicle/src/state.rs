@@ -25,6 +25,18 @@ impl<T> Stamped<T> {
     }
 }
 
+/// A vehicle's state in the plane of the flocking model (see [`VehicleState::planar`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Planar {
+    pub east_m: f64,
+    pub north_m: f64,
+    /// Heading in rad, counter-clockwise from east, in [-pi, pi).
+    pub psi: f64,
+    /// Roll in rad (positive: right wing down, a clockwise turn).
+    pub roll: f64,
+    pub roll_rate: f64,
+}
+
 /// From LOCAL_POSITION_NED: the vehicle's own local frame (its origin is the vehicle's choice).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LocalPosition {
@@ -144,6 +156,21 @@ impl VehicleState {
     /// Course over ground in rad, clockwise from north in (-pi, pi]. Meaningless near zero ground speed.
     pub fn course(&self) -> Option<f64> {
         self.velocity_ne().map(|[n, e]| e.atan2(n))
+    }
+
+    /// The planar state the flocking model flies: position east and north, heading counter-clockwise
+    /// from east (psi = pi/2 - yaw), roll and roll rate. Position about `origin` from GLOBAL_POSITION_INT
+    /// when given (several vehicles, one common frame), else the vehicle's LOCAL_POSITION_NED. None until
+    /// both a position and an attitude have arrived.
+    pub fn planar(&self, origin: Option<&GeoPoint>) -> Option<Planar> {
+        let a = self.attitude?.value;
+        let [north, east, _] = match origin {
+            Some(o) => self.ned_from(o)?,
+            None => self.local?.value.position_ned,
+        };
+        let psi = (std::f64::consts::FRAC_PI_2 - a.yaw + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+            - std::f64::consts::PI;
+        Some(Planar { east_m: east, north_m: north, psi, roll: a.roll, roll_rate: a.roll_rate })
     }
 
     /// Position in a NED frame about `origin`, from GLOBAL_POSITION_INT. Use this instead of `local` to
@@ -268,5 +295,33 @@ mod tests {
         let g = GLOBAL_POSITION_INT_DATA { hdg: u16::MAX, ..Default::default() };
         s.apply(&MavMessage::GLOBAL_POSITION_INT(g), Instant::now());
         assert_eq!(s.global.unwrap().value.heading, None);
+    }
+
+    #[test]
+    fn planar_is_east_north_and_heading_from_east() {
+        let now = Instant::now();
+        let mut s = VehicleState::default();
+        assert_eq!(s.planar(None), None);
+        let l = LOCAL_POSITION_NED_DATA { time_boot_ms: 5, x: 100.0, y: -20.0, z: -50.0, ..Default::default() };
+        s.apply(&MavMessage::LOCAL_POSITION_NED(l), now);
+        assert_eq!(s.planar(None), None, "no attitude yet");
+        // Yaw 90 deg (flying east) is psi 0; a right bank is a positive roll in both.
+        let a =
+            ATTITUDE_DATA { time_boot_ms: 5, roll: 0.2, yaw: std::f64::consts::FRAC_PI_2 as f32, ..Default::default() };
+        s.apply(&MavMessage::ATTITUDE(a.clone()), now);
+        let p = s.planar(None).unwrap();
+        assert_eq!((p.east_m, p.north_m), (-20.0, 100.0));
+        assert!(p.psi.abs() < 1e-6 && (p.roll - 0.2).abs() < 1e-6);
+        // Flying south-west (yaw -135 deg) is psi -135 deg (pi/2 + 135 deg wraps to -135 deg).
+        let a = ATTITUDE_DATA { yaw: (-135f32).to_radians(), ..a };
+        s.apply(&MavMessage::ATTITUDE(a), now);
+        assert!((s.planar(None).unwrap().psi.to_degrees() + 135.0).abs() < 1e-4);
+        // With an origin: the global position about it, or nothing until one arrived.
+        let origin = GeoPoint::new(47.397742, 8.545594, 0.0);
+        assert_eq!(s.planar(Some(&origin)), None);
+        let g = GLOBAL_POSITION_INT_DATA { lat: 473_977_420, lon: 85_455_940, ..Default::default() };
+        s.apply(&MavMessage::GLOBAL_POSITION_INT(g), now);
+        let p = s.planar(Some(&origin)).unwrap();
+        assert!(p.east_m.abs() < 0.01 && p.north_m.abs() < 0.01);
     }
 }

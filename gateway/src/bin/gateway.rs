@@ -14,11 +14,12 @@ struct Args {
     /// Run id (the same on every host).
     #[arg(long)]
     run_id: String,
-    /// What runs on this host: flock (simulator, leader, followers) or learner.
+    /// What runs on this host: flock (simulator, leader, followers; or a leader flying a
+    /// vehicle), learner, or followers (flying vehicles, their leader on another host).
     #[arg(long, value_enum)]
     side: Side,
     /// Followers of the run (the learner side creates services sized for them).
-    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=4096), required_if_eq("side", "learner"))]
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=4096), required_if_eq_any([("side", "learner"), ("side", "followers")]))]
     followers: Option<u32>,
     #[command(flatten)]
     zenoh: ZenohOptions,

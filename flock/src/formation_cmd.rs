@@ -1,0 +1,396 @@
+//! `flock plant formation`: the paper's Section 4.3 experiment on the JSBSim plant. The
+//! real `leader` and `follower` binaries fly one c172x plant each over MAVLink, paced in
+//! real time (or `--speedup` times faster, the plants running that much faster too): the
+//! leader creates the run's services and broadcasts its state once per control period;
+//! MISSION (everyone straight on, apart), OFFBOARD (the leader's random roll commands, the
+//! followers their policy) for 120 s, RETURN (home). On one host they talk over shared
+//! memory; with `--role leader` on one host and `--role followers` on another, a gateway on
+//! each carries the leader's broadcast over Zenoh.
+//!
+//! The followers' flight logs become the run's files: `flight.csv` (the OFFBOARD phase in
+//! the `flock rollout` format) with Figures 8 and 9 (the trajectories; g, rho and z3 over
+//! time), `recording.mcap` (every phase) and `summary.json` (the share of OFFBOARD time in
+//! the band, the mean cost per step, and the same policy on the kinematic model from the
+//! same start).
+
+use crate::fly_cmd::{Flock, new_run_id, sibling};
+use crate::plant_fly::{PlantFlight, StationScore, kinematic_twin};
+use anyhow::{Context, Result, bail, ensure};
+use plant::{PlantOptions, PlantProcess};
+use recording::{Frame, Station, UavFrame};
+use simulator::phases::Phase;
+use simulator::{SimConfig, UavState};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Role {
+    /// Leader and followers on this host (shared memory between them).
+    Both,
+    /// The leader and its plant here; its broadcast goes over Zenoh (a gateway).
+    Leader,
+    /// The followers and their plants here; the leader's broadcast comes over Zenoh.
+    Followers,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct FormationArgs {
+    /// What flies on this host.
+    #[arg(long, value_enum, default_value_t = Role::Both)]
+    pub role: Role,
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=8))]
+    pub followers: u32,
+    /// Follower policy: a policy file, or imitation, random, hold:<deg>.
+    #[arg(long, default_value = "imitation")]
+    pub policy: String,
+    /// The leader's OFFBOARD mission: random (the paper's) or racetrack.
+    #[arg(long, default_value = "random")]
+    pub mission: String,
+    /// Test seed of the leader's random roll commands.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// The kinematic profile the policy was trained on (kinematic-profile.toml of `flock
+    /// plant measure`): its band and roll bound are the flight's.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// MISSION phase, seconds.
+    #[arg(long, default_value_t = 10)]
+    pub mission_s: u32,
+    /// OFFBOARD phase, seconds (the paper: 120).
+    #[arg(long, default_value_t = 120)]
+    pub offboard_s: u32,
+    /// RETURN phase, seconds.
+    #[arg(long, default_value_t = 20)]
+    pub return_s: u32,
+    /// Fly this many times faster than real time (plants and processes alike).
+    #[arg(long, default_value_t = 1.0)]
+    pub speedup: f64,
+    /// Where the followers start: this many outer band radii (d2) ahead of the leader (the
+    /// paper's follower started in front, beyond 125 m); negative: behind.
+    #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]
+    pub start_ahead: f64,
+    /// Run id, the same on every host [default: a new one; needed with --role leader|followers].
+    #[arg(long)]
+    pub run_id: Option<String>,
+    /// Zenoh endpoint to listen on [default with --role leader: tcp/0.0.0.0:7447].
+    #[arg(long, value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// Zenoh endpoint to connect to [default with --role followers: tcp/127.0.0.1:7447].
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// More arguments for this host's gateway, verbatim (e.g. --gateway-arg=--tls-ca=ca.pem).
+    #[arg(long = "gateway-arg", value_name = "ARG", allow_hyphen_values = true)]
+    pub gateway_args: Vec<String>,
+    /// Run folder [default: runs/formation-<...>].
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+}
+
+/// Where UAV `id` (0 = leader) starts: north, east, altitude (m) about the shared origin;
+/// all head east. Followers side by side `start_ahead` d2 ahead, 30 m above one another.
+fn placement(cfg: &SimConfig, followers: u32, id: u32, start_ahead: f64) -> (f64, f64, f64) {
+    if id == 0 {
+        return (0.0, 0.0, 100.0);
+    }
+    let north = (id as f64 - (followers as f64 + 1.0) / 2.0) * cfg.mdp.d1_m;
+    (north, start_ahead * cfg.mdp.d2_m, 100.0 + 30.0 * id as f64)
+}
+
+pub fn run(a: FormationArgs) -> Result<()> {
+    let cfg = crate::cli::load_config(a.config.as_ref())?.sim();
+    ensure!(a.speedup.is_finite() && (0.1..=50.0).contains(&a.speedup), "--speedup must be 0.1-50");
+    ensure!(a.start_ahead.is_finite() && a.start_ahead.abs() <= 20.0, "--start-ahead must be within +-20");
+    ensure!(a.offboard_s >= 1, "--offboard-s must be at least 1");
+    ensure!(
+        (25.0..=70.0).contains(&cfg.disturbance.airspeed_mean_m_s),
+        "the profile's airspeed {} m/s is not one the c172x flies (25-70 m/s): give the \
+         kinematic-profile.toml of flock plant measure with --config",
+        cfg.disturbance.airspeed_mean_m_s
+    );
+    let split = a.role != Role::Both;
+    ensure!(!split || a.run_id.is_some(), "--role leader|followers needs --run-id, the same on both hosts");
+    ensure!(
+        split || (a.listen.is_empty() && a.connect.is_empty() && a.gateway_args.is_empty()),
+        "--listen, --connect and --gateway-arg are for --role leader|followers (one host needs no gateway)"
+    );
+    // Fail before anything starts on a policy or mission that cannot load.
+    follower::PolicyKind::parse_or_load(&a.policy, &cfg)?;
+    let _: leader::MissionKind = a.mission.parse()?;
+    plant::launch::check_python("python3")?;
+    let run_id = a.run_id.clone().unwrap_or_else(|| new_run_id("formation"));
+    messages::bus::check_run_id(&run_id)?;
+    let out = a.out.clone().unwrap_or_else(|| PathBuf::from("runs").join(new_run_id("formation")));
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    let config_file = out.join("config.toml");
+    std::fs::write(&config_file, cfg.to_toml())?;
+    let flights = fly(&cfg, &a, &run_id, &out, &config_file)?;
+    if a.role == Role::Leader {
+        eprintln!("-> the leader flew its {} steps; the followers' host writes the results", flights);
+        return Ok(());
+    }
+    let summary = report(&cfg, &a, &out)?;
+    println!("{summary}");
+    eprintln!("-> {}", out.display());
+    Ok(())
+}
+
+/// Starts this host's plants, processes and gateway; waits for the flight to end. Returns
+/// the control steps of the flight.
+fn fly(cfg: &SimConfig, a: &FormationArgs, run_id: &str, out: &Path, config_file: &Path) -> Result<u32> {
+    let period = cfg.uav.control_period_s;
+    let steps = |s: u32| (s as f64 / period).round() as u32;
+    let total = steps(a.mission_s) + steps(a.offboard_s) + steps(a.return_s);
+    let ids: Vec<u32> = match a.role {
+        Role::Both => (0..=a.followers).collect(),
+        Role::Leader => vec![0],
+        Role::Followers => (1..=a.followers).collect(),
+    };
+    let work = out.join("plant");
+    let mut plants = Vec::new();
+    let mut links = Vec::new();
+    for &id in &ids {
+        let mut p = PlantOptions::local(&work)?;
+        p.sysid = id as u8 + 1;
+        p.speedup = a.speedup;
+        p.speed_mps = cfg.disturbance.airspeed_mean_m_s;
+        p.heading_deg = 90.0;
+        (p.north_m, p.east_m, p.alt_m) = placement(cfg, a.followers, id, a.start_ahead);
+        links.push((id, p.bind, p.peer, p.sysid));
+        plants.push(PlantProcess::start(&p)?);
+    }
+    let mut kids = Flock(Vec::new());
+    let gateway = |side: &str| -> Result<Command> {
+        let mut c = Command::new(sibling("gateway")?);
+        c.args(["--run-id", run_id, "--side", side, "--followers", &a.followers.to_string()]);
+        c.args(["--idle-exit-ms", "1000", "--timeout-ms", "120000"]);
+        let (listen, connect) = match (a.role, a.listen.is_empty() && a.connect.is_empty()) {
+            (Role::Leader, true) => (vec!["tcp/0.0.0.0:7447".to_string()], vec![]),
+            (Role::Followers, true) => (vec![], vec!["tcp/127.0.0.1:7447".to_string()]),
+            _ => (a.listen.clone(), a.connect.clone()),
+        };
+        for e in &listen {
+            c.args(["--listen", e]);
+        }
+        for e in &connect {
+            c.args(["--connect", e]);
+        }
+        c.args(&a.gateway_args).stdout(Stdio::null());
+        Ok(c)
+    };
+    let vehicle = |c: &mut Command, bind: std::net::SocketAddr, peer: std::net::SocketAddr, sysid: u8| {
+        c.args(["--vehicle", &format!("udp:{bind}"), "--vehicle-bind", &format!("udp:{peer}")]);
+        c.args(["--sysid", &sysid.to_string(), "--speedup", &a.speedup.to_string()]);
+        c.arg("--config").arg(config_file);
+        c.args(["--run-id", run_id]);
+    };
+    // The followers' host: its gateway creates the run's services (no leader process here).
+    if a.role == Role::Followers {
+        kids.spawn("gateway", &mut gateway("followers")?)?;
+    }
+    for &(id, bind, peer, sysid) in &links {
+        let mut c;
+        if id == 0 {
+            c = Command::new(sibling("leader")?);
+            vehicle(&mut c, bind, peer, sysid);
+            c.args(["--mission", &a.mission, "--seed", &a.seed.to_string(), "--followers", &a.followers.to_string()]);
+            c.args(["--mission-s", &a.mission_s.to_string(), "--offboard-s", &a.offboard_s.to_string()]);
+            c.args(["--return-s", &a.return_s.to_string(), "--timeout-ms", "120000"]);
+            c.stdout(Stdio::null());
+            kids.spawn("leader", &mut c)?;
+            if a.role == Role::Leader {
+                kids.spawn("gateway", &mut gateway("flock")?)?;
+            }
+        } else {
+            c = Command::new(sibling("follower")?);
+            vehicle(&mut c, bind, peer, sysid);
+            c.args(["--id", &id.to_string(), "--policy", &a.policy, "--timeout-ms", "120000"]);
+            c.arg("--log").arg(out.join(format!("follower-{id}.csv")));
+            c.stdout(Stdio::null());
+            kids.spawn(&format!("follower {id}"), &mut c)?;
+        }
+    }
+    eprintln!(
+        "flying {} on the JSBSim plant: MISSION {} s, OFFBOARD {} s, RETURN {} s at {}x real time ...",
+        match a.role {
+            Role::Both => format!("the leader and {} follower(s)", a.followers),
+            Role::Leader => "the leader".into(),
+            Role::Followers => format!("{} follower(s)", a.followers),
+        },
+        a.mission_s,
+        a.offboard_s,
+        a.return_s,
+        a.speedup
+    );
+    // The flight's length, the start-up, and the other host (up to two minutes late).
+    let deadline = Instant::now() + Duration::from_secs_f64(total as f64 * period / a.speedup + 240.0);
+    loop {
+        let mut running = 0;
+        for (name, c) in &mut kids.0 {
+            match c.try_wait()? {
+                Some(s) if !s.success() => bail!("the {name} failed ({s}); see its messages above"),
+                Some(_) => {}
+                None => running += 1,
+            }
+        }
+        if running == 0 {
+            break;
+        }
+        for p in &mut plants {
+            p.check_alive()?;
+        }
+        ensure!(Instant::now() < deadline, "the flight did not end in time");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    Ok(total)
+}
+
+/// One decision of one follower, as its flight log has it.
+struct Row {
+    step: u32,
+    phase: Phase,
+    leader: UavFrame,
+    follower: UavFrame,
+}
+
+fn read_log(path: &Path, id: u32) -> Result<Vec<Row>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
+    ensure!(
+        header.join(",") == follower::vehicle_flight::LOG_HEADER,
+        "{} is not a follower flight log",
+        path.display()
+    );
+    let col = |name: &str| header.iter().position(|h| *h == name).expect("the header was checked");
+    let mut rows = Vec::new();
+    for (n, line) in lines.enumerate() {
+        let f: Vec<&str> = line.split(',').collect();
+        ensure!(f.len() == header.len(), "{} line {}: {} fields, not {}", path.display(), n + 2, f.len(), header.len());
+        let num = |name: &str| -> Result<f64> {
+            f[col(name)].parse::<f64>().with_context(|| format!("{} line {}: {name}", path.display(), n + 2))
+        };
+        let rad = |name: &str| num(name).map(f64::to_radians);
+        let phase = match f[col("phase")] {
+            "MISSION" => Phase::Mission,
+            "OFFBOARD" => Phase::Offboard,
+            "RETURN" => Phase::Return,
+            other => bail!("{} line {}: unknown phase {other}", path.display(), n + 2),
+        };
+        let z = [num("z1_m")?, num("z2_m")?, rad("z3_deg")?, rad("z4_deg")?, rad("z5_deg")?, rad("z6_deg")?];
+        rows.push(Row {
+            step: num("step")? as u32,
+            phase,
+            leader: UavFrame {
+                id: 0,
+                x_m: num("leader_x_m")?,
+                y_m: num("leader_y_m")?,
+                psi_rad: rad("leader_psi_deg")?,
+                phi_rad: rad("leader_phi_deg")?,
+                setpoint_rad: rad("leader_setpoint_deg")?,
+                airspeed_m_s: f64::NAN,
+                station: None,
+            },
+            follower: UavFrame {
+                id,
+                x_m: num("x_m")?,
+                y_m: num("y_m")?,
+                psi_rad: rad("psi_deg")?,
+                phi_rad: rad("phi_deg")?,
+                setpoint_rad: rad("roll_setpoint_deg")?,
+                airspeed_m_s: num("ground_speed_m_s")?,
+                station: Some(Station { z, rho_m: num("rho_m")?, g: num("g")? }),
+            },
+        });
+    }
+    Ok(rows)
+}
+
+fn kinematic(u: &UavFrame) -> UavState {
+    UavState { x: u.x_m, y: u.y_m, psi: u.psi_rad, phi: u.phi_rad, phi_dot: 0.0 }
+}
+
+/// The run's files from the followers' flight logs; returns the summary.
+fn report(cfg: &SimConfig, a: &FormationArgs, out: &Path) -> Result<serde_json::Value> {
+    // Step -> (phase, frame): the leader as the followers heard it, then each follower.
+    let mut frames: BTreeMap<u32, (Phase, Frame)> = BTreeMap::new();
+    for id in 1..=a.followers {
+        for r in read_log(&out.join(format!("follower-{id}.csv")), id)? {
+            let (_, f) = frames
+                .entry(r.step)
+                .or_insert_with(|| (r.phase, Frame { episode: 0, step: r.step, uavs: vec![r.leader] }));
+            f.uavs.push(r.follower);
+        }
+    }
+    let offboard: Vec<&Frame> = frames.values().filter(|(p, _)| *p == Phase::Offboard).map(|(_, f)| f).collect();
+    ensure!(!offboard.is_empty(), "the followers logged no OFFBOARD step: did the leader's broadcast reach them?");
+    let first = offboard[0].step;
+    // The recording holds every phase, with the phase as a number (0, 1, 2) beside it.
+    let mut rec = recording::Recorder::create(&out.join("recording.mcap"), simulator::record::record_config(cfg))?;
+    for (phase, f) in frames.values() {
+        let ns = rec.now_ns();
+        rec.frame(f)?;
+        rec.metrics("/flight/phase", ns, &[("phase", *phase as u8 as f64)])?;
+    }
+    rec.finish()?;
+    // The OFFBOARD phase as a flight table, from step 0, and its figures.
+    let mut csv = std::io::BufWriter::new(std::fs::File::create(out.join("flight.csv"))?);
+    use std::io::Write;
+    writeln!(csv, "{}", crate::rollout::CSV_HEADER)?;
+    let mut score = StationScore::default();
+    let mut first_in_band: BTreeMap<u32, f64> = BTreeMap::new();
+    for f in &offboard {
+        let f = Frame { step: f.step - first, ..(*f).clone() };
+        crate::rollout::write_frame(&mut csv, &f)?;
+        score.add(cfg, &f);
+        for u in f.uavs.iter().filter(|u| u.id > 0) {
+            if let Some(s) = &u.station
+                && (cfg.mdp.d1_m..=cfg.mdp.d2_m).contains(&s.rho_m)
+            {
+                first_in_band.entry(u.id).or_insert(f.step as f64 * cfg.uav.control_period_s);
+            }
+        }
+    }
+    csv.flush()?;
+    drop(csv);
+    let plot = crate::plot_cmd::PlotConfig::of(cfg);
+    let figures = crate::plot_cmd::plot_file(&out.join("flight.csv"), out, plot)?;
+    // The same policy on the kinematic model, from where OFFBOARD began (every follower
+    // must have flown that step).
+    let start = offboard[0];
+    let twin = if start.uavs.len() == a.followers as usize + 1 {
+        let states: Vec<UavState> = start.uavs.iter().map(kinematic).collect();
+        let flight = PlantFlight {
+            followers: a.followers as usize,
+            steps: offboard.len() as u32,
+            policy: follower::PolicyKind::parse_or_load(&a.policy, cfg)?,
+            mission: a.mission.parse()?,
+            seed: a.seed,
+            start_behind_d2: 0.0,
+        };
+        serde_json::to_value(kinematic_twin(cfg, &flight, &states))?
+    } else {
+        serde_json::Value::Null
+    };
+    let count = |p: Phase| frames.values().filter(|(q, _)| *q == p).count();
+    let summary = serde_json::json!({
+        "plant": format!("JSBSim c172x over MAVLink, {}x real time, separate processes", a.speedup),
+        "role": format!("{:?}", a.role).to_lowercase(),
+        "policy": a.policy,
+        "mission": a.mission,
+        "followers": a.followers,
+        "steps_logged": { "MISSION": count(Phase::Mission), "OFFBOARD": count(Phase::Offboard),
+            "RETURN": count(Phase::Return) },
+        "band_m": [cfg.mdp.d1_m, cfg.mdp.d2_m],
+        "offboard_in_band_fraction": score.in_band_fraction,
+        "offboard_mean_cost_per_step": score.mean_cost_per_step,
+        "offboard_start_rho_m": start.uavs.iter().filter_map(|u| u.station.as_ref().map(|s| s.rho_m)).collect::<Vec<_>>(),
+        "offboard_final_rho_m": score.final_rho_m,
+        "first_in_band_s": first_in_band,
+        "kinematic_model_same_start": twin,
+        "figures": figures.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
+    });
+    std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
+    Ok(summary)
+}

@@ -1,0 +1,177 @@
+//! A follower flying a MAVLink vehicle (the JSBSim plant, or a PX4 in offboard mode) with
+//! the same policy code as in the kinematic simulator. It wakes on each leader broadcast
+//! (from a leader process on this host, or from another host through the gateway), reads
+//! its own vehicle's newest state, builds z (Eq. 2), and flies the phase's roll: MISSION,
+//! straight on at its start heading; OFFBOARD, its policy; RETURN, home. Between broadcasts
+//! it keeps the setpoint flowing; a lost vehicle link gives wings level within the link
+//! timeout (2 s), a silent leader wings level after three periods.
+//!
+//! Every decision goes to a CSV flight log (`LOG_HEADER`), from which `flock formation`
+//! makes the recording and the figures.
+
+use crate::PolicyKind;
+use anyhow::{Context, Result, bail};
+use messages::bus::{Bus, Topic, send, wait};
+use messages::{RollCommand, check_protocol, flags};
+use simulator::phases::{Phase, scripted_roll};
+use simulator::process::episode_of;
+use simulator::{SimConfig, UavState, mdp};
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+use vehicle::{GeoPoint, LinkConfig, Pilot};
+
+#[derive(Debug, Clone)]
+pub struct VehicleFollowerOptions {
+    pub run_id: String,
+    /// UAV id, 1..=N.
+    pub id: u32,
+    pub policy: PolicyKind,
+    pub link: LinkConfig,
+    /// A shared geodetic origin (several real vehicles), or None for the vehicle's local frame.
+    pub origin: Option<GeoPoint>,
+    /// How many times faster than real time the vehicles fly (1 for real aircraft).
+    pub speedup: f64,
+    /// The flight log (CSV, `LOG_HEADER`).
+    pub log: Option<PathBuf>,
+    /// How long to wait for the run's services and the vehicle at start, and how long a
+    /// silent leader is waited for before the follower gives up (wings level meanwhile).
+    pub timeout: Duration,
+}
+
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+pub struct VehicleFollowerReport {
+    pub steps: u64,
+    /// Steps decided while the vehicle's link was lost (flown wings level).
+    pub failsafe_steps: u64,
+    pub link_losses: u64,
+    /// Times the leader fell silent for three periods (wings level until it spoke again).
+    pub leader_silences: u64,
+    /// Broadcasts skipped because a newer one had arrived with them.
+    pub stale_broadcasts: u64,
+}
+
+/// The flight log's columns: one row per decision. Angles in degrees, lengths in metres;
+/// `g` is Eq. 5 of the state the decision was taken in; `link_alive` whether the vehicle
+/// was heard, `failsafe` whether the roll flown was the wings-level failsafe.
+pub const LOG_HEADER: &str = "t_s,step,phase,leader_x_m,leader_y_m,leader_psi_deg,leader_phi_deg,\
+leader_setpoint_deg,x_m,y_m,psi_deg,phi_deg,roll_setpoint_deg,ground_speed_m_s,z1_m,z2_m,z3_deg,z4_deg,z5_deg,\
+z6_deg,rho_m,g,link_alive,failsafe";
+
+pub fn run(cfg: &SimConfig, o: &VehicleFollowerOptions) -> Result<VehicleFollowerReport> {
+    anyhow::ensure!(o.speedup.is_finite() && o.speedup > 0.0, "the speed-up must be positive, not {}", o.speedup);
+    let bus = Bus::new(&o.run_id)?;
+    bus.wait_for_services(o.timeout)?;
+    let broadcasts = bus.broadcast_subscriber()?;
+    let broadcast_ev = bus.listener(Topic::Broadcast)?;
+    let command = bus.command_publisher()?;
+    let command_ev = bus.notifier(Topic::Command)?;
+    let stream_every = vehicle::STREAM_INTERVAL.div_f64(o.speedup);
+    let mut pilot = Pilot::connect(o.link.clone(), o.origin, stream_every)?;
+    pilot.wait_heard(o.timeout)?;
+    let mut log = match &o.log {
+        Some(p) => {
+            let mut f = std::io::BufWriter::new(
+                std::fs::File::create(p).with_context(|| format!("cannot create the flight log {}", p.display()))?,
+            );
+            writeln!(f, "{LOG_HEADER}")?;
+            Some(f)
+        }
+        None => None,
+    };
+    let period = Duration::from_secs_f64(cfg.uav.control_period_s / o.speedup);
+    let roll_bound = cfg.mdp.roll_bound_deg.to_radians();
+    let reward = mdp::RewardParams { d1: cfg.mdp.d1_m, d2: cfg.mdp.d2_m, omega: cfg.mdp.omega_per_m };
+    let mut policy: Option<Box<dyn crate::FollowerPolicy>> = None;
+    let mut home: Option<UavState> = None;
+    let mut report = VehicleFollowerReport::default();
+    let (t0, mut last_heard, mut silent) = (Instant::now(), Instant::now(), false);
+    loop {
+        wait(&broadcast_ev, stream_every)?;
+        pilot.keep_streaming()?;
+        if !silent && last_heard.elapsed() > 3 * period {
+            // The leader's state is stale: flying the policy on it would chase a ghost.
+            silent = true;
+            report.leader_silences += 1;
+            pilot.command(0.0)?;
+        }
+        if last_heard.elapsed() > o.timeout {
+            bail!("follower {}: no broadcast from the leader for {:?}; is it still flying?", o.id, o.timeout);
+        }
+        // In real time only the newest broadcast counts: older ones (queued while this
+        // follower started, or while it was held up) describe a leader that has moved on.
+        let mut newest = None;
+        while let Some(sample) = broadcasts.receive().map_err(|e| anyhow::anyhow!("receive broadcasts: {e}"))? {
+            let b = *sample.payload();
+            check_protocol(&b.tick)?;
+            report.stale_broadcasts += newest.is_some() as u64;
+            newest = Some(b);
+            if b.tick.flags & flags::SHUTDOWN != 0 {
+                break;
+            }
+        }
+        if let Some(b) = newest {
+            (last_heard, silent) = (Instant::now(), false);
+            if b.tick.flags & flags::SHUTDOWN != 0 {
+                pilot.command(0.0)?;
+                if let Some(f) = &mut log {
+                    f.flush()?;
+                }
+                report.link_losses = pilot.link_losses();
+                return Ok(report);
+            }
+            let Some(p) = pilot.planar() else { continue };
+            let me = UavState { x: p.east_m, y: p.north_m, psi: p.psi, phi: p.roll, phi_dot: p.roll_rate };
+            let start = *home.get_or_insert(me);
+            let leader = UavState { x: b.x, y: b.y, psi: b.psi, phi: b.phi, phi_dot: 0.0 };
+            let z = mdp::observe(&leader, b.setpoint, &me);
+            let phase = Phase::of_flags(b.tick.flags);
+            let (wanted, action) = match scripted_roll(phase, &me, &start, roll_bound) {
+                Some(r) => (r, 0.0),
+                None => {
+                    let ep = episode_of(&b.tick).context("a broadcast of an unknown seed family")?;
+                    let c = policy.get_or_insert_with(|| o.policy.build(cfg, ep, o.id)).command(&z);
+                    (c.setpoint, c.action)
+                }
+            };
+            let flown = pilot.command(wanted)?;
+            report.failsafe_steps += pilot.failsafe_active() as u64;
+            send(
+                &command,
+                &command_ev,
+                RollCommand { tick: b.tick, uav: o.id, _pad: 0, setpoint: flown, action, weights_version: 0 },
+            )?;
+            if let Some(f) = &mut log {
+                let deg = f64::to_degrees;
+                write!(f, "{:.3},{},{}", t0.elapsed().as_secs_f64() * o.speedup, b.tick.step, phase.name())?;
+                let speed = pilot.ground_speed().unwrap_or(f64::NAN);
+                let numbers = [
+                    b.x,
+                    b.y,
+                    deg(b.psi),
+                    deg(b.phi),
+                    deg(b.setpoint),
+                    me.x,
+                    me.y,
+                    deg(me.psi),
+                    deg(me.phi),
+                    deg(flown),
+                    speed,
+                    z[0],
+                    z[1],
+                    deg(z[2]),
+                    deg(z[3]),
+                    deg(z[4]),
+                    deg(z[5]),
+                    mdp::distance(&z),
+                    mdp::reward(&z, &reward),
+                ];
+                for v in numbers {
+                    write!(f, ",{v:.6}")?;
+                }
+                writeln!(f, ",{},{}", pilot.link_alive() as u8, pilot.failsafe_active() as u8)?;
+            }
+            report.steps += 1;
+        }
+    }
+}

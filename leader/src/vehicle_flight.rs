@@ -1,0 +1,133 @@
+//! The leader flying a MAVLink vehicle (the JSBSim plant, or a PX4 in offboard mode)
+//! instead of the kinematic simulator. With no simulator, the leader is the run's clock: it
+//! creates the run's services, and once per control period (real time, or `speedup` times
+//! faster for a plant that runs that much faster) it reads its vehicle, chooses its roll for
+//! the flight's phase, broadcasts its state and setpoint (the followers of this host read it
+//! from shared memory, those of other hosts through their gateway) and commands its vehicle.
+//! Phases (the paper's Section 4.3): MISSION, straight on at the start heading; OFFBOARD,
+//! the mission (the paper's random roll commands by default); RETURN, home.
+
+use crate::MissionKind;
+use anyhow::{Context, Result};
+use messages::bus::{Bus, refresh, send};
+use messages::{LeaderBroadcast, flags};
+use simulator::phases::{Phase, PhasePlan, scripted_roll};
+use simulator::process::tick_of;
+use simulator::{EpisodeId, LeaderPolicy, SimConfig, UavState};
+use std::time::{Duration, Instant};
+use vehicle::{GeoPoint, LinkConfig, Pilot};
+
+#[derive(Debug, Clone)]
+pub struct VehicleLeaderOptions {
+    pub run_id: String,
+    /// Followers of the run (the services are sized for them).
+    pub followers: usize,
+    pub mission: MissionKind,
+    /// The test seed of the OFFBOARD mission (its random roll commands).
+    pub seed: u64,
+    pub link: LinkConfig,
+    /// A shared geodetic origin (several real vehicles), or None for the vehicle's local frame.
+    pub origin: Option<GeoPoint>,
+    pub plan: PhasePlan,
+    /// How many times faster than real time the vehicle flies (1 for a real aircraft).
+    pub speedup: f64,
+    /// Send PX4's OFFBOARD mode command when OFFBOARD begins (a real PX4 needs it).
+    pub px4_offboard: bool,
+    /// How long to wait for the vehicle to be heard at start.
+    pub timeout: Duration,
+}
+
+/// What the leader's flight did.
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+pub struct VehicleLeaderReport {
+    pub steps: u64,
+    /// Steps flown wings level because the vehicle's link was lost.
+    pub failsafe_steps: u64,
+    pub link_losses: u64,
+    /// Decisions that came later than a tenth of a period after their time (a slow host).
+    pub late_steps: u64,
+}
+
+pub fn run(cfg: &SimConfig, o: &VehicleLeaderOptions) -> Result<VehicleLeaderReport> {
+    anyhow::ensure!(o.speedup.is_finite() && o.speedup > 0.0, "the speed-up must be positive, not {}", o.speedup);
+    let bus = Bus::new(&o.run_id)?;
+    let ports = bus.create_services(o.followers + 1).context("cannot create the run's services")?;
+    let broadcast = bus.broadcast_publisher()?;
+    let broadcast_ev = bus.notifier(messages::bus::Topic::Broadcast)?;
+    let mut pilot = Pilot::connect(o.link.clone(), o.origin, vehicle::STREAM_INTERVAL.div_f64(o.speedup))?;
+    pilot.wait_heard(o.timeout)?;
+    let period = Duration::from_secs_f64(cfg.uav.control_period_s / o.speedup);
+    let roll_bound = cfg.mdp.roll_bound_deg.to_radians();
+    let ep = EpisodeId::test(o.seed);
+    let mut mission: Option<Box<dyn LeaderPolicy>> = None;
+    let mut start: Option<UavState> = None;
+    let mut me = UavState::default();
+    let mut report = VehicleLeaderReport::default();
+    let t0 = Instant::now();
+    for step in 0..o.plan.steps() {
+        // Until this step's time: keep the setpoint flowing.
+        let due = t0 + period * step;
+        while Instant::now() < due {
+            pilot.keep_streaming()?;
+            std::thread::sleep((due - Instant::now()).min(period / 20));
+        }
+        report.late_steps += (Instant::now() - due > period / 10) as u64;
+        if let Some(p) = pilot.planar() {
+            me = UavState { x: p.east_m, y: p.north_m, psi: p.psi, phi: p.roll, phi_dot: p.roll_rate };
+        }
+        let home = *start.get_or_insert(me);
+        let phase = o.plan.at(step).expect("step is inside the plan");
+        let wanted = match scripted_roll(phase, &me, &home, roll_bound) {
+            Some(r) => r,
+            None => {
+                let k = step - o.plan.mission;
+                if k == 0 && o.px4_offboard {
+                    pilot.link().set_offboard()?;
+                }
+                let m = mission.get_or_insert_with(|| o.mission.build(cfg, ep));
+                // As in the kinematic world: the random mission starts at r_l = 0.
+                if k == 0 && o.mission == MissionKind::Random { 0.0 } else { m.setpoint(&me, k) }
+            }
+        };
+        let flown = pilot.command(wanted)?;
+        report.failsafe_steps += pilot.failsafe_active() as u64;
+        let start_flag = if step == 0 { flags::EPISODE_START } else { 0 };
+        let tick = tick_of(ep, step, phase.flag() | start_flag);
+        publish(&ports, &broadcast, &broadcast_ev, tick, &me, flown, pilot.ground_speed())?;
+        report.steps += 1;
+    }
+    // The end: the followers stop, and the gateways pass it on before they exit.
+    let tick = tick_of(ep, o.plan.steps(), flags::SHUTDOWN | Phase::Return.flag());
+    pilot.command(0.0)?;
+    publish(&ports, &broadcast, &broadcast_ev, tick, &me, 0.0, None)?;
+    report.link_losses = pilot.link_losses();
+    Ok(report)
+}
+
+/// The leader's state for observers (the gateway sends it on) and its broadcast.
+fn publish(
+    ports: &messages::bus::SimulatorPorts,
+    broadcast: &iceoryx2::port::publisher::Publisher<messages::bus::Ipc, LeaderBroadcast, ()>,
+    broadcast_ev: &iceoryx2::port::notifier::Notifier<messages::bus::Ipc>,
+    tick: messages::Tick,
+    me: &UavState,
+    setpoint: f64,
+    speed: Option<f64>,
+) -> Result<()> {
+    let state = messages::UavState {
+        tick,
+        uav: 0,
+        _pad: 0,
+        x: me.x,
+        y: me.y,
+        psi: me.psi,
+        phi: me.phi,
+        airspeed: speed.unwrap_or(0.0),
+    };
+    let sample = ports.state.loan_slice_uninit(1).map_err(|e| anyhow::anyhow!("loan a state slice: {e}"))?;
+    sample.write_from_fn(|_| state).send().map_err(|e| anyhow::anyhow!("send the state: {e}"))?;
+    ports.state_ev.notify().map_err(|e| anyhow::anyhow!("notify the state: {e}"))?;
+    refresh(broadcast)?;
+    send(broadcast, broadcast_ev, LeaderBroadcast { tick, x: me.x, y: me.y, psi: me.psi, phi: me.phi, setpoint })?;
+    Ok(())
+}
