@@ -173,8 +173,10 @@ ATTITUDE, one LOCAL_POSITION_NED and one GLOBAL_POSITION_INT, all stamped with
 the new time (previous time_boot_ms + step-ms).  The 50/10 Hz streams are not
 sent in between.  A controller therefore sends one setpoint, waits for the
 ATTITUDE/LOCAL_POSITION_NED with the new time_boot_ms, computes, and repeats.
-While waiting for a setpoint the plant sends one HEARTBEAT per wall second
-(HEARTBEAT carries no time stamp, so it cannot be confused with a reply).
+While waiting for a setpoint the plant sends, once per wall second, a HEARTBEAT
+and the current state again (same time_boot_ms, so it cannot be taken for the
+reply to a setpoint; a controller that started after the t = 0 state went out
+still learns where the aircraft is).
 The failsafe timer counts simulated time; a setpoint is held for the whole
 step, so the failsafe only engages inside a step longer than the timeout.
 
@@ -818,7 +820,10 @@ class Runner:
             if got:
                 last_hb_wall = time.monotonic()
             elif time.monotonic() - last_hb_wall >= 1.0:
+                # Idle: say we are here, and the state again (same time stamp) for a
+                # controller that started listening after the first one went out.
                 self.link.heartbeat(self.offboard)
+                self.send_state()
                 last_hb_wall = time.monotonic()
             if not self.done():
                 self.link.wait(min(0.2, max(0.0, last_hb_wall + 1.0 - time.monotonic())))

@@ -67,6 +67,11 @@ pub struct FormationArgs {
     /// Fly this many times faster than real time (plants and processes alike).
     #[arg(long, default_value_t = 1.0)]
     pub speedup: f64,
+    /// Lockstep instead of real time: each plant advances one control period per setpoint
+    /// and the leader waits for every follower's command before the next step (as fast as
+    /// JSBSim goes; across hosts the followers' commands come back over Zenoh).
+    #[arg(long, conflicts_with = "speedup")]
+    pub lockstep: bool,
     /// Where the followers start: this many outer band radii (d2) ahead of the leader (the
     /// paper's follower started in front, beyond 125 m); negative: behind.
     #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]
@@ -125,6 +130,10 @@ pub fn run(a: FormationArgs) -> Result<()> {
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     let config_file = out.join("config.toml");
     std::fs::write(&config_file, cfg.to_toml())?;
+    if a.lockstep {
+        let ms = cfg.uav.control_period_s * 1000.0;
+        ensure!(ms >= 10.0 && (ms.round() as u32).is_multiple_of(10), "the plant steps in multiples of 10 ms");
+    }
     let flights = fly(&cfg, &a, &run_id, &out, &config_file)?;
     if a.role == Role::Leader {
         eprintln!("-> the leader flew its {} steps; the followers' host writes the results", flights);
@@ -154,6 +163,7 @@ fn fly(cfg: &SimConfig, a: &FormationArgs, run_id: &str, out: &Path, config_file
         let mut p = PlantOptions::local(&work)?;
         p.sysid = id as u8 + 1;
         p.speedup = a.speedup;
+        p.lockstep_ms = a.lockstep.then_some((period * 1000.0).round() as u32);
         p.speed_mps = cfg.disturbance.airspeed_mean_m_s;
         p.heading_deg = 90.0;
         (p.north_m, p.east_m, p.alt_m) = placement(cfg, a.followers, id, a.start_ahead);
@@ -181,7 +191,11 @@ fn fly(cfg: &SimConfig, a: &FormationArgs, run_id: &str, out: &Path, config_file
     };
     let vehicle = |c: &mut Command, bind: std::net::SocketAddr, peer: std::net::SocketAddr, sysid: u8| {
         c.args(["--vehicle", &format!("udp:{bind}"), "--vehicle-bind", &format!("udp:{peer}")]);
-        c.args(["--sysid", &sysid.to_string(), "--speedup", &a.speedup.to_string()]);
+        c.args(["--sysid", &sysid.to_string()]);
+        match a.lockstep {
+            true => c.arg("--lockstep"),
+            false => c.args(["--speedup", &a.speedup.to_string()]),
+        };
         c.arg("--config").arg(config_file);
         c.args(["--run-id", run_id]);
     };
@@ -212,7 +226,7 @@ fn fly(cfg: &SimConfig, a: &FormationArgs, run_id: &str, out: &Path, config_file
         }
     }
     eprintln!(
-        "flying {} on the JSBSim plant: MISSION {} s, OFFBOARD {} s, RETURN {} s at {}x real time ...",
+        "flying {} on the JSBSim plant: MISSION {} s, OFFBOARD {} s, RETURN {} s {} ...",
         match a.role {
             Role::Both => format!("the leader and {} follower(s)", a.followers),
             Role::Leader => "the leader".into(),
@@ -221,7 +235,7 @@ fn fly(cfg: &SimConfig, a: &FormationArgs, run_id: &str, out: &Path, config_file
         a.mission_s,
         a.offboard_s,
         a.return_s,
-        a.speedup
+        if a.lockstep { "in lockstep".to_string() } else { format!("at {}x real time", a.speedup) }
     );
     // The flight's length, the start-up, and the other host (up to two minutes late).
     let deadline = Instant::now() + Duration::from_secs_f64(total as f64 * period / a.speedup + 240.0);
@@ -375,7 +389,10 @@ fn report(cfg: &SimConfig, a: &FormationArgs, out: &Path) -> Result<serde_json::
     };
     let count = |p: Phase| frames.values().filter(|(q, _)| *q == p).count();
     let summary = serde_json::json!({
-        "plant": format!("JSBSim c172x over MAVLink, {}x real time, separate processes", a.speedup),
+        "plant": format!(
+            "JSBSim c172x over MAVLink, {}, separate processes",
+            if a.lockstep { "lockstep".to_string() } else { format!("{}x real time", a.speedup) }
+        ),
         "role": format!("{:?}", a.role).to_lowercase(),
         "policy": a.policy,
         "mission": a.mission,

@@ -32,6 +32,10 @@ pub struct VehicleFollowerOptions {
     pub origin: Option<GeoPoint>,
     /// How many times faster than real time the vehicles fly (1 for real aircraft).
     pub speedup: f64,
+    /// Lockstep (a plant that advances one control period per setpoint): every broadcast
+    /// is answered, in order, from the state the previous setpoint led to, with exactly one
+    /// setpoint (no stream, no failsafe: time stands still between steps).
+    pub lockstep: bool,
     /// The flight log (CSV, `LOG_HEADER`).
     pub log: Option<PathBuf>,
     /// How long to wait for the run's services and the vehicle at start, and how long a
@@ -68,7 +72,9 @@ pub fn run(cfg: &SimConfig, o: &VehicleFollowerOptions) -> Result<VehicleFollowe
     let command_ev = bus.notifier(Topic::Command)?;
     let stream_every = vehicle::STREAM_INTERVAL.div_f64(o.speedup);
     let mut pilot = Pilot::connect(o.link.clone(), o.origin, stream_every)?;
-    pilot.wait_heard(o.timeout)?;
+    if !o.lockstep {
+        pilot.wait_heard(o.timeout)?;
+    }
     let mut log = match &o.log {
         Some(p) => {
             let mut f = std::io::BufWriter::new(
@@ -85,11 +91,14 @@ pub fn run(cfg: &SimConfig, o: &VehicleFollowerOptions) -> Result<VehicleFollowe
     let mut policy: Option<Box<dyn crate::FollowerPolicy>> = None;
     let mut home: Option<UavState> = None;
     let mut report = VehicleFollowerReport::default();
+    let mut answered: Option<u32> = None;
     let (t0, mut last_heard, mut silent) = (Instant::now(), Instant::now(), false);
     loop {
         wait(&broadcast_ev, stream_every)?;
-        pilot.keep_streaming()?;
-        if !silent && last_heard.elapsed() > 3 * period {
+        if !o.lockstep {
+            pilot.keep_streaming()?;
+        }
+        if !o.lockstep && !silent && last_heard.elapsed() > 3 * period {
             // The leader's state is stale: flying the policy on it would chase a ghost.
             silent = true;
             report.leader_silences += 1;
@@ -100,27 +109,43 @@ pub fn run(cfg: &SimConfig, o: &VehicleFollowerOptions) -> Result<VehicleFollowe
         }
         // In real time only the newest broadcast counts: older ones (queued while this
         // follower started, or while it was held up) describe a leader that has moved on.
-        let mut newest = None;
+        // In lockstep each one is a step to answer.
+        let mut due = Vec::new();
         while let Some(sample) = broadcasts.receive().map_err(|e| anyhow::anyhow!("receive broadcasts: {e}"))? {
             let b = *sample.payload();
             check_protocol(&b.tick)?;
-            report.stale_broadcasts += newest.is_some() as u64;
-            newest = Some(b);
+            if !o.lockstep && !due.is_empty() {
+                report.stale_broadcasts += due.len() as u64;
+                due.clear();
+            }
+            due.push(b);
             if b.tick.flags & flags::SHUTDOWN != 0 {
                 break;
             }
         }
-        if let Some(b) = newest {
+        for b in due {
             (last_heard, silent) = (Instant::now(), false);
+            // A step is answered once (a lockstep leader sends a step again until it is).
+            if answered.is_some_and(|s| s >= b.tick.step) && b.tick.flags & flags::SHUTDOWN == 0 {
+                continue;
+            }
+            answered = Some(b.tick.step);
             if b.tick.flags & flags::SHUTDOWN != 0 {
-                pilot.command(0.0)?;
+                if !o.lockstep {
+                    pilot.command(0.0)?;
+                }
                 if let Some(f) = &mut log {
                     f.flush()?;
                 }
                 report.link_losses = pilot.link_losses();
                 return Ok(report);
             }
-            let Some(p) = pilot.planar() else { continue };
+            let p = if o.lockstep {
+                pilot.wait_next(o.timeout)?
+            } else {
+                let Some(p) = pilot.planar() else { continue };
+                p
+            };
             let me = UavState { x: p.east_m, y: p.north_m, psi: p.psi, phi: p.roll, phi_dot: p.roll_rate };
             let start = *home.get_or_insert(me);
             let leader = UavState { x: b.x, y: b.y, psi: b.psi, phi: b.phi, phi_dot: 0.0 };
@@ -143,7 +168,11 @@ pub fn run(cfg: &SimConfig, o: &VehicleFollowerOptions) -> Result<VehicleFollowe
             )?;
             if let Some(f) = &mut log {
                 let deg = f64::to_degrees;
-                write!(f, "{:.3},{},{}", t0.elapsed().as_secs_f64() * o.speedup, b.tick.step, phase.name())?;
+                let t = match o.lockstep {
+                    true => b.tick.step as f64 * cfg.uav.control_period_s,
+                    false => t0.elapsed().as_secs_f64() * o.speedup,
+                };
+                write!(f, "{t:.3},{},{}", b.tick.step, phase.name())?;
                 let speed = pilot.ground_speed().unwrap_or(f64::NAN);
                 let numbers = [
                     b.x,

@@ -3,6 +3,8 @@
 
 pub const STATE: &str = "state";
 pub const BROADCAST: &str = "leader/broadcast";
+/// Followers' host of a formation -> the leader's host: the roll each follower flew.
+pub const COMMAND: &str = "follower/command";
 pub const TRANSITION: &str = "learner/transition";
 pub const WEIGHTS: &str = "learner/weights";
 pub const METRICS: &str = "learner/metrics";

@@ -144,7 +144,7 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
     let newest_weights: Arc<Mutex<Option<Vec<u8>>>> = Arc::new(Mutex::new(None));
     // Network -> shared memory: one subscriber per key, one thread that writes locally.
     let wanted: Vec<&str> = match o.side {
-        Side::Flock => vec![keys::WEIGHTS, keys::METRICS],
+        Side::Flock => vec![keys::WEIGHTS, keys::METRICS, keys::COMMAND],
         Side::Learner => vec![keys::STATE, keys::TRANSITION],
         Side::Followers => vec![keys::BROADCAST],
     };
@@ -225,7 +225,7 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
     let outgoing: Vec<&str> = match o.side {
         Side::Flock => vec![keys::STATE, keys::BROADCAST],
         Side::Learner => vec![keys::WEIGHTS, keys::METRICS],
-        Side::Followers => vec![],
+        Side::Followers => vec![keys::COMMAND],
     };
     for suffix in outgoing {
         let publisher = session
@@ -472,6 +472,8 @@ fn write_local(
     let weights_ev = bus.notifier(Topic::Weights)?;
     let metrics = if side == Side::Flock { Some(bus.metrics_publisher()?) } else { None };
     let transitions = if side == Side::Learner { Some(bus.transition_publisher()?) } else { None };
+    // Opened when the first one comes (only a formation's followers' host sends them).
+    let mut command = None;
     let broadcast = if side == Side::Followers {
         Some((bus.broadcast_publisher()?, bus.notifier(Topic::Broadcast)?))
     } else {
@@ -570,6 +572,17 @@ fn write_local(
                 }
                 Err(_) => false,
             },
+            keys::COMMAND => match messages::RollCommand::decode(&bytes) {
+                Ok(m) => {
+                    if command.is_none() {
+                        command = Some((bus.command_publisher()?, bus.notifier(Topic::Command)?));
+                    }
+                    let (p, ev) = command.as_ref().expect("opened above");
+                    messages::bus::send(p, ev, m)?;
+                    true
+                }
+                Err(_) => false,
+            },
             other => bail!("no local writer for key {other}"),
         };
         if ok {
@@ -626,6 +639,17 @@ fn read_local(
                 while let Some(s) = sub.receive().map_err(|e| anyhow::anyhow!("receive broadcasts: {e}"))? {
                     let b: LeaderBroadcast = *s.payload();
                     put(b.encode())?;
+                }
+            }
+        }
+        keys::COMMAND => {
+            let sub = bus.command_subscriber()?;
+            let ev = bus.listener(Topic::Command)?;
+            while !done() {
+                wait(&ev, Duration::from_millis(50))?;
+                while let Some(s) = sub.receive().map_err(|e| anyhow::anyhow!("receive commands: {e}"))? {
+                    let m: messages::RollCommand = *s.payload();
+                    put(m.encode())?;
                 }
             }
         }

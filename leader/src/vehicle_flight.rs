@@ -9,7 +9,9 @@
 
 use crate::MissionKind;
 use anyhow::{Context, Result};
-use messages::bus::{Bus, refresh, send};
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use messages::bus::{Bus, Ipc, refresh, send};
 use messages::{LeaderBroadcast, flags};
 use simulator::phases::{Phase, PhasePlan, scripted_roll};
 use simulator::process::tick_of;
@@ -31,6 +33,10 @@ pub struct VehicleLeaderOptions {
     pub plan: PhasePlan,
     /// How many times faster than real time the vehicle flies (1 for a real aircraft).
     pub speedup: f64,
+    /// Lockstep (a plant that advances one control period per setpoint): no pacing; each
+    /// step waits for the vehicle's next state and for every follower's command of the step
+    /// before it (as fast as the plants go).
+    pub lockstep: bool,
     /// Send PX4's OFFBOARD mode command when OFFBOARD begins (a real PX4 needs it).
     pub px4_offboard: bool,
     /// How long to wait for the vehicle to be heard at start.
@@ -55,7 +61,9 @@ pub fn run(cfg: &SimConfig, o: &VehicleLeaderOptions) -> Result<VehicleLeaderRep
     let broadcast = bus.broadcast_publisher()?;
     let broadcast_ev = bus.notifier(messages::bus::Topic::Broadcast)?;
     let mut pilot = Pilot::connect(o.link.clone(), o.origin, vehicle::STREAM_INTERVAL.div_f64(o.speedup))?;
-    pilot.wait_heard(o.timeout)?;
+    if !o.lockstep {
+        pilot.wait_heard(o.timeout)?;
+    }
     let period = Duration::from_secs_f64(cfg.uav.control_period_s / o.speedup);
     let roll_bound = cfg.mdp.roll_bound_deg.to_radians();
     let ep = EpisodeId::test(o.seed);
@@ -63,16 +71,26 @@ pub fn run(cfg: &SimConfig, o: &VehicleLeaderOptions) -> Result<VehicleLeaderRep
     let mut start: Option<UavState> = None;
     let mut me = UavState::default();
     let mut report = VehicleLeaderReport::default();
+    let mut last = LeaderBroadcast::default();
     let t0 = Instant::now();
     for step in 0..o.plan.steps() {
-        // Until this step's time: keep the setpoint flowing.
-        let due = t0 + period * step;
-        while Instant::now() < due {
-            pilot.keep_streaming()?;
-            std::thread::sleep((due - Instant::now()).min(period / 20));
-        }
-        report.late_steps += (Instant::now() - due > period / 10) as u64;
-        if let Some(p) = pilot.planar() {
+        let p = if o.lockstep {
+            // The state the last setpoint led to (the followers answered the step before).
+            if step > 0 {
+                wait_for_commands(&ports, &broadcast, &broadcast_ev, last, o.followers, o.timeout)?;
+            }
+            Some(pilot.wait_next(o.timeout)?)
+        } else {
+            // Until this step's time: keep the setpoint flowing.
+            let due = t0 + period * step;
+            while Instant::now() < due {
+                pilot.keep_streaming()?;
+                std::thread::sleep((due - Instant::now()).min(period / 20));
+            }
+            report.late_steps += (Instant::now() - due > period / 10) as u64;
+            pilot.planar()
+        };
+        if let Some(p) = p {
             me = UavState { x: p.east_m, y: p.north_m, psi: p.psi, phi: p.roll, phi_dot: p.roll_rate };
         }
         let home = *start.get_or_insert(me);
@@ -93,12 +111,23 @@ pub fn run(cfg: &SimConfig, o: &VehicleLeaderOptions) -> Result<VehicleLeaderRep
         report.failsafe_steps += pilot.failsafe_active() as u64;
         let start_flag = if step == 0 { flags::EPISODE_START } else { 0 };
         let tick = tick_of(ep, step, phase.flag() | start_flag);
-        publish(&ports, &broadcast, &broadcast_ev, tick, &me, flown, pilot.ground_speed())?;
+        last = publish(&ports, &broadcast, &broadcast_ev, tick, &me, flown, pilot.ground_speed())?;
         report.steps += 1;
     }
-    // The end: the followers stop, and the gateways pass it on before they exit.
+    // The last step is flown for its period too; then the end: the followers stop, and the
+    // gateways pass it on before they exit.
+    let end = t0 + period * o.plan.steps();
+    if o.lockstep && o.plan.steps() > 0 {
+        wait_for_commands(&ports, &broadcast, &broadcast_ev, last, o.followers, o.timeout)?;
+    }
+    while !o.lockstep && Instant::now() < end {
+        pilot.keep_streaming()?;
+        std::thread::sleep((end - Instant::now()).min(period / 20));
+    }
     let tick = tick_of(ep, o.plan.steps(), flags::SHUTDOWN | Phase::Return.flag());
-    pilot.command(0.0)?;
+    if !o.lockstep {
+        pilot.command(0.0)?;
+    }
     publish(&ports, &broadcast, &broadcast_ev, tick, &me, 0.0, None)?;
     report.link_losses = pilot.link_losses();
     Ok(report)
@@ -107,13 +136,13 @@ pub fn run(cfg: &SimConfig, o: &VehicleLeaderOptions) -> Result<VehicleLeaderRep
 /// The leader's state for observers (the gateway sends it on) and its broadcast.
 fn publish(
     ports: &messages::bus::SimulatorPorts,
-    broadcast: &iceoryx2::port::publisher::Publisher<messages::bus::Ipc, LeaderBroadcast, ()>,
-    broadcast_ev: &iceoryx2::port::notifier::Notifier<messages::bus::Ipc>,
+    broadcast: &Publisher<Ipc, LeaderBroadcast, ()>,
+    broadcast_ev: &Notifier<Ipc>,
     tick: messages::Tick,
     me: &UavState,
     setpoint: f64,
     speed: Option<f64>,
-) -> Result<()> {
+) -> Result<LeaderBroadcast> {
     let state = messages::UavState {
         tick,
         uav: 0,
@@ -128,6 +157,47 @@ fn publish(
     sample.write_from_fn(|_| state).send().map_err(|e| anyhow::anyhow!("send the state: {e}"))?;
     ports.state_ev.notify().map_err(|e| anyhow::anyhow!("notify the state: {e}"))?;
     refresh(broadcast)?;
-    send(broadcast, broadcast_ev, LeaderBroadcast { tick, x: me.x, y: me.y, psi: me.psi, phi: me.phi, setpoint })?;
+    let b = LeaderBroadcast { tick, x: me.x, y: me.y, psi: me.psi, phi: me.phi, setpoint };
+    send(broadcast, broadcast_ev, b)?;
+    Ok(b)
+}
+
+/// Lockstep: waits until every follower 1..=n has answered broadcast `b` with its command.
+/// The broadcast goes again every second meanwhile (a followers' host that connected late
+/// missed it; followers answer a step once).
+fn wait_for_commands(
+    ports: &messages::bus::SimulatorPorts,
+    broadcast: &Publisher<Ipc, LeaderBroadcast, ()>,
+    broadcast_ev: &Notifier<Ipc>,
+    b: LeaderBroadcast,
+    n: usize,
+    timeout: Duration,
+) -> Result<()> {
+    let tick = b.tick;
+    let mut answered = vec![false; n];
+    let (since, mut sent) = (Instant::now(), Instant::now());
+    while answered.iter().any(|a| !a) {
+        while let Some(c) = ports.commands.receive().map_err(|e| anyhow::anyhow!("receive commands: {e}"))? {
+            let c = *c.payload();
+            if c.tick.same_step(&tick) && (1..=n).contains(&(c.uav as usize)) {
+                answered[c.uav as usize - 1] = true;
+            }
+        }
+        if answered.iter().all(|a| *a) {
+            break;
+        }
+        let missing: Vec<usize> = (1..=n).filter(|i| !answered[i - 1]).collect();
+        anyhow::ensure!(
+            since.elapsed() < timeout,
+            "lockstep: follower(s) {missing:?} sent no command for step {} within {timeout:?}",
+            tick.step
+        );
+        if sent.elapsed() > Duration::from_secs(1) {
+            refresh(broadcast)?;
+            send(broadcast, broadcast_ev, b)?;
+            sent = Instant::now();
+        }
+        messages::bus::wait(&ports.command_ev, Duration::from_millis(50))?;
+    }
     Ok(())
 }

@@ -376,6 +376,12 @@ impl Bus {
         let s = self.open::<RollCommand>(Topic::Command)?;
         s.publisher_builder().create().map_err(iox("command publisher"))
     }
+
+    /// Commands for a reader other than the simulator (a gateway, a lockstep leader).
+    pub fn command_subscriber(&self) -> Result<Subscriber<Ipc, RollCommand, ()>, BusError> {
+        let s = self.open::<RollCommand>(Topic::Command)?;
+        s.subscriber_builder().create().map_err(iox("command subscriber"))
+    }
 }
 
 impl Bus {

@@ -137,6 +137,28 @@ impl Wire for LeaderBroadcast {
     }
 }
 
+impl Wire for RollCommand {
+    const NAME: &'static str = "flock.RollCommand.v1";
+    const SIZE: usize = 64;
+    fn put(&self, w: &mut Writer) {
+        put_tick(w, &self.tick);
+        w.u32(self.uav);
+        w.u32(0);
+        w.f64(self.setpoint);
+        w.f64(self.action);
+        w.u64(self.weights_version);
+    }
+    fn get(r: &mut Reader) -> Self {
+        let tick = get_tick(r);
+        let uav = r.u32();
+        let _pad = r.u32();
+        RollCommand { tick, uav, _pad: 0, setpoint: r.f64(), action: r.f64(), weights_version: r.u64() }
+    }
+    fn protocol(&self) -> u32 {
+        self.tick.protocol
+    }
+}
+
 impl Wire for TransitionMsg {
     const NAME: &'static str = "flock.Transition.v1";
     const SIZE: usize = 104;
@@ -300,6 +322,9 @@ mod tests {
         assert_eq!(s.encode(), raw(&s));
         let b = LeaderBroadcast { tick: tick(), x: 1.0, y: 2.0, psi: 3.0, phi: 4.0, setpoint: 0.5 };
         assert_eq!(b.encode(), raw(&b));
+        let c = RollCommand { tick: tick(), uav: 3, _pad: 0, setpoint: 0.2, action: -0.1, weights_version: 8 };
+        assert_eq!(c.encode(), raw(&c));
+        assert_eq!(RollCommand::decode(&c.encode()).unwrap(), c);
         let t = TransitionMsg {
             tick: tick(),
             follower: 4,

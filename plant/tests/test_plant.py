@@ -232,6 +232,8 @@ class PlantTest(unittest.TestCase):
                 for m in self.ground.recv(0.5):
                     t = m.get_type()
                     if t in ("ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"):
+                        if m.time_boot_ms == expected - 100:
+                            continue  # the state before, sent again while idle
                         self.assertEqual(m.time_boot_ms, expected, "%s at step %d" % (t, i))
                         self.assertNotIn(t, got)
                         got[t] = m

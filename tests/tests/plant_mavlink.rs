@@ -175,6 +175,8 @@ fn a_follower_flying_a_policy_trained_on_the_matched_profile_closes_in_on_the_pl
 /// leader on another host (a network namespace; where none can be made, both on this host)
 /// sending its broadcast over Zenoh. The follower flies imitation (r_f = z6, the leader's
 /// setpoint), so every OFFBOARD roll it flew must be one the leader broadcast for that step.
+/// Then the same in lockstep (the leader waits for the follower's command, which comes back
+/// over Zenoh): every step of every phase is flown.
 #[test]
 fn the_formation_flies_mission_offboard_return_with_the_leader_on_another_host() {
     if !python_plant() {
@@ -187,30 +189,45 @@ fn the_formation_flies_mission_offboard_return_with_the_leader_on_another_host()
     let m = Command::new(&flock).args(["plant", "measure", "--out"]).arg(dir.join("measure")).output().unwrap();
     assert!(m.status.success(), "{}", String::from_utf8_lossy(&m.stderr));
     let profile = dir.join("measure/kinematic-profile.toml");
-    let phases = ["--mission-s", "5", "--offboard-s", "40", "--return-s", "8", "--speedup", "5"];
-    let run_id = format!("formation-test-{}", std::process::id());
+    let hosts = flock::netns::Hosts::create("fm");
+    fly_formation(&flock, &profile, &dir.join("real-time"), &hosts, &["--speedup", "5"]);
+    fly_formation(&flock, &profile, &dir.join("lockstep"), &hosts, &["--lockstep"]);
+    drop(hosts);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+fn fly_formation(
+    flock: &std::path::Path,
+    profile: &std::path::Path,
+    dir: &std::path::Path,
+    hosts: &Result<flock::netns::Hosts, flock::netns::NetnsError>,
+    mode: &[&str],
+) {
+    let lockstep = mode.contains(&"--lockstep");
+    let mut phases = vec!["--mission-s", "5", "--offboard-s", "40", "--return-s", "8"];
+    phases.extend(mode);
+    let run_id = format!("formation-test-{}-{}", std::process::id(), lockstep as u8);
     let out = dir.join("followers");
     let formation = |c: &mut Command, role: &str, out: &std::path::Path| {
         c.args(["plant", "formation", "--role", role, "--run-id", &run_id, "--policy", "imitation"]);
-        c.arg("--config").arg(&profile).args(phases).arg("--out").arg(out);
+        c.arg("--config").arg(profile).args(&phases).arg("--out").arg(out);
     };
-    let hosts = flock::netns::Hosts::create("fm");
-    let (followers, leader) = match &hosts {
+    let (followers, leader) = match hosts {
         Ok(h) => {
             let endpoint = format!("tcp/{}:7447", h.addr[0]);
-            let mut f = h.cmd(1, &flock);
+            let mut f = h.cmd(1, flock);
             formation(&mut f, "followers", &out);
             f.args(["--connect", &endpoint]);
-            let mut l = h.cmd(0, &flock);
+            let mut l = h.cmd(0, flock);
             formation(&mut l, "leader", &dir.join("leader"));
             l.args(["--listen", &endpoint]);
             (f.spawn().unwrap(), Some(l.spawn().unwrap()))
         }
         Err(e) => {
             eprintln!("no second host ({e}): the formation flies on this host");
-            let mut c = Command::new(&flock);
-            c.args(["plant", "formation", "--policy", "imitation", "--config"]).arg(&profile);
-            c.args(phases).arg("--out").arg(&out);
+            let mut c = Command::new(flock);
+            c.args(["plant", "formation", "--policy", "imitation", "--config"]).arg(profile);
+            c.args(&phases).arg("--out").arg(&out);
             (c.spawn().unwrap(), None)
         }
     };
@@ -235,9 +252,14 @@ fn the_formation_flies_mission_offboard_return_with_the_leader_on_another_host()
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     let logged = &summary["steps_logged"];
-    // Every OFFBOARD step reached the follower; MISSION too, but for the start-up.
+    // Every OFFBOARD step reached the follower; in real time MISSION too, but for the
+    // start-up; in lockstep every single step.
     assert_eq!(logged["OFFBOARD"], 40, "{summary}");
-    assert!(logged["MISSION"].as_u64().unwrap() >= 2 && logged["RETURN"].as_u64().unwrap() >= 6, "{summary}");
+    if lockstep {
+        assert_eq!((logged["MISSION"].as_u64(), logged["RETURN"].as_u64()), (Some(5), Some(8)), "{summary}");
+    } else {
+        assert!(logged["MISSION"].as_u64().unwrap() >= 2 && logged["RETURN"].as_u64().unwrap() >= 7, "{summary}");
+    }
     let log = std::fs::read_to_string(out.join("follower-1.csv")).unwrap();
     let header: Vec<&str> = log.lines().next().unwrap().split(',').collect();
     let col = |n: &str| header.iter().position(|h| *h == n).unwrap();
@@ -289,6 +311,4 @@ fn the_formation_flies_mission_offboard_return_with_the_leader_on_another_host()
         assert!(out.join(f).exists(), "{f} missing");
     }
     assert!(summary["kinematic_model_same_start"]["in_band_fraction"].is_number(), "{summary}");
-    drop(hosts);
-    let _ = std::fs::remove_dir_all(&dir);
 }

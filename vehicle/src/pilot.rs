@@ -22,6 +22,8 @@ pub struct Pilot {
     flown: f64,
     last_sent: Option<Instant>,
     stream_every: Duration,
+    /// Lockstep: the time stamp of the state `wait_next` returned last.
+    seen_ms: Option<u32>,
 }
 
 impl Pilot {
@@ -38,6 +40,7 @@ impl Pilot {
             flown: 0.0,
             last_sent: None,
             stream_every,
+            seen_ms: None,
         })
     }
 
@@ -53,6 +56,23 @@ impl Pilot {
             }
             std::thread::sleep(Duration::from_millis(20));
         }
+    }
+
+    /// Lockstep (a plant that advances one step per setpoint): the state after the last
+    /// setpoint, i.e. newer than the one this returned before (the first call: the first).
+    pub fn wait_next(&mut self, timeout: Duration) -> Result<Planar, VehicleError> {
+        let not_heard = VehicleError::NotHeard { addr: self.link.config().vehicle, waited: timeout };
+        let state = match self.seen_ms {
+            None => {
+                self.wait_heard(timeout)?;
+                self.link.state()
+            }
+            Some(t) => self.link.wait_newer_than(t, timeout).ok_or(not_heard)?,
+        };
+        self.seen_ms = state.attitude.map(|a| a.value.time_boot_ms);
+        state
+            .planar(self.origin.as_ref())
+            .ok_or(VehicleError::NotHeard { addr: self.link.config().vehicle, waited: timeout })
     }
 
     /// The newest planar state (never waits on the network); None until one arrived.

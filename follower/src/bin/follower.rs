@@ -63,6 +63,10 @@ struct VehicleArgs {
     /// The vehicle flies this many times faster than real time (a plant run with --speedup).
     #[arg(long, default_value_t = 1.0, requires = "vehicle")]
     speedup: f64,
+    /// Lockstep with a plant that advances one control period per setpoint (run with
+    /// --lockstep --step-ms): answers every broadcast with exactly one setpoint.
+    #[arg(long, requires = "vehicle", conflicts_with = "speedup")]
+    lockstep: bool,
     /// Flight log: one CSV row per decision.
     #[arg(long, value_name = "FILE", requires = "vehicle")]
     log: Option<PathBuf>,
@@ -86,6 +90,7 @@ fn main() -> ExitCode {
                 link,
                 origin: v.origin,
                 speedup: v.speedup,
+                lockstep: v.lockstep,
                 log: v.log.clone(),
                 timeout: Duration::from_millis(a.timeout_ms),
             };

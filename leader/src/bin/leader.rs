@@ -65,6 +65,10 @@ struct VehicleArgs {
     /// Send PX4's OFFBOARD mode command when OFFBOARD begins (a real PX4 needs it).
     #[arg(long, requires = "vehicle")]
     px4_offboard: bool,
+    /// Lockstep with a plant that advances one control period per setpoint (run with
+    /// --lockstep --step-ms): each step waits for every follower's command.
+    #[arg(long, requires = "vehicle", conflicts_with = "speedup")]
+    lockstep: bool,
 }
 
 fn main() -> ExitCode {
@@ -94,6 +98,7 @@ fn main() -> ExitCode {
                     ret: steps(v.return_s),
                 },
                 speedup: v.speedup,
+                lockstep: v.lockstep,
                 px4_offboard: v.px4_offboard,
                 timeout: Duration::from_millis(a.timeout_ms),
             };
