@@ -105,7 +105,7 @@ impl PartialEq for PolicyKind {
 
 /// A policy name that is not one of [`PolicyKind`]'s.
 #[derive(Debug, thiserror::Error)]
-#[error("unknown follower policy '{0}': expected one of imitation, random, hold, or a policy file")]
+#[error("unknown follower policy '{0}': expected one of imitation, random, hold, hold:<deg>, or a policy file")]
 pub struct UnknownPolicy(pub String);
 
 /// Why a policy argument could not be used.
@@ -126,7 +126,11 @@ impl FromStr for PolicyKind {
             "imitation" => Ok(PolicyKind::Imitation),
             "random" => Ok(PolicyKind::Random),
             "hold" => Ok(PolicyKind::Hold { roll_deg: 0.0 }),
-            other => Err(UnknownPolicy(other.to_string())),
+            // hold:<deg>, a constant roll setpoint of at most 90 deg either way.
+            other => match other.strip_prefix("hold:").map(str::parse::<f64>) {
+                Some(Ok(d)) if d.is_finite() && d.abs() <= 90.0 => Ok(PolicyKind::Hold { roll_deg: d }),
+                _ => Err(UnknownPolicy(other.to_string())),
+            },
         }
     }
 }
@@ -254,5 +258,9 @@ mod tests {
         assert_eq!("random".parse::<PolicyKind>().unwrap(), PolicyKind::Random);
         let e = "cacer".parse::<PolicyKind>().unwrap_err().to_string();
         assert!(e.contains("cacer") && e.contains("imitation"), "{e}");
+        assert_eq!("hold:-12.5".parse::<PolicyKind>().unwrap(), PolicyKind::Hold { roll_deg: -12.5 });
+        for bad in ["hold:", "hold:x", "hold:91", "hold:NaN"] {
+            assert!(bad.parse::<PolicyKind>().is_err(), "{bad}");
+        }
     }
 }

@@ -312,3 +312,103 @@ fn fly_formation(
     }
     assert!(summary["kinematic_model_same_start"]["in_band_fraction"].is_number(), "{summary}");
 }
+
+/// The same loss of the MAVLink link, seen by the real `follower` binary flying a plant: the
+/// test plays the leader (it creates the run's services and broadcasts 10 times a second,
+/// OFFBOARD) and reads the roll the follower flew at each step from its commands. Policy
+/// hold:10 asks 10 deg throughout; the plant frozen for 4 s must give 0 deg (wings level)
+/// within 2 s, and 10 deg again once it runs.
+#[test]
+fn the_follower_binary_flies_wings_level_while_its_vehicle_link_is_lost_and_resumes() {
+    if !python_plant() {
+        return;
+    }
+    use messages::bus::{Bus, Topic, send};
+    let dir = temp_dir("follower-link");
+    std::fs::create_dir_all(&dir).unwrap();
+    let run = format!("link-loss-{}", std::process::id());
+    let bus = Bus::new(&run).unwrap();
+    let ports = bus.create_services(2).unwrap();
+    let broadcast = bus.broadcast_publisher().unwrap();
+    let broadcast_ev = bus.notifier(Topic::Broadcast).unwrap();
+    let o = PlantOptions::local(&dir).unwrap();
+    let mut plant = PlantProcess::start(&o).unwrap();
+    let mut follower = Command::new(flock_tests::bin("follower"))
+        .args(["--run-id", &run, "--id", "1", "--policy", "hold:10", "--speedup", "10"])
+        .args(["--vehicle", &format!("udp:{}", o.bind), "--vehicle-bind", &format!("udp:{}", o.peer)])
+        .spawn()
+        .unwrap();
+    let tick = |step: u32, flags: u32| messages::Tick {
+        protocol: messages::PROTOCOL_VERSION,
+        family: messages::FAMILY_TEST,
+        seed: 0,
+        episode: 0,
+        step,
+        flags,
+    };
+    let start = Instant::now();
+    let mut flown: Vec<(Duration, f64)> = Vec::new();
+    let (mut step, pid) = (0u32, plant.pid().to_string());
+    let (mut stopped_at, mut resumed_at) = (None, None);
+    loop {
+        let t = start.elapsed();
+        // Fly until the follower answers, then: 3 s, freeze 4 s, 4 s more.
+        let answering = flown.first().map(|f| f.0);
+        if let Some(a) = answering {
+            if stopped_at.is_none() && t > a + Duration::from_secs(3) {
+                assert!(Command::new("kill").args(["-STOP", &pid]).status().unwrap().success());
+                stopped_at = Some(t);
+            }
+            if let Some(s) = stopped_at
+                && resumed_at.is_none()
+                && t > s + Duration::from_secs(4)
+            {
+                assert!(Command::new("kill").args(["-CONT", &pid]).status().unwrap().success());
+                resumed_at = Some(t);
+            }
+            if resumed_at.is_some_and(|r| t > r + Duration::from_secs(4)) {
+                break;
+            }
+        }
+        assert!(t < Duration::from_secs(90), "the follower never answered");
+        if let Some(s) = follower.try_wait().unwrap() {
+            panic!("the follower exited ({s}) before the flight ended");
+        }
+        plant.check_alive().unwrap();
+        let b = messages::LeaderBroadcast { tick: tick(step, 0), x: 0.0, y: 0.0, psi: 0.0, phi: 0.0, setpoint: 0.0 };
+        send(&broadcast, &broadcast_ev, b).unwrap();
+        step += 1;
+        std::thread::sleep(Duration::from_millis(100));
+        while let Some(c) = ports.commands.receive().unwrap() {
+            flown.push((start.elapsed(), c.payload().setpoint.to_degrees()));
+        }
+    }
+    send(
+        &broadcast,
+        &broadcast_ev,
+        messages::LeaderBroadcast { tick: tick(step, messages::flags::SHUTDOWN), ..Default::default() },
+    )
+    .unwrap();
+    let since = Instant::now();
+    while follower.try_wait().unwrap().is_none() {
+        assert!(since.elapsed() < Duration::from_secs(10), "the follower did not stop");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert!(follower.wait().unwrap().success());
+    let (stop, resume) = (stopped_at.unwrap(), resumed_at.unwrap());
+    // Before the loss: the policy's 10 deg (once the link was up).
+    let before: Vec<f64> =
+        flown.iter().filter(|f| f.0 > stop - Duration::from_secs(2) && f.0 < stop).map(|f| f.1).collect();
+    assert!(!before.is_empty() && before.iter().all(|r| (r - 10.0).abs() < 1e-9), "{before:?}");
+    // Lost: wings level within 2 s (+ one 100 ms decision), and held until the link returned.
+    let level = flown.iter().find(|f| f.0 > stop && f.1 == 0.0).expect("never wings level");
+    assert!(level.0 - stop <= Duration::from_millis(2300), "wings level after {:?}", level.0 - stop);
+    assert!(level.0 - stop >= Duration::from_millis(1500), "wings level too soon for a 2 s timeout");
+    assert!(flown.iter().filter(|f| f.0 > stop + Duration::from_millis(2300) && f.0 < resume).all(|f| f.1 == 0.0));
+    // Back: 10 deg again within a second, to the end.
+    let back = flown.iter().find(|f| f.0 > resume && f.1 != 0.0).expect("never resumed");
+    assert!(back.0 - resume < Duration::from_secs(1) && back.1 == 10.0, "{back:?}");
+    assert!(flown.iter().filter(|f| f.0 > resume + Duration::from_secs(1)).all(|f| f.1 == 10.0));
+    drop(plant);
+    let _ = std::fs::remove_dir_all(&dir);
+}
