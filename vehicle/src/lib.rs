@@ -7,6 +7,7 @@
 //!
 //! Conventions: SI units, angles in radians, positions and velocities in NED (north, east, down).
 
+pub mod cli;
 mod commander;
 mod config;
 mod decode;

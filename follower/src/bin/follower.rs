@@ -39,35 +39,18 @@ struct Args {
     /// TOML run file overriding simulator parameters (its [learner] section is ignored).
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
+    /// With --vehicle: fly a MAVLink vehicle (the JSBSim plant, or a PX4 in offboard mode)
+    /// instead of the kinematic simulator, with the same policy (not with --train).
     #[command(flatten)]
-    vehicle: VehicleArgs,
+    vehicle: vehicle::cli::VehicleArgs,
+    #[command(flatten)]
+    log: LogArgs,
 }
 
-/// Flying a MAVLink vehicle (the JSBSim plant, or a PX4 in offboard mode) instead of the
-/// kinematic simulator, with the same policy (not with --train).
+/// Where the follower writes its decisions when it flies a vehicle.
 #[derive(Debug, clap::Args)]
-struct VehicleArgs {
-    /// The vehicle's MAVLink UDP address, e.g. udp:127.0.0.1:14580.
-    #[arg(long, value_name = "udp:IP:PORT", conflicts_with = "train")]
-    vehicle: Option<String>,
-    /// Where we receive the vehicle's telemetry.
-    #[arg(long, value_name = "udp:IP:PORT", default_value = "udp:0.0.0.0:14550", requires = "vehicle")]
-    vehicle_bind: String,
-    /// The vehicle's MAVLink system id.
-    #[arg(long, default_value_t = 1, requires = "vehicle")]
-    sysid: u8,
-    /// Positions from GLOBAL_POSITION_INT about this origin (LAT,LON in degrees), the frame
-    /// the leader uses too [default: the vehicle's LOCAL_POSITION_NED].
-    #[arg(long, value_name = "LAT,LON", value_parser = vehicle::geo::parse_origin, requires = "vehicle")]
-    origin: Option<vehicle::GeoPoint>,
-    /// The vehicle flies this many times faster than real time (a plant run with --speedup).
-    #[arg(long, default_value_t = 1.0, requires = "vehicle")]
-    speedup: f64,
-    /// Lockstep with a plant that advances one control period per setpoint (run with
-    /// --lockstep --step-ms): answers every broadcast with exactly one setpoint.
-    #[arg(long, requires = "vehicle", conflicts_with = "speedup")]
-    lockstep: bool,
-    /// Flight log: one CSV row per decision.
+struct LogArgs {
+    /// With --vehicle: a flight log, one CSV row per decision.
     #[arg(long, value_name = "FILE", requires = "vehicle")]
     log: Option<PathBuf>,
 }
@@ -79,10 +62,9 @@ fn main() -> ExitCode {
             Some(p) => SimConfig::from_run_file(p)?,
             None => SimConfig::default(),
         };
-        if let Some(addr) = &a.vehicle.vehicle {
+        if let Some(link) = a.vehicle.link()? {
+            anyhow::ensure!(!a.train, "--train learns in the kinematic simulator, not with --vehicle");
             let v = &a.vehicle;
-            let mut link = vehicle::LinkConfig::from_endpoints(&v.vehicle_bind, addr)?;
-            link.target_sysid = v.sysid;
             let o = follower::vehicle_flight::VehicleFollowerOptions {
                 run_id: a.run_id.clone(),
                 id: a.id,
@@ -91,7 +73,7 @@ fn main() -> ExitCode {
                 origin: v.origin,
                 speedup: v.speedup,
                 lockstep: v.lockstep,
-                log: v.log.clone(),
+                log: a.log.log.clone(),
                 timeout: Duration::from_millis(a.timeout_ms),
             };
             let r = follower::vehicle_flight::run(&cfg, &o)?;

@@ -23,27 +23,17 @@ struct Args {
     /// TOML run file overriding simulator parameters (its [learner] section is ignored).
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
+    /// With --vehicle: fly a MAVLink vehicle (the JSBSim plant, or a PX4 in offboard mode)
+    /// instead of the kinematic simulator; the leader is then the run's clock.
     #[command(flatten)]
-    vehicle: VehicleArgs,
+    vehicle: vehicle::cli::VehicleArgs,
+    #[command(flatten)]
+    flight: FlightArgs,
 }
 
-/// Flying a MAVLink vehicle (the JSBSim plant, or a PX4 in offboard mode) instead of the
-/// kinematic simulator: the leader is then the run's clock (no simulator process).
+/// The flight of a leader on a vehicle.
 #[derive(Debug, clap::Args)]
-struct VehicleArgs {
-    /// The vehicle's MAVLink UDP address, e.g. udp:127.0.0.1:14580.
-    #[arg(long, value_name = "udp:IP:PORT")]
-    vehicle: Option<String>,
-    /// Where we receive the vehicle's telemetry.
-    #[arg(long, value_name = "udp:IP:PORT", default_value = "udp:0.0.0.0:14550", requires = "vehicle")]
-    vehicle_bind: String,
-    /// The vehicle's MAVLink system id.
-    #[arg(long, default_value_t = 1, requires = "vehicle")]
-    sysid: u8,
-    /// Positions from GLOBAL_POSITION_INT about this origin (LAT,LON in degrees), the frame
-    /// several real vehicles share [default: the vehicle's LOCAL_POSITION_NED].
-    #[arg(long, value_name = "LAT,LON", value_parser = vehicle::geo::parse_origin, requires = "vehicle")]
-    origin: Option<vehicle::GeoPoint>,
+struct FlightArgs {
     /// Followers of the run (the run's services are sized for them).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=4096), requires = "vehicle")]
     followers: u32,
@@ -56,19 +46,12 @@ struct VehicleArgs {
     /// RETURN phase: seconds flying home.
     #[arg(long, default_value_t = 20, requires = "vehicle")]
     return_s: u32,
-    /// The vehicle flies this many times faster than real time (a plant run with --speedup).
-    #[arg(long, default_value_t = 1.0, requires = "vehicle")]
-    speedup: f64,
     /// Test seed of the OFFBOARD mission's random roll commands.
     #[arg(long, default_value_t = 0, requires = "vehicle")]
     seed: u64,
     /// Send PX4's OFFBOARD mode command when OFFBOARD begins (a real PX4 needs it).
     #[arg(long, requires = "vehicle")]
     px4_offboard: bool,
-    /// Lockstep with a plant that advances one control period per setpoint (run with
-    /// --lockstep --step-ms): each step waits for every follower's command.
-    #[arg(long, requires = "vehicle", conflicts_with = "speedup")]
-    lockstep: bool,
 }
 
 fn main() -> ExitCode {
@@ -79,27 +62,25 @@ fn main() -> ExitCode {
             None => SimConfig::default(),
         };
         let mission: MissionKind = a.mission.parse()?;
-        if let Some(addr) = &a.vehicle.vehicle {
-            let v = &a.vehicle;
-            let mut link = vehicle::LinkConfig::from_endpoints(&v.vehicle_bind, addr)?;
-            link.target_sysid = v.sysid;
+        if let Some(link) = a.vehicle.link()? {
+            let (v, f) = (&a.vehicle, &a.flight);
             let period = cfg.uav.control_period_s;
             let steps = |s: u32| (s as f64 / period).round() as u32;
             let o = leader::vehicle_flight::VehicleLeaderOptions {
                 run_id: a.run_id.clone(),
-                followers: v.followers as usize,
+                followers: f.followers as usize,
                 mission,
-                seed: v.seed,
+                seed: f.seed,
                 link,
                 origin: v.origin,
                 plan: simulator::phases::PhasePlan {
-                    mission: steps(v.mission_s),
-                    offboard: steps(v.offboard_s),
-                    ret: steps(v.return_s),
+                    mission: steps(f.mission_s),
+                    offboard: steps(f.offboard_s),
+                    ret: steps(f.return_s),
                 },
                 speedup: v.speedup,
                 lockstep: v.lockstep,
-                px4_offboard: v.px4_offboard,
+                px4_offboard: f.px4_offboard,
                 timeout: Duration::from_millis(a.timeout_ms),
             };
             let r = leader::vehicle_flight::run(&cfg, &o)?;
