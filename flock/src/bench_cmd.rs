@@ -31,7 +31,7 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::subscriber::Subscriber;
 use messages::bus::{Bus, Ipc, Topic, deliver, publish_weights, refresh, wait};
 use messages::{FAMILY_TRAIN, PROTOCOL_VERSION, Tick, TransitionMsg, WeightsHeader};
-use nn::{Activation, Mlp, MlpSpec};
+use nn::{Activation, MlpSpec};
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicU16, Ordering};
@@ -492,7 +492,7 @@ fn peer(p: PeerArgs) -> Result<()> {
         Role::Weights => (None, Some(follower::weights::LiveWeights::subscribe(&bus, spec.clone(), p.id)?)),
     };
     // What "runs the new version" means: one forward pass over the blob, where it lies.
-    let actor = Mlp::from_params(spec.clone(), vec![0.0; spec.num_params()])?;
+    let actor = spec.clone();
     let mut ws = nn::Workspace::new();
     let z = [50.0f32, 0.1, 0.2, 0.0, 0.0, 0.0];
     let mut patient = true;

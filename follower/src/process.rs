@@ -9,7 +9,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use messages::bus::{Bus, BusError, Hello, Ipc, Topic, deliver, send, wait};
 use messages::{RollCommand, Tick, TransitionMsg, check_protocol, flags};
-use nn::{Activation, Mlp, MlpSpec, Workspace};
+use nn::{Activation, MlpSpec, Workspace};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
@@ -169,7 +169,8 @@ struct Learning {
     timeout: Duration,
     transitions: Publisher<Ipc, TransitionMsg, ()>,
     transition_ev: Notifier<Ipc>,
-    actor: Mlp,
+    /// The actor's shape: its parameters are the blob in shared memory, read where they lie.
+    actor: MlpSpec,
     ws: Workspace,
     scale: Vec<f32>,
     version: u64,
@@ -200,7 +201,7 @@ impl Learning {
             timeout: o.timeout,
             transitions: bus.transition_publisher()?,
             transition_ev: bus.notifier(Topic::Transition)?,
-            actor: Mlp::from_params(spec.clone(), vec![0.0; spec.num_params()]).expect("length matches the spec"),
+            actor: spec.clone(),
             ws: Workspace::new(),
             scale: nn::spec_input_scale(),
             version: 0,

@@ -1,6 +1,6 @@
 //! The learner's weights, where the learner wrote them: a follower keeps the newest blob
 //! it received (an iceoryx2 sample in shared memory) and runs its actor over it in place
-//! (`Mlp::forward_with`), so taking new weights costs no copy of the 100k parameters. The
+//! (`MlpSpec::forward_with`), so taking new weights costs no copy of the 100k parameters. The
 //! follower process and the transport benchmark both run this.
 
 use iceoryx2::port::subscriber::Subscriber;

@@ -103,11 +103,6 @@ impl Mlp {
         &mut self.params
     }
 
-    /// Activation applied after layer `l`.
-    fn act(&self, l: usize) -> Activation {
-        if l + 1 == self.spec.num_layers() { self.spec.output } else { self.spec.hidden }
-    }
-
     /// Weight and bias slices of layer `l`.
     fn layer(&self, l: usize) -> (&[f32], &[f32]) {
         self.layer_of(&self.params, l)
@@ -130,27 +125,7 @@ impl Mlp {
     /// blob in shared memory, read where it lies: no copy). Panics if its length differs
     /// from `spec().num_params()`.
     pub fn forward_with<'w>(&self, params: &[f32], x: &[f32], batch: usize, ws: &'w mut Workspace) -> &'w [f32] {
-        assert_eq!(params.len(), self.params.len(), "forward_with: parameter buffer of another length");
-        let sizes = &self.spec.sizes;
-        assert!(batch > 0, "forward needs at least one row");
-        assert_eq!(
-            x.len(),
-            batch * sizes[0],
-            "forward: x has {} values, expected batch {batch} x {} inputs",
-            x.len(),
-            sizes[0]
-        );
-        ws.prepare(sizes, batch, params.as_ptr() as usize);
-        ws.acts[0][..x.len()].copy_from_slice(x);
-        for l in 0..self.spec.num_layers() {
-            let (fan_in, out) = (sizes[l], sizes[l + 1]);
-            let (w, b) = self.layer_of(params, l);
-            let (done, rest) = ws.acts.split_at_mut(l + 1);
-            let y = &mut rest[0][..batch * out];
-            x_wt(&done[l][..batch * fan_in], w, y, batch, fan_in, out);
-            bias_act(y, b, self.act(l));
-        }
-        &ws.acts[sizes.len() - 1][..batch * self.spec.outputs()]
+        self.spec.forward_with(params, x, batch, ws)
     }
 
     /// Backward after the latest forward with the same ws. `d_out` = dLoss/dOutput
@@ -200,5 +175,38 @@ impl Mlp {
     pub fn predict(&self, x: &[f32], batch: usize, ws: &mut Workspace, out: &mut [f32]) {
         let y = self.forward(x, batch, ws);
         out.copy_from_slice(y);
+    }
+}
+
+impl MlpSpec {
+    /// The forward pass of a network of this shape whose parameters (in [`Mlp`]'s layout)
+    /// live elsewhere, e.g. a weights blob in shared memory: no network needs to be built
+    /// (or its parameters allocated) to run one. Caches what backward needs in ws. Panics
+    /// if `params` is not `num_params()` long or x not `batch` rows of `inputs()`.
+    pub fn forward_with<'w>(&self, params: &[f32], x: &[f32], batch: usize, ws: &'w mut Workspace) -> &'w [f32] {
+        assert_eq!(params.len(), self.num_params(), "forward_with: parameter buffer of another length");
+        let sizes = &self.sizes;
+        assert!(batch > 0, "forward needs at least one row");
+        assert_eq!(
+            x.len(),
+            batch * sizes[0],
+            "forward: x has {} values, expected batch {batch} x {} inputs",
+            x.len(),
+            sizes[0]
+        );
+        ws.prepare(sizes, batch, params.as_ptr() as usize);
+        ws.acts[0][..x.len()].copy_from_slice(x);
+        let layers = self.num_layers();
+        for l in 0..layers {
+            let (fan_in, out) = (sizes[l], sizes[l + 1]);
+            let (wo, bo) = self.layer_offsets(l);
+            let (w, b) = (&params[wo..bo], &params[bo..bo + out]);
+            let act = if l + 1 == layers { self.output } else { self.hidden };
+            let (done, rest) = ws.acts.split_at_mut(l + 1);
+            let y = &mut rest[0][..batch * out];
+            x_wt(&done[l][..batch * fan_in], w, y, batch, fan_in, out);
+            bias_act(y, b, act);
+        }
+        &ws.acts[sizes.len() - 1][..batch * self.outputs()]
     }
 }

@@ -83,4 +83,6 @@ fn forward_with_runs_another_parameter_buffer_in_place() {
     let got = a.forward_with(b.params(), &x, 2, &mut wa).to_vec();
     assert_eq!(got, want);
     assert_ne!(a.forward(&x, 2, &mut wa).to_vec(), want);
+    // The shape alone runs it the same: no network of its own needed.
+    assert_eq!(b.spec().forward_with(b.params(), &x, 2, &mut wa).to_vec(), want);
 }
