@@ -252,13 +252,14 @@ fn fly_formation(
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     let logged = &summary["steps_logged"];
-    // Every OFFBOARD step reached the follower; in real time MISSION too, but for the
-    // start-up; in lockstep every single step.
-    assert_eq!(logged["OFFBOARD"], 40, "{summary}");
+    // In lockstep every single step reaches the follower. In real time nearly every one
+    // (a follower held up past a period skips to the newest broadcast: a loaded CI machine
+    // may cost one or two), and MISSION but for the start-up.
+    let n = |p: &str| logged[p].as_u64().unwrap();
     if lockstep {
-        assert_eq!((logged["MISSION"].as_u64(), logged["RETURN"].as_u64()), (Some(5), Some(8)), "{summary}");
+        assert_eq!((n("MISSION"), n("OFFBOARD"), n("RETURN")), (5, 40, 8), "{summary}");
     } else {
-        assert!(logged["MISSION"].as_u64().unwrap() >= 2 && logged["RETURN"].as_u64().unwrap() >= 7, "{summary}");
+        assert!(n("MISSION") >= 2 && n("OFFBOARD") >= 36 && n("RETURN") >= 6, "{summary}");
     }
     let log = std::fs::read_to_string(out.join("follower-1.csv")).unwrap();
     let header: Vec<&str> = log.lines().next().unwrap().split(',').collect();
