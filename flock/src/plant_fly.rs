@@ -33,12 +33,8 @@ pub struct PlantFlight {
 
 /// The kinematic state of one plant (x east, y north, psi counter-clockwise from east).
 fn kinematic(s: &VehicleState) -> Result<UavState> {
-    let (Some(p), Some(a)) = (s.local, s.attitude) else {
-        anyhow::bail!("a plant reported no position or attitude");
-    };
-    let [north, east, _] = p.value.position_ned;
-    let psi = simulator::angles::wrap(std::f64::consts::FRAC_PI_2 - a.value.yaw);
-    Ok(UavState { x: east, y: north, psi, phi: a.value.roll, phi_dot: a.value.roll_rate })
+    let p = s.planar(None).context("a plant reported no position or attitude")?;
+    Ok(UavState { x: p.east_m, y: p.north_m, psi: p.psi, phi: p.roll, phi_dot: p.roll_rate })
 }
 
 /// Flies the formation once and hands every control step to `on_frame`; returns the
