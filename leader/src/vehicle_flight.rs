@@ -81,12 +81,8 @@ pub fn run(cfg: &SimConfig, o: &VehicleLeaderOptions) -> Result<VehicleLeaderRep
             }
             Some(pilot.wait_next(o.timeout)?)
         } else {
-            // Until this step's time: keep the setpoint flowing.
             let due = t0 + period * step;
-            while Instant::now() < due {
-                pilot.keep_streaming()?;
-                std::thread::sleep((due - Instant::now()).min(period / 20));
-            }
+            stream_until(&mut pilot, due, period)?;
             report.late_steps += (Instant::now() - due > period / 10) as u64;
             pilot.planar()
         };
@@ -116,13 +112,10 @@ pub fn run(cfg: &SimConfig, o: &VehicleLeaderOptions) -> Result<VehicleLeaderRep
     }
     // The last step is flown for its period too; then the end: the followers stop, and the
     // gateways pass it on before they exit.
-    let end = t0 + period * o.plan.steps();
     if o.lockstep && o.plan.steps() > 0 {
         wait_for_commands(&ports, &broadcast, &broadcast_ev, last, o.followers, o.timeout)?;
-    }
-    while !o.lockstep && Instant::now() < end {
-        pilot.keep_streaming()?;
-        std::thread::sleep((end - Instant::now()).min(period / 20));
+    } else if !o.lockstep {
+        stream_until(&mut pilot, t0 + period * o.plan.steps(), period)?;
     }
     let tick = tick_of(ep, o.plan.steps(), flags::SHUTDOWN | Phase::Return.flag());
     if !o.lockstep {
@@ -131,6 +124,15 @@ pub fn run(cfg: &SimConfig, o: &VehicleLeaderOptions) -> Result<VehicleLeaderRep
     publish(&ports, &broadcast, &broadcast_ev, tick, &me, 0.0, None)?;
     report.link_losses = pilot.link_losses();
     Ok(report)
+}
+
+/// Real time: keeps the setpoint flowing until `due` (the next step's time).
+fn stream_until(pilot: &mut Pilot, due: Instant, period: Duration) -> Result<()> {
+    while Instant::now() < due {
+        pilot.keep_streaming()?;
+        std::thread::sleep((due - Instant::now()).min(period / 20));
+    }
+    Ok(())
 }
 
 /// The leader's state for observers (the gateway sends it on) and its broadcast.
