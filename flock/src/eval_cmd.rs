@@ -3,7 +3,6 @@
 use anyhow::Result;
 use follower::PolicyKind;
 use learner::eval::{TEST_EPISODES, evaluate};
-use simulator::Start;
 use std::path::PathBuf;
 
 #[derive(Debug, clap::Args)]
@@ -23,7 +22,7 @@ pub struct EvalArgs {
 pub fn run(a: EvalArgs) -> Result<()> {
     let sim = crate::cli::load_config(a.config.as_ref())?.sim();
     let policy = PolicyKind::parse_or_load(&a.policy, &sim)?;
-    let start = if policy.starts_at_leader() { Start::AtLeader } else { Start::Random };
+    let start = policy.start(&sim);
     let mut make = |ep| policy.build(&sim, ep, 1);
     let r = evaluate(&sim, a.episodes, 0, start, &mut make);
     println!("policy      {policy}");

@@ -180,7 +180,7 @@ pub fn run(a: FlyArgs) -> Result<()> {
         anyhow::ensure!(k.is_finite() && k > 0.0, "--realtime {k}: the speed-up must be a positive number");
     }
     let start = match a.start.as_str() {
-        "auto" if policy.starts_at_leader() => "at-leader",
+        "auto" if policy.starts_at_leader(&cfg) => "at-leader",
         "auto" => "random",
         s => s,
     };

@@ -43,11 +43,11 @@ impl RolloutOptions {
         }
     }
 
-    fn start(&self) -> Start {
+    fn start(&self, cfg: &SimConfig) -> Start {
         match self.start {
             StartChoice::Random => Start::Random,
             StartChoice::AtLeader => Start::AtLeader,
-            StartChoice::Auto if self.policy.starts_at_leader() => Start::AtLeader,
+            StartChoice::Auto if self.policy.starts_at_leader(cfg) => Start::AtLeader,
             StartChoice::Auto => Start::Random,
         }
     }
@@ -63,7 +63,7 @@ pub fn fly(
 ) -> std::io::Result<()> {
     for e in 0..opts.episodes {
         let ep = opts.episode(e);
-        let mut world = World::new(cfg, opts.followers, ep, opts.start());
+        let mut world = World::new(cfg, opts.followers, ep, opts.start(cfg));
         fly_episode(cfg, &mut world, e, opts.mission, &opts.policy, u32::MAX, on_frame)?;
     }
     Ok(())

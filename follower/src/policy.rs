@@ -3,6 +3,7 @@
 use nn::{PolicyFile, Workspace};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
+use simulator::config::ImitationStart;
 use simulator::{EpisodeId, Observation, Purpose, SimConfig, mdp};
 use std::fmt;
 use std::path::Path;
@@ -209,9 +210,15 @@ impl PolicyKind {
         }
     }
 
-    /// True for the imitation follower, which the paper starts at the leader's state.
-    pub fn starts_at_leader(&self) -> bool {
-        matches!(self, PolicyKind::Imitation)
+    /// True for the imitation follower, which the paper starts at the leader's state
+    /// (unless `episode.imitation_start = "random"` reads the paper otherwise).
+    pub fn starts_at_leader(&self, cfg: &SimConfig) -> bool {
+        matches!(self, PolicyKind::Imitation) && cfg.episode.imitation_start == ImitationStart::AtLeader
+    }
+
+    /// Where this policy's followers start a test episode (`starts_at_leader`).
+    pub fn start(&self, cfg: &SimConfig) -> simulator::Start {
+        if self.starts_at_leader(cfg) { simulator::Start::AtLeader } else { simulator::Start::Random }
     }
 }
 

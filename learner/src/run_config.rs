@@ -19,8 +19,6 @@ pub struct RunConfig {
 
 #[derive(Debug, thiserror::Error)]
 pub enum RunConfigError {
-    #[error("cannot read config file {path}: {source}")]
-    Read { path: String, source: std::io::Error },
     #[error("config file {path}: {message}")]
     Parse { path: String, message: String },
     #[error(transparent)]
@@ -37,10 +35,15 @@ impl RunConfig {
         Ok(cfg)
     }
 
+    /// Reads a run file, with the files it `extends` laid under it (see
+    /// `simulator::config::read_layered_toml`).
     pub fn from_toml_file(path: &Path) -> Result<Self, RunConfigError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| RunConfigError::Read { path: path.display().to_string(), source })?;
-        Self::from_toml_str(&text, &path.display().to_string())
+        let origin = path.display().to_string();
+        let cfg: RunConfig = simulator::config::read_layered_toml(path)?
+            .try_into()
+            .map_err(|e: toml::de::Error| RunConfigError::Parse { path: origin, message: e.to_string() })?;
+        cfg.validate()?;
+        Ok(cfg)
     }
 
     /// The defaults, or the defaults overridden by `path`.

@@ -35,6 +35,15 @@ pub struct DisturbanceConfig {
     pub eta_y_std_m_s: f64,
     /// Standard deviation of the heading-rate disturbance eta_psi (deg/s).
     pub eta_psi_std_deg_s: f64,
+    /// Standard deviation of a roll-rate disturbance eta_phi (deg/s), added to the roll
+    /// response of Eq. 1 (phi' = f(phi, r) + eta_phi). Table 1 lists the third disturbance as
+    /// eta_phi where Eq. 1 has eta_psi; 0 (SPEC.md) leaves it out. It has a random stream of
+    /// its own, so any value leaves every other draw unchanged.
+    pub eta_phi_std_deg_s: f64,
+    /// How long one draw of the stochastic terms holds: `control_period` (SPEC.md: drawn
+    /// once per control period, zero-order hold over its RK4 steps) or `rk4_step` (drawn
+    /// anew for every RK4 step of length `uav.dt_s`).
+    pub hold: DisturbanceHold,
     /// Mean undamped natural frequency of the roll loop omega_n (rad/s).
     pub omega_n_mean_rad_s: f64,
     /// Standard deviation of omega_n (rad/s).
@@ -43,6 +52,29 @@ pub struct DisturbanceConfig {
     pub zeta_mean: f64,
     /// Standard deviation of zeta.
     pub zeta_std: f64,
+}
+
+/// How long one draw of the disturbances of Eq. 1 is held.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DisturbanceHold {
+    /// Drawn once per control period and held over its RK4 steps (SPEC.md).
+    #[default]
+    ControlPeriod,
+    /// Drawn anew for every RK4 step.
+    Rk4Step,
+}
+
+/// Where the Imitation follower starts a test episode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ImitationStart {
+    /// In the leader's exact state (SPEC.md; Section 4.2.2: "the initial states of the
+    /// imitation follower were the same with the leader").
+    #[default]
+    AtLeader,
+    /// From the start distribution every other follower uses.
+    Random,
 }
 
 /// The MDP of Section 2.2: action space, setpoint clamp and reward.
@@ -75,6 +107,8 @@ pub struct EpisodeConfig {
     pub start_offset_half_width_m: f64,
     /// A follower's heading starts within +-this of the leader's (deg).
     pub start_heading_spread_deg: f64,
+    /// Where the Imitation follower starts a test episode: `at_leader` (SPEC.md) or `random`.
+    pub imitation_start: ImitationStart,
 }
 
 /// All parameters of the plant and the MDP.
@@ -101,6 +135,8 @@ impl Default for DisturbanceConfig {
             eta_x_std_m_s: 1.0,
             eta_y_std_m_s: 1.0,
             eta_psi_std_deg_s: 1.0,
+            eta_phi_std_deg_s: 0.0,
+            hold: DisturbanceHold::ControlPeriod,
             omega_n_mean_rad_s: 6.3,
             omega_n_std_rad_s: 0.1,
             zeta_mean: 0.5561,
@@ -117,7 +153,13 @@ impl Default for MdpConfig {
 
 impl Default for EpisodeConfig {
     fn default() -> Self {
-        Self { train_steps: 30, test_steps: 120, start_offset_half_width_m: 100.0, start_heading_spread_deg: 45.0 }
+        Self {
+            train_steps: 30,
+            test_steps: 120,
+            start_offset_half_width_m: 100.0,
+            start_heading_spread_deg: 45.0,
+            imitation_start: ImitationStart::AtLeader,
+        }
     }
 }
 
@@ -177,25 +219,87 @@ fn check(key: &'static str, value: f64, range: Range) -> Result<(), ConfigError>
     }
 }
 
+/// How deep `extends` may chain (a loop of files ends here with an error).
+const MAX_EXTENDS_DEPTH: usize = 16;
+
+/// Reads a configuration file as a TOML table, with the files it names in a top-level
+/// `extends = "base.toml"` (or a list of them; paths relative to the file) read first and
+/// this file's keys laid over theirs, table by table. So a variant states only what it
+/// changes: `extends = "../readings/eta-psi-0.1-rad-s.toml"` plus one `[learner]` key.
+pub fn read_layered_toml(path: &Path) -> Result<toml::Table, ConfigError> {
+    read_layered(path, 0)
+}
+
+fn read_layered(path: &Path, depth: usize) -> Result<toml::Table, ConfigError> {
+    let origin = path.display().to_string();
+    if depth > MAX_EXTENDS_DEPTH {
+        return Err(ConfigError::Parse {
+            path: origin,
+            message: format!("`extends` chains deeper than {MAX_EXTENDS_DEPTH} files (a loop?)"),
+        });
+    }
+    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: origin.clone(), source })?;
+    let mut table: toml::Table =
+        toml::from_str(&text).map_err(|e| ConfigError::Parse { path: origin.clone(), message: e.to_string() })?;
+    let bases: Vec<String> = match table.remove("extends") {
+        None => return Ok(table),
+        Some(toml::Value::String(s)) => vec![s],
+        Some(toml::Value::Array(a)) => a
+            .into_iter()
+            .map(|v| match v {
+                toml::Value::String(s) => Ok(s),
+                other => Err(other),
+            })
+            .collect::<Result<_, _>>()
+            .map_err(|v| ConfigError::Parse {
+                path: origin.clone(),
+                message: format!("`extends` must name files (strings), found {v}"),
+            })?,
+        Some(other) => {
+            return Err(ConfigError::Parse {
+                path: origin,
+                message: format!("`extends` must be a file name or a list of them, found {other}"),
+            });
+        }
+    };
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let mut merged = toml::Table::new();
+    for base in bases {
+        merge_into(&mut merged, read_layered(&dir.join(base), depth + 1)?);
+    }
+    merge_into(&mut merged, table);
+    Ok(merged)
+}
+
+/// Lays `top` over `base`: tables merge key by key, any other value replaces.
+fn merge_into(base: &mut toml::Table, top: toml::Table) {
+    for (k, v) in top {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(t)) => merge_into(b, t),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
 impl SimConfig {
-    /// Reads a TOML file whose keys override the defaults, and validates the result.
+    /// Reads a TOML file (and what it `extends`) whose keys override the defaults, and
+    /// validates the result.
     pub fn from_toml_file(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| ConfigError::Read { path: path.display().to_string(), source })?;
-        Self::from_toml_str(&text).map_err(|e| match e {
-            ConfigError::Parse { message, .. } => ConfigError::Parse { path: path.display().to_string(), message },
-            other => other,
-        })
+        let origin = path.display().to_string();
+        let cfg: SimConfig = read_layered_toml(path)?
+            .try_into()
+            .map_err(|e: toml::de::Error| ConfigError::Parse { path: origin, message: e.to_string() })?;
+        cfg.validate()?;
+        Ok(cfg)
     }
 
     /// Reads the simulator's sections of a whole run file (whose `[learner]` section belongs
     /// to the learner) and validates them; unknown keys are still errors.
     pub fn from_run_file(path: &Path) -> Result<Self, ConfigError> {
         let origin = path.display().to_string();
-        let text =
-            std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: origin.clone(), source })?;
-        let mut table: toml::Table =
-            toml::from_str(&text).map_err(|e| ConfigError::Parse { path: origin.clone(), message: e.to_string() })?;
+        let mut table = read_layered_toml(path)?;
         table.remove("learner");
         let cfg: SimConfig = table
             .try_into()
@@ -242,6 +346,7 @@ impl SimConfig {
         check("disturbance.eta_x_std_m_s", d.eta_x_std_m_s, Range::at_least(0.0))?;
         check("disturbance.eta_y_std_m_s", d.eta_y_std_m_s, Range::at_least(0.0))?;
         check("disturbance.eta_psi_std_deg_s", d.eta_psi_std_deg_s, Range::at_least(0.0))?;
+        check("disturbance.eta_phi_std_deg_s", d.eta_phi_std_deg_s, Range::at_least(0.0))?;
         check("disturbance.omega_n_mean_rad_s", d.omega_n_mean_rad_s, Range::above(0.0))?;
         check("disturbance.omega_n_std_rad_s", d.omega_n_std_rad_s, Range::between(0.0, d.omega_n_mean_rad_s / 3.0))?;
         check("disturbance.zeta_mean", d.zeta_mean, Range::above(0.0))?;
@@ -362,6 +467,49 @@ mod tests {
     fn wrong_type_is_named() {
         let m = err("[episode]\ntrain_steps = \"thirty\"\n");
         assert!(m.contains("train_steps"), "{m}");
+    }
+
+    #[test]
+    fn readings_switches_parse_and_bad_values_are_named() {
+        let c = SimConfig::from_toml_str(
+            "[disturbance]\nhold = \"rk4_step\"\neta_phi_std_deg_s = 1\n[episode]\nimitation_start = \"random\"\n",
+        )
+        .unwrap();
+        assert_eq!(c.disturbance.hold, DisturbanceHold::Rk4Step);
+        assert_eq!(c.episode.imitation_start, ImitationStart::Random);
+        let d = SimConfig::default();
+        assert_eq!(
+            (d.disturbance.hold, d.episode.imitation_start),
+            (DisturbanceHold::ControlPeriod, ImitationStart::AtLeader)
+        );
+        let m = err("[disturbance]\nhold = \"sometimes\"\n");
+        assert!(m.contains("sometimes") && m.contains("rk4_step"), "{m}");
+        let m = err("[disturbance]\neta_phi_std_deg_s = -1\n");
+        assert!(m.contains("disturbance.eta_phi_std_deg_s"), "{m}");
+    }
+
+    #[test]
+    fn a_file_extends_its_base_and_overrides_key_by_key() {
+        let dir = std::env::temp_dir().join(format!("flock-extends-{}", std::process::id()));
+        std::fs::create_dir_all(dir.join("readings")).unwrap();
+        std::fs::write(dir.join("readings/base.toml"), "[disturbance]\neta_psi_std_deg_s = 5.73\neta_x_std_m_s = 2\n")
+            .unwrap();
+        std::fs::write(
+            dir.join("variant.toml"),
+            "extends = \"readings/base.toml\"\n[disturbance]\neta_x_std_m_s = 3\n",
+        )
+        .unwrap();
+        let c = SimConfig::from_toml_file(&dir.join("variant.toml")).unwrap();
+        assert_eq!((c.disturbance.eta_psi_std_deg_s, c.disturbance.eta_x_std_m_s), (5.73, 3.0));
+        assert_eq!(c.disturbance.eta_y_std_m_s, 1.0);
+        // A loop is an error that says so, not a stack overflow.
+        std::fs::write(dir.join("loop.toml"), "extends = \"loop.toml\"\n").unwrap();
+        let m = SimConfig::from_toml_file(&dir.join("loop.toml")).unwrap_err().to_string();
+        assert!(m.contains("extends") && m.contains("loop"), "{m}");
+        std::fs::write(dir.join("missing.toml"), "extends = \"nowhere.toml\"\n").unwrap();
+        let m = SimConfig::from_toml_file(&dir.join("missing.toml")).unwrap_err().to_string();
+        assert!(m.contains("nowhere.toml"), "{m}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -9,7 +9,7 @@
 //! x'       = s cos(psi) + eta_x                              (Eq. 1)
 //! y'       = s sin(psi) + eta_y
 //! psi'     = -(g / s) tan(phi) + eta_psi
-//! phi'     = phi_dot                                          f(phi, r): second-order roll
+//! phi'     = phi_dot + eta_phi                                f(phi, r): second-order roll
 //! phi_dot' = omega_n^2 (r - phi) - 2 zeta omega_n phi_dot
 //! ```
 
@@ -34,6 +34,8 @@ pub struct Held {
     pub eta_x: f64,
     pub eta_y: f64,
     pub eta_psi: f64,
+    /// Roll-rate disturbance (rad/s): Table 1's eta_phi, 0 under SPEC.md.
+    pub eta_phi: f64,
     pub omega_n: f64,
     pub zeta: f64,
     /// Roll setpoint r (rad).
@@ -43,7 +45,16 @@ pub struct Held {
 impl Default for Held {
     /// Calm air at 10 m/s with the nominal roll loop: the value of padding lanes.
     fn default() -> Self {
-        Held { airspeed: 10.0, eta_x: 0.0, eta_y: 0.0, eta_psi: 0.0, omega_n: 6.3, zeta: 0.5561, setpoint: 0.0 }
+        Held {
+            airspeed: 10.0,
+            eta_x: 0.0,
+            eta_y: 0.0,
+            eta_psi: 0.0,
+            eta_phi: 0.0,
+            omega_n: 6.3,
+            zeta: 0.5561,
+            setpoint: 0.0,
+        }
     }
 }
 
@@ -64,6 +75,7 @@ pub struct Fleet {
     eta_x: Vec<f64>,
     eta_y: Vec<f64>,
     eta_psi: Vec<f64>,
+    eta_phi: Vec<f64>,
     g_over_s: Vec<f64>,
     omega_sq: Vec<f64>,
     two_zeta_omega: Vec<f64>,
@@ -86,6 +98,7 @@ impl Fleet {
             eta_x: zeros.clone(),
             eta_y: zeros.clone(),
             eta_psi: zeros.clone(),
+            eta_phi: zeros.clone(),
             g_over_s: zeros.clone(),
             omega_sq: zeros.clone(),
             two_zeta_omega: zeros.clone(),
@@ -130,6 +143,7 @@ impl Fleet {
         self.eta_x[i] = h.eta_x;
         self.eta_y[i] = h.eta_y;
         self.eta_psi[i] = h.eta_psi;
+        self.eta_phi[i] = h.eta_phi;
         self.g_over_s[i] = gravity / h.airspeed;
         self.omega_sq[i] = h.omega_n * h.omega_n;
         self.two_zeta_omega[i] = 2.0 * h.zeta * h.omega_n;
@@ -177,6 +191,7 @@ impl Fleet {
                 ex: self.eta_x[r.clone()].try_into().unwrap(),
                 ey: self.eta_y[r.clone()].try_into().unwrap(),
                 ep: self.eta_psi[r.clone()].try_into().unwrap(),
+                er: self.eta_phi[r.clone()].try_into().unwrap(),
                 gs: self.g_over_s[r.clone()].try_into().unwrap(),
                 w2: self.omega_sq[r.clone()].try_into().unwrap(),
                 zw2: self.two_zeta_omega[r.clone()].try_into().unwrap(),
@@ -217,6 +232,7 @@ struct Coeffs {
     ex: L,
     ey: L,
     ep: L,
+    er: L,
     gs: L,
     w2: L,
     zw2: L,
@@ -233,7 +249,7 @@ fn deriv(psi: &L, phi: &L, p: &L, k: &Coeffs) -> (L, L, L, L, L) {
         dx[l] = k.s[l] * c + k.ex[l];
         dy[l] = k.s[l] * s + k.ey[l];
         dpsi[l] = -k.gs[l] * tan(phi[l]) + k.ep[l];
-        dphi[l] = p[l];
+        dphi[l] = p[l] + k.er[l];
         dp[l] = k.w2[l] * (k.sp[l] - phi[l]) - k.zw2[l] * p[l];
     }
     (dx, dy, dpsi, dphi, dp)
@@ -273,7 +289,16 @@ mod tests {
     const G: f64 = 9.8;
 
     fn calm(setpoint: f64) -> Held {
-        Held { airspeed: 10.0, eta_x: 0.0, eta_y: 0.0, eta_psi: 0.0, omega_n: 6.3, zeta: 0.5561, setpoint }
+        Held {
+            airspeed: 10.0,
+            eta_x: 0.0,
+            eta_y: 0.0,
+            eta_psi: 0.0,
+            eta_phi: 0.0,
+            omega_n: 6.3,
+            zeta: 0.5561,
+            setpoint,
+        }
     }
 
     #[test]
@@ -362,11 +387,30 @@ mod tests {
     }
 
     #[test]
+    fn a_roll_rate_disturbance_offsets_the_steady_roll() {
+        // phi' = phi_dot + eta_phi, phi_dot' = w^2 (r - phi) - 2 zeta w phi_dot: at rest
+        // phi_dot = -eta_phi and phi = r + 2 zeta eta_phi / w.
+        let mut f = Fleet::new(1, G);
+        f.set_held(0, &Held { eta_phi: 0.1, ..calm(0.2) }, G);
+        f.fly(0.05, 400);
+        let want = 0.2 + 2.0 * 0.5561 * 0.1 / 6.3;
+        assert!((f.state(0).phi - want).abs() < 1e-9, "phi {} want {want}", f.state(0).phi);
+    }
+
+    #[test]
     fn lanes_are_independent_of_their_neighbours() {
         // The same UAV gives the same bits whether it flies alone or among others.
         let u = UavState { x: 3.0, y: -4.0, psi: 0.4, phi: 0.1, phi_dot: -0.2 };
-        let h =
-            Held { airspeed: 9.3, eta_x: 0.5, eta_y: -1.1, eta_psi: 0.01, omega_n: 6.25, zeta: 0.56, setpoint: 0.3 };
+        let h = Held {
+            airspeed: 9.3,
+            eta_x: 0.5,
+            eta_y: -1.1,
+            eta_psi: 0.01,
+            eta_phi: 0.02,
+            omega_n: 6.25,
+            zeta: 0.56,
+            setpoint: 0.3,
+        };
         let mut alone = Fleet::new(1, G);
         alone.set_state(0, u);
         alone.set_held(0, &h, G);

@@ -36,6 +36,9 @@ pub enum Purpose {
     ActorReplay = 6,
     /// The learner's mini-batch sampling from the critic's buffer.
     CriticReplay = 7,
+    /// The roll-rate disturbance eta_phi of one UAV (a reading of Table 1; off by default),
+    /// apart from `Disturbance` so that turning it on shifts no other draw.
+    RollDisturbance = 8,
 }
 
 /// The address of one random stream.

@@ -10,7 +10,7 @@
 //!    which is what z' (and the next observation) carries as z6.
 
 use crate::angles::wrap;
-use crate::config::SimConfig;
+use crate::config::{DisturbanceHold, SimConfig};
 use crate::dynamics::{Fleet, Held, UavState};
 use crate::mdp::{self, Observation, RewardParams};
 use crate::rng::{Family, Purpose, StreamKey};
@@ -105,6 +105,8 @@ struct Params {
     eta_x_std: f64,
     eta_y_std: f64,
     eta_psi_std: f64,
+    eta_phi_std: f64,
+    hold: DisturbanceHold,
     omega_n_mean: f64,
     omega_n_std: f64,
     zeta_mean: f64,
@@ -128,6 +130,8 @@ impl Params {
             eta_x_std: d.eta_x_std_m_s,
             eta_y_std: d.eta_y_std_m_s,
             eta_psi_std: d.eta_psi_std_deg_s.to_radians(),
+            eta_phi_std: d.eta_phi_std_deg_s.to_radians(),
+            hold: d.hold,
             omega_n_mean: d.omega_n_mean_rad_s,
             omega_n_std: d.omega_n_std_rad_s,
             zeta_mean: d.zeta_mean,
@@ -143,11 +147,15 @@ impl Params {
         }
     }
 
-    /// One period's disturbances for one UAV. Always six standard-normal draws in a fixed
-    /// order, scaled afterwards, so that setting one sigma to zero shifts no other draw.
-    fn draw(&self, rng: &mut ChaCha8Rng, setpoint: f64) -> Held {
+    /// One draw of the disturbances for one UAV. Always six standard-normal draws from
+    /// `rng` in a fixed order, scaled afterwards, so that setting one sigma to zero shifts no
+    /// other draw; the roll-rate disturbance eta_phi comes from its own stream `roll_rng`,
+    /// and only when it is on (so SPEC.md's runs draw exactly what they drew before it).
+    fn draw(&self, rng: &mut ChaCha8Rng, roll_rng: &mut ChaCha8Rng, setpoint: f64) -> Held {
         let mut n = || rng.sample::<f64, _>(StandardNormal);
         let (a, ex, ey, ep, w, z) = (n(), n(), n(), n(), n(), n());
+        let eta_phi =
+            if self.eta_phi_std > 0.0 { self.eta_phi_std * roll_rng.sample::<f64, _>(StandardNormal) } else { 0.0 };
         Held {
             // Floored at 10% of the mean so that g / s stays finite (a > 11-sigma event
             // at the defaults).
@@ -155,6 +163,7 @@ impl Params {
             eta_x: self.eta_x_std * ex,
             eta_y: self.eta_y_std * ey,
             eta_psi: self.eta_psi_std * ep,
+            eta_phi,
             omega_n: (self.omega_n_mean + self.omega_n_std * w).max(0.1 * self.omega_n_mean),
             zeta: (self.zeta_mean + self.zeta_std * z).max(0.1 * self.zeta_mean),
             setpoint,
@@ -170,6 +179,9 @@ pub struct World {
     fleet: Fleet,
     held: Vec<Held>,
     disturbance_rngs: Vec<ChaCha8Rng>,
+    roll_disturbance_rngs: Vec<ChaCha8Rng>,
+    /// Scratch: every UAV's setpoint of the period being flown (no allocation per step).
+    setpoints: Vec<f64>,
     leader_setpoint: f64,
     step: u32,
 }
@@ -198,12 +210,15 @@ impl World {
             fleet.set_state(k, s);
         }
         let disturbance_rngs = (0..n).map(|k| episode.stream(k as u32, Purpose::Disturbance)).collect();
+        let roll_disturbance_rngs = (0..n).map(|k| episode.stream(k as u32, Purpose::RollDisturbance)).collect();
         World {
             held: vec![Held::default(); n],
             params,
             episode,
             fleet,
             disturbance_rngs,
+            roll_disturbance_rngs,
+            setpoints: Vec::with_capacity(n),
             leader_setpoint: 0.0,
             step: 0,
         }
@@ -288,15 +303,36 @@ impl World {
     pub fn advance(&mut self, follower_setpoints: &[f64]) {
         assert_eq!(follower_setpoints.len(), self.followers(), "one setpoint per follower is needed");
         let bd = self.params.roll_bound;
-        for id in 0..self.fleet.len() {
-            let r = if id == 0 { self.leader_setpoint } else { follower_setpoints[id - 1].clamp(-bd, bd) };
-            let h = self.params.draw(&mut self.disturbance_rngs[id], r);
+        let mut setpoints = std::mem::take(&mut self.setpoints);
+        setpoints.clear();
+        setpoints.push(self.leader_setpoint);
+        setpoints.extend(follower_setpoints.iter().map(|r| r.clamp(-bd, bd)));
+        match self.params.hold {
+            // SPEC.md: one draw per period, held over its RK4 steps.
+            DisturbanceHold::ControlPeriod => {
+                self.draw_all(&setpoints);
+                self.fleet.fly(self.params.dt, self.params.substeps);
+            }
+            // The other reading: a new draw before every RK4 step (`held` keeps the last).
+            DisturbanceHold::Rk4Step => {
+                for _ in 0..self.params.substeps {
+                    self.draw_all(&setpoints);
+                    self.fleet.fly(self.params.dt, 1);
+                }
+            }
+        }
+        self.setpoints = setpoints;
+        self.fleet.wrap_headings();
+        self.step += 1;
+    }
+
+    /// Draws every UAV's disturbances and sets what it holds, with its setpoint.
+    fn draw_all(&mut self, setpoints: &[f64]) {
+        for (id, &r) in setpoints.iter().enumerate() {
+            let h = self.params.draw(&mut self.disturbance_rngs[id], &mut self.roll_disturbance_rngs[id], r);
             self.fleet.set_held(id, &h, self.params.gravity);
             self.held[id] = h;
         }
-        self.fleet.fly(self.params.dt, self.params.substeps);
-        self.fleet.wrap_headings();
-        self.step += 1;
     }
 
     /// [`World::advance`], then the leader chooses its next setpoint from its new state.
@@ -374,13 +410,67 @@ mod tests {
         }
     }
 
+    /// Heading change over one period of a UAV flying wings level with only eta_psi on.
+    fn heading_steps(hold: DisturbanceHold, periods: u64) -> Vec<f64> {
+        let mut cfg = SimConfig::default();
+        let d = &mut cfg.disturbance;
+        (d.airspeed_std_m_s, d.eta_x_std_m_s, d.eta_y_std_m_s, d.eta_psi_std_deg_s, d.hold) =
+            (0.0, 0.0, 0.0, 5.0, hold);
+        let mut out = Vec::new();
+        for e in 0..periods / 30 {
+            let mut w = World::new(&cfg, 1, EpisodeId::train(3, e), Start::Random);
+            let mut psi = w.follower(0).psi;
+            while !w.is_done() {
+                w.advance(&[0.0]);
+                out.push(wrap(w.follower(0).psi - psi));
+                psi = w.follower(0).psi;
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn disturbances_drawn_every_rk4_step_average_out_over_the_period() {
+        let std = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
+        let sigma = 5f64.to_radians();
+        let held = std(&heading_steps(DisturbanceHold::ControlPeriod, 6000));
+        let redrawn = std(&heading_steps(DisturbanceHold::Rk4Step, 6000));
+        // Held: sigma x 1 s. Redrawn every 0.05 s: 20 independent steps of sigma x 0.05 s.
+        assert!((held - sigma).abs() < 0.05 * sigma, "held {held} want {sigma}");
+        let want = sigma * 0.05 * 20f64.sqrt();
+        assert!((redrawn - want).abs() < 0.05 * want, "redrawn {redrawn} want {want}");
+    }
+
+    #[test]
+    fn the_roll_disturbance_shifts_no_other_draw() {
+        let mut on = SimConfig::default();
+        on.disturbance.eta_phi_std_deg_s = 10.0;
+        let ep = EpisodeId::train(4, 2);
+        let (mut a, mut b) =
+            (World::new(&SimConfig::default(), 2, ep, Start::Random), World::new(&on, 2, ep, Start::Random));
+        let mut rolled = 0.0f64;
+        for _ in 0..30 {
+            a.advance(&[0.1, -0.1]);
+            b.advance(&[0.1, -0.1]);
+            for id in 0..3 {
+                let (ha, hb) = (*a.held(id), *b.held(id));
+                assert_eq!(ha.eta_phi, 0.0);
+                rolled = rolled.max(hb.eta_phi.abs());
+                assert_eq!(Held { eta_phi: 0.0, ..hb }, ha);
+            }
+        }
+        assert!(rolled > 0.05, "eta_phi never drawn: max {rolled}");
+        assert_ne!(a.follower(0).phi, b.follower(0).phi);
+    }
+
     #[test]
     fn disturbances_have_the_configured_moments() {
         let cfg = SimConfig::default();
         let p = Params::new(&cfg, Family::Train);
         let mut rng = EpisodeId::train(9, 0).stream(1, Purpose::Disturbance);
+        let mut roll_rng = EpisodeId::train(9, 0).stream(1, Purpose::RollDisturbance);
         let n = 20_000;
-        let draws: Vec<Held> = (0..n).map(|_| p.draw(&mut rng, 0.0)).collect();
+        let draws: Vec<Held> = (0..n).map(|_| p.draw(&mut rng, &mut roll_rng, 0.0)).collect();
         let mean_std = |f: &dyn Fn(&Held) -> f64| {
             let m = draws.iter().map(f).sum::<f64>() / n as f64;
             let v = draws.iter().map(|h| (f(h) - m).powi(2)).sum::<f64>() / n as f64;
