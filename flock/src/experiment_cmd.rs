@@ -1,12 +1,14 @@
-//! `flock experiment table2`: the paper's comparison of the six methods.
+//! `flock experiment table2`: the paper's comparison of the six methods;
+//! `flock experiment readings`: the learning-free rows under every reading of the paper;
+//! `flock experiment ablations`: one method under one learner-side change at a time.
 
 use crate::progress::Reporter;
-use anyhow::Result;
+use anyhow::{Context, Result};
 use learner::MethodKind;
 use learner::experiment::{self, Event, ExperimentOptions, PAPER_EPISODES, PAPER_TABLE2};
 use std::collections::BTreeMap;
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Default training budget per method and seed: fits the whole default comparison in
 /// under 15 minutes on 2 cores (BENCHMARKS.md has the measured rates).
@@ -18,6 +20,52 @@ pub enum Experiment {
     /// Train every method, evaluate each with the Table 2 protocol, print a table shaped like
     /// the paper's (mean and spread over seeds), write curves and results to a run folder.
     Table2(Table2Args),
+    /// Score the two followers that learn nothing (Imitation, and wings level from the
+    /// random start) with the Table 2 protocol under every reading of the environment in a
+    /// folder of configuration files, beside the paper's Imitation row.
+    Readings(ReadingsArgs),
+    /// Train one method under a baseline configuration and under each variant of a folder
+    /// (one change each), same seeds and budget, and print what each change moves.
+    Ablations(AblationsArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct AblationsArgs {
+    /// Folder of variants (*.toml, each opening with a comment that says what it changes).
+    #[arg(long, value_name = "DIR", default_value = "configs/ablations")]
+    pub dir: PathBuf,
+    /// The configuration the variants change (the calibrated environment).
+    #[arg(long, value_name = "FILE", default_value = "configs/readings/eta-psi-0.1-rad-s.toml")]
+    pub baseline: PathBuf,
+    /// The method to ablate.
+    #[arg(long, default_value = "cacer-dp")]
+    pub method: String,
+    /// Training episodes per variant and seed.
+    #[arg(long, default_value_t = DEFAULT_EPISODES, value_parser = clap::value_parser!(u64).range(1..))]
+    pub episodes: u64,
+    /// Seeds per variant (0..K-1).
+    #[arg(long, default_value_t = DEFAULT_SEEDS, value_parser = clap::value_parser!(u64).range(1..=1000))]
+    pub seeds: u64,
+    /// Training jobs run at once [default: the number of cores].
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=256))]
+    pub jobs: Option<u64>,
+    /// Run folder [default: runs/ablations-<UTC time>]; one sub-folder per variant, each
+    /// resumable as `flock experiment table2 --out` is.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// A learning job writes its checkpoint every this many episodes.
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..))]
+    pub checkpoint_every: u64,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct ReadingsArgs {
+    /// Folder of reading files (*.toml, each opening with a comment that says what it reads).
+    #[arg(long, value_name = "DIR", default_value = "configs/readings")]
+    pub dir: PathBuf,
+    /// Run folder for readings.md and readings.csv [default: runs/readings-<UTC time>].
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -37,15 +85,55 @@ pub struct Table2Args {
     /// TOML file overriding any parameter (see README: Configuration).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// Run folder [default: runs/table2-<UTC time>].
+    /// Run folder [default: runs/table2-<UTC time>]. Every job keeps its files in
+    /// DIR/jobs/<method>-seed<k>/ as it goes; the same command with the same --out after an
+    /// interruption skips the jobs that finished and resumes the others from their checkpoints.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// A learning job writes its checkpoint every this many episodes.
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..))]
+    pub checkpoint_every: u64,
 }
 
 pub fn run(which: Experiment) -> Result<()> {
     match which {
         Experiment::Table2(a) => table2(a),
+        Experiment::Readings(a) => readings(a),
+        Experiment::Ablations(a) => ablations(a),
     }
+}
+
+fn readings(a: ReadingsArgs) -> Result<()> {
+    if !a.dir.is_dir() {
+        anyhow::bail!(
+            "{} is not a folder of readings: run from the repository root or give --dir (the repository ships configs/readings/)",
+            a.dir.display()
+        );
+    }
+    let rows = learner::calibration::calibrate(&a.dir)?;
+    let dir = crate::run_dir::create(a.out.as_deref(), "readings")?;
+    let table = learner::calibration::format_table(&rows);
+    print!("{table}");
+    std::fs::write(dir.join("readings.md"), &table)?;
+    let mut csv = String::from(
+        "reading,imitation_g_ave,imitation_var,imitation_in_band,zero_roll_g_ave,zero_roll_var,zero_roll_in_band,distance_to_paper\n",
+    );
+    for r in &rows {
+        csv.push_str(&format!(
+            "{},{},{},{},{},{},{},{}\n",
+            r.name,
+            r.imitation.g_ave,
+            r.imitation.var,
+            r.imitation.in_band,
+            r.zero_roll.g_ave,
+            r.zero_roll.var,
+            r.zero_roll.in_band,
+            r.distance_to_paper()
+        ));
+    }
+    std::fs::write(dir.join("readings.csv"), csv)?;
+    println!("run folder: {}", dir.display());
+    Ok(())
 }
 
 fn table2(a: Table2Args) -> Result<()> {
@@ -55,15 +143,49 @@ fn table2(a: Table2Args) -> Result<()> {
     } else {
         a.methods.iter().map(|m| m.parse()).collect::<Result<_, _>>()?
     };
-    let jobs =
-        a.jobs.map(|j| j as usize).unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    let opts = ExperimentOptions { methods: methods.clone(), episodes: a.episodes, seeds: a.seeds, jobs, envs: 1 };
     let dir = crate::run_dir::create(a.out.as_deref(), "table2")?;
-    std::fs::write(dir.join("config.toml"), cfg.to_toml())?;
+    let opts = ExperimentOptions {
+        checkpoint_every: a.checkpoint_every,
+        ..ExperimentOptions::new(methods, a.episodes, a.seeds, jobs_or_cores(a.jobs))
+    };
+    let (result, figure) = run_in_folder(&cfg, opts.clone(), &dir, "table2")?;
+    let table = format_table(&result, &opts);
+    print!("{table}");
+    std::fs::write(dir.join("table2.md"), &table)?;
+    println!("run folder: {}", dir.display());
+    for f in figure {
+        println!("figure 4:   {}", f.display());
+    }
+    Ok(())
+}
 
-    let learning = methods.iter().filter(|m| m.learns()).count() as u64;
-    let total_episodes = learning * a.seeds * a.episodes;
-    let mut bar = Reporter::new("table2", total_episodes, "episodes");
+fn jobs_or_cores(jobs: Option<u64>) -> usize {
+    jobs.map(|j| j as usize).unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+}
+
+/// Runs an experiment whose jobs keep their files in `dir/jobs/` (so that the same call
+/// resumes it), with a progress bar; writes `curves.csv`, `results.csv` and Figure 4 into
+/// `dir`. A folder that holds an experiment of another configuration is refused.
+fn run_in_folder(
+    cfg: &learner::RunConfig,
+    opts: ExperimentOptions,
+    dir: &Path,
+    label: &str,
+) -> Result<(experiment::ExperimentResult, Vec<PathBuf>)> {
+    let config_path = dir.join("config.toml");
+    match std::fs::read_to_string(&config_path) {
+        Ok(old) if old != cfg.to_toml() => anyhow::bail!(
+            "{} holds an experiment with another configuration ({}): choose another --out",
+            dir.display(),
+            config_path.display()
+        ),
+        Ok(_) => eprintln!("resuming the experiment in {}", dir.display()),
+        Err(_) => std::fs::write(&config_path, cfg.to_toml())?,
+    }
+    let opts = ExperimentOptions { jobs_dir: Some(dir.join("jobs")), ..opts };
+    let learning = opts.methods.iter().filter(|m| m.learns()).count() as u64;
+    let total_episodes = learning * opts.seeds * opts.episodes;
+    let mut bar = Reporter::new(label, total_episodes, "episodes");
     let mut done_per_job: BTreeMap<(MethodKind, u64), u64> = BTreeMap::new();
     let mut on_event = |ev: &Event| match ev {
         Event::Started { .. } => {}
@@ -74,15 +196,22 @@ fn table2(a: Table2Args) -> Result<()> {
         }
         Event::Finished(r) => {
             if r.method.learns() {
-                done_per_job.insert((r.method, r.seed), a.episodes);
+                done_per_job.insert((r.method, r.seed), opts.episodes);
             }
             eprintln!(
-                "finished {} seed {}: G_Ave {:.2}, Var {:.2} ({} updates in {:.0} s)",
-                r.method, r.seed, r.eval.g_ave, r.eval.var, r.updates, r.train_seconds
+                "finished {} seed {}: G_Ave {:.2}, Var {:.2}, in band {:.1} % ({} updates in {:.0} s{})",
+                r.method,
+                r.seed,
+                r.eval.g_ave,
+                r.eval.var,
+                100.0 * r.eval.in_band,
+                r.updates,
+                r.train_seconds,
+                if r.reused { ", finished in an earlier run" } else { "" }
             );
         }
     };
-    let result = experiment::run(&cfg, &opts, &mut on_event)?;
+    let result = experiment::run(cfg, &opts, &mut on_event)?;
     bar.finish("");
 
     // Curves and per-job results.
@@ -106,19 +235,107 @@ fn table2(a: Table2Args) -> Result<()> {
     let config = crate::plot_cmd::PlotConfig::of(&cfg.sim());
     // (No learning method, no curve: then no figure.)
     let figure = if result.jobs.iter().any(|r| !r.curve.is_empty()) {
-        crate::plot_cmd::plot_file(&dir.join("curves.csv"), &dir, config)?
+        crate::plot_cmd::plot_file(&dir.join("curves.csv"), dir, config)?
     } else {
         Vec::new()
     };
+    Ok((result, figure))
+}
 
-    let table = format_table(&result, &opts);
+fn ablations(a: AblationsArgs) -> Result<()> {
+    let method: MethodKind = a.method.parse()?;
+    anyhow::ensure!(method.learns(), "{method} learns nothing: ablate a learning method");
+    if !a.dir.is_dir() {
+        anyhow::bail!(
+            "{} is not a folder of variants: run from the repository root or give --dir (the repository ships configs/ablations/)",
+            a.dir.display()
+        );
+    }
+    let mut variants = vec![("baseline".to_string(), a.baseline.clone())];
+    for f in learner::calibration::reading_files(&a.dir)? {
+        let name = f.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        variants.push((name, f));
+    }
+    // Check every file before training anything.
+    let mut configs = Vec::new();
+    for (name, path) in &variants {
+        let cfg = learner::RunConfig::from_toml_file(path).with_context(|| format!("variant {name}"))?;
+        let text = std::fs::read_to_string(path)?;
+        configs.push((name.clone(), learner::calibration::opening_comment(&text), cfg));
+    }
+    let out = crate::run_dir::create(a.out.as_deref(), "ablations")?;
+    let mut rows = Vec::new();
+    let mut all_curves = String::from("method,seed,episodes,g_ave,updates\n");
+    for (name, summary, cfg) in &configs {
+        eprintln!("variant {name}: {summary}");
+        let opts = ExperimentOptions {
+            checkpoint_every: a.checkpoint_every,
+            ..ExperimentOptions::new(vec![method], a.episodes, a.seeds, jobs_or_cores(a.jobs))
+        };
+        let (result, _) = run_in_folder(cfg, opts, &out.join(name), name)?;
+        for r in &result.jobs {
+            for c in &r.curve {
+                // One line per variant in the shared Figure 4.
+                all_curves.push_str(&format!("{name},{},{},{},{}\n", r.seed, c.episodes, c.g_ave, c.updates));
+            }
+        }
+        rows.push((name.clone(), summary.clone(), result));
+    }
+    std::fs::write(out.join("curves.csv"), &all_curves)?;
+    let figure = crate::plot_cmd::plot_file(
+        &out.join("curves.csv"),
+        &out,
+        crate::plot_cmd::PlotConfig::of(&configs[0].2.sim()),
+    )?;
+    let table = format_ablations(method, a.episodes, &rows);
     print!("{table}");
-    std::fs::write(dir.join("table2.md"), &table)?;
-    println!("run folder: {}", dir.display());
+    std::fs::write(out.join("ablations.md"), &table)?;
+    println!("run folder: {}", out.display());
     for f in figure {
         println!("figure 4:   {}", f.display());
     }
     Ok(())
+}
+
+/// One row per variant: G_Ave over seeds, its change against the baseline (first row), and
+/// every seed's G_Ave, so that a change within the seeds' spread reads as one.
+fn format_ablations(
+    method: MethodKind,
+    episodes: u64,
+    rows: &[(String, String, experiment::ExperimentResult)],
+) -> String {
+    let stats = |r: &experiment::ExperimentResult| {
+        let g: Vec<f64> = r.jobs.iter().map(|j| j.eval.g_ave).collect();
+        let n = g.len() as f64;
+        let mean = g.iter().sum::<f64>() / n;
+        let std =
+            if g.len() > 1 { (g.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt() } else { 0.0 };
+        let band = r.jobs.iter().map(|j| j.eval.in_band).sum::<f64>() / n;
+        let var = r.jobs.iter().map(|j| j.eval.var).sum::<f64>() / n;
+        (mean, std, band, var, g)
+    };
+    let base = rows.first().map(|r| stats(&r.2).0).unwrap_or(f64::NAN);
+    let mut s = format!(
+        "{} under one change at a time, Table 2 protocol, {episodes} training episodes per seed; the first row is the baseline.\n\n\
+         | variant | G_Ave (mean +- std over seeds) | change vs baseline | Var (mean) | in band | G_Ave per seed |\n\
+         | --- | --- | --- | --- | --- | --- |\n",
+        method.paper_name()
+    );
+    for (name, _, r) in rows {
+        let (mean, std, band, var, g) = stats(r);
+        let per_seed: Vec<String> = g.iter().map(|x| format!("{x:.2}")).collect();
+        s.push_str(&format!(
+            "| `{name}` | {mean:.2} +- {std:.2} | {:+.2} | {var:.2} | {:.1} % | {} |\n",
+            mean - base,
+            100.0 * band,
+            per_seed.join(", ")
+        ));
+    }
+    s.push_str("\nWhat each variant changes:\n\n");
+    for (name, summary, _) in rows {
+        s.push_str(&format!("- `{name}`: {summary}\n"));
+    }
+    s
 }
 
 /// The table, the budget it used, and what the paper's budget would cost at the measured rate.

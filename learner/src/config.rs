@@ -29,6 +29,10 @@ pub struct LearnerConfig {
     pub eta_anneal_transitions: u64,
     /// tau of the running TD variance (Eq. 14).
     pub variance_tau: f64,
+    /// Eq. 13 divides by the bias-corrected variance var_t / (1 - (1 - tau)^t) (SPEC.md);
+    /// false reads it literally, by the raw var_t from var_0 = 0 (early priorities up to
+    /// 1 / sqrt(tau)).
+    pub variance_bias_correction: bool,
     /// Soft-update rate of DDPG's target networks.
     pub target_tau: f64,
     /// Exploration sigma at the start, in actor-output units ([-1, 1]; 0.25 = 3.75 deg).
@@ -60,6 +64,7 @@ impl Default for LearnerConfig {
             eta_end: 1.0,
             eta_anneal_transitions: 600_000,
             variance_tau: 0.001,
+            variance_bias_correction: true,
             target_tau: 0.001,
             sigma_start: 0.25,
             alpha_start: 0.01,

@@ -98,6 +98,31 @@ impl Curve {
     }
 }
 
+/// Reads the points of a `curve.csv` that [`Curve::write_csv`] wrote (one method and seed).
+pub fn read_csv(path: &Path) -> Result<Vec<CurvePoint>, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let mut lines = text.lines();
+    if lines.next() != Some("method,seed,episodes,g_ave,updates") {
+        return Err(format!("{}: not a curve (header method,seed,episodes,g_ave,updates)", path.display()));
+    }
+    lines
+        .enumerate()
+        .filter(|(_, l)| !l.is_empty())
+        .map(|(i, l)| {
+            let f: Vec<&str> = l.split(',').collect();
+            let bad = || format!("{} line {}: {l}", path.display(), i + 2);
+            match f.as_slice() {
+                [_, _, e, g, u] => Ok(CurvePoint {
+                    episodes: e.parse().map_err(|_| bad())?,
+                    g_ave: g.parse().map_err(|_| bad())?,
+                    updates: u.parse().map_err(|_| bad())?,
+                }),
+                _ => Err(bad()),
+            }
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

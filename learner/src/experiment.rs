@@ -11,6 +11,7 @@ use crate::run_config::RunConfig;
 use crate::trainer::{Progress, TrainError, TrainOptions, Trainer};
 use follower::PolicyKind;
 use simulator::Start;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Mutex, mpsc};
 use std::time::Instant;
@@ -39,6 +40,20 @@ pub struct ExperimentOptions {
     pub jobs: usize,
     /// Environments per trainer.
     pub envs: usize,
+    /// Where each job keeps its files (`<method>-seed<k>/`: checkpoint while it trains;
+    /// policy, curve.csv and result.json when it has finished). A job whose result.json is
+    /// there is not run again, and one with a checkpoint resumes from it, so an interrupted
+    /// experiment goes on where it stood. None: nothing is written.
+    pub jobs_dir: Option<PathBuf>,
+    /// A learning job writes its checkpoint every this many episodes (with `jobs_dir`).
+    pub checkpoint_every: u64,
+}
+
+impl ExperimentOptions {
+    /// Every method and seed run once, nothing written.
+    pub fn new(methods: Vec<MethodKind>, episodes: u64, seeds: u64, jobs: usize) -> Self {
+        ExperimentOptions { methods, episodes, seeds, jobs, envs: 1, jobs_dir: None, checkpoint_every: 1000 }
+    }
 }
 
 /// One trained and evaluated (method, seed).
@@ -50,6 +65,8 @@ pub struct JobResult {
     pub curve: Vec<CurvePoint>,
     pub updates: u64,
     pub train_seconds: f64,
+    /// The job had finished in an earlier run of the experiment (its result.json was read).
+    pub reused: bool,
 }
 
 /// A row of the table: one method over all seeds.
@@ -78,6 +95,11 @@ pub enum Event {
     Finished(Box<JobResult>),
 }
 
+/// The folder of one job under `jobs_dir`.
+pub fn job_dir(jobs_dir: &Path, method: MethodKind, seed: u64) -> PathBuf {
+    jobs_dir.join(format!("{}-seed{seed}", method.name()))
+}
+
 fn run_job(
     cfg: &RunConfig,
     method: MethodKind,
@@ -88,34 +110,138 @@ fn run_job(
     let sim = cfg.sim();
     let _ = events.send(Event::Started { method, seed });
     if !method.learns() {
-        // Imitation: the paper's protocol starts the follower at the leader's state.
+        // Imitation: the paper's protocol starts the follower at the leader's state
+        // (episode.imitation_start).
         let mut make = |ep| PolicyKind::Imitation.build(&sim, ep, 1);
-        let eval = evaluate(&sim, TEST_EPISODES, 0, Start::AtLeader, &mut make);
-        return Ok(JobResult { method, seed, eval, curve: Vec::new(), updates: 0, train_seconds: 0.0 });
+        let eval = evaluate(&sim, TEST_EPISODES, 0, PolicyKind::Imitation.start(&sim), &mut make);
+        return Ok(JobResult { method, seed, eval, curve: Vec::new(), updates: 0, train_seconds: 0.0, reused: false });
     }
-    let started = Instant::now();
-    let mut trainer =
-        Trainer::new(sim.clone(), cfg.learner.clone(), TrainOptions::new(method, opts.episodes, opts.envs, seed))?;
-    let mut last_report = Instant::now();
-    trainer.run(&mut |p| {
-        if last_report.elapsed().as_millis() >= 250 || p.episodes_done == p.episodes_total {
-            last_report = Instant::now();
-            let _ = events.send(Event::Progress { method, seed, progress: *p });
+    let dir = opts.jobs_dir.as_deref().map(|d| job_dir(d, method, seed));
+    let io =
+        |what: &str, path: &Path, e: std::io::Error| TrainError::Options(format!("{what} {}: {e}", path.display()));
+    if let Some(dir) = &dir {
+        if let Some(r) = read_result(dir, method, seed, opts.episodes)? {
+            return Ok(r);
         }
-    });
-    let train_seconds = started.elapsed().as_secs_f64();
-    let policy = PolicyKind::from_file(trainer.policy()?, method.name(), &sim)
+        std::fs::create_dir_all(dir).map_err(|e| io("cannot create", dir, e))?;
+    }
+    let checkpoint = dir.as_ref().map(|d| d.join("checkpoint.safetensors"));
+    let mut trainer = match &checkpoint {
+        Some(ck) if ck.exists() => {
+            let t = Trainer::resume(ck, Some(opts.episodes))?;
+            let o = t.options();
+            if (o.method, o.seed, o.envs) != (method, seed, opts.envs) {
+                return Err(TrainError::Options(format!(
+                    "{} holds {} seed {} ({} envs), not {method} seed {seed}",
+                    ck.display(),
+                    o.method,
+                    o.seed,
+                    o.envs
+                )));
+            }
+            t
+        }
+        _ => Trainer::new(sim.clone(), cfg.learner.clone(), TrainOptions::new(method, opts.episodes, opts.envs, seed))?,
+    };
+    let mut last_report = Instant::now();
+    while !trainer.is_done() {
+        let next = match &checkpoint {
+            Some(_) => (trainer.episodes_done() / opts.checkpoint_every.max(1) + 1) * opts.checkpoint_every.max(1),
+            None => opts.episodes,
+        };
+        trainer.run_until(next, &mut |p| {
+            if last_report.elapsed().as_millis() >= 250 || p.episodes_done == p.episodes_total {
+                last_report = Instant::now();
+                let _ = events.send(Event::Progress { method, seed, progress: *p });
+            }
+        });
+        if let Some(ck) = &checkpoint {
+            trainer.save_checkpoint(ck)?;
+        }
+    }
+    let train_seconds = trainer.elapsed_seconds();
+    let policy_file = trainer.policy()?;
+    let policy = PolicyKind::from_file(policy_file.clone(), method.name(), &sim)
         .map_err(|e| TrainError::Options(e.to_string()))?;
     let mut make = |ep| policy.build(&sim, ep, 1);
     let eval = evaluate(&sim, TEST_EPISODES, 0, Start::Random, &mut make);
-    Ok(JobResult {
+    let result = JobResult {
         method,
         seed,
         eval,
         curve: trainer.curve().points().to_vec(),
         updates: trainer.method().metrics().updates,
         train_seconds,
-    })
+        reused: false,
+    };
+    if let Some(dir) = &dir {
+        policy_file.save(&dir.join("policy.safetensors"))?;
+        trainer.curve().write_csv(&dir.join("curve.csv"), method, seed).map_err(|e| io("cannot write", dir, e))?;
+        write_result(dir, &result, opts.episodes).map_err(|e| io("cannot write", dir, e))?;
+    }
+    Ok(result)
+}
+
+/// result.json of a finished job: the evaluation (with every episode's mean), the budget,
+/// updates and time; the curve is beside it in curve.csv.
+fn write_result(dir: &Path, r: &JobResult, episodes: u64) -> std::io::Result<()> {
+    let json = serde_json::json!({
+        "method": r.method.name(),
+        "seed": r.seed,
+        "episodes": episodes,
+        "updates": r.updates,
+        "train_seconds": r.train_seconds,
+        "eval": {
+            "g_ave": r.eval.g_ave,
+            "var": r.eval.var,
+            "in_band_fraction": r.eval.in_band,
+            "episode_means": r.eval.episode_means,
+        },
+    });
+    let tmp = dir.join("result.json.tmp");
+    std::fs::write(&tmp, serde_json::to_string_pretty(&json)? + "\n")?;
+    std::fs::rename(tmp, dir.join("result.json"))
+}
+
+/// The result of a job that finished in an earlier run, if its folder holds one for the
+/// same method, seed and budget.
+fn read_result(dir: &Path, method: MethodKind, seed: u64, episodes: u64) -> Result<Option<JobResult>, TrainError> {
+    let path = dir.join("result.json");
+    let Ok(text) = std::fs::read_to_string(&path) else { return Ok(None) };
+    let bad = |m: String| TrainError::Options(format!("{}: {m}", path.display()));
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| bad(e.to_string()))?;
+    let num = |v: &serde_json::Value, k: &str| v[k].as_f64().ok_or_else(|| bad(format!("no number `{k}`")));
+    if v["method"].as_str() != Some(method.name()) || v["seed"].as_u64() != Some(seed) {
+        return Err(bad(format!("holds another job than {method} seed {seed}")));
+    }
+    if v["episodes"].as_u64() != Some(episodes) {
+        return Err(bad(format!(
+            "was trained for {} episodes, not {episodes}: use another --out (or the same budget)",
+            v["episodes"]
+        )));
+    }
+    let e = &v["eval"];
+    let episode_means = e["episode_means"]
+        .as_array()
+        .ok_or_else(|| bad("no eval.episode_means".into()))?
+        .iter()
+        .map(|m| m.as_f64().ok_or_else(|| bad("eval.episode_means holds a non-number".into())))
+        .collect::<Result<Vec<_>, _>>()?;
+    let curve = crate::curve::read_csv(&dir.join("curve.csv")).map_err(|e| bad(e))?;
+    Ok(Some(JobResult {
+        method,
+        seed,
+        eval: EvalResult {
+            g_ave: num(e, "g_ave")?,
+            var: num(e, "var")?,
+            episode_means,
+            in_band: num(e, "in_band_fraction")?,
+        },
+        curve,
+        updates: v["updates"].as_u64().ok_or_else(|| bad("no `updates`".into()))?,
+        train_seconds: num(&v, "train_seconds")?,
+        reused: true,
+    }))
 }
 
 /// Runs the whole comparison; `on_event` sees every worker's progress (from the calling
@@ -130,13 +256,14 @@ pub fn run(
         return Err(TrainError::Options("seeds, episodes and jobs must each be >= 1".into()));
     }
     let started = Instant::now();
-    // Longest jobs first, so that the pool finishes together.
+    // Seed by seed, and within a seed the longest jobs first: an experiment stopped half
+    // way has every method on its first seeds, and the pool finishes nearly together.
     let mut queue: Vec<(MethodKind, u64)> = Vec::new();
     for &m in &opts.methods {
         let seeds = if m.learns() { opts.seeds } else { 1 };
         queue.extend((0..seeds).map(|s| (m, s)));
     }
-    queue.sort_by_key(|(m, s)| (cost_rank(*m), *s));
+    queue.sort_by_key(|(m, s)| (*s, cost_rank(*m)));
     let next = AtomicUsize::new(0);
     let (tx, rx) = mpsc::channel();
     let failure: Mutex<Option<TrainError>> = Mutex::new(None);
@@ -222,4 +349,52 @@ fn summarise(methods: &[MethodKind], results: &[JobResult]) -> Vec<MethodSummary
             })
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn quiet(cfg: &RunConfig, opts: &ExperimentOptions) -> ExperimentResult {
+        run(cfg, opts, &mut |_| {}).unwrap()
+    }
+
+    #[test]
+    fn an_interrupted_experiment_resumes_to_the_same_result_and_finished_jobs_are_kept() {
+        let dir = std::env::temp_dir().join(format!("flock-experiment-resume-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let cfg = RunConfig::default();
+        let whole = quiet(&cfg, &ExperimentOptions::new(vec![MethodKind::Cacer], 200, 1, 1));
+
+        // The first run stops after 100 episodes (a budget of 100 leaves its checkpoint there,
+        // at a whole block of the curve, as an interruption would); without its result, the
+        // 200-episode run resumes from that checkpoint.
+        let mut opts = ExperimentOptions {
+            jobs_dir: Some(dir.clone()),
+            checkpoint_every: 50,
+            ..ExperimentOptions::new(vec![MethodKind::Cacer], 100, 1, 1)
+        };
+        quiet(&cfg, &opts);
+        let job = job_dir(&dir, MethodKind::Cacer, 0);
+        std::fs::remove_file(job.join("result.json")).unwrap();
+        opts.episodes = 200;
+        let resumed = quiet(&cfg, &opts);
+        assert!(!resumed.jobs[0].reused);
+        assert_eq!(resumed.jobs[0].eval, whole.jobs[0].eval, "resuming changed the result");
+        assert_eq!(resumed.jobs[0].curve, whole.jobs[0].curve);
+        for f in ["policy.safetensors", "curve.csv", "result.json", "checkpoint.safetensors"] {
+            assert!(job.join(f).exists(), "{f} missing");
+        }
+
+        // Run again: the finished job is read back, not trained again.
+        let again = quiet(&cfg, &opts);
+        assert!(again.jobs[0].reused);
+        assert_eq!(again.jobs[0].eval, whole.jobs[0].eval);
+        assert_eq!(again.jobs[0].curve, whole.jobs[0].curve);
+        // Another budget in the same folder is refused, with the reason.
+        opts.episodes = 300;
+        let e = run(&cfg, &opts, &mut |_| {}).unwrap_err().to_string();
+        assert!(e.contains("200 episodes"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

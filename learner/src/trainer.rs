@@ -141,6 +141,11 @@ impl Trainer {
         self.method.as_mut()
     }
 
+    /// Seconds of training so far, across every resume.
+    pub fn elapsed_seconds(&self) -> f64 {
+        self.elapsed_before + self.started.elapsed().as_secs_f64()
+    }
+
     pub fn episodes_done(&self) -> u64 {
         self.episodes_done
     }

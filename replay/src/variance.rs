@@ -59,6 +59,22 @@ impl RunningVariance {
         ratio.sqrt().max(eps)
     }
 
+    /// Eq. 13 read literally, with the raw var_t of Eq. 14 from var_0 = 0 (no bias
+    /// correction): `max(delta / sqrt(var_t), eps)`. Early priorities are inflated by up
+    /// to `1 / sqrt(tau)` (about 31.6 at tau = 0.001) and decay towards `priority`'s as
+    /// t grows past a few `1 / tau`; a reading the paper's text allows, kept for ablation.
+    ///
+    /// # Panics
+    /// As `priority`.
+    pub fn raw_priority(&self, delta: f64, eps: f64) -> f64 {
+        assert!(delta.is_finite(), "TD error must be finite, got {delta}");
+        assert!(eps.is_finite() && eps > 0.0, "eps (floor of Eq. 13) must be finite and > 0, got {eps}");
+        if delta <= 0.0 || self.var <= 0.0 {
+            return eps;
+        }
+        (delta / self.var.sqrt()).max(eps)
+    }
+
     /// S_t = sum_{k<t} (1 - tau)^k = (1 - (1 - tau)^t) / tau, so the bias
     /// correction is tau S_t. S_1 = 1 exactly; for t > 1 expm1/ln_1p keep it
     /// accurate when tau t is small.

@@ -113,3 +113,19 @@ fn bad_eps_panics() {
 fn nan_delta_panics() {
     RunningVariance::new(0.1).update(f64::NAN);
 }
+
+#[test]
+fn raw_priority_reads_eq_13_without_bias_correction() {
+    let mut v = RunningVariance::new(0.001);
+    assert_eq!(v.raw_priority(1.0, 0.01), 0.01);
+    v.update(2.0);
+    // var_1 = tau delta^2, so the first raw priority is 1 / sqrt(tau), the corrected one 1.
+    assert!(close(v.raw_priority(2.0, 0.01), 1.0 / 0.001f64.sqrt(), 1e-12));
+    assert!(close(v.priority(2.0, 0.01), 1.0, 1e-12));
+    assert_eq!(v.raw_priority(-2.0, 0.01), 0.01);
+    // Long after 1 / tau updates the two readings agree.
+    for _ in 0..20_000 {
+        v.update(2.0);
+    }
+    assert!(close(v.raw_priority(2.0, 0.01), v.priority(2.0, 0.01), 1e-6));
+}

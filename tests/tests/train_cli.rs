@@ -179,5 +179,48 @@ fn experiment_table2_runs_a_tiny_budget() {
     for ext in ["png", "svg"] {
         assert!(dir.join(format!("t/figure4-training-curves.{ext}")).exists());
     }
+    // The same command again reads the finished jobs back instead of training them again.
+    let args =
+        ["experiment", "table2", "--episodes", "3", "--seeds", "2", "--methods", "cacla,cacer,imitation", "--out", "t"];
+    let again = flock(&args, &dir);
+    assert!(again.status.success());
+    let err = String::from_utf8_lossy(&again.stderr);
+    assert_eq!(err.matches("finished in an earlier run").count(), 4, "{err}");
+    assert_eq!(std::fs::read_to_string(dir.join("t/results.csv")).unwrap(), results);
+    // Another configuration into the same folder is refused.
+    std::fs::write(dir.join("other.toml"), "[learner]\nbatch = 16\n").unwrap();
+    let mut other = args.to_vec();
+    other.extend(["--config", "other.toml"]);
+    let o = flock(&other, &dir);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("another configuration"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn experiment_readings_scores_every_shipped_reading_beside_the_paper() {
+    let dir = fresh_dir("readings");
+    let readings = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/readings");
+    let out = ok(&["experiment", "readings", "--dir", readings.to_str().unwrap(), "--out", "r"], &dir);
+    for needle in ["paper, Table 2", "-65.61", "2892.08", "`spec`", "`eta-psi-0.1-rad-s`", "(closest)", "zero-roll"] {
+        assert!(out.contains(needle), "table lacks {needle}: {out}");
+    }
+    let csv = std::fs::read_to_string(dir.join("r/readings.csv")).unwrap();
+    let files = std::fs::read_dir(&readings)
+        .unwrap()
+        .filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "toml"))
+        .count();
+    assert_eq!(csv.lines().count(), 1 + files, "{csv}");
+    // SPEC.md's row is the project's default environment: flock eval gives the same figure.
+    let spec = csv.lines().find(|l| l.starts_with("spec,")).unwrap();
+    let g: f64 = spec.split(',').nth(1).unwrap().parse().unwrap();
+    let eval = ok(&["eval", "--policy", "imitation"], &dir);
+    assert!(eval.contains(&format!("{g:.3}")), "readings say {g}, eval says {eval}");
+    // A folder without readings is a clear error.
+    let empty = dir.join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let o = flock(&["experiment", "readings", "--dir", empty.to_str().unwrap()], &dir);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no reading"), "{}", String::from_utf8_lossy(&o.stderr));
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -57,6 +57,8 @@ struct Settings {
     batch_size: usize,
     reward_scale: f32,
     eps: f64,
+    /// Eq. 13 over the bias-corrected variance (SPEC.md) or the raw one.
+    variance_bias_correction: bool,
 }
 
 pub struct CacerDp {
@@ -81,6 +83,7 @@ impl CacerDp {
                 batch_size: cfg.batch,
                 reward_scale: cfg.reward_scale as f32,
                 eps: cfg.priority_eps,
+                variance_bias_correction: cfg.variance_bias_correction,
             },
             lambda: cfg.lambda,
             worker: (cfg.threads >= 2).then(PairWorker::new),
@@ -123,7 +126,12 @@ impl ActorSide {
         for (x, &d) in sc.sampled.iter().zip(&sc.delta) {
             // Line 10: the running variance (Eq. 14), in batch order; line 11: Eq. 13.
             self.variance.update(d as f64);
-            self.d1.update_priority(x.slot, self.variance.priority(d as f64, st.eps));
+            let p = if st.variance_bias_correction {
+                self.variance.priority(d as f64, st.eps)
+            } else {
+                self.variance.raw_priority(d as f64, st.eps)
+            };
+            self.d1.update_priority(x.slot, p);
         }
         // Line 12: D' holds the tuples with delta > 0; line 14: the actor step.
         self.keep.clear();
