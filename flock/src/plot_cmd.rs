@@ -92,10 +92,11 @@ fn num(field: Option<&str>, what: &str, line: usize) -> Result<f64> {
     f.parse().with_context(|| format!("line {line}: {what} {f:?} is not a number"))
 }
 
-/// Figure 4: G_Ave against training episodes, one line per method (mean over seeds).
+/// Figure 4: G_Ave against training episodes, one line per method (the mean over its
+/// seeds) with the spread over seeds shaded (min to max) when there are several.
 pub fn figure4(csv: &str) -> Result<Figure> {
-    // method -> episodes -> (sum, count)
-    let mut by: BTreeMap<String, BTreeMap<u64, (f64, u32)>> = BTreeMap::new();
+    // method -> episodes -> every seed's G_Ave there
+    let mut by: BTreeMap<String, BTreeMap<u64, Vec<f64>>> = BTreeMap::new();
     let mut seeds: BTreeMap<String, std::collections::BTreeSet<String>> = BTreeMap::new();
     for (i, row) in csv.lines().enumerate().skip(1).filter(|(_, r)| !r.is_empty()) {
         let mut f = row.split(',');
@@ -103,29 +104,35 @@ pub fn figure4(csv: &str) -> Result<Figure> {
         let seed = f.next().unwrap_or_default().to_string();
         let episodes = num(f.next(), "episodes", i + 1)? as u64;
         let g = num(f.next(), "g_ave", i + 1)?;
-        let e = by.entry(method.clone()).or_default().entry(episodes).or_default();
-        e.0 += g;
-        e.1 += 1;
+        by.entry(method.clone()).or_default().entry(episodes).or_default().push(g);
         seeds.entry(method).or_default().insert(seed);
     }
     ensure!(!by.is_empty(), "no curve points");
-    let lines = by
-        .iter()
-        .enumerate()
-        .map(|(k, (method, points))| {
-            let n = seeds[method].len();
-            Line {
-                label: if n > 1 { format!("{method} (mean of {n} seeds)") } else { method.clone() },
-                points: points.iter().map(|(e, (s, c))| (*e as f64, s / *c as f64)).collect(),
+    let mut lines = Vec::new();
+    let mut spreads = Vec::new();
+    for (k, (method, points)) in by.iter().enumerate() {
+        let n = seeds[method].len();
+        lines.push(Line {
+            label: if n > 1 { format!("{method} (mean of {n} seeds, min-max shaded)") } else { method.clone() },
+            points: points.iter().map(|(e, gs)| (*e as f64, gs.iter().sum::<f64>() / gs.len() as f64)).collect(),
+            colour: k + 1,
+        });
+        if n > 1 {
+            let spread = |gs: &Vec<f64>| {
+                (gs.iter().copied().fold(f64::MAX, f64::min), gs.iter().copied().fold(f64::MIN, f64::max))
+            };
+            spreads.push(plots::Spread {
+                points: points.iter().map(|(e, gs)| (*e as f64, spread(gs).0, spread(gs).1)).collect(),
                 colour: k + 1,
-            }
-        })
-        .collect();
+            });
+        }
+    }
     Ok(Figure::new(vec![Chart {
         title: "Training curves (Figure 4): G_Ave per block of training episodes, exploration on".into(),
         x_label: "training follower-episodes".into(),
         y_label: "G_Ave (mean reward per step)".into(),
         lines,
+        spreads,
         ..Default::default()
     }]))
 }

@@ -27,6 +27,14 @@ pub struct Band {
     pub hi: f64,
 }
 
+/// A shaded spread around a line (min to max over seeds, say): (x, lo, hi) in order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Spread {
+    pub points: Vec<(f64, f64, f64)>,
+    /// The colour of the line it belongs to (drawn lighter).
+    pub colour: usize,
+}
+
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Chart {
     pub title: String,
@@ -34,6 +42,8 @@ pub struct Chart {
     pub y_label: String,
     pub lines: Vec<Line>,
     pub bands: Vec<Band>,
+    /// Shaded spreads, drawn under the lines.
+    pub spreads: Vec<Spread>,
     /// One metre on x is one metre on y (trajectories).
     pub equal_aspect: bool,
 }
@@ -147,6 +157,11 @@ fn range(c: &Chart) -> Option<((f64, f64), (f64, f64))> {
     for b in &c.bands {
         (y0, y1) = (y0.min(b.lo), y1.max(b.hi));
     }
+    for &(x, lo, hi) in c.spreads.iter().flat_map(|s| &s.points) {
+        if x.is_finite() && lo.is_finite() && hi.is_finite() {
+            (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(lo), y1.max(hi));
+        }
+    }
     let pad = |a: f64, b: f64| {
         let d = if b > a { (b - a) * 0.05 } else { a.abs().max(1.0) * 0.05 };
         (a - d, b + d)
@@ -192,6 +207,16 @@ where
             .draw_series(std::iter::once(Rectangle::new([(x0, b.lo), (x1, b.hi)], fill)))?
             .label(&b.label)
             .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], fill));
+    }
+    for sp in &c.spreads {
+        // The polygon along the upper edge and back along the lower one.
+        let pts: Vec<(f64, f64, f64)> =
+            sp.points.iter().copied().filter(|(x, lo, hi)| x.is_finite() && lo.is_finite() && hi.is_finite()).collect();
+        let outline: Vec<(f64, f64)> =
+            pts.iter().map(|&(x, _, hi)| (x, hi)).chain(pts.iter().rev().map(|&(x, lo, _)| (x, lo))).collect();
+        if outline.len() >= 3 {
+            chart.draw_series(std::iter::once(Polygon::new(outline, colour(sp.colour).mix(0.18).filled())))?;
+        }
     }
     for l in &c.lines {
         let style = colour(l.colour).stroke_width(2);
@@ -245,6 +270,7 @@ mod tests {
             y_label: "y (m)".into(),
             lines: vec![line],
             bands: vec![Band { label: "band".into(), lo: -0.5, hi: 0.5 }],
+            spreads: vec![Spread { points: (0..100).map(|i| (i as f64, -0.2, 1.2)).collect(), colour: 1 }],
             equal_aspect: false,
         };
         let dir = std::env::temp_dir().join(format!("plots-ok-{}", std::process::id()));
