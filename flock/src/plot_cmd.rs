@@ -133,6 +133,8 @@ pub fn figure4(csv: &str) -> Result<Figure> {
         y_label: "G_Ave (mean reward per step)".into(),
         lines,
         spreads,
+        // Training curves rise: the legend goes below them.
+        legend_lower_right: true,
         ..Default::default()
     }]))
 }

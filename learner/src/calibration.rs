@@ -82,7 +82,8 @@ pub fn opening_comment(text: &str) -> String {
         .map(|l| l.trim_start().trim_start_matches('#').trim())
         .collect();
     let joined = comment.join(" ");
-    let joined = joined.strip_prefix("Reading:").unwrap_or(&joined).trim();
+    let joined =
+        ["Reading:", "Ablation:"].iter().fold(joined.as_str(), |t, label| t.strip_prefix(label).unwrap_or(t)).trim();
     // A sentence ends at ". " before a capital letter ("Eq. 1" does not end one).
     let b = joined.as_bytes();
     let end =

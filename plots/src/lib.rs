@@ -44,6 +44,8 @@ pub struct Chart {
     pub bands: Vec<Band>,
     /// Shaded spreads, drawn under the lines.
     pub spreads: Vec<Spread>,
+    /// The legend in the lower right corner instead of the upper right (curves that rise).
+    pub legend_lower_right: bool,
     /// One metre on x is one metre on y (trajectories).
     pub equal_aspect: bool,
 }
@@ -234,7 +236,7 @@ where
         .label_font(("sans-serif", 15))
         .background_style(WHITE.mix(0.85))
         .border_style(RGBColor(160, 160, 160))
-        .position(SeriesLabelPosition::UpperRight)
+        .position(if c.legend_lower_right { SeriesLabelPosition::LowerRight } else { SeriesLabelPosition::UpperRight })
         .draw()?;
     Ok(())
 }
@@ -271,6 +273,7 @@ mod tests {
             lines: vec![line],
             bands: vec![Band { label: "band".into(), lo: -0.5, hi: 0.5 }],
             spreads: vec![Spread { points: (0..100).map(|i| (i as f64, -0.2, 1.2)).collect(), colour: 1 }],
+            legend_lower_right: false,
             equal_aspect: false,
         };
         let dir = std::env::temp_dir().join(format!("plots-ok-{}", std::process::id()));
