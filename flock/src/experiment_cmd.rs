@@ -40,22 +40,43 @@ pub struct AblationsArgs {
     /// The method to ablate.
     #[arg(long, default_value = "cacer-dp")]
     pub method: String,
-    /// Training episodes per variant and seed.
+    #[command(flatten)]
+    pub budget: BudgetArgs,
+    /// Run folder [default: runs/ablations-<UTC time>]; one sub-folder per variant, each
+    /// resumable as `flock experiment table2 --out` is.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+}
+
+/// The budget of an experiment: episodes and seeds per job, workers, checkpoints.
+#[derive(Debug, clap::Args)]
+pub struct BudgetArgs {
+    /// Training episodes per method (or variant) and seed (the paper used 50,000).
     #[arg(long, default_value_t = DEFAULT_EPISODES, value_parser = clap::value_parser!(u64).range(1..))]
     pub episodes: u64,
-    /// Seeds per variant (0..K-1).
+    /// Seeds per learning method (or variant): 0..K-1.
     #[arg(long, default_value_t = DEFAULT_SEEDS, value_parser = clap::value_parser!(u64).range(1..=1000))]
     pub seeds: u64,
     /// Training jobs run at once [default: the number of cores].
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=256))]
     pub jobs: Option<u64>,
-    /// Run folder [default: runs/ablations-<UTC time>]; one sub-folder per variant, each
-    /// resumable as `flock experiment table2 --out` is.
-    #[arg(long, value_name = "DIR")]
-    pub out: Option<PathBuf>,
     /// A learning job writes its checkpoint every this many episodes.
     #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..))]
     pub checkpoint_every: u64,
+}
+
+impl BudgetArgs {
+    /// The options of an experiment of `methods` on this budget (nothing written yet).
+    fn options(&self, methods: Vec<MethodKind>) -> ExperimentOptions {
+        let jobs = self
+            .jobs
+            .map(|j| j as usize)
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+        ExperimentOptions {
+            checkpoint_every: self.checkpoint_every,
+            ..ExperimentOptions::new(methods, self.episodes, self.seeds, jobs)
+        }
+    }
 }
 
 #[derive(Debug, clap::Args)]
@@ -70,15 +91,8 @@ pub struct ReadingsArgs {
 
 #[derive(Debug, clap::Args)]
 pub struct Table2Args {
-    /// Training episodes per method and seed (the paper used 50,000).
-    #[arg(long, default_value_t = DEFAULT_EPISODES, value_parser = clap::value_parser!(u64).range(1..))]
-    pub episodes: u64,
-    /// Seeds per learning method (0..K-1).
-    #[arg(long, default_value_t = DEFAULT_SEEDS, value_parser = clap::value_parser!(u64).range(1..=1000))]
-    pub seeds: u64,
-    /// Training jobs run at once [default: the number of cores].
-    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=256))]
-    pub jobs: Option<u64>,
+    #[command(flatten)]
+    pub budget: BudgetArgs,
     /// Methods to compare (comma-separated) [default: all six].
     #[arg(long, value_delimiter = ',')]
     pub methods: Vec<String>,
@@ -90,9 +104,6 @@ pub struct Table2Args {
     /// interruption skips the jobs that finished and resumes the others from their checkpoints.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
-    /// A learning job writes its checkpoint every this many episodes.
-    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..))]
-    pub checkpoint_every: u64,
 }
 
 pub fn run(which: Experiment) -> Result<()> {
@@ -144,10 +155,7 @@ fn table2(a: Table2Args) -> Result<()> {
         a.methods.iter().map(|m| m.parse()).collect::<Result<_, _>>()?
     };
     let dir = crate::run_dir::create(a.out.as_deref(), "table2")?;
-    let opts = ExperimentOptions {
-        checkpoint_every: a.checkpoint_every,
-        ..ExperimentOptions::new(methods, a.episodes, a.seeds, jobs_or_cores(a.jobs))
-    };
+    let opts = a.budget.options(methods);
     let (result, figure) = run_in_folder(&cfg, opts.clone(), &dir, "table2")?;
     let table = format_table(&result, &opts);
     print!("{table}");
@@ -157,10 +165,6 @@ fn table2(a: Table2Args) -> Result<()> {
         println!("figure 4:   {}", f.display());
     }
     Ok(())
-}
-
-fn jobs_or_cores(jobs: Option<u64>) -> usize {
-    jobs.map(|j| j as usize).unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
 }
 
 /// Runs an experiment whose jobs keep their files in `dir/jobs/` (so that the same call
@@ -190,13 +194,19 @@ fn run_in_folder(
     let mut on_event = |ev: &Event| match ev {
         Event::Started { .. } => {}
         Event::Progress { method, seed, progress } => {
-            done_per_job.insert((*method, *seed), progress.episodes_done);
+            // A job's first report carries what it resumed from its checkpoint.
+            if done_per_job.insert((*method, *seed), progress.episodes_done).is_none() {
+                bar.carry(progress.episodes_done);
+            }
             let done: u64 = done_per_job.values().sum();
             bar.update(done, &format!("{method} seed {seed} G {:.1}", progress.last_round_g));
         }
         Event::Finished(r) => {
             if r.method.learns() {
-                done_per_job.insert((r.method, r.seed), opts.episodes);
+                let before = done_per_job.insert((r.method, r.seed), opts.episodes);
+                if r.reused {
+                    bar.carry(opts.episodes - before.unwrap_or(0));
+                }
             }
             eprintln!(
                 "finished {} seed {}: G_Ave {:.2}, Var {:.2}, in band {:.1} % ({} updates in {:.0} s{})",
@@ -268,11 +278,7 @@ fn ablations(a: AblationsArgs) -> Result<()> {
     let mut all_curves = String::from("method,seed,episodes,g_ave,updates\n");
     for (name, summary, cfg) in &configs {
         eprintln!("variant {name}: {summary}");
-        let opts = ExperimentOptions {
-            checkpoint_every: a.checkpoint_every,
-            ..ExperimentOptions::new(vec![method], a.episodes, a.seeds, jobs_or_cores(a.jobs))
-        };
-        let (result, _) = run_in_folder(cfg, opts, &out.join(name), name)?;
+        let (result, _) = run_in_folder(cfg, a.budget.options(vec![method]), &out.join(name), name)?;
         for r in &result.jobs {
             for c in &r.curve {
                 // One line per variant in the shared Figure 4.
@@ -287,7 +293,7 @@ fn ablations(a: AblationsArgs) -> Result<()> {
         &out,
         crate::plot_cmd::PlotConfig::of(&configs[0].2.sim()),
     )?;
-    let table = format_ablations(method, a.episodes, &rows);
+    let table = format_ablations(method, a.budget.episodes, &rows);
     print!("{table}");
     std::fs::write(out.join("ablations.md"), &table)?;
     println!("run folder: {}", out.display());

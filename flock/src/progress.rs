@@ -13,6 +13,8 @@ pub struct Reporter {
     started: Instant,
     last_line: Instant,
     every: Duration,
+    /// Units that were done before this run (resumed work): not part of the rate.
+    carried: u64,
 }
 
 impl Reporter {
@@ -38,6 +40,17 @@ impl Reporter {
             started: Instant::now(),
             last_line: Instant::now(),
             every: Duration::from_secs(10),
+            carried: 0,
+        }
+    }
+
+    /// Counts `units` as done before this run started (a finished or checkpointed job an
+    /// experiment resumes), so that the rate and the ETA measure this run's work alone.
+    pub fn carry(&mut self, units: u64) {
+        self.carried += units;
+        if let Some(b) = &self.bar {
+            // indicatif's rate counts from the position it is first given.
+            b.reset_eta();
         }
     }
 
@@ -51,7 +64,7 @@ impl Reporter {
         if self.last_line.elapsed() >= self.every || done == self.total {
             self.last_line = Instant::now();
             let t = self.started.elapsed().as_secs_f64();
-            let rate = done as f64 / t.max(1e-9);
+            let rate = done.saturating_sub(self.carried) as f64 / t.max(1e-9);
             let eta = if rate > 0.0 {
                 format!("{:.0} s", self.total.saturating_sub(done) as f64 / rate)
             } else {

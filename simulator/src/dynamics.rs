@@ -289,16 +289,7 @@ mod tests {
     const G: f64 = 9.8;
 
     fn calm(setpoint: f64) -> Held {
-        Held {
-            airspeed: 10.0,
-            eta_x: 0.0,
-            eta_y: 0.0,
-            eta_psi: 0.0,
-            eta_phi: 0.0,
-            omega_n: 6.3,
-            zeta: 0.5561,
-            setpoint,
-        }
+        Held { setpoint, ..Held::default() }
     }
 
     #[test]
