@@ -5,6 +5,7 @@
 use crate::progress::Reporter;
 use anyhow::{Context, Result};
 use learner::MethodKind;
+use learner::calibration::Variant;
 use learner::experiment::{self, Event, ExperimentOptions, PAPER_EPISODES, PAPER_TABLE2};
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -114,13 +115,18 @@ pub fn run(which: Experiment) -> Result<()> {
     }
 }
 
+/// A folder of configuration files the repository ships, or a clear error.
+fn require_folder(dir: &Path, what: &str, shipped: &str) -> Result<()> {
+    anyhow::ensure!(
+        dir.is_dir(),
+        "{} is not a folder of {what}: run from the repository root or give --dir (the repository ships {shipped})",
+        dir.display()
+    );
+    Ok(())
+}
+
 fn readings(a: ReadingsArgs) -> Result<()> {
-    if !a.dir.is_dir() {
-        anyhow::bail!(
-            "{} is not a folder of readings: run from the repository root or give --dir (the repository ships configs/readings/)",
-            a.dir.display()
-        );
-    }
+    require_folder(&a.dir, "readings", "configs/readings/")?;
     let rows = learner::calibration::calibrate(&a.dir)?;
     let dir = crate::run_dir::create(a.out.as_deref(), "readings")?;
     let table = learner::calibration::format_table(&rows);
@@ -255,30 +261,20 @@ fn run_in_folder(
 fn ablations(a: AblationsArgs) -> Result<()> {
     let method: MethodKind = a.method.parse()?;
     anyhow::ensure!(method.learns(), "{method} learns nothing: ablate a learning method");
-    if !a.dir.is_dir() {
-        anyhow::bail!(
-            "{} is not a folder of variants: run from the repository root or give --dir (the repository ships configs/ablations/)",
-            a.dir.display()
-        );
-    }
-    let mut variants = vec![("baseline".to_string(), a.baseline.clone())];
+    require_folder(&a.dir, "variants", "configs/ablations/")?;
+    // Read every file before training anything; the baseline is the first row.
+    let mut baseline = Variant::read(&a.baseline).with_context(|| format!("baseline {}", a.baseline.display()))?;
+    baseline.name = "baseline".into();
+    let mut configs = vec![baseline];
     for f in learner::calibration::reading_files(&a.dir)? {
-        let name = f.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-        variants.push((name, f));
-    }
-    // Check every file before training anything.
-    let mut configs = Vec::new();
-    for (name, path) in &variants {
-        let cfg = learner::RunConfig::from_toml_file(path).with_context(|| format!("variant {name}"))?;
-        let text = std::fs::read_to_string(path)?;
-        configs.push((name.clone(), learner::calibration::opening_comment(&text), cfg));
+        configs.push(Variant::read(&f)?);
     }
     let out = crate::run_dir::create(a.out.as_deref(), "ablations")?;
     let mut rows = Vec::new();
     let mut all_curves = String::from("method,seed,episodes,g_ave,updates\n");
-    for (name, summary, cfg) in &configs {
+    for Variant { name, summary, config } in &configs {
         eprintln!("variant {name}: {summary}");
-        let (result, _) = run_in_folder(cfg, a.budget.options(vec![method]), &out.join(name), name)?;
+        let (result, _) = run_in_folder(config, a.budget.options(vec![method]), &out.join(name), name)?;
         for r in &result.jobs {
             for c in &r.curve {
                 // One line per variant in the shared Figure 4.
@@ -291,7 +287,7 @@ fn ablations(a: AblationsArgs) -> Result<()> {
     let figure = crate::plot_cmd::plot_file(
         &out.join("curves.csv"),
         &out,
-        crate::plot_cmd::PlotConfig::of(&configs[0].2.sim()),
+        crate::plot_cmd::PlotConfig::of(&configs[0].config.sim()),
     )?;
     let table = format_ablations(method, a.budget.episodes, &rows);
     print!("{table}");
@@ -310,17 +306,9 @@ fn format_ablations(
     episodes: u64,
     rows: &[(String, String, experiment::ExperimentResult)],
 ) -> String {
-    let stats = |r: &experiment::ExperimentResult| {
-        let g: Vec<f64> = r.jobs.iter().map(|j| j.eval.g_ave).collect();
-        let n = g.len() as f64;
-        let mean = g.iter().sum::<f64>() / n;
-        let std =
-            if g.len() > 1 { (g.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt() } else { 0.0 };
-        let band = r.jobs.iter().map(|j| j.eval.in_band).sum::<f64>() / n;
-        let var = r.jobs.iter().map(|j| j.eval.var).sum::<f64>() / n;
-        (mean, std, band, var, g)
-    };
-    let base = rows.first().map(|r| stats(&r.2).0).unwrap_or(f64::NAN);
+    // Each variant's experiment ran one method: its one summary row.
+    let summary = |r: &experiment::ExperimentResult| r.summary.first().cloned();
+    let base = rows.first().and_then(|r| summary(&r.2)).map_or(f64::NAN, |m| m.g_ave_mean);
     let mut s = format!(
         "{} under one change at a time, Table 2 protocol, {episodes} training episodes per seed; the first row is the baseline.\n\n\
          | variant | G_Ave (mean +- std over seeds) | change vs baseline | Var (mean) | in band | G_Ave per seed |\n\
@@ -328,12 +316,15 @@ fn format_ablations(
         method.paper_name()
     );
     for (name, _, r) in rows {
-        let (mean, std, band, var, g) = stats(r);
-        let per_seed: Vec<String> = g.iter().map(|x| format!("{x:.2}")).collect();
+        let Some(m) = summary(r) else { continue };
+        let per_seed: Vec<String> = r.jobs.iter().map(|j| format!("{:.2}", j.eval.g_ave)).collect();
         s.push_str(&format!(
-            "| `{name}` | {mean:.2} +- {std:.2} | {:+.2} | {var:.2} | {:.1} % | {} |\n",
-            mean - base,
-            100.0 * band,
+            "| `{name}` | {:.2} +- {:.2} | {:+.2} | {:.2} | {:.1} % | {} |\n",
+            m.g_ave_mean,
+            m.g_ave_std,
+            m.g_ave_mean - base,
+            m.var_mean,
+            100.0 * m.in_band_mean,
             per_seed.join(", ")
         ));
     }

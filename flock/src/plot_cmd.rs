@@ -118,13 +118,11 @@ pub fn figure4(csv: &str) -> Result<Figure> {
             colour: k + 1,
         });
         if n > 1 {
-            let spread = |gs: &Vec<f64>| {
-                (gs.iter().copied().fold(f64::MAX, f64::min), gs.iter().copied().fold(f64::MIN, f64::max))
+            let spread = |e: u64, gs: &[f64]| {
+                (e as f64, gs.iter().copied().fold(f64::MAX, f64::min), gs.iter().copied().fold(f64::MIN, f64::max))
             };
-            spreads.push(plots::Spread {
-                points: points.iter().map(|(e, gs)| (*e as f64, spread(gs).0, spread(gs).1)).collect(),
-                colour: k + 1,
-            });
+            spreads
+                .push(plots::Spread { points: points.iter().map(|(e, gs)| spread(*e, gs)).collect(), colour: k + 1 });
         }
     }
     Ok(Figure::new(vec![Chart {

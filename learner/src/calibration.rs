@@ -20,7 +20,6 @@ use std::path::{Path, PathBuf};
 pub struct ReadingRow {
     /// The file's stem (`eta-psi-0.1-rad-s`).
     pub name: String,
-    pub path: PathBuf,
     /// The file's opening comment, first sentence: what it reads.
     pub summary: String,
     /// Imitation, started as the reading says (`episode.imitation_start`).
@@ -105,22 +104,34 @@ pub fn score(sim: &SimConfig) -> (EvalResult, EvalResult) {
     (im, zr)
 }
 
+/// One configuration file of a reading or a variant: its name (the file's stem), what it
+/// reads (its opening comment's first sentence) and the configuration it resolves to.
+pub struct Variant {
+    pub name: String,
+    pub summary: String,
+    pub config: RunConfig,
+}
+
+impl Variant {
+    pub fn read(path: &Path) -> Result<Variant, CalibrationError> {
+        let config = |source| CalibrationError::Config { path: path.display().to_string(), source };
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| config(RunConfigError::Parse { path: path.display().to_string(), message: e.to_string() }))?;
+        Ok(Variant {
+            name: path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
+            summary: opening_comment(&text),
+            config: RunConfig::from_toml_file(path).map_err(config)?,
+        })
+    }
+}
+
 /// Scores every reading file of `dir` (see the module's comment).
 pub fn calibrate(dir: &Path) -> Result<Vec<ReadingRow>, CalibrationError> {
     let mut rows = Vec::new();
     for path in reading_files(dir)? {
-        let config = |source| CalibrationError::Config { path: path.display().to_string(), source };
-        let cfg = RunConfig::from_toml_file(&path).map_err(config)?;
-        let text = std::fs::read_to_string(&path)
-            .map_err(|e| config(RunConfigError::Parse { path: path.display().to_string(), message: e.to_string() }))?;
-        let (imitation, zero_roll) = score(&cfg.sim());
-        rows.push(ReadingRow {
-            name: path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
-            summary: opening_comment(&text),
-            path,
-            imitation,
-            zero_roll,
-        });
+        let Variant { name, summary, config } = Variant::read(&path)?;
+        let (imitation, zero_roll) = score(&config.sim());
+        rows.push(ReadingRow { name, summary, imitation, zero_roll });
     }
     Ok(rows)
 }

@@ -181,7 +181,7 @@ impl Trainer {
                 last_round_g: g,
                 schedule: self.schedule(),
                 metrics: self.method.metrics(),
-                elapsed_s: self.elapsed_before + self.started.elapsed().as_secs_f64(),
+                elapsed_s: self.elapsed_seconds(),
             });
         }
     }
@@ -289,7 +289,7 @@ impl Trainer {
         ck.put_meta("learner_config", toml::to_string(&self.learn).expect("a LearnerConfig always serialises"));
         ck.put_u64("trainer.counters", &[self.episodes_done, self.transitions]);
         ck.put_f64("trainer.update_credit", &[self.update_credit]);
-        ck.put_f64("trainer.elapsed_s", &[self.elapsed_before + self.started.elapsed().as_secs_f64()]);
+        ck.put_f64("trainer.elapsed_s", &[self.elapsed_seconds()]);
         self.curve.save(&mut ck);
         self.method.save(&mut ck);
         Ok(ck.save(path)?)
