@@ -155,21 +155,15 @@ pub fn run(b: Bench) -> Result<()> {
 enum Topology {
     /// All on this machine's shared memory.
     Local,
-    /// The learner on host 0, the followers on host 1, a gateway on each.
-    Veth { hosts: Hosts, gateway: PathBuf },
+    /// The learner on host 0, the followers on host 1, a gateway (`flock gateway`) on each.
+    Veth { hosts: Hosts, flock: PathBuf },
 }
 
 impl Topology {
     fn veth() -> Result<Topology> {
-        let me = std::env::current_exe().context("cannot locate the flock binary")?;
-        let gateway = me.with_file_name("gateway");
-        ensure!(
-            gateway.exists(),
-            "{} not found: build every binary first (cargo build --release --workspace --bins)",
-            gateway.display()
-        );
+        let flock = std::env::current_exe().context("cannot locate the flock binary")?;
         let hosts = Hosts::create("bn").context("--across veth")?;
-        Ok(Topology::Veth { hosts, gateway })
+        Ok(Topology::Veth { hosts, flock })
     }
 }
 
@@ -199,7 +193,7 @@ impl Stage {
                 let ports = bus.create_services(n as usize + 1)?;
                 (bus, None, ports, Vec::new())
             }
-            Topology::Veth { hosts, gateway } => {
+            Topology::Veth { hosts, flock: me } => {
                 let flock = Bus::in_domain(&run, &hosts.ns[1])?;
                 let ports = flock.create_services(n as usize + 1)?;
                 let endpoint = format!("tcp/{}:{}", hosts.addr[0], NEXT_PORT.fetch_add(1, Ordering::Relaxed));
@@ -207,8 +201,8 @@ impl Stage {
                 let mut gateways = vec![
                     spawn(
                         hosts
-                            .cmd(0, gateway)
-                            .args(["--run-id", &run, "--side", "learner", "--followers", &n.to_string()])
+                            .cmd(0, me)
+                            .args(["gateway", "--run-id", &run, "--side", "learner", "--followers", &n.to_string()])
                             .args(["--listen", &endpoint]),
                     )
                     .context("cannot start the learner host's gateway")?,
@@ -219,8 +213,8 @@ impl Stage {
                 gateways.push(
                     spawn(
                         hosts
-                            .cmd(1, gateway)
-                            .args(["--run-id", &run, "--side", "flock", "--connect", &endpoint])
+                            .cmd(1, me)
+                            .args(["gateway", "--run-id", &run, "--side", "flock", "--connect", &endpoint])
                             .args(["--outbox", "16000000"]),
                     )
                     .context("cannot start the flock host's gateway")?,

@@ -60,6 +60,32 @@ pub enum Command {
         #[command(subcommand)]
         which: crate::bench_cmd::Bench,
     },
+    /// Process: the plant (kinematic simulator) of one run. `flock train` and `flock fly`
+    /// start it; across hosts, start it by hand.
+    Simulator(simulator::cli::Args),
+    /// Process: the leader of one run.
+    Leader(leader::cli::Args),
+    /// Process: one follower of one run.
+    Follower(follower::cli::Args),
+    /// Process: the learner of one run (transitions in, weights out).
+    Learner(learner::cli::Args),
+    /// Process: one host's Zenoh gateway (mirrors a run's services between hosts).
+    Gateway(gateway::cli::Args),
+}
+
+impl Command {
+    /// The process kinds run as their own OS processes by re-executing this binary: they
+    /// report and exit with their own codes, not through `run`.
+    pub fn run_as_process(self) -> Result<std::process::ExitCode, Command> {
+        match self {
+            Command::Simulator(a) => Ok(simulator::cli::main(a)),
+            Command::Leader(a) => Ok(leader::cli::main(a)),
+            Command::Follower(a) => Ok(follower::cli::main(a)),
+            Command::Learner(a) => Ok(learner::cli::main(a)),
+            Command::Gateway(a) => Ok(gateway::cli::main(a)),
+            other => Err(other),
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -131,6 +157,15 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Plant { which } => crate::plant_cmd::run(which),
         Command::Plot(a) => crate::plot_cmd::run(a),
         Command::Act(a) => crate::act_cmd::run(a),
+        c @ (Command::Simulator(_)
+        | Command::Leader(_)
+        | Command::Follower(_)
+        | Command::Learner(_)
+        | Command::Gateway(_)) => {
+            let code = c.run_as_process().map_err(|_| anyhow::anyhow!("not a process command"))?;
+            anyhow::ensure!(code == std::process::ExitCode::SUCCESS, "the process failed");
+            Ok(())
+        }
     }
 }
 

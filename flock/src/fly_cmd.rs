@@ -2,6 +2,7 @@
 //! iceoryx2 shared memory in lockstep, flying a policy without learning.
 
 use anyhow::{Context, Result, bail};
+use crate::interrupt::defer_to_interrupt;
 use follower::PolicyKind;
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
@@ -59,67 +60,26 @@ pub fn new_run_id(prefix: &str) -> String {
     format!("{prefix}-{}-{nanos}", std::process::id())
 }
 
-/// A sibling binary of the running `flock` (cargo puts all of a workspace's binaries in
-/// one folder).
-pub fn sibling(name: &str) -> Result<PathBuf> {
+/// A command that starts process `kind` (simulator, leader, follower, learner or gateway)
+/// as this same binary: `flock <kind> ...`, so the processes are always the build of the
+/// `flock` that launches them.
+pub fn process(kind: &str) -> Result<Command> {
     let me = std::env::current_exe().context("cannot locate the flock binary")?;
-    let p = me.with_file_name(name);
-    if !p.exists() {
-        bail!(
-            "{} not found beside {}: build every binary with `cargo build --release --workspace --bins`",
-            name,
-            me.display()
-        );
-    }
-    Ok(p)
+    let mut c = Command::new(me);
+    c.arg(kind);
+    Ok(c)
 }
 
 /// Kills the children that are still running when dropped (an error path must not leave
 /// processes behind).
 pub struct Flock(pub Vec<(String, Child)>);
 
-/// PIDs of the children of this `flock`, for the Ctrl-C handler.
-static CHILDREN: std::sync::Mutex<Vec<u32>> = std::sync::Mutex::new(Vec::new());
-static INTERRUPTED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
-
-/// When the children failed because Ctrl-C is stopping them, leave the exit to the handler
-/// (status 130) instead of reporting their failure.
-pub fn defer_to_interrupt() {
-    if INTERRUPTED.load(std::sync::atomic::Ordering::SeqCst) {
-        loop {
-            std::thread::sleep(Duration::from_millis(100));
-        }
-    }
-}
-
-/// On Ctrl-C (or SIGTERM): kill every child, remove what they leave in shared memory, and
-/// exit with 130. Installed once per process.
-pub fn stop_children_on_interrupt() {
-    static ONCE: std::sync::Once = std::sync::Once::new();
-    ONCE.call_once(|| {
-        let _ = ctrlc::set_handler(|| {
-            INTERRUPTED.store(true, std::sync::atomic::Ordering::SeqCst);
-            let pids = CHILDREN.lock().map(|v| v.clone()).unwrap_or_default();
-            for pid in &pids {
-                let _ = Command::new("kill").args(["-9", &pid.to_string()]).status();
-            }
-            // Let the kernel reap them, then clean the dead nodes' shared memory.
-            std::thread::sleep(Duration::from_millis(100));
-            let cleaned = messages::Bus::clean_dead_nodes();
-            eprintln!("flock: interrupted: stopped {} process(es), cleaned {cleaned} dead node(s)", pids.len());
-            std::process::exit(130);
-        });
-    });
-}
-
 impl Flock {
     /// Starts a child and remembers it for the Ctrl-C handler.
     pub fn spawn(&mut self, name: &str, cmd: &mut Command) -> Result<()> {
-        stop_children_on_interrupt();
+        crate::interrupt::install(false);
         let child = cmd.spawn().with_context(|| format!("cannot start the {name}"))?;
-        if let Ok(mut v) = CHILDREN.lock() {
-            v.push(child.id());
-        }
+        crate::interrupt::register_child(child.id());
         self.0.push((name.to_string(), child));
         Ok(())
     }
@@ -128,9 +88,7 @@ impl Flock {
     pub fn replace(&mut self, i: usize, cmd: &mut Command) -> Result<()> {
         let name = self.0[i].0.clone();
         let child = cmd.spawn().with_context(|| format!("cannot start the {name} again"))?;
-        if let Ok(mut v) = CHILDREN.lock() {
-            v.push(child.id());
-        }
+        crate::interrupt::register_child(child.id());
         self.0[i].1 = child;
         Ok(())
     }
@@ -200,7 +158,7 @@ pub fn run(a: FlyArgs) -> Result<()> {
             cmd.arg("--config").arg(c);
         }
     };
-    let mut sim = Command::new(sibling("simulator")?);
+    let mut sim = process("simulator")?;
     common(&mut sim);
     sim.args(["--followers", &a.followers.to_string(), "--episodes", &a.episodes.to_string()])
         .args(["--family", &a.family, "--seed", &a.seed.to_string(), "--start", start])
@@ -214,12 +172,12 @@ pub fn run(a: FlyArgs) -> Result<()> {
     }
     let mut flock = Flock(Vec::new());
     flock.spawn("simulator", &mut sim)?;
-    let mut lead = Command::new(sibling("leader")?);
+    let mut lead = process("leader")?;
     common(&mut lead);
     lead.args(["--mission", &a.leader]).stdout(Stdio::null());
     flock.spawn("leader", &mut lead)?;
     for k in 1..=a.followers {
-        let mut f = Command::new(sibling("follower")?);
+        let mut f = process("follower")?;
         common(&mut f);
         f.args(["--id", &k.to_string(), "--policy", &a.policy]).stdout(Stdio::null());
         flock.spawn(&format!("follower {k}"), &mut f)?;

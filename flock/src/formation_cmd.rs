@@ -13,7 +13,7 @@
 //! the band, the mean cost per step, and the same policy on the kinematic model from the
 //! same start).
 
-use crate::fly_cmd::{Flock, new_run_id, sibling};
+use crate::fly_cmd::{Flock, new_run_id, process};
 use crate::plant_fly::{PlantFlight, StationScore, kinematic_twin};
 use anyhow::{Context, Result, bail, ensure};
 use plant::{PlantOptions, PlantProcess};
@@ -172,7 +172,7 @@ fn fly(cfg: &SimConfig, a: &FormationArgs, run_id: &str, out: &Path, config_file
     }
     let mut kids = Flock(Vec::new());
     let gateway = |side: &str| -> Result<Command> {
-        let mut c = Command::new(sibling("gateway")?);
+        let mut c = process("gateway")?;
         c.args(["--run-id", run_id, "--side", side, "--followers", &a.followers.to_string()]);
         c.args(["--idle-exit-ms", "1000", "--timeout-ms", "120000"]);
         let (listen, connect) = match (a.role, a.listen.is_empty() && a.connect.is_empty()) {
@@ -206,7 +206,7 @@ fn fly(cfg: &SimConfig, a: &FormationArgs, run_id: &str, out: &Path, config_file
     for &(id, bind, peer, sysid) in &links {
         let mut c;
         if id == 0 {
-            c = Command::new(sibling("leader")?);
+            c = process("leader")?;
             vehicle(&mut c, bind, peer, sysid);
             c.args(["--mission", &a.mission, "--seed", &a.seed.to_string(), "--followers", &a.followers.to_string()]);
             c.args(["--mission-s", &a.mission_s.to_string(), "--offboard-s", &a.offboard_s.to_string()]);
@@ -217,7 +217,7 @@ fn fly(cfg: &SimConfig, a: &FormationArgs, run_id: &str, out: &Path, config_file
                 kids.spawn("gateway", &mut gateway("flock")?)?;
             }
         } else {
-            c = Command::new(sibling("follower")?);
+            c = process("follower")?;
             vehicle(&mut c, bind, peer, sysid);
             c.args(["--id", &id.to_string(), "--policy", &a.policy, "--timeout-ms", "120000"]);
             c.arg("--log").arg(out.join(format!("follower-{id}.csv")));

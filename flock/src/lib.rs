@@ -8,6 +8,7 @@ pub mod eval_cmd;
 pub mod experiment_cmd;
 pub mod fly_cmd;
 pub mod formation_cmd;
+pub mod interrupt;
 pub mod netns;
 pub mod plant_cmd;
 pub mod plant_fly;

@@ -5,7 +5,13 @@ use std::process::ExitCode;
 
 fn main() -> ExitCode {
     let cli = flock::cli::Cli::parse();
-    match flock::cli::run(cli) {
+    // `flock simulator|leader|follower|learner|gateway ...`: the launchers start their
+    // processes as this same binary, so building `flock` builds everything it starts.
+    let command = match cli.command.run_as_process() {
+        Ok(code) => return code,
+        Err(command) => command,
+    };
+    match flock::cli::run(flock::cli::Cli { command }) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("flock: error: {e:#}");

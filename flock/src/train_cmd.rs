@@ -127,8 +127,13 @@ pub fn run(a: TrainArgs) -> Result<()> {
     // Simulated time of the round's end: world episodes flown (per environment) x their length.
     let episode_s = sim.episode.train_steps as f64 * sim.uav.control_period_s;
     let mut bar = Reporter::new(&format!("train {}", opts.method), opts.episodes, "episodes");
+    // Ctrl-C or SIGTERM: the trainer finishes its round, then writes checkpoint and policy.
+    crate::interrupt::install(true);
+    let round = (opts.followers * opts.envs) as u64;
     while !trainer.is_done() {
-        let next = (trainer.episodes_done() / a.checkpoint_every + 1) * a.checkpoint_every;
+        let next_checkpoint = (trainer.episodes_done() / a.checkpoint_every + 1) * a.checkpoint_every;
+        // One round at a time (cut at the checkpoints as before: the same rounds, the same bits).
+        let next = next_checkpoint.min(trainer.episodes_done() + round);
         trainer.run_until(next, &mut |p| {
             let m = p.metrics;
             if let Some(r) = recorder.as_mut() {
@@ -159,9 +164,30 @@ pub fn run(a: TrainArgs) -> Result<()> {
                 ),
             );
         });
-        trainer.save_checkpoint(&checkpoint)?;
+        let interrupted = crate::interrupt::requested();
+        if trainer.episodes_done() >= next_checkpoint || trainer.is_done() || interrupted {
+            trainer.save_checkpoint(&checkpoint)?;
+        }
         if let Some(e) = record_error.take() {
             return Err(e.into());
+        }
+        if interrupted && !trainer.is_done() {
+            bar.finish("");
+            if let Some(r) = recorder.take() {
+                r.finish()?;
+            }
+            trainer.policy()?.save(&dir.join("policy.safetensors"))?;
+            trainer.curve().write_csv(&dir.join("curve.csv"), opts.method, opts.seed)?;
+            eprintln!(
+                "flock: interrupted: wrote {} and the policy at follower-episode {} of {}; go on with \
+                 `flock train --in-process --resume {} --episodes {}`",
+                checkpoint.display(),
+                trainer.episodes_done(),
+                opts.episodes,
+                checkpoint.display(),
+                opts.episodes
+            );
+            std::process::exit(crate::interrupt::EXIT_INTERRUPTED);
         }
     }
     bar.finish("");

@@ -6,7 +6,8 @@
 //! newest weights, a learner resumes from the run's last checkpoint. In deterministic mode
 //! any death fails the run instead (a restart would break the bit-for-bit order).
 
-use crate::fly_cmd::{Flock, defer_to_interrupt, new_run_id, sibling};
+use crate::fly_cmd::{Flock, new_run_id, process};
+use crate::interrupt::{self, defer_to_interrupt};
 use crate::progress::Reporter;
 use crate::train_cmd::{TrainArgs, evaluate_into_summary};
 use anyhow::{Context, Result, bail, ensure};
@@ -146,6 +147,61 @@ fn plan(a: &TrainArgs) -> Result<Plan> {
     })
 }
 
+/// How long a stopping learner may take to write its checkpoint and the policy.
+const LEARNER_STOP_GRACE: Duration = Duration::from_secs(20);
+
+/// Ctrl-C or SIGTERM: the simulator stops at once (no step after this one), the learner gets
+/// SIGTERM (a terminal's Ctrl-C has sent it SIGINT already), inserts what is queued for it
+/// and writes checkpoint, policy and curve; then every other process is stopped and `flock`
+/// exits with 130, saying how to go on.
+fn stop_on_interrupt(flock: &mut Flock, p: &Plan, checkpoint: &Path) -> ! {
+    let signal = |pid: u32, sig: &str| {
+        let _ = Command::new("kill").args([sig, &pid.to_string()]).status();
+    };
+    let _ = flock.0[0].1.kill();
+    let learner = &mut flock.0[1].1;
+    signal(learner.id(), "-TERM");
+    let deadline = Instant::now() + LEARNER_STOP_GRACE;
+    let stopped = loop {
+        match learner.try_wait() {
+            Ok(Some(s)) => break Some(s),
+            Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(20)),
+            _ => break None,
+        }
+    };
+    let mut report = String::new();
+    if stopped.is_some_and(|s| s.success())
+        && let Some(mut out) = learner.stdout.take()
+    {
+        let _ = out.read_to_string(&mut report);
+    }
+    for (_, c) in &mut flock.0 {
+        let _ = c.kill();
+        let _ = c.wait();
+    }
+    messages::Bus::clean_dead_nodes();
+    let report: serde_json::Value = serde_json::from_str(report.trim()).unwrap_or_default();
+    match report["episodes"].as_u64() {
+        Some(done) if report["interrupted"] == true => eprintln!(
+            "flock: interrupted: the learner wrote {} and the policy at follower-episode {done} of {}; go on with \
+             `flock train --resume {} --episodes {}`",
+            checkpoint.display(),
+            p.episodes,
+            checkpoint.display(),
+            p.episodes
+        ),
+        _ if checkpoint.exists() => eprintln!(
+            "flock: interrupted: the learner did not write a checkpoint now; {} is the last one (go on with \
+             `flock train --resume {} --episodes {}`)",
+            checkpoint.display(),
+            checkpoint.display(),
+            p.episodes
+        ),
+        _ => eprintln!("flock: interrupted before the learner wrote a checkpoint"),
+    }
+    std::process::exit(interrupt::EXIT_INTERRUPTED);
+}
+
 pub fn run(a: TrainArgs) -> Result<()> {
     let p = plan(&a)?;
     let n = p.followers;
@@ -153,7 +209,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
     let checkpoint = p.dir.join("checkpoint.safetensors");
     let run_id = new_run_id("train");
     let with = |name: &str| -> Result<Command> {
-        let mut c = Command::new(sibling(name)?);
+        let mut c = process(name)?;
         c.arg("--run-id").arg(&run_id).arg("--config").arg(&p.config).stdout(Stdio::piped());
         Ok(c)
     };
@@ -186,6 +242,8 @@ pub fn run(a: TrainArgs) -> Result<()> {
         Ok(c)
     };
     let started = Instant::now();
+    // Ctrl-C or SIGTERM: the learner writes checkpoint and policy before the run stops.
+    interrupt::install(true);
     let mut flock = Flock(Vec::new());
     let mut sim = with("simulator")?;
     sim.args(["--followers", &n.to_string(), "--episodes", &p.world_episodes.to_string()])
@@ -219,6 +277,9 @@ pub fn run(a: TrainArgs) -> Result<()> {
     let mut restarts = vec![0u32; flock.0.len()];
     let mut finished = vec![false; flock.0.len()];
     let sim_status = loop {
+        if interrupt::requested() {
+            stop_on_interrupt(&mut flock, &p, &checkpoint);
+        }
         if let Some(s) = flock.0[0].1.try_wait()? {
             break s;
         }
@@ -261,6 +322,12 @@ pub fn run(a: TrainArgs) -> Result<()> {
     };
     let sim_out = sim_out.join().unwrap_or_default();
     if !sim_status.success() {
+        // Killed by the Ctrl-C of a terminal (it goes to every process)? The handler's flag
+        // may be a moment behind the simulator's death.
+        std::thread::sleep(Duration::from_millis(200));
+        if interrupt::requested() {
+            stop_on_interrupt(&mut flock, &p, &checkpoint);
+        }
         defer_to_interrupt();
         bail!("the simulator failed ({sim_status})");
     }

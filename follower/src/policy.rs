@@ -114,7 +114,7 @@ pub struct UnknownPolicy(pub String);
 pub enum PolicyError {
     #[error(transparent)]
     Unknown(#[from] UnknownPolicy),
-    #[error("policy file {path}: {source}")]
+    #[error("policy file {path}")]
     File { path: String, source: nn::NnError },
     #[error("policy file {path} was trained with {key} = {trained}, but this run has {here}")]
     Mismatch { path: String, key: &'static str, trained: String, here: String },

@@ -15,6 +15,7 @@
 //!
 //! Keys and byte layouts are in PROTOCOL.md (`messages::wire` writes them).
 
+pub mod cli;
 pub mod config;
 pub mod keys;
 pub mod reliable;

@@ -3,6 +3,7 @@
 //! racetrack (straight legs joined by 180-degree turns), a scripted pattern of the
 //! kind a real leader flies when it searches an area.
 
+pub mod cli;
 pub mod process;
 pub mod racetrack;
 pub mod vehicle_flight;

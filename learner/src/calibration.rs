@@ -48,11 +48,11 @@ pub fn paper_imitation() -> (f64, f64) {
 
 #[derive(Debug, thiserror::Error)]
 pub enum CalibrationError {
-    #[error("cannot list the readings in {path}: {source}")]
+    #[error("cannot list the readings in {path}")]
     List { path: String, source: std::io::Error },
     #[error("no reading (*.toml) in {0}")]
     Empty(String),
-    #[error("reading {path}: {source}")]
+    #[error("reading {path}")]
     Config { path: String, source: RunConfigError },
 }
 

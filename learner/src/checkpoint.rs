@@ -14,9 +14,9 @@ pub const CHECKPOINT_VERSION: &str = "1";
 
 #[derive(Debug, thiserror::Error)]
 pub enum CheckpointError {
-    #[error("cannot read checkpoint {path}: {source}")]
+    #[error("cannot read checkpoint {path}")]
     Read { path: String, source: std::io::Error },
-    #[error("cannot write checkpoint {path}: {source}")]
+    #[error("cannot write checkpoint {path}")]
     Write { path: String, source: std::io::Error },
     #[error("not a flock checkpoint: {0}")]
     Format(String),

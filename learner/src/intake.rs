@@ -52,6 +52,9 @@ pub struct LearnerReport {
     pub checkpoints: u64,
     /// Follower-episodes of the checkpoint this learner resumed from (None: a fresh start).
     pub resumed_at_episodes: Option<u64>,
+    /// Stopped by Ctrl-C or SIGTERM before the simulator's final state (policy, curve and
+    /// checkpoint were still written).
+    pub interrupted: bool,
 }
 
 impl LearnerReport {

@@ -2,6 +2,7 @@
 //! DDPG, Imitation) over the `nn` networks and the `replay` buffers, the in-process
 //! trainer, the Table 2 evaluation, checkpoints and the paper's experiment.
 
+pub mod cli;
 pub mod calibration;
 pub mod checkpoint;
 pub mod config;

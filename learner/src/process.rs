@@ -24,6 +24,8 @@ use messages::{PROTOCOL_VERSION, TransitionMsg, WeightsHeader, flags};
 use simulator::SimConfig;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 #[derive(Debug, Clone)]
@@ -49,7 +51,14 @@ pub struct LearnerProcessOptions {
     pub checkpoint_every: u64,
     /// Start from `checkpoint` instead of fresh networks.
     pub resume: bool,
+    /// Set (by Ctrl-C or SIGTERM) to stop early: the learner inserts what is already
+    /// queued (for at most [`DRAIN_LIMIT`]), then writes policy, curve and checkpoint as at
+    /// the end of a run.
+    pub stop: Arc<AtomicBool>,
 }
+
+/// How long a stopping learner keeps inserting transitions already queued for it.
+pub const DRAIN_LIMIT: Duration = Duration::from_secs(3);
 
 #[derive(Debug, thiserror::Error)]
 pub enum LearnerProcessError {
@@ -140,7 +149,16 @@ pub fn run(
     let mut final_look = false;
     let mut last_heard = Instant::now();
     let mut last_progress = Instant::now();
+    // Since when the learner has been asked to stop.
+    let mut stopping: Option<Instant> = None;
     loop {
+        if stopping.is_none() && o.stop.load(Ordering::SeqCst) {
+            eprintln!("learner: stopping: inserting what is queued, then writing the checkpoint");
+            stopping = Some(Instant::now());
+        }
+        if stopping.is_some_and(|t| t.elapsed() > DRAIN_LIMIT) {
+            break;
+        }
         let mut got_any = false;
         while let Some(sample) = transitions.receive().map_err(rx("receive transitions"))? {
             let t = *sample.payload();
@@ -175,6 +193,14 @@ pub fn run(
             if closed {
                 maybe_checkpoint(&mut intake)?;
             }
+            if stopping.is_some_and(|t| t.elapsed() > DRAIN_LIMIT) || (stopping.is_none() && o.stop.load(Ordering::SeqCst))
+            {
+                break;
+            }
+        }
+        if stopping.is_some() && !got_any {
+            // Stopping, and the queue is empty.
+            break;
         }
         // Deterministic mode: every complete step, oldest first.
         while let Some(mut entry) = held.first_entry() {
@@ -236,6 +262,7 @@ pub fn run(
             )));
         }
     }
+    intake.report.interrupted = stopping.is_some();
     intake.finish();
     progress_line(&intake);
     policy_file(intake.method(), sim, o.seed, intake.report.episodes).save(&o.policy_out)?;

@@ -33,7 +33,7 @@ pub enum BusError {
     Iceoryx { context: String, message: String },
     #[error("invalid run id '{0}': use letters, digits, '-' and '_' (at most 64)")]
     RunId(String),
-    #[error("{0}")]
+    #[error(transparent)]
     Protocol(#[from] crate::types::ProtocolMismatch),
 }
 

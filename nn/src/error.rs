@@ -11,7 +11,7 @@ pub enum NnError {
     #[error("parameter buffer has {found} values, the spec {sizes:?} needs {expected}")]
     ParamLen { sizes: Vec<usize>, expected: usize, found: usize },
 
-    #[error("{action} {path}: {source}")]
+    #[error("{action} {path}")]
     Io { action: &'static str, path: PathBuf, source: std::io::Error },
 
     #[error("not a readable safetensors file: {0}")]

@@ -21,9 +21,9 @@ pub enum PlantError {
     Start(String),
     #[error("the plant exited: {0}")]
     Exited(String),
-    #[error("{0}")]
+    #[error(transparent)]
     Io(#[from] std::io::Error),
-    #[error("the plant's MAVLink link: {0}")]
+    #[error("the plant's MAVLink link")]
     Link(#[from] vehicle::VehicleError),
     #[error("{0}")]
     Measure(String),

@@ -4,6 +4,7 @@
 //! leader's random policy, the episode start distribution, and a [`World`] that
 //! steps one leader and N followers with reproducible random streams.
 
+pub mod cli;
 pub mod angles;
 pub mod config;
 pub mod dynamics;

@@ -6,11 +6,11 @@ use std::net::SocketAddr;
 pub enum VehicleError {
     #[error("bad endpoint {input:?}: {reason} (expected e.g. \"udp:127.0.0.1:14580\")")]
     BadEndpoint { input: String, reason: String },
-    #[error("cannot bind UDP socket to {addr}: {source}")]
+    #[error("cannot bind UDP socket to {addr}")]
     Bind { addr: SocketAddr, source: io::Error },
-    #[error("UDP send to {addr} failed: {source}")]
+    #[error("UDP send to {addr} failed")]
     Send { addr: SocketAddr, source: io::Error },
-    #[error("cannot start the {what} thread: {source}")]
+    #[error("cannot start the {what} thread")]
     Thread { what: &'static str, source: io::Error },
     #[error("cannot encode MAVLink message: {0}")]
     Encode(String),

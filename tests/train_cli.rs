@@ -1,10 +1,12 @@
 //! `flock train`, `flock eval` and `flock experiment` as a user runs them.
 
+mod support;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn flock(args: &[&str], cwd: &Path) -> Output {
-    Command::new(flock_tests::bin("flock")).args(args).current_dir(cwd).output().expect("run flock")
+    Command::new(support::flock()).args(args).current_dir(cwd).output().expect("run flock")
 }
 
 fn ok(args: &[&str], cwd: &Path) -> String {
@@ -57,7 +59,7 @@ fn train_leaves_a_run_folder_that_eval_and_rollout_can_use() {
         ("figure5-trajectories", 1000, 800),
         ("figure6-station-keeping", 1000, 990),
     ] {
-        let (pw, ph, var) = flock_tests::png_stats(&run.join(format!("{name}.png")));
+        let (pw, ph, var) = support::png_stats(&run.join(format!("{name}.png")));
         assert_eq!((pw, ph), (w, h), "{name}");
         assert!(var > 100.0, "{name} looks blank (grey variance {var})");
         let svg = std::fs::read_to_string(run.join(format!("{name}.svg"))).unwrap();
@@ -200,7 +202,7 @@ fn experiment_table2_runs_a_tiny_budget() {
 #[test]
 fn experiment_readings_scores_every_shipped_reading_beside_the_paper() {
     let dir = fresh_dir("readings");
-    let readings = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/readings");
+    let readings = support::workspace_dir().join("configs/readings");
     let out = ok(&["experiment", "readings", "--dir", readings.to_str().unwrap(), "--out", "r"], &dir);
     for needle in ["paper, Table 2", "-65.61", "2892.08", "`spec`", "`eta-psi-0.1-rad-s`", "(closest)", "zero-roll"] {
         assert!(out.contains(needle), "table lacks {needle}: {out}");
@@ -222,5 +224,22 @@ fn experiment_readings_scores_every_shipped_reading_beside_the_paper() {
     let o = flock(&["experiment", "readings", "--dir", empty.to_str().unwrap()], &dir);
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("no reading"), "{}", String::from_utf8_lossy(&o.stderr));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Every cause of an error is printed once: the message of each layer, then its cause.
+#[test]
+fn errors_print_each_cause_once() {
+    let dir = fresh_dir("causes");
+    let once = |args: &[&str], cause: &str| {
+        let out = flock(args, &dir);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(err.matches(cause).count(), 1, "{args:?}: {cause:?} not printed exactly once in: {err}");
+    };
+    once(&["train", "--resume", "missing.safetensors"], "No such file or directory");
+    std::fs::write(dir.join("short.safetensors"), b"abc").unwrap();
+    once(&["eval", "--policy", "short.safetensors"], "shorter than the 8-byte header");
+    once(&["train", "--config", "absent.toml", "--in-process"], "No such file or directory");
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -1,10 +1,11 @@
 //! `flock rollout` as a user runs it: the real binary, its CSV, its errors.
 
-use std::path::Path;
+mod support;
+
 use std::process::{Command, Output};
 
 fn flock(args: &[&str]) -> Output {
-    Command::new(flock_tests::bin("flock")).args(args).output().expect("run flock")
+    Command::new(support::flock()).args(args).output().expect("run flock")
 }
 
 fn ok_stdout(args: &[&str]) -> String {
@@ -43,7 +44,7 @@ fn table_has_one_row_per_uav_per_step_and_documented_columns() {
     let mut lines = csv.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
     assert_eq!(header.len(), 18);
-    let readme = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../README.md")).unwrap();
+    let readme = std::fs::read_to_string(support::workspace_dir().join("README.md")).unwrap();
     for col in &header {
         assert!(readme.contains(&format!("`{col}`")), "column {col} is not documented in README.md");
     }

@@ -4,6 +4,8 @@
 //! `eclipse-zenoh` subscriber decodes the leader broadcast and a follower's state from
 //! PROTOCOL.md alone. Needs root (ip netns); without it the test says so and passes.
 
+mod support;
+
 use flock::netns::{Hosts, NetnsError, ip};
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -28,10 +30,6 @@ fn hosts(tag: &str) -> Option<Hosts> {
         }
         Err(e) => panic!("{e}"),
     }
-}
-
-fn bin(name: &str) -> PathBuf {
-    flock_tests::bin(name)
 }
 
 /// Kills the children on drop (a failed test leaves nothing running).
@@ -133,13 +131,13 @@ impl<'h> TwoHostRun<'h> {
         let (h, run) = (self.h, self.run.clone());
         self.p.start(
             "gateway A",
-            h.cmd(0, &bin("gateway"))
+            h.cmd(0, &support::flock()).arg("gateway")
                 .args(["--run-id", &run, "--side", "learner", "--followers", "2"])
                 .args(gateway_args),
         );
         self.p.start(
             "learner",
-            h.cmd(0, &bin("learner"))
+            h.cmd(0, &support::flock()).arg("learner")
                 .args(["--run-id", &run, "--followers", "2", "--timeout-ms", "60000", "--policy-out"])
                 .arg(self.dir.join("policy.safetensors")),
         );
@@ -150,24 +148,24 @@ impl<'h> TwoHostRun<'h> {
         let (h, run) = (self.h, self.run.clone());
         self.p.start(
             "simulator",
-            h.cmd(1, &bin("simulator"))
+            h.cmd(1, &support::flock()).arg("simulator")
                 .args(["--run-id", &run, "--followers", "2", "--family", "train"])
                 .args(sim_args),
         );
         self.p.start(
             "gateway B",
-            h.cmd(1, &bin("gateway")).args(["--run-id", &run, "--side", "flock"]).args(gateway_args),
+            h.cmd(1, &support::flock()).arg("gateway").args(["--run-id", &run, "--side", "flock"]).args(gateway_args),
         );
     }
 
     /// The leader and the two followers (they fly once the learner's weights arrive).
     fn flock_agents(&mut self) {
         let (h, run) = (self.h, self.run.clone());
-        self.p.start("leader", h.cmd(1, &bin("leader")).args(["--run-id", &run]));
+        self.p.start("leader", h.cmd(1, &support::flock()).arg("leader").args(["--run-id", &run]));
         for k in ["1", "2"] {
             self.p.start(
                 &format!("follower {k}"),
-                h.cmd(1, &bin("follower")).args(["--run-id", &run, "--id", k, "--train"]),
+                h.cmd(1, &support::flock()).arg("follower").args(["--run-id", &run, "--id", k, "--train"]),
             );
         }
     }
@@ -206,7 +204,7 @@ fn training_runs_across_two_hosts_and_a_python_client_reads_the_flock() {
     let gb = ["--connect", &format!("tcp/{a}:7447"), "--listen", &format!("tcp/{b}:7448")];
     r.flock_host(&["--episodes", "40"], &strings(&gb));
     // A client nobody here wrote, on the flock host's gateway.
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/zenoh_listen.py");
+    let script = support::tests_dir().join("python/zenoh_listen.py");
     let mut py = h
         .cmd(1, Path::new("python3"))
         .arg(&script)
@@ -257,7 +255,7 @@ fn training_runs_with_both_gateways_as_clients_of_a_zenoh_router() {
     let Some(h) = hosts("r") else { return };
     assert!(python_zenoh(), "python3 with eclipse-zenoh==1.10.2 is needed");
     let router_at = format!("tcp/{}:7450", h.addr[0]);
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/zenoh_router.py");
+    let script = support::tests_dir().join("python/zenoh_router.py");
     let mut router = h
         .cmd(0, Path::new("python3"))
         .arg(&script)
@@ -345,7 +343,7 @@ fn over_mutual_tls_training_runs_and_peers_without_the_runs_certificate_or_name_
     // authority, one speaking plain TCP, and one with a certificate of the run's own
     // authority but a name the learner host does not allow. (They must not keep the flock
     // out either.)
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/zenoh_inject.py");
+    let script = support::tests_dir().join("python/zenoh_inject.py");
     let c = |f: &str| certs.dir.join(f).display().to_string();
     let rogue = h
         .cmd(1, Path::new("python3"))

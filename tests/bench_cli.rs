@@ -1,11 +1,13 @@
 //! `flock bench transport` runs between real processes and reports every figure with the
 //! samples it was asked for.
 
+mod support;
+
 use std::process::Command;
 
 #[test]
 fn the_transport_benchmark_measures_every_channel() {
-    let out = Command::new(flock_tests::bin("flock"))
+    let out = Command::new(support::flock())
         .args(["bench", "transport", "--followers", "2", "--transitions", "300", "--weights", "100", "--json"])
         .output()
         .unwrap();
@@ -30,7 +32,7 @@ fn the_transport_benchmark_measures_every_channel() {
 /// link made by the benchmark, a gateway on each (needs root; without it the test says so).
 #[test]
 fn the_transport_benchmark_measures_across_a_veth_link() {
-    let out = Command::new(flock_tests::bin("flock"))
+    let out = Command::new(support::flock())
         .args(["bench", "transport", "--followers", "2", "--transitions", "200", "--weights", "100"])
         .args(["--burst", "2000", "--across", "veth", "--json"])
         .output()

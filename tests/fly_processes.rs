@@ -1,5 +1,7 @@
 //! The multi-process flock over iceoryx2: the real simulator, leader and follower binaries.
 
+mod support;
+
 use follower::PolicyKind;
 use learner::eval::evaluate;
 use simulator::{SimConfig, Start};
@@ -7,7 +9,7 @@ use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 fn flock(args: &[&str]) -> Output {
-    Command::new(flock_tests::bin("flock")).args(args).output().expect("run flock")
+    Command::new(support::flock()).args(args).output().expect("run flock")
 }
 
 fn fly_json(args: &[&str]) -> serde_json::Value {
@@ -48,7 +50,7 @@ fn more_follower_processes_leave_follower_1_unchanged() {
 fn a_trained_policy_file_flies_over_processes() {
     let dir = std::env::temp_dir().join(format!("flock-fly-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let out = Command::new(flock_tests::bin("flock"))
+    let out = Command::new(support::flock())
         .args(["train", "--in-process", "--method", "cacer", "--episodes", "3", "--out"])
         .arg(&dir)
         .output()
@@ -84,7 +86,7 @@ fn finish(mut c: Child) -> Output {
 }
 
 fn spawn(name: &str, args: &[&str]) -> Child {
-    Command::new(flock_tests::bin(name)).args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap()
+    support::process(name).args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap()
 }
 
 #[test]
@@ -130,7 +132,7 @@ fn a_killed_follower_costs_one_timeout_and_the_flock_flies_on() {
 fn training_over_processes_delivers_every_transition_and_fresh_weights() {
     let dir = std::env::temp_dir().join(format!("flock-train-processes-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let out = Command::new(flock_tests::bin("flock"))
+    let out = Command::new(support::flock())
         .args(["train", "--followers", "2", "--episodes", "20", "--method", "cacer", "--out"])
         .arg(&dir)
         .output()
@@ -280,7 +282,7 @@ fn the_real_time_clock_paces_steps_and_flies_the_same_flight() {
 
 #[test]
 fn ctrl_c_stops_every_process_of_the_flock() {
-    let mut fly = Command::new(flock_tests::bin("flock"))
+    let mut fly = Command::new(support::flock())
         .args(["fly", "--no-record", "--policy", "hold", "--followers", "2", "--episodes", "10", "--realtime", "1"])
         .stdout(Stdio::null())
         .stderr(Stdio::piped())

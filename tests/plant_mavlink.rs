@@ -1,8 +1,10 @@
 //! The JSBSim plant over MAVLink (issue 7): `flock plant measure` flies it in lockstep and
 //! fits the kinematic model to it; a link to the plant in real time notices a lost link
 //! within 2 s, commands wings level, and resumes when the link returns. Needs python3 with
-//! jsbsim and pymavlink (the test tries to pip-install them, and says so and passes where
-//! that is impossible).
+//! jsbsim and pymavlink (the test tries to pip-install them; where that is impossible it
+//! says so and passes, except under CI=true, where it fails).
+
+mod support;
 
 use plant::{PlantOptions, PlantProcess};
 use std::process::Command;
@@ -17,7 +19,7 @@ fn python_plant() -> bool {
     match plant::launch::check_python("python3") {
         Ok(()) => true,
         Err(e) => {
-            eprintln!("SKIPPED: {e}");
+            support::skip_or_fail_in_ci(&format!("python3 with jsbsim and pymavlink: {e}"));
             false
         }
     }
@@ -35,7 +37,7 @@ fn the_plant_follows_roll_steps_and_the_fit_describes_it() {
         return;
     }
     let out = temp_dir("plant-measure");
-    let run = Command::new(flock_tests::bin("flock")).args(["plant", "measure", "--out"]).arg(&out).output().unwrap();
+    let run = Command::new(support::flock()).args(["plant", "measure", "--out"]).arg(&out).output().unwrap();
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
     let p: serde_json::Value = serde_json::from_slice(&run.stdout).unwrap();
     let f = |k: &str| p[k].as_f64().unwrap();
@@ -122,7 +124,7 @@ fn the_plant_scripts_own_tests_pass() {
     if !python_plant() {
         return;
     }
-    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../plant/tests/test_plant.py");
+    let script = support::workspace_dir().join("plant/tests/test_plant.py");
     let out = Command::new("python3").arg(&script).output().unwrap();
     assert!(out.status.success(), "{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
 }
@@ -137,7 +139,7 @@ fn a_follower_flying_a_policy_trained_on_the_matched_profile_closes_in_on_the_pl
         return;
     }
     let dir = temp_dir("plant-transfer");
-    let flock = flock_tests::bin("flock");
+    let flock = support::flock();
     let ok = |c: &mut Command| {
         let o = c.output().unwrap();
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -182,7 +184,7 @@ fn the_formation_flies_mission_offboard_return_with_the_leader_on_another_host()
     if !python_plant() {
         return;
     }
-    let flock = flock_tests::bin("flock");
+    let flock = support::flock();
     let dir = temp_dir("formation");
     std::fs::create_dir_all(&dir).unwrap();
     // The kinematic profile of a 40 m/s plant: the band is 160-260 m.
@@ -334,7 +336,7 @@ fn the_follower_binary_flies_wings_level_while_its_vehicle_link_is_lost_and_resu
     let broadcast_ev = bus.notifier(Topic::Broadcast).unwrap();
     let o = PlantOptions::local(&dir).unwrap();
     let mut plant = PlantProcess::start(&o).unwrap();
-    let mut follower = Command::new(flock_tests::bin("follower"))
+    let mut follower = support::process("follower")
         .args(["--run-id", &run, "--id", "1", "--policy", "hold:10", "--speedup", "10"])
         .args(["--vehicle", &format!("udp:{}", o.bind), "--vehicle-bind", &format!("udp:{}", o.peer)])
         .spawn()

@@ -3,8 +3,10 @@
 //! `safetensors` package) gives flock's actions. `.ci/run` installs the packages; the test
 //! installs them itself (pip --user) where they are missing.
 
+mod support;
+
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::sync::OnceLock;
 
@@ -28,7 +30,7 @@ fn python() -> &'static str {
 }
 
 fn script(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("python").join(name)
+    support::tests_dir().join("python").join(name)
 }
 
 fn fresh_dir(name: &str) -> PathBuf {
@@ -48,7 +50,7 @@ fn run_ok(cmd: &mut Command) -> String {
 fn pythons_mcap_reader_finds_every_channel_and_one_state_per_uav_per_step() {
     let dir = fresh_dir("mcap");
     let run = dir.join("fly");
-    run_ok(Command::new(flock_tests::bin("flock")).args(["fly", "--policy", "imitation", "--followers", "2"]).args([
+    run_ok(Command::new(support::flock()).args(["fly", "--policy", "imitation", "--followers", "2"]).args([
         "--episodes",
         "2",
         "--out",
@@ -95,7 +97,7 @@ fn pythons_mcap_reader_finds_every_channel_and_one_state_per_uav_per_step() {
 fn a_numpy_forward_pass_from_the_documented_layout_gives_flocks_actions() {
     let dir = fresh_dir("policy");
     run_ok(
-        Command::new(flock_tests::bin("flock"))
+        Command::new(support::flock())
             .args(["train", "--in-process", "--episodes", "4", "--out", "run"])
             .current_dir(&dir),
     );
@@ -108,7 +110,7 @@ fn a_numpy_forward_pass_from_the_documented_layout_gives_flocks_actions() {
         assert!(out.status.success(), "{cmd:?}: {}", String::from_utf8_lossy(&out.stderr));
         String::from_utf8(out.stdout).unwrap()
     };
-    let ours = feed(Command::new(flock_tests::bin("flock")).arg("act").arg("--policy").arg(&policy));
+    let ours = feed(Command::new(support::flock()).arg("act").arg("--policy").arg(&policy));
     let theirs = feed(Command::new(python()).arg(script("policy_forward.py")).arg(&policy));
     let ours: Vec<f64> = ours.lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect();
     let theirs: Vec<f64> = theirs.lines().map(|l| l.parse().unwrap()).collect();
@@ -126,7 +128,7 @@ fn a_recorded_training_run_holds_the_flight_and_the_learners_metrics() {
     let dir = fresh_dir("train");
     let file = dir.join("train.mcap");
     run_ok(
-        Command::new(flock_tests::bin("flock"))
+        Command::new(support::flock())
             .args(["train", "--followers", "2", "--episodes", "10", "--out", "run", "--record"])
             .arg(&file)
             .current_dir(&dir),

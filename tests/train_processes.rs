@@ -2,6 +2,8 @@
 //! supervisor restarting a killed learner (from its checkpoint) and a killed follower,
 //! resuming a stopped run, and malformed transitions injected into a running learner.
 
+mod support;
+
 use messages::bus::{Bus, Topic};
 use messages::{FAMILY_TEST, FAMILY_TRAIN, PROTOCOL_VERSION, Tick, TransitionMsg};
 use std::path::{Path, PathBuf};
@@ -9,7 +11,7 @@ use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 fn flock(args: &[&str], cwd: &Path) -> Output {
-    Command::new(flock_tests::bin("flock")).args(args).current_dir(cwd).output().expect("run flock")
+    Command::new(support::flock()).args(args).current_dir(cwd).output().expect("run flock")
 }
 
 fn fresh_dir(name: &str) -> PathBuf {
@@ -75,7 +77,7 @@ fn wait_for(what: &str, timeout: Duration, mut done: impl FnMut() -> bool) {
 fn flock_train_restarts_a_killed_learner_from_its_checkpoint_and_a_killed_follower() {
     let dir = fresh_dir("supervisor");
     let run = dir.join("run");
-    let train: Child = Command::new(flock_tests::bin("flock"))
+    let train: Child = Command::new(support::flock())
         .args(["train", "--method", "cacer", "--followers", "2", "--episodes", "600", "--checkpoint-every", "20"])
         .arg("--out")
         .arg(&run)
@@ -84,14 +86,14 @@ fn flock_train_restarts_a_killed_learner_from_its_checkpoint_and_a_killed_follow
         .spawn()
         .unwrap();
     let pid = train.id();
-    let _guard = flock_tests::InterruptOnPanic(pid);
+    let _guard = support::InterruptOnPanic(pid);
     let checkpoint = run.join("checkpoint.safetensors");
     wait_for("the first checkpoint", Duration::from_secs(60), || checkpoint.exists());
-    let learner = child_pid(pid, "release/learner ").expect("the learner runs");
+    let learner = child_pid(pid, "/flock learner ").expect("the learner runs");
     kill9(&learner);
     // The new learner takes over (another PID), then a follower dies too.
     wait_for("a new learner", Duration::from_secs(20), || {
-        child_pid(pid, "release/learner ").is_some_and(|p| p != learner)
+        child_pid(pid, "/flock learner ").is_some_and(|p| p != learner)
     });
     // (While no learner runs, the simulator flies on fast: kill at once.)
     kill9(&child_pid(pid, "--id 2 --train").expect("follower 2 runs"));
@@ -147,7 +149,7 @@ fn a_process_run_resumes_from_its_checkpoint() {
 }
 
 fn spawn(name: &str, args: &[&str]) -> Child {
-    Command::new(flock_tests::bin(name)).args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap()
+    support::process(name).args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap()
 }
 
 #[test]
@@ -201,5 +203,77 @@ fn malformed_transitions_are_refused_counted_and_never_inserted() {
     // Exactly the follower's transitions went in.
     assert_eq!(l["transitions"], f["transitions_sent"]);
     assert_eq!(l["transitions"], 40 * 30);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Starts `flock train ARGS` in a process group of its own (as a shell runs a job), so that
+/// the test can send a signal to every process of the run, as Ctrl-C in a terminal does.
+fn train_in_own_group(args: &[&str], cwd: &Path) -> Child {
+    use std::os::unix::process::CommandExt;
+    Command::new(support::flock())
+        .args(args)
+        .current_dir(cwd)
+        .process_group(0)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// The follower-episode the interrupted run says its checkpoint holds.
+fn interrupted_at(out: &Output) -> u64 {
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(130), "{err}");
+    let at = err.split("at follower-episode ").nth(1).unwrap_or_else(|| panic!("no checkpoint written: {err}"));
+    at.split(' ').next().unwrap().parse().unwrap()
+}
+
+#[test]
+fn ctrl_c_keeps_the_training_early_and_mid_run() {
+    let dir = fresh_dir("ctrl-c");
+    // No periodic checkpoint before the end: whatever there is comes from the interrupt.
+    for (name, wait_s) in [("early", 5), ("mid", 14)] {
+        let args = ["train", "--followers", "2", "--episodes", "100000", "--checkpoint-every", "1000000", "--out", name];
+        let train = train_in_own_group(&args, &dir);
+        let _guard = support::InterruptOnPanic(train.id());
+        std::thread::sleep(Duration::from_secs(wait_s));
+        // Ctrl-C: SIGINT to the whole group.
+        assert!(Command::new("kill").args(["-INT", "--", &format!("-{}", train.id())]).status().unwrap().success());
+        let started = Instant::now();
+        let out = train.wait_with_output().unwrap();
+        assert!(started.elapsed() < Duration::from_secs(15), "{name}: the stop took {:?}", started.elapsed());
+        let at = interrupted_at(&out);
+        let run = dir.join(name);
+        for f in ["checkpoint.safetensors", "policy.safetensors", "curve.csv"] {
+            assert!(run.join(f).exists(), "{name}: {f}");
+        }
+        if name == "mid" {
+            assert!(at >= 100, "mid-run, the checkpoint holds only {at} follower-episodes");
+        }
+        // `--resume` goes on from that moment.
+        let to = (at / 2 + 20) * 2;
+        let ck = run.join("checkpoint.safetensors");
+        ok(&["train", "--resume", ck.to_str().unwrap(), "--episodes", &to.to_string()], &dir);
+        let s = summary(&run);
+        assert_eq!(s["learner"]["resumed_at_episodes"], at, "{name}: {s}");
+        assert_eq!(s["learner"]["episodes"], to, "{name}: {s}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn sigterm_keeps_the_in_process_training() {
+    let dir = fresh_dir("sigterm-in-process");
+    let args = ["train", "--in-process", "--episodes", "100000", "--checkpoint-every", "1000000", "--out", "r"];
+    let train = train_in_own_group(&args, &dir);
+    let _guard = support::InterruptOnPanic(train.id());
+    std::thread::sleep(Duration::from_secs(5));
+    assert!(Command::new("kill").args(["-TERM", &train.id().to_string()]).status().unwrap().success());
+    let out = train.wait_with_output().unwrap();
+    let at = interrupted_at(&out);
+    assert!(at > 0);
+    let ck = dir.join("r/checkpoint.safetensors");
+    ok(&["train", "--in-process", "--resume", ck.to_str().unwrap(), "--episodes", &(at + 10).to_string()], &dir);
+    assert_eq!(summary(&dir.join("r"))["episodes"], at + 10);
     std::fs::remove_dir_all(&dir).unwrap();
 }

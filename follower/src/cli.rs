@@ -1,0 +1,109 @@
+//! `follower`: one follower as a process (iceoryx2). `flock fly` starts N of them; they run
+//! by hand too.
+
+use clap::Parser;
+use crate::PolicyKind;
+use crate::process::{self, FollowerProcessOptions, Mode};
+use simulator::SimConfig;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "follower",
+    version,
+    about = "A flock follower process: z from its state and the leader's broadcast, a roll setpoint out"
+)]
+pub struct Args {
+    /// Run id of the simulator to join.
+    #[arg(long)]
+    run_id: String,
+    /// This follower's UAV id (1..=N).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=4096))]
+    id: u32,
+    /// Policy: imitation, random, hold, or a policy file from `flock train`.
+    #[arg(long, default_value = "imitation", conflicts_with = "train")]
+    policy: String,
+    /// Learn instead: fly the learner's actor with exploration, send transitions to the
+    /// learner process of this run, take every newer weights blob it publishes.
+    #[arg(long)]
+    train: bool,
+    /// With --train: fly each step with the weights the learner (run with --deterministic)
+    /// publishes after the previous step, waiting for them.
+    #[arg(long, requires = "train")]
+    deterministic: bool,
+    /// How long to wait for the simulator, and for each next step (milliseconds).
+    #[arg(long, default_value_t = 30_000)]
+    timeout_ms: u64,
+    /// TOML run file overriding simulator parameters (its [learner] section is ignored).
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// With --vehicle: fly a MAVLink vehicle (the JSBSim plant, or a PX4 in offboard mode)
+    /// instead of the kinematic simulator, with the same policy (not with --train).
+    #[command(flatten)]
+    vehicle: vehicle::cli::VehicleArgs,
+    #[command(flatten)]
+    log: LogArgs,
+}
+
+/// Where the follower writes its decisions when it flies a vehicle.
+#[derive(Debug, clap::Args)]
+struct LogArgs {
+    /// With --vehicle: a flight log, one CSV row per decision.
+    #[arg(long, value_name = "FILE", requires = "vehicle")]
+    log: Option<PathBuf>,
+}
+
+/// Runs the process with its parsed arguments: the binary's `main` and `flock follower` both call this.
+pub fn main(a: Args) -> ExitCode {
+    let run = || -> anyhow::Result<crate::process::FollowerReport> {
+        let cfg = match &a.config {
+            Some(p) => SimConfig::from_run_file(p)?,
+            None => SimConfig::default(),
+        };
+        if let Some(link) = a.vehicle.link()? {
+            anyhow::ensure!(!a.train, "--train learns in the kinematic simulator, not with --vehicle");
+            let v = &a.vehicle;
+            let o = crate::vehicle_flight::VehicleFollowerOptions {
+                run_id: a.run_id.clone(),
+                id: a.id,
+                policy: PolicyKind::parse_or_load(&a.policy, &cfg)?,
+                link,
+                origin: v.origin,
+                speedup: v.speedup,
+                lockstep: v.lockstep,
+                log: a.log.log.clone(),
+                timeout: Duration::from_millis(a.timeout_ms),
+            };
+            let r = crate::vehicle_flight::run(&cfg, &o)?;
+            eprintln!("follower {}: {}", a.id, serde_json::to_string(&r)?);
+            return Ok(crate::process::FollowerReport { steps: r.steps, ..Default::default() });
+        }
+        let mode = if a.train {
+            Mode::Train { deterministic: a.deterministic }
+        } else {
+            Mode::Fly(PolicyKind::parse_or_load(&a.policy, &cfg)?)
+        };
+        let o = FollowerProcessOptions {
+            run_id: a.run_id.clone(),
+            id: a.id,
+            mode,
+            timeout: Duration::from_millis(a.timeout_ms),
+        };
+        Ok(process::run(&cfg, &o)?)
+    };
+    match run() {
+        Ok(r) => {
+            println!(
+                "{{\"follower\":{},\"steps\":{},\"transitions_sent\":{},\"transitions_dropped\":{},\"weights_version\":{}}}",
+                a.id, r.steps, r.transitions_sent, r.transitions_dropped, r.weights_version
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("follower {}: error: {e:#}", a.id);
+            ExitCode::from(1)
+        }
+    }
+}
