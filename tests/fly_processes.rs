@@ -244,7 +244,8 @@ fn a_killed_learner_leaves_the_followers_flying_and_every_transition_accounted()
     );
     let leader = spawn("leader", &["--run-id", &run]);
     let f1 = spawn("follower", &["--run-id", &run, "--id", "1", "--train"]);
-    let f2 = spawn("follower", &["--run-id", &run, "--id", "2", "--train"]);
+    // Follower 2 holds at most 100: the rest is dropped, oldest first, and counted.
+    let f2 = spawn("follower", &["--run-id", &run, "--id", "2", "--train", "--outbox", "100"]);
     let mut lines = std::io::BufRead::lines(std::io::BufReader::new(sim.stderr.take().unwrap()));
     assert!(lines.any(|l| l.unwrap().contains("connected")));
     std::thread::sleep(Duration::from_millis(1000));
@@ -256,13 +257,19 @@ fn a_killed_learner_leaves_the_followers_flying_and_every_transition_accounted()
     assert_eq!(report["steps"], 60 * 30, "the flock did not fly every step");
     let (leader, f1, f2) = (finish(leader), finish(f1), finish(f2));
     assert!(leader.status.success());
-    for f in [f1, f2] {
+    for (k, f) in [(1, f1), (2, f2)] {
         assert!(f.status.success(), "{}", String::from_utf8_lossy(&f.stderr));
         let r: serde_json::Value = serde_json::from_slice(&f.stdout).unwrap();
-        let (sent, dropped) = (r["transitions_sent"].as_u64().unwrap(), r["transitions_dropped"].as_u64().unwrap());
-        // Every transition of the run was either delivered or counted as dropped.
-        assert_eq!(sent + dropped, 60 * 30, "{r}");
-        assert!(dropped > 0 && sent > 0, "{r}");
+        let n = |k: &str| r[k].as_u64().unwrap();
+        // Every transition of the run was made and held until the outbox was full; what no
+        // learner took when the run ended is counted, not lost silently.
+        assert_eq!(n("transitions_sent"), 60 * 30, "{r}");
+        assert!(n("transitions_untaken") > 0, "{r}");
+        if k == 1 {
+            assert_eq!(n("transitions_dropped"), 0, "{r}");
+        } else {
+            assert!(n("transitions_dropped") > 0 && n("transitions_untaken") <= 100, "{r}");
+        }
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }

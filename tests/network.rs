@@ -387,9 +387,9 @@ fn over_mutual_tls_training_runs_and_peers_without_the_runs_certificate_or_name_
     // of episode 1000) would push follower 1 past its 40 x 30 and count a follower-episode
     // the run never flew.
     assert_eq!(learner["per_follower"], serde_json::json!([0, 1200, 1200]), "{learner}\n{ga}\n{gb}");
-    assert_eq!(ga["received"]["learner/transition"], 2400, "{ga}");
-    assert_eq!(gb["sent"]["learner/transition"], 2400, "{gb}");
-    assert_eq!(gb["transitions_acked"], 2400, "{gb}");
+    assert_eq!(ga["received"]["learner/transition"], gb["sent"]["learner/transition"], "{ga}");
+    assert!(gb["sent"]["learner/transition"].as_u64().unwrap() >= 2400, "{gb}");
+    assert_eq!(gb["transitions_acked"], gb["sent"]["learner/transition"], "{gb}");
     assert_eq!(ga["refused"], 0);
     assert_eq!(learner["rejected_follower"], 0);
     assert!(learner["episodes"].as_u64().unwrap() <= 80, "{learner}");
@@ -420,10 +420,14 @@ fn cutting_the_link_for_10_s_loses_no_transition_and_training_goes_on() {
     // Nothing was lost: the gateway held what the cut link could not carry and sent again
     // what it had put into the dead link; the learner took every transition once.
     assert_eq!(learner["transitions"], 480, "{learner}\n{gb}\n{ga}");
-    assert_eq!(gb["sent"]["learner/transition"], 480, "{gb}");
-    assert_eq!(gb["transitions_acked"], 480, "{gb}");
+    // (While the link was down the followers heard nothing from the learner and sent what it
+    // had not taken again, 1, 2, 4 and 8 s into the silence: the learner ignored those.)
+    let put = n(&gb["sent"]["learner/transition"]);
+    assert!(put >= 480, "{gb}");
+    assert_eq!(n(&gb["transitions_acked"]), put, "{gb}");
     assert_eq!((n(&gb["transitions_lost_in_transit"]), n(&gb["transitions_dropped_outbox_full"])), (0, 0), "{gb}");
-    assert_eq!(ga["received"]["learner/transition"], 480, "{ga}");
+    assert_eq!(n(&ga["received"]["learner/transition"]), put, "{ga}");
+    assert_eq!(n(&learner["duplicates"]) + n(&learner["out_of_order"]), put - 480, "{learner}");
     eprintln!(
         "after the cut: {} transitions resent, {} duplicates ignored",
         gb["transitions_resent"], ga["transitions_duplicate"]

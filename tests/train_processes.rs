@@ -73,29 +73,86 @@ fn wait_for(what: &str, timeout: Duration, mut done: impl FnMut() -> bool) {
     }
 }
 
-#[test]
-fn flock_train_restarts_a_killed_learner_from_its_checkpoint_and_a_killed_follower() {
-    let dir = fresh_dir("supervisor");
-    let run = dir.join("run");
-    let train: Child = Command::new(support::flock())
+/// Kills the run's learner (SIGKILL) and waits until the supervisor has started a new one.
+fn kill_the_learner(train: u32) {
+    let learner = child_pid(train, "/flock learner ").expect("the learner runs");
+    kill9(&learner);
+    wait_for("a new learner", Duration::from_secs(20), || {
+        child_pid(train, "/flock learner ").is_some_and(|p| p != learner)
+    });
+}
+
+fn start_supervised_run(run: &Path) -> Child {
+    Command::new(support::flock())
         .args(["train", "--method", "cacer", "--followers", "2", "--episodes", "600", "--checkpoint-every", "20"])
         .arg("--out")
-        .arg(&run)
+        .arg(run)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
-        .unwrap();
+        .unwrap()
+}
+
+/// Every transition of a summary accounted for, per follower and in total.
+fn assert_counts_add_up(s: &serde_json::Value) {
+    let n = |v: &serde_json::Value, k: &str| v[k].as_u64().unwrap_or_else(|| panic!("{k} in {v}"));
+    for f in s["transitions_per_follower"].as_array().unwrap() {
+        assert_eq!(
+            n(f, "sent"),
+            n(f, "taken") + n(f, "dropped") + n(f, "untaken_at_exit") + n(f, "lost_with_killed_processes"),
+            "{f}"
+        );
+    }
+    assert_eq!(
+        n(s, "transitions_sent"),
+        n(s, "transitions_received")
+            + n(s, "transitions_rejected")
+            + n(s, "transitions_dropped")
+            + n(s, "transitions_lost_with_killed_followers"),
+        "{s}"
+    );
+    assert_eq!(s["transitions_lost_with_killed_learners"], 0, "{s}");
+}
+
+#[test]
+fn a_learner_killed_twice_loses_no_transition() {
+    let dir = fresh_dir("learner-killed");
+    let run = dir.join("run");
+    let train = start_supervised_run(&run);
     let pid = train.id();
     let _guard = support::InterruptOnPanic(pid);
     let checkpoint = run.join("checkpoint.safetensors");
     wait_for("the first checkpoint", Duration::from_secs(60), || checkpoint.exists());
-    let learner = child_pid(pid, "/flock learner ").expect("the learner runs");
-    kill9(&learner);
-    // The new learner takes over (another PID), then a follower dies too.
-    wait_for("a new learner", Duration::from_secs(20), || {
-        child_pid(pid, "/flock learner ").is_some_and(|p| p != learner)
-    });
-    // (While no learner runs, the simulator flies on fast: kill at once.)
+    kill_the_learner(pid);
+    // Let the new one resume and take the followers' outboxes, then again.
+    std::thread::sleep(Duration::from_secs(2));
+    kill_the_learner(pid);
+    let out = train.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let s = summary(&run);
+    assert_eq!(s["restarts"], serde_json::json!({"learner": 2}), "{s}");
+    assert!(s["learner"]["resumed_at_episodes"].as_u64().is_some(), "{s}");
+    // Every transition the followers sent was inserted, once: the whole budget.
+    assert_eq!(s["transitions_sent"], 600 * 30, "{s}");
+    assert_eq!(s["transitions_received"], 600 * 30, "{s}");
+    assert_eq!(s["learner"]["episodes"], 600, "{s}");
+    assert_eq!(s["learner"]["per_follower"], serde_json::json!([0, 9000, 9000]), "{s}");
+    assert_counts_add_up(&s);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn flock_train_restarts_a_killed_learner_from_its_checkpoint_and_a_killed_follower() {
+    let dir = fresh_dir("supervisor");
+    let run = dir.join("run");
+    let train = start_supervised_run(&run);
+    let pid = train.id();
+    let _guard = support::InterruptOnPanic(pid);
+    let checkpoint = run.join("checkpoint.safetensors");
+    wait_for("the first checkpoint", Duration::from_secs(60), || checkpoint.exists());
+    kill_the_learner(pid);
+    // The new learner takes over, then a follower dies too.
     kill9(&child_pid(pid, "--id 2 --train").expect("follower 2 runs"));
     let out = train.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
@@ -106,13 +163,22 @@ fn flock_train_restarts_a_killed_learner_from_its_checkpoint_and_a_killed_follow
     let resumed = s["learner"]["resumed_at_episodes"].as_u64().expect("the learner resumed from a checkpoint");
     // (Not a multiple of 2: one follower's transitions can run episodes ahead of the other's.)
     assert!(resumed >= 20, "resumed at {resumed}");
-    // Training went on after the restart: the budget's episodes, minus what the killed
-    // learner held since its checkpoint and what was flown while no learner ran.
+    // Training went on after the restart: the budget's episodes, minus what died with the
+    // killed follower.
     let episodes = s["learner"]["episodes"].as_u64().unwrap();
     assert!(episodes > resumed + 100, "{s}");
     assert!(episodes <= 600);
     assert!(s["updates"].as_u64().unwrap() > 3000, "{s}");
     assert_eq!(s["simulator"]["steps"], 300 * 30);
+    // The dead follower's transitions are counted from what the learner took of them, and
+    // the summary says which process died and when.
+    let died = s["followers_died"].as_array().unwrap();
+    assert_eq!(died.len(), 1, "{s}");
+    assert_eq!(died[0]["follower"], 2);
+    assert!(died[0]["died_at_s"].as_f64().unwrap() > 0.0);
+    let f2 = &s["transitions_per_follower"][1];
+    assert_eq!((f2["follower"].as_u64(), f2["died"].as_u64()), (Some(2), Some(1)), "{s}");
+    assert_counts_add_up(&s);
     for f in ["policy.safetensors", "curve.csv", "checkpoint.safetensors"] {
         assert!(run.join(f).exists(), "{f}");
     }

@@ -19,6 +19,69 @@ use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+/// One follower process of the run.
+#[derive(Debug, Clone)]
+struct FollowerProcess {
+    follower: u32,
+    sender: u64,
+    /// Seconds into the run when it died (None: it ran to the end).
+    died_at_s: Option<f64>,
+}
+
+/// Where one follower's transitions went, over all of its processes.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+struct FollowerAccount {
+    follower: u32,
+    /// Made: by the processes that reported, and (as far as the learner saw them numbered)
+    /// by those that died.
+    sent: u64,
+    /// Taken by the learner (inserted, or refused and counted).
+    taken: u64,
+    /// Dropped because an outbox was full.
+    dropped: u64,
+    /// Not taken when its last process exited.
+    untaken_at_exit: u64,
+    /// Numbered by a process that died but never taken (they died with it).
+    lost_with_killed_processes: u64,
+    /// Processes of this follower that died.
+    died: u32,
+}
+
+/// Each follower's account from the reports of its processes that finished and, for those
+/// that died, the learner's count of what it took from them.
+fn account(procs: &[FollowerProcess], reports: &[serde_json::Value], learner: &serde_json::Value) -> Vec<FollowerAccount> {
+    let num = |v: &serde_json::Value, k: &str| v[k].as_u64().unwrap_or(0);
+    let taken_by_learner = |sender: u64| {
+        learner["senders"].as_array().and_then(|v| v.iter().find(|s| num(s, "sender") == sender)).cloned()
+    };
+    let mut out: Vec<FollowerAccount> = Vec::new();
+    for p in procs {
+        let k = p.follower;
+        if !out.iter().any(|a| a.follower == k) {
+            out.push(FollowerAccount { follower: k, ..Default::default() });
+        }
+        let a = out.iter_mut().find(|a| a.follower == k).expect("pushed above");
+        let learned = taken_by_learner(p.sender);
+        a.taken += learned.as_ref().map_or(0, |s| num(s, "taken"));
+        match reports.iter().find(|r| num(r, "sender") == p.sender) {
+            Some(r) => {
+                a.sent += num(r, "transitions_sent");
+                a.dropped += num(r, "transitions_dropped");
+                a.untaken_at_exit += num(r, "transitions_untaken");
+            }
+            None => {
+                // Died: its report died with it; the learner saw how many it had numbered.
+                let (numbered, taken) = learned.map_or((0, 0), |s| (num(&s, "numbered"), num(&s, "taken")));
+                a.sent += numbered;
+                a.lost_with_killed_processes += numbered - taken.min(numbered);
+                a.died += 1;
+            }
+        }
+    }
+    out.sort_by_key(|a| a.follower);
+    out
+}
+
 /// Restarts allowed per process before the run gives up.
 pub const MAX_RESTARTS: u32 = 3;
 
@@ -233,9 +296,15 @@ pub fn run(a: TrainArgs) -> Result<()> {
         }
         Ok(c)
     };
-    let follower_cmd = |k: u64| -> Result<Command> {
+    // Every follower process this run starts: (follower id, its sender number, when it
+    // died). The learner counts what it took per sender, so the transitions of a follower
+    // that died are still accounted for.
+    let mut follower_processes: Vec<FollowerProcess> = Vec::new();
+    let follower_cmd = |k: u64, follower_processes: &mut Vec<FollowerProcess>| -> Result<Command> {
+        let sender = messages::reliable::new_sender_id();
+        follower_processes.push(FollowerProcess { follower: k as u32, sender, died_at_s: None });
         let mut c = with("follower")?;
-        c.args(["--id", &k.to_string(), "--train"]);
+        c.args(["--id", &k.to_string(), "--train", "--sender", &sender.to_string()]);
         if a.deterministic {
             c.arg("--deterministic");
         }
@@ -263,7 +332,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
     forward_learner_stderr(&mut flock.0[1].1, progress.clone());
     flock.spawn("leader", &mut with("leader")?)?;
     for k in 1..=n {
-        flock.spawn(&format!("follower {k}"), &mut follower_cmd(k)?)?;
+        flock.spawn(&format!("follower {k}"), &mut follower_cmd(k, &mut follower_processes)?)?;
     }
     let mode = if a.deterministic { "deterministic" } else { "free running" };
     eprintln!(
@@ -305,7 +374,14 @@ pub fn run(a: TrainArgs) -> Result<()> {
             let mut cmd = match name.as_str() {
                 "learner" => learner_cmd(checkpoint.exists())?,
                 "leader" => with("leader")?,
-                f => follower_cmd(f.trim_start_matches("follower ").parse()?)?,
+                f => {
+                    let k: u32 = f.trim_start_matches("follower ").parse()?;
+                    // The newest process of follower k is the one that died.
+                    if let Some(dead) = follower_processes.iter_mut().rev().find(|p| p.follower == k) {
+                        dead.died_at_s = Some(started.elapsed().as_secs_f64());
+                    }
+                    follower_cmd(k as u64, &mut follower_processes)?
+                }
             };
             eprintln!("flock: the {name} died ({status}); starting it again ({} of {MAX_RESTARTS})", restarts[i]);
             // Its ports would count against the services' limits until removed.
@@ -341,14 +417,18 @@ pub fn run(a: TrainArgs) -> Result<()> {
         .collect::<Result<_, _>>()
         .context("follower reports")?;
     let num = |v: &serde_json::Value, k: &str| v[k].as_u64().unwrap_or(0);
-    let sent: u64 = followers.iter().map(|f| num(f, "transitions_sent")).sum();
-    let dropped: u64 = followers.iter().map(|f| num(f, "transitions_dropped")).sum();
     // The learner's counter is cumulative over the run; this invocation's share:
     let received = num(&learner_report, "transitions").saturating_sub(p.transitions_before);
     let rejected: u64 = ["rejected_protocol", "rejected_values", "rejected_follower", "rejected_family"]
         .iter()
         .map(|k| num(&learner_report, k))
         .sum();
+    let accounts = account(&follower_processes, &followers, &learner_report);
+    let total = |f: fn(&FollowerAccount) -> u64| accounts.iter().map(f).sum::<u64>();
+    let (sent, dropped) = (total(|a| a.sent), total(|a| a.dropped));
+    let untaken = total(|a| a.untaken_at_exit + a.lost_with_killed_processes);
+    // Whatever else is missing went with a killed learner (0 while the outboxes held it).
+    let lost_with_learners = sent.saturating_sub(received + rejected + dropped + untaken);
     let seconds = started.elapsed().as_secs_f64();
     let mut simulator: serde_json::Value = serde_json::from_str(sim_out.trim()).unwrap_or_default();
     if let Some(o) = simulator.as_object_mut() {
@@ -357,8 +437,10 @@ pub fn run(a: TrainArgs) -> Result<()> {
     let names: Vec<&str> = flock.0.iter().map(|(n, _)| n.as_str()).collect();
     let restarted: serde_json::Map<String, serde_json::Value> =
         names.iter().zip(&restarts).filter(|(_, r)| **r > 0).map(|(n, r)| (n.to_string(), (*r).into())).collect();
-    let learner_restarts = restarts[1];
-    let follower_restarts: u32 = restarts[3..].iter().sum();
+    let died: Vec<serde_json::Value> = follower_processes
+        .iter()
+        .filter_map(|f| f.died_at_s.map(|t| serde_json::json!({"follower": f.follower, "sender": f.sender, "died_at_s": t})))
+        .collect();
     let summary = serde_json::json!({
         "method": p.method.name(),
         "seed": p.seed,
@@ -369,26 +451,34 @@ pub fn run(a: TrainArgs) -> Result<()> {
         "updates": num(&learner_report, "updates"),
         "seconds": seconds,
         "restarts": restarted,
+        "followers_died": died,
         "learner": learner_report,
         "followers": followers,
         "simulator": simulator,
+        "transitions_per_follower": accounts,
         "transitions_sent": sent,
         "transitions_dropped": dropped,
         "transitions_received": received,
         "transitions_rejected": rejected,
-        "transitions_lost_with_killed_learners": if follower_restarts == 0 { sent.saturating_sub(received) } else { 0 },
+        "transitions_lost_with_killed_followers": untaken,
+        "transitions_lost_with_killed_learners": lost_with_learners,
     });
     evaluate_into_summary(&p.cfg.sim(), &policy_path, &p.dir, n as usize, summary)?;
     println!("processes   simulator, leader, learner, {n} follower(s); {seconds:.1} s");
-    println!("transitions {sent} sent, {received} inserted by the learner, {dropped} dropped (no learner)");
+    println!(
+        "transitions {sent} sent, {received} inserted by the learner, {rejected} rejected, {dropped} dropped (outbox full), \
+         {untaken} lost with killed followers, {lost_with_learners} lost with killed learners"
+    );
     if !restarted.is_empty() {
         println!("restarts    {}", serde_json::Value::Object(restarted));
     }
-    // Every transition sent reached the learner's buffers, unless a learner was killed (its
-    // transitions since the last checkpoint are gone; counted above) or a follower (its
-    // report died with it).
-    if learner_restarts == 0 && follower_restarts == 0 {
-        ensure!(sent == received, "{} transition(s) sent were not received", sent.abs_diff(received));
-    }
+    // Every transition sent is accounted for: inserted, refused, dropped from a full outbox,
+    // or gone with a follower that died holding it. A killed learner costs nothing: the
+    // followers hold what it had not yet written into a checkpoint.
+    ensure!(
+        lost_with_learners == 0 && sent == received + rejected + dropped + untaken,
+        "{} transition(s) sent are unaccounted for",
+        sent.abs_diff(received + rejected + dropped + untaken)
+    );
     Ok(())
 }

@@ -33,6 +33,15 @@ pub struct Args {
     /// publishes after the previous step, waiting for them.
     #[arg(long, requires = "train")]
     deterministic: bool,
+    /// With --train: transitions held until the learner has them in a checkpoint (a
+    /// restarted learner gets them again); when full, the oldest is dropped and counted.
+    #[arg(long, default_value_t = process::DEFAULT_OUTBOX as u64, requires = "train",
+          value_parser = clap::value_parser!(u64).range(1..=16_777_216))]
+    outbox: u64,
+    /// With --train: the number this process gives its transitions (a launcher that starts
+    /// followers again tells their processes apart by it) [default: a random one].
+    #[arg(long, requires = "train", value_parser = clap::value_parser!(u64).range(1..))]
+    sender: Option<u64>,
     /// How long to wait for the simulator, and for each next step (milliseconds).
     #[arg(long, default_value_t = 30_000)]
     timeout_ms: u64,
@@ -90,15 +99,16 @@ pub fn main(a: Args) -> ExitCode {
             id: a.id,
             mode,
             timeout: Duration::from_millis(a.timeout_ms),
+            outbox: a.outbox as usize,
+            sender: a.sender,
         };
         Ok(process::run(&cfg, &o)?)
     };
     match run() {
         Ok(r) => {
-            println!(
-                "{{\"follower\":{},\"steps\":{},\"transitions_sent\":{},\"transitions_dropped\":{},\"weights_version\":{}}}",
-                a.id, r.steps, r.transitions_sent, r.transitions_dropped, r.weights_version
-            );
+            let mut v = serde_json::to_value(r).expect("a report serialises");
+            v["follower"] = a.id.into();
+            println!("{v}");
             ExitCode::SUCCESS
         }
         Err(e) => {

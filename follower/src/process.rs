@@ -7,15 +7,24 @@ use crate::PolicyKind;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
 use messages::bus::{Bus, BusError, Hello, Ipc, Topic, deliver, send, wait};
-use messages::{RollCommand, Tick, TransitionMsg, check_protocol, flags};
+use messages::reliable::{Outbox, new_sender_id};
+use messages::{DurableAck, RollCommand, Tick, TransitionMsg, check_protocol, flags};
 use nn::{Activation, MlpSpec, Workspace};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use simulator::process::episode_of;
 use simulator::{Observation, Purpose, SimConfig, UavState, mdp};
-use std::time::Duration;
+use std::time::{Duration, Instant};
+
+/// Transitions a follower holds until the learner has them in a checkpoint, by default
+/// (about 8 MB; at 30 transitions per episode, 2,184 episodes without a learner).
+pub const DEFAULT_OUTBOX: usize = 65_536;
+
+/// How long a follower, at the end of the run, waits for the learner to take what it holds.
+pub const FLUSH_LIMIT: Duration = Duration::from_secs(10);
 
 /// What the follower flies with.
 #[derive(Debug, Clone)]
@@ -36,16 +45,28 @@ pub struct FollowerProcessOptions {
     pub id: u32,
     pub mode: Mode,
     pub timeout: Duration,
+    /// Train mode: transitions held until durable ([`DEFAULT_OUTBOX`]); when full, the
+    /// oldest is dropped and counted.
+    pub outbox: usize,
+    /// Train mode: the sender number of its transitions (None: a random one).
+    pub sender: Option<u64>,
 }
 
 /// What one follower process did.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct FollowerReport {
     pub steps: u64,
+    /// Transitions made (each counted once, however often it was sent again).
     pub transitions_sent: u64,
-    /// Transitions dropped because no learner took them within its patience (counted,
-    /// never silently lost).
+    /// Transitions dropped because the outbox was full (no learner took them for long):
+    /// counted, never silently lost.
     pub transitions_dropped: u64,
+    /// Sends made again (a learner that started again from its checkpoint, a gap).
+    pub transitions_resent: u64,
+    /// Transitions no learner had taken when this follower exited (lost with it).
+    pub transitions_untaken: u64,
+    /// This process's sender number (the learner counts what it took per sender).
+    pub sender: u64,
     /// Newest weights version the follower flew with (Train mode).
     pub weights_version: u64,
 }
@@ -86,8 +107,13 @@ pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<FollowerReport
             let b = *b.payload();
             check_protocol(&b.tick)?;
             if b.tick.flags & flags::SHUTDOWN != 0 {
-                if let Brain::Learn(l) = &brain {
+                if let Brain::Learn(l) = &mut brain {
+                    l.flush()?;
                     report.weights_version = l.version;
+                    report.transitions_dropped = l.outbox.dropped_full;
+                    report.transitions_resent = l.outbox.resent;
+                    report.transitions_untaken = l.untaken();
+                    report.sender = l.outbox.sender();
                 }
                 return Ok(report);
             }
@@ -118,10 +144,8 @@ pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<FollowerReport
                     policy.as_mut().expect("built above").command(&z)
                 }
                 Brain::Learn(l) => {
-                    match l.step(&b.tick, ep, &z)? {
-                        Some(true) => report.transitions_sent += 1,
-                        Some(false) => report.transitions_dropped += 1,
-                        None => {}
+                    if l.step(&b.tick, ep, &z)? {
+                        report.transitions_sent += 1;
                     }
                     l.command
                 }
@@ -169,6 +193,9 @@ struct Learning {
     timeout: Duration,
     transitions: Publisher<Ipc, TransitionMsg, ()>,
     transition_ev: Notifier<Ipc>,
+    /// Every transition until the learner has it in a checkpoint.
+    outbox: Outbox<TransitionMsg>,
+    acks: Subscriber<Ipc, [DurableAck], ()>,
     /// The actor's shape: its parameters are the blob in shared memory, read where they lie.
     actor: MlpSpec,
     ws: Workspace,
@@ -201,6 +228,8 @@ impl Learning {
             timeout: o.timeout,
             transitions: bus.transition_publisher()?,
             transition_ev: bus.notifier(Topic::Transition)?,
+            outbox: Outbox::new(o.sender.unwrap_or_else(new_sender_id), o.outbox.max(1)),
+            acks: bus.ack_subscriber()?,
             actor: spec.clone(),
             ws: Workspace::new(),
             scale: nn::spec_input_scale(),
@@ -236,11 +265,52 @@ impl Learning {
         Ok(true)
     }
 
+    /// Reads the learner's acknowledgements (forgets what is durable, goes back to what it
+    /// misses), then sends what the outbox holds unsent, as far as the learner takes it.
+    fn pump(&mut self) -> Result<(), BusError> {
+        let now = Instant::now();
+        let rx = |e: iceoryx2::port::ReceiveError| BusError::Iceoryx { context: "receive acks".into(), message: e.to_string() };
+        while let Some(s) = self.acks.receive().map_err(rx)? {
+            if let Some(a) = s.payload().iter().find(|a| a.sender == self.outbox.sender()) {
+                self.outbox.ack(&a.ack(), now);
+            }
+        }
+        self.outbox.resend_if_stalled(now);
+        // At most a learner's buffer's worth at a time (a rewind may hold many more).
+        for (h, mut t) in self.outbox.to_put(512, now) {
+            (t.sender, t.seq, t.floor) = (h.sender, h.seq, h.floor);
+            if !deliver(&self.transitions, &self.transition_ev, t, &mut self.learner_patient)? {
+                // No learner takes it now: it stays in the outbox for the next one.
+                self.outbox.unput(h.seq);
+                break;
+            }
+        }
+        Ok(())
+    }
+
+    /// The end of the run: sends what is left until the learner has taken everything (or
+    /// [`FLUSH_LIMIT`] passed).
+    fn flush(&mut self) -> Result<(), BusError> {
+        let start = Instant::now();
+        loop {
+            self.pump()?;
+            if self.outbox.all_taken() || start.elapsed() > FLUSH_LIMIT {
+                return Ok(());
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
+    /// Transitions no learner has taken (at the end: lost with this process).
+    fn untaken(&self) -> u64 {
+        if self.outbox.all_taken() { 0 } else { self.outbox.untaken() }
+    }
+
     /// One step: send the previous step's transition now that its reward and next state
-    /// are known (Some(delivered) if there was one), and choose this step's command (none
-    /// is due at the end of an episode; the ack carries the last one).
-    fn step(&mut self, tick: &Tick, ep: simulator::EpisodeId, z: &Observation) -> Result<Option<bool>, BusError> {
-        let mut sent = None;
+    /// are known (true if there was one), and choose this step's command (none is due at
+    /// the end of an episode; the ack carries the last one).
+    fn step(&mut self, tick: &Tick, ep: simulator::EpisodeId, z: &Observation) -> Result<bool, BusError> {
+        let mut sent = false;
         // The previous step's transition, now that its reward and next state are known.
         if let Some((prev, z_prev, a_prev, v_prev)) = self.pending.take()
             && prev.family == tick.family
@@ -258,9 +328,12 @@ impl Learning {
                 reward: mdp::reward(z, &self.reward) as f32,
                 z_next: z.map(|v| v as f32),
                 weights_version: v_prev,
+                ..Default::default()
             };
-            sent = Some(deliver(&self.transitions, &self.transition_ev, t, &mut self.learner_patient)?);
+            self.outbox.push(t);
+            sent = true;
         }
+        self.pump()?;
         if tick.flags & flags::EPISODE_END != 0 {
             return Ok(sent);
         }

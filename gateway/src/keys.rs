@@ -11,6 +11,10 @@ pub const METRICS: &str = "learner/metrics";
 /// Learner side -> flock side: transitions it has taken from the network so far (u64 LE),
 /// every 200 ms: what was sent and never acknowledged was lost in transit, and is counted.
 pub const ACK: &str = "learner/ack";
+/// Learner host -> flock host: the learner's acknowledgements to each follower process (a
+/// `[DurableAck]` slice: what it took, what is in a checkpoint), put as the learner
+/// publishes them; the flock host's gateway publishes them to its followers.
+pub const DURABLE: &str = "learner/durable";
 
 #[derive(Debug, Clone)]
 pub struct Keys {

@@ -18,10 +18,11 @@
 pub mod cli;
 pub mod config;
 pub mod keys;
-pub mod reliable;
+/// The go-back-N scheme of the transitions (shared with the followers and the learner).
+pub use messages::reliable;
 
 use anyhow::{Result, bail};
-use messages::bus::{Bus, Topic, deliver, publish_weights, refresh, wait};
+use messages::bus::{Bus, Topic, deliver, publish_acks, publish_weights, refresh, wait};
 use messages::wire::{self, Wire};
 use messages::{LeaderBroadcast, LearnerMetricsMsg, TransitionMsg, flags};
 use reliable::{Ack, Inbox, Outbox, SeqHeader, Verdict};
@@ -145,7 +146,7 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
     let newest_weights: Arc<Mutex<Option<Vec<u8>>>> = Arc::new(Mutex::new(None));
     // Network -> shared memory: one subscriber per key, one thread that writes locally.
     let wanted: Vec<&str> = match o.side {
-        Side::Flock => vec![keys::WEIGHTS, keys::METRICS, keys::COMMAND],
+        Side::Flock => vec![keys::WEIGHTS, keys::METRICS, keys::DURABLE, keys::COMMAND],
         Side::Learner => vec![keys::STATE, keys::TRANSITION],
         Side::Followers => vec![keys::BROADCAST],
     };
@@ -210,7 +211,7 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
     }
     // Flock side: transitions go through the outbox (one thread fills it from shared memory
     // and never blocks, one puts them and may wait on the network).
-    let outbox = Arc::new((Mutex::new(Outbox::new(sender_id(), o.outbox.max(1))), Condvar::new()));
+    let outbox = Arc::new((Mutex::new(Outbox::new(reliable::new_sender_id(), o.outbox.max(1))), Condvar::new()));
     if o.side == Side::Flock {
         let publisher = session
             .declare_publisher(keys.of(keys::TRANSITION))
@@ -225,7 +226,7 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
     // Shared memory -> network: a thread per local topic, each asleep on its event.
     let outgoing: Vec<&str> = match o.side {
         Side::Flock => vec![keys::STATE, keys::BROADCAST],
-        Side::Learner => vec![keys::WEIGHTS, keys::METRICS],
+        Side::Learner => vec![keys::WEIGHTS, keys::METRICS, keys::DURABLE],
         Side::Followers => vec![keys::COMMAND],
     };
     for suffix in outgoing {
@@ -346,12 +347,6 @@ struct Incoming {
 
 /// This gateway's identity as a sender of transitions: different for every start, so that a
 /// restarted flock host's numbers are never taken for an old one's.
-fn sender_id() -> u64 {
-    use std::hash::BuildHasher;
-    let t = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos());
-    std::collections::hash_map::RandomState::new().hash_one((std::process::id(), t))
-}
-
 /// The outbox and the condition its sender sleeps on.
 type SharedOutbox = (Mutex<Outbox>, Condvar);
 
@@ -472,6 +467,8 @@ fn write_local(
     let mut weights = None;
     let weights_ev = bus.notifier(Topic::Weights)?;
     let metrics = if side == Side::Flock { Some(bus.metrics_publisher()?) } else { None };
+    // Opened when the first slice comes (its length is the number of followers).
+    let mut durable = None;
     let transitions = if side == Side::Learner { Some(bus.transition_publisher()?) } else { None };
     // Opened when the first one comes (only a formation's followers' host sends them).
     let mut command = None;
@@ -513,6 +510,17 @@ fn write_local(
                     }
                     Err(_) => false,
                 },
+            },
+            keys::DURABLE => match wire::decode_acks(&bytes) {
+                Ok(acks) => {
+                    if durable.as_ref().is_none_or(|(n, _)| *n < acks.len()) {
+                        durable = Some((acks.len(), bus.ack_publisher(acks.len())?));
+                    }
+                    let (_, p) = durable.as_ref().expect("opened above");
+                    publish_acks(p, &acks)?;
+                    true
+                }
+                Err(_) => false,
             },
             keys::METRICS => match LearnerMetricsMsg::decode(&bytes) {
                 Ok(m) => {
@@ -678,6 +686,16 @@ fn read_local(
                     put(bytes.clone())?;
                 }
                 matched = now;
+            }
+        }
+        keys::DURABLE => {
+            // Acknowledgements have no event service either.
+            let sub = bus.ack_subscriber()?;
+            while !done() {
+                while let Some(s) = sub.receive().map_err(|e| anyhow::anyhow!("receive acks: {e}"))? {
+                    put(wire::encode_acks(s.payload()))?;
+                }
+                std::thread::sleep(Duration::from_millis(50));
             }
         }
         keys::METRICS => {

@@ -8,7 +8,8 @@ use crate::config::LearnerConfig;
 use crate::curve::Curve;
 use crate::method::{self, Method, MethodKind};
 use crate::schedule::Schedule;
-use messages::{FAMILY_TRAIN, TransitionMsg, check_protocol};
+use messages::reliable::{Inbox, SenderState, Verdict};
+use messages::{DurableAck, FAMILY_TRAIN, TransitionMsg, check_protocol};
 use replay::Transition;
 use simulator::SimConfig;
 use std::path::Path;
@@ -55,6 +56,23 @@ pub struct LearnerReport {
     /// Stopped by Ctrl-C or SIGTERM before the simulator's final state (policy, curve and
     /// checkpoint were still written).
     pub interrupted: bool,
+    /// Numbered transitions that came again after they were taken (a follower's resend).
+    pub duplicates: u64,
+    /// Numbered transitions that came after a missing one (ignored; sent again after it).
+    pub out_of_order: u64,
+    /// What was taken from each follower process (sender), over the whole run.
+    pub senders: Vec<SenderCount>,
+}
+
+/// Transitions taken from one follower process.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct SenderCount {
+    pub follower: u32,
+    pub sender: u64,
+    /// Taken (inserted, or refused and counted), each once.
+    pub taken: u64,
+    /// The highest number seen + 1: how many it had made, as far as the learner knows.
+    pub numbered: u64,
 }
 
 impl LearnerReport {
@@ -79,6 +97,8 @@ pub struct Intake {
     ended: Vec<Option<u64>>,
     /// Mean reward per step of the latest follower-episode that ended.
     pub last_episode_g: f64,
+    /// Each follower process's numbered transitions, in order, once.
+    inbox: Inbox,
 }
 
 impl Intake {
@@ -102,6 +122,7 @@ impl Intake {
             sums: vec![(u64::MAX, 0.0); followers],
             ended: vec![None; followers],
             last_episode_g: f64::NAN,
+            inbox: Inbox::default(),
         })
     }
 
@@ -133,6 +154,49 @@ impl Intake {
             return Err(Refusal::Family);
         }
         Ok(())
+    }
+
+    /// A numbered transition in the order of its sender: taken once, in order (a resend of
+    /// one taken before is a duplicate; one after a missing one is out of order, and the
+    /// next acknowledgement asks for the missing one). Unnumbered ones are always taken.
+    pub fn offer(&mut self, t: &TransitionMsg) -> Verdict {
+        let Some(h) = t.seq_header() else { return Verdict::Take };
+        let v = self.inbox.offer(&h);
+        let r = &mut self.report;
+        let entry = match r.senders.iter().position(|s| s.sender == h.sender) {
+            Some(i) => &mut r.senders[i],
+            None => {
+                r.senders.push(SenderCount { follower: t.follower, sender: h.sender, ..Default::default() });
+                r.senders.last_mut().expect("just pushed")
+            }
+        };
+        entry.numbered = entry.numbered.max(h.seq + 1);
+        match v {
+            Verdict::Take => {
+                entry.taken += 1;
+                self.inbox.count_taken(h.sender);
+            }
+            Verdict::Duplicate => r.duplicates += 1,
+            Verdict::Gap => r.out_of_order += 1,
+        }
+        v
+    }
+
+    /// Every follower's acknowledgement now: for each follower id, its newest process's.
+    pub fn acks(&mut self) -> Vec<DurableAck> {
+        let mut newest: Vec<Option<u64>> = vec![None; self.followers];
+        for s in &self.report.senders {
+            if (1..=self.followers).contains(&(s.follower as usize)) {
+                newest[s.follower as usize - 1] = Some(s.sender);
+            }
+        }
+        let mut out = Vec::new();
+        for (k, sender) in newest.into_iter().enumerate() {
+            if let Some(a) = sender.and_then(|s| self.inbox.ack_of(s)) {
+                out.push(DurableAck::of(k as u32 + 1, &a));
+            }
+        }
+        out
     }
 
     /// Counts a refusal.
@@ -247,9 +311,21 @@ impl Intake {
         );
         ck.put_u64("learner.per_follower", &r.per_follower);
         ck.put_f64("learner.update_credit", &[self.credit]);
+        // Where each follower process stands: [sender, follower, taken, numbered] each, and
+        // the next number the inbox takes (everything before it is in this checkpoint).
+        let states = self.inbox.senders();
+        let mut senders = Vec::new();
+        for c in &self.report.senders {
+            let expected = states.iter().find(|s| s.sender == c.sender).map_or(0, |s| s.expected);
+            senders.extend([c.sender, c.follower as u64, c.taken, c.numbered, expected]);
+        }
+        ck.put_u64("learner.senders", &senders);
+        ck.put_u64("learner.order", &[r.duplicates, r.out_of_order]);
         self.curve.save(&mut ck);
         self.method.save(&mut ck);
         ck.save(path)?;
+        // Only now is it durable: the followers may forget it.
+        self.inbox.all_processed();
         self.report.checkpoints += 1;
         Ok(())
     }
@@ -304,6 +380,23 @@ impl Intake {
         }
         r.per_follower = per.to_vec();
         r.resumed_at_episodes = Some(r.episodes);
+        // (Checkpoints older than the numbered transitions have neither: nothing to restore.)
+        if ck.has_array("learner.senders") {
+            let v = ck.u64("learner.senders")?;
+            if v.len() % 5 != 0 {
+                return Err(bad("learner.senders", format!("{} values, not groups of 5", v.len())));
+            }
+            let mut states = Vec::new();
+            for g in v.chunks_exact(5) {
+                let (sender, follower, taken, numbered, expected) = (g[0], g[1] as u32, g[2], g[3], g[4]);
+                r.senders.push(SenderCount { follower, sender, taken, numbered });
+                states.push(SenderState { sender, expected, processed: expected, taken });
+            }
+            i.inbox = Inbox::restore(&states);
+            if let [d, o] = ck.u64("learner.order")? {
+                (i.report.duplicates, i.report.out_of_order) = (*d, *o);
+            }
+        }
         i.credit = ck.f64("learner.update_credit")?.first().copied().unwrap_or(0.0);
         i.curve = Curve::load(&ck, i.report.episodes)?;
         Ok(i)

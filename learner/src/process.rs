@@ -19,7 +19,8 @@ pub use crate::intake::LearnerReport;
 use crate::method::{self, MethodKind};
 use crate::schedule::Schedule;
 use crate::trainer::policy_file;
-use messages::bus::{Bus, BusError, Topic, publish_weights, refresh, wait};
+use messages::bus::{Bus, BusError, Topic, publish_acks, publish_weights, refresh, wait};
+use messages::reliable::Verdict;
 use messages::{PROTOCOL_VERSION, TransitionMsg, WeightsHeader, flags};
 use simulator::SimConfig;
 use std::collections::BTreeMap;
@@ -56,6 +57,13 @@ pub struct LearnerProcessOptions {
     /// the end of a run.
     pub stop: Arc<AtomicBool>,
 }
+
+/// How often the learner tells the followers where it stands with their transitions.
+const ACK_EVERY: Duration = Duration::from_millis(100);
+
+/// After the simulator's final state, the learner ends once no transition came for this
+/// long (followers send what they still hold first, some of it again).
+const END_QUIET: Duration = Duration::from_millis(300);
 
 /// How long a stopping learner keeps inserting transitions already queued for it.
 pub const DRAIN_LIMIT: Duration = Duration::from_secs(3);
@@ -120,6 +128,10 @@ pub fn run(
     let weights = bus.weights_publisher(intake.method().actor().params().len())?;
     let weights_ev = bus.notifier(Topic::Weights)?;
     let metrics = bus.metrics_publisher()?;
+    let acks = bus.ack_publisher(o.followers)?;
+    let mut acked_at = Instant::now();
+    // A resumed learner says at once where its checkpoint stands.
+    let mut ack_due = true;
     // At each follower-episode's end: for recordings (lossy by design: newest wins).
     let send_metrics =
         |i: &Intake, t: &TransitionMsg| metrics.send_copy(i.metrics_msg(t)).map(|_| ()).map_err(rx("send metrics"));
@@ -146,9 +158,24 @@ pub fn run(
     let mut held: BTreeMap<(u64, u32), Vec<TransitionMsg>> = BTreeMap::new();
     let mut held_since = Instant::now();
     let mut shutdown = false;
-    let mut final_look = false;
     let mut last_heard = Instant::now();
     let mut last_progress = Instant::now();
+    let mut checkpoints_acked = intake.report.checkpoints;
+    // The followers hear where their transitions stand: after a checkpoint and a gap at
+    // once, otherwise every ACK_EVERY (also while a busy learner drains its queue).
+    let mut tell_followers = |i: &mut Intake, due: &mut bool| -> Result<(), BusError> {
+        if i.report.checkpoints > checkpoints_acked {
+            checkpoints_acked = i.report.checkpoints;
+            *due = true;
+        }
+        if *due || acked_at.elapsed() >= ACK_EVERY {
+            // (A follower that subscribed since the last look is connected only now.)
+            refresh(&acks)?;
+            publish_acks(&acks, &i.acks())?;
+            (*due, acked_at) = (false, Instant::now());
+        }
+        Ok(())
+    };
     // Since when the learner has been asked to stop.
     let mut stopping: Option<Instant> = None;
     loop {
@@ -168,6 +195,14 @@ pub fn run(
             if last_heard.duration_since(last_progress) >= PROGRESS_EVERY {
                 last_progress = last_heard;
                 progress_line(&intake);
+            }
+            match intake.offer(&t) {
+                Verdict::Take => {}
+                Verdict::Duplicate => continue,
+                Verdict::Gap => {
+                    ack_due = true;
+                    continue;
+                }
             }
             if let Err(why) = intake.check(&t) {
                 intake.refuse(why);
@@ -193,6 +228,7 @@ pub fn run(
             if closed {
                 maybe_checkpoint(&mut intake)?;
             }
+            tell_followers(&mut intake, &mut ack_due)?;
             if stopping.is_some_and(|t| t.elapsed() > DRAIN_LIMIT) || (stopping.is_none() && o.stop.load(Ordering::SeqCst))
             {
                 break;
@@ -241,13 +277,9 @@ pub fn run(
                 shutdown = true;
             }
         }
-        if shutdown && !got_any && held.is_empty() {
-            if final_look {
-                break;
-            }
-            // One more look: a transition written just before the final state came.
-            final_look = true;
-            continue;
+        tell_followers(&mut intake, &mut ack_due)?;
+        if shutdown && !got_any && held.is_empty() && last_heard.elapsed() >= END_QUIET {
+            break;
         }
         if !got_any {
             // A follower that subscribed since the last blob gets it (history 1) only once
@@ -275,5 +307,6 @@ pub fn run(
     if let Some(ck) = &o.checkpoint {
         intake.save_checkpoint(ck)?;
     }
+    publish_acks(&acks, &intake.acks())?;
     Ok(intake.report.clone())
 }

@@ -13,7 +13,9 @@
 //! what goes missing. Transitions are different: never overwritten, a full buffer makes the
 //! follower wait (backpressure), so every transition sent is received.
 
-use crate::types::{LeaderBroadcast, LearnerMetricsMsg, RollCommand, TransitionMsg, UavState, WeightsHeader};
+use crate::types::{
+    DurableAck, LeaderBroadcast, LearnerMetricsMsg, RollCommand, TransitionMsg, UavState, WeightsHeader,
+};
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -57,6 +59,8 @@ pub enum Topic {
     Weights,
     /// Learner -> recorders: training metrics.
     Metrics,
+    /// Learner -> followers: what it took, and what is in a checkpoint (durable).
+    Ack,
 }
 
 impl Topic {
@@ -68,6 +72,7 @@ impl Topic {
             Topic::Transition => "learner/transition",
             Topic::Weights => "learner/weights",
             Topic::Metrics => "learner/metrics",
+            Topic::Ack => "learner/ack",
         }
     }
 }
@@ -243,6 +248,20 @@ impl Bus {
                 nodes,
             },
         )?;
+        // Acknowledgements: one slice of every follower's; the newest is all a follower needs
+        // (history 1: a follower that starts late or again gets it at once).
+        let ack = self
+            .node
+            .service_builder(&self.name(Topic::Ack)?)
+            .publish_subscribe::<[DurableAck]>()
+            .max_publishers(1 + SPARE_SUBSCRIBERS)
+            .max_subscribers(subs)
+            .max_nodes(nodes)
+            .subscriber_max_buffer_size(2)
+            .history_size(1)
+            .enable_safe_overflow(true)
+            .create()
+            .map_err(iox("cannot create the ack service"))?;
         // Weights: the newest blob is all a follower needs, so a new one may replace an
         // unread old one; history 1 hands the newest to a follower that joins late.
         let weights = self
@@ -287,6 +306,7 @@ impl Bus {
                 _transition: transition,
                 _weights: weights,
                 _metrics: metrics,
+                _ack: ack,
                 _events: events,
             },
         })
@@ -408,6 +428,23 @@ impl Bus {
         self.open::<LearnerMetricsMsg>(Topic::Metrics)?.subscriber_builder().create().map_err(iox("metrics subscriber"))
     }
 
+    fn open_acks(&self) -> Result<pubsub::PortFactory<Ipc, [DurableAck], ()>, BusError> {
+        self.node
+            .service_builder(&self.name(Topic::Ack)?)
+            .publish_subscribe::<[DurableAck]>()
+            .open()
+            .map_err(iox("open the ack service"))
+    }
+
+    /// The learner's acknowledgements publisher, for `followers` followers.
+    pub fn ack_publisher(&self, followers: usize) -> Result<Publisher<Ipc, [DurableAck], ()>, BusError> {
+        self.open_acks()?.publisher_builder().initial_max_slice_len(followers.max(1)).create().map_err(iox("ack publisher"))
+    }
+
+    pub fn ack_subscriber(&self) -> Result<Subscriber<Ipc, [DurableAck], ()>, BusError> {
+        self.open_acks()?.subscriber_builder().history_request(1).create().map_err(iox("ack subscriber"))
+    }
+
     fn open_weights(&self) -> Result<pubsub::PortFactory<Ipc, [f32], WeightsHeader>, BusError> {
         self.node
             .service_builder(&self.name(Topic::Weights)?)
@@ -442,6 +479,16 @@ pub fn publish_weights(
     Ok(())
 }
 
+/// Publishes every follower's acknowledgement as one slice.
+pub fn publish_acks(p: &Publisher<Ipc, [DurableAck], ()>, acks: &[DurableAck]) -> Result<(), BusError> {
+    if acks.is_empty() {
+        return Ok(());
+    }
+    let sample = p.loan_slice_uninit(acks.len()).map_err(iox("loan an ack slice"))?;
+    sample.write_from_fn(|i| acks[i]).send().map_err(iox("send acks"))?;
+    Ok(())
+}
+
 /// The simulator's ports.
 pub struct SimulatorPorts {
     pub state: Publisher<Ipc, [UavState], ()>,
@@ -461,6 +508,7 @@ struct Services {
     _transition: pubsub::PortFactory<Ipc, TransitionMsg, ()>,
     _weights: pubsub::PortFactory<Ipc, [f32], WeightsHeader>,
     _metrics: pubsub::PortFactory<Ipc, LearnerMetricsMsg, ()>,
+    _ack: pubsub::PortFactory<Ipc, [DurableAck], ()>,
     _events: Vec<event::PortFactory<Ipc>>,
 }
 

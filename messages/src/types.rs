@@ -3,7 +3,7 @@
 use iceoryx2::prelude::*;
 
 /// Bumped whenever any message below changes layout or meaning.
-pub const PROTOCOL_VERSION: u32 = 2;
+pub const PROTOCOL_VERSION: u32 = 3;
 
 /// Bits of `flags`.
 pub mod flags {
@@ -99,7 +99,7 @@ pub struct RollCommand {
 /// One transition (z, a, g, z') of one follower, for the learner's buffers.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("flock.Transition.v1")]
+#[type_name("flock.Transition.v2")]
 pub struct TransitionMsg {
     /// The tick of z (the step the action was taken in).
     pub tick: Tick,
@@ -114,6 +114,64 @@ pub struct TransitionMsg {
     pub z_next: [f32; 6],
     /// Version of the weights that chose the action.
     pub weights_version: u64,
+    /// The follower process that numbered it: a random number, new at every start (0: not
+    /// numbered, taken as it comes, never acknowledged).
+    pub sender: u64,
+    /// Its number: 0, 1, 2, ... per sender (see `reliable`).
+    pub seq: u64,
+    /// The oldest number the sender still holds (it gave up anything older).
+    pub floor: u64,
+}
+
+impl TransitionMsg {
+    /// The numbers it travels with, if it has any.
+    pub fn seq_header(&self) -> Option<crate::reliable::SeqHeader> {
+        (self.sender != 0).then_some(crate::reliable::SeqHeader { sender: self.sender, seq: self.seq, floor: self.floor })
+    }
+}
+
+/// Learner -> followers: where it stands with each follower's numbered transitions
+/// (`reliable::Ack`). The learner publishes all of them as one `[DurableAck]` slice after
+/// every checkpoint, at once when it misses a transition, and a few times a second.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("flock.DurableAck.v1")]
+pub struct DurableAck {
+    pub protocol: u32,
+    pub follower: u32,
+    pub sender: u64,
+    /// Every number below this is in a checkpoint the learner wrote: the sender may forget it.
+    pub durable: u64,
+    /// Transitions of this sender the learner took.
+    pub taken: u64,
+    /// The next number it takes.
+    pub expected: u64,
+    /// 1: a later one arrived, send again from `expected`.
+    pub gap: u64,
+}
+
+impl DurableAck {
+    pub fn of(follower: u32, a: &crate::reliable::Ack) -> DurableAck {
+        DurableAck {
+            protocol: PROTOCOL_VERSION,
+            follower,
+            sender: a.sender,
+            durable: a.processed,
+            taken: a.taken,
+            expected: a.expected,
+            gap: a.gap as u64,
+        }
+    }
+
+    pub fn ack(&self) -> crate::reliable::Ack {
+        crate::reliable::Ack {
+            sender: self.sender,
+            processed: self.durable,
+            taken: self.taken,
+            expected: self.expected,
+            gap: self.gap != 0,
+        }
+    }
 }
 
 /// Learner -> recorders: where training stands, sent at the end of every follower-episode.
@@ -193,6 +251,8 @@ mod tests {
         assert_eq!(std::mem::size_of::<LeaderBroadcast>(), 32 + 5 * 8);
         assert_eq!(std::mem::size_of::<RollCommand>(), 32 + 8 + 3 * 8);
         assert_eq!(std::mem::align_of::<UavState>(), 8);
+        assert_eq!(std::mem::size_of::<TransitionMsg>(), 128);
+        assert_eq!(std::mem::size_of::<DurableAck>(), 48);
     }
 
     #[test]

@@ -160,8 +160,8 @@ impl Wire for RollCommand {
 }
 
 impl Wire for TransitionMsg {
-    const NAME: &'static str = "flock.Transition.v1";
-    const SIZE: usize = 104;
+    const NAME: &'static str = "flock.Transition.v2";
+    const SIZE: usize = 128;
     fn put(&self, w: &mut Writer) {
         put_tick(w, &self.tick);
         w.u32(self.follower);
@@ -171,6 +171,9 @@ impl Wire for TransitionMsg {
         w.f32(self.reward);
         self.z_next.iter().for_each(|v| w.f32(*v));
         w.u64(self.weights_version);
+        w.u64(self.sender);
+        w.u64(self.seq);
+        w.u64(self.floor);
     }
     fn get(r: &mut Reader) -> Self {
         let tick = get_tick(r);
@@ -179,10 +182,46 @@ impl Wire for TransitionMsg {
         let z = std::array::from_fn(|_| r.f32());
         let (action, reward) = (r.f32(), r.f32());
         let z_next = std::array::from_fn(|_| r.f32());
-        TransitionMsg { tick, follower, _pad: 0, z, action, reward, z_next, weights_version: r.u64() }
+        let weights_version = r.u64();
+        let (sender, seq, floor) = (r.u64(), r.u64(), r.u64());
+        TransitionMsg { tick, follower, _pad: 0, z, action, reward, z_next, weights_version, sender, seq, floor }
     }
     fn protocol(&self) -> u32 {
         self.tick.protocol
+    }
+}
+
+/// A `[DurableAck]` slice: the records one after the other.
+pub fn encode_acks(acks: &[DurableAck]) -> Vec<u8> {
+    acks.iter().flat_map(|a| a.encode()).collect()
+}
+
+/// The records of [`encode_acks`]; a length that is not a multiple of the record's, or a
+/// record of another protocol, is refused.
+pub fn decode_acks(bytes: &[u8]) -> Result<Vec<DurableAck>, WireError> {
+    if bytes.is_empty() || bytes.len() % DurableAck::SIZE != 0 {
+        return Err(WireError::Length { what: DurableAck::NAME, found: bytes.len(), expected: DurableAck::SIZE });
+    }
+    bytes.chunks_exact(DurableAck::SIZE).map(DurableAck::decode).collect()
+}
+
+impl Wire for DurableAck {
+    const NAME: &'static str = "flock.DurableAck.v1";
+    const SIZE: usize = 48;
+    fn put(&self, w: &mut Writer) {
+        w.u32(self.protocol);
+        w.u32(self.follower);
+        for v in [self.sender, self.durable, self.taken, self.expected, self.gap] {
+            w.u64(v);
+        }
+    }
+    fn get(r: &mut Reader) -> Self {
+        let (protocol, follower) = (r.u32(), r.u32());
+        let (sender, durable, taken, expected, gap) = (r.u64(), r.u64(), r.u64(), r.u64(), r.u64());
+        DurableAck { protocol, follower, sender, durable, taken, expected, gap }
+    }
+    fn protocol(&self) -> u32 {
+        self.protocol
     }
 }
 
@@ -334,8 +373,14 @@ mod tests {
             reward: -3.5,
             z_next: [6.0, 5.0, 4.0, 3.0, 2.0, 1.0],
             weights_version: 99,
+            sender: 0xfeed,
+            seq: 12,
+            floor: 10,
         };
         assert_eq!(t.encode(), raw(&t));
+        let a = DurableAck { protocol: PROTOCOL_VERSION, follower: 2, sender: 0xfeed, durable: 3, taken: 4, expected: 5, gap: 1 };
+        assert_eq!(a.encode(), raw(&a));
+        assert_eq!(DurableAck::decode(&a.encode()).unwrap(), a);
         let h = WeightsHeader { protocol: PROTOCOL_VERSION, _pad: 0, version: 5, layout_hash: 0xabc, sigma: 0.2 };
         assert_eq!(h.encode(), raw(&h));
         let m = LearnerMetricsMsg {

@@ -13,10 +13,12 @@ import zenoh
 
 def transition():
     # An episode end (step 29) of an episode the run never flies: the learner would count it.
-    # Protocol 2 (messages::PROTOCOL_VERSION): a well-formed message, refused only for who sent it.
-    tick = struct.pack("<IIQQII", 2, 1, 0, 1000, 29, 0)
+    # Protocol 3 (messages::PROTOCOL_VERSION): a well-formed message, refused only for who sent it.
+    # sender 0: not numbered (a third party's; PROTOCOL.md).
+    tick = struct.pack("<IIQQII", 3, 1, 0, 1000, 29, 0)
     z = struct.pack("<6f", 50.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    return tick + struct.pack("<II", 1, 0) + z + struct.pack("<ff", 0.5, -1.0) + z + struct.pack("<Q", 0)
+    numbers = struct.pack("<QQQ", 0, 0, 0)  # sender, seq, floor
+    return tick + struct.pack("<II", 1, 0) + z + struct.pack("<ff", 0.5, -1.0) + z + struct.pack("<Q", 0) + numbers
 
 
 def main(endpoint, run, seconds, tls):
@@ -33,7 +35,7 @@ def main(endpoint, run, seconds, tls):
         conf.insert_json5("transport/link/tls/verify_name_on_connect", "false")
     out = {"puts": 0, "errors": 0}
     payload = transition()
-    assert len(payload) == 104
+    assert len(payload) == 128
     try:
         with zenoh.open(conf) as session:
             pub = session.declare_publisher(f"flock/{run}/learner/transition")

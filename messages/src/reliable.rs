@@ -1,18 +1,34 @@
-//! Transitions cross the network without loss while the flock host's memory bound holds.
+//! Transitions reach the learner without loss while the sender's memory bound holds: the
+//! one scheme of two hops.
 //!
-//! A Zenoh `put` that returned is not delivered: a link that dies (a cut cable, a lease that
-//! ran out under load, a TLS session torn down) takes what was queued on it. So the flock
-//! side numbers its transitions and keeps every one in a bounded [`Outbox`] until the learner
-//! side acknowledges it; the learner side takes them strictly in order ([`Inbox`]), drops
-//! duplicates, and asks again from the first one it misses (go-back-N). Only when the outbox
-//! is full (the learner host unreachable for a long time) is the oldest transition dropped,
-//! and counted.
+//! - **Follower -> learner (one host).** A learner killed with SIGKILL takes what it had
+//!   inserted since its last checkpoint. So every follower numbers its transitions and keeps
+//!   each in a bounded [`Outbox`] until the learner says it is in a checkpoint (`processed`
+//!   of the [`Ack`]: durable); a restarted learner resumes its [`Inbox`] from that checkpoint
+//!   and asks for the rest again.
+//! - **Flock host -> learner host (Zenoh).** A `put` that returned is not delivered: a link
+//!   that dies takes what was queued on it. So the flock host's gateway numbers what it puts
+//!   and holds it until the learner host's gateway has written it into its shared memory.
 //!
-//! Wire (PROTOCOL.md): each transition's Zenoh attachment is a [`SeqHeader`]; the learner
-//! side answers on `learner/ack` with an [`Ack`] per flock host.
+//! Either way the receiver takes each sender's transitions strictly in order ([`Inbox`]),
+//! drops duplicates, and asks again from the first one it misses (go-back-N); a sender that
+//! hears nothing about outstanding ones for a while sends them again. Only when an outbox is
+//! full (the learner unreachable for a long time) is its oldest transition dropped, and
+//! counted.
+//!
+//! Wire (PROTOCOL.md): a follower's numbers travel in the transition itself (`sender`,
+//! `seq`, `floor`), the learner's answers on the `learner/ack` service ([`crate::DurableAck`]);
+//! a gateway's as a Zenoh attachment ([`SeqHeader`]) and on the `learner/ack` key.
 
 use std::collections::{HashMap, VecDeque};
 use std::time::{Duration, Instant};
+
+/// A sender number no other process is likely to have (never 0: 0 means "not numbered").
+pub fn new_sender_id() -> u64 {
+    use std::hash::BuildHasher;
+    let t = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos());
+    std::collections::hash_map::RandomState::new().hash_one((std::process::id(), t)).max(1)
+}
 
 /// The attachment of a transition: who sent it, its number, and the oldest number the
 /// sender still holds (anything older it gave up; the receiver must not wait for it).
@@ -90,16 +106,18 @@ const RESEND_AFTER_MAX: Duration = Duration::from_secs(8);
 /// again (transitions already in flight when the first request came), not a new one.
 const REWIND_QUIET: Duration = Duration::from_millis(500);
 
-/// The flock side's numbered transitions, held until acknowledged.
+/// A sender's numbered transitions, held until acknowledged.
 #[derive(Debug)]
-pub struct Outbox {
+pub struct Outbox<T = Vec<u8>> {
     sender: u64,
     cap: usize,
     /// Number of `held[0]`.
     front: u64,
-    held: VecDeque<Vec<u8>>,
+    held: VecDeque<T>,
     /// The next number to put (`front <= next_put <= front + held.len()`).
     next_put: u64,
+    /// Everything below this the receiver has taken (its latest `expected`).
+    taken_upto: u64,
     /// When the learner side last showed progress (or the first outstanding put was made).
     progress_at: Instant,
     /// The silence after which everything outstanding is put again (doubles while silent).
@@ -111,8 +129,8 @@ pub struct Outbox {
     pub resent: u64,
 }
 
-impl Outbox {
-    pub fn new(sender: u64, cap: usize) -> Outbox {
+impl<T: Clone> Outbox<T> {
+    pub fn new(sender: u64, cap: usize) -> Outbox<T> {
         assert!(cap > 0, "an outbox holds at least one transition");
         Outbox {
             sender,
@@ -120,6 +138,7 @@ impl Outbox {
             front: 0,
             held: VecDeque::new(),
             next_put: 0,
+            taken_upto: 0,
             progress_at: Instant::now(),
             resend_after: RESEND_AFTER,
             last_rewind: None,
@@ -141,8 +160,23 @@ impl Outbox {
         self.held.is_empty()
     }
 
+    /// Numbers given so far (the next transition pushed gets this one).
+    pub fn numbered(&self) -> u64 {
+        self.front + self.held.len() as u64
+    }
+
+    /// Transitions the receiver has not taken.
+    pub fn untaken(&self) -> u64 {
+        self.numbered() - self.taken_upto.max(self.front).min(self.numbered())
+    }
+
+    /// Whether the receiver has taken everything pushed (durable or not).
+    pub fn all_taken(&self) -> bool {
+        self.taken_upto.max(self.front) >= self.numbered()
+    }
+
     /// Takes one transition; when full, the oldest is dropped (and counted).
-    pub fn push(&mut self, bytes: Vec<u8>) {
+    pub fn push(&mut self, bytes: T) {
         if self.held.len() == self.cap {
             self.held.pop_front();
             self.front += 1;
@@ -152,20 +186,28 @@ impl Outbox {
         self.held.push_back(bytes);
     }
 
-    /// The learner side's acknowledgement: forget what it processed; resend from what it
+    /// The receiver's acknowledgement: forget what it processed; resend from what it
     /// misses.
     pub fn ack(&mut self, a: &Ack, now: Instant) {
         if a.sender != self.sender {
             return;
         }
-        let end = self.front + self.held.len() as u64;
+        let end = self.numbered();
         let processed = a.processed.min(end);
         if processed > self.front {
             self.held.drain(..(processed - self.front) as usize);
             self.front = processed;
             self.next_put = self.next_put.max(self.front);
-            self.progress_at = now;
-            self.resend_after = RESEND_AFTER;
+        }
+        // Progress: the receiver took more. A gap (or a receiver that started again from a
+        // checkpoint) may also move it back.
+        let expected = a.expected.min(end);
+        if expected > self.taken_upto || a.gap {
+            if expected > self.taken_upto {
+                self.progress_at = now;
+                self.resend_after = RESEND_AFTER;
+            }
+            self.taken_upto = expected;
         }
         if a.gap && a.expected >= self.front && a.expected < self.next_put {
             let repeated = self.last_rewind.is_some_and(|(s, t)| s == a.expected && now - t < REWIND_QUIET);
@@ -178,8 +220,9 @@ impl Outbox {
     /// Resends everything outstanding if the learner side said nothing for a while
     /// (`RESEND_AFTER` at first).
     pub fn resend_if_stalled(&mut self, now: Instant) {
-        if self.next_put > self.front && now - self.progress_at >= self.resend_after {
-            self.rewind(self.front, now);
+        let taken = self.taken_upto.clamp(self.front, self.next_put);
+        if self.next_put > taken && now - self.progress_at >= self.resend_after {
+            self.rewind(taken, now);
             self.progress_at = now;
             self.resend_after = (self.resend_after * 2).min(RESEND_AFTER_MAX);
         }
@@ -191,13 +234,13 @@ impl Outbox {
         self.last_rewind = Some((to, now));
     }
 
-    /// Up to `max` transitions to put now, with their attachments.
-    pub fn to_put(&mut self, max: usize, now: Instant) -> Vec<(SeqHeader, Vec<u8>)> {
-        if self.next_put == self.front {
+    /// Up to `max` transitions to put now, with their numbers.
+    pub fn to_put(&mut self, max: usize, now: Instant) -> Vec<(SeqHeader, T)> {
+        if self.next_put <= self.taken_upto.max(self.front) {
             // Nothing was outstanding: the wait for an answer starts now.
             self.progress_at = now;
         }
-        let end = self.front + self.held.len() as u64;
+        let end = self.numbered();
         let mut out = Vec::new();
         while self.next_put < end && out.len() < max {
             let h = SeqHeader { sender: self.sender, seq: self.next_put, floor: self.front };
@@ -224,7 +267,7 @@ pub enum Verdict {
     Gap,
 }
 
-#[derive(Debug, Default, Clone, Copy)]
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
 struct FromSender {
     expected: u64,
     processed: u64,
@@ -232,7 +275,19 @@ struct FromSender {
     gap: bool,
 }
 
-/// The learner side's order of each flock host's transitions.
+/// What a receiver knows of one sender, as a checkpoint keeps it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SenderState {
+    pub sender: u64,
+    /// The next number it takes.
+    pub expected: u64,
+    /// Every number below this is processed (durable, for a learner).
+    pub processed: u64,
+    /// Transitions of this sender taken.
+    pub taken: u64,
+}
+
+/// The receiver's order of each sender's transitions.
 #[derive(Debug, Default)]
 pub struct Inbox {
     senders: HashMap<u64, FromSender>,
@@ -290,6 +345,49 @@ impl Inbox {
         }
     }
 
+    /// A learner that wrote a checkpoint: everything taken so far is durable.
+    pub fn all_processed(&mut self) {
+        for s in self.senders.values_mut() {
+            s.processed = s.expected;
+        }
+    }
+
+    /// What it knows of every sender (for a checkpoint), by sender.
+    pub fn senders(&self) -> Vec<SenderState> {
+        let mut v: Vec<SenderState> = self
+            .senders
+            .iter()
+            .map(|(&sender, s)| SenderState { sender, expected: s.expected, processed: s.processed, taken: s.taken })
+            .collect();
+        v.sort_by_key(|s| s.sender);
+        v
+    }
+
+    /// A receiver that goes on from a checkpoint's [`Inbox::senders`]: what it had taken
+    /// since is wanted again.
+    pub fn restore(states: &[SenderState]) -> Inbox {
+        let senders = states
+            .iter()
+            .map(|s| (s.sender, FromSender { expected: s.processed, processed: s.processed, taken: s.taken, gap: false }))
+            .collect();
+        Inbox { senders, ..Default::default() }
+    }
+
+    /// The acknowledgement of one sender now (None: never heard of it).
+    pub fn ack_of(&mut self, sender: u64) -> Option<Ack> {
+        let s = self.senders.get_mut(&sender)?;
+        let a = Ack { sender, processed: s.processed, taken: s.taken, expected: s.expected, gap: s.gap };
+        s.gap = false;
+        Some(a)
+    }
+
+    /// A transition it took is in (for a learner: inserted, or refused and counted).
+    pub fn count_taken(&mut self, sender: u64) {
+        if let Some(s) = self.senders.get_mut(&sender) {
+            s.taken += 1;
+        }
+    }
+
     /// Acknowledgements to send: every sender's when `all`, else only those with a gap.
     /// Reading clears the gap flags.
     pub fn acks(&mut self, all: bool) -> Vec<Ack> {
@@ -344,21 +442,65 @@ mod tests {
             o.push(vec![i]);
         }
         assert_eq!(o.to_put(100, t).len(), 10);
-        o.ack(&Ack { sender: 1, processed: 4, taken: 4, expected: 10, gap: false }, t);
+        o.ack(&Ack { sender: 1, processed: 4, taken: 4, expected: 6, gap: false }, t);
         assert_eq!(o.len(), 6);
         o.ack(&Ack { sender: 2, processed: 10, taken: 10, expected: 10, gap: false }, t);
         assert_eq!(o.len(), 6, "another host's acknowledgement");
         o.resend_if_stalled(t + RESEND_AFTER / 2);
         assert!(o.to_put(100, t).is_empty());
         o.resend_if_stalled(t + RESEND_AFTER);
+        // Only what the receiver has not taken (it took 4 and 5; they are not yet processed).
         let again: Vec<u64> = o.to_put(100, t + RESEND_AFTER).iter().map(|(h, _)| h.seq).collect();
-        assert_eq!(again, (4..10).collect::<Vec<_>>());
-        assert_eq!(o.resent, 6);
+        assert_eq!(again, (6..10).collect::<Vec<_>>());
+        assert_eq!(o.resent, 4);
         // Still silent: the next resend waits twice as long.
         o.resend_if_stalled(t + RESEND_AFTER * 2);
         assert!(o.to_put(100, t + RESEND_AFTER * 2).is_empty());
         o.resend_if_stalled(t + RESEND_AFTER * 3);
-        assert_eq!(o.to_put(100, t + RESEND_AFTER * 3).len(), 6);
+        assert_eq!(o.to_put(100, t + RESEND_AFTER * 3).len(), 4);
+    }
+
+    /// A learner killed after its checkpoint: the restarted one resumes the inbox of the
+    /// checkpoint, finds a gap, and the sender sends again what the dead one had taken.
+    #[test]
+    fn a_receiver_restored_from_a_checkpoint_gets_everything_after_it_once() {
+        let t = Instant::now();
+        let mut o: Outbox<u32> = Outbox::new(9, 1000);
+        let mut inbox = Inbox::default();
+        let mut durable = Vec::new();
+        for i in 0..10 {
+            o.push(i);
+        }
+        for (h, v) in o.to_put(100, t) {
+            assert_eq!(inbox.offer(&h), Verdict::Take);
+            durable.push(v);
+        }
+        inbox.all_processed();
+        let checkpoint = inbox.senders();
+        o.ack(&inbox.ack_of(9).unwrap(), t);
+        assert_eq!(o.len(), 0, "everything durable is forgotten");
+        // Five more are taken by the learner that then dies before its next checkpoint.
+        for i in 10..15 {
+            o.push(i);
+        }
+        for (h, _) in o.to_put(100, t) {
+            assert_eq!(inbox.offer(&h), Verdict::Take);
+        }
+        let mut restarted = Inbox::restore(&checkpoint);
+        o.push(15);
+        let mut got = durable.clone();
+        for step in 0..4 {
+            for (h, v) in o.to_put(100, t) {
+                if restarted.offer(&h) == Verdict::Take {
+                    got.push(v);
+                }
+            }
+            if let Some(a) = restarted.ack_of(9) {
+                o.ack(&a, t + Duration::from_millis(step));
+            }
+        }
+        assert_eq!(got, (0..16).collect::<Vec<_>>());
+        assert!(o.all_taken());
     }
 
     /// A link that drops 5 % at random and dies for 4 s: every transition arrives exactly
