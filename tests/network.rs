@@ -60,6 +60,14 @@ impl Procs {
         out
     }
 
+    /// Kills one (SIGKILL, as a crash would).
+    fn kill(&mut self, name: &str) {
+        let i = self.0.iter().position(|(n, _)| n == name).expect("started");
+        let (_, mut child) = self.0.remove(i);
+        let _ = child.kill();
+        let _ = child.wait();
+    }
+
     /// Stops the others and says what they printed (for a failure's message).
     fn stop_and_tell(&mut self) -> String {
         let mut all = String::new();
@@ -435,4 +443,61 @@ fn cutting_the_link_for_10_s_loses_no_transition_and_training_goes_on() {
     // The link came back by itself and training went on: the last episode's transitions
     // reached the learner.
     assert_eq!(learner["world_episodes"], 8, "{learner}");
+}
+
+/// The end-to-end scheme across hosts: the learner, killed with SIGKILL and started again
+/// from its checkpoint, gets from the followers on the other host everything it had not
+/// written into a checkpoint (through both gateways), and takes each transition once.
+#[test]
+fn a_learner_killed_across_hosts_loses_no_transition() {
+    let _serial = one_at_a_time();
+    let Some(h) = hosts("k") else { return };
+    let a = &h.addr[0];
+    let mut r = TwoHostRun::new(&h, "killed");
+    let run = r.run.clone();
+    let checkpoint = r.dir.join("checkpoint.safetensors");
+    let policy = r.dir.join("policy.safetensors");
+    let learner = |resume: bool| {
+        let mut c = h.cmd(0, &support::flock());
+        c.arg("learner").args(["--run-id", &run, "--followers", "2", "--timeout-ms", "60000", "--policy-out"]);
+        c.arg(&policy).arg("--checkpoint").arg(&checkpoint);
+        c.args(["--checkpoint-every", "4"]);
+        if resume {
+            c.arg("--resume");
+        }
+        c
+    };
+    r.p.start(
+        "gateway A",
+        h.cmd(0, &support::flock())
+            .arg("gateway")
+            .args(["--run-id", &run, "--side", "learner", "--followers", "2", "--listen", &format!("tcp/{a}:7447")]),
+    );
+    r.p.start("learner", &mut learner(false));
+    // 20 episodes of 31 ticks at 40 ticks a second: about 16 s of flight.
+    r.flock_host(&["--episodes", "20", "--realtime", "40"], &strings(&["--connect", &format!("tcp/{a}:7447")]));
+    r.flock_agents();
+    let start = Instant::now();
+    while !checkpoint.exists() {
+        assert!(start.elapsed() < Duration::from_secs(60), "no checkpoint");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // Past the checkpoint: what the learner takes now is not yet durable.
+    std::thread::sleep(Duration::from_millis(1500));
+    r.p.kill("learner");
+    std::thread::sleep(Duration::from_millis(500));
+    r.p.start("learner", &mut learner(true));
+    let Reports { sim, f1, f2, learner, ga, gb } = r.finish();
+    eprintln!("learner killed across hosts: {learner}\n{gb}\n{ga}\n{f1}\n{f2}");
+    assert_eq!(sim["steps"], 20 * 30);
+    assert!(learner["resumed_at_episodes"].as_u64().is_some(), "{learner}");
+    // Every transition, once: the followers' outboxes held what the killed learner had
+    // taken since its checkpoint, and what came while no learner ran.
+    assert_eq!(learner["transitions"], 2 * 20 * 30, "{learner}");
+    assert_eq!(learner["per_follower"], serde_json::json!([0, 600, 600]), "{learner}");
+    assert_eq!(learner["world_episodes"], 20, "{learner}");
+    for f in [&f1, &f2] {
+        assert_eq!((f["transitions_sent"].as_u64(), f["transitions_untaken"].as_u64()), (Some(600), Some(0)), "{f}");
+        assert!(f["transitions_resent"].as_u64().unwrap() > 0, "{f}");
+    }
 }

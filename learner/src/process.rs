@@ -63,7 +63,7 @@ const ACK_EVERY: Duration = Duration::from_millis(100);
 
 /// After the simulator's final state, the learner ends once no transition came for this
 /// long (followers send what they still hold first, some of it again).
-const END_QUIET: Duration = Duration::from_millis(300);
+const END_QUIET: Duration = Duration::from_millis(150);
 
 /// How long a stopping learner keeps inserting transitions already queued for it.
 pub const DRAIN_LIMIT: Duration = Duration::from_secs(3);
