@@ -82,15 +82,21 @@ fn kill_the_learner(train: u32) {
     });
 }
 
-fn start_supervised_run(run: &Path) -> Child {
-    Command::new(support::flock())
+/// `flock train` of 600 CACER episodes over 2 followers, checkpointing every 20, once its
+/// first checkpoint is written (its PID, and a guard that interrupts it if the test fails).
+fn supervised_run_past_its_first_checkpoint(run: &Path) -> (Child, support::InterruptOnPanic) {
+    let train = Command::new(support::flock())
         .args(["train", "--method", "cacer", "--followers", "2", "--episodes", "600", "--checkpoint-every", "20"])
         .arg("--out")
         .arg(run)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
-        .unwrap()
+        .unwrap();
+    let guard = support::InterruptOnPanic(train.id());
+    let checkpoint = run.join("checkpoint.safetensors");
+    wait_for("the first checkpoint", Duration::from_secs(60), || checkpoint.exists());
+    (train, guard)
 }
 
 /// Every transition of a summary accounted for, per follower and in total.
@@ -118,11 +124,8 @@ fn assert_counts_add_up(s: &serde_json::Value) {
 fn a_learner_killed_twice_loses_no_transition() {
     let dir = fresh_dir("learner-killed");
     let run = dir.join("run");
-    let train = start_supervised_run(&run);
+    let (train, _guard) = supervised_run_past_its_first_checkpoint(&run);
     let pid = train.id();
-    let _guard = support::InterruptOnPanic(pid);
-    let checkpoint = run.join("checkpoint.safetensors");
-    wait_for("the first checkpoint", Duration::from_secs(60), || checkpoint.exists());
     kill_the_learner(pid);
     // Let the new one resume and take the followers' outboxes, then again.
     std::thread::sleep(Duration::from_secs(2));
@@ -146,11 +149,8 @@ fn a_learner_killed_twice_loses_no_transition() {
 fn flock_train_restarts_a_killed_learner_from_its_checkpoint_and_a_killed_follower() {
     let dir = fresh_dir("supervisor");
     let run = dir.join("run");
-    let train = start_supervised_run(&run);
+    let (train, _guard) = supervised_run_past_its_first_checkpoint(&run);
     let pid = train.id();
-    let _guard = support::InterruptOnPanic(pid);
-    let checkpoint = run.join("checkpoint.safetensors");
-    wait_for("the first checkpoint", Duration::from_secs(60), || checkpoint.exists());
     kill_the_learner(pid);
     // The new learner takes over, then a follower dies too.
     kill9(&child_pid(pid, "--id 2 --train").expect("follower 2 runs"));
