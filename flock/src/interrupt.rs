@@ -39,6 +39,15 @@ pub fn install(graceful: bool) {
     });
 }
 
+/// The training is written: from now on a signal stops at once (and one that came while
+/// the learner finished does so now).
+pub fn stop_at_once_from_now() {
+    GRACEFUL.store(false, Ordering::SeqCst);
+    if requested() {
+        stop_at_once();
+    }
+}
+
 /// Whether Ctrl-C or SIGTERM came.
 pub fn requested() -> bool {
     SIGNALS.load(Ordering::SeqCst) > 0

@@ -203,6 +203,8 @@ pub fn run(a: TrainArgs) -> Result<()> {
     let policy_path = dir.join("policy.safetensors");
     trainer.policy()?.save(&policy_path)?;
     trainer.curve().write_csv(&dir.join("curve.csv"), opts.method, opts.seed)?;
+    // Everything is written: Ctrl-C during the evaluation stops at once.
+    crate::interrupt::stop_at_once_from_now();
     let m = trainer.method().metrics();
     let summary = serde_json::json!({
         "method": opts.method.name(),

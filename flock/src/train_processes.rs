@@ -409,6 +409,8 @@ pub fn run(a: TrainArgs) -> Result<()> {
     }
     let outs = flock.wait_rest(Duration::from_secs(120))?;
     bar.finish("");
+    // Policy, curve and checkpoint are written: Ctrl-C during the evaluation stops at once.
+    interrupt::stop_at_once_from_now();
     let learner_report: serde_json::Value =
         serde_json::from_str(outs[0].trim()).context("cannot read the learner's report")?;
     let followers: Vec<serde_json::Value> = outs[2..]
