@@ -343,3 +343,18 @@ fn sigterm_keeps_the_in_process_training() {
     assert_eq!(summary(&dir.join("r"))["episodes"], at + 10);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Every method trains over processes: the follower flies whatever actor the learner trains
+/// (its shape comes with the weights), CACLA's 6-32-1 as the deep methods' 6-256-256-128-1.
+#[test]
+fn every_method_trains_over_processes() {
+    let dir = fresh_dir("every-method");
+    for method in ["cacla", "cacer", "cacer-p", "cacer-dp", "ddpg"] {
+        ok(&["train", "--method", method, "--followers", "2", "--episodes", "20", "--out", method], &dir);
+        let s = summary(&dir.join(method));
+        assert_eq!(s["learner"]["episodes"], 20, "{method}: {s}");
+        assert_eq!(s["transitions_received"], 20 * 30, "{method}: {s}");
+        assert!(s["restarts"].as_object().unwrap().is_empty(), "{method}: a process died: {s}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

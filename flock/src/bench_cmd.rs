@@ -392,7 +392,8 @@ fn push_figure(n: u32, count: u64, gap_us: u64, t: &Topology) -> Result<Pushed> 
     // The go signal is a weights blob (version 1).
     stage.wait_ready(&sub, &ev)?;
     refresh(&weights)?;
-    let go = WeightsHeader { protocol: PROTOCOL_VERSION, _pad: 0, version: 1, layout_hash: 0, sigma: 0.0 };
+    // (No actor: push peers read it raw.)
+    let go = WeightsHeader { protocol: PROTOCOL_VERSION, version: 1, ..Default::default() };
     publish_weights(&weights, &weights_ev, go, &[0.0])?;
     let want = n as u64 * count;
     let mut lat = Vec::with_capacity(want as usize);
@@ -433,13 +434,7 @@ fn weights_figure(n: u32, count: u64, spec: &MlpSpec, t: &Topology) -> Result<(L
     let weights = stage.learner.weights_publisher(spec.num_params())?;
     let weights_ev = stage.learner.notifier(Topic::Weights)?;
     let params: Vec<f32> = (0..spec.num_params()).map(|i| (i % 97) as f32 * 1e-3).collect();
-    let header = |version| WeightsHeader {
-        protocol: PROTOCOL_VERSION,
-        _pad: 0,
-        version,
-        layout_hash: spec.layout_hash(),
-        sigma: 0.1,
-    };
+    let header = |version| follower::weights::header(&spec, version, 0.1);
     stage.wait_ready(&sub, &ev)?;
     refresh(&weights)?;
     publish_weights(&weights, &weights_ev, header(1), &params)?;
@@ -479,14 +474,12 @@ fn peer(p: PeerArgs) -> Result<()> {
     let transitions = bus.transition_publisher()?;
     let transition_ev = bus.notifier(Topic::Transition)?;
     let weights_ev = bus.listener(Topic::Weights)?;
-    let spec = actor_spec();
     // Push peers take the one-value go blob raw; weights peers hold blobs as a follower does.
     let (raw, mut live) = match p.role {
         Role::Push => (Some(bus.weights_subscriber()?), None),
-        Role::Weights => (None, Some(follower::weights::LiveWeights::subscribe(&bus, spec.clone(), p.id)?)),
+        Role::Weights => (None, Some(follower::weights::LiveWeights::subscribe(&bus, p.id)?)),
     };
     // What "runs the new version" means: one forward pass over the blob, where it lies.
-    let actor = spec.clone();
     let mut ws = nn::Workspace::new();
     let z = [50.0f32, 0.1, 0.2, 0.0, 0.0, 0.0];
     let mut patient = true;
@@ -535,7 +528,7 @@ fn peer(p: PeerArgs) -> Result<()> {
                 ensure!(last.elapsed() < PATIENCE, "follower {}: weights stopped at version {version}", p.id);
                 if let Some(h) = live.take_newest()?
                     && h.version > version
-                    && let Some(params) = live.params()
+                    && let Some((actor, params)) = live.actor()
                 {
                     std::hint::black_box(actor.forward_with(params, &z, 1, &mut ws)[0]);
                     let stamp = now_ns();

@@ -11,7 +11,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use messages::bus::{Bus, BusError, Hello, Ipc, Topic, deliver, send, wait};
 use messages::reliable::{Outbox, new_sender_id};
 use messages::{DurableAck, RollCommand, Tick, TransitionMsg, check_protocol, flags};
-use nn::{Activation, MlpSpec, Workspace};
+use nn::Workspace;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
@@ -196,8 +196,6 @@ struct Learning {
     /// Every transition until the learner has it in a checkpoint.
     outbox: Outbox<TransitionMsg>,
     acks: Subscriber<Ipc, [DurableAck], ()>,
-    /// The actor's shape: its parameters are the blob in shared memory, read where they lie.
-    actor: MlpSpec,
     ws: Workspace,
     scale: Vec<f32>,
     version: u64,
@@ -219,10 +217,10 @@ impl Learning {
         o: &FollowerProcessOptions,
         deterministic: bool,
     ) -> Result<Learning, BusError> {
-        let spec = MlpSpec::deep(6, Activation::Tanh);
         let mut l = Learning {
             id: o.id,
-            weights: crate::weights::LiveWeights::subscribe(bus, spec.clone(), o.id)?,
+            // Whatever actor the learner trains: its shape comes with every blob.
+            weights: crate::weights::LiveWeights::subscribe(bus, o.id)?,
             weights_ev: bus.listener(Topic::Weights)?,
             lockstep: deterministic.then_some(None),
             timeout: o.timeout,
@@ -230,7 +228,6 @@ impl Learning {
             transition_ev: bus.notifier(Topic::Transition)?,
             outbox: Outbox::new(o.sender.unwrap_or_else(new_sender_id), o.outbox.max(1)),
             acks: bus.ack_subscriber()?,
-            actor: spec.clone(),
             ws: Workspace::new(),
             scale: nn::spec_input_scale(),
             version: 0,
@@ -362,11 +359,11 @@ impl Learning {
         }
         let input: Vec<f32> = z.iter().zip(&self.scale).map(|(v, s)| (*v as f32) * s).collect();
         // `connect` waited for the first blob, so one is always held.
-        let params = self.weights.params().ok_or_else(|| BusError::Iceoryx {
+        let (actor, params) = self.weights.actor().ok_or_else(|| BusError::Iceoryx {
             context: format!("follower {}", self.id),
             message: "no weights held".into(),
         })?;
-        let mu = self.actor.forward_with(params, &input, 1, &mut self.ws)[0];
+        let mu = actor.forward_with(params, &input, 1, &mut self.ws)[0];
         let noise: f64 = self.explore.as_mut().expect("set above").1.sample(StandardNormal);
         // Eq. 9, clipped to the action range; then Eq. 4.
         let a = (mu as f64 + self.sigma * noise).clamp(-1.0, 1.0) as f32;

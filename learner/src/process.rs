@@ -21,7 +21,7 @@ use crate::schedule::Schedule;
 use crate::trainer::policy_file;
 use messages::bus::{Bus, BusError, Topic, publish_acks, publish_weights, refresh, wait};
 use messages::reliable::Verdict;
-use messages::{PROTOCOL_VERSION, TransitionMsg, WeightsHeader, flags};
+use messages::{TransitionMsg, flags};
 use simulator::SimConfig;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -124,7 +124,6 @@ pub fn run(
     let transitions = bus.transition_subscriber()?;
     let transition_ev = bus.listener(Topic::Transition)?;
     let states = bus.state_subscriber()?;
-    let layout = intake.method().actor().spec().layout_hash();
     let weights = bus.weights_publisher(intake.method().actor().params().len())?;
     let weights_ev = bus.notifier(Topic::Weights)?;
     let metrics = bus.metrics_publisher()?;
@@ -137,7 +136,7 @@ pub fn run(
         |i: &Intake, t: &TransitionMsg| metrics.send_copy(i.metrics_msg(t)).map(|_| ()).map_err(rx("send metrics"));
     let publish = |i: &Intake, s: &Schedule| {
         let version = i.report.weights_version;
-        let h = WeightsHeader { protocol: PROTOCOL_VERSION, _pad: 0, version, layout_hash: layout, sigma: s.sigma };
+        let h = follower::weights::header(i.method().actor().spec(), version, s.sigma);
         publish_weights(&weights, &weights_ev, h, i.method().actor().params())
     };
     // The schedule of the world episode in progress (deterministic mode fixes it per

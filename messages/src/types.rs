@@ -205,19 +205,29 @@ pub struct LearnerMetricsMsg {
     pub episode_g: f32,
 }
 
-/// Header of a weights blob (the payload is the actor's flat `[f32]` parameter buffer).
+/// Most layer widths a weights header can describe (inputs, hidden layers, outputs).
+pub const MAX_LAYER_WIDTHS: usize = 8;
+
+/// Header of a weights blob (the payload is the actor's flat `[f32]` parameter buffer). It
+/// carries the actor's shape, so a follower flies whatever network the learner trains.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("flock.WeightsHeader.v1")]
+#[type_name("flock.WeightsHeader.v2")]
 pub struct WeightsHeader {
     pub protocol: u32,
-    pub _pad: u32,
+    /// How many entries of `sizes` are used.
+    pub layers: u32,
     /// Increases by one with every blob the learner publishes; 0 is the initial actor.
     pub version: u64,
     /// `nn::MlpSpec::layout_hash` of the network the blob belongs to.
     pub layout_hash: u64,
     /// Exploration sigma the learner's schedule sets now (actor-output units).
     pub sigma: f64,
+    /// The actor's layer widths: inputs, hidden layers, outputs; then zeros.
+    pub sizes: [u32; MAX_LAYER_WIDTHS],
+    /// Activation of the hidden layers and of the output layer: 0 relu, 1 tanh, 2 identity.
+    pub hidden: u32,
+    pub output: u32,
 }
 
 /// A refused message: another protocol version.
@@ -253,6 +263,7 @@ mod tests {
         assert_eq!(std::mem::align_of::<UavState>(), 8);
         assert_eq!(std::mem::size_of::<TransitionMsg>(), 128);
         assert_eq!(std::mem::size_of::<DurableAck>(), 48);
+        assert_eq!(std::mem::size_of::<WeightsHeader>(), 72);
     }
 
     #[test]

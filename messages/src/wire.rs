@@ -226,19 +226,24 @@ impl Wire for DurableAck {
 }
 
 impl Wire for WeightsHeader {
-    const NAME: &'static str = "flock.WeightsHeader.v1";
-    const SIZE: usize = 32;
+    const NAME: &'static str = "flock.WeightsHeader.v2";
+    const SIZE: usize = 72;
     fn put(&self, w: &mut Writer) {
         w.u32(self.protocol);
-        w.u32(0);
+        w.u32(self.layers);
         w.u64(self.version);
         w.u64(self.layout_hash);
         w.f64(self.sigma);
+        self.sizes.iter().for_each(|v| w.u32(*v));
+        w.u32(self.hidden);
+        w.u32(self.output);
     }
     fn get(r: &mut Reader) -> Self {
-        let protocol = r.u32();
-        let _pad = r.u32();
-        WeightsHeader { protocol, _pad: 0, version: r.u64(), layout_hash: r.u64(), sigma: r.f64() }
+        let (protocol, layers) = (r.u32(), r.u32());
+        let (version, layout_hash, sigma) = (r.u64(), r.u64(), r.f64());
+        let sizes = std::array::from_fn(|_| r.u32());
+        let (hidden, output) = (r.u32(), r.u32());
+        WeightsHeader { protocol, layers, version, layout_hash, sigma, sizes, hidden, output }
     }
     fn protocol(&self) -> u32 {
         self.protocol
@@ -381,7 +386,18 @@ mod tests {
         let a = DurableAck { protocol: PROTOCOL_VERSION, follower: 2, sender: 0xfeed, durable: 3, taken: 4, expected: 5, gap: 1 };
         assert_eq!(a.encode(), raw(&a));
         assert_eq!(DurableAck::decode(&a.encode()).unwrap(), a);
-        let h = WeightsHeader { protocol: PROTOCOL_VERSION, _pad: 0, version: 5, layout_hash: 0xabc, sigma: 0.2 };
+        let mut sizes = [0; MAX_LAYER_WIDTHS];
+        sizes[..3].copy_from_slice(&[6, 32, 1]);
+        let h = WeightsHeader {
+            protocol: PROTOCOL_VERSION,
+            layers: 3,
+            version: 5,
+            layout_hash: 0xabc,
+            sigma: 0.2,
+            sizes,
+            hidden: 1,
+            output: 1,
+        };
         assert_eq!(h.encode(), raw(&h));
         let m = LearnerMetricsMsg {
             protocol: PROTOCOL_VERSION,
@@ -412,7 +428,7 @@ mod tests {
         ];
         assert_eq!(decode_states(&encode_states(&states)), Ok(states));
         assert!(decode_states(&[0; 81]).is_err());
-        let h = WeightsHeader { protocol: PROTOCOL_VERSION, _pad: 0, version: 5, layout_hash: 1, sigma: 0.2 };
+        let h = WeightsHeader { protocol: PROTOCOL_VERSION, version: 5, layout_hash: 1, sigma: 0.2, ..Default::default() };
         let (h2, p) = decode_weights(&encode_weights(&h, &[1.0, -2.5])).unwrap();
         assert_eq!((h2, p), (h, vec![1.0, -2.5]));
         assert!(decode_weights(&[0; 33]).is_err());
