@@ -92,19 +92,20 @@ struct LearnerProgress {
     message: String,
 }
 
-/// Forwards a learner's standard error, turning its `progress ...` lines into the bar.
+/// Forwards a learner's standard error, turning its progress lines (`learner::process::
+/// Progress`) into the bar.
 fn forward_learner_stderr(child: &mut Child, progress: Arc<Mutex<LearnerProgress>>) {
     let Some(err) = child.stderr.take() else { return };
     std::thread::spawn(move || {
         for line in BufReader::new(err).lines().map_while(Result::ok) {
-            let Some(rest) = line.strip_prefix("progress ") else {
+            let Some(pr) = learner::process::Progress::parse(&line) else {
                 eprintln!("{line}");
                 continue;
             };
-            let field = |k: &str| rest.split(' ').find_map(|kv| kv.strip_prefix(k)).unwrap_or("?").to_string();
             if let Ok(mut p) = progress.lock() {
-                p.episodes = field("episodes=").parse().unwrap_or(p.episodes);
-                p.message = format!("G {} updates {} weights v{}", field("g="), field("updates="), field("version="));
+                p.episodes = pr.episodes;
+                let g = pr.g.map_or("-".to_string(), |g| format!("{g:.2}"));
+                p.message = format!("G {g} updates {} weights v{}", pr.updates, pr.version);
             }
         }
     });

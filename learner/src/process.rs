@@ -85,15 +85,38 @@ pub enum LearnerProcessError {
 /// How often the learner tells a launcher where it stands (one line on standard error).
 const PROGRESS_EVERY: Duration = Duration::from_millis(500);
 
-/// `progress episodes=E updates=U transitions=T g=G version=V`: what `flock train` reads
-/// for its progress bar (G: the newest curve point's G_Ave, `-` before the first).
+/// Where a learner process stands, as it tells a launcher: one line
+/// `progress {"episodes":E,"updates":U,"transitions":T,"g":G,"version":V}` on standard error
+/// (`g`: the newest curve point's G_Ave, null before the first).
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Progress {
+    pub episodes: u64,
+    pub updates: u64,
+    pub transitions: u64,
+    pub g: Option<f64>,
+    pub version: u64,
+}
+
+/// The prefix of a progress line.
+pub const PROGRESS_PREFIX: &str = "progress ";
+
+impl Progress {
+    /// The progress of a line of the learner's standard error, if it is one.
+    pub fn parse(line: &str) -> Option<Progress> {
+        serde_json::from_str(line.strip_prefix(PROGRESS_PREFIX)?).ok()
+    }
+}
+
 fn progress_line(i: &Intake) {
     let r = &i.report;
-    let g = i.curve().points().last().map_or("-".to_string(), |p| format!("{:.2}", p.g_ave));
-    eprintln!(
-        "progress episodes={} updates={} transitions={} g={g} version={}",
-        r.episodes, r.updates, r.transitions, r.weights_version
-    );
+    let p = Progress {
+        episodes: r.episodes,
+        updates: r.updates,
+        transitions: r.transitions,
+        g: i.curve().points().last().map(|p| p.g_ave),
+        version: r.weights_version,
+    };
+    eprintln!("{PROGRESS_PREFIX}{}", serde_json::to_string(&p).expect("progress serialises"));
 }
 
 fn rx<E: std::fmt::Display>(what: &'static str) -> impl Fn(E) -> BusError {
@@ -308,4 +331,21 @@ pub fn run(
     }
     publish_acks(&acks, &intake.acks())?;
     Ok(intake.report.clone())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn progress_lines_round_trip_and_other_lines_are_not_progress() {
+        let p = Progress { episodes: 40, updates: 1169, transitions: 1200, g: Some(-12.5), version: 38 };
+        let line = format!("{PROGRESS_PREFIX}{}", serde_json::to_string(&p).unwrap());
+        assert_eq!(Progress::parse(&line), Some(p));
+        let before_any_curve_point = Progress { g: None, ..Default::default() };
+        let line = format!("{PROGRESS_PREFIX}{}", serde_json::to_string(&before_any_curve_point).unwrap());
+        assert_eq!(Progress::parse(&line), Some(before_any_curve_point));
+        assert_eq!(Progress::parse("learner: resumed ck at 8 follower-episodes"), None);
+        assert_eq!(Progress::parse("progress episodes=3"), None, "the old text form is not read");
+    }
 }
