@@ -11,7 +11,8 @@ use crate::interrupt::{self, defer_to_interrupt};
 use crate::progress::Reporter;
 use crate::train_cmd::{TrainArgs, evaluate_into_summary};
 use anyhow::{Context, Result, bail, ensure};
-use learner::intake::{CheckpointInfo, is_trainer_checkpoint};
+use follower::process::FollowerReport;
+use learner::intake::{CheckpointInfo, LearnerReport, is_trainer_checkpoint};
 use learner::{MethodKind, RunConfig};
 use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
@@ -49,11 +50,7 @@ struct FollowerAccount {
 
 /// Each follower's account from the reports of its processes that finished and, for those
 /// that died, the learner's count of what it took from them.
-fn account(procs: &[FollowerProcess], reports: &[serde_json::Value], learner: &serde_json::Value) -> Vec<FollowerAccount> {
-    let num = |v: &serde_json::Value, k: &str| v[k].as_u64().unwrap_or(0);
-    let taken_by_learner = |sender: u64| {
-        learner["senders"].as_array().and_then(|v| v.iter().find(|s| num(s, "sender") == sender)).cloned()
-    };
+fn account(procs: &[FollowerProcess], reports: &[FollowerReport], learner: &LearnerReport) -> Vec<FollowerAccount> {
     let mut out: Vec<FollowerAccount> = Vec::new();
     for p in procs {
         let k = p.follower;
@@ -61,19 +58,18 @@ fn account(procs: &[FollowerProcess], reports: &[serde_json::Value], learner: &s
             out.push(FollowerAccount { follower: k, ..Default::default() });
         }
         let a = out.iter_mut().find(|a| a.follower == k).expect("pushed above");
-        let learned = taken_by_learner(p.sender);
-        a.taken += learned.as_ref().map_or(0, |s| num(s, "taken"));
-        match reports.iter().find(|r| num(r, "sender") == p.sender) {
+        let learned = learner.senders.iter().find(|s| s.sender == p.sender).copied().unwrap_or_default();
+        a.taken += learned.taken;
+        match reports.iter().find(|r| r.sender == p.sender) {
             Some(r) => {
-                a.sent += num(r, "transitions_sent");
-                a.dropped += num(r, "transitions_dropped");
-                a.untaken_at_exit += num(r, "transitions_untaken");
+                a.sent += r.transitions_sent;
+                a.dropped += r.transitions_dropped;
+                a.untaken_at_exit += r.transitions_untaken;
             }
             None => {
                 // Died: its report died with it; the learner saw how many it had numbered.
-                let (numbered, taken) = learned.map_or((0, 0), |s| (num(&s, "numbered"), num(&s, "taken")));
-                a.sent += numbered;
-                a.lost_with_killed_processes += numbered - taken.min(numbered);
+                a.sent += learned.numbered;
+                a.lost_with_killed_processes += learned.numbered - learned.taken.min(learned.numbered);
                 a.died += 1;
             }
         }
@@ -412,20 +408,16 @@ pub fn run(a: TrainArgs) -> Result<()> {
     bar.finish("");
     // Policy, curve and checkpoint are written: Ctrl-C during the evaluation stops at once.
     interrupt::stop_at_once_from_now();
-    let learner_report: serde_json::Value =
+    let learner_report: LearnerReport =
         serde_json::from_str(outs[0].trim()).context("cannot read the learner's report")?;
-    let followers: Vec<serde_json::Value> = outs[2..]
+    let followers: Vec<FollowerReport> = outs[2..]
         .iter()
         .map(|o| serde_json::from_str(o.trim()))
         .collect::<Result<_, _>>()
         .context("follower reports")?;
-    let num = |v: &serde_json::Value, k: &str| v[k].as_u64().unwrap_or(0);
     // The learner's counter is cumulative over the run; this invocation's share:
-    let received = num(&learner_report, "transitions").saturating_sub(p.transitions_before);
-    let rejected: u64 = ["rejected_protocol", "rejected_values", "rejected_follower", "rejected_family"]
-        .iter()
-        .map(|k| num(&learner_report, k))
-        .sum();
+    let received = learner_report.transitions.saturating_sub(p.transitions_before);
+    let rejected = learner_report.rejected();
     let accounts = account(&follower_processes, &followers, &learner_report);
     let total = |f: fn(&FollowerAccount) -> u64| accounts.iter().map(f).sum::<u64>();
     let (sent, dropped) = (total(|a| a.sent), total(|a| a.dropped));
@@ -449,9 +441,9 @@ pub fn run(a: TrainArgs) -> Result<()> {
         "seed": p.seed,
         "mode": if a.deterministic { "processes, deterministic" } else { "processes" },
         "follower_processes": n,
-        "episodes": num(&learner_report, "episodes"),
+        "episodes": learner_report.episodes,
         "budget_episodes": p.episodes,
-        "updates": num(&learner_report, "updates"),
+        "updates": learner_report.updates,
         "seconds": seconds,
         "restarts": restarted,
         "followers_died": died,

@@ -87,7 +87,7 @@ pub fn main(a: Args) -> ExitCode {
             };
             let r = crate::vehicle_flight::run(&cfg, &o)?;
             eprintln!("follower {}: {}", a.id, serde_json::to_string(&r)?);
-            return Ok(crate::process::FollowerReport { steps: r.steps, ..Default::default() });
+            return Ok(crate::process::FollowerReport { follower: a.id, steps: r.steps, ..Default::default() });
         }
         let mode = if a.train {
             Mode::Train { deterministic: a.deterministic }
@@ -106,9 +106,7 @@ pub fn main(a: Args) -> ExitCode {
     };
     match run() {
         Ok(r) => {
-            let mut v = serde_json::to_value(r).expect("a report serialises");
-            v["follower"] = a.id.into();
-            println!("{v}");
+            println!("{}", serde_json::to_string(&r).expect("a report serialises"));
             ExitCode::SUCCESS
         }
         Err(e) => {

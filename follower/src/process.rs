@@ -55,6 +55,8 @@ pub struct FollowerProcessOptions {
 /// What one follower process did.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct FollowerReport {
+    /// Its follower id.
+    pub follower: u32,
     pub steps: u64,
     /// Transitions made (each counted once, however often it was sent again).
     pub transitions_sent: u64,
@@ -88,7 +90,7 @@ pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<FollowerReport
         Mode::Train { deterministic } => Brain::Learn(Box::new(Learning::connect(&bus, cfg, o, *deterministic)?)),
     };
     let mut own: Option<messages::UavState> = None;
-    let mut report = FollowerReport::default();
+    let mut report = FollowerReport { follower: o.id, ..Default::default() };
     let mut last_heard = std::time::Instant::now();
     loop {
         if let Some(h) = &mut hello {

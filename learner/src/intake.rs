@@ -28,7 +28,7 @@ pub enum Refusal {
 }
 
 /// Counters of a learner, kept across restarts (the checkpoint holds them).
-#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct LearnerReport {
     /// Transitions inserted into the buffers.
     pub transitions: u64,
@@ -65,7 +65,7 @@ pub struct LearnerReport {
 }
 
 /// Transitions taken from one follower process.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct SenderCount {
     pub follower: u32,
     pub sender: u64,
