@@ -2,7 +2,7 @@
 
 use crate::rollout::{self, RolloutOptions, StartChoice};
 use anyhow::{Context, Result};
-use clap::{Parser, Subcommand, ValueEnum};
+use clap::{Parser, Subcommand};
 use follower::PolicyKind;
 use leader::MissionKind;
 use learner::RunConfig;
@@ -88,13 +88,8 @@ impl Command {
     }
 }
 
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum FamilyArg {
-    /// Training seeds: episode e of run seed S.
-    Train,
-    /// Test seeds: episode e uses test seed S + e (S = 0 and 100 episodes is the Table 2 protocol).
-    Test,
-}
+/// The one seed-family argument of every command (the simulator process's too).
+pub use simulator::cli::FamilyArg;
 
 #[derive(Debug, clap::Args)]
 pub struct RolloutArgs {
@@ -171,10 +166,7 @@ pub fn run(cli: Cli) -> Result<()> {
 
 fn run_rollout(a: RolloutArgs) -> Result<()> {
     let mut cfg = load_config(a.config.as_ref())?.sim();
-    let family = match a.family {
-        FamilyArg::Train => Family::Train,
-        FamilyArg::Test => Family::Test,
-    };
+    let family: Family = a.family.into();
     if let Some(steps) = a.steps {
         match family {
             Family::Train => cfg.episode.train_steps = steps,

@@ -24,15 +24,15 @@ pub struct Args {
     /// Index of the first episode: episodes first .. first + episodes are flown.
     #[arg(long, default_value_t = 0)]
     first_episode: u64,
-    /// Seed family: train (episode e of seed S) or test (test seed S + e).
-    #[arg(long, default_value = "test", value_parser = ["train", "test"])]
-    family: String,
+    /// Seed family of the episodes.
+    #[arg(long, value_enum, default_value_t = FamilyArg::Test)]
+    family: FamilyArg,
     /// Run seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Follower start: random, or at-leader (the imitation protocol).
-    #[arg(long, default_value = "random", value_parser = ["random", "at-leader"])]
-    start: String,
+    /// Follower start.
+    #[arg(long, value_enum, default_value_t = StartArg::Random)]
+    start: StartArg,
     /// How long one control step waits for a missing command before the UAV holds its
     /// last setpoint (milliseconds).
     #[arg(long, default_value_t = 2000)]
@@ -53,6 +53,34 @@ pub struct Args {
     config: Option<PathBuf>,
 }
 
+/// Which seed family episodes come from, on every command line that asks (`flock rollout`,
+/// `flock simulator`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum FamilyArg {
+    /// Training seeds: episode e of run seed S.
+    Train,
+    /// Test seeds: episode e uses test seed S + e (S = 0 and 100 episodes is the Table 2 protocol).
+    Test,
+}
+
+impl From<FamilyArg> for Family {
+    fn from(f: FamilyArg) -> Family {
+        match f {
+            FamilyArg::Train => Family::Train,
+            FamilyArg::Test => Family::Test,
+        }
+    }
+}
+
+/// Where the followers start.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum StartArg {
+    /// Offset in +-100 m, heading within +-45 deg of the leader's.
+    Random,
+    /// At the leader's state (the imitation protocol).
+    AtLeader,
+}
+
 /// Runs the process with its parsed arguments: the binary's `main` and `flock simulator` both call this.
 pub fn main(a: Args) -> ExitCode {
     let cfg = match &a.config {
@@ -70,9 +98,12 @@ pub fn main(a: Args) -> ExitCode {
         followers: a.followers as usize,
         episodes: a.episodes,
         first_episode: a.first_episode,
-        family: if a.family == "train" { Family::Train } else { Family::Test },
+        family: a.family.into(),
         seed: a.seed,
-        start: if a.start == "at-leader" { Start::AtLeader } else { Start::Random },
+        start: match a.start {
+            StartArg::Random => Start::Random,
+            StartArg::AtLeader => Start::AtLeader,
+        },
         command_timeout: Duration::from_millis(a.command_timeout_ms),
         start_timeout: Duration::from_millis(a.start_timeout_ms),
         realtime: a.realtime,
