@@ -139,13 +139,15 @@ impl<'h> TwoHostRun<'h> {
         let (h, run) = (self.h, self.run.clone());
         self.p.start(
             "gateway A",
-            h.cmd(0, &support::flock()).arg("gateway")
+            h.cmd(0, &support::flock())
+                .arg("gateway")
                 .args(["--run-id", &run, "--side", "learner", "--followers", "2"])
                 .args(gateway_args),
         );
         self.p.start(
             "learner",
-            h.cmd(0, &support::flock()).arg("learner")
+            h.cmd(0, &support::flock())
+                .arg("learner")
                 .args(["--run-id", &run, "--followers", "2", "--timeout-ms", "60000", "--policy-out"])
                 .arg(self.dir.join("policy.safetensors")),
         );
@@ -156,7 +158,8 @@ impl<'h> TwoHostRun<'h> {
         let (h, run) = (self.h, self.run.clone());
         self.p.start(
             "simulator",
-            h.cmd(1, &support::flock()).arg("simulator")
+            h.cmd(1, &support::flock())
+                .arg("simulator")
                 .args(["--run-id", &run, "--followers", "2", "--family", "train"])
                 .args(sim_args),
         );
@@ -469,9 +472,16 @@ fn a_learner_killed_across_hosts_loses_no_transition() {
     };
     r.p.start(
         "gateway A",
-        h.cmd(0, &support::flock())
-            .arg("gateway")
-            .args(["--run-id", &run, "--side", "learner", "--followers", "2", "--listen", &format!("tcp/{a}:7447")]),
+        h.cmd(0, &support::flock()).arg("gateway").args([
+            "--run-id",
+            &run,
+            "--side",
+            "learner",
+            "--followers",
+            "2",
+            "--listen",
+            &format!("tcp/{a}:7447"),
+        ]),
     );
     r.p.start("learner", &mut learner(false));
     // 20 episodes of 31 ticks at 40 ticks a second: about 16 s of flight.

@@ -299,7 +299,8 @@ fn ctrl_c_keeps_the_training_early_and_mid_run() {
     let dir = fresh_dir("ctrl-c");
     // No periodic checkpoint before the end: whatever there is comes from the interrupt.
     for (name, wait_s) in [("early", 5), ("mid", 14)] {
-        let args = ["train", "--followers", "2", "--episodes", "100000", "--checkpoint-every", "1000000", "--out", name];
+        let args =
+            ["train", "--followers", "2", "--episodes", "100000", "--checkpoint-every", "1000000", "--out", name];
         let train = train_in_own_group(&args, &dir);
         let _guard = support::InterruptOnPanic(train.id());
         std::thread::sleep(Duration::from_secs(wait_s));

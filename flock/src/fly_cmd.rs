@@ -1,8 +1,8 @@
 //! `flock fly`: a flock of separate processes (simulator, leader, N followers) talking over
 //! iceoryx2 shared memory in lockstep, flying a policy without learning.
 
-use anyhow::{Context, Result, bail};
 use crate::interrupt::defer_to_interrupt;
+use anyhow::{Context, Result, bail};
 use follower::PolicyKind;
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};

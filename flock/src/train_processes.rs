@@ -434,7 +434,9 @@ pub fn run(a: TrainArgs) -> Result<()> {
         names.iter().zip(&restarts).filter(|(_, r)| **r > 0).map(|(n, r)| (n.to_string(), (*r).into())).collect();
     let died: Vec<serde_json::Value> = follower_processes
         .iter()
-        .filter_map(|f| f.died_at_s.map(|t| serde_json::json!({"follower": f.follower, "sender": f.sender, "died_at_s": t})))
+        .filter_map(|f| {
+            f.died_at_s.map(|t| serde_json::json!({"follower": f.follower, "sender": f.sender, "died_at_s": t}))
+        })
         .collect();
     let summary = serde_json::json!({
         "method": p.method.name(),

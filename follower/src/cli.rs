@@ -1,9 +1,9 @@
 //! `follower`: one follower as a process (iceoryx2). `flock fly` starts N of them; they run
 //! by hand too.
 
-use clap::Parser;
 use crate::PolicyKind;
 use crate::process::{self, FollowerProcessOptions, Mode};
+use clap::Parser;
 use simulator::SimConfig;
 use std::path::PathBuf;
 use std::process::ExitCode;

@@ -268,7 +268,10 @@ impl Learning {
     /// misses), then sends what the outbox holds unsent, as far as the learner takes it.
     fn pump(&mut self) -> Result<(), BusError> {
         let now = Instant::now();
-        let rx = |e: iceoryx2::port::ReceiveError| BusError::Iceoryx { context: "receive acks".into(), message: e.to_string() };
+        let rx = |e: iceoryx2::port::ReceiveError| BusError::Iceoryx {
+            context: "receive acks".into(),
+            message: e.to_string(),
+        };
         while let Some(s) = self.acks.receive().map_err(rx)? {
             if let Some(a) = s.payload().iter().find(|a| a.sender == self.outbox.sender()) {
                 self.outbox.ack(&a.ack(), now);

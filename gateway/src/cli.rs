@@ -1,8 +1,8 @@
 //! `gateway`: one per host; mirrors the run's iceoryx2 services to Zenoh and back (see the
 //! library's documentation and PROTOCOL.md). Prints what went through it as JSON at the end.
 
-use clap::Parser;
 use crate::{GatewayOptions, Side, ZenohOptions};
+use clap::Parser;
 use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};

@@ -1,8 +1,8 @@
 //! `leader`: the leader as a process (iceoryx2). `flock fly` starts it; it runs by hand too.
 
-use clap::Parser;
 use crate::MissionKind;
 use crate::process::{self, LeaderProcessOptions};
+use clap::Parser;
 use simulator::SimConfig;
 use std::path::PathBuf;
 use std::process::ExitCode;

@@ -1,9 +1,9 @@
 //! `learner`: the learner as a process (iceoryx2). Receives the followers' transitions,
 //! trains, publishes weights; writes the policy file when the simulator finishes.
 
-use clap::Parser;
 use crate::process::{self, LearnerProcessOptions};
 use crate::{MethodKind, RunConfig};
+use clap::Parser;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;

@@ -2,9 +2,9 @@
 //! DDPG, Imitation) over the `nn` networks and the `replay` buffers, the in-process
 //! trainer, the Table 2 evaluation, checkpoints and the paper's experiment.
 
-pub mod cli;
 pub mod calibration;
 pub mod checkpoint;
+pub mod cli;
 pub mod config;
 pub mod curve;
 pub mod eval;

@@ -251,7 +251,8 @@ pub fn run(
                 maybe_checkpoint(&mut intake)?;
             }
             tell_followers(&mut intake, &mut ack_due)?;
-            if stopping.is_some_and(|t| t.elapsed() > DRAIN_LIMIT) || (stopping.is_none() && o.stop.load(Ordering::SeqCst))
+            if stopping.is_some_and(|t| t.elapsed() > DRAIN_LIMIT)
+                || (stopping.is_none() && o.stop.load(Ordering::SeqCst))
             {
                 break;
             }

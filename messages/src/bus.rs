@@ -438,7 +438,11 @@ impl Bus {
 
     /// The learner's acknowledgements publisher, for `followers` followers.
     pub fn ack_publisher(&self, followers: usize) -> Result<Publisher<Ipc, [DurableAck], ()>, BusError> {
-        self.open_acks()?.publisher_builder().initial_max_slice_len(followers.max(1)).create().map_err(iox("ack publisher"))
+        self.open_acks()?
+            .publisher_builder()
+            .initial_max_slice_len(followers.max(1))
+            .create()
+            .map_err(iox("ack publisher"))
     }
 
     pub fn ack_subscriber(&self) -> Result<Subscriber<Ipc, [DurableAck], ()>, BusError> {

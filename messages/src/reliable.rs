@@ -368,7 +368,9 @@ impl Inbox {
     pub fn restore(states: &[SenderState]) -> Inbox {
         let senders = states
             .iter()
-            .map(|s| (s.sender, FromSender { expected: s.processed, processed: s.processed, taken: s.taken, gap: false }))
+            .map(|s| {
+                (s.sender, FromSender { expected: s.processed, processed: s.processed, taken: s.taken, gap: false })
+            })
             .collect();
         Inbox { senders, ..Default::default() }
     }

@@ -126,7 +126,11 @@ pub struct TransitionMsg {
 impl TransitionMsg {
     /// The numbers it travels with, if it has any.
     pub fn seq_header(&self) -> Option<crate::reliable::SeqHeader> {
-        (self.sender != 0).then_some(crate::reliable::SeqHeader { sender: self.sender, seq: self.seq, floor: self.floor })
+        (self.sender != 0).then_some(crate::reliable::SeqHeader {
+            sender: self.sender,
+            seq: self.seq,
+            floor: self.floor,
+        })
     }
 }
 

@@ -383,7 +383,15 @@ mod tests {
             floor: 10,
         };
         assert_eq!(t.encode(), raw(&t));
-        let a = DurableAck { protocol: PROTOCOL_VERSION, follower: 2, sender: 0xfeed, durable: 3, taken: 4, expected: 5, gap: 1 };
+        let a = DurableAck {
+            protocol: PROTOCOL_VERSION,
+            follower: 2,
+            sender: 0xfeed,
+            durable: 3,
+            taken: 4,
+            expected: 5,
+            gap: 1,
+        };
         assert_eq!(a.encode(), raw(&a));
         assert_eq!(DurableAck::decode(&a.encode()).unwrap(), a);
         let mut sizes = [0; MAX_LAYER_WIDTHS];
@@ -428,7 +436,8 @@ mod tests {
         ];
         assert_eq!(decode_states(&encode_states(&states)), Ok(states));
         assert!(decode_states(&[0; 81]).is_err());
-        let h = WeightsHeader { protocol: PROTOCOL_VERSION, version: 5, layout_hash: 1, sigma: 0.2, ..Default::default() };
+        let h =
+            WeightsHeader { protocol: PROTOCOL_VERSION, version: 5, layout_hash: 1, sigma: 0.2, ..Default::default() };
         let (h2, p) = decode_weights(&encode_weights(&h, &[1.0, -2.5])).unwrap();
         assert_eq!((h2, p), (h, vec![1.0, -2.5]));
         assert!(decode_weights(&[0; 33]).is_err());

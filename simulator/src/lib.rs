@@ -4,8 +4,8 @@
 //! leader's random policy, the episode start distribution, and a [`World`] that
 //! steps one leader and N followers with reproducible random streams.
 
-pub mod cli;
 pub mod angles;
+pub mod cli;
 pub mod config;
 pub mod dynamics;
 pub mod mdp;
