@@ -32,7 +32,6 @@ use iceoryx2::port::subscriber::Subscriber;
 use messages::bus::{Bus, Ipc, Topic, deliver, publish_weights, refresh, wait};
 use messages::{FAMILY_TRAIN, PROTOCOL_VERSION, Tick, TransitionMsg, WeightsHeader};
 use nn::{Activation, MlpSpec};
-use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicU16, Ordering};
 use std::time::{Duration, Instant};
@@ -156,14 +155,13 @@ enum Topology {
     /// All on this machine's shared memory.
     Local,
     /// The learner on host 0, the followers on host 1, a gateway (`flock gateway`) on each.
-    Veth { hosts: Hosts, flock: PathBuf },
+    Veth { hosts: Hosts },
 }
 
 impl Topology {
     fn veth() -> Result<Topology> {
-        let flock = std::env::current_exe().context("cannot locate the flock binary")?;
         let hosts = Hosts::create("bn").context("--across veth")?;
-        Ok(Topology::Veth { hosts, flock })
+        Ok(Topology::Veth { hosts })
     }
 }
 
@@ -193,7 +191,7 @@ impl Stage {
                 let ports = bus.create_services(n as usize + 1)?;
                 (bus, None, ports, Vec::new())
             }
-            Topology::Veth { hosts, flock: me } => {
+            Topology::Veth { hosts } => {
                 let flock = Bus::in_domain(&run, &hosts.ns[1])?;
                 let ports = flock.create_services(n as usize + 1)?;
                 let endpoint = format!("tcp/{}:{}", hosts.addr[0], NEXT_PORT.fetch_add(1, Ordering::Relaxed));
@@ -201,7 +199,7 @@ impl Stage {
                 let mut gateways = vec![
                     spawn(
                         hosts
-                            .cmd(0, me)
+                            .cmd(0, &me)
                             .args(["gateway", "--run-id", &run, "--side", "learner", "--followers", &n.to_string()])
                             .args(["--listen", &endpoint]),
                     )
@@ -213,7 +211,7 @@ impl Stage {
                 gateways.push(
                     spawn(
                         hosts
-                            .cmd(1, me)
+                            .cmd(1, &me)
                             .args(["gateway", "--run-id", &run, "--side", "flock", "--connect", &endpoint])
                             .args(["--outbox", "16000000"]),
                     )

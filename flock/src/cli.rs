@@ -73,21 +73,6 @@ pub enum Command {
     Gateway(gateway::cli::Args),
 }
 
-impl Command {
-    /// The process kinds run as their own OS processes by re-executing this binary: they
-    /// report and exit with their own codes, not through `run`.
-    pub fn run_as_process(self) -> Result<std::process::ExitCode, Command> {
-        match self {
-            Command::Simulator(a) => Ok(simulator::cli::main(a)),
-            Command::Leader(a) => Ok(leader::cli::main(a)),
-            Command::Follower(a) => Ok(follower::cli::main(a)),
-            Command::Learner(a) => Ok(learner::cli::main(a)),
-            Command::Gateway(a) => Ok(gateway::cli::main(a)),
-            other => Err(other),
-        }
-    }
-}
-
 /// The one seed-family argument of every command (the simulator process's too).
 pub use simulator::cli::FamilyArg;
 
@@ -141,26 +126,26 @@ pub fn load_config(path: Option<&PathBuf>) -> Result<RunConfig> {
     Ok(RunConfig::load(path.map(PathBuf::as_path))?)
 }
 
-pub fn run(cli: Cli) -> Result<()> {
+/// Runs one command. The process kinds (`flock simulator|leader|follower|learner|gateway`,
+/// which the launchers start by re-executing this binary) report their own errors and give
+/// their own exit code; every other command returns its error for `main` to print.
+pub fn run(cli: Cli) -> Result<std::process::ExitCode> {
+    let done = |r: Result<()>| r.map(|()| std::process::ExitCode::SUCCESS);
     match cli.command {
-        Command::Rollout(a) => run_rollout(a),
-        Command::Train(a) => crate::train_cmd::run(a),
-        Command::Eval(a) => crate::eval_cmd::run(a),
-        Command::Fly(a) => crate::fly_cmd::run(a),
-        Command::Experiment { which } => crate::experiment_cmd::run(which),
-        Command::Bench { which } => crate::bench_cmd::run(which),
-        Command::Plant { which } => crate::plant_cmd::run(which),
-        Command::Plot(a) => crate::plot_cmd::run(a),
-        Command::Act(a) => crate::act_cmd::run(a),
-        c @ (Command::Simulator(_)
-        | Command::Leader(_)
-        | Command::Follower(_)
-        | Command::Learner(_)
-        | Command::Gateway(_)) => {
-            let code = c.run_as_process().map_err(|_| anyhow::anyhow!("not a process command"))?;
-            anyhow::ensure!(code == std::process::ExitCode::SUCCESS, "the process failed");
-            Ok(())
-        }
+        Command::Rollout(a) => done(run_rollout(a)),
+        Command::Train(a) => done(crate::train_cmd::run(a)),
+        Command::Eval(a) => done(crate::eval_cmd::run(a)),
+        Command::Fly(a) => done(crate::fly_cmd::run(a)),
+        Command::Experiment { which } => done(crate::experiment_cmd::run(which)),
+        Command::Bench { which } => done(crate::bench_cmd::run(which)),
+        Command::Plant { which } => done(crate::plant_cmd::run(which)),
+        Command::Plot(a) => done(crate::plot_cmd::run(a)),
+        Command::Act(a) => done(crate::act_cmd::run(a)),
+        Command::Simulator(a) => Ok(simulator::cli::main(a)),
+        Command::Leader(a) => Ok(leader::cli::main(a)),
+        Command::Follower(a) => Ok(follower::cli::main(a)),
+        Command::Learner(a) => Ok(learner::cli::main(a)),
+        Command::Gateway(a) => Ok(gateway::cli::main(a)),
     }
 }
 

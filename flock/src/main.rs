@@ -4,15 +4,8 @@ use clap::Parser;
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
-    let cli = flock::cli::Cli::parse();
-    // `flock simulator|leader|follower|learner|gateway ...`: the launchers start their
-    // processes as this same binary, so building `flock` builds everything it starts.
-    let command = match cli.command.run_as_process() {
-        Ok(code) => return code,
-        Err(command) => command,
-    };
-    match flock::cli::run(flock::cli::Cli { command }) {
-        Ok(()) => ExitCode::SUCCESS,
+    match flock::cli::run(flock::cli::Cli::parse()) {
+        Ok(code) => code,
         Err(e) => {
             eprintln!("flock: error: {e:#}");
             ExitCode::from(2)

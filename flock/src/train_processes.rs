@@ -69,7 +69,7 @@ fn account(procs: &[FollowerProcess], reports: &[FollowerReport], learner: &Lear
             None => {
                 // Died: its report died with it; the learner saw how many it had numbered.
                 a.sent += learned.numbered;
-                a.lost_with_killed_processes += learned.numbered - learned.taken.min(learned.numbered);
+                a.lost_with_killed_processes += learned.numbered.saturating_sub(learned.taken);
                 a.died += 1;
             }
         }
@@ -215,12 +215,9 @@ const LEARNER_STOP_GRACE: Duration = Duration::from_secs(20);
 /// and writes checkpoint, policy and curve; then every other process is stopped and `flock`
 /// exits with 130, saying how to go on.
 fn stop_on_interrupt(flock: &mut Flock, p: &Plan, checkpoint: &Path) -> ! {
-    let signal = |pid: u32, sig: &str| {
-        let _ = Command::new("kill").args([sig, &pid.to_string()]).status();
-    };
     let _ = flock.0[0].1.kill();
     let learner = &mut flock.0[1].1;
-    signal(learner.id(), "-TERM");
+    let _ = Command::new("kill").args(["-TERM", &learner.id().to_string()]).status();
     let deadline = Instant::now() + LEARNER_STOP_GRACE;
     let stopped = loop {
         match learner.try_wait() {
@@ -240,9 +237,8 @@ fn stop_on_interrupt(flock: &mut Flock, p: &Plan, checkpoint: &Path) -> ! {
         let _ = c.wait();
     }
     messages::Bus::clean_dead_nodes();
-    let report: serde_json::Value = serde_json::from_str(report.trim()).unwrap_or_default();
-    match report["episodes"].as_u64() {
-        Some(done) if report["interrupted"] == true => eprintln!(
+    match serde_json::from_str::<LearnerReport>(report.trim()).ok().filter(|r| r.interrupted).map(|r| r.episodes) {
+        Some(done) => eprintln!(
             "flock: interrupted: the learner wrote {} and the policy at follower-episode {done} of {}; go on with \
              `flock train --resume {} --episodes {}`",
             checkpoint.display(),
@@ -421,9 +417,9 @@ pub fn run(a: TrainArgs) -> Result<()> {
     let accounts = account(&follower_processes, &followers, &learner_report);
     let total = |f: fn(&FollowerAccount) -> u64| accounts.iter().map(f).sum::<u64>();
     let (sent, dropped) = (total(|a| a.sent), total(|a| a.dropped));
-    let untaken = total(|a| a.untaken_at_exit + a.lost_with_killed_processes);
+    let lost_with_followers = total(|a| a.untaken_at_exit + a.lost_with_killed_processes);
     // Whatever else is missing went with a killed learner (0 while the outboxes held it).
-    let lost_with_learners = sent.saturating_sub(received + rejected + dropped + untaken);
+    let lost_with_learners = sent.saturating_sub(received + rejected + dropped + lost_with_followers);
     let seconds = started.elapsed().as_secs_f64();
     let mut simulator: serde_json::Value = serde_json::from_str(sim_out.trim()).unwrap_or_default();
     if let Some(o) = simulator.as_object_mut() {
@@ -457,14 +453,14 @@ pub fn run(a: TrainArgs) -> Result<()> {
         "transitions_dropped": dropped,
         "transitions_received": received,
         "transitions_rejected": rejected,
-        "transitions_lost_with_killed_followers": untaken,
+        "transitions_lost_with_killed_followers": lost_with_followers,
         "transitions_lost_with_killed_learners": lost_with_learners,
     });
     evaluate_into_summary(&p.cfg.sim(), &policy_path, &p.dir, n as usize, summary)?;
     println!("processes   simulator, leader, learner, {n} follower(s); {seconds:.1} s");
     println!(
         "transitions {sent} sent, {received} inserted by the learner, {rejected} rejected, {dropped} dropped (outbox full), \
-         {untaken} lost with killed followers, {lost_with_learners} lost with killed learners"
+         {lost_with_followers} lost with killed followers, {lost_with_learners} lost with killed learners"
     );
     if !restarted.is_empty() {
         println!("restarts    {}", serde_json::Value::Object(restarted));
@@ -473,9 +469,9 @@ pub fn run(a: TrainArgs) -> Result<()> {
     // or gone with a follower that died holding it. A killed learner costs nothing: the
     // followers hold what it had not yet written into a checkpoint.
     ensure!(
-        lost_with_learners == 0 && sent == received + rejected + dropped + untaken,
+        lost_with_learners == 0 && sent == received + rejected + dropped + lost_with_followers,
         "{} transition(s) sent are unaccounted for",
-        sent.abs_diff(received + rejected + dropped + untaken)
+        sent.abs_diff(received + rejected + dropped + lost_with_followers)
     );
     Ok(())
 }

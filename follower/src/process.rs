@@ -114,7 +114,7 @@ pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<FollowerReport
                     report.weights_version = l.version;
                     report.transitions_dropped = l.outbox.dropped_full;
                     report.transitions_resent = l.outbox.resent;
-                    report.transitions_untaken = l.untaken();
+                    report.transitions_untaken = l.outbox.untaken();
                     report.sender = l.outbox.sender();
                 }
                 return Ok(report);
@@ -301,11 +301,6 @@ impl Learning {
             }
             std::thread::sleep(Duration::from_millis(5));
         }
-    }
-
-    /// Transitions no learner has taken (at the end: lost with this process).
-    fn untaken(&self) -> u64 {
-        if self.outbox.all_taken() { 0 } else { self.outbox.untaken() }
     }
 
     /// One step: send the previous step's transition now that its reward and next state

@@ -119,6 +119,16 @@ fn progress_line(i: &Intake) {
     eprintln!("{PROGRESS_PREFIX}{}", serde_json::to_string(&p).expect("progress serialises"));
 }
 
+/// Notes a stop request (once, with a word on standard error) in `stopping`, and says
+/// whether the drain that follows it is over ([`DRAIN_LIMIT`]).
+fn drain_over(stopping: &mut Option<Instant>, stop: &AtomicBool) -> bool {
+    if stopping.is_none() && stop.load(Ordering::SeqCst) {
+        eprintln!("learner: stopping: inserting what is queued, then writing the checkpoint");
+        *stopping = Some(Instant::now());
+    }
+    stopping.is_some_and(|t| t.elapsed() > DRAIN_LIMIT)
+}
+
 fn rx<E: std::fmt::Display>(what: &'static str) -> impl Fn(E) -> BusError {
     move |e| BusError::Iceoryx { context: what.into(), message: e.to_string() }
 }
@@ -201,11 +211,7 @@ pub fn run(
     // Since when the learner has been asked to stop.
     let mut stopping: Option<Instant> = None;
     loop {
-        if stopping.is_none() && o.stop.load(Ordering::SeqCst) {
-            eprintln!("learner: stopping: inserting what is queued, then writing the checkpoint");
-            stopping = Some(Instant::now());
-        }
-        if stopping.is_some_and(|t| t.elapsed() > DRAIN_LIMIT) {
+        if drain_over(&mut stopping, &o.stop) {
             break;
         }
         let mut got_any = false;
@@ -251,9 +257,7 @@ pub fn run(
                 maybe_checkpoint(&mut intake)?;
             }
             tell_followers(&mut intake, &mut ack_due)?;
-            if stopping.is_some_and(|t| t.elapsed() > DRAIN_LIMIT)
-                || (stopping.is_none() && o.stop.load(Ordering::SeqCst))
-            {
+            if drain_over(&mut stopping, &o.stop) {
                 break;
             }
         }

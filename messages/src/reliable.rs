@@ -167,12 +167,12 @@ impl<T: Clone> Outbox<T> {
 
     /// Transitions the receiver has not taken.
     pub fn untaken(&self) -> u64 {
-        self.numbered() - self.taken_upto.max(self.front).min(self.numbered())
+        self.numbered().saturating_sub(self.taken_upto.max(self.front))
     }
 
     /// Whether the receiver has taken everything pushed (durable or not).
     pub fn all_taken(&self) -> bool {
-        self.taken_upto.max(self.front) >= self.numbered()
+        self.untaken() == 0
     }
 
     /// Takes one transition; when full, the oldest is dropped (and counted).
