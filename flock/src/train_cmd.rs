@@ -76,14 +76,6 @@ pub fn run(a: TrainArgs) -> Result<()> {
     }
     let (mut trainer, dir, cfg) = match &a.resume {
         Some(ck) => {
-            if !learner::intake::is_trainer_checkpoint(ck)
-                .with_context(|| format!("cannot resume from {}", ck.display()))?
-            {
-                anyhow::bail!(
-                    "{} is a checkpoint of the learner process: resume it without --in-process",
-                    ck.display()
-                );
-            }
             let trainer =
                 Trainer::resume(ck, a.episodes).with_context(|| format!("cannot resume from {}", ck.display()))?;
             let dir = ck.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."));

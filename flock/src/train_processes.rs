@@ -12,7 +12,8 @@ use crate::progress::Reporter;
 use crate::train_cmd::{TrainArgs, evaluate_into_summary};
 use anyhow::{Context, Result, bail, ensure};
 use follower::process::FollowerReport;
-use learner::intake::{CheckpointInfo, LearnerReport, is_trainer_checkpoint};
+use learner::intake::{CheckpointInfo, LearnerReport};
+use learner::learner_core::Feed;
 use learner::{MethodKind, RunConfig};
 use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
@@ -141,10 +142,10 @@ fn plan(a: &TrainArgs) -> Result<Plan> {
     let n = a.followers.unwrap_or(2) as u64;
     if let Some(ck) = &a.resume {
         ensure!(a.config.is_none(), "--resume takes the run's own config.toml; --config cannot change it");
-        if is_trainer_checkpoint(ck).with_context(|| format!("cannot resume from {}", ck.display()))? {
-            bail!("{} is a checkpoint of the in-process trainer: add --in-process", ck.display());
-        }
         let info = CheckpointInfo::read(ck).with_context(|| format!("cannot resume from {}", ck.display()))?;
+        if info.feed != Feed::Processes {
+            bail!("{} is {}", ck.display(), info.feed.describe());
+        }
         let dir = ck.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."));
         let config = dir.join("config.toml");
         let cfg = RunConfig::load(Some(&config)).with_context(|| format!("the run's {}", config.display()))?;

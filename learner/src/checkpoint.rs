@@ -10,7 +10,10 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
 pub const CHECKPOINT_FORMAT: &str = "flock-checkpoint";
-pub const CHECKPOINT_VERSION: &str = "1";
+/// Version 2: the one learner core's named records (`learner.run`, `learner.counters`, a
+/// section per feed). Version 1 is still read (`learner_core::legacy`).
+pub const CHECKPOINT_VERSION: &str = "2";
+const OLDER_VERSIONS_READ: [&str; 1] = ["1"];
 
 #[derive(Debug, thiserror::Error)]
 pub enum CheckpointError {
@@ -229,7 +232,7 @@ impl Checkpoint {
         let (_, header) = SafeTensors::read_metadata(bytes).map_err(|e| CheckpointError::Format(format!("{e:?}")))?;
         let meta: BTreeMap<String, String> = header.metadata().clone().unwrap_or_default().into_iter().collect();
         match (meta.get("format").map(String::as_str), meta.get("format_version").map(String::as_str)) {
-            (Some(CHECKPOINT_FORMAT), Some(CHECKPOINT_VERSION)) => {}
+            (Some(CHECKPOINT_FORMAT), Some(v)) if v == CHECKPOINT_VERSION || OLDER_VERSIONS_READ.contains(&v) => {}
             (Some(CHECKPOINT_FORMAT), v) => {
                 return Err(CheckpointError::Format(format!(
                     "format version {v:?}, this build reads version {CHECKPOINT_VERSION}"

@@ -54,7 +54,7 @@ impl Curve {
         if self.block.is_empty() {
             return;
         }
-        let g_ave = self.block.iter().sum::<f64>() / self.block.len() as f64;
+        let g_ave = simulator::mdp::g_ave(&self.block);
         self.points.push(CurvePoint { episodes: self.episodes, g_ave, updates });
         self.block.clear();
     }

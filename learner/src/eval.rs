@@ -49,7 +49,7 @@ pub fn evaluate(
     }
     let n = means.len() as f64;
     // All episodes have the same length, so the mean of episode means is Eq. 15's mean.
-    let g_ave = means.iter().sum::<f64>() / n;
+    let g_ave = simulator::mdp::g_ave(&means);
     let var = means.iter().map(|m| (m - g_ave).powi(2)).sum::<f64>() / n;
     EvalResult { g_ave, var, episode_means: means, in_band: inside as f64 / steps_total.max(1) as f64 }
 }

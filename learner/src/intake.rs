@@ -6,6 +6,7 @@
 use crate::checkpoint::{Checkpoint, CheckpointError};
 use crate::config::LearnerConfig;
 use crate::curve::Curve;
+use crate::learner_core::{Feed, LearnerCore, RunRecord, invalid, json, parse_json, read_counters, read_run};
 use crate::method::{self, Method, MethodKind};
 use crate::schedule::Schedule;
 use messages::reliable::{Inbox, SenderState, Verdict};
@@ -81,22 +82,53 @@ impl LearnerReport {
     }
 }
 
+/// The learner process's section of a checkpoint (metadata `intake`, JSON): what only
+/// the transitions from follower processes need beside the core.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+struct IntakeRecord {
+    world_episodes: u64,
+    weights_version: u64,
+    newest_version_in_transitions: u64,
+    rejected: Rejected,
+    duplicates: u64,
+    out_of_order: u64,
+    senders: Vec<SenderRecord>,
+}
+
+/// Refused transitions by reason.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+struct Rejected {
+    protocol: u64,
+    values: u64,
+    follower: u64,
+    family: u64,
+}
+
+/// Where one follower process stands: what it took, and the next number its inbox takes
+/// (everything before it is in the checkpoint).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+struct SenderRecord {
+    #[serde(flatten)]
+    count: SenderCount,
+    expected: u64,
+}
+
+const INTAKE_KEY: &str = "intake";
+
+/// The learner process's feed of the learner core: checks, orders and counts what the
+/// followers send, tracks world episodes, and acknowledges what is durable.
 pub struct Intake {
-    method: Box<dyn Method>,
-    kind: MethodKind,
-    learn: LearnerConfig,
-    sim: SimConfig,
-    seed: u64,
-    followers: usize,
-    pub report: LearnerReport,
-    credit: f64,
-    curve: Curve,
-    /// Per follower (index id - 1): the episode in progress and its reward sum.
-    sums: Vec<(u64, f64)>,
+    core: LearnerCore,
+    record: IntakeRecord,
+    /// Checkpoints written by this process.
+    checkpoints: u64,
+    /// Follower-episodes of the checkpoint this process resumed from.
+    resumed_at_episodes: Option<u64>,
+    interrupted: bool,
     /// Per follower (index id - 1): the newest episode whose last transition is in.
     ended: Vec<Option<u64>>,
     /// Mean reward per step of the latest follower-episode that ended.
-    pub last_episode_g: f64,
+    last_episode_g: f64,
     /// Each follower process's numbered transitions, in order, once.
     inbox: Inbox,
 }
@@ -109,34 +141,95 @@ impl Intake {
         seed: u64,
         followers: usize,
     ) -> Result<Intake, method::BuildError> {
-        Ok(Intake {
-            method: method::build(kind, learn, sim.mdp.gamma, seed)?,
-            kind,
-            learn: learn.clone(),
-            sim: sim.clone(),
-            seed,
-            followers,
-            report: LearnerReport { per_follower: vec![0; followers + 1], ..Default::default() },
-            credit: 0.0,
-            curve: Curve::default(),
-            sums: vec![(u64::MAX, 0.0); followers],
+        let run = RunRecord { feed: Feed::Processes, method: kind, seed, followers };
+        Ok(Intake::around(LearnerCore::new(run, learn, sim)?, IntakeRecord::default()))
+    }
+
+    fn around(core: LearnerCore, record: IntakeRecord) -> Intake {
+        let followers = core.run().followers;
+        Intake {
+            core,
+            record,
+            checkpoints: 0,
+            resumed_at_episodes: None,
+            interrupted: false,
             ended: vec![None; followers],
             last_episode_g: f64::NAN,
             inbox: Inbox::default(),
-        })
+        }
+    }
+
+    /// The learner core this intake feeds.
+    pub fn core(&self) -> &LearnerCore {
+        &self.core
     }
 
     pub fn method(&self) -> &dyn Method {
-        self.method.as_ref()
+        self.core.method()
     }
 
     pub fn curve(&self) -> &Curve {
-        &self.curve
+        self.core.curve()
     }
 
     /// The schedule after everything inserted so far.
     pub fn schedule(&self) -> Schedule {
-        Schedule::at(&self.learn, self.report.episodes, self.report.transitions)
+        self.core.schedule()
+    }
+
+    /// Follower-episodes completed.
+    pub fn episodes(&self) -> u64 {
+        self.core.counters().episodes
+    }
+
+    /// Updates run so far.
+    pub fn updates(&self) -> u64 {
+        self.core.updates()
+    }
+
+    /// Checkpoints written by this process.
+    pub fn checkpoints(&self) -> u64 {
+        self.checkpoints
+    }
+
+    /// The version of the weights last published.
+    pub fn weights_version(&self) -> u64 {
+        self.record.weights_version
+    }
+
+    /// The version for the next weights to publish.
+    pub fn next_weights_version(&mut self) -> u64 {
+        self.record.weights_version += 1;
+        self.record.weights_version
+    }
+
+    /// Notes that the run was stopped by a signal (the report says so).
+    pub fn set_interrupted(&mut self) {
+        self.interrupted = true;
+    }
+
+    /// Everything counted so far.
+    pub fn report(&self) -> LearnerReport {
+        let (c, r) = (self.core.counters(), &self.record);
+        LearnerReport {
+            transitions: c.transitions,
+            per_follower: c.per_follower.clone(),
+            updates: self.core.updates(),
+            episodes: c.episodes,
+            world_episodes: r.world_episodes,
+            weights_version: r.weights_version,
+            newest_version_in_transitions: r.newest_version_in_transitions,
+            rejected_protocol: r.rejected.protocol,
+            rejected_values: r.rejected.values,
+            rejected_follower: r.rejected.follower,
+            rejected_family: r.rejected.family,
+            checkpoints: self.checkpoints,
+            resumed_at_episodes: self.resumed_at_episodes,
+            interrupted: self.interrupted,
+            duplicates: r.duplicates,
+            out_of_order: r.out_of_order,
+            senders: r.senders.iter().map(|s| s.count).collect(),
+        }
     }
 
     /// What the learner accepts: this protocol, a training episode, finite numbers, an
@@ -147,7 +240,7 @@ impl Intake {
         if !finite || !(-1.0..=1.0).contains(&t.action) {
             return Err(Refusal::Values);
         }
-        if t.follower == 0 || t.follower as usize > self.followers {
+        if t.follower == 0 || t.follower as usize > self.core.run().followers {
             return Err(Refusal::Follower);
         }
         if t.tick.family != FAMILY_TRAIN {
@@ -162,12 +255,13 @@ impl Intake {
     pub fn offer(&mut self, t: &TransitionMsg) -> Verdict {
         let Some(h) = t.seq_header() else { return Verdict::Take };
         let v = self.inbox.offer(&h);
-        let r = &mut self.report;
-        let entry = match r.senders.iter().position(|s| s.sender == h.sender) {
-            Some(i) => &mut r.senders[i],
+        let r = &mut self.record;
+        let entry = match r.senders.iter().position(|s| s.count.sender == h.sender) {
+            Some(i) => &mut r.senders[i].count,
             None => {
-                r.senders.push(SenderCount { follower: t.follower, sender: h.sender, ..Default::default() });
-                r.senders.last_mut().expect("just pushed")
+                let count = SenderCount { follower: t.follower, sender: h.sender, ..Default::default() };
+                r.senders.push(SenderRecord { count, expected: 0 });
+                &mut r.senders.last_mut().expect("just pushed").count
             }
         };
         entry.numbered = entry.numbered.max(h.seq + 1);
@@ -184,10 +278,12 @@ impl Intake {
 
     /// Every follower's acknowledgement now: for each follower id, its newest process's.
     pub fn acks(&mut self) -> Vec<DurableAck> {
-        let mut newest: Vec<Option<u64>> = vec![None; self.followers];
-        for s in &self.report.senders {
-            if (1..=self.followers).contains(&(s.follower as usize)) {
-                newest[s.follower as usize - 1] = Some(s.sender);
+        let followers = self.core.run().followers;
+        let mut newest: Vec<Option<u64>> = vec![None; followers];
+        for s in &self.record.senders {
+            let f = s.count.follower as usize;
+            if (1..=followers).contains(&f) {
+                newest[f - 1] = Some(s.count.sender);
             }
         }
         let mut out = Vec::new();
@@ -201,44 +297,25 @@ impl Intake {
 
     /// Counts a refusal.
     pub fn refuse(&mut self, why: Refusal) {
-        let r = &mut self.report;
+        let r = &mut self.record.rejected;
         match why {
-            Refusal::Protocol => r.rejected_protocol += 1,
-            Refusal::Values => r.rejected_values += 1,
-            Refusal::Follower => r.rejected_follower += 1,
-            Refusal::Family => r.rejected_family += 1,
+            Refusal::Protocol => r.protocol += 1,
+            Refusal::Values => r.values += 1,
+            Refusal::Follower => r.follower += 1,
+            Refusal::Family => r.family += 1,
         }
     }
 
-    /// Inserts a checked transition with schedule `s` and runs the updates the replay
-    /// ratio owes. Returns true if it completed a world episode (every follower's last
-    /// transition of it is in), the moment a checkpoint is consistent.
+    /// Inserts a checked transition with schedule `s` into the core. Returns true if it
+    /// completed a world episode (every follower's last transition of it is in), the
+    /// moment a checkpoint is consistent.
     pub fn ingest(&mut self, t: &TransitionMsg, s: &Schedule) -> bool {
-        self.method.insert(&Transition { z: t.z, action: t.action, reward: t.reward, z_next: t.z_next }, s);
-        let r = &mut self.report;
-        r.transitions += 1;
-        r.per_follower[t.follower as usize] += 1;
+        let transition = Transition { z: t.z, action: t.action, reward: t.reward, z_next: t.z_next };
+        let done = self.core.ingest(t.follower, t.tick.episode, t.tick.step, &transition, s);
+        let r = &mut self.record;
         r.newest_version_in_transitions = r.newest_version_in_transitions.max(t.weights_version);
-        self.credit += self.learn.replay_ratio;
-        while self.credit >= 1.0 {
-            self.credit -= 1.0;
-            if self.method.update(s).is_some() {
-                self.report.updates += 1;
-            }
-        }
-        let sum = &mut self.sums[t.follower as usize - 1];
-        if sum.0 != t.tick.episode {
-            *sum = (t.tick.episode, 0.0);
-        }
-        sum.1 += t.reward as f64;
-        let steps = self.sim.episode.train_steps;
-        if t.tick.step + 1 != steps {
-            return false;
-        }
-        // The follower's last transition of the episode.
-        self.last_episode_g = sum.1 / steps as f64;
-        self.curve.push(self.last_episode_g, self.report.updates);
-        self.report.episodes += 1;
+        let Some(g) = done.episode_end else { return false };
+        self.last_episode_g = g;
         let ended = &mut self.ended[t.follower as usize - 1];
         *ended = Some(ended.map_or(t.tick.episode, |e| e.max(t.tick.episode)));
         // World episodes before the oldest follower's newest end are complete. (A receiver
@@ -246,29 +323,29 @@ impl Intake {
         // several episodes ahead of another's.) A follower that was down for some episodes
         // rejoins at a newer one, so a gap does not hold the count back.
         let Some(oldest) = self.ended.iter().copied().min().flatten() else { return false };
-        if oldest < self.report.world_episodes {
+        if oldest < r.world_episodes {
             return false;
         }
-        self.report.world_episodes = oldest + 1;
+        r.world_episodes = oldest + 1;
         true
     }
 
     /// Where training stands after `t` (the transition that ended a follower-episode).
     pub fn metrics_msg(&self, t: &TransitionMsg) -> messages::LearnerMetricsMsg {
-        let r = &self.report;
-        let m = self.method.metrics();
+        let (c, r) = (self.core.counters(), &self.record);
+        let m = self.method().metrics();
         messages::LearnerMetricsMsg {
             protocol: messages::PROTOCOL_VERSION,
             _pad: 0,
             episode: t.tick.episode,
             step: t.tick.step,
             follower: t.follower,
-            updates: r.updates,
-            transitions: r.transitions,
-            episodes: r.episodes,
+            updates: m.updates,
+            transitions: c.transitions,
+            episodes: c.episodes,
             weights_version: r.weights_version,
             policy_lag: r.weights_version.saturating_sub(t.weights_version),
-            rejected: r.rejected(),
+            rejected: self.report().rejected(),
             actor_buffer: m.actor_buffer as u64,
             critic_buffer: m.critic_buffer as u64,
             td_variance: m.td_variance,
@@ -281,52 +358,22 @@ impl Intake {
 
     /// Closes the curve's last partial block (the end of the run).
     pub fn finish(&mut self) {
-        self.curve.close(self.report.updates);
+        self.core.finish();
     }
 
     /// Everything needed to resume, written atomically.
     pub fn save_checkpoint(&mut self, path: &Path) -> Result<(), CheckpointError> {
         let mut ck = Checkpoint::new();
-        ck.put_meta("mode", "processes");
-        ck.put_meta("method", self.kind.name());
-        ck.put_meta("seed", self.seed);
-        ck.put_meta("followers", self.followers);
-        ck.put_meta("sim_config", self.sim.to_toml());
-        ck.put_meta("learner_config", toml::to_string(&self.learn).expect("a LearnerConfig always serialises"));
-        let r = &self.report;
-        ck.put_u64(
-            "learner.counters",
-            &[
-                r.transitions,
-                r.updates,
-                r.episodes,
-                r.world_episodes,
-                r.weights_version,
-                r.newest_version_in_transitions,
-            ],
-        );
-        ck.put_u64(
-            "learner.rejected",
-            &[r.rejected_protocol, r.rejected_values, r.rejected_follower, r.rejected_family],
-        );
-        ck.put_u64("learner.per_follower", &r.per_follower);
-        ck.put_f64("learner.update_credit", &[self.credit]);
-        // Where each follower process stands: [sender, follower, taken, numbered] each, and
-        // the next number the inbox takes (everything before it is in this checkpoint).
+        self.core.save_into(&mut ck);
         let states = self.inbox.senders();
-        let mut senders = Vec::new();
-        for c in &self.report.senders {
-            let expected = states.iter().find(|s| s.sender == c.sender).map_or(0, |s| s.expected);
-            senders.extend([c.sender, c.follower as u64, c.taken, c.numbered, expected]);
+        for s in &mut self.record.senders {
+            s.expected = states.iter().find(|st| st.sender == s.count.sender).map_or(0, |st| st.expected);
         }
-        ck.put_u64("learner.senders", &senders);
-        ck.put_u64("learner.order", &[r.duplicates, r.out_of_order]);
-        self.curve.save(&mut ck);
-        self.method.save(&mut ck);
+        ck.put_meta(INTAKE_KEY, json(&self.record));
         ck.save(path)?;
         // Only now is it durable: the followers may forget it.
         self.inbox.all_processed();
-        self.report.checkpoints += 1;
+        self.checkpoints += 1;
         Ok(())
     }
 
@@ -341,107 +388,109 @@ impl Intake {
         followers: usize,
     ) -> Result<Intake, CheckpointError> {
         let ck = Checkpoint::load(path)?;
-        let bad = |name: &str, message: String| CheckpointError::Invalid { name: name.into(), message };
-        if !ck.has_meta("mode") || ck.meta("mode")? != "processes" {
-            return Err(bad(
-                "mode",
-                "a checkpoint of the in-process trainer: resume it with `flock train --in-process --resume`".into(),
-            ));
+        let run = read_run(&ck)?;
+        if run.feed != Feed::Processes {
+            return Err(invalid("learner.run", run.feed.describe()));
         }
-        let expect = |name: &str, want: String| -> Result<(), CheckpointError> {
-            let have = ck.meta(name)?;
+        let want = RunRecord { feed: Feed::Processes, method: kind, seed, followers };
+        for (name, have, want) in [
+            ("method", run.method.to_string(), want.method.to_string()),
+            ("seed", run.seed.to_string(), want.seed.to_string()),
+            ("followers", run.followers.to_string(), want.followers.to_string()),
+        ] {
             if have != want {
-                return Err(bad(name, format!("the checkpoint has {have}, this run {want}")));
-            }
-            Ok(())
-        };
-        expect("method", kind.name().into())?;
-        expect("seed", seed.to_string())?;
-        expect("followers", followers.to_string())?;
-        let mut i = Intake::new(kind, learn, sim, seed, followers).map_err(|e| bad("method", e.to_string()))?;
-        i.method.load(&ck)?;
-        let r = &mut i.report;
-        match ck.u64("learner.counters")? {
-            [t, u, e, w, v, n] => {
-                (r.transitions, r.updates, r.episodes, r.world_episodes, r.weights_version) = (*t, *u, *e, *w, *v);
-                r.newest_version_in_transitions = *n;
-            }
-            _ => return Err(bad("learner.counters", "expected 6 values".into())),
-        }
-        match ck.u64("learner.rejected")? {
-            [p, v, f, y] => {
-                (r.rejected_protocol, r.rejected_values, r.rejected_follower, r.rejected_family) = (*p, *v, *f, *y)
-            }
-            _ => return Err(bad("learner.rejected", "expected 4 values".into())),
-        }
-        let per = ck.u64("learner.per_follower")?;
-        if per.len() != followers + 1 {
-            return Err(bad("learner.per_follower", format!("{} values for {followers} followers", per.len())));
-        }
-        r.per_follower = per.to_vec();
-        r.resumed_at_episodes = Some(r.episodes);
-        // (Checkpoints older than the numbered transitions have neither: nothing to restore.)
-        if ck.has_array("learner.senders") {
-            let v = ck.u64("learner.senders")?;
-            if v.len() % 5 != 0 {
-                return Err(bad("learner.senders", format!("{} values, not groups of 5", v.len())));
-            }
-            let mut states = Vec::new();
-            for g in v.chunks_exact(5) {
-                let (sender, follower, taken, numbered, expected) = (g[0], g[1] as u32, g[2], g[3], g[4]);
-                r.senders.push(SenderCount { follower, sender, taken, numbered });
-                states.push(SenderState { sender, expected, processed: expected, taken });
-            }
-            i.inbox = Inbox::restore(&states);
-            if let [d, o] = ck.u64("learner.order")? {
-                (i.report.duplicates, i.report.out_of_order) = (*d, *o);
+                return Err(invalid(name, format!("the checkpoint has {have}, this run {want}")));
             }
         }
-        i.credit = ck.f64("learner.update_credit")?.first().copied().unwrap_or(0.0);
-        i.curve = Curve::load(&ck, i.report.episodes)?;
+        let record = if ck.has_meta(INTAKE_KEY) { parse_json(&ck, INTAKE_KEY)? } else { legacy_record(&ck)? };
+        // The run's settings, as the simulator and the followers fly them.
+        let mut i = Intake::around(LearnerCore::restore(&ck, learn, sim)?, record);
+        let states: Vec<SenderState> = i
+            .record
+            .senders
+            .iter()
+            .map(|s| SenderState {
+                sender: s.count.sender,
+                expected: s.expected,
+                processed: s.expected,
+                taken: s.count.taken,
+            })
+            .collect();
+        i.inbox = Inbox::restore(&states);
+        i.resumed_at_episodes = Some(i.episodes());
         Ok(i)
     }
+}
+
+/// The learner process's section of a format-1 checkpoint: arrays read by position.
+fn legacy_record(ck: &Checkpoint) -> Result<IntakeRecord, CheckpointError> {
+    let [_, _, _, world_episodes, weights_version, newest_version_in_transitions] = *ck.u64("learner.counters")? else {
+        return Err(invalid("learner.counters", "expected 6 values"));
+    };
+    let [protocol, values, follower, family] = *ck.u64("learner.rejected")? else {
+        return Err(invalid("learner.rejected", "expected 4 values"));
+    };
+    let mut r = IntakeRecord {
+        world_episodes,
+        weights_version,
+        newest_version_in_transitions,
+        rejected: Rejected { protocol, values, follower, family },
+        ..Default::default()
+    };
+    // (Checkpoints older than the numbered transitions have neither: nothing to restore.)
+    if ck.has_array("learner.senders") {
+        let v = ck.u64("learner.senders")?;
+        if v.len() % 5 != 0 {
+            return Err(invalid("learner.senders", format!("{} values, not groups of 5", v.len())));
+        }
+        for g in v.chunks_exact(5) {
+            let count = SenderCount { sender: g[0], follower: g[1] as u32, taken: g[2], numbered: g[3] };
+            r.senders.push(SenderRecord { count, expected: g[4] });
+        }
+        if let [d, o] = *ck.u64("learner.order")? {
+            (r.duplicates, r.out_of_order) = (d, o);
+        }
+    }
+    Ok(r)
 }
 
 /// Where a learner-process checkpoint stands, for a launcher that resumes a run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CheckpointInfo {
+    /// Which loop wrote it.
+    pub feed: Feed,
     pub method: MethodKind,
     pub seed: u64,
     pub followers: usize,
     /// Follower-episodes done.
     pub episodes: u64,
-    /// World episodes complete: the next one to fly.
+    /// World episodes complete: the next one to fly (the learner process's checkpoints).
     pub world_episodes: u64,
     /// Transitions inserted so far.
     pub transitions: u64,
 }
 
 impl CheckpointInfo {
+    /// Reads where a checkpoint of either feed stands, without loading its networks.
     pub fn read(path: &Path) -> Result<CheckpointInfo, CheckpointError> {
         let ck = Checkpoint::load(path)?;
-        let bad = |name: &str, message: String| CheckpointError::Invalid { name: name.into(), message };
-        if !ck.has_meta("mode") || ck.meta("mode")? != "processes" {
-            return Err(bad("mode", "not a checkpoint of the learner process (see --in-process)".into()));
-        }
-        let counters = ck.u64("learner.counters")?;
-        if counters.len() != 6 {
-            return Err(bad("learner.counters", "expected 6 values".into()));
-        }
+        let run = read_run(&ck)?;
+        let counters = read_counters(&ck)?;
+        let world_episodes = match run.feed {
+            Feed::Processes if ck.has_meta(INTAKE_KEY) => parse_json::<IntakeRecord>(&ck, INTAKE_KEY)?.world_episodes,
+            Feed::Processes => legacy_record(&ck)?.world_episodes,
+            Feed::InProcess => counters.episodes / run.followers as u64,
+        };
         Ok(CheckpointInfo {
-            method: ck.meta("method")?.parse().map_err(|e: method::UnknownMethod| bad("method", e.to_string()))?,
-            seed: ck.meta_parse("seed")?,
-            followers: ck.meta_parse("followers")?,
-            episodes: counters[2],
-            world_episodes: counters[3],
-            transitions: counters[0],
+            feed: run.feed,
+            method: run.method,
+            seed: run.seed,
+            followers: run.followers,
+            episodes: counters.episodes,
+            world_episodes,
+            transitions: counters.transitions,
         })
     }
-}
-
-/// True for a checkpoint of the in-process trainer, false for one of the learner process.
-pub fn is_trainer_checkpoint(path: &Path) -> Result<bool, CheckpointError> {
-    Ok(!Checkpoint::load(path)?.has_meta("mode"))
 }
 
 #[cfg(test)]
@@ -492,16 +541,16 @@ mod tests {
         let s = i.schedule();
         let last = SimConfig::default().episode.train_steps - 1;
         assert!(!i.ingest(&msg(1, 0, last), &s));
-        assert_eq!((i.report.episodes, i.report.world_episodes), (1, 0));
+        assert_eq!((i.report().episodes, i.report().world_episodes), (1, 0));
         assert!(i.ingest(&msg(2, 0, last), &s));
-        assert_eq!((i.report.episodes, i.report.world_episodes), (2, 1));
+        assert_eq!((i.report().episodes, i.report().world_episodes), (2, 1));
         // Follower 1 runs ahead; follower 2 was down for episode 1 and rejoins at 2.
         assert!(!i.ingest(&msg(1, 1, last), &s));
         assert!(!i.ingest(&msg(1, 2, last), &s));
-        assert_eq!(i.report.world_episodes, 1);
+        assert_eq!(i.report().world_episodes, 1);
         assert!(i.ingest(&msg(2, 2, last), &s));
-        assert_eq!(i.report.world_episodes, 3);
-        assert_eq!(i.report.per_follower, [0, 3, 2]);
+        assert_eq!(i.report().world_episodes, 3);
+        assert_eq!(i.report().per_follower, [0, 3, 2]);
     }
 
     #[test]
@@ -518,8 +567,8 @@ mod tests {
         let learn = LearnerConfig { capacity: 500, ..Default::default() };
         let sim = SimConfig::default();
         let b = Intake::resume(&path, MethodKind::CacerDp, &learn, &sim, 1, 1).unwrap();
-        assert_eq!(b.report.resumed_at_episodes, Some(1));
-        assert_eq!((b.report.transitions, b.report.episodes, b.report.updates), (30, 1, a.report.updates));
+        assert_eq!(b.report().resumed_at_episodes, Some(1));
+        assert_eq!((b.report().transitions, b.report().episodes, b.report().updates), (30, 1, a.report().updates));
         assert_eq!(b.method().actor().params(), a.method().actor().params());
         assert_eq!(b.curve(), a.curve());
         let e = Intake::resume(&path, MethodKind::Ddpg, &learn, &sim, 1, 1).err().unwrap().to_string();

@@ -10,6 +10,7 @@ pub mod curve;
 pub mod eval;
 pub mod experiment;
 pub mod intake;
+pub mod learner_core;
 pub mod method;
 pub mod methods;
 pub mod nets;

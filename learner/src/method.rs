@@ -68,6 +68,20 @@ impl fmt::Display for MethodKind {
 #[error("unknown method '{0}': expected one of cacla, cacer, cacer-p, cacer-dp, ddpg, imitation")]
 pub struct UnknownMethod(pub String);
 
+// As its name ("cacer-dp"), in checkpoints and reports.
+impl serde::Serialize for MethodKind {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.name())
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for MethodKind {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let name = String::deserialize(d)?;
+        name.parse().map_err(serde::de::Error::custom)
+    }
+}
+
 impl FromStr for MethodKind {
     type Err = UnknownMethod;
     fn from_str(s: &str) -> Result<Self, Self::Err> {

@@ -3,10 +3,9 @@
 
 use nn::{Adam, Mlp, MlpSpec, Workspace};
 use replay::Transition;
-use std::f32::consts::PI;
 
 /// SPEC.md's network input: z1, z2 divided by 100 m, angles divided by pi.
-pub const INPUT_SCALE: [f32; 6] = [0.01, 0.01, 1.0 / PI, 1.0 / PI, 1.0 / PI, 1.0 / PI];
+pub const INPUT_SCALE: [f32; 6] = nn::SPEC_INPUT_SCALE;
 
 /// Normalises one raw state into `out` (6 values).
 #[inline]

@@ -18,10 +18,13 @@ use crate::intake::Intake;
 pub use crate::intake::LearnerReport;
 use crate::method::{self, MethodKind};
 use crate::schedule::Schedule;
-use crate::trainer::policy_file;
-use messages::bus::{Bus, BusError, Topic, publish_acks, publish_weights, refresh, wait};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use messages::bus::{Bus, BusError, Ipc, Topic, publish_acks, publish_weights, refresh, wait};
 use messages::reliable::Verdict;
-use messages::{TransitionMsg, flags};
+use messages::{DurableAck, LearnerMetricsMsg, TransitionMsg, UavState as UavStateMsg, WeightsHeader, flags};
 use simulator::SimConfig;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -108,13 +111,13 @@ impl Progress {
 }
 
 fn progress_line(i: &Intake) {
-    let r = &i.report;
+    let r = i.core().counters();
     let p = Progress {
         episodes: r.episodes,
-        updates: r.updates,
+        updates: i.updates(),
         transitions: r.transitions,
         g: i.curve().points().last().map(|p| p.g_ave),
-        version: r.weights_version,
+        version: i.weights_version(),
     };
     eprintln!("{PROGRESS_PREFIX}{}", serde_json::to_string(&p).expect("progress serialises"));
 }
@@ -133,209 +136,302 @@ fn rx<E: std::fmt::Display>(what: &'static str) -> impl Fn(E) -> BusError {
     move |e| BusError::Iceoryx { context: what.into(), message: e.to_string() }
 }
 
+/// Trains from the followers' transitions until the simulator's final state (or a stop
+/// request), then writes policy, curve and checkpoint.
 pub fn run(
     sim: &SimConfig,
     learn: &LearnerConfig,
     o: &LearnerProcessOptions,
 ) -> Result<LearnerReport, LearnerProcessError> {
-    let mut intake = match (&o.checkpoint, o.resume) {
+    let intake = start(sim, learn, o)?;
+    let bus = Bus::new(&o.run_id)?;
+    bus.wait_for_services(o.timeout)?;
+    let mut l = LearnerLoop::connect(&bus, intake, o)?;
+    l.train()?;
+    l.finish()
+}
+
+/// A fresh learner, or one resumed from the checkpoint.
+fn start(sim: &SimConfig, learn: &LearnerConfig, o: &LearnerProcessOptions) -> Result<Intake, LearnerProcessError> {
+    match (&o.checkpoint, o.resume) {
         (Some(ck), true) => {
             let i = Intake::resume(ck, o.method, learn, sim, o.seed, o.followers)?;
             eprintln!(
                 "learner: resumed {} at {} follower-episodes, {} updates",
                 ck.display(),
-                i.report.episodes,
-                i.report.updates
+                i.episodes(),
+                i.updates()
             );
-            i
+            Ok(i)
         }
-        (None, true) => return Err(LearnerProcessError::Run("--resume needs --checkpoint FILE".into())),
-        _ => Intake::new(o.method, learn, sim, o.seed, o.followers)?,
-    };
-    let bus = Bus::new(&o.run_id)?;
-    bus.wait_for_services(o.timeout)?;
-    let transitions = bus.transition_subscriber()?;
-    let transition_ev = bus.listener(Topic::Transition)?;
-    let states = bus.state_subscriber()?;
-    let weights = bus.weights_publisher(intake.method().actor().params().len())?;
-    let weights_ev = bus.notifier(Topic::Weights)?;
-    let metrics = bus.metrics_publisher()?;
-    let acks = bus.ack_publisher(o.followers)?;
-    let mut acked_at = Instant::now();
-    // A resumed learner says at once where its checkpoint stands.
-    let mut ack_due = true;
-    // At each follower-episode's end: for recordings (lossy by design: newest wins).
-    let send_metrics =
-        |i: &Intake, t: &TransitionMsg| metrics.send_copy(i.metrics_msg(t)).map(|_| ()).map_err(rx("send metrics"));
-    let publish = |i: &Intake, s: &Schedule| {
-        let version = i.report.weights_version;
-        let h = follower::weights::header(i.method().actor().spec(), version, s.sigma);
-        publish_weights(&weights, &weights_ev, h, i.method().actor().params())
-    };
-    // The schedule of the world episode in progress (deterministic mode fixes it per
-    // episode, as the trainer fixes it per round).
-    let mut round = intake.schedule();
-    publish(&intake, &round)?;
-    let mut last_checkpoint = intake.report.episodes;
-    let mut maybe_checkpoint = |i: &mut Intake| -> Result<(), CheckpointError> {
-        if let Some(ck) = &o.checkpoint
-            && i.report.episodes >= last_checkpoint + o.checkpoint_every
-        {
-            i.save_checkpoint(ck)?;
-            last_checkpoint = i.report.episodes;
+        (None, true) => Err(LearnerProcessError::Run("--resume needs --checkpoint FILE".into())),
+        _ => Ok(Intake::new(o.method, learn, sim, o.seed, o.followers)?),
+    }
+}
+
+/// The learner process's ports and where its loop stands.
+struct LearnerLoop<'a> {
+    o: &'a LearnerProcessOptions,
+    intake: Intake,
+    transitions: Subscriber<Ipc, TransitionMsg, ()>,
+    transition_ev: Listener<Ipc>,
+    states: Subscriber<Ipc, [UavStateMsg], ()>,
+    weights: Publisher<Ipc, [f32], WeightsHeader>,
+    weights_ev: Notifier<Ipc>,
+    metrics: Publisher<Ipc, LearnerMetricsMsg, ()>,
+    acks: Publisher<Ipc, [DurableAck], ()>,
+    /// The schedule of the world episode in progress (deterministic mode fixes it per
+    /// episode, as the trainer fixes it per round).
+    round: Schedule,
+    last_checkpoint: u64,
+    /// Deterministic mode: the transitions of each step, by (episode, step), until every
+    /// follower's is in.
+    held: BTreeMap<(u64, u32), Vec<TransitionMsg>>,
+    held_since: Instant,
+    /// The simulator has sent its final state.
+    shutdown: bool,
+    last_heard: Instant,
+    last_progress: Instant,
+    acked_at: Instant,
+    /// The followers should hear at once (a resume, a checkpoint, a gap).
+    ack_due: bool,
+    checkpoints_acked: u64,
+    /// Since when the learner has been asked to stop.
+    stopping: Option<Instant>,
+}
+
+impl<'a> LearnerLoop<'a> {
+    fn connect(bus: &Bus, intake: Intake, o: &'a LearnerProcessOptions) -> Result<Self, LearnerProcessError> {
+        let now = Instant::now();
+        let l = LearnerLoop {
+            transitions: bus.transition_subscriber()?,
+            transition_ev: bus.listener(Topic::Transition)?,
+            states: bus.state_subscriber()?,
+            weights: bus.weights_publisher(intake.method().actor().params().len())?,
+            weights_ev: bus.notifier(Topic::Weights)?,
+            metrics: bus.metrics_publisher()?,
+            acks: bus.ack_publisher(o.followers)?,
+            round: intake.schedule(),
+            last_checkpoint: intake.episodes(),
+            checkpoints_acked: intake.checkpoints(),
+            intake,
+            o,
+            held: BTreeMap::new(),
+            held_since: now,
+            shutdown: false,
+            last_heard: now,
+            last_progress: now,
+            acked_at: now,
+            // A resumed learner says at once where its checkpoint stands.
+            ack_due: true,
+            stopping: None,
+        };
+        l.publish(&l.round)?;
+        Ok(l)
+    }
+
+    /// Until the simulator's final state and quiet, or the end of a stop's drain.
+    fn train(&mut self) -> Result<(), LearnerProcessError> {
+        loop {
+            if drain_over(&mut self.stopping, &self.o.stop) {
+                return Ok(());
+            }
+            let got_any = self.receive_queued()?;
+            if self.stopping.is_some() && !got_any {
+                // Stopping, and the queue is empty.
+                return Ok(());
+            }
+            self.ingest_complete_steps()?;
+            self.check_held_steps()?;
+            while let Some(s) = self.states.receive().map_err(rx("receive states"))? {
+                if s.payload().first().is_some_and(|u| u.tick.flags & flags::SHUTDOWN != 0) {
+                    self.shutdown = true;
+                }
+            }
+            self.tell_followers()?;
+            if self.shutdown && !got_any && self.held.is_empty() && self.last_heard.elapsed() >= END_QUIET {
+                return Ok(());
+            }
+            if !got_any {
+                // A follower that subscribed since the last blob gets it (history 1) only once
+                // the publisher looks at its connections again.
+                refresh(&self.weights)?;
+                wait(&self.transition_ev, self.o.timeout)?;
+            }
+            if self.last_heard.elapsed() > self.o.timeout {
+                return Err(LearnerProcessError::Run(format!(
+                    "no transition for {:?}: are the followers running with --train?",
+                    self.o.timeout
+                )));
+            }
         }
-        Ok(())
-    };
-    // Deterministic mode: the transitions of each step, by (episode, step).
-    let mut held: BTreeMap<(u64, u32), Vec<TransitionMsg>> = BTreeMap::new();
-    let mut held_since = Instant::now();
-    let mut shutdown = false;
-    let mut last_heard = Instant::now();
-    let mut last_progress = Instant::now();
-    let mut checkpoints_acked = intake.report.checkpoints;
-    // The followers hear where their transitions stand: after a checkpoint and a gap at
-    // once, otherwise every ACK_EVERY (also while a busy learner drains its queue).
-    let mut tell_followers = |i: &mut Intake, due: &mut bool| -> Result<(), BusError> {
-        if i.report.checkpoints > checkpoints_acked {
-            checkpoints_acked = i.report.checkpoints;
-            *due = true;
-        }
-        if *due || acked_at.elapsed() >= ACK_EVERY {
-            // (A follower that subscribed since the last look is connected only now.)
-            refresh(&acks)?;
-            publish_acks(&acks, &i.acks())?;
-            (*due, acked_at) = (false, Instant::now());
-        }
-        Ok(())
-    };
-    // Since when the learner has been asked to stop.
-    let mut stopping: Option<Instant> = None;
-    loop {
-        if drain_over(&mut stopping, &o.stop) {
-            break;
-        }
+    }
+
+    /// Takes every transition queued now (free running: inserts it at once; deterministic:
+    /// holds it by step). Says whether there was any.
+    fn receive_queued(&mut self) -> Result<bool, LearnerProcessError> {
         let mut got_any = false;
-        while let Some(sample) = transitions.receive().map_err(rx("receive transitions"))? {
+        while let Some(sample) = self.transitions.receive().map_err(rx("receive transitions"))? {
             let t = *sample.payload();
             got_any = true;
-            last_heard = Instant::now();
+            self.last_heard = Instant::now();
             // Here, not outside the loop: a busy learner may not empty its queue for a while.
-            if last_heard.duration_since(last_progress) >= PROGRESS_EVERY {
-                last_progress = last_heard;
-                progress_line(&intake);
+            if self.last_heard.duration_since(self.last_progress) >= PROGRESS_EVERY {
+                self.last_progress = self.last_heard;
+                progress_line(&self.intake);
             }
-            match intake.offer(&t) {
+            match self.intake.offer(&t) {
                 Verdict::Take => {}
                 Verdict::Duplicate => continue,
                 Verdict::Gap => {
-                    ack_due = true;
+                    self.ack_due = true;
                     continue;
                 }
             }
-            if let Err(why) = intake.check(&t) {
-                intake.refuse(why);
+            if let Err(why) = self.intake.check(&t) {
+                self.intake.refuse(why);
                 continue;
             }
-            if o.deterministic {
-                if held.is_empty() {
-                    held_since = Instant::now();
+            if self.o.deterministic {
+                if self.held.is_empty() {
+                    self.held_since = Instant::now();
                 }
-                held.entry((t.tick.episode, t.tick.step)).or_default().push(t);
+                self.held.entry((t.tick.episode, t.tick.step)).or_default().push(t);
                 continue;
             }
-            let (before, episodes) = (intake.report.updates, intake.report.episodes);
-            let s = intake.schedule();
-            let closed = intake.ingest(&t, &s);
-            if intake.report.episodes > episodes {
-                send_metrics(&intake, &t)?;
-            }
-            if intake.report.updates / o.publish_every > before / o.publish_every {
-                intake.report.weights_version += 1;
-                publish(&intake, &intake.schedule())?;
-            }
-            if closed {
-                maybe_checkpoint(&mut intake)?;
-            }
-            tell_followers(&mut intake, &mut ack_due)?;
-            if drain_over(&mut stopping, &o.stop) {
+            self.ingest_free(&t)?;
+            self.tell_followers()?;
+            if drain_over(&mut self.stopping, &self.o.stop) {
                 break;
             }
         }
-        if stopping.is_some() && !got_any {
-            // Stopping, and the queue is empty.
-            break;
+        Ok(got_any)
+    }
+
+    /// Free running: one transition with the schedule of now; new weights every
+    /// `publish_every` updates.
+    fn ingest_free(&mut self, t: &TransitionMsg) -> Result<(), LearnerProcessError> {
+        let (before, episodes) = (self.intake.updates(), self.intake.episodes());
+        let s = self.intake.schedule();
+        let closed = self.intake.ingest(t, &s);
+        if self.intake.episodes() > episodes {
+            self.send_metrics(t)?;
         }
-        // Deterministic mode: every complete step, oldest first.
-        while let Some(mut entry) = held.first_entry() {
-            if entry.get().len() < o.followers && !shutdown {
+        let every = self.o.publish_every;
+        if self.intake.updates() / every > before / every {
+            self.intake.next_weights_version();
+            self.publish(&self.intake.schedule())?;
+        }
+        if closed {
+            self.maybe_checkpoint()?;
+        }
+        Ok(())
+    }
+
+    /// Deterministic mode: every complete step, oldest first, in follower order, then new
+    /// weights (after a shutdown, incomplete steps too).
+    fn ingest_complete_steps(&mut self) -> Result<(), LearnerProcessError> {
+        while let Some(mut entry) = self.held.first_entry() {
+            if entry.get().len() < self.o.followers && !self.shutdown {
                 break;
             }
-            let step = entry.get_mut();
+            let mut step = std::mem::take(entry.get_mut());
+            entry.remove();
             step.sort_by_key(|t| t.follower);
             let mut closed = false;
-            for t in step.iter() {
-                let episodes = intake.report.episodes;
-                closed |= intake.ingest(t, &round);
-                if intake.report.episodes > episodes {
-                    send_metrics(&intake, t)?;
+            for t in &step {
+                let episodes = self.intake.episodes();
+                closed |= self.intake.ingest(t, &self.round);
+                if self.intake.episodes() > episodes {
+                    self.send_metrics(t)?;
                 }
             }
-            entry.remove();
-            held_since = Instant::now();
+            self.held_since = Instant::now();
             if closed {
-                round = intake.schedule();
-                maybe_checkpoint(&mut intake)?;
+                self.round = self.intake.schedule();
+                self.maybe_checkpoint()?;
             }
-            intake.report.weights_version += 1;
-            publish(&intake, &round)?;
+            self.intake.next_weights_version();
+            self.publish(&self.round)?;
         }
-        if let Some(((episode, step), ts)) = held.first_key_value()
-            && held_since.elapsed() > o.timeout
+        Ok(())
+    }
+
+    /// Deterministic mode: a step some follower never completes is an error, not a hang.
+    fn check_held_steps(&self) -> Result<(), LearnerProcessError> {
+        if let Some(((episode, step), ts)) = self.held.first_key_value()
+            && self.held_since.elapsed() > self.o.timeout
         {
             let have: Vec<u32> = ts.iter().map(|t| t.follower).collect();
             return Err(LearnerProcessError::Run(format!(
                 "deterministic mode: episode {episode} step {step} has transitions from followers {have:?} only after {:?}; \
                  every one of the {} followers must fly every step (a killed follower breaks determinism)",
-                o.timeout, o.followers
+                self.o.timeout, self.o.followers
             )));
         }
-        while let Some(s) = states.receive().map_err(rx("receive states"))? {
-            if s.payload().first().is_some_and(|u| u.tick.flags & flags::SHUTDOWN != 0) {
-                shutdown = true;
-            }
-        }
-        tell_followers(&mut intake, &mut ack_due)?;
-        if shutdown && !got_any && held.is_empty() && last_heard.elapsed() >= END_QUIET {
-            break;
-        }
-        if !got_any {
-            // A follower that subscribed since the last blob gets it (history 1) only once
-            // the publisher looks at its connections again.
-            refresh(&weights)?;
-            wait(&transition_ev, o.timeout)?;
-        }
-        if last_heard.elapsed() > o.timeout {
-            return Err(LearnerProcessError::Run(format!(
-                "no transition for {:?}: are the followers running with --train?",
-                o.timeout
-            )));
-        }
+        Ok(())
     }
-    intake.report.interrupted = stopping.is_some();
-    intake.finish();
-    progress_line(&intake);
-    policy_file(intake.method(), sim, o.seed, intake.report.episodes).save(&o.policy_out)?;
-    if let Some(path) = &o.curve_out {
-        intake
-            .curve()
-            .write_csv(path, o.method, o.seed)
-            .map_err(|e| LearnerProcessError::Run(format!("cannot write {}: {e}", path.display())))?;
+
+    /// The actor's weights with the current version and `s`'s exploration sigma.
+    fn publish(&self, s: &Schedule) -> Result<(), BusError> {
+        let actor = self.intake.method().actor();
+        let h = follower::weights::header(actor.spec(), self.intake.weights_version(), s.sigma);
+        publish_weights(&self.weights, &self.weights_ev, h, actor.params())
     }
-    if let Some(ck) = &o.checkpoint {
-        intake.save_checkpoint(ck)?;
+
+    /// At each follower-episode's end: for recordings (lossy by design: newest wins).
+    fn send_metrics(&self, t: &TransitionMsg) -> Result<(), BusError> {
+        self.metrics.send_copy(self.intake.metrics_msg(t)).map(|_| ()).map_err(rx("send metrics"))
     }
-    publish_acks(&acks, &intake.acks())?;
-    Ok(intake.report.clone())
+
+    /// A checkpoint every `checkpoint_every` follower-episodes, at a world episode's end.
+    fn maybe_checkpoint(&mut self) -> Result<(), CheckpointError> {
+        if let Some(ck) = &self.o.checkpoint
+            && self.intake.episodes() >= self.last_checkpoint + self.o.checkpoint_every
+        {
+            self.intake.save_checkpoint(ck)?;
+            self.last_checkpoint = self.intake.episodes();
+        }
+        Ok(())
+    }
+
+    /// The followers hear where their transitions stand: after a checkpoint and a gap at
+    /// once, otherwise every ACK_EVERY (also while a busy learner drains its queue).
+    fn tell_followers(&mut self) -> Result<(), BusError> {
+        if self.intake.checkpoints() > self.checkpoints_acked {
+            self.checkpoints_acked = self.intake.checkpoints();
+            self.ack_due = true;
+        }
+        if self.ack_due || self.acked_at.elapsed() >= ACK_EVERY {
+            // (A follower that subscribed since the last look is connected only now.)
+            refresh(&self.acks)?;
+            publish_acks(&self.acks, &self.intake.acks())?;
+            (self.ack_due, self.acked_at) = (false, Instant::now());
+        }
+        Ok(())
+    }
+
+    /// Policy, curve and checkpoint as the run ends; the followers hear that all is in.
+    fn finish(mut self) -> Result<LearnerReport, LearnerProcessError> {
+        let o = self.o;
+        if self.stopping.is_some() {
+            self.intake.set_interrupted();
+        }
+        self.intake.finish();
+        progress_line(&self.intake);
+        self.intake.core().policy().save(&o.policy_out)?;
+        if let Some(path) = &o.curve_out {
+            self.intake
+                .curve()
+                .write_csv(path, o.method, o.seed)
+                .map_err(|e| LearnerProcessError::Run(format!("cannot write {}: {e}", path.display())))?;
+        }
+        if let Some(ck) = &o.checkpoint {
+            self.intake.save_checkpoint(ck)?;
+        }
+        publish_acks(&self.acks, &self.intake.acks())?;
+        Ok(self.intake.report())
+    }
 }
 
 #[cfg(test)]

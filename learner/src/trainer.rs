@@ -14,18 +14,15 @@
 use crate::checkpoint::{Checkpoint, CheckpointError};
 use crate::config::LearnerConfig;
 use crate::curve::Curve;
-use crate::method::{self, BuildError, Method, MethodKind, MethodMetrics};
+use crate::learner_core::{Feed, LearnerCore, RunRecord, json, parse_json, read_run};
+use crate::method::{BuildError, Method, MethodKind, MethodMetrics};
 use crate::nets::INPUT_SCALE;
 use crate::schedule::Schedule;
 use nn::{PolicyFile, Workspace};
-use rand::Rng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::StandardNormal;
 use replay::Transition;
 use simulator::{EpisodeId, Purpose, RandomLeader, SimConfig, Start, World, mdp};
-use std::collections::BTreeMap;
 use std::path::Path;
-use std::time::Instant;
 
 /// What to train.
 #[derive(Debug, Clone, PartialEq)]
@@ -73,19 +70,20 @@ pub enum TrainError {
     Policy(#[from] nn::NnError),
 }
 
+/// The in-process feed of the learner core: the worlds, flown in rounds.
 pub struct Trainer {
-    sim: SimConfig,
-    learn: LearnerConfig,
+    core: LearnerCore,
     opts: TrainOptions,
-    method: Box<dyn Method>,
-    episodes_done: u64,
-    transitions: u64,
-    update_credit: f64,
-    curve: Curve,
-    ws: Workspace,
-    started: Instant,
-    elapsed_before: f64,
 }
+
+/// The trainer's section of a checkpoint (metadata `trainer`, JSON).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+struct TrainerRecord {
+    envs: usize,
+    episodes_total: u64,
+}
+
+const TRAINER_KEY: &str = "trainer";
 
 /// One environment of a round.
 struct Env {
@@ -93,12 +91,16 @@ struct Env {
     leader: RandomLeader,
     /// Exploration stream per follower.
     explore: Vec<ChaCha8Rng>,
-    /// Reward sum per follower.
-    reward_sum: Vec<f64>,
 }
 
 impl Trainer {
     pub fn new(sim: SimConfig, learn: LearnerConfig, opts: TrainOptions) -> Result<Self, TrainError> {
+        Self::check(&sim, &opts)?;
+        let run = RunRecord { feed: Feed::InProcess, method: opts.method, seed: opts.seed, followers: opts.followers };
+        Ok(Trainer { core: LearnerCore::new(run, &learn, &sim)?, opts })
+    }
+
+    fn check(sim: &SimConfig, opts: &TrainOptions) -> Result<(), TrainError> {
         sim.validate().map_err(|e| TrainError::Options(e.to_string()))?;
         if opts.envs == 0 || opts.envs > 4096 {
             return Err(TrainError::Options(format!("envs = {} must be between 1 and 4096", opts.envs)));
@@ -112,54 +114,46 @@ impl Trainer {
                 opts.episodes, opts.followers
             )));
         }
-        let method = method::build(opts.method, &learn, sim.mdp.gamma, opts.seed)?;
-        Ok(Trainer {
-            sim,
-            learn,
-            opts,
-            method,
-            episodes_done: 0,
-            transitions: 0,
-            update_credit: 0.0,
-            curve: Curve::default(),
-            ws: Workspace::new(),
-            started: Instant::now(),
-            elapsed_before: 0.0,
-        })
+        Ok(())
     }
 
     pub fn options(&self) -> &TrainOptions {
         &self.opts
     }
 
+    /// The learner core this trainer feeds.
+    pub fn core(&self) -> &LearnerCore {
+        &self.core
+    }
+
     pub fn method(&self) -> &dyn Method {
-        self.method.as_ref()
+        self.core.method()
     }
 
     /// The method, to drive updates directly (benchmarks, tools).
     pub fn method_mut(&mut self) -> &mut dyn Method {
-        self.method.as_mut()
+        self.core.method_mut()
     }
 
     /// Seconds of training so far, across every resume.
     pub fn elapsed_seconds(&self) -> f64 {
-        self.elapsed_before + self.started.elapsed().as_secs_f64()
+        self.core.elapsed_seconds()
     }
 
     pub fn episodes_done(&self) -> u64 {
-        self.episodes_done
+        self.core.counters().episodes
     }
 
     pub fn is_done(&self) -> bool {
-        self.episodes_done >= self.opts.episodes
+        self.episodes_done() >= self.opts.episodes
     }
 
     pub fn curve(&self) -> &Curve {
-        &self.curve
+        self.core.curve()
     }
 
     pub fn schedule(&self) -> Schedule {
-        Schedule::at(&self.learn, self.episodes_done, self.transitions)
+        self.core.schedule()
     }
 
     /// Trains until the budget is spent, reporting after every round.
@@ -171,16 +165,16 @@ impl Trainer {
     pub fn run_until(&mut self, episodes: u64, progress: &mut dyn FnMut(&Progress)) {
         let stop = episodes.min(self.opts.episodes);
         let per_env = self.opts.followers as u64;
-        while self.episodes_done < stop {
-            let n = (self.opts.envs as u64).min((stop - self.episodes_done).div_ceil(per_env));
+        while self.episodes_done() < stop {
+            let n = (self.opts.envs as u64).min((stop - self.episodes_done()).div_ceil(per_env));
             let g = self.round(n as usize);
             progress(&Progress {
-                episodes_done: self.episodes_done,
+                episodes_done: self.episodes_done(),
                 episodes_total: self.opts.episodes,
-                transitions: self.transitions,
+                transitions: self.core.counters().transitions,
                 last_round_g: g,
                 schedule: self.schedule(),
-                metrics: self.method.metrics(),
+                metrics: self.method().metrics(),
                 elapsed_s: self.elapsed_seconds(),
             });
         }
@@ -189,18 +183,19 @@ impl Trainer {
     /// Flies n environments (world episodes episodes_done / followers ..); returns the
     /// mean reward per follower step.
     fn round(&mut self, n: usize) -> f64 {
+        // One schedule per round: every environment of it flies with the same sigma.
         let s = self.schedule();
-        let action_bound = self.sim.mdp.action_bound_deg.to_radians();
         let f = self.opts.followers;
-        let first = self.episodes_done / f as u64;
+        let first = self.episodes_done() / f as u64;
+        let sim = self.core.sim().clone();
+        let action_bound = sim.mdp.action_bound();
         let mut envs: Vec<Env> = (0..n)
             .map(|k| {
                 let ep = EpisodeId::train(self.opts.seed, first + k as u64);
                 Env {
-                    world: World::new(&self.sim, f, ep, Start::Random),
-                    leader: RandomLeader::new(&self.sim, ep),
+                    world: World::new(&sim, f, ep, Start::Random),
+                    leader: RandomLeader::new(&sim, ep),
                     explore: (1..=f as u32).map(|id| ep.stream(id, Purpose::Exploration)).collect(),
-                    reward_sum: vec![0.0; f],
                 }
             })
             .collect();
@@ -210,7 +205,9 @@ impl Trainer {
         let mut mu = vec![0.0f32; rows];
         let mut zs = Vec::with_capacity(rows);
         let mut setpoints = vec![0.0f64; f];
-        for _ in 0..steps {
+        let mut ws = Workspace::new();
+        let (mut g_sum, mut ended) = (0.0, 0usize);
+        for step in 0..steps {
             // Act(z) for every follower of every environment.
             zs.clear();
             zs.extend(envs.iter().flat_map(|env| (0..f).map(|k| env.world.observe(k))));
@@ -219,134 +216,90 @@ impl Trainer {
                     input[6 * r + i] = z[i] as f32 * INPUT_SCALE[i];
                 }
             }
+            let actor = self.core.method().actor();
             if f == 1 {
-                self.method.actor().predict(&input, rows, &mut self.ws, &mut mu);
+                actor.predict(&input, rows, &mut ws, &mut mu);
             } else {
                 // One row at a time, as each follower process runs its actor.
                 for r in 0..rows {
-                    self.method.actor().predict(&input[6 * r..6 * r + 6], 1, &mut self.ws, &mut mu[r..r + 1]);
+                    actor.predict(&input[6 * r..6 * r + 6], 1, &mut ws, &mut mu[r..r + 1]);
                 }
             }
             for (e, env) in envs.iter_mut().enumerate() {
                 let mut actions = [0.0f32; 256];
                 for k in 0..f {
                     let z = zs[e * f + k];
-                    // Eq. 9: Gaussian exploration around Act(z), clipped to the action range.
-                    let noise: f64 = env.explore[k].sample(StandardNormal);
-                    let a = (mu[e * f + k] as f64 + s.sigma * noise).clamp(-1.0, 1.0) as f32;
-                    actions[k] = a;
-                    // Eq. 4 from the roll command a_r = a x 15 deg.
-                    setpoints[k] = mdp::roll_setpoint(z[3], a as f64 * action_bound, env.world.roll_bound());
+                    let c = mdp::explore(mu[e * f + k], s.sigma, &mut env.explore[k]);
+                    actions[k] = c.action;
+                    setpoints[k] = c.setpoint(z[3], action_bound, env.world.roll_bound());
                 }
                 env.world.step(&setpoints, &mut env.leader);
                 for k in 0..f {
-                    let z_next = env.world.observe(k);
-                    let g = env.world.reward(k);
-                    env.reward_sum[k] += g;
                     let t = Transition {
                         z: zs[e * f + k].map(|v| v as f32),
                         action: actions[k],
-                        reward: g as f32,
-                        z_next: z_next.map(|v| v as f32),
+                        reward: env.world.reward(k) as f32,
+                        z_next: env.world.observe(k).map(|v| v as f32),
                     };
-                    self.method.insert(&t, &s);
-                    self.transitions += 1;
-                    self.update_credit += self.learn.replay_ratio;
-                    while self.update_credit >= 1.0 {
-                        self.update_credit -= 1.0;
-                        self.method.update(&s);
+                    let episode = first + e as u64;
+                    if let Some(g) = self.core.ingest(k as u32 + 1, episode, step as u32, &t, &s).episode_end {
+                        (g_sum, ended) = (g_sum + g, ended + 1);
                     }
                 }
             }
         }
-        let means: Vec<f64> = envs.iter().flat_map(|e| e.reward_sum.iter().map(|r| r / steps as f64)).collect();
-        let updates = self.method.metrics().updates;
-        for m in &means {
-            self.curve.push(*m, updates);
-            self.episodes_done += 1;
+        if self.is_done() {
+            self.core.finish();
         }
-        if self.episodes_done == self.opts.episodes {
-            self.curve.close(updates);
-        }
-        means.iter().sum::<f64>() / means.len() as f64
+        g_sum / ended.max(1) as f64
     }
 
     /// The trained actor as a policy file.
     pub fn policy(&self) -> Result<PolicyFile, TrainError> {
-        Ok(policy_file(self.method.as_ref(), &self.sim, self.opts.seed, self.episodes_done))
+        Ok(self.core.policy())
     }
 
     /// Everything needed to resume, written atomically. Call between rounds (any time
     /// `run_until` has returned).
     pub fn save_checkpoint(&self, path: &Path) -> Result<(), TrainError> {
         let mut ck = Checkpoint::new();
-        ck.put_meta("method", self.opts.method.name());
-        ck.put_meta("seed", self.opts.seed);
-        ck.put_meta("envs", self.opts.envs);
-        ck.put_meta("followers", self.opts.followers);
-        ck.put_meta("episodes_total", self.opts.episodes);
-        ck.put_meta("sim_config", self.sim.to_toml());
-        ck.put_meta("learner_config", toml::to_string(&self.learn).expect("a LearnerConfig always serialises"));
-        ck.put_u64("trainer.counters", &[self.episodes_done, self.transitions]);
-        ck.put_f64("trainer.update_credit", &[self.update_credit]);
-        ck.put_f64("trainer.elapsed_s", &[self.elapsed_seconds()]);
-        self.curve.save(&mut ck);
-        self.method.save(&mut ck);
+        self.core.save_into(&mut ck);
+        ck.put_meta(TRAINER_KEY, json(&TrainerRecord { envs: self.opts.envs, episodes_total: self.opts.episodes }));
         Ok(ck.save(path)?)
     }
 
     /// Rebuilds a trainer from a checkpoint; `episodes` may extend the budget.
     pub fn resume(path: &Path, episodes: Option<u64>) -> Result<Self, TrainError> {
         let ck = Checkpoint::load(path)?;
-        let bad = |name: &str, message: String| CheckpointError::Invalid { name: name.into(), message };
-        let method: MethodKind =
-            ck.meta("method")?.parse().map_err(|e: method::UnknownMethod| bad("method", e.to_string()))?;
-        let sim = SimConfig::from_toml_str(ck.meta("sim_config")?).map_err(|e| bad("sim_config", e.to_string()))?;
-        let learn: LearnerConfig =
-            toml::from_str(ck.meta("learner_config")?).map_err(|e| bad("learner_config", e.to_string()))?;
-        let opts = TrainOptions {
-            method,
-            episodes: episodes.unwrap_or(ck.meta_parse("episodes_total")?),
-            envs: ck.meta_parse("envs")?,
-            followers: if ck.has_meta("followers") { ck.meta_parse("followers")? } else { 1 },
-            seed: ck.meta_parse("seed")?,
-        };
-        let mut t = Trainer::new(sim, learn, opts)?;
-        t.method.load(&ck)?;
-        match ck.u64("trainer.counters")? {
-            [e, tr] => (t.episodes_done, t.transitions) = (*e, *tr),
-            _ => return Err(bad("trainer.counters", "expected 2 values".into()).into()),
+        let run = read_run(&ck)?;
+        if run.feed != Feed::InProcess {
+            return Err(
+                CheckpointError::Invalid { name: "learner.run".into(), message: run.feed.describe().into() }.into()
+            );
         }
-        t.update_credit = ck.f64("trainer.update_credit")?.first().copied().unwrap_or(0.0);
-        t.elapsed_before = ck.f64("trainer.elapsed_s")?.first().copied().unwrap_or(0.0);
-        t.curve = Curve::load(&ck, t.episodes_done)?;
-        if t.episodes_done > t.opts.episodes {
+        let record: TrainerRecord = if ck.has_meta(TRAINER_KEY) {
+            parse_json(&ck, TRAINER_KEY)?
+        } else {
+            // Format version 1.
+            TrainerRecord { envs: ck.meta_parse("envs")?, episodes_total: ck.meta_parse("episodes_total")? }
+        };
+        let core = LearnerCore::load(&ck)?;
+        let opts = TrainOptions {
+            method: run.method,
+            episodes: episodes.unwrap_or(record.episodes_total),
+            envs: record.envs,
+            followers: run.followers,
+            seed: run.seed,
+        };
+        Self::check(core.sim(), &opts)?;
+        let t = Trainer { core, opts };
+        if t.episodes_done() > t.opts.episodes {
             return Err(TrainError::Options(format!(
                 "the checkpoint has {} episodes done, more than the budget of {}",
-                t.episodes_done, t.opts.episodes
+                t.episodes_done(),
+                t.opts.episodes
             )));
         }
         Ok(t)
     }
-}
-
-/// A method's actor as a policy file, with the normalisation and the settings that matter
-/// to whoever flies it.
-pub fn policy_file(method: &dyn Method, sim: &SimConfig, seed: u64, episodes: u64) -> PolicyFile {
-    let mut metadata = BTreeMap::new();
-    let mut put = |k: &str, v: String| {
-        metadata.insert(k.to_string(), v);
-    };
-    put("method", method.kind().name().into());
-    put("seed", seed.to_string());
-    put("episodes", episodes.to_string());
-    put("updates", method.metrics().updates.to_string());
-    put("action_bound_deg", sim.mdp.action_bound_deg.to_string());
-    put("roll_bound_deg", sim.mdp.roll_bound_deg.to_string());
-    put("d1_m", sim.mdp.d1_m.to_string());
-    put("d2_m", sim.mdp.d2_m.to_string());
-    put("control_period_s", sim.uav.control_period_s.to_string());
-    put("airspeed_mean_m_s", sim.disturbance.airspeed_mean_m_s.to_string());
-    put("sim_config_toml", sim.to_toml());
-    PolicyFile { mlp: method.actor().clone(), input_scale: INPUT_SCALE.to_vec(), metadata }
 }
