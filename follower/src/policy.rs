@@ -190,12 +190,12 @@ impl PolicyKind {
     /// The policy of follower `uav` (its UAV id, 1-based) for one episode. Random draws
     /// come from that follower's exploration stream of the episode.
     pub fn build(&self, cfg: &SimConfig, episode: EpisodeId, uav: u32) -> Box<dyn FollowerPolicy> {
-        let roll_bound = cfg.mdp.roll_bound_deg.to_radians();
+        let roll_bound = cfg.mdp.roll_bound();
         match self {
             PolicyKind::Imitation => Box::new(Imitation),
             PolicyKind::Random => Box::new(RandomRoll {
                 rng: episode.stream(uav, Purpose::Exploration),
-                action_bound: cfg.mdp.action_bound_deg.to_radians(),
+                action_bound: cfg.mdp.action_bound(),
                 roll_bound,
             }),
             PolicyKind::Hold { roll_deg } => {
@@ -204,7 +204,7 @@ impl PolicyKind {
             PolicyKind::Actor(p) => Box::new(Actor {
                 policy: p.clone(),
                 ws: Workspace::new(),
-                action_bound: cfg.mdp.action_bound_deg.to_radians(),
+                action_bound: cfg.mdp.action_bound(),
                 roll_bound,
             }),
         }

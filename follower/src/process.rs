@@ -12,11 +12,9 @@ use messages::bus::{Bus, BusError, Hello, Ipc, Topic, deliver, send, wait};
 use messages::reliable::{Outbox, new_sender_id};
 use messages::{DurableAck, RollCommand, Tick, TransitionMsg, check_protocol, flags};
 use nn::Workspace;
-use rand::Rng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::StandardNormal;
 use simulator::process::episode_of;
-use simulator::{Observation, Purpose, SimConfig, UavState, mdp};
+use simulator::{Observation, Purpose, SimConfig, mdp};
 use std::time::{Duration, Instant};
 
 /// Transitions a follower holds until the learner has them in a checkpoint, by default
@@ -135,8 +133,8 @@ pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<FollowerReport
                 context: "broadcast".into(),
                 message: format!("unknown seed family {}", b.tick.family),
             })?;
-            let leader = UavState { x: b.x, y: b.y, psi: b.psi, phi: b.phi, phi_dot: 0.0 };
-            let mine = UavState { x: me.x, y: me.y, psi: me.psi, phi: me.phi, phi_dot: 0.0 };
+            let leader = simulator::process::leader_kinematic(&b);
+            let mine = simulator::process::kinematic(&me);
             let z = mdp::observe(&leader, b.setpoint, &mine);
             let c = match &mut brain {
                 Brain::Fly { kind, policy } => {
@@ -237,9 +235,9 @@ impl Learning {
             explore: None,
             learner_patient: true,
             pending: None,
-            reward: mdp::RewardParams { d1: cfg.mdp.d1_m, d2: cfg.mdp.d2_m, omega: cfg.mdp.omega_per_m },
-            action_bound: cfg.mdp.action_bound_deg.to_radians(),
-            roll_bound: cfg.mdp.roll_bound_deg.to_radians(),
+            reward: cfg.mdp.reward_params(),
+            action_bound: cfg.mdp.action_bound(),
+            roll_bound: cfg.mdp.roll_bound(),
             command: crate::Command { action: 0.0, setpoint: 0.0 },
         };
         // The learner publishes its initial actor before anything flies: wait for it.
@@ -364,12 +362,12 @@ impl Learning {
             message: "no weights held".into(),
         })?;
         let mu = actor.forward_with(params, &input, 1, &mut self.ws)[0];
-        let noise: f64 = self.explore.as_mut().expect("set above").1.sample(StandardNormal);
-        // Eq. 9, clipped to the action range; then Eq. 4.
-        let a = (mu as f64 + self.sigma * noise).clamp(-1.0, 1.0) as f32;
-        let a_r = a as f64 * self.action_bound;
-        self.command = crate::Command { action: a_r, setpoint: mdp::roll_setpoint(z[3], a_r, self.roll_bound) };
-        self.pending = Some((*tick, *z, a, self.version));
+        let explored = mdp::explore(mu, self.sigma, &mut self.explore.as_mut().expect("set above").1);
+        self.command = crate::Command {
+            action: explored.roll_command(self.action_bound),
+            setpoint: explored.setpoint(z[3], self.action_bound, self.roll_bound),
+        };
+        self.pending = Some((*tick, *z, explored.action, self.version));
         Ok(sent)
     }
 }

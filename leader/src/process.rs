@@ -6,7 +6,7 @@ use crate::MissionKind;
 use messages::bus::{Bus, BusError, Hello, Topic, refresh, send, wait};
 use messages::{LeaderBroadcast, RollCommand, check_protocol, flags};
 use simulator::process::episode_of;
-use simulator::{LeaderPolicy, SimConfig, UavState};
+use simulator::{LeaderPolicy, SimConfig};
 use std::time::Duration;
 
 #[derive(Debug, Clone)]
@@ -59,7 +59,7 @@ pub fn run(cfg: &SimConfig, o: &LeaderProcessOptions) -> Result<u64, BusError> {
                 send(&broadcast, &broadcast_ev, LeaderBroadcast { tick, ..Default::default() })?;
                 return Ok(steps);
             }
-            let state = UavState { x: me.x, y: me.y, psi: me.psi, phi: me.phi, phi_dot: 0.0 };
+            let state = simulator::process::kinematic(me);
             if tick.flags & flags::EPISODE_START != 0 || mission.is_none() {
                 let ep = episode_of(&tick).ok_or_else(|| BusError::Iceoryx {
                     context: "state message".into(),

@@ -29,14 +29,14 @@ impl Racetrack {
     /// `leg_steps` straight control periods, then a turn banked at `bank_deg` (positive:
     /// clockwise, as Eq. 1 turns for positive roll).
     pub fn new(cfg: &SimConfig, leg_steps: u32, bank_deg: f64) -> Self {
-        let roll_bound = cfg.mdp.roll_bound_deg.to_radians();
+        let roll_bound = cfg.mdp.roll_bound();
         let bank = bank_deg.to_radians().clamp(-roll_bound, roll_bound);
         let rate = cfg.uav.gravity_m_s2 * bank.abs().tan() / cfg.disturbance.airspeed_mean_m_s;
         Racetrack {
             leg_steps,
             bank,
             anticipation: 0.5 * rate * cfg.uav.control_period_s,
-            action_bound: cfg.mdp.action_bound_deg.to_radians(),
+            action_bound: cfg.mdp.action_bound(),
             roll_bound,
             phase: Phase::Straight { left: leg_steps },
             last_psi: None,

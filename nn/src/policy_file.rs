@@ -24,9 +24,14 @@ pub struct PolicyFile {
 }
 
 /// SPEC.md's normalisation of z = (z1..z6): metres divided by 100, radians by pi.
+pub const SPEC_INPUT_SCALE: [f32; 6] = {
+    const A: f32 = 1.0 / std::f32::consts::PI;
+    [0.01, 0.01, A, A, A, A]
+};
+
+/// [`SPEC_INPUT_SCALE`] as a policy file holds it.
 pub fn spec_input_scale() -> Vec<f32> {
-    let a = (1.0 / std::f64::consts::PI) as f32;
-    vec![0.01, 0.01, a, a, a, a]
+    SPEC_INPUT_SCALE.to_vec()
 }
 
 impl PolicyFile {

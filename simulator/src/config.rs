@@ -95,6 +95,23 @@ pub struct MdpConfig {
     pub gamma: f64,
 }
 
+impl MdpConfig {
+    /// The parameters of Eq. 5 in the units the reward takes.
+    pub fn reward_params(&self) -> crate::mdp::RewardParams {
+        crate::mdp::RewardParams { d1: self.d1_m, d2: self.d2_m, omega: self.omega_per_m }
+    }
+
+    /// The bound of the roll command a_r (Eq. 3) (rad).
+    pub fn action_bound(&self) -> f64 {
+        self.action_bound_deg.to_radians()
+    }
+
+    /// The bound r_bd of the roll setpoint (Eq. 4) (rad).
+    pub fn roll_bound(&self) -> f64 {
+        self.roll_bound_deg.to_radians()
+    }
+}
+
 /// Episode length and the start distribution.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]

@@ -29,6 +29,42 @@ pub fn roll_setpoint(phi: f64, a_r: f64, roll_bound: f64) -> f64 {
     (phi + a_r).clamp(-roll_bound, roll_bound)
 }
 
+/// Eq. 15: G_Ave, the mean over episodes of each episode's mean reward per step (0 for no
+/// episodes). The test protocol, the training curve and the simulator's report use it.
+pub fn g_ave(episode_means: &[f64]) -> f64 {
+    if episode_means.is_empty() { 0.0 } else { episode_means.iter().sum::<f64>() / episode_means.len() as f64 }
+}
+
+/// An exploring actor's action: the actor's output with Gaussian noise, in its range.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Explored {
+    /// a in [-1, 1], as the learner stores it.
+    pub action: f32,
+}
+
+impl Explored {
+    /// The roll command a_r = a x action_bound (rad, Eq. 3).
+    #[inline]
+    pub fn roll_command(&self, action_bound: f64) -> f64 {
+        self.action as f64 * action_bound
+    }
+
+    /// Eq. 4 for this action: the roll setpoint of a follower at roll `phi`.
+    #[inline]
+    pub fn setpoint(&self, phi: f64, action_bound: f64, roll_bound: f64) -> f64 {
+        roll_setpoint(phi, self.roll_command(action_bound), roll_bound)
+    }
+}
+
+/// Eq. 9: a = Act(z) + N(0, sigma^2), clipped to the actor's range [-1, 1]. The in-process
+/// trainer and a follower process draw it the same way, from the follower's exploration
+/// stream, so both fly the same actions.
+#[inline]
+pub fn explore(mu: f32, sigma: f64, rng: &mut impl rand::Rng) -> Explored {
+    let noise: f64 = rng.sample(rand_distr::StandardNormal);
+    Explored { action: (mu as f64 + sigma * noise).clamp(-1.0, 1.0) as f32 }
+}
+
 /// The parameters of Eq. 5.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RewardParams {

@@ -83,6 +83,17 @@ pub fn tick_of(ep: EpisodeId, step: u32, flags: u32) -> Tick {
     }
 }
 
+/// The kinematic state a state message carries (the bus does not carry the roll rate:
+/// Eq. 2 does not need it).
+pub fn kinematic(m: &UavState) -> crate::UavState {
+    crate::UavState { x: m.x, y: m.y, psi: m.psi, phi: m.phi, phi_dot: 0.0 }
+}
+
+/// The leader's kinematic state its broadcast carries.
+pub fn leader_kinematic(b: &messages::LeaderBroadcast) -> crate::UavState {
+    crate::UavState { x: b.x, y: b.y, psi: b.psi, phi: b.phi, phi_dot: 0.0 }
+}
+
 /// The episode a tick names.
 pub fn episode_of(t: &Tick) -> Option<EpisodeId> {
     let family = match t.family {
@@ -297,7 +308,7 @@ pub fn run(cfg: &SimConfig, o: &SimProcessOptions) -> Result<SimReport, ProcessE
     // The learner waits on transitions: wake it so that it sees the shutdown.
     ports.transition_ev.notify().map_err(|e| BusError::Iceoryx { context: "notify".into(), message: e.to_string() })?;
     let all: Vec<f64> = report.episode_means.iter().flatten().copied().collect();
-    report.g_ave = if all.is_empty() { 0.0 } else { all.iter().sum::<f64>() / all.len() as f64 };
+    report.g_ave = crate::mdp::g_ave(&all);
     Ok(report)
 }
 

@@ -75,8 +75,8 @@ impl RandomLeader {
     pub fn new(cfg: &SimConfig, episode: EpisodeId) -> Self {
         RandomLeader {
             rng: episode.stream(LEADER_ID, Purpose::LeaderCommand),
-            action_bound: cfg.mdp.action_bound_deg.to_radians(),
-            roll_bound: cfg.mdp.roll_bound_deg.to_radians(),
+            action_bound: cfg.mdp.action_bound(),
+            roll_bound: cfg.mdp.roll_bound(),
         }
     }
 }
@@ -136,8 +136,8 @@ impl Params {
             omega_n_std: d.omega_n_std_rad_s,
             zeta_mean: d.zeta_mean,
             zeta_std: d.zeta_std,
-            roll_bound: cfg.mdp.roll_bound_deg.to_radians(),
-            reward: RewardParams { d1: cfg.mdp.d1_m, d2: cfg.mdp.d2_m, omega: cfg.mdp.omega_per_m },
+            roll_bound: cfg.mdp.roll_bound(),
+            reward: cfg.mdp.reward_params(),
             steps: match family {
                 Family::Train => cfg.episode.train_steps,
                 Family::Test => cfg.episode.test_steps,
