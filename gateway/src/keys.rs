@@ -1,21 +1,15 @@
-//! The Zenoh key expressions of a run: `flock/<run id>/<topic>`, the iceoryx2 service names
-//! of the same run (PROTOCOL.md documents each payload).
+//! The Zenoh key expressions of a run: `flock/<run id>/<topic name>`, the names of the
+//! iceoryx2 services of the same run (PROTOCOL.md documents each payload), plus the one key
+//! only gateways use.
 
-pub const STATE: &str = "state";
-pub const BROADCAST: &str = "leader/broadcast";
-/// Followers' host of a formation -> the leader's host: the roll each follower flew.
-pub const COMMAND: &str = "follower/command";
-pub const TRANSITION: &str = "learner/transition";
-pub const WEIGHTS: &str = "learner/weights";
-pub const METRICS: &str = "learner/metrics";
-/// Learner side -> flock side: transitions it has taken from the network so far (u64 LE),
+use messages::bus::Topic;
+
+/// Learner side -> flock side: transitions it has taken from the network so far (an `Ack`),
 /// every 200 ms: what was sent and never acknowledged was lost in transit, and is counted.
-pub const ACK: &str = "learner/ack";
-/// Learner host -> flock host: the learner's acknowledgements to each follower process (a
-/// `[DurableAck]` slice: what it took, what is in a checkpoint), put as the learner
-/// publishes them; the flock host's gateway publishes them to its followers.
-pub const DURABLE: &str = "learner/durable";
+/// Between gateways only: no local service carries it.
+pub const TRANSIT_ACK: &str = "learner/ack";
 
+/// A run's keys.
 #[derive(Debug, Clone)]
 pub struct Keys {
     run: String,
@@ -26,7 +20,27 @@ impl Keys {
         Keys { run: run.to_string() }
     }
 
-    pub fn of(&self, suffix: &str) -> String {
-        format!("flock/{}/{suffix}", self.run)
+    /// The key that carries a topic.
+    pub fn topic(&self, t: Topic) -> String {
+        self.of(t.name())
+    }
+
+    /// The key of a name under the run.
+    pub fn of(&self, name: &str) -> String {
+        format!("flock/{}/{name}", self.run)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_are_the_topic_names_under_the_run_and_the_transit_ack_is_no_topic() {
+        let k = Keys::new("r1");
+        assert_eq!(k.topic(Topic::State), "flock/r1/state");
+        assert_eq!(k.topic(Topic::Command), "flock/r1/follower/command");
+        assert_eq!(k.topic(Topic::Ack), "flock/r1/learner/durable");
+        assert!(Topic::ALL.iter().all(|t| t.name() != TRANSIT_ACK));
     }
 }

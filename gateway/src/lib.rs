@@ -22,9 +22,11 @@ pub mod keys;
 pub use messages::reliable;
 
 use anyhow::{Result, bail};
-use messages::bus::{Bus, Topic, deliver, publish_acks, publish_weights, refresh, wait};
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use messages::bus::{Bus, Ipc, Topic, deliver, publish_acks, publish_weights, refresh, wait};
 use messages::wire::{self, Wire};
-use messages::{LeaderBroadcast, LearnerMetricsMsg, TransitionMsg, flags};
+use messages::{DurableAck, LeaderBroadcast, LearnerMetricsMsg, RollCommand, TransitionMsg, WeightsHeader, flags};
 use reliable::{Ack, Inbox, Outbox, SeqHeader, Verdict};
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -127,41 +129,136 @@ impl Counters {
     }
 }
 
+impl Side {
+    /// The topics this side takes from the network into shared memory.
+    fn from_network(self) -> &'static [Topic] {
+        match self {
+            Side::Flock => &[Topic::Weights, Topic::Metrics, Topic::Ack, Topic::Command],
+            Side::Learner => &[Topic::State, Topic::Transition],
+            Side::Followers => &[Topic::Broadcast],
+        }
+    }
+
+    /// The topics this side sends from shared memory to the network (besides the flock
+    /// side's transitions, which go through the outbox).
+    fn to_network(self) -> &'static [Topic] {
+        match self {
+            Side::Flock => &[Topic::State, Topic::Broadcast],
+            Side::Learner => &[Topic::Weights, Topic::Metrics, Topic::Ack],
+            Side::Followers => &[Topic::Command],
+        }
+    }
+}
+
+/// What the gateway's threads share.
+struct Shared {
+    c: Counters,
+    /// The learner side's order of each flock host's numbered transitions.
+    inbox: Mutex<Inbox>,
+    /// The newest weights blob from the network (older ones are worth nothing once it is here).
+    newest_weights: Mutex<Option<Vec<u8>>>,
+    /// Flock side: transitions until the learner host has them.
+    outbox: SharedOutbox,
+    /// Flock side: transitions the learner host acknowledged.
+    acked: AtomicU64,
+    start: Instant,
+}
+
+impl Shared {
+    fn done(&self, stop: &AtomicBool) -> bool {
+        stop.load(Ordering::Relaxed) || self.c.stop.load(Ordering::Relaxed)
+    }
+
+    fn count(&self, map: &Mutex<BTreeMap<String, u64>>, key: &str) {
+        self.c.count(map, key, self.start);
+    }
+
+    fn touch(&self) {
+        self.c.last_traffic_ms.store(self.start.elapsed().as_millis() as u64, Ordering::Relaxed);
+    }
+}
+
+type Threads = Vec<std::thread::JoinHandle<Result<()>>>;
+
 /// Runs until the run is over (see `idle_exit`) or `stop` is set.
 pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
     messages::bus::check_run_id(&o.run_id)?;
     let session =
         zenoh::open(o.zenoh.to_config()?).wait().map_err(|e| anyhow::anyhow!("cannot open the Zenoh session: {e}"))?;
     let keys = keys::Keys::new(&o.run_id);
-    let c = Arc::new(Counters::default());
-    let start = Instant::now();
-    let mut threads = Vec::new();
+    let g = Arc::new(Shared {
+        c: Counters::default(),
+        inbox: Mutex::new(Inbox::default()),
+        newest_weights: Mutex::new(None),
+        outbox: (Mutex::new(Outbox::new(reliable::new_sender_id(), o.outbox.max(1))), Condvar::new()),
+        acked: AtomicU64::new(0),
+        start: Instant::now(),
+    });
+    let mut threads = Threads::new();
+    // Network -> shared memory: one subscriber per key, one thread that writes locally.
+    let (tx, rx) = sync_channel::<Incoming>(NETWORK_QUEUE);
+    let subscribers = subscribe_network(&session, &keys, o.side, tx, &g)?;
     // On the learner side the local writer creates the run's services (and holds them while
     // it runs); everyone else waits for them.
     let (ready_tx, ready_rx) = sync_channel::<Result<(), String>>(1);
-    let (tx, rx) = sync_channel::<Incoming>(NETWORK_QUEUE);
-    // The learner side's order of each flock host's numbered transitions.
-    let inbox = Arc::new(Mutex::new(Inbox::default()));
-    // The newest weights blob from the network (older ones are worth nothing once it is here).
-    let newest_weights: Arc<Mutex<Option<Vec<u8>>>> = Arc::new(Mutex::new(None));
-    // Network -> shared memory: one subscriber per key, one thread that writes locally.
-    let wanted: Vec<&str> = match o.side {
-        Side::Flock => vec![keys::WEIGHTS, keys::METRICS, keys::DURABLE, keys::COMMAND],
-        Side::Learner => vec![keys::STATE, keys::TRANSITION],
-        Side::Followers => vec![keys::BROADCAST],
+    {
+        let (run, side, followers, g, stop) = (o.run_id.clone(), o.side, o.followers, g.clone(), stop.clone());
+        threads.push(std::thread::spawn(move || {
+            let w = LocalWriter::open(&run, side, followers, ready_tx)?;
+            w.run(rx, &g, &stop)
+        }));
+    }
+    match ready_rx.recv_timeout(o.timeout) {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => bail!("{e}"),
+        Err(_) => bail!("the run's services did not come up within {:?}", o.timeout),
+    }
+    spawn_senders(&session, &keys, o, &g, &stop, &mut threads)?;
+    // Acknowledgements of transitions: the learner side says what it wrote and what it
+    // misses; the flock side forgets the one and sends the other again.
+    let ack_pub = match o.side {
+        Side::Learner => Some(
+            session
+                .declare_publisher(keys.of(keys::TRANSIT_ACK))
+                .wait()
+                .map_err(|e| anyhow::anyhow!("cannot publish {}: {e}", keys.of(keys::TRANSIT_ACK)))?,
+        ),
+        Side::Flock | Side::Followers => None,
     };
+    let _ack_sub = match o.side {
+        Side::Flock => Some(subscribe_transit_acks(&session, &keys, &g)?),
+        Side::Learner | Side::Followers => None,
+    };
+    wait_until_over(o, &g, &stop, ack_pub.as_ref(), &threads)?;
+    g.c.stop.store(true, Ordering::Relaxed);
+    drop(subscribers);
+    let first_error = join(threads);
+    let _ = session.close().wait();
+    if let Some(e) = first_error {
+        return Err(e);
+    }
+    Ok(report(o.side, &g))
+}
+
+/// One subscriber per topic this side takes from the network. Their callbacks never block
+/// Zenoh's receiving thread (a stalled link is closed and what it carried is lost): the
+/// bounded queue takes each message, or it is counted as dropped.
+fn subscribe_network(
+    session: &zenoh::Session,
+    keys: &keys::Keys,
+    side: Side,
+    tx: SyncSender<Incoming>,
+    g: &Arc<Shared>,
+) -> Result<Vec<zenoh::pubsub::Subscriber<()>>> {
     let mut subscribers = Vec::new();
-    for suffix in wanted {
-        let tx: SyncSender<Incoming> = tx.clone();
-        let (cc, slot, inbox) = (c.clone(), newest_weights.clone(), inbox.clone());
+    for &topic in side.from_network() {
+        let (tx, g) = (tx.clone(), g.clone());
         let s = session
-            .declare_subscriber(keys.of(suffix))
+            .declare_subscriber(keys.topic(topic))
             .callback(move |sample| {
-                // Never blocks Zenoh's receiving thread (a stalled link is closed and what it
-                // carried is lost): the bounded queue takes it, or it is counted as dropped.
                 let mut bytes = sample.payload().to_bytes().into_owned();
-                if suffix == keys::WEIGHTS {
-                    if let Ok(mut s) = slot.lock() {
+                if topic == Topic::Weights {
+                    if let Ok(mut s) = g.newest_weights.lock() {
                         *s = Some(bytes);
                     }
                     bytes = Vec::new(); // a wake-up: the writer takes the slot
@@ -172,137 +269,127 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
                     None => None,
                     Some(Some(h)) => Some(h),
                     Some(None) => {
-                        cc.refused.fetch_add(1, Ordering::Relaxed);
+                        g.c.refused.fetch_add(1, Ordering::Relaxed);
                         return;
                     }
                 };
-                let Ok(mut inbox) = inbox.lock() else { return };
+                let Ok(mut inbox) = g.inbox.lock() else { return };
                 if let Some(h) = &seq
                     && inbox.offer(h) != Verdict::Take
                 {
                     return;
                 }
-                cc.in_flight.fetch_add(1, Ordering::SeqCst);
-                if tx.try_send(Incoming { suffix, bytes, seq }).is_err() {
-                    cc.in_flight.fetch_sub(1, Ordering::SeqCst);
+                g.c.in_flight.fetch_add(1, Ordering::SeqCst);
+                if tx.try_send(Incoming { topic, bytes, seq }).is_err() {
+                    g.c.in_flight.fetch_sub(1, Ordering::SeqCst);
                     if let Some(h) = &seq {
                         inbox.untake(h); // wanted again: the sender resends it
-                    } else if suffix != keys::WEIGHTS {
-                        cc.queue_full.fetch_add(1, Ordering::Relaxed);
+                    } else if topic != Topic::Weights {
+                        g.c.queue_full.fetch_add(1, Ordering::Relaxed);
                     }
                 }
             })
             .wait()
-            .map_err(|e| anyhow::anyhow!("cannot subscribe to {}: {e}", keys.of(suffix)))?;
+            .map_err(|e| anyhow::anyhow!("cannot subscribe to {}: {e}", keys.topic(topic)))?;
         subscribers.push(s);
     }
-    drop(tx);
-    {
-        let (run, side, followers, c, stop) = (o.run_id.clone(), o.side, o.followers, c.clone(), stop.clone());
-        let (slot, inbox) = (newest_weights.clone(), inbox.clone());
-        threads.push(std::thread::spawn(move || {
-            write_local(&run, side, followers, rx, &slot, &inbox, ready_tx, &c, &stop, start)
-        }));
-    }
-    match ready_rx.recv_timeout(o.timeout) {
-        Ok(Ok(())) => {}
-        Ok(Err(e)) => bail!("{e}"),
-        Err(_) => bail!("the run's services did not come up within {:?}", o.timeout),
-    }
-    // Flock side: transitions go through the outbox (one thread fills it from shared memory
-    // and never blocks, one puts them and may wait on the network).
-    let outbox = Arc::new((Mutex::new(Outbox::new(reliable::new_sender_id(), o.outbox.max(1))), Condvar::new()));
+    Ok(subscribers)
+}
+
+/// Shared memory -> network: a thread per local topic, each asleep on its event; on the
+/// flock side the transitions go through the outbox (one thread fills it from shared
+/// memory and never blocks, one puts them and may wait on the network).
+fn spawn_senders(
+    session: &zenoh::Session,
+    keys: &keys::Keys,
+    o: &GatewayOptions,
+    g: &Arc<Shared>,
+    stop: &Arc<AtomicBool>,
+    threads: &mut Threads,
+) -> Result<()> {
+    let publisher = |topic: Topic| {
+        session
+            .declare_publisher(keys.topic(topic))
+            .congestion_control(CongestionControl::Block)
+            .wait()
+            .map_err(|e| anyhow::anyhow!("cannot publish {}: {e}", keys.topic(topic)))
+    };
     if o.side == Side::Flock {
-        let publisher = session
-            .declare_publisher(keys.of(keys::TRANSITION))
-            .congestion_control(CongestionControl::Block)
-            .wait()
-            .map_err(|e| anyhow::anyhow!("cannot publish {}: {e}", keys.of(keys::TRANSITION)))?;
-        let (run, c2, stop2, ob) = (o.run_id.clone(), c.clone(), stop.clone(), outbox.clone());
-        threads.push(std::thread::spawn(move || fill_outbox(&run, &ob, &c2, &stop2, start)));
-        let (c2, stop2, ob) = (c.clone(), stop.clone(), outbox.clone());
-        threads.push(std::thread::spawn(move || send_outbox(publisher, &ob, &c2, &stop2, start)));
+        let p = publisher(Topic::Transition)?;
+        let (run, g2, stop2) = (o.run_id.clone(), g.clone(), stop.clone());
+        threads.push(std::thread::spawn(move || fill_outbox(&run, &g2, &stop2)));
+        let (g2, stop2) = (g.clone(), stop.clone());
+        threads.push(std::thread::spawn(move || send_outbox(p, &g2, &stop2)));
     }
-    // Shared memory -> network: a thread per local topic, each asleep on its event.
-    let outgoing: Vec<&str> = match o.side {
-        Side::Flock => vec![keys::STATE, keys::BROADCAST],
-        Side::Learner => vec![keys::WEIGHTS, keys::METRICS, keys::DURABLE],
-        Side::Followers => vec![keys::COMMAND],
-    };
-    for suffix in outgoing {
-        let publisher = session
-            .declare_publisher(keys.of(suffix))
-            .congestion_control(CongestionControl::Block)
-            .wait()
-            .map_err(|e| anyhow::anyhow!("cannot publish {}: {e}", keys.of(suffix)))?;
-        let (run, c, stop, ob) = (o.run_id.clone(), c.clone(), stop.clone(), outbox.clone());
-        threads.push(std::thread::spawn(move || read_local(&run, suffix, publisher, &ob, &c, &stop, start)));
+    for &topic in o.side.to_network() {
+        let p = publisher(topic)?;
+        let (run, g, stop) = (o.run_id.clone(), g.clone(), stop.clone());
+        threads.push(std::thread::spawn(move || read_local(&run, topic, p, &g, &stop)));
     }
-    // Acknowledgements of transitions: the learner side says what it wrote and what it
-    // misses; the flock side forgets the one and sends the other again.
-    let acked = Arc::new(AtomicU64::new(0));
-    let ack_pub = match o.side {
-        Side::Learner => Some(
-            session
-                .declare_publisher(keys.of(keys::ACK))
-                .wait()
-                .map_err(|e| anyhow::anyhow!("cannot publish {}: {e}", keys.of(keys::ACK)))?,
-        ),
-        Side::Flock | Side::Followers => None,
-    };
-    let _ack_sub = match o.side {
-        Side::Flock => {
-            let (acked, ob) = (acked.clone(), outbox.clone());
-            Some(
-                session
-                    .declare_subscriber(keys.of(keys::ACK))
-                    .callback(move |s| {
-                        let Some(a) = Ack::decode(&s.payload().to_bytes()) else { return };
-                        if let Ok(mut o) = ob.0.lock()
-                            && a.sender == o.sender()
-                        {
-                            o.ack(&a, Instant::now());
-                            acked.fetch_max(a.taken, Ordering::SeqCst);
-                            ob.1.notify_one();
-                        }
-                    })
-                    .wait()
-                    .map_err(|e| anyhow::anyhow!("cannot subscribe to {}: {e}", keys.of(keys::ACK)))?,
-            )
-        }
-        Side::Learner | Side::Followers => None,
-    };
-    // Until the run is over: the final state passed and nothing moved for a while (and, on
-    // the flock side, every transition sent was acknowledged, or long enough went by).
+    Ok(())
+}
+
+/// Flock side: the learner host's acknowledgements of what it wrote for its learner.
+fn subscribe_transit_acks(
+    session: &zenoh::Session,
+    keys: &keys::Keys,
+    g: &Arc<Shared>,
+) -> Result<zenoh::pubsub::Subscriber<()>> {
+    let g = g.clone();
+    session
+        .declare_subscriber(keys.of(keys::TRANSIT_ACK))
+        .callback(move |s| {
+            let Some(a) = Ack::decode(&s.payload().to_bytes()) else { return };
+            if let Ok(mut o) = g.outbox.0.lock()
+                && a.sender == o.sender()
+            {
+                o.ack(&a, Instant::now());
+                g.acked.fetch_max(a.taken, Ordering::SeqCst);
+                g.outbox.1.notify_one();
+            }
+        })
+        .wait()
+        .map_err(|e| anyhow::anyhow!("cannot subscribe to {}: {e}", keys.of(keys::TRANSIT_ACK)))
+}
+
+/// Until the run is over: the final state passed and nothing moved for a while (and, on
+/// the flock side, every transition sent was acknowledged, or long enough went by), a stop
+/// request, or a thread that ended. The learner side acknowledges meanwhile.
+fn wait_until_over(
+    o: &GatewayOptions,
+    g: &Shared,
+    stop: &AtomicBool,
+    ack_pub: Option<&zenoh::pubsub::Publisher<'_>>,
+    threads: &Threads,
+) -> Result<()> {
     let mut tick = 0u64;
     loop {
         std::thread::sleep(Duration::from_millis(50));
         tick += 1;
         // Every 200 ms what was written; at once (within 50 ms) what is missing.
-        if let Some(p) = &ack_pub {
-            let acks = inbox.lock().map(|mut i| i.acks(tick.is_multiple_of(4))).unwrap_or_default();
+        if let Some(p) = ack_pub {
+            let acks = g.inbox.lock().map(|mut i| i.acks(tick.is_multiple_of(4))).unwrap_or_default();
             for a in acks {
                 p.put(a.encode().to_vec()).wait().map_err(|e| anyhow::anyhow!("put ack: {e}"))?;
             }
         }
-        let idle = start.elapsed().as_millis() as u64 - c.last_traffic_ms.load(Ordering::Relaxed);
+        let idle = g.start.elapsed().as_millis() as u64 - g.c.last_traffic_ms.load(Ordering::Relaxed);
         let settled = o.side != Side::Flock
-            || outbox.0.lock().map(|o| o.is_empty()).unwrap_or(true)
+            || g.outbox.0.lock().map(|o| o.is_empty()).unwrap_or(true)
             || idle > 3 * o.idle_exit.as_millis() as u64;
-        let over = c.shutdown_seen.load(Ordering::Relaxed)
+        let over = g.c.shutdown_seen.load(Ordering::Relaxed)
             && idle > o.idle_exit.as_millis() as u64
-            && c.in_flight.load(Ordering::SeqCst) == 0
+            && g.c.in_flight.load(Ordering::SeqCst) == 0
             && settled;
-        if stop.load(Ordering::Relaxed) || over {
-            break;
-        }
-        if threads.iter().any(|t| t.is_finished()) {
-            break;
+        if stop.load(Ordering::Relaxed) || over || threads.iter().any(|t| t.is_finished()) {
+            return Ok(());
         }
     }
-    c.stop.store(true, Ordering::Relaxed);
+}
+
+/// Joins every thread; the first error (or panic) wins.
+fn join(threads: Threads) -> Option<anyhow::Error> {
     let mut first_error = None;
-    drop(subscribers);
     for t in threads {
         match t.join() {
             Ok(Err(e)) => {
@@ -314,59 +401,59 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
             Ok(Ok(())) => {}
         }
     }
-    let _ = session.close().wait();
-    if let Some(e) = first_error {
-        return Err(e);
-    }
+    first_error
+}
+
+fn report(side: Side, g: &Shared) -> GatewayReport {
+    let c = &g.c;
     let sent = c.sent.lock().map(|m| m.clone()).unwrap_or_default();
     let received = c.received.lock().map(|m| m.clone()).unwrap_or_default();
-    let (flock, learner) = (o.side == Side::Flock, o.side == Side::Learner);
-    let (held, resent, full) = outbox.0.lock().map(|o| (o.len() as u64, o.resent, o.dropped_full)).unwrap_or_default();
-    Ok(GatewayReport {
-        transitions_acked: flock.then(|| acked.load(Ordering::SeqCst)),
+    let (flock, learner) = (side == Side::Flock, side == Side::Learner);
+    let (held, resent, full) =
+        g.outbox.0.lock().map(|o| (o.len() as u64, o.resent, o.dropped_full)).unwrap_or_default();
+    GatewayReport {
+        transitions_acked: flock.then(|| g.acked.load(Ordering::SeqCst)),
         transitions_lost_in_transit: flock.then_some(held),
         transitions_resent: flock.then_some(resent),
         transitions_dropped_outbox_full: flock.then_some(full),
-        transitions_duplicate: learner.then(|| inbox.lock().map(|i| i.duplicates).unwrap_or(0)),
-        transitions_out_of_order: learner.then(|| inbox.lock().map(|i| i.out_of_order).unwrap_or(0)),
+        transitions_duplicate: learner.then(|| g.inbox.lock().map(|i| i.duplicates).unwrap_or(0)),
+        transitions_out_of_order: learner.then(|| g.inbox.lock().map(|i| i.out_of_order).unwrap_or(0)),
         sent,
         received,
         transitions_dropped_no_learner: c.dropped.load(Ordering::Relaxed),
         refused: c.refused.load(Ordering::Relaxed),
         network_queue_full: c.queue_full.load(Ordering::Relaxed),
-    })
+    }
 }
 
 /// A message from the network on its way into shared memory.
 struct Incoming {
-    suffix: &'static str,
+    topic: Topic,
     bytes: Vec<u8>,
     /// A numbered transition's attachment.
     seq: Option<SeqHeader>,
 }
 
-/// This gateway's identity as a sender of transitions: different for every start, so that a
-/// restarted flock host's numbers are never taken for an old one's.
 /// The outbox and the condition its sender sleeps on.
 type SharedOutbox = (Mutex<Outbox>, Condvar);
 
 /// Flock side: the followers' transitions from shared memory into the outbox. Never waits
 /// for the network: followers keep flying while the link is down.
-fn fill_outbox(run: &str, outbox: &SharedOutbox, c: &Counters, stop: &AtomicBool, start: Instant) -> Result<()> {
+fn fill_outbox(run: &str, g: &Shared, stop: &AtomicBool) -> Result<()> {
     let bus = Bus::new(run)?;
     let sub = bus.transition_subscriber()?;
     let ev = bus.listener(Topic::Transition)?;
-    while !(stop.load(Ordering::Relaxed) || c.stop.load(Ordering::Relaxed)) {
+    while !g.done(stop) {
         wait(&ev, Duration::from_millis(50))?;
         let mut took = false;
         while let Some(s) = sub.receive().map_err(|e| anyhow::anyhow!("receive transitions: {e}"))? {
             let bytes = s.payload().encode();
-            outbox.0.lock().map_err(|_| anyhow::anyhow!("the outbox lock was poisoned"))?.push(bytes);
+            g.outbox.0.lock().map_err(|_| anyhow::anyhow!("the outbox lock was poisoned"))?.push(bytes);
             took = true;
         }
         if took {
-            outbox.1.notify_one();
-            c.last_traffic_ms.store(start.elapsed().as_millis() as u64, Ordering::Relaxed);
+            g.outbox.1.notify_one();
+            g.touch();
         }
     }
     Ok(())
@@ -374,14 +461,9 @@ fn fill_outbox(run: &str, outbox: &SharedOutbox, c: &Counters, stop: &AtomicBool
 
 /// Flock side: puts the outbox's transitions, each with its number, while a learner host
 /// listens; sends again what the learner host misses or leaves unacknowledged.
-fn send_outbox(
-    publisher: zenoh::pubsub::Publisher<'static>,
-    outbox: &SharedOutbox,
-    c: &Counters,
-    stop: &AtomicBool,
-    start: Instant,
-) -> Result<()> {
+fn send_outbox(publisher: zenoh::pubsub::Publisher<'static>, g: &Shared, stop: &AtomicBool) -> Result<()> {
     let poisoned = || anyhow::anyhow!("the outbox lock was poisoned");
+    let name = Topic::Transition.name();
     // Numbers below this were put once already (a put of one again is a resend).
     let mut first_unput = 0u64;
     // Whether a learner host subscribes, kept up to date by Zenoh (asking it before every
@@ -393,24 +475,24 @@ fn send_outbox(
             .matching_listener()
             .callback(move |m| learner.store(m.matching(), Ordering::SeqCst))
             .wait()
-            .map_err(|e| anyhow::anyhow!("cannot watch the subscribers of {}: {e}", keys::TRANSITION))?
+            .map_err(|e| anyhow::anyhow!("cannot watch the subscribers of {name}: {e}"))?
     };
     learner.fetch_or(publisher.matching_status().wait().map(|m| m.matching()).unwrap_or(false), Ordering::SeqCst);
-    while !(stop.load(Ordering::Relaxed) || c.stop.load(Ordering::Relaxed)) {
+    while !g.done(stop) {
         let batch = {
-            let mut o = outbox.0.lock().map_err(|_| poisoned())?;
+            let mut o = g.outbox.0.lock().map_err(|_| poisoned())?;
             let now = Instant::now();
             o.resend_if_stalled(now);
             let batch = o.to_put(256, now);
             if batch.is_empty() {
-                drop(outbox.1.wait_timeout(o, Duration::from_millis(50)).map_err(|_| poisoned())?);
+                drop(g.outbox.1.wait_timeout(o, Duration::from_millis(50)).map_err(|_| poisoned())?);
                 continue;
             }
             batch
         };
         // Nobody to put to: keep them (the outbox is bounded) and look again shortly.
         if !learner.load(Ordering::SeqCst) {
-            outbox.0.lock().map_err(|_| poisoned())?.unput(batch[0].0.seq);
+            g.outbox.0.lock().map_err(|_| poisoned())?.unput(batch[0].0.seq);
             std::thread::sleep(Duration::from_millis(20));
             continue;
         }
@@ -419,220 +501,243 @@ fn send_outbox(
                 .put(bytes)
                 .attachment(h.encode().to_vec())
                 .wait()
-                .map_err(|e| anyhow::anyhow!("put {}: {e}", keys::TRANSITION))?;
+                .map_err(|e| anyhow::anyhow!("put {name}: {e}"))?;
             if h.seq >= first_unput {
                 first_unput = h.seq + 1;
-                c.count(&c.sent, keys::TRANSITION, start);
+                g.count(&g.c.sent, name);
             } else {
-                c.last_traffic_ms.store(start.elapsed().as_millis() as u64, Ordering::Relaxed);
+                g.touch();
             }
         }
     }
     Ok(())
 }
 
-/// Writes what the network brings into the local services.
-#[allow(clippy::too_many_arguments)]
-fn write_local(
-    run: &str,
-    side: Side,
-    followers: usize,
-    rx: Receiver<Incoming>,
-    newest_weights: &Mutex<Option<Vec<u8>>>,
-    inbox: &Mutex<Inbox>,
-    ready: SyncSender<Result<(), String>>,
-    c: &Counters,
-    stop: &AtomicBool,
-    start: Instant,
-) -> Result<()> {
-    let bus = Bus::new(run)?;
-    let ports = match side {
-        Side::Learner | Side::Followers => match bus.create_services(followers + 1) {
-            Ok(p) => Some(p),
-            Err(e) => {
-                let _ = ready.send(Err(format!("cannot create the run's services: {e}")));
-                return Err(e.into());
-            }
-        },
-        Side::Flock => {
-            if let Err(e) = bus.wait_for_services(Duration::from_secs(30)) {
-                let _ = ready.send(Err(e.to_string()));
-                return Err(e.into());
-            }
-            None
-        }
-    };
-    let _ = ready.send(Ok(()));
-    // Opened lazily: the weights publisher needs the blob's length.
-    let mut weights = None;
-    let weights_ev = bus.notifier(Topic::Weights)?;
-    let metrics = if side == Side::Flock { Some(bus.metrics_publisher()?) } else { None };
-    // Opened when the first slice comes (its length is the number of followers).
-    let mut durable = None;
-    let transitions = if side == Side::Learner { Some(bus.transition_publisher()?) } else { None };
-    // Opened when the first one comes (only a formation's followers' host sends them).
-    let mut command = None;
-    let broadcast = if side == Side::Followers {
-        Some((bus.broadcast_publisher()?, bus.notifier(Topic::Broadcast)?))
-    } else {
-        None
-    };
-    let transition_ev = bus.notifier(Topic::Transition)?;
-    let mut patient = true;
-    while !(stop.load(Ordering::Relaxed) || c.stop.load(Ordering::Relaxed)) {
-        let Incoming { suffix, bytes, seq } = match rx.recv_timeout(Duration::from_millis(50)) {
-            Ok(m) => m,
-            Err(RecvTimeoutError::Timeout) => {
-                // A follower that subscribed since the last blob gets it (history 1) only once
-                // the publisher looks at its connections again.
-                if let Some((_, p)) = &weights {
-                    refresh(p)?;
+/// Writes what the network brings into the local services, each publisher opened when its
+/// side needs it (some only when the first message comes: their size is in it).
+struct LocalWriter {
+    bus: Bus,
+    /// Learner and followers sides: the run's services, created here.
+    ports: Option<messages::bus::SimulatorPorts>,
+    /// Opened lazily: the publisher needs the blob's length.
+    weights: Option<(usize, Publisher<Ipc, [f32], WeightsHeader>)>,
+    weights_ev: Notifier<Ipc>,
+    metrics: Option<Publisher<Ipc, LearnerMetricsMsg, ()>>,
+    /// Opened when the first slice comes (its length is the number of followers).
+    durable: Option<(usize, Publisher<Ipc, [DurableAck], ()>)>,
+    transitions: Option<Publisher<Ipc, TransitionMsg, ()>>,
+    transition_ev: Notifier<Ipc>,
+    /// Opened when the first one comes (only a formation's followers' host sends them).
+    command: Option<(Publisher<Ipc, RollCommand, ()>, Notifier<Ipc>)>,
+    broadcast: Option<(Publisher<Ipc, LeaderBroadcast, ()>, Notifier<Ipc>)>,
+    /// Whether the local learner is taken to be alive (see `deliver`).
+    patient: bool,
+}
+
+impl LocalWriter {
+    /// Creates (learner, followers side) or waits for (flock side) the run's services and
+    /// says so on `ready`.
+    fn open(run: &str, side: Side, followers: usize, ready: SyncSender<Result<(), String>>) -> Result<LocalWriter> {
+        let bus = Bus::new(run)?;
+        let ports = match side {
+            Side::Learner | Side::Followers => match bus.create_services(followers + 1) {
+                Ok(p) => Some(p),
+                Err(e) => {
+                    let _ = ready.send(Err(format!("cannot create the run's services: {e}")));
+                    return Err(e.into());
                 }
-                continue;
+            },
+            Side::Flock => {
+                if let Err(e) = bus.wait_for_services(Duration::from_secs(30)) {
+                    let _ = ready.send(Err(e.to_string()));
+                    return Err(e.into());
+                }
+                None
             }
-            Err(RecvTimeoutError::Disconnected) => break,
         };
-        let ok = match suffix {
-            keys::WEIGHTS => match newest_weights.lock().ok().and_then(|mut s| s.take()) {
-                // Taken already by an earlier wake-up.
-                None => {
-                    c.in_flight.fetch_sub(1, Ordering::SeqCst);
+        let _ = ready.send(Ok(()));
+        Ok(LocalWriter {
+            weights_ev: bus.notifier(Topic::Weights)?,
+            metrics: if side == Side::Flock { Some(bus.metrics_publisher()?) } else { None },
+            transitions: if side == Side::Learner { Some(bus.transition_publisher()?) } else { None },
+            transition_ev: bus.notifier(Topic::Transition)?,
+            broadcast: if side == Side::Followers {
+                Some((bus.broadcast_publisher()?, bus.notifier(Topic::Broadcast)?))
+            } else {
+                None
+            },
+            weights: None,
+            durable: None,
+            command: None,
+            ports,
+            bus,
+            patient: true,
+        })
+    }
+
+    fn run(mut self, rx: Receiver<Incoming>, g: &Shared, stop: &AtomicBool) -> Result<()> {
+        while !g.done(stop) {
+            let m = match rx.recv_timeout(Duration::from_millis(50)) {
+                Ok(m) => m,
+                Err(RecvTimeoutError::Timeout) => {
+                    // A follower that subscribed since the last blob gets it (history 1) only
+                    // once the publisher looks at its connections again.
+                    if let Some((_, p)) = &self.weights {
+                        refresh(p)?;
+                    }
                     continue;
                 }
-                Some(bytes) => match wire::decode_weights(&bytes) {
-                    Ok((h, params)) => {
-                        if weights.as_ref().is_none_or(|(n, _)| *n != params.len()) {
-                            weights = Some((params.len(), bus.weights_publisher(params.len())?));
-                        }
-                        let (_, p) = weights.as_ref().expect("opened above");
-                        publish_weights(p, &weights_ev, h, &params)?;
-                        true
-                    }
-                    Err(_) => false,
-                },
-            },
-            keys::DURABLE => match wire::decode_acks(&bytes) {
-                Ok(acks) => {
-                    if durable.as_ref().is_none_or(|(n, _)| *n < acks.len()) {
-                        durable = Some((acks.len(), bus.ack_publisher(acks.len())?));
-                    }
-                    let (_, p) = durable.as_ref().expect("opened above");
-                    publish_acks(p, &acks)?;
-                    true
+                Err(RecvTimeoutError::Disconnected) => break,
+            };
+            let topic = m.topic;
+            match self.write(m, g)? {
+                Written::Yes => g.count(&g.c.received, topic.name()),
+                Written::Refused => {
+                    g.c.refused.fetch_add(1, Ordering::Relaxed);
                 }
-                Err(_) => false,
-            },
-            keys::METRICS => match LearnerMetricsMsg::decode(&bytes) {
-                Ok(m) => {
-                    if let Some(p) = &metrics {
-                        p.send_copy(m).map_err(|e| anyhow::anyhow!("send metrics: {e}"))?;
-                    }
-                    true
-                }
-                Err(_) => false,
-            },
-            keys::TRANSITION => {
-                let delivered = match TransitionMsg::decode(&bytes) {
-                    Ok(t) => match &transitions {
-                        // Backpressure while the learner lives; counted as dropped when not.
-                        Some(p) => {
-                            let ok = deliver(p, &transition_ev, t, &mut patient)?;
-                            if !ok {
-                                c.dropped.fetch_add(1, Ordering::Relaxed);
-                            }
-                            Some(ok)
-                        }
-                        None => Some(false),
-                    },
-                    Err(_) => None,
-                };
-                if let Some(h) = &seq
-                    && let Ok(mut i) = inbox.lock()
-                {
-                    i.written(h, delivered == Some(true));
-                }
-                delivered.is_some()
+                Written::Stale => {}
             }
-            keys::STATE => match wire::decode_states(&bytes) {
-                Ok(s) => {
-                    if s.first().is_some_and(|u| u.tick.flags & flags::SHUTDOWN != 0) {
-                        c.shutdown_seen.store(true, Ordering::Relaxed);
-                    }
-                    if let Some(p) = &ports {
-                        let sample =
-                            p.state.loan_slice_uninit(s.len()).map_err(|e| anyhow::anyhow!("loan states: {e}"))?;
-                        sample.write_from_fn(|i| s[i]).send().map_err(|e| anyhow::anyhow!("send states: {e}"))?;
-                        p.state_ev.notify().map_err(|e| anyhow::anyhow!("notify states: {e}"))?;
-                    }
-                    true
-                }
-                Err(_) => false,
-            },
-            keys::BROADCAST => match LeaderBroadcast::decode(&bytes) {
-                Ok(b) => {
-                    if b.tick.flags & flags::SHUTDOWN != 0 {
-                        c.shutdown_seen.store(true, Ordering::Relaxed);
-                    }
-                    if let Some((p, ev)) = &broadcast {
-                        refresh(p)?;
-                        messages::bus::send(p, ev, b)?;
-                    }
-                    true
-                }
-                Err(_) => false,
-            },
-            keys::COMMAND => match messages::RollCommand::decode(&bytes) {
-                Ok(m) => {
-                    if command.is_none() {
-                        command = Some((bus.command_publisher()?, bus.notifier(Topic::Command)?));
-                    }
-                    let (p, ev) = command.as_ref().expect("opened above");
-                    messages::bus::send(p, ev, m)?;
-                    true
-                }
-                Err(_) => false,
-            },
-            other => bail!("no local writer for key {other}"),
-        };
-        if ok {
-            c.count(&c.received, suffix, start);
-        } else {
-            c.refused.fetch_add(1, Ordering::Relaxed);
+            g.c.in_flight.fetch_sub(1, Ordering::SeqCst);
         }
-        c.in_flight.fetch_sub(1, Ordering::SeqCst);
+        Ok(())
     }
-    Ok(())
+
+    /// One message into its local service.
+    fn write(&mut self, m: Incoming, g: &Shared) -> Result<Written> {
+        let bytes = &m.bytes;
+        Ok(match m.topic {
+            Topic::Weights => {
+                // Taken already by an earlier wake-up: nothing to write.
+                let Some(bytes) = g.newest_weights.lock().ok().and_then(|mut s| s.take()) else {
+                    return Ok(Written::Stale);
+                };
+                let Ok((h, params)) = wire::decode_weights(&bytes) else { return Ok(Written::Refused) };
+                if self.weights.as_ref().is_none_or(|(n, _)| *n != params.len()) {
+                    self.weights = Some((params.len(), self.bus.weights_publisher(params.len())?));
+                }
+                let (_, p) = self.weights.as_ref().expect("opened above");
+                publish_weights(p, &self.weights_ev, h, &params)?;
+                Written::Yes
+            }
+            Topic::Ack => {
+                let Ok(acks) = wire::decode_acks(bytes) else { return Ok(Written::Refused) };
+                if self.durable.as_ref().is_none_or(|(n, _)| *n < acks.len()) {
+                    self.durable = Some((acks.len(), self.bus.ack_publisher(acks.len())?));
+                }
+                let (_, p) = self.durable.as_ref().expect("opened above");
+                publish_acks(p, &acks)?;
+                Written::Yes
+            }
+            Topic::Metrics => {
+                let Ok(msg) = LearnerMetricsMsg::decode(bytes) else { return Ok(Written::Refused) };
+                if let Some(p) = &self.metrics {
+                    p.send_copy(msg).map_err(|e| anyhow::anyhow!("send metrics: {e}"))?;
+                }
+                Written::Yes
+            }
+            Topic::Transition => self.write_transition(bytes, m.seq.as_ref(), g)?,
+            Topic::State => {
+                let Ok(s) = wire::decode_states(bytes) else { return Ok(Written::Refused) };
+                if s.first().is_some_and(|u| u.tick.flags & flags::SHUTDOWN != 0) {
+                    g.c.shutdown_seen.store(true, Ordering::Relaxed);
+                }
+                if let Some(p) = &self.ports {
+                    let sample = p.state.loan_slice_uninit(s.len()).map_err(|e| anyhow::anyhow!("loan states: {e}"))?;
+                    sample.write_from_fn(|i| s[i]).send().map_err(|e| anyhow::anyhow!("send states: {e}"))?;
+                    p.state_ev.notify().map_err(|e| anyhow::anyhow!("notify states: {e}"))?;
+                }
+                Written::Yes
+            }
+            Topic::Broadcast => {
+                let Ok(b) = LeaderBroadcast::decode(bytes) else { return Ok(Written::Refused) };
+                if b.tick.flags & flags::SHUTDOWN != 0 {
+                    g.c.shutdown_seen.store(true, Ordering::Relaxed);
+                }
+                if let Some((p, ev)) = &self.broadcast {
+                    refresh(p)?;
+                    messages::bus::send(p, ev, b)?;
+                }
+                Written::Yes
+            }
+            Topic::Command => {
+                let Ok(msg) = RollCommand::decode(bytes) else { return Ok(Written::Refused) };
+                if self.command.is_none() {
+                    self.command = Some((self.bus.command_publisher()?, self.bus.notifier(Topic::Command)?));
+                }
+                let (p, ev) = self.command.as_ref().expect("opened above");
+                messages::bus::send(p, ev, msg)?;
+                Written::Yes
+            }
+        })
+    }
+
+    /// A transition for the local learner, with backpressure while it lives (counted as
+    /// dropped when none runs); the inbox learns whether a numbered one got through.
+    fn write_transition(&mut self, bytes: &[u8], seq: Option<&SeqHeader>, g: &Shared) -> Result<Written> {
+        let delivered = match TransitionMsg::decode(bytes) {
+            Ok(t) => match &self.transitions {
+                Some(p) => {
+                    let ok = deliver(p, &self.transition_ev, t, &mut self.patient)?;
+                    if !ok {
+                        g.c.dropped.fetch_add(1, Ordering::Relaxed);
+                    }
+                    Some(ok)
+                }
+                None => Some(false),
+            },
+            Err(_) => None,
+        };
+        if let Some(h) = seq
+            && let Ok(mut i) = g.inbox.lock()
+        {
+            i.written(h, delivered == Some(true));
+        }
+        Ok(if delivered.is_some() { Written::Yes } else { Written::Refused })
+    }
+}
+
+/// What became of a message from the network.
+enum Written {
+    /// In its local service (or read, where the side has no use for it).
+    Yes,
+    /// Malformed: counted as refused.
+    Refused,
+    /// An older weights blob already replaced by a newer one.
+    Stale,
+}
+
+/// The error of a failed receive of `what`.
+fn rx<E: std::fmt::Display>(what: &'static str) -> impl Fn(E) -> anyhow::Error {
+    move |e| anyhow::anyhow!("receive {what}: {e}")
 }
 
 /// Sends one local topic to the network.
 fn read_local(
     run: &str,
-    suffix: &'static str,
+    topic: Topic,
     publisher: zenoh::pubsub::Publisher<'static>,
-    outbox: &SharedOutbox,
-    c: &Counters,
+    g: &Shared,
     stop: &AtomicBool,
-    start: Instant,
 ) -> Result<()> {
     let bus = Bus::new(run)?;
-    let done = || stop.load(Ordering::Relaxed) || c.stop.load(Ordering::Relaxed);
+    let done = || g.done(stop);
     let put = |bytes: Vec<u8>| -> Result<()> {
-        publisher.put(bytes).wait().map_err(|e| anyhow::anyhow!("put {suffix}: {e}"))?;
-        c.count(&c.sent, suffix, start);
+        publisher.put(bytes).wait().map_err(|e| anyhow::anyhow!("put {}: {e}", topic.name()))?;
+        g.count(&g.c.sent, topic.name());
         Ok(())
     };
-    match suffix {
-        keys::STATE => {
+    match topic {
+        Topic::State => {
             let sub = bus.state_subscriber()?;
             let ev = bus.listener(Topic::State)?;
             while !done() {
                 wait(&ev, Duration::from_millis(50))?;
-                while let Some(s) = sub.receive().map_err(|e| anyhow::anyhow!("receive states: {e}"))? {
+                while let Some(s) = sub.receive().map_err(rx("states"))? {
                     if s.payload().first().is_some_and(|u| u.tick.flags & flags::SHUTDOWN != 0) {
-                        c.shutdown_seen.store(true, Ordering::Relaxed);
+                        g.c.shutdown_seen.store(true, Ordering::Relaxed);
                         // The final state goes once the learner host has every transition:
                         // a learner that sees it takes the run for over.
-                        while !done() && !outbox.0.lock().map(|o| o.is_empty()).unwrap_or(true) {
+                        while !done() && !g.outbox.0.lock().map(|o| o.is_empty()).unwrap_or(true) {
                             std::thread::sleep(Duration::from_millis(10));
                         }
                     }
@@ -640,29 +745,27 @@ fn read_local(
                 }
             }
         }
-        keys::BROADCAST => {
+        Topic::Broadcast => {
             let sub = bus.broadcast_subscriber()?;
             let ev = bus.listener(Topic::Broadcast)?;
             while !done() {
                 wait(&ev, Duration::from_millis(50))?;
-                while let Some(s) = sub.receive().map_err(|e| anyhow::anyhow!("receive broadcasts: {e}"))? {
-                    let b: LeaderBroadcast = *s.payload();
-                    put(b.encode())?;
+                while let Some(s) = sub.receive().map_err(rx("broadcasts"))? {
+                    put(s.payload().encode())?;
                 }
             }
         }
-        keys::COMMAND => {
+        Topic::Command => {
             let sub = bus.command_subscriber()?;
             let ev = bus.listener(Topic::Command)?;
             while !done() {
                 wait(&ev, Duration::from_millis(50))?;
-                while let Some(s) = sub.receive().map_err(|e| anyhow::anyhow!("receive commands: {e}"))? {
-                    let m: messages::RollCommand = *s.payload();
-                    put(m.encode())?;
+                while let Some(s) = sub.receive().map_err(rx("commands"))? {
+                    put(s.payload().encode())?;
                 }
             }
         }
-        keys::WEIGHTS => {
+        Topic::Weights => {
             let sub = bus.weights_subscriber()?;
             let ev = bus.listener(Topic::Weights)?;
             // Zenoh keeps no history: a flock host that connects (or reconnects) after a blob
@@ -672,7 +775,7 @@ fn read_local(
                 wait(&ev, Duration::from_millis(50))?;
                 // Only the newest blob matters: skip any older one still queued.
                 let mut newest = None;
-                while let Some(s) = sub.receive().map_err(|e| anyhow::anyhow!("receive weights: {e}"))? {
+                while let Some(s) = sub.receive().map_err(rx("weights"))? {
                     newest = Some(wire::encode_weights(s.user_header(), s.payload()));
                 }
                 let now = publisher.matching_status().wait().map(|m| m.matching()).unwrap_or(false);
@@ -688,27 +791,27 @@ fn read_local(
                 matched = now;
             }
         }
-        keys::DURABLE => {
-            // Acknowledgements have no event service either.
+        Topic::Ack => {
+            // Acknowledgements have no event service: look 20 times a second.
             let sub = bus.ack_subscriber()?;
             while !done() {
-                while let Some(s) = sub.receive().map_err(|e| anyhow::anyhow!("receive acks: {e}"))? {
+                while let Some(s) = sub.receive().map_err(rx("acks"))? {
                     put(wire::encode_acks(s.payload()))?;
                 }
                 std::thread::sleep(Duration::from_millis(50));
             }
         }
-        keys::METRICS => {
-            // Metrics have no event service: look 20 times a second.
+        Topic::Metrics => {
+            // Metrics have no event service either.
             let sub = bus.metrics_subscriber()?;
             while !done() {
-                while let Some(s) = sub.receive().map_err(|e| anyhow::anyhow!("receive metrics: {e}"))? {
+                while let Some(s) = sub.receive().map_err(rx("metrics"))? {
                     put(s.payload().encode())?;
                 }
                 std::thread::sleep(Duration::from_millis(50));
             }
         }
-        other => bail!("no local reader for key {other}"),
+        Topic::Transition => bail!("transitions go to the network through the outbox"),
     }
     Ok(())
 }

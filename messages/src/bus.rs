@@ -64,15 +64,21 @@ pub enum Topic {
 }
 
 impl Topic {
-    fn suffix(self) -> &'static str {
+    /// Every topic.
+    pub const ALL: [Topic; 7] =
+        [Topic::State, Topic::Broadcast, Topic::Command, Topic::Transition, Topic::Weights, Topic::Metrics, Topic::Ack];
+
+    /// The topic's name: its iceoryx2 service is `flock/<run>/<name>`, and a gateway
+    /// carries it on the Zenoh key of the same name.
+    pub fn name(self) -> &'static str {
         match self {
             Topic::State => "state",
             Topic::Broadcast => "leader/broadcast",
-            Topic::Command => "command",
+            Topic::Command => "follower/command",
             Topic::Transition => "learner/transition",
             Topic::Weights => "learner/weights",
             Topic::Metrics => "learner/metrics",
-            Topic::Ack => "learner/ack",
+            Topic::Ack => "learner/durable",
         }
     }
 }
@@ -163,7 +169,7 @@ impl Bus {
     }
 
     fn name(&self, t: Topic) -> Result<ServiceName, BusError> {
-        let n = format!("flock/{}/{}", self.run, t.suffix());
+        let n = format!("flock/{}/{}", self.run, t.name());
         ServiceName::new(&n).map_err(iox(format!("service name {n}")))
     }
 
@@ -287,7 +293,7 @@ impl Bus {
                     .max_listeners(uavs + SPARE_SUBSCRIBERS)
                     .max_nodes(nodes)
                     .create()
-                    .map_err(iox(format!("cannot create the {} event service", t.suffix())))?,
+                    .map_err(iox(format!("cannot create the {} event service", t.name())))?,
             );
         }
         let state_pub =
@@ -334,15 +340,15 @@ impl Bus {
     }
 
     fn open_events(&self, t: Topic) -> Result<event::PortFactory<Ipc>, BusError> {
-        self.node.service_builder(&self.name(t)?).event().open().map_err(iox(format!("open {} events", t.suffix())))
+        self.node.service_builder(&self.name(t)?).event().open().map_err(iox(format!("open {} events", t.name())))
     }
 
     pub fn notifier(&self, t: Topic) -> Result<Notifier<Ipc>, BusError> {
-        self.open_events(t)?.notifier_builder().create().map_err(iox(format!("{} notifier", t.suffix())))
+        self.open_events(t)?.notifier_builder().create().map_err(iox(format!("{} notifier", t.name())))
     }
 
     pub fn listener(&self, t: Topic) -> Result<Listener<Ipc>, BusError> {
-        self.open_events(t)?.listener_builder().create().map_err(iox(format!("{} listener", t.suffix())))
+        self.open_events(t)?.listener_builder().create().map_err(iox(format!("{} listener", t.name())))
     }
 
     /// Creates a pub-sub service of this run with the given limits.
@@ -360,7 +366,7 @@ impl Bus {
             .subscriber_max_buffer_size(q.buffer)
             .enable_safe_overflow(q.overwrite)
             .create()
-            .map_err(iox(format!("cannot create the {} service", t.suffix())))
+            .map_err(iox(format!("cannot create the {} service", t.name())))
     }
 
     /// Opens an existing pub-sub service of this run (the simulator created it).
@@ -369,7 +375,7 @@ impl Bus {
             .service_builder(&self.name(t)?)
             .publish_subscribe::<T>()
             .open()
-            .map_err(iox(format!("open the {} service", t.suffix())))
+            .map_err(iox(format!("open the {} service", t.name())))
     }
 
     pub fn state_subscriber(&self) -> Result<Subscriber<Ipc, [UavState], ()>, BusError> {
