@@ -62,19 +62,19 @@ pub enum Command {
     },
     /// Process: the plant (kinematic simulator) of one run. `flock train` and `flock fly`
     /// start it; across hosts, start it by hand.
-    Simulator(simulator::cli::Args),
+    Simulator(simulator_process::cli::Args),
     /// Process: the leader of one run.
     Leader(leader::cli::Args),
     /// Process: one follower of one run.
     Follower(follower::cli::Args),
     /// Process: the learner of one run (transitions in, weights out).
-    Learner(learner::cli::Args),
+    Learner(learner_process::cli::Args),
     /// Process: one host's Zenoh gateway (mirrors a run's services between hosts).
     Gateway(gateway::cli::Args),
 }
 
 /// The one seed-family argument of every command (the simulator process's too).
-pub use simulator::cli::FamilyArg;
+pub use simulator_process::cli::FamilyArg;
 
 #[derive(Debug, clap::Args)]
 pub struct RolloutArgs {
@@ -141,10 +141,10 @@ pub fn run(cli: Cli) -> Result<std::process::ExitCode> {
         Command::Plant { which } => done(crate::plant_cmd::run(which)),
         Command::Plot(a) => done(crate::plot_cmd::run(a)),
         Command::Act(a) => done(crate::act_cmd::run(a)),
-        Command::Simulator(a) => Ok(simulator::cli::main(a)),
+        Command::Simulator(a) => Ok(simulator_process::cli::main(a)),
         Command::Leader(a) => Ok(leader::cli::main(a)),
         Command::Follower(a) => Ok(follower::cli::main(a)),
-        Command::Learner(a) => Ok(learner::cli::main(a)),
+        Command::Learner(a) => Ok(learner_process::cli::main(a)),
         Command::Gateway(a) => Ok(gateway::cli::main(a)),
     }
 }
@@ -177,7 +177,7 @@ fn run_rollout(a: RolloutArgs) -> Result<()> {
     let mut recorder = a
         .record
         .as_deref()
-        .map(|p| recording::Recorder::create(p, simulator::record::record_config(&cfg)))
+        .map(|p| recording::Recorder::create(p, simulator_process::record::record_config(&cfg)))
         .transpose()?;
     match &a.out {
         Some(path) => {

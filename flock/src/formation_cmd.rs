@@ -341,7 +341,8 @@ fn report(cfg: &SimConfig, a: &FormationArgs, out: &Path) -> Result<serde_json::
     ensure!(!offboard.is_empty(), "the followers logged no OFFBOARD step: did the leader's broadcast reach them?");
     let first = offboard[0].step;
     // The recording holds every phase, with the phase as a number (0, 1, 2) beside it.
-    let mut rec = recording::Recorder::create(&out.join("recording.mcap"), simulator::record::record_config(cfg))?;
+    let mut rec =
+        recording::Recorder::create(&out.join("recording.mcap"), simulator_process::record::record_config(cfg))?;
     for (phase, f) in frames.values() {
         let ns = rec.now_ns();
         rec.frame(f)?;

@@ -145,7 +145,8 @@ fn fly_cmd(a: FlyArgs) -> Result<()> {
     };
     let mut csv = std::io::BufWriter::new(std::fs::File::create(out.join("flight.csv"))?);
     writeln!(csv, "{}", crate::rollout::CSV_HEADER)?;
-    let mut rec = recording::Recorder::create(&out.join("recording.mcap"), simulator::record::record_config(&cfg))?;
+    let mut rec =
+        recording::Recorder::create(&out.join("recording.mcap"), simulator_process::record::record_config(&cfg))?;
     let mut score = crate::plant_fly::StationScore::default();
     eprintln!("flying {} follower(s) and the leader on the JSBSim plant for {} steps ...", a.followers, a.steps);
     let start = crate::plant_fly::fly(&cfg, &flight, &out.join("plant"), &mut |f| {

@@ -99,9 +99,9 @@ pub fn fly_episode(
         for (f, policy) in policies.iter_mut().enumerate() {
             setpoints[f + 1] = policy.command(&world.observe(f)).setpoint;
         }
-        let mut frame = simulator::record::capture(world, e, &setpoints);
+        let mut frame = simulator_process::record::capture(world, e, &setpoints);
         world.step(&setpoints[1..], leader.as_mut());
-        simulator::record::complete(&mut frame, world);
+        simulator_process::record::complete(&mut frame, world);
         on_frame(&frame)?;
     }
     Ok(())

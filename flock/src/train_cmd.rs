@@ -113,7 +113,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
     let mut recorder = a
         .record
         .as_deref()
-        .map(|p| recording::Recorder::create(p, simulator::record::record_config(&sim)))
+        .map(|p| recording::Recorder::create(p, simulator_process::record::record_config(&sim)))
         .transpose()?;
     let mut record_error = None;
     // Simulated time of the round's end: world episodes flown (per environment) x their length.
@@ -232,7 +232,7 @@ pub fn evaluate_into_summary(
         start: StartChoice::Random,
     };
     let mut csv = std::io::BufWriter::new(std::fs::File::create(dir.join("flight.csv"))?);
-    let mut rec = recording::Recorder::create(&dir.join("flight.mcap"), simulator::record::record_config(sim))?;
+    let mut rec = recording::Recorder::create(&dir.join("flight.mcap"), simulator_process::record::record_config(sim))?;
     crate::rollout::write_csv(sim, &flight, &mut csv, Some(&mut rec))?;
     std::io::Write::flush(&mut csv)?;
     drop(csv);

@@ -12,9 +12,9 @@ use crate::progress::Reporter;
 use crate::train_cmd::{TrainArgs, evaluate_into_summary};
 use anyhow::{Context, Result, bail, ensure};
 use follower::process::FollowerReport;
-use learner::intake::{CheckpointInfo, LearnerReport};
 use learner::learner_core::Feed;
 use learner::{MethodKind, RunConfig};
+use learner_process::{CheckpointInfo, LearnerReport};
 use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -89,13 +89,13 @@ struct LearnerProgress {
     message: String,
 }
 
-/// Forwards a learner's standard error, turning its progress lines (`learner::process::
+/// Forwards a learner's standard error, turning its progress lines (`learner_process::
 /// Progress`) into the bar.
 fn forward_learner_stderr(child: &mut Child, progress: Arc<Mutex<LearnerProgress>>) {
     let Some(err) = child.stderr.take() else { return };
     std::thread::spawn(move || {
         for line in BufReader::new(err).lines().map_while(Result::ok) {
-            let Some(pr) = learner::process::Progress::parse(&line) else {
+            let Some(pr) = learner_process::Progress::parse(&line) else {
                 eprintln!("{line}");
                 continue;
             };

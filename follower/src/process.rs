@@ -13,8 +13,8 @@ use messages::reliable::{Outbox, new_sender_id};
 use messages::{DurableAck, RollCommand, Tick, TransitionMsg, check_protocol, flags};
 use nn::Workspace;
 use rand_chacha::ChaCha8Rng;
-use simulator::process::episode_of;
 use simulator::{Observation, Purpose, SimConfig, mdp};
+use simulator_process::episode_of;
 use std::time::{Duration, Instant};
 
 /// Transitions a follower holds until the learner has them in a checkpoint, by default
@@ -133,8 +133,8 @@ pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<FollowerReport
                 context: "broadcast".into(),
                 message: format!("unknown seed family {}", b.tick.family),
             })?;
-            let leader = simulator::process::leader_kinematic(&b);
-            let mine = simulator::process::kinematic(&me);
+            let leader = simulator_process::leader_kinematic(&b);
+            let mine = simulator_process::kinematic(&me);
             let z = mdp::observe(&leader, b.setpoint, &mine);
             let c = match &mut brain {
                 Brain::Fly { kind, policy } => {

@@ -5,8 +5,8 @@
 use crate::MissionKind;
 use messages::bus::{Bus, BusError, Hello, Topic, refresh, send, wait};
 use messages::{LeaderBroadcast, RollCommand, check_protocol, flags};
-use simulator::process::episode_of;
 use simulator::{LeaderPolicy, SimConfig};
+use simulator_process::episode_of;
 use std::time::Duration;
 
 #[derive(Debug, Clone)]
@@ -59,7 +59,7 @@ pub fn run(cfg: &SimConfig, o: &LeaderProcessOptions) -> Result<u64, BusError> {
                 send(&broadcast, &broadcast_ev, LeaderBroadcast { tick, ..Default::default() })?;
                 return Ok(steps);
             }
-            let state = simulator::process::kinematic(me);
+            let state = simulator_process::kinematic(me);
             if tick.flags & flags::EPISODE_START != 0 || mission.is_none() {
                 let ep = episode_of(&tick).ok_or_else(|| BusError::Iceoryx {
                     context: "state message".into(),

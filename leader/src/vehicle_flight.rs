@@ -14,8 +14,8 @@ use iceoryx2::port::publisher::Publisher;
 use messages::bus::{Bus, Ipc, refresh, send};
 use messages::{LeaderBroadcast, flags};
 use simulator::phases::{Phase, PhasePlan, scripted_roll};
-use simulator::process::tick_of;
 use simulator::{EpisodeId, LeaderPolicy, SimConfig, UavState};
+use simulator_process::{PhaseFlags, tick_of};
 use std::time::{Duration, Instant};
 use vehicle::{GeoPoint, LinkConfig, Pilot};
 

@@ -29,6 +29,13 @@ pub enum CheckpointError {
     Invalid { name: String, message: String },
 }
 
+impl CheckpointError {
+    /// Entry `name` is there but cannot be used, for `why`.
+    pub fn invalid(name: &str, why: impl std::fmt::Display) -> CheckpointError {
+        CheckpointError::Invalid { name: name.into(), message: why.to_string() }
+    }
+}
+
 enum Array {
     F32(Vec<f32>),
     F64(Vec<f64>),
@@ -95,6 +102,16 @@ impl Checkpoint {
 
     pub fn has_meta(&self, name: &str) -> bool {
         self.meta.contains_key(name)
+    }
+
+    /// A record stored as JSON in the metadata (named fields, not positions).
+    pub fn put_json<T: serde::Serialize>(&mut self, name: &str, record: &T) {
+        self.put_meta(name, serde_json::to_string(record).expect("checkpoint records serialise"));
+    }
+
+    /// A record stored by [`Checkpoint::put_json`].
+    pub fn json<T: for<'de> serde::Deserialize<'de>>(&self, name: &str) -> Result<T, CheckpointError> {
+        serde_json::from_str(self.meta(name)?).map_err(|e| CheckpointError::invalid(name, e))
     }
 
     pub fn meta_parse<T: std::str::FromStr>(&self, name: &str) -> Result<T, CheckpointError> {

@@ -205,19 +205,20 @@ impl LearnerCore {
     /// The core's part of a checkpoint: the run, the settings, the counters, the curve and
     /// the method. A feed adds its own section (a JSON metadata entry) beside it.
     pub fn save_into(&self, ck: &mut Checkpoint) {
-        ck.put_meta(RUN_KEY, json(&self.run));
+        ck.put_json(RUN_KEY, &self.run);
         ck.put_meta("sim_config", self.sim.to_toml());
         ck.put_meta("learner_config", toml::to_string(&self.learn).expect("a LearnerConfig always serialises"));
-        ck.put_meta(COUNTERS_KEY, json(&Counters { elapsed_s: self.elapsed_seconds(), ..self.counters.clone() }));
+        ck.put_json(COUNTERS_KEY, &Counters { elapsed_s: self.elapsed_seconds(), ..self.counters.clone() });
         self.curve.save(ck);
         self.method.save(ck);
     }
 
     /// A core as a checkpoint left it, with the checkpoint's settings.
     pub fn load(ck: &Checkpoint) -> Result<LearnerCore, CheckpointError> {
-        let sim = SimConfig::from_toml_str(ck.meta("sim_config")?).map_err(|e| invalid("sim_config", e))?;
+        let sim =
+            SimConfig::from_toml_str(ck.meta("sim_config")?).map_err(|e| CheckpointError::invalid("sim_config", e))?;
         let learn: LearnerConfig =
-            toml::from_str(ck.meta("learner_config")?).map_err(|e| invalid("learner_config", e))?;
+            toml::from_str(ck.meta("learner_config")?).map_err(|e| CheckpointError::invalid("learner_config", e))?;
         LearnerCore::restore(ck, &learn, &sim)
     }
 
@@ -227,12 +228,12 @@ impl LearnerCore {
         let run = read_run(ck)?;
         let counters = read_counters(ck)?;
         if counters.per_follower.len() != run.followers + 1 {
-            return Err(invalid(
+            return Err(CheckpointError::invalid(
                 COUNTERS_KEY,
                 format!("{} per-follower counts for {} followers", counters.per_follower.len(), run.followers),
             ));
         }
-        let mut core = LearnerCore::new(run, learn, sim).map_err(|e| invalid("method", e))?;
+        let mut core = LearnerCore::new(run, learn, sim).map_err(|e| CheckpointError::invalid("method", e))?;
         core.method.load(ck)?;
         core.curve = Curve::load(ck, counters.episodes)?;
         core.counters = counters;
@@ -246,24 +247,12 @@ const COUNTERS_KEY: &str = "learner.counters";
 
 /// What run a checkpoint holds, without loading its networks and buffers.
 pub fn read_run(ck: &Checkpoint) -> Result<RunRecord, CheckpointError> {
-    if ck.has_meta(RUN_KEY) { parse_json(ck, RUN_KEY) } else { legacy::run(ck) }
+    if ck.has_meta(RUN_KEY) { ck.json(RUN_KEY) } else { legacy::run(ck) }
 }
 
 /// The core's counters in a checkpoint, without loading its networks and buffers.
 pub fn read_counters(ck: &Checkpoint) -> Result<Counters, CheckpointError> {
-    if ck.has_meta(COUNTERS_KEY) { parse_json(ck, COUNTERS_KEY) } else { legacy::counters(ck, &read_run(ck)?) }
-}
-
-pub(crate) fn json<T: Serialize>(v: &T) -> String {
-    serde_json::to_string(v).expect("checkpoint records serialise")
-}
-
-pub(crate) fn parse_json<T: for<'de> Deserialize<'de>>(ck: &Checkpoint, key: &str) -> Result<T, CheckpointError> {
-    serde_json::from_str(ck.meta(key)?).map_err(|e| invalid(key, e))
-}
-
-pub(crate) fn invalid(name: &str, e: impl std::fmt::Display) -> CheckpointError {
-    CheckpointError::Invalid { name: name.into(), message: e.to_string() }
+    if ck.has_meta(COUNTERS_KEY) { ck.json(COUNTERS_KEY) } else { legacy::counters(ck, &read_run(ck)?) }
 }
 
 /// Checkpoints of format version 1 (before the one core): the trainer's had no `mode`, the
@@ -276,7 +265,7 @@ pub(crate) mod legacy {
         match ck.has_meta("mode").then(|| ck.meta("mode")).transpose()? {
             None => Ok(Feed::InProcess),
             Some("processes") => Ok(Feed::Processes),
-            Some(other) => Err(invalid("mode", format!("unknown mode {other:?}"))),
+            Some(other) => Err(CheckpointError::invalid("mode", format!("unknown mode {other:?}"))),
         }
     }
 
@@ -285,7 +274,10 @@ pub(crate) mod legacy {
         let followers = if ck.has_meta("followers") { ck.meta_parse("followers")? } else { 1 };
         Ok(RunRecord {
             feed,
-            method: ck.meta("method")?.parse().map_err(|e: method::UnknownMethod| invalid("method", e))?,
+            method: ck
+                .meta("method")?
+                .parse()
+                .map_err(|e: method::UnknownMethod| CheckpointError::invalid("method", e))?,
             seed: ck.meta_parse("seed")?,
             followers,
         })
@@ -296,7 +288,7 @@ pub(crate) mod legacy {
         match run.feed {
             Feed::InProcess => {
                 let [episodes, transitions] = *ck.u64("trainer.counters")? else {
-                    return Err(invalid("trainer.counters", "expected 2 values"));
+                    return Err(CheckpointError::invalid("trainer.counters", "expected 2 values"));
                 };
                 let mut per_follower = vec![0; run.followers + 1];
                 if run.followers == 1 {
@@ -312,7 +304,7 @@ pub(crate) mod legacy {
             }
             Feed::Processes => {
                 let [transitions, _updates, episodes, ..] = *ck.u64("learner.counters")? else {
-                    return Err(invalid("learner.counters", "expected 6 values"));
+                    return Err(CheckpointError::invalid("learner.counters", "expected 6 values"));
                 };
                 Ok(Counters {
                     transitions,

@@ -4,18 +4,15 @@
 
 pub mod calibration;
 pub mod checkpoint;
-pub mod cli;
 pub mod config;
 pub mod curve;
 pub mod eval;
 pub mod experiment;
-pub mod intake;
 pub mod learner_core;
 pub mod method;
 pub mod methods;
 pub mod nets;
 pub mod pair_worker;
-pub mod process;
 pub mod run_config;
 pub mod schedule;
 pub mod trainer;

@@ -14,7 +14,7 @@
 use crate::checkpoint::{Checkpoint, CheckpointError};
 use crate::config::LearnerConfig;
 use crate::curve::Curve;
-use crate::learner_core::{Feed, LearnerCore, RunRecord, json, parse_json, read_run};
+use crate::learner_core::{Feed, LearnerCore, RunRecord, read_run};
 use crate::method::{BuildError, Method, MethodKind, MethodMetrics};
 use crate::nets::INPUT_SCALE;
 use crate::schedule::Schedule;
@@ -264,7 +264,7 @@ impl Trainer {
     pub fn save_checkpoint(&self, path: &Path) -> Result<(), TrainError> {
         let mut ck = Checkpoint::new();
         self.core.save_into(&mut ck);
-        ck.put_meta(TRAINER_KEY, json(&TrainerRecord { envs: self.opts.envs, episodes_total: self.opts.episodes }));
+        ck.put_json(TRAINER_KEY, &TrainerRecord { envs: self.opts.envs, episodes_total: self.opts.episodes });
         Ok(ck.save(path)?)
     }
 
@@ -273,12 +273,10 @@ impl Trainer {
         let ck = Checkpoint::load(path)?;
         let run = read_run(&ck)?;
         if run.feed != Feed::InProcess {
-            return Err(
-                CheckpointError::Invalid { name: "learner.run".into(), message: run.feed.describe().into() }.into()
-            );
+            return Err(TrainError::Options(format!("{} is {}", path.display(), run.feed.describe())));
         }
         let record: TrainerRecord = if ck.has_meta(TRAINER_KEY) {
-            parse_json(&ck, TRAINER_KEY)?
+            ck.json(TRAINER_KEY)?
         } else {
             // Format version 1.
             TrainerRecord { envs: ck.meta_parse("envs")?, episodes_total: ck.meta_parse("episodes_total")? }

@@ -5,13 +5,10 @@
 //! steps one leader and N followers with reproducible random streams.
 
 pub mod angles;
-pub mod cli;
 pub mod config;
 pub mod dynamics;
 pub mod mdp;
 pub mod phases;
-pub mod process;
-pub mod record;
 pub mod rng;
 pub mod trig;
 pub mod world;

@@ -2,11 +2,10 @@
 //! 4.3: MISSION, every UAV flies its own predefined path (here: straight on at its start
 //! heading) and they keep apart; OFFBOARD, the leader flies its mission and the followers
 //! their policy, as in training; RETURN, every UAV flies home (towards where it started).
-//! The leader's broadcast carries the phase (`messages::flags`).
+//! The leader's broadcast carries the phase (`simulator_process::PhaseFlags`).
 
 use crate::angles::wrap;
 use crate::dynamics::UavState;
-use messages::flags;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "UPPERCASE")]
@@ -17,25 +16,6 @@ pub enum Phase {
 }
 
 impl Phase {
-    /// The phase a tick's flags say.
-    pub fn of_flags(f: u32) -> Phase {
-        if f & flags::PHASE_MISSION != 0 {
-            Phase::Mission
-        } else if f & flags::PHASE_RETURN != 0 {
-            Phase::Return
-        } else {
-            Phase::Offboard
-        }
-    }
-
-    pub fn flag(self) -> u32 {
-        match self {
-            Phase::Mission => flags::PHASE_MISSION,
-            Phase::Offboard => 0,
-            Phase::Return => flags::PHASE_RETURN,
-        }
-    }
-
     pub fn name(self) -> &'static str {
         match self {
             Phase::Mission => "MISSION",
@@ -107,7 +87,7 @@ mod tests {
     }
 
     #[test]
-    fn phases_follow_the_plan_and_round_trip_through_flags() {
+    fn phases_follow_the_plan() {
         let p = PhasePlan { mission: 2, offboard: 3, ret: 1 };
         let got: Vec<_> = (0..7).map(|s| p.at(s)).collect();
         use Phase::*;
@@ -116,9 +96,6 @@ mod tests {
             [Some(Mission), Some(Mission), Some(Offboard), Some(Offboard), Some(Offboard), Some(Return), None]
         );
         assert_eq!(p.steps(), 6);
-        for ph in [Mission, Offboard, Return] {
-            assert_eq!(Phase::of_flags(ph.flag() | flags::EPISODE_START), ph);
-        }
     }
 
     #[test]

@@ -2,9 +2,9 @@
 //! the commands the `leader` and `follower` processes send over iceoryx2, then prints a
 //! one-line JSON report on standard output. `flock fly` starts it; it runs by hand too.
 
-use crate::process::{self, SimProcessOptions};
-use crate::{Family, SimConfig, Start};
+use crate::sim_loop::{self as process, SimProcessOptions};
 use clap::Parser;
+use simulator::{Family, SimConfig, Start};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;

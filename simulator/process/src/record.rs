@@ -1,10 +1,10 @@
 //! A control step of the world as a recording frame (`recording::Frame`): what `flock
 //! rollout`, `flock train`'s flight and the simulator process record.
 
-use crate::{World, mdp};
 use recording::{Frame, RecordConfig, Station, UavFrame};
+use simulator::{World, mdp};
 
-pub fn record_config(cfg: &crate::SimConfig) -> RecordConfig {
+pub fn record_config(cfg: &simulator::SimConfig) -> RecordConfig {
     RecordConfig { control_period_s: cfg.uav.control_period_s, d1_m: cfg.mdp.d1_m, d2_m: cfg.mdp.d2_m }
 }
 

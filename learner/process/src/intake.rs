@@ -3,12 +3,12 @@
 //! owes (Algorithm 1, line 13), count it per follower, close episodes into the training
 //! curve, and keep everything a restarted learner needs in a checkpoint.
 
-use crate::checkpoint::{Checkpoint, CheckpointError};
-use crate::config::LearnerConfig;
-use crate::curve::Curve;
-use crate::learner_core::{Feed, LearnerCore, RunRecord, invalid, json, parse_json, read_counters, read_run};
-use crate::method::{self, Method, MethodKind};
-use crate::schedule::Schedule;
+use learner::checkpoint::{Checkpoint, CheckpointError};
+use learner::config::LearnerConfig;
+use learner::curve::Curve;
+use learner::learner_core::{Feed, LearnerCore, RunRecord, read_counters, read_run};
+use learner::method::{self, Method, MethodKind};
+use learner::schedule::Schedule;
 use messages::reliable::{Inbox, SenderState, Verdict};
 use messages::{DurableAck, FAMILY_TRAIN, TransitionMsg, check_protocol};
 use replay::Transition;
@@ -369,7 +369,7 @@ impl Intake {
         for s in &mut self.record.senders {
             s.expected = states.iter().find(|st| st.sender == s.count.sender).map_or(0, |st| st.expected);
         }
-        ck.put_meta(INTAKE_KEY, json(&self.record));
+        ck.put_json(INTAKE_KEY, &self.record);
         ck.save(path)?;
         // Only now is it durable: the followers may forget it.
         self.inbox.all_processed();
@@ -390,7 +390,7 @@ impl Intake {
         let ck = Checkpoint::load(path)?;
         let run = read_run(&ck)?;
         if run.feed != Feed::Processes {
-            return Err(invalid("learner.run", run.feed.describe()));
+            return Err(CheckpointError::invalid("learner.run", run.feed.describe()));
         }
         let want = RunRecord { feed: Feed::Processes, method: kind, seed, followers };
         for (name, have, want) in [
@@ -399,10 +399,10 @@ impl Intake {
             ("followers", run.followers.to_string(), want.followers.to_string()),
         ] {
             if have != want {
-                return Err(invalid(name, format!("the checkpoint has {have}, this run {want}")));
+                return Err(CheckpointError::invalid(name, format!("the checkpoint has {have}, this run {want}")));
             }
         }
-        let record = if ck.has_meta(INTAKE_KEY) { parse_json(&ck, INTAKE_KEY)? } else { legacy_record(&ck)? };
+        let record = if ck.has_meta(INTAKE_KEY) { ck.json(INTAKE_KEY)? } else { legacy_record(&ck)? };
         // The run's settings, as the simulator and the followers fly them.
         let mut i = Intake::around(LearnerCore::restore(&ck, learn, sim)?, record);
         let states: Vec<SenderState> = i
@@ -425,10 +425,10 @@ impl Intake {
 /// The learner process's section of a format-1 checkpoint: arrays read by position.
 fn legacy_record(ck: &Checkpoint) -> Result<IntakeRecord, CheckpointError> {
     let [_, _, _, world_episodes, weights_version, newest_version_in_transitions] = *ck.u64("learner.counters")? else {
-        return Err(invalid("learner.counters", "expected 6 values"));
+        return Err(CheckpointError::invalid("learner.counters", "expected 6 values"));
     };
     let [protocol, values, follower, family] = *ck.u64("learner.rejected")? else {
-        return Err(invalid("learner.rejected", "expected 4 values"));
+        return Err(CheckpointError::invalid("learner.rejected", "expected 4 values"));
     };
     let mut r = IntakeRecord {
         world_episodes,
@@ -441,7 +441,7 @@ fn legacy_record(ck: &Checkpoint) -> Result<IntakeRecord, CheckpointError> {
     if ck.has_array("learner.senders") {
         let v = ck.u64("learner.senders")?;
         if v.len() % 5 != 0 {
-            return Err(invalid("learner.senders", format!("{} values, not groups of 5", v.len())));
+            return Err(CheckpointError::invalid("learner.senders", format!("{} values, not groups of 5", v.len())));
         }
         for g in v.chunks_exact(5) {
             let count = SenderCount { sender: g[0], follower: g[1] as u32, taken: g[2], numbered: g[3] };
@@ -477,7 +477,7 @@ impl CheckpointInfo {
         let run = read_run(&ck)?;
         let counters = read_counters(&ck)?;
         let world_episodes = match run.feed {
-            Feed::Processes if ck.has_meta(INTAKE_KEY) => parse_json::<IntakeRecord>(&ck, INTAKE_KEY)?.world_episodes,
+            Feed::Processes if ck.has_meta(INTAKE_KEY) => ck.json::<IntakeRecord>(INTAKE_KEY)?.world_episodes,
             Feed::Processes => legacy_record(&ck)?.world_episodes,
             Feed::InProcess => counters.episodes / run.followers as u64,
         };

@@ -12,16 +12,16 @@
 //! them in follower order, publish after every step): the latter trains the in-process
 //! trainer's policy bit for bit.
 
-use crate::checkpoint::CheckpointError;
-use crate::config::LearnerConfig;
 use crate::intake::Intake;
 pub use crate::intake::LearnerReport;
-use crate::method::{self, MethodKind};
-use crate::schedule::Schedule;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
+use learner::checkpoint::CheckpointError;
+use learner::config::LearnerConfig;
+use learner::method::{self, MethodKind};
+use learner::schedule::Schedule;
 use messages::bus::{Bus, BusError, Ipc, Topic, publish_acks, publish_weights, refresh, wait};
 use messages::reliable::Verdict;
 use messages::{DurableAck, LearnerMetricsMsg, TransitionMsg, UavState as UavStateMsg, WeightsHeader, flags};

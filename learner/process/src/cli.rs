@@ -1,9 +1,9 @@
 //! `learner`: the learner as a process (iceoryx2). Receives the followers' transitions,
 //! trains, publishes weights; writes the policy file when the simulator finishes.
 
-use crate::process::{self, LearnerProcessOptions};
-use crate::{MethodKind, RunConfig};
+use crate::learner_loop::{self as process, LearnerProcessOptions};
 use clap::Parser;
+use learner::{MethodKind, RunConfig};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;

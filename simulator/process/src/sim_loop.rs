@@ -7,10 +7,10 @@
 //! holds its last setpoint and the miss is counted. Then fly the period. The order is the
 //! in-process `World::step`'s, so a lockstep run flies the same trajectories.
 
-use crate::world::{EpisodeId, Start, World};
-use crate::{Family, SimConfig};
+use crate::bridge::tick_of;
 use messages::bus::{Bus, BusError, SimulatorPorts, refresh, wait};
-use messages::{FAMILY_TEST, FAMILY_TRAIN, PROTOCOL_VERSION, RollCommand, Tick, UavState, check_protocol, flags};
+use messages::{RollCommand, Tick, UavState, check_protocol, flags};
+use simulator::{EpisodeId, Family, SimConfig, Start, World};
 use std::time::{Duration, Instant};
 
 #[derive(Debug, Clone)]
@@ -66,42 +66,6 @@ impl SimProcessOptions {
             Family::Test => EpisodeId::test(self.seed + e),
         }
     }
-}
-
-/// The tick of step `step` of episode `ep`.
-pub fn tick_of(ep: EpisodeId, step: u32, flags: u32) -> Tick {
-    Tick {
-        protocol: PROTOCOL_VERSION,
-        family: match ep.family {
-            Family::Train => FAMILY_TRAIN,
-            Family::Test => FAMILY_TEST,
-        },
-        seed: ep.seed,
-        episode: ep.episode,
-        step,
-        flags,
-    }
-}
-
-/// The kinematic state a state message carries (the bus does not carry the roll rate:
-/// Eq. 2 does not need it).
-pub fn kinematic(m: &UavState) -> crate::UavState {
-    crate::UavState { x: m.x, y: m.y, psi: m.psi, phi: m.phi, phi_dot: 0.0 }
-}
-
-/// The leader's kinematic state its broadcast carries.
-pub fn leader_kinematic(b: &messages::LeaderBroadcast) -> crate::UavState {
-    crate::UavState { x: b.x, y: b.y, psi: b.psi, phi: b.phi, phi_dot: 0.0 }
-}
-
-/// The episode a tick names.
-pub fn episode_of(t: &Tick) -> Option<EpisodeId> {
-    let family = match t.family {
-        FAMILY_TRAIN => Family::Train,
-        FAMILY_TEST => Family::Test,
-        _ => return None,
-    };
-    Some(EpisodeId { family, seed: t.seed, episode: t.episode })
 }
 
 fn publish(ports: &SimulatorPorts, world: &World, tick: Tick) -> Result<(), BusError> {
@@ -308,7 +272,7 @@ pub fn run(cfg: &SimConfig, o: &SimProcessOptions) -> Result<SimReport, ProcessE
     // The learner waits on transitions: wake it so that it sees the shutdown.
     ports.transition_ev.notify().map_err(|e| BusError::Iceoryx { context: "notify".into(), message: e.to_string() })?;
     let all: Vec<f64> = report.episode_means.iter().flatten().copied().collect();
-    report.g_ave = crate::mdp::g_ave(&all);
+    report.g_ave = simulator::mdp::g_ave(&all);
     Ok(report)
 }
 
