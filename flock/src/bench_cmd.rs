@@ -30,6 +30,7 @@ use anyhow::{Context, Result, bail, ensure};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::subscriber::Subscriber;
 use messages::bus::{Bus, Ipc, Topic, deliver, publish_weights, refresh, wait};
+use messages::cli::ToArgs;
 use messages::{FAMILY_TRAIN, PROTOCOL_VERSION, Tick, TransitionMsg, WeightsHeader};
 use nn::{Activation, MlpSpec};
 use std::process::{Child, Command, Stdio};
@@ -196,26 +197,22 @@ impl Stage {
                 let ports = flock.create_services(n as usize + 1)?;
                 let endpoint = format!("tcp/{}:{}", hosts.addr[0], NEXT_PORT.fetch_add(1, Ordering::Relaxed));
                 let spawn = |c: &mut Command| c.stdout(Stdio::null()).stderr(Stdio::null()).spawn();
+                let mut learner_gateway = gateway::cli::Args::new(&run, gateway::Side::Learner);
+                learner_gateway.followers = Some(n as u32);
+                learner_gateway.zenoh.listen.push(endpoint.clone());
+                let mut flock_gateway = gateway::cli::Args::new(&run, gateway::Side::Flock);
+                flock_gateway.zenoh.connect.push(endpoint.clone());
+                // An outbox big enough for the throughput figure's burst: nothing is dropped.
+                flock_gateway.outbox = 16_000_000;
                 let mut gateways = vec![
-                    spawn(
-                        hosts
-                            .cmd(0, &me)
-                            .args(["gateway", "--run-id", &run, "--side", "learner", "--followers", &n.to_string()])
-                            .args(["--listen", &endpoint]),
-                    )
-                    .context("cannot start the learner host's gateway")?,
+                    spawn(hosts.cmd(0, &me).arg("gateway").args(learner_gateway.to_args()))
+                        .context("cannot start the learner host's gateway")?,
                 ];
                 let learner = Bus::in_domain(&run, &hosts.ns[0])?;
                 learner.wait_for_services(PATIENCE).context("the learner host's gateway did not come up")?;
-                // An outbox big enough for the throughput figure's burst: nothing is dropped.
                 gateways.push(
-                    spawn(
-                        hosts
-                            .cmd(1, &me)
-                            .args(["gateway", "--run-id", &run, "--side", "flock", "--connect", &endpoint])
-                            .args(["--outbox", "16000000"]),
-                    )
-                    .context("cannot start the flock host's gateway")?,
+                    spawn(hosts.cmd(1, &me).arg("gateway").args(flock_gateway.to_args()))
+                        .context("cannot start the flock host's gateway")?,
                 );
                 peer.env(messages::bus::SHM_DOMAIN_ENV, &hosts.ns[1]);
                 (learner, Some(flock), ports, gateways)

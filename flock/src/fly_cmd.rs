@@ -4,6 +4,9 @@
 use crate::interrupt::defer_to_interrupt;
 use anyhow::{Context, Result, bail};
 use follower::PolicyKind;
+use messages::cli::{RunArgs, ToArgs};
+use simulator_process::SimReport;
+use simulator_process::cli::{FamilyArg, StartArg};
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -20,8 +23,8 @@ pub struct FlyArgs {
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
     pub episodes: u64,
     /// Seed family: test (episode e uses test seed S + e; 120 steps) or train (30 steps).
-    #[arg(long, default_value = "test", value_parser = ["train", "test"])]
-    pub family: String,
+    #[arg(long, value_enum, default_value_t = FamilyArg::Test)]
+    pub family: FamilyArg,
     /// Run seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -29,8 +32,8 @@ pub struct FlyArgs {
     #[arg(long, default_value = "random")]
     pub leader: String,
     /// Follower start: auto (at the leader for imitation, random otherwise), random, at-leader.
-    #[arg(long, default_value = "auto", value_parser = ["auto", "random", "at-leader"])]
-    pub start: String,
+    #[arg(long, value_enum, default_value_t = FlyStart::Auto)]
+    pub start: FlyStart,
     /// How long a control step waits for a missing command (milliseconds); the UAV holds
     /// its last setpoint meanwhile.
     #[arg(long, default_value_t = 2000)]
@@ -55,6 +58,17 @@ pub struct FlyArgs {
 }
 
 /// A run id no other run on this machine has: the prefix, this process id, and the time.
+/// Where `flock fly`'s followers start.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum FlyStart {
+    /// At the leader for imitation (SPEC.md's protocol), random otherwise.
+    Auto,
+    /// Offset in +-100 m, heading within +-45 deg of the leader's.
+    Random,
+    /// At the leader's state.
+    AtLeader,
+}
+
 pub fn new_run_id(prefix: &str) -> String {
     let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.subsec_nanos());
     format!("{prefix}-{}-{nanos}", std::process::id())
@@ -137,10 +151,10 @@ pub fn run(a: FlyArgs) -> Result<()> {
     if let Some(k) = a.realtime {
         anyhow::ensure!(k.is_finite() && k > 0.0, "--realtime {k}: the speed-up must be a positive number");
     }
-    let start = match a.start.as_str() {
-        "auto" if policy.starts_at_leader(&cfg) => "at-leader",
-        "auto" => "random",
-        s => s,
+    let start = match a.start {
+        FlyStart::Auto if policy.starts_at_leader(&cfg) => StartArg::AtLeader,
+        FlyStart::Auto | FlyStart::Random => StartArg::Random,
+        FlyStart::AtLeader => StartArg::AtLeader,
     };
     // The run folder and its recording (on unless --no-record).
     let dir = if a.no_record {
@@ -158,18 +172,19 @@ pub fn run(a: FlyArgs) -> Result<()> {
             cmd.arg("--config").arg(c);
         }
     };
+    let run = RunArgs { run_id: run_id.clone(), config: a.config.clone() };
+    let sim_args = simulator_process::cli::Args {
+        episodes: a.episodes,
+        family: a.family,
+        seed: a.seed,
+        start,
+        command_timeout_ms: a.command_timeout_ms,
+        realtime: a.realtime,
+        record: dir.as_ref().map(|d| d.join("recording.mcap")),
+        ..simulator_process::cli::Args::new(run, a.followers)
+    };
     let mut sim = process("simulator")?;
-    common(&mut sim);
-    sim.args(["--followers", &a.followers.to_string(), "--episodes", &a.episodes.to_string()])
-        .args(["--family", &a.family, "--seed", &a.seed.to_string(), "--start", start])
-        .args(["--command-timeout-ms", &a.command_timeout_ms.to_string()])
-        .stdout(Stdio::piped());
-    if let Some(k) = a.realtime {
-        sim.args(["--realtime", &k.to_string()]);
-    }
-    if let Some(d) = &dir {
-        sim.arg("--record").arg(d.join("recording.mcap"));
-    }
+    sim.args(sim_args.to_args()).stdout(Stdio::piped());
     let mut flock = Flock(Vec::new());
     flock.spawn("simulator", &mut sim)?;
     let mut lead = process("leader")?;
@@ -194,10 +209,10 @@ pub fn run(a: FlyArgs) -> Result<()> {
     }
     // The others leave on the shutdown the simulator sent; give them a moment.
     flock.wait_rest(Duration::from_secs(10))?;
-    let report: serde_json::Value = serde_json::from_str(out.trim()).context("cannot read the simulator's report")?;
+    let report: SimReport = serde_json::from_str(out.trim()).context("cannot read the simulator's report")?;
     if let Some(d) = &dir {
         let summary = serde_json::json!({ "policy": a.policy, "followers": a.followers, "episodes": a.episodes,
-            "family": a.family, "seed": a.seed, "leader": a.leader, "simulator": report,
+            "family": a.family.name(), "seed": a.seed, "leader": a.leader, "simulator": report,
             "files": { "recording": "recording.mcap", "config": "config.toml" } });
         std::fs::write(d.join("summary.json"), serde_json::to_string_pretty(&summary)? + "\n")?;
         eprintln!("run folder  {}", d.display());
@@ -207,8 +222,8 @@ pub fn run(a: FlyArgs) -> Result<()> {
         return Ok(());
     }
     println!("flew        {} episode(s), {} follower process(es), policy {policy}", a.episodes, a.followers);
-    println!("G_Ave       {:.3}", report["g_ave"].as_f64().unwrap_or(f64::NAN));
-    println!("steps       {}", report["steps"]);
-    println!("missed      {} command(s) per UAV (leader first)", report["missed"]);
+    println!("G_Ave       {:.3}", report.g_ave);
+    println!("steps       {}", report.steps);
+    println!("missed      {} command(s) per UAV (leader first)", serde_json::to_string(&report.missed)?);
     Ok(())
 }

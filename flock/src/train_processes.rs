@@ -15,6 +15,7 @@ use follower::process::FollowerReport;
 use learner::learner_core::Feed;
 use learner::{MethodKind, RunConfig};
 use learner_process::{CheckpointInfo, LearnerReport};
+use messages::cli::{RunArgs, ToArgs};
 use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -270,24 +271,24 @@ pub fn run(a: TrainArgs) -> Result<()> {
         c.arg("--run-id").arg(&run_id).arg("--config").arg(&p.config).stdout(Stdio::piped());
         Ok(c)
     };
+    let run = RunArgs::with_config(&run_id, &p.config);
+    let learner_args = |resume: bool| learner_process::cli::Args {
+        run: run.clone(),
+        method: p.method,
+        seed: p.seed,
+        followers: n as u32,
+        publish_every: a.publish_every,
+        deterministic: a.deterministic,
+        policy_out: policy_path.clone(),
+        curve_out: Some(p.dir.join("curve.csv")),
+        checkpoint: Some(checkpoint.clone()),
+        checkpoint_every: a.checkpoint_every,
+        resume,
+        timeout_ms: 30_000,
+    };
     let learner_cmd = |resume: bool| -> Result<Command> {
-        let mut c = with("learner")?;
-        c.args(["--method", p.method.name(), "--seed", &p.seed.to_string(), "--followers", &n.to_string()])
-            .args(["--publish-every", &a.publish_every.to_string()])
-            .args(["--checkpoint-every", &a.checkpoint_every.to_string()])
-            .arg("--policy-out")
-            .arg(&policy_path)
-            .arg("--curve-out")
-            .arg(p.dir.join("curve.csv"))
-            .arg("--checkpoint")
-            .arg(&checkpoint)
-            .stderr(Stdio::piped());
-        if a.deterministic {
-            c.arg("--deterministic");
-        }
-        if resume {
-            c.arg("--resume");
-        }
+        let mut c = process("learner")?;
+        c.args(learner_args(resume).to_args()).stdout(Stdio::piped()).stderr(Stdio::piped());
         Ok(c)
     };
     // Every follower process this run starts: (follower id, its sender number, when it
@@ -308,17 +309,19 @@ pub fn run(a: TrainArgs) -> Result<()> {
     // Ctrl-C or SIGTERM: the learner writes checkpoint and policy before the run stops.
     interrupt::install(true);
     let mut flock = Flock(Vec::new());
-    let mut sim = with("simulator")?;
-    sim.args(["--followers", &n.to_string(), "--episodes", &p.world_episodes.to_string()])
-        .args(["--first-episode", &p.first_world_episode.to_string()])
-        .args(["--family", "train", "--seed", &p.seed.to_string(), "--start", "random"]);
-    if a.deterministic {
-        // Every command must come: a step waits as long as the learner may take.
-        sim.args(["--command-timeout-ms", "30000"]);
-    }
-    if let Some(r) = &a.record {
-        sim.arg("--record").arg(r);
-    }
+    let sim_args = simulator_process::cli::Args {
+        episodes: p.world_episodes,
+        first_episode: p.first_world_episode,
+        family: simulator_process::cli::FamilyArg::Train,
+        seed: p.seed,
+        start: simulator_process::cli::StartArg::Random,
+        // Deterministic: every command must come, a step waits as long as the learner may take.
+        command_timeout_ms: if a.deterministic { 30_000 } else { 2000 },
+        record: a.record.clone(),
+        ..simulator_process::cli::Args::new(run.clone(), n as u32)
+    };
+    let mut sim = process("simulator")?;
+    sim.args(sim_args.to_args()).stdout(Stdio::piped());
     flock.spawn("simulator", &mut sim)?;
     let sim_out = collect_stdout(&mut flock.0[0].1);
     let progress = Arc::new(Mutex::new(LearnerProgress::default()));

@@ -5,7 +5,7 @@
 use anyhow::{Context, Result, ensure};
 use std::path::PathBuf;
 
-#[derive(Debug, Clone, Default, clap::Args)]
+#[derive(Debug, Clone, PartialEq, clap::Args)]
 pub struct ZenohOptions {
     /// Endpoints to listen on (e.g. tcp/0.0.0.0:7447, tls/10.0.0.1:7447) [default: the learner
     /// side listens on tcp/127.0.0.1:7447].
@@ -33,6 +33,41 @@ pub struct ZenohOptions {
     /// or receive the run's data (repeat the flag; needs TLS).
     #[arg(long = "allow", value_name = "COMMON_NAME", requires = "tls_ca")]
     pub allow: Vec<String>,
+}
+
+impl Default for ZenohOptions {
+    /// As the command line leaves them: a peer, no endpoints, no TLS.
+    fn default() -> ZenohOptions {
+        ZenohOptions {
+            listen: Vec::new(),
+            connect: Vec::new(),
+            mode: "peer".into(),
+            multicast: false,
+            tls_ca: None,
+            tls_cert: None,
+            tls_key: None,
+            allow: Vec::new(),
+        }
+    }
+}
+
+impl messages::cli::ToArgs for ZenohOptions {
+    fn write_args(&self, a: &mut messages::cli::ArgList) {
+        for e in &self.listen {
+            a.value("--listen", e);
+        }
+        for e in &self.connect {
+            a.value("--connect", e);
+        }
+        a.value("--mode", &self.mode);
+        a.switch("--multicast", self.multicast);
+        a.path_opt("--tls-ca", self.tls_ca.as_deref());
+        a.path_opt("--tls-cert", self.tls_cert.as_deref());
+        a.path_opt("--tls-key", self.tls_key.as_deref());
+        for n in &self.allow {
+            a.value("--allow", n);
+        }
+    }
 }
 
 fn json_list(v: &[String]) -> String {

@@ -7,6 +7,7 @@
 //! two runs on one machine never mix.
 
 pub mod bus;
+pub mod cli;
 pub mod reliable;
 pub mod types;
 

@@ -4,63 +4,77 @@
 use crate::learner_loop::{self as process, LearnerProcessOptions};
 use clap::Parser;
 use learner::{MethodKind, RunConfig};
+use messages::cli::{ArgList, RunArgs, ToArgs};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-#[derive(Debug, Parser)]
+#[derive(Debug, Clone, PartialEq, Parser)]
 #[command(name = "learner", version, about = "The flock learner process: transitions in, weights out")]
 pub struct Args {
-    /// Run id of the simulator to join.
-    #[arg(long)]
-    run_id: String,
+    #[command(flatten)]
+    pub run: RunArgs,
     /// Learning method: cacla, cacer, cacer-p, cacer-dp, ddpg.
     #[arg(long, default_value = "cacer-dp")]
-    method: String,
+    pub method: MethodKind,
     /// Seed of the network initialisation and the replay sampling.
     #[arg(long, default_value_t = 0)]
-    seed: u64,
+    pub seed: u64,
     /// Followers of the run (ids 1..=N; transitions from other ids are refused).
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..=4096))]
-    followers: u32,
+    pub followers: u32,
     /// Publish new weights every this many updates.
     #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u64).range(1..))]
-    publish_every: u64,
+    pub publish_every: u64,
     /// Hold each control step's transitions until every follower's is in, insert them in
     /// follower order, publish weights after every step (followers started with
     /// --deterministic wait for them): the in-process trainer's order, bit for bit.
     #[arg(long)]
-    deterministic: bool,
+    pub deterministic: bool,
     /// Where to write the trained policy (safetensors).
     #[arg(long, value_name = "FILE")]
-    policy_out: PathBuf,
+    pub policy_out: PathBuf,
     /// Where to write the training curve (CSV) at the end.
     #[arg(long, value_name = "FILE")]
-    curve_out: Option<PathBuf>,
+    pub curve_out: Option<PathBuf>,
     /// Checkpoint file, written every --checkpoint-every follower-episodes and at the end.
     #[arg(long, value_name = "FILE")]
-    checkpoint: Option<PathBuf>,
+    pub checkpoint: Option<PathBuf>,
     /// Follower-episodes between checkpoints.
     #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..))]
-    checkpoint_every: u64,
+    pub checkpoint_every: u64,
     /// Start from --checkpoint instead of fresh networks (a restarted learner).
     #[arg(long, requires = "checkpoint")]
-    resume: bool,
+    pub resume: bool,
     /// How long to wait for the simulator, and then for each next transition (milliseconds).
     #[arg(long, default_value_t = 30_000)]
-    timeout_ms: u64,
-    /// TOML run file (simulator sections and [learner]).
-    #[arg(long, value_name = "FILE")]
-    config: Option<PathBuf>,
+    pub timeout_ms: u64,
+}
+
+impl ToArgs for Args {
+    fn write_args(&self, a: &mut ArgList) {
+        a.group(&self.run);
+        a.value("--method", self.method);
+        a.value("--seed", self.seed);
+        a.value("--followers", self.followers);
+        a.value("--publish-every", self.publish_every);
+        a.switch("--deterministic", self.deterministic);
+        a.path("--policy-out", &self.policy_out);
+        a.path_opt("--curve-out", self.curve_out.as_deref());
+        a.path_opt("--checkpoint", self.checkpoint.as_deref());
+        a.value("--checkpoint-every", self.checkpoint_every);
+        a.switch("--resume", self.resume);
+        a.value("--timeout-ms", self.timeout_ms);
+    }
 }
 
 /// Runs the process with its parsed arguments: the binary's `main` and `flock learner` both call this.
 pub fn main(a: Args) -> ExitCode {
     let run = || -> anyhow::Result<process::LearnerReport> {
-        let cfg = RunConfig::load(a.config.as_deref())?;
-        let method: MethodKind = a.method.parse()?;
+        let cfg = RunConfig::load(a.run.config.as_deref())?;
+        let method = a.method;
         // Ctrl-C or SIGTERM: stop, keeping the training (checkpoint and policy written).
         let stop = Arc::new(AtomicBool::new(false));
         {
@@ -68,7 +82,7 @@ pub fn main(a: Args) -> ExitCode {
             let _ = ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst));
         }
         let o = LearnerProcessOptions {
-            run_id: a.run_id.clone(),
+            run_id: a.run.run_id.clone(),
             method,
             seed: a.seed,
             followers: a.followers as usize,
@@ -93,5 +107,45 @@ pub fn main(a: Args) -> ExitCode {
             eprintln!("learner: error: {e:#}");
             ExitCode::from(1)
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    #[test]
+    fn a_command_line_built_from_args_parses_back_to_them() {
+        let a = Args {
+            run: RunArgs::with_config("r7", Path::new("/tmp/c.toml")),
+            method: MethodKind::Ddpg,
+            seed: 5,
+            followers: 3,
+            publish_every: 7,
+            deterministic: true,
+            policy_out: PathBuf::from("/tmp/p.safetensors"),
+            curve_out: Some(PathBuf::from("/tmp/curve.csv")),
+            checkpoint: Some(PathBuf::from("/tmp/ck.safetensors")),
+            checkpoint_every: 40,
+            resume: true,
+            timeout_ms: 1234,
+        };
+        let argv = std::iter::once("learner".into()).chain(a.to_args());
+        assert_eq!(Args::try_parse_from(argv).unwrap(), a);
+        let e = Args::try_parse_from([
+            "learner",
+            "--run-id",
+            "r",
+            "--followers",
+            "1",
+            "--policy-out",
+            "p",
+            "--method",
+            "sarsa",
+        ])
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("sarsa") && e.contains("cacer-dp"), "{e}");
     }
 }

@@ -4,53 +4,85 @@
 
 use crate::sim_loop::{self as process, SimProcessOptions};
 use clap::Parser;
+use messages::cli::{ArgList, RunArgs, ToArgs};
 use simulator::{Family, SimConfig, Start};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
-#[derive(Debug, Parser)]
+#[derive(Debug, Clone, PartialEq, Parser)]
 #[command(name = "simulator", version, about = "The flock plant process (iceoryx2, lockstep)")]
 pub struct Args {
-    /// Run id: namespaces every service, so runs on one machine never mix.
-    #[arg(long)]
-    run_id: String,
+    #[command(flatten)]
+    pub run: RunArgs,
     /// Number of followers (UAV ids 1..=N; the leader is UAV 0).
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..=4096))]
-    followers: u32,
+    pub followers: u32,
     /// Episodes to fly.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
-    episodes: u64,
+    pub episodes: u64,
     /// Index of the first episode: episodes first .. first + episodes are flown.
     #[arg(long, default_value_t = 0)]
-    first_episode: u64,
+    pub first_episode: u64,
     /// Seed family of the episodes.
     #[arg(long, value_enum, default_value_t = FamilyArg::Test)]
-    family: FamilyArg,
+    pub family: FamilyArg,
     /// Run seed.
     #[arg(long, default_value_t = 0)]
-    seed: u64,
+    pub seed: u64,
     /// Follower start.
     #[arg(long, value_enum, default_value_t = StartArg::Random)]
-    start: StartArg,
+    pub start: StartArg,
     /// How long one control step waits for a missing command before the UAV holds its
     /// last setpoint (milliseconds).
     #[arg(long, default_value_t = 2000)]
-    command_timeout_ms: u64,
+    pub command_timeout_ms: u64,
     /// How long start-up waits for the leader and every follower to connect (milliseconds).
     #[arg(long, default_value_t = 30_000)]
-    start_timeout_ms: u64,
+    pub start_timeout_ms: u64,
     /// Pace the control steps in real time, sped up this many times (1 = one step per control
     /// period of uav.control_period_s); without it the flock flies lockstep as fast as it can.
     #[arg(long, value_name = "SPEEDUP")]
-    realtime: Option<f64>,
+    pub realtime: Option<f64>,
     /// Record every control step (every UAV's state and setpoint, every follower's reward,
     /// rho and z3; Foxglove's 3D scene) to this MCAP file.
     #[arg(long, value_name = "FILE")]
-    record: Option<PathBuf>,
-    /// TOML run file overriding simulator parameters (its [learner] section is ignored).
-    #[arg(long, value_name = "FILE")]
-    config: Option<PathBuf>,
+    pub record: Option<PathBuf>,
+}
+
+impl ToArgs for Args {
+    fn write_args(&self, a: &mut ArgList) {
+        a.group(&self.run);
+        a.value("--followers", self.followers);
+        a.value("--episodes", self.episodes);
+        a.value("--first-episode", self.first_episode);
+        a.value("--family", self.family.name());
+        a.value("--seed", self.seed);
+        a.value("--start", self.start.name());
+        a.value("--command-timeout-ms", self.command_timeout_ms);
+        a.value("--start-timeout-ms", self.start_timeout_ms);
+        a.value_opt("--realtime", self.realtime);
+        a.path_opt("--record", self.record.as_deref());
+    }
+}
+
+impl Args {
+    /// A simulator for `followers` followers of run `run`, every other option at its default.
+    pub fn new(run: RunArgs, followers: u32) -> Args {
+        Args {
+            run,
+            followers,
+            episodes: 1,
+            first_episode: 0,
+            family: FamilyArg::Test,
+            seed: 0,
+            start: StartArg::Random,
+            command_timeout_ms: 2000,
+            start_timeout_ms: 30_000,
+            realtime: None,
+            record: None,
+        }
+    }
 }
 
 /// Which seed family episodes come from, on every command line that asks (`flock rollout`,
@@ -61,6 +93,16 @@ pub enum FamilyArg {
     Train,
     /// Test seeds: episode e uses test seed S + e (S = 0 and 100 episodes is the Table 2 protocol).
     Test,
+}
+
+impl FamilyArg {
+    /// As on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            FamilyArg::Train => "train",
+            FamilyArg::Test => "test",
+        }
+    }
 }
 
 impl From<FamilyArg> for Family {
@@ -81,9 +123,19 @@ pub enum StartArg {
     AtLeader,
 }
 
+impl StartArg {
+    /// As on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            StartArg::Random => "random",
+            StartArg::AtLeader => "at-leader",
+        }
+    }
+}
+
 /// Runs the process with its parsed arguments: the binary's `main` and `flock simulator` both call this.
 pub fn main(a: Args) -> ExitCode {
-    let cfg = match &a.config {
+    let cfg = match &a.run.config {
         Some(p) => match SimConfig::from_run_file(p) {
             Ok(c) => c,
             Err(e) => {
@@ -94,7 +146,7 @@ pub fn main(a: Args) -> ExitCode {
         None => SimConfig::default(),
     };
     let o = SimProcessOptions {
-        run_id: a.run_id,
+        run_id: a.run.run_id,
         followers: a.followers as usize,
         episodes: a.episodes,
         first_episode: a.first_episode,
@@ -117,24 +169,40 @@ pub fn main(a: Args) -> ExitCode {
     }
     match process::run(&cfg, &o) {
         Ok(r) => {
-            let means: Vec<String> = r
-                .episode_means
-                .iter()
-                .map(|e| format!("[{}]", e.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(",")))
-                .collect();
-            let missed: Vec<String> = r.missed.iter().map(|m| m.to_string()).collect();
-            println!(
-                "{{\"g_ave\":{},\"steps\":{},\"missed\":[{}],\"episode_means\":[{}]}}",
-                r.g_ave,
-                r.steps,
-                missed.join(","),
-                means.join(",")
-            );
+            println!("{}", serde_json::to_string(&r).expect("a report always serialises"));
             ExitCode::SUCCESS
         }
         Err(e) => {
             eprintln!("simulator: error: {:#}", anyhow::Error::from(e));
             ExitCode::from(1)
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    #[test]
+    fn a_command_line_built_from_args_parses_back_to_them() {
+        let a = Args {
+            run: RunArgs::with_config("r7", Path::new("/tmp/c.toml")),
+            followers: 3,
+            episodes: 12,
+            first_episode: 4,
+            family: FamilyArg::Train,
+            seed: 9,
+            start: StartArg::AtLeader,
+            command_timeout_ms: 123,
+            start_timeout_ms: 456,
+            realtime: Some(2.5),
+            record: Some(PathBuf::from("/tmp/r.mcap")),
+        };
+        let argv = std::iter::once("simulator".into()).chain(a.to_args());
+        assert_eq!(Args::try_parse_from(argv).unwrap(), a);
+        let plain = Args::new(RunArgs::new("r8"), 1);
+        let argv = std::iter::once("simulator".into()).chain(plain.to_args());
+        assert_eq!(Args::try_parse_from(argv).unwrap(), plain);
     }
 }

@@ -35,7 +35,7 @@ pub struct SimProcessOptions {
 }
 
 /// What a run flew.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SimReport {
     /// Mean reward per step of each episode, per follower: `[episode][follower]`.
     pub episode_means: Vec<Vec<f64>>,
