@@ -1,12 +1,14 @@
 #!/usr/bin/env python3
-"""JSBSim 6-DoF fixed-wing plant that talks MAVLink like a PX4 in offboard mode.
+"""JSBSim 6-DoF fixed-wing plant that talks MAVLink like a PX4 (offboard, Hold, what a
+ground station asks for).
 
 One aircraft per process.  The airframe is JSBSim's Cessna 172 ("c172x") from
 the installed ``jsbsim`` wheel, with its stock autopilot patched so that the
 wing leveler holds a commanded roll angle.  A controller streams
-SET_ATTITUDE_TARGET (only the roll of the quaternion is used); the plant
-answers with HEARTBEAT, ATTITUDE, LOCAL_POSITION_NED and GLOBAL_POSITION_INT,
-as a PX4 autopilot in OFFBOARD mode would.
+SET_ATTITUDE_TARGET (only the roll of the quaternion is used) and switches to
+OFFBOARD with a mode command, as on a PX4; the plant answers with HEARTBEAT,
+ATTITUDE, LOCAL_POSITION_NED and GLOBAL_POSITION_INT, and what a ground station
+or MAVSDK asks of a PX4 at start (see "MAVLink").
 
 Requirements: Python >= 3.8, ``python3 -m pip install jsbsim pymavlink``
 (tested with jsbsim 1.3.3, pymavlink 2.4.50).
@@ -109,53 +111,95 @@ MAVLink
 -------
 MAVLink 2, dialect ``common``, over UDP, system ``--sysid``, component 1
 (MAV_COMP_ID_AUTOPILOT1).  ``time_boot_ms`` is the simulated time in ms, and
-all rates below are in simulated time.
+all rates below are in simulated time.  Telemetry goes to ``--peer`` and to every
+address heard from in the last 10 s (at most 8), so a ground station and a
+controller can be on one plant at once, as on a PX4's MAVLink port.
 
-Sent:
+Modes, the PX4 way (custom_mode = main mode << 16 | sub mode << 24):
 
-* HEARTBEAT, 1 Hz: type MAV_TYPE_FIXED_WING, autopilot MAV_AUTOPILOT_PX4,
-  base_mode MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MAV_MODE_FLAG_SAFETY_ARMED,
-  system_status MAV_STATE_ACTIVE, custom_mode:
+* ALTCTL (``2 << 16`` = 131072) at start, after the failsafe, and on request:
+  wings level at the held altitude (PX4's fixed-wing Altitude mode, sticks
+  centred).  Setpoints are received but not flown.
+* OFFBOARD (``6 << 16`` = 393216) only on a mode command (COMMAND_LONG or
+  COMMAND_INT MAV_CMD_DO_SET_MODE, or SET_MODE) while the setpoint stream is
+  there (the last SET_ATTITUDE_TARGET younger than COM_OF_LOSS_T, as PX4's
+  offboard check); else TEMPORARILY_REJECTED and a STATUSTEXT.  The roll of
+  the latest setpoint is flown.
+* Hold, PX4's AUTO.LOITER (``4 << 16 | 3 << 24`` = 50593792), on request:
+  the aircraft circles clockwise through where it was, radius NAV_LOITER_RAD
+  (at least what a 30 deg bank flies at the current speed).  MAVSDK's
+  ``offboard.stop()`` and ``action.hold()`` ask for it.
+* Other modes: DENIED.  The mode command needs MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+  in param1 (base mode); param2 is the main, param3 the sub mode.  Every
+  mode change sends a HEARTBEAT at once.
 
-  - ``6 << 16`` = 393216 (PX4 main mode OFFBOARD) while setpoints arrive;
-  - ``2 << 16`` = 131072 (PX4 main mode ALTCTL, "Altitude") in failsafe, i.e.
-    before the first setpoint and after the setpoint timeout.  Like PX4's
-    fixed-wing Altitude mode with centred sticks, the plant then flies wings
-    level at the held altitude.
+Sent (default rates; SET_MESSAGE_INTERVAL changes them, -1 = off, 0 = default):
 
-* ATTITUDE, 50 Hz: roll, pitch, yaw (rad, yaw in -pi..pi, true heading),
+* HEARTBEAT 1 Hz: MAV_TYPE_FIXED_WING, MAV_AUTOPILOT_PX4, base_mode as PX4
+  sets it (CUSTOM_MODE_ENABLED | SAFETY_ARMED and the mode's flags),
+  MAV_STATE_ACTIVE, custom_mode the mode above.
+* ATTITUDE 50 Hz: roll, pitch, yaw (rad, yaw in -pi..pi, true heading),
   rollspeed/pitchspeed/yawspeed = body rates p, q, r (rad/s).
-* LOCAL_POSITION_NED, 50 Hz: x north, y east, z down (m) relative to the
+  ATTITUDE_QUATERNION 10 Hz, the same as a quaternion.
+* LOCAL_POSITION_NED 50 Hz: x north, y east, z down (m) relative to the
   origin; vx, vy, vz NED ground velocity (m/s).  x and y come from
   latitude/longitude with the ellipsoid's meridian and prime-vertical radii at
   the origin latitude (the same mapping places the initial position); z is
   minus the altitude above the origin (0 m MSL).
-* GLOBAL_POSITION_INT, 10 Hz: lat/lon (1e-7 deg, geodetic), alt (mm MSL,
+* GLOBAL_POSITION_INT 10 Hz: lat/lon (1e-7 deg, geodetic), alt (mm MSL,
   origin at 0 m MSL), relative_alt (mm above the origin; equal to alt),
   vx/vy/vz (cm/s NED), hdg (cdeg 0..35999, yaw).
-* COMMAND_ACK in answer to COMMAND_LONG (see below).
+* GPS_RAW_INT 5 Hz: a 3D fix at the true position (DOP and satellites unknown).
+* VFR_HUD 4 Hz: calibrated airspeed, ground speed, heading, throttle, MSL
+  altitude, climb rate.
+* SYS_STATUS 1 Hz: gyro, accelerometer, magnetometer, pressures, GPS, AHRS,
+  the control loops, motor outputs, battery and the pre-arm check present,
+  enabled and healthy (so MAVSDK's health_all_ok holds); load = the share of
+  wall time JSBSim took; the c172x's fuel left as the battery's remaining
+  charge (voltage and current unknown); errors_comm = malformed datagrams.
+* EXTENDED_SYS_STATE 1 Hz: in air; vtol_state UNDEFINED (a fixed wing that is
+  no VTOL, as PX4 reports it).
+* HOME_POSITION on request: the ground (0 m MSL) below the start.
+* AUTOPILOT_VERSION on request: capabilities MAVLINK2, SET_ATTITUDE_TARGET,
+  COMMAND_INT, PARAM_ENCODE_BYTEWISE, MISSION_INT; uid "FLK" + sysid.
 
-Received (other messages, malformed datagrams and messages for another
-target_system are ignored; nothing received can stop the plant):
+Received (messages for another target_system or, where they have one, another
+target_component than 0 or 1, and malformed datagrams are ignored; nothing
+received can stop the plant):
 
 * SET_ATTITUDE_TARGET with target_system 0 or ``--sysid``: roll setpoint =
   roll of the quaternion q = (w, x, y, z),
-  atan2(2(wx + yz), 1 - 2(x^2 + y^2)), clamped to +-35 deg.  Positive roll is
-  right wing down, i.e. a right turn (heading increasing).  Pitch, yaw, rates
-  and thrust are ignored.  If ATTITUDE_IGNORE (type_mask bit 7) is set, or q
-  is not finite / has zero norm, the roll setpoint is left unchanged but the
-  message still counts as an offboard keep-alive (and as a lockstep step).
-* COMMAND_LONG with target_system 0 or ``--sysid``: MAV_CMD_DO_SET_MODE with
-  custom main mode 6 (OFFBOARD) -> ACCEPTED (the plant enters offboard as soon
-  as setpoints stream), other modes -> DENIED; MAV_CMD_COMPONENT_ARM_DISARM
-  -> ACCEPTED for arm (always armed), DENIED for disarm; any other command ->
-  UNSUPPORTED.
+  atan2(2(wx + yz), 1 - 2(x^2 + y^2)), clamped to +-35 deg, flown in OFFBOARD.
+  Positive roll is right wing down, i.e. a right turn (heading increasing).
+  Pitch, yaw, rates and thrust are ignored.  If ATTITUDE_IGNORE (type_mask
+  bit 7) is set, or q is not finite / has zero norm, the roll setpoint is left
+  unchanged but the message still keeps the stream alive (and is a lockstep
+  step).
+* COMMAND_LONG / COMMAND_INT, answered with COMMAND_ACK to the sender:
+  DO_SET_MODE (above); COMPONENT_ARM_DISARM: arm ACCEPTED (always armed),
+  disarm DENIED; SET_MESSAGE_INTERVAL: ACCEPTED and a MESSAGE_INTERVAL with
+  the interval in force (DENIED for a message the plant does not stream);
+  GET_MESSAGE_INTERVAL; REQUEST_MESSAGE: ACCEPTED and the message (DENIED
+  for one it does not have); REQUEST_AUTOPILOT_CAPABILITIES: ACCEPTED and
+  AUTOPILOT_VERSION; any other command: UNSUPPORTED.
+* SET_MODE: as DO_SET_MODE, acknowledged as MAV_CMD_DO_SET_MODE (as PX4 does).
+* PING with target 0/0: answered to its sender with the same time and seq.
+* Parameters (PARAM_REQUEST_LIST, PARAM_REQUEST_READ, PARAM_SET; every change
+  is echoed with PARAM_VALUE; an unknown name gets no answer, a value out of
+  range or a read-only one a STATUSTEXT and the value in force):
+  COM_OF_LOSS_T (s, the failsafe timeout, 0.1..60), NAV_LOITER_RAD (m,
+  25..5000, default the radius of a 25 deg bank at the start speed),
+  PLT_ROLL_KP / PLT_ROLL_KI / PLT_ROLL_KD (the roll-hold gains, 0..500),
+  MAV_SYS_ID (INT32, read only; INT32 values are encoded bytewise, as PX4).
+* MISSION_REQUEST_LIST: MISSION_COUNT 0; an upload (MISSION_COUNT) gets
+  MISSION_ACK UNSUPPORTED.
 
 Failsafe
 --------
-If no SET_ATTITUDE_TARGET arrives for ``--setpoint-timeout-s`` the roll
-setpoint is set to 0 (wings level, altitude still held) and HEARTBEAT reports
-ALTCTL.  The next SET_ATTITUDE_TARGET restores OFFBOARD.
+If no SET_ATTITUDE_TARGET arrives for ``--setpoint-timeout-s`` (COM_OF_LOSS_T)
+in OFFBOARD, the plant switches to ALTCTL: roll setpoint 0 (wings level,
+altitude still held).  Setpoints coming back do not restore OFFBOARD; the mode
+command does (as on a PX4).
 
 Pacing and lockstep convention
 ------------------------------
@@ -167,11 +211,13 @@ messages per wall second).
 sends HEARTBEAT, ATTITUDE, LOCAL_POSITION_NED and GLOBAL_POSITION_INT for
 t = 0 (to the peer).  Then, for every SET_ATTITUDE_TARGET received, it applies
 the roll setpoint, advances the simulation by exactly ``--step-ms`` ms of
-simulated time as fast as JSBSim allows, and replies with HEARTBEAT (only if
-one is due, i.e. at least one per simulated second), then exactly one
-ATTITUDE, one LOCAL_POSITION_NED and one GLOBAL_POSITION_INT, all stamped with
-the new time (previous time_boot_ms + step-ms).  The 50/10 Hz streams are not
-sent in between.  A controller therefore sends one setpoint, waits for the
+simulated time as fast as JSBSim allows, and replies with whichever of the
+other streams are due (HEARTBEAT at least once per simulated second, SYS_STATUS
+...; at most one of each), then exactly one ATTITUDE, one LOCAL_POSITION_NED
+and one GLOBAL_POSITION_INT, all stamped with the new time (previous
+time_boot_ms + step-ms).  Nothing is sent in between.  The setpoints of a
+lockstep controller are its stream: a mode command between two steps finds it
+fresh (when the step is at most COM_OF_LOSS_T) and is answered at once.  A controller therefore sends one setpoint, waits for the
 ATTITUDE/LOCAL_POSITION_NED with the new time_boot_ms, computes, and repeats.
 While waiting for a setpoint the plant sends, once per wall second, a HEARTBEAT
 and the current state again (same time_boot_ms, so it cannot be taken for the
@@ -192,15 +238,32 @@ import select
 import shutil
 import signal
 import socket
+import struct
 import sys
 import tempfile
 import time
 import xml.etree.ElementTree as ET
 
 FT = 0.3048  # m per ft
-PX4_MODE_OFFBOARD = 6 << 16  # PX4 main mode 6 (OFFBOARD), sub mode 0
-PX4_MODE_ALTCTL = 2 << 16  # PX4 main mode 2 (ALTCTL), sub mode 0
+G = 9.80665  # m/s^2
+# PX4 custom modes (px4_custom_mode.h): main mode in bits 16..23, sub mode in bits 24..31.
+PX4_MAIN_ALTCTL, PX4_MAIN_AUTO, PX4_MAIN_OFFBOARD = 2, 4, 6
+PX4_SUB_AUTO_LOITER = 3
+PX4_MODE_OFFBOARD = PX4_MAIN_OFFBOARD << 16  # 393216
+PX4_MODE_ALTCTL = PX4_MAIN_ALTCTL << 16  # 131072
+PX4_MODE_LOITER = (PX4_MAIN_AUTO << 16) | (PX4_SUB_AUTO_LOITER << 24)  # 50593792, "Hold"
 ROLL_LIMIT_RAD = math.radians(35.0)
+# The loiter ("Hold") circle: at least the radius a 30 deg bank flies at the current speed,
+# so the circle is flown inside the roll limit with margin for the radial correction.
+LOITER_MAX_BANK_RAD = math.radians(30.0)
+LOITER_DEFAULT_BANK_RAD = math.radians(25.0)  # sets NAV_LOITER_RAD's default from the start speed
+# The radial correction of the loiter: a second-order loop on the distance to the circle
+# with about 0.15 rad/s natural frequency (a 40 s period, far slower than the roll loop)
+# and damping 0.7: lateral acceleration per m of error and per m/s of radial speed.
+LOITER_KP = 0.01
+LOITER_KD = 0.2
+# What this plant reports as its firmware: version 0.2.0, FIRMWARE_VERSION_TYPE_DEV (0).
+PLANT_VERSION = (0 << 24) | (2 << 16) | (0 << 8) | 0
 DEFAULT_ROLL_GAINS = (35.0, 0.0, 12.0)
 ROLL_SETPOINT_PROP = "ap/roll-setpoint-rad"
 BANK_FF = 0.8  # elevator command (norm) per unit of (1/cos(phi) - 1) at q0, nose up
@@ -423,12 +486,35 @@ def strip_outputs(src_path, dst_path):
         tree.write(dst_path, encoding="utf-8", xml_declaration=True)
     except OSError as exc:
         raise PlantError("cannot write %s: %s" % (dst_path, exc))
+    return fuel_capacity_lbs(root, src_path)
+
+
+def fuel_capacity_lbs(root, where):
+    """The summed <capacity> of the aircraft's fuel tanks, lbs (SYS_STATUS reports the fuel
+    left as the battery's remaining charge)."""
+    per_unit = {"LBS": 1.0, "KG": 2.2046226}
+    total = 0.0
+    for tank in root.iter("tank"):
+        cap = tank.find("capacity")
+        if cap is None:
+            continue
+        unit = cap.get("unit", "LBS").upper()
+        try:
+            value = float((cap.text or "").strip())
+        except ValueError:
+            raise PlantError("stock file %s: tank capacity %r is not a number" % (where, cap.text))
+        if unit not in per_unit:
+            raise PlantError("stock file %s: tank capacity in unknown unit %s" % (where, unit))
+        total += value * per_unit[unit]
+    if total <= 0.0:
+        raise PlantError("stock file %s: no fuel tank with a capacity" % where)
+    return total
 
 
 def prepare_aircraft(jsbsim, work_dir, gains):
     """Copy c172x out of the wheel into work_dir/aircraft and patch it.
 
-    Returns (aircraft_path, engine_path, systems_path)."""
+    Returns (aircraft_path, engine_path, systems_path, fuel_capacity_lbs)."""
     root = jsbsim.get_default_root_dir()
     src = os.path.join(root, "aircraft", "c172x")
     for path in (src, os.path.join(src, "c172x.xml"), os.path.join(src, "c172ap.xml"),
@@ -444,8 +530,8 @@ def prepare_aircraft(jsbsim, work_dir, gains):
     except OSError as exc:
         raise PlantError("cannot copy %s to %s: %s" % (src, dst, exc))
     patch_autopilot(os.path.join(src, "c172ap.xml"), os.path.join(dst, "c172ap.xml"), *gains)
-    strip_outputs(os.path.join(src, "c172x.xml"), os.path.join(dst, "c172x.xml"))
-    return aircraft_path, os.path.join(root, "engine"), os.path.join(root, "systems")
+    fuel = strip_outputs(os.path.join(src, "c172x.xml"), os.path.join(dst, "c172x.xml"))
+    return aircraft_path, os.path.join(root, "engine"), os.path.join(root, "systems"), fuel
 
 
 # --------------------------------------------------------------------------
@@ -460,7 +546,8 @@ class Aircraft:
         jsbsim.FGJSBBase().debug_lvl = 0
         fdm = jsbsim.FGFDMExec(None)
         fdm.set_debug_level(0)
-        aircraft_path, engine_path, systems_path = paths
+        aircraft_path, engine_path, systems_path, self.fuel_capacity_lbs = paths
+        self.start_lat, self.start_lon = frame.to_latlon(north_m, east_m)
         try:
             ok = fdm.load_model_with_paths("c172x", aircraft_path, engine_path, systems_path)
         except Exception as exc:  # jsbsim raises on XML errors
@@ -517,6 +604,16 @@ class Aircraft:
     def set_roll_setpoint(self, rad):
         self.fdm[ROLL_SETPOINT_PROP] = max(-ROLL_LIMIT_RAD, min(ROLL_LIMIT_RAD, rad))
 
+    def roll_gain(self, name):
+        """The roll-hold PID gain `name` (kp, ki or kd) JSBSim flies with."""
+        return self.fdm["ap/roll-pid-" + name]
+
+    def set_roll_gain(self, name, value):
+        self.fdm["ap/roll-pid-" + name] = value
+
+    def fuel_fraction(self):
+        return max(0.0, min(1.0, self.fdm["propulsion/total-fuel-lbs"] / self.fuel_capacity_lbs))
+
     def roll_setpoint(self):
         return self.fdm[ROLL_SETPOINT_PROP]
 
@@ -547,6 +644,7 @@ class Aircraft:
             "r": f["velocities/r-rad_sec"],
             "vn": f["velocities/v-north-fps"] * FT, "ve": f["velocities/v-east-fps"] * FT,
             "vd": f["velocities/v-down-fps"] * FT, "airspeed": f["velocities/vt-fps"] * FT,
+            "cas": f["velocities/vc-fps"] * FT, "throttle": f["fcs/throttle-cmd-norm"],
         }
 
 
@@ -567,13 +665,31 @@ def roll_from_quaternion(q):
     return math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
 
 
+def quaternion_from_euler(roll, pitch, yaw):
+    """(w, x, y, z) of the ZYX Euler angles, rad."""
+    cr, sr = math.cos(roll / 2.0), math.sin(roll / 2.0)
+    cp, sp = math.cos(pitch / 2.0), math.sin(pitch / 2.0)
+    cy, sy = math.cos(yaw / 2.0), math.sin(yaw / 2.0)
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
+
+
+# A client (ground station, SDK, controller) gets telemetry while it was heard within this
+# many wall seconds; at most this many at once.
+CLIENT_TIMEOUT_S = 10.0
+MAX_CLIENTS = 8
+
+
 class Link:
     def __init__(self, mavlink, bind, peer, sysid):
         self.m = mavlink
         self.sysid = sysid
         self.enc = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=1)
         self.peer = peer
-        self.sender = None
+        # Every address heard from recently gets the telemetry too, so a ground station and
+        # a controller can be on the plant at once (as on a PX4's MAVLink port).
+        self.clients = {}  # (ip, port) -> wall time last heard
+        self.bad_datagrams = 0
         try:
             self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             self.sock.bind(bind)
@@ -581,15 +697,18 @@ class Link:
             raise PlantError("cannot bind UDP %s:%d: %s" % (bind[0], bind[1], exc))
         self.sock.setblocking(False)
 
+    def targets(self):
+        now = time.monotonic()
+        for addr in [a for a, t in self.clients.items() if now - t > CLIENT_TIMEOUT_S]:
+            del self.clients[addr]
+        out = [] if self.peer is None else [self.peer]
+        out.extend(a for a in self.clients if a not in out)
+        return out
+
     def send(self, msg):
         buf = msg.pack(self.enc)
         self.enc.seq = (self.enc.seq + 1) % 256
-        targets = []
-        if self.peer is not None:
-            targets.append(self.peer)
-        if self.sender is not None and self.sender not in targets:
-            targets.append(self.sender)
-        for addr in targets:
+        for addr in self.targets():
             try:
                 self.sock.sendto(buf, addr)
             except OSError:
@@ -612,28 +731,41 @@ class Link:
                 return
             except OSError:
                 return  # e.g. ICMP errors reported on the socket
-            self.sender = addr
+            if addr in self.clients or len(self.clients) < MAX_CLIENTS:
+                self.clients[addr] = time.monotonic()
             parser = self.m.MAVLink(None)
             parser.robust_parsing = True
             try:
                 msgs = parser.parse_buffer(data) or []
             except Exception:
+                self.bad_datagrams += 1
                 continue  # malformed datagram
-            for msg in msgs:
-                if msg is not None and msg.get_type() not in ("BAD_DATA", "UNKNOWN"):
-                    yield msg
+            good = [m for m in msgs if m is not None and m.get_type() not in ("BAD_DATA", "UNKNOWN")]
+            if len(good) < len(msgs) or not msgs:
+                self.bad_datagrams += 1
+            for msg in good:
+                yield msg
 
     # --- telemetry
-    def heartbeat(self, offboard):
+    def heartbeat(self, custom_mode):
         m = self.m
+        # base_mode as PX4 sets it for the mode (commander's get_mavlink_mode_state).
+        base = m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | m.MAV_MODE_FLAG_SAFETY_ARMED
+        if custom_mode == PX4_MODE_ALTCTL:
+            base |= m.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | m.MAV_MODE_FLAG_STABILIZE_ENABLED
+        else:
+            base |= (m.MAV_MODE_FLAG_AUTO_ENABLED | m.MAV_MODE_FLAG_GUIDED_ENABLED
+                     | m.MAV_MODE_FLAG_STABILIZE_ENABLED)
         self.send(self.enc.heartbeat_encode(
-            m.MAV_TYPE_FIXED_WING, m.MAV_AUTOPILOT_PX4,
-            m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | m.MAV_MODE_FLAG_SAFETY_ARMED,
-            PX4_MODE_OFFBOARD if offboard else PX4_MODE_ALTCTL, m.MAV_STATE_ACTIVE))
+            m.MAV_TYPE_FIXED_WING, m.MAV_AUTOPILOT_PX4, base, custom_mode, m.MAV_STATE_ACTIVE))
 
     def attitude(self, t_ms, s):
         self.send(self.enc.attitude_encode(t_ms, s["roll"], s["pitch"], s["yaw"],
                                            s["p"], s["q"], s["r"]))
+
+    def attitude_quaternion(self, t_ms, s):
+        w, x, y, z = quaternion_from_euler(s["roll"], s["pitch"], s["yaw"])
+        self.send(self.enc.attitude_quaternion_encode(t_ms, w, x, y, z, s["p"], s["q"], s["r"]))
 
     def local_position(self, t_ms, s):
         self.send(self.enc.local_position_ned_encode(
@@ -648,13 +780,93 @@ class Link:
             t_ms, int(round(s["lat"] * 1e7)), int(round(s["lon"] * 1e7)), alt_mm, alt_mm,
             cm(s["vn"]), cm(s["ve"]), cm(s["vd"]), hdg))
 
+    def gps_raw(self, t_ms, s):
+        # A perfect receiver with a 3D fix; what it cannot know (dilution of precision,
+        # satellites) is sent as "unknown" (UINT16_MAX, 255).
+        speed = math.hypot(s["vn"], s["ve"])
+        cog = int(round(math.degrees(math.atan2(s["ve"], s["vn"])) * 100.0)) % 36000
+        self.send(self.enc.gps_raw_int_encode(
+            t_ms * 1000, self.m.GPS_FIX_TYPE_3D_FIX, int(round(s["lat"] * 1e7)),
+            int(round(s["lon"] * 1e7)), int(round(s["alt"] * 1000.0)), 65535, 65535,
+            min(65534, int(round(speed * 100.0))), cog, 255))
+
+    def vfr_hud(self, s):
+        hdg = int(round(math.degrees(s["yaw"]))) % 360
+        self.send(self.enc.vfr_hud_encode(
+            s["cas"], math.hypot(s["vn"], s["ve"]), hdg,
+            int(round(100.0 * max(0.0, min(1.0, s["throttle"])))), s["alt"], -s["vd"]))
+
+    def sys_status(self, load_permille, fuel_fraction):
+        m = self.m
+        # What a healthy PX4 fixed wing reports: its sensors, controllers and pre-arm check
+        # present, enabled and healthy (no RC receiver: flown by MAVLink). The c172x has no
+        # battery model; its fuel left stands for the remaining charge, the voltage and
+        # current are "unknown".
+        sensors = (m.MAV_SYS_STATUS_SENSOR_3D_GYRO | m.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+                   | m.MAV_SYS_STATUS_SENSOR_3D_MAG | m.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+                   | m.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE | m.MAV_SYS_STATUS_SENSOR_GPS
+                   | m.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+                   | m.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+                   | m.MAV_SYS_STATUS_SENSOR_YAW_POSITION | m.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+                   | m.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | m.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+                   | m.MAV_SYS_STATUS_AHRS | m.MAV_SYS_STATUS_SENSOR_BATTERY
+                   | m.MAV_SYS_STATUS_PREARM_CHECK)
+        self.send(self.enc.sys_status_encode(
+            sensors, sensors, sensors, max(0, min(1000, int(load_permille))), 65535, -1,
+            int(round(100.0 * fuel_fraction)), 0, min(65535, self.bad_datagrams), 0, 0, 0, 0))
+
+    def extended_sys_state(self):
+        # A fixed wing that is not a VTOL: PX4 reports MAV_VTOL_STATE_UNDEFINED; always in air.
+        self.send(self.enc.extended_sys_state_encode(
+            self.m.MAV_VTOL_STATE_UNDEFINED, self.m.MAV_LANDED_STATE_IN_AIR))
+
+    def home_position(self, t_ms, lat, lon):
+        # Home is the ground (0 m MSL, z = 0) below where the aircraft started.
+        self.send(self.enc.home_position_encode(
+            int(round(lat * 1e7)), int(round(lon * 1e7)), 0, 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0],
+            0.0, 0.0, 0.0, t_ms * 1000))
+
+    def autopilot_version(self):
+        m = self.m
+        caps = (m.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | m.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+                | m.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | m.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+                | m.MAV_PROTOCOL_CAPABILITY_MISSION_INT)  # missions: an empty list, INT messages
+        # uid: "FLK" and the system id, so that each plant of a flock is told apart.
+        uid = (0x464C4B << 40) | self.sysid
+        self.send(self.enc.autopilot_version_encode(
+            caps, PLANT_VERSION, 0, 0, 0, list(b"jsbsim\0\0"), [0] * 8, [0] * 8, 0, 0, uid))
+
     def command_ack(self, msg, result):
         self.send(self.enc.command_ack_encode(
             msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
 
+    def statustext(self, severity, text):
+        self.send(self.enc.statustext_encode(severity, text.encode("ascii")[:50]))
+
 
 # --------------------------------------------------------------------------
 # the run loop
+
+
+class Param:
+    """One entry of the parameter list: a name, a MAV_PARAM_TYPE, how to read and set it."""
+
+    def __init__(self, name, ptype, get, set_=None, lo=None, hi=None):
+        self.name, self.ptype, self.get, self.set, self.lo, self.hi = name, ptype, get, set_, lo, hi
+
+
+# Streams the plant can send, by message id: name and default rate (Hz of simulated time,
+# 0 = only on request). ATTITUDE, LOCAL_POSITION_NED and GLOBAL_POSITION_INT are what the
+# controller flies on; the others are what a ground station expects of a PX4.
+STREAMS = {
+    0: ("HEARTBEAT", 1.0), 1: ("SYS_STATUS", 1.0), 24: ("GPS_RAW_INT", 5.0),
+    30: ("ATTITUDE", 50.0), 31: ("ATTITUDE_QUATERNION", 10.0), 32: ("LOCAL_POSITION_NED", 50.0),
+    33: ("GLOBAL_POSITION_INT", 10.0), 74: ("VFR_HUD", 4.0), 242: ("HOME_POSITION", 0.0),
+    245: ("EXTENDED_SYS_STATE", 1.0),
+}
+AUTOPILOT_VERSION_ID = 148
+LOCKSTEP_STATE = (30, 32, 33)  # sent after every lockstep step, whatever their rate
+MODE_NAMES = {PX4_MODE_ALTCTL: "ALTCTL", PX4_MODE_OFFBOARD: "OFFBOARD", PX4_MODE_LOITER: "HOLD (loiter)"}
 
 
 class Runner:
@@ -666,19 +878,158 @@ class Runner:
         self.logfile = logfile
         self.rate = args.sim_rate_hz
         self.realtime = (not args.lockstep) and args.speedup == 1.0
-        self.offboard = False
+        self.mode = PX4_MODE_ALTCTL
+        self.sp_roll = 0.0  # the latest offboard roll setpoint, flown only in OFFBOARD
         self.last_sp_wall = None
         self.last_sp_step = None
         self.timeout_steps = int(round(args.setpoint_timeout_s * self.rate))
         self.stop = False
         self.duration_steps = (None if args.duration_s is None
                                else int(math.ceil(args.duration_s * self.rate - 1e-9)))
-        self.p_att = self.rate // 50
-        self.p_gpi = self.rate // 10
-        self.p_hb = self.rate
-        self.next_hb = 0  # step index at which the next heartbeat is due
+        # Per stream: interval in simulation steps (0 = off) and the step it is due next.
+        self.interval = {mid: self.default_interval(mid) for mid in STREAMS}
+        self.next_due = {mid: 0 for mid in STREAMS}
+        self.loiter_center = None  # (north, east) of the Hold circle
+        self.loiter_radius = None
+        self.loiter_dir = 1.0  # +1 clockwise (PX4's default for a positive radius)
+        v0 = args.speed_mps
+        self.loiter_rad_param = round(v0 * v0 / (G * math.tan(LOITER_DEFAULT_BANK_RAD)), -1)
+        self.busy_s = 0.0  # wall time spent in JSBSim since the last SYS_STATUS
+        self.busy_since = time.monotonic()
+        self.params = self.make_params()
 
-    # --- setpoints and failsafe
+    def default_interval(self, mid):
+        hz = STREAMS[mid][1]
+        return 0 if hz <= 0 else max(1, int(round(self.rate / hz)))
+
+    # --- parameters
+    def make_params(self):
+        m = self.m
+        real, i32 = m.MAV_PARAM_TYPE_REAL32, m.MAV_PARAM_TYPE_INT32
+
+        def set_timeout(v):
+            self.a.setpoint_timeout_s = v
+            self.timeout_steps = int(round(v * self.rate))
+
+        def gain(name):
+            return Param("PLT_ROLL_" + name.upper(), real, lambda: self.ac.roll_gain(name),
+                         lambda v: self.ac.set_roll_gain(name, v), 0.0, 500.0)
+
+        return [
+            Param("COM_OF_LOSS_T", real, lambda: self.a.setpoint_timeout_s, set_timeout, 0.1, 60.0),
+            Param("NAV_LOITER_RAD", real, lambda: self.loiter_rad_param,
+                  lambda v: setattr(self, "loiter_rad_param", v), 25.0, 5000.0),
+            gain("kp"), gain("ki"), gain("kd"),
+            Param("MAV_SYS_ID", i32, lambda: self.a.sysid),  # read only: the plant's address
+        ]
+
+    def param_wire_value(self, p):
+        """PARAM_VALUE's float field: REAL32 as is, INT32 bytewise (as PX4 encodes it)."""
+        v = p.get()
+        if p.ptype == self.m.MAV_PARAM_TYPE_INT32:
+            return struct.unpack("<f", struct.pack("<i", int(v)))[0]
+        return float(v)
+
+    def send_param(self, index):
+        p = self.params[index]
+        self.link.send(self.link.enc.param_value_encode(
+            p.name.encode("ascii"), self.param_wire_value(p), p.ptype, len(self.params), index))
+
+    def param_index(self, name):
+        if isinstance(name, bytes):
+            name = name.decode("ascii", "replace")
+        name = name.split("\0", 1)[0]
+        for i, p in enumerate(self.params):
+            if p.name == name:
+                return i
+        return None
+
+    def handle_param_set(self, msg):
+        i = self.param_index(msg.param_id)
+        if i is None:
+            return  # unknown: PX4 does not answer either
+        p = self.params[i]
+        if p.set is None:
+            self.link.statustext(self.m.MAV_SEVERITY_WARNING, "%s is read only" % p.name)
+        else:
+            if p.ptype == self.m.MAV_PARAM_TYPE_INT32:
+                v = float(struct.unpack("<i", struct.pack("<f", msg.param_value))[0])
+            else:
+                v = float(msg.param_value)
+            if math.isfinite(v) and p.lo <= v <= p.hi:
+                p.set(v)
+                if not self.a.quiet:
+                    log("t=%.2f s: %s = %g" % (self.ac.sim_time(), p.name, v))
+            else:
+                self.link.statustext(self.m.MAV_SEVERITY_WARNING,
+                                     "%s: %g outside %g..%g" % (p.name, v, p.lo, p.hi))
+        self.send_param(i)  # the value now in force, changed or not
+
+    # --- modes
+    def stream_fresh(self):
+        """PX4's offboard condition: a setpoint younger than COM_OF_LOSS_T."""
+        if self.last_sp_step is None:
+            return False
+        if self.realtime:
+            return time.monotonic() - self.last_sp_wall <= self.a.setpoint_timeout_s
+        return self.ac.steps - self.last_sp_step <= self.timeout_steps
+
+    def enter(self, mode, why):
+        if mode == self.mode:
+            return
+        self.mode = mode
+        if mode == PX4_MODE_OFFBOARD:
+            self.ac.set_roll_setpoint(self.sp_roll)
+        elif mode == PX4_MODE_LOITER:
+            self.start_loiter()
+        else:
+            self.ac.set_roll_setpoint(0.0)  # ALTCTL with centred sticks: wings level
+        if not self.a.quiet:
+            log("t=%.2f s: %s, %s" % (self.ac.sim_time(), why, MODE_NAMES[mode]))
+        self.link.heartbeat(self.mode)  # say the new mode at once
+
+    def set_mode(self, base_mode, main, sub, why):
+        """A mode request (DO_SET_MODE or SET_MODE); returns the MAV_RESULT."""
+        m = self.m
+        if not (base_mode & m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED):
+            return m.MAV_RESULT_DENIED  # only PX4 custom modes are understood
+        if main == PX4_MAIN_OFFBOARD:
+            if not self.stream_fresh():
+                # As PX4: no setpoint stream, no OFFBOARD.
+                self.link.statustext(m.MAV_SEVERITY_CRITICAL,
+                                     "Switching to Offboard is currently not available")
+                return m.MAV_RESULT_TEMPORARILY_REJECTED
+            self.enter(PX4_MODE_OFFBOARD, why)
+        elif main == PX4_MAIN_ALTCTL and sub == 0:
+            self.enter(PX4_MODE_ALTCTL, why)
+        elif main == PX4_MAIN_AUTO and sub == PX4_SUB_AUTO_LOITER:
+            self.enter(PX4_MODE_LOITER, why)
+        else:
+            return m.MAV_RESULT_DENIED  # a mode this plant does not fly
+        return m.MAV_RESULT_ACCEPTED
+
+    def start_loiter(self):
+        """Circle clockwise through the current position: the centre one radius to the right."""
+        s = self.ac.state()
+        v = math.hypot(s["vn"], s["ve"])
+        self.loiter_radius = max(self.loiter_rad_param, v * v / (G * math.tan(LOITER_MAX_BANK_RAD)))
+        course = math.atan2(s["ve"], s["vn"])
+        right = course + math.pi / 2.0
+        self.loiter_center = (s["north"] + self.loiter_radius * math.cos(right),
+                              s["east"] + self.loiter_radius * math.sin(right))
+
+    def loiter_roll(self):
+        """Bank for the circle: the centripetal acceleration v^2/R, plus a correction on the
+        distance to the circle and the radial speed; positive (right) for clockwise."""
+        s = self.ac.state()
+        dn, de = s["north"] - self.loiter_center[0], s["east"] - self.loiter_center[1]
+        d = max(1.0, math.hypot(dn, de))
+        radial_speed = (dn * s["vn"] + de * s["ve"]) / d
+        v2 = s["vn"] ** 2 + s["ve"] ** 2
+        a = v2 / self.loiter_radius + LOITER_KP * (d - self.loiter_radius) + LOITER_KD * radial_speed
+        return self.loiter_dir * math.atan2(a, G)
+
+    # --- what comes in
     def handle(self, msg):
         """Process one message; returns True for a SET_ATTITUDE_TARGET."""
         m = self.m
@@ -689,41 +1040,111 @@ class Runner:
             if not (msg.type_mask & m.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE):
                 roll = roll_from_quaternion(msg.q)
                 if roll is not None:
-                    self.ac.set_roll_setpoint(roll)
+                    self.sp_roll = roll
+                    if self.mode == PX4_MODE_OFFBOARD:
+                        self.ac.set_roll_setpoint(roll)
             self.last_sp_wall = time.monotonic()
             self.last_sp_step = self.ac.steps
-            if not self.offboard:
-                self.offboard = True
-                if not self.a.quiet:
-                    log("t=%.2f s: setpoints arriving, OFFBOARD" % self.ac.sim_time())
             return True
-        if t == "COMMAND_LONG":
-            if msg.target_system not in (0, self.a.sysid):
-                return False
-            if msg.command == m.MAV_CMD_DO_SET_MODE:
-                main_mode = int(msg.param2) if math.isfinite(msg.param2) else -1
-                ok = (int(msg.param1) & m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) and main_mode == 6
-                self.link.command_ack(msg, m.MAV_RESULT_ACCEPTED if ok else m.MAV_RESULT_DENIED)
-            elif msg.command == m.MAV_CMD_COMPONENT_ARM_DISARM:
-                arm = msg.param1 == 1.0
-                self.link.command_ack(msg, m.MAV_RESULT_ACCEPTED if arm else m.MAV_RESULT_DENIED)
-            else:
-                self.link.command_ack(msg, m.MAV_RESULT_UNSUPPORTED)
+        if t == "HEARTBEAT":
+            return False
+        target = getattr(msg, "target_system", None)
+        if target is not None and target not in (0, self.a.sysid):
+            return False
+        comp = getattr(msg, "target_component", 0)
+        if t == "PING":
+            if msg.target_system == 0 and msg.target_component == 0:  # a request, not a reply
+                self.link.send(self.link.enc.ping_encode(
+                    msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))
+            return False
+        if comp not in (0, 1):
+            return False  # for another component of this system (which has none)
+        if t in ("COMMAND_LONG", "COMMAND_INT"):
+            self.command(msg)
+        elif t == "SET_MODE":
+            main, sub = (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF
+            result = self.set_mode(msg.base_mode, main, sub, "SET_MODE")
+            # PX4 turns SET_MODE into a DO_SET_MODE command and acknowledges that.
+            self.link.send(self.link.enc.command_ack_encode(
+                m.MAV_CMD_DO_SET_MODE, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+        elif t == "PARAM_REQUEST_LIST":
+            for i in range(len(self.params)):
+                self.send_param(i)
+        elif t == "PARAM_REQUEST_READ":
+            i = self.param_index(msg.param_id) if msg.param_index < 0 else msg.param_index
+            if i is not None and 0 <= i < len(self.params):
+                self.send_param(i)
+        elif t == "PARAM_SET":
+            self.handle_param_set(msg)
+        elif t == "MISSION_REQUEST_LIST":
+            self.link.send(self.link.enc.mission_count_encode(
+                msg.get_srcSystem(), msg.get_srcComponent(), 0, msg.mission_type))
+        elif t in ("MISSION_COUNT", "MISSION_CLEAR_ALL"):
+            # No missions are flown: an upload is refused, clearing the empty list is fine.
+            result = m.MAV_MISSION_UNSUPPORTED if t == "MISSION_COUNT" else m.MAV_MISSION_ACCEPTED
+            self.link.send(self.link.enc.mission_ack_encode(
+                msg.get_srcSystem(), msg.get_srcComponent(), result, msg.mission_type))
         return False
 
-    def check_failsafe(self):
-        if not self.offboard:
-            return
-        if self.realtime:
-            expired = time.monotonic() - self.last_sp_wall > self.a.setpoint_timeout_s
+    def command(self, msg):
+        m = self.m
+        c = msg.command
+        p = [msg.param1, msg.param2, msg.param3, msg.param4]
+
+        def integer(v):
+            return int(v) if math.isfinite(v) else -1
+
+        ack = self.link.command_ack
+        if c == m.MAV_CMD_DO_SET_MODE:
+            ack(msg, self.set_mode(integer(p[0]), integer(p[1]), integer(p[2]),
+                                   "DO_SET_MODE from %d/%d" % (msg.get_srcSystem(),
+                                                               msg.get_srcComponent())))
+        elif c == m.MAV_CMD_COMPONENT_ARM_DISARM:
+            # Always armed and in the air: arming is a no-op, disarming is refused.
+            ack(msg, m.MAV_RESULT_ACCEPTED if p[0] == 1.0 else m.MAV_RESULT_DENIED)
+        elif c == m.MAV_CMD_SET_MESSAGE_INTERVAL:
+            mid, us = integer(p[0]), p[1]
+            if mid not in STREAMS or not math.isfinite(us):
+                ack(msg, m.MAV_RESULT_DENIED)
+                return
+            if us < 0:
+                self.interval[mid] = 0
+            elif us == 0:
+                self.interval[mid] = self.default_interval(mid)
+            else:
+                self.interval[mid] = max(1, int(round(us * 1e-6 * self.rate)))
+            self.next_due[mid] = self.ac.steps
+            ack(msg, m.MAV_RESULT_ACCEPTED)
+            self.send_interval(mid)
+        elif c == m.MAV_CMD_GET_MESSAGE_INTERVAL:
+            ack(msg, m.MAV_RESULT_ACCEPTED)
+            self.send_interval(integer(p[0]))
+        elif c == m.MAV_CMD_REQUEST_MESSAGE:
+            mid = integer(p[0])
+            if mid in STREAMS or mid == AUTOPILOT_VERSION_ID:
+                ack(msg, m.MAV_RESULT_ACCEPTED)
+                self.send_message(mid)
+            else:
+                ack(msg, m.MAV_RESULT_DENIED)  # a message this plant does not have
+        elif c == m.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            ack(msg, m.MAV_RESULT_ACCEPTED)
+            self.link.autopilot_version()
         else:
-            expired = self.ac.steps - self.last_sp_step > self.timeout_steps
-        if expired:
-            self.offboard = False
-            self.ac.set_roll_setpoint(0.0)
-            if not self.a.quiet:
-                log("t=%.2f s: no setpoint for %.2f s, failsafe ALTCTL (wings level)"
-                    % (self.ac.sim_time(), self.a.setpoint_timeout_s))
+            ack(msg, m.MAV_RESULT_UNSUPPORTED)
+
+    def send_interval(self, mid):
+        """MESSAGE_INTERVAL: -1 disabled, 0 not available, else the interval in us."""
+        if mid not in STREAMS:
+            us = 0
+        elif self.interval[mid] == 0:
+            us = -1
+        else:
+            us = int(round(self.interval[mid] * 1e6 / self.rate))
+        self.link.send(self.link.enc.message_interval_encode(max(0, min(65535, mid)), us))
+
+    def check_failsafe(self):
+        if self.mode == PX4_MODE_OFFBOARD and not self.stream_fresh():
+            self.enter(PX4_MODE_ALTCTL, "no setpoint for %.2f s: failsafe" % self.a.setpoint_timeout_s)
 
     # --- output
     def write_log(self):
@@ -735,45 +1156,68 @@ class Runner:
             math.degrees(s["pitch"]), math.degrees(s["yaw"]), s["airspeed"],
             math.degrees(self.ac.roll_setpoint())))
 
-    def send_heartbeat_if_due(self):
-        if self.ac.steps >= self.next_hb:
-            self.link.heartbeat(self.offboard)
-            self.next_hb = (self.ac.steps // self.p_hb + 1) * self.p_hb
+    def send_message(self, mid, s=None):
+        """One message of the plant's, by id, about the current step."""
+        t = self.ac.time_boot_ms()
+        if mid == 0:
+            self.link.heartbeat(self.mode)
+            return
+        if mid == AUTOPILOT_VERSION_ID:
+            self.link.autopilot_version()
+            return
+        if mid == 1:
+            now = time.monotonic()
+            wall = max(1e-3, now - self.busy_since)
+            self.link.sys_status(1000.0 * self.busy_s / wall, self.ac.fuel_fraction())
+            self.busy_s, self.busy_since = 0.0, now
+            return
+        if mid == 245:
+            self.link.extended_sys_state()
+            return
+        if mid == 242:
+            self.link.home_position(t, self.ac.start_lat, self.ac.start_lon)
+            return
+        s = s or self.ac.state()
+        {24: lambda: self.link.gps_raw(t, s), 30: lambda: self.link.attitude(t, s),
+         31: lambda: self.link.attitude_quaternion(t, s), 32: lambda: self.link.local_position(t, s),
+         33: lambda: self.link.global_position(t, s), 74: lambda: self.link.vfr_hud(s)}[mid]()
+
+    def send_due(self, skip=()):
+        """Every stream whose time has come (at most one of each), but those in `skip`."""
+        n = self.ac.steps
+        s = None
+        for mid, k in self.interval.items():
+            if k == 0 or mid in skip or n < self.next_due[mid]:
+                continue
+            if s is None and mid not in (0, 1, 242, 245):
+                s = self.ac.state()
+            self.send_message(mid, s)
+            self.next_due[mid] = (n // k + 1) * k
 
     def send_state(self):
         s = self.ac.state()
-        t = self.ac.time_boot_ms()
-        self.link.attitude(t, s)
-        self.link.local_position(t, s)
-        self.link.global_position(t, s)
-
-    def periodic(self):
-        """Free-running telemetry at the current step."""
-        n = self.ac.steps
-        self.send_heartbeat_if_due()
-        if n % self.p_att == 0 or n % self.p_gpi == 0:
-            s = self.ac.state()
-            t = self.ac.time_boot_ms()
-            if n % self.p_att == 0:
-                self.link.attitude(t, s)
-                self.link.local_position(t, s)
-            if n % self.p_gpi == 0:
-                self.link.global_position(t, s)
-        if n % self.p_gpi == 0:
-            self.write_log()
+        for mid in LOCKSTEP_STATE:
+            self.send_message(mid, s)
 
     def done(self):
         return self.stop or (self.duration_steps is not None
                              and self.ac.steps >= self.duration_steps)
 
     def step(self):
+        if self.mode == PX4_MODE_LOITER:
+            self.ac.set_roll_setpoint(self.loiter_roll())
+        t0 = time.monotonic()
         self.ac.step()
+        self.busy_s += time.monotonic() - t0
         self.check_failsafe()
+        if self.ac.steps % (self.rate // 10) == 0:
+            self.write_log()
 
-    # --- modes
+    # --- pacing
     def run_free(self):
         k = self.a.speedup
-        self.periodic()
+        self.send_due()
+        self.write_log()
         t0 = time.monotonic()
         behind_warned = False
         while not self.done():
@@ -784,7 +1228,7 @@ class Runner:
             budget = max(1, self.rate // 50)  # then look at the socket again
             while self.ac.steps < target and budget > 0 and not self.done():
                 self.step()
-                self.periodic()
+                self.send_due()
                 budget -= 1
             lag = target - self.ac.steps
             if lag > self.rate // 2:  # more than 0.5 s behind: run as fast as possible
@@ -798,7 +1242,7 @@ class Runner:
 
     def run_lockstep(self):
         step_steps = self.a.step_ms * self.rate // 1000
-        self.send_heartbeat_if_due()
+        self.send_due(skip=LOCKSTEP_STATE)
         self.send_state()
         self.write_log()
         last_hb_wall = time.monotonic()
@@ -811,9 +1255,7 @@ class Runner:
                         if self.stop:
                             break
                         self.step()
-                        if self.ac.steps % self.p_gpi == 0:
-                            self.write_log()
-                    self.send_heartbeat_if_due()
+                    self.send_due(skip=LOCKSTEP_STATE)
                     self.send_state()
                     if self.done():
                         break
@@ -822,7 +1264,7 @@ class Runner:
             elif time.monotonic() - last_hb_wall >= 1.0:
                 # Idle: say we are here, and the state again (same time stamp) for a
                 # controller that started listening after the first one went out.
-                self.link.heartbeat(self.offboard)
+                self.link.heartbeat(self.mode)
                 self.send_state()
                 last_hb_wall = time.monotonic()
             if not self.done():
@@ -853,7 +1295,7 @@ def parse_addr(text):
 def build_parser():
     p = argparse.ArgumentParser(
         prog="jsbsim_plant.py",
-        description="JSBSim c172x plant speaking MAVLink like a PX4 in offboard mode "
+        description="JSBSim c172x plant speaking MAVLink like a PX4 (offboard, Hold) "
                     "(see the module docstring / plant/README.md).")
     p.add_argument("--bind", type=parse_addr, required=True, metavar="HOST:PORT",
                    help="UDP address to receive on")
