@@ -7,6 +7,10 @@
 //! memory; with `--role leader` on one host and `--role followers` on another, a gateway on
 //! each carries the leader's broadcast over Zenoh.
 //!
+//! Each process takes its plant into OFFBOARD the PX4 way before it flies (setpoints
+//! streaming, then the mode command, confirmed from HEARTBEAT), and `plants.json` says where
+//! each plant listens, for a ground station to watch it beside the flock.
+//!
 //! The followers' flight logs become the run's files: `flight.csv` (the OFFBOARD phase in
 //! the `flock rollout` format) with Figures 8 and 9 (the trajectories; g, rho and z3 over
 //! time), `recording.mcap` (every phase) and `summary.json` (the share of OFFBOARD time in
@@ -170,6 +174,13 @@ fn fly(cfg: &SimConfig, a: &FormationArgs, run_id: &str, out: &Path, config_file
         links.push((id, p.bind, p.peer, p.sysid));
         plants.push(PlantProcess::start(&p)?);
     }
+    // Where each plant listens, for a ground station (MAVSDK, QGroundControl) to watch it
+    // beside the flock: the plant sends its telemetry to every client it hears from.
+    let addresses: Vec<_> = links
+        .iter()
+        .map(|(id, bind, _, sysid)| serde_json::json!({ "uav": id, "sysid": sysid, "mavlink_udp": bind.to_string() }))
+        .collect();
+    std::fs::write(out.join("plants.json"), serde_json::to_string_pretty(&addresses)?)?;
     let mut kids = Flock(Vec::new());
     let gateway = |side: &str| -> Result<Command> {
         let mut c = process("gateway")?;

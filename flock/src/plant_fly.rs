@@ -4,6 +4,9 @@
 //! Each control step becomes a `recording::Frame`, as in `flock rollout`, so the table, the
 //! recording and the figures are the same.
 //!
+//! Each plant is taken into OFFBOARD first, the PX4 way (`vehicle::Pilot::engage_offboard`:
+//! setpoints streaming step by step, then the mode command, confirmed from HEARTBEAT).
+//!
 //! Frames: the plants fly in one local NED frame (north, east, down) about a shared origin;
 //! the kinematic model's x is east, y is north, psi is counter-clockwise from east
 //! (psi = pi/2 - yaw) and a positive roll turns clockwise in both.
@@ -16,7 +19,7 @@ use recording::{Frame, Station, UavFrame};
 use simulator::{EpisodeId, SimConfig, UavState, mdp};
 use std::path::Path;
 use std::time::Duration;
-use vehicle::{LinkConfig, VehicleLink, VehicleState};
+use vehicle::{Handshake, LinkConfig, Pilot};
 
 /// What to fly on the plant.
 #[derive(Debug, Clone)]
@@ -29,12 +32,6 @@ pub struct PlantFlight {
     pub seed: u64,
     /// How far behind the leader each follower starts, in band outer radii (d2).
     pub start_behind_d2: f64,
-}
-
-/// The kinematic state of one plant (x east, y north, psi counter-clockwise from east).
-fn kinematic(s: &VehicleState) -> Result<UavState> {
-    let p = s.planar(None).context("a plant reported no position or attitude")?;
-    Ok(UavState { x: p.east_m, y: p.north_m, psi: p.psi, phi: p.roll, phi_dot: p.roll_rate })
 }
 
 /// Flies the formation once and hands every control step to `on_frame`; returns the
@@ -52,7 +49,7 @@ pub fn fly(
     // Everyone heads east; followers start behind the leader, side by side, each 30 m
     // higher than the one before (the station keeping is planar; separate altitudes keep
     // the aircraft apart, as the paper's flights do).
-    let mut links = Vec::new();
+    let mut pilots = Vec::new();
     let mut plants = Vec::new();
     for id in 0..=n {
         let mut p = PlantOptions::local(work)?;
@@ -67,24 +64,34 @@ pub fn fly(
         }
         let mut lc = LinkConfig::new(p.peer, p.bind);
         lc.target_sysid = p.sysid;
-        links.push(VehicleLink::connect(lc)?);
+        // Lockstep: one setpoint per step, never streamed between steps.
+        pilots.push(Pilot::connect(lc, None, Duration::MAX)?);
         plants.push(PlantProcess::start(&p)?);
     }
-    // Each plant says its t = 0 state once it has loaded.
+    // Each plant says its t = 0 state once it has loaded; then it goes into OFFBOARD (each
+    // flies the same warm-up steps, so they stay in step with one another).
     let since = std::time::Instant::now();
-    for (link, plant) in links.iter().zip(plants.iter_mut()) {
-        while link.state().attitude.is_none() || link.state().local.is_none() {
+    for (i, (pilot, plant)) in pilots.iter_mut().zip(plants.iter_mut()).enumerate() {
+        while pilot.planar().is_none() {
             plant.check_alive()?;
             ensure!(since.elapsed() < Duration::from_secs(90), "a plant did not come up within 90 s");
             std::thread::sleep(Duration::from_millis(50));
+        }
+        let engaged =
+            pilot.engage_offboard(Handshake { patience: Duration::from_secs(10), ..Handshake::default() }, true);
+        if let Err(e) = engaged {
+            plant.check_alive()?;
+            return Err(e).with_context(|| format!("plant {} would not go into OFFBOARD", i + 1));
         }
     }
     let ep = EpisodeId::test(o.seed);
     let mut mission = o.mission.build(cfg, ep);
     let mut policies: Vec<_> = (1..=n).map(|f| o.policy.build(cfg, ep, f as u32)).collect();
     let reward = mdp::RewardParams { d1: cfg.mdp.d1_m, d2: cfg.mdp.d2_m, omega: cfg.mdp.omega_per_m };
-    let mut states: Vec<VehicleState> = links.iter().map(|l| l.state()).collect();
-    let mut uavs = states.iter().map(kinematic).collect::<Result<Vec<_>>>()?;
+    let mut uavs = Vec::new();
+    for p in pilots.iter_mut() {
+        uavs.push(UavState::from(p.wait_next(Duration::from_secs(10))?));
+    }
     let start = uavs.clone();
     // As in the kinematic world: the random mission starts at r_l = 0, a scripted one with
     // its first setpoint.
@@ -113,24 +120,22 @@ pub fn fly(
             });
         }
         // Every plant flies the period at once (one process each), then reports.
-        for (link, r) in links.iter().zip(&setpoints) {
-            link.send_roll_setpoint(*r)?;
+        for (pilot, r) in pilots.iter_mut().zip(&setpoints) {
+            pilot.command(*r)?;
         }
-        for (i, link) in links.iter().enumerate() {
-            let after = states[i].time_boot_ms.unwrap_or(0);
-            states[i] = match link.wait_newer_than(after, Duration::from_secs(10)) {
-                Some(s) => s,
-                None => {
+        for (i, pilot) in pilots.iter_mut().enumerate() {
+            uavs[i] = match pilot.wait_next(Duration::from_secs(10)) {
+                Ok(p) => p.into(),
+                Err(e) => {
                     plants[i].check_alive()?;
-                    anyhow::bail!("plant {} gave no state for step {step} within 10 s", i + 1);
+                    return Err(e).with_context(|| format!("plant {} gave no state for step {step}", i + 1));
                 }
             };
         }
-        uavs = states.iter().map(kinematic).collect::<Result<Vec<_>>>()?;
         r_l = mission.setpoint(&uavs[0], step + 1);
         // The step's reward (Eq. 5) from the state it reached; the airspeed it flew.
         for (id, u) in frame.uavs.iter_mut().enumerate() {
-            u.airspeed_m_s = states[id].ground_speed().unwrap_or(f64::NAN);
+            u.airspeed_m_s = pilots[id].ground_speed().unwrap_or(f64::NAN);
             if let Some(s) = &mut u.station {
                 s.g = mdp::reward(&mdp::observe(&uavs[0], r_l, &uavs[id]), &reward);
             }

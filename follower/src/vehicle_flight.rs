@@ -4,7 +4,9 @@
 //! its own vehicle's newest state, builds z (Eq. 2), and flies the phase's roll: MISSION,
 //! straight on at its start heading; OFFBOARD, its policy; RETURN, home. Between broadcasts
 //! it keeps the setpoint flowing; a lost vehicle link gives wings level within the link
-//! timeout (2 s), a silent leader wings level after three periods.
+//! timeout (2 s), a silent leader wings level after three periods. At start it takes its
+//! vehicle into PX4's OFFBOARD mode the PX4 way (setpoints streaming, then the mode command,
+//! confirmed from HEARTBEAT: `Pilot::engage_offboard`), and after a lost link it takes it back.
 //!
 //! Every decision goes to a CSV flight log (`LOG_HEADER`), from which `flock formation`
 //! makes the recording and the figures.
@@ -19,7 +21,7 @@ use simulator::{SimConfig, UavState, mdp};
 use std::io::Write;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
-use vehicle::{GeoPoint, LinkConfig, Pilot};
+use vehicle::{GeoPoint, Handshake, LinkConfig, Pilot};
 
 #[derive(Debug, Clone)]
 pub struct VehicleFollowerOptions {
@@ -53,6 +55,14 @@ pub struct VehicleFollowerReport {
     pub leader_silences: u64,
     /// Broadcasts skipped because a newer one had arrived with them.
     pub stale_broadcasts: u64,
+    /// Wall seconds from the first setpoint to the HEARTBEAT that confirmed OFFBOARD, and
+    /// the mode commands it took.
+    pub offboard_engaged_s: f64,
+    pub offboard_attempts: u32,
+    /// Times the vehicle was taken back into OFFBOARD after a lost link, and times it was
+    /// switched out of it by someone else (left alone).
+    pub offboard_retakes: u64,
+    pub offboard_yielded: u64,
 }
 
 /// The flight log's columns: one row per decision. Angles in degrees, lengths in metres;
@@ -72,9 +82,9 @@ pub fn run(cfg: &SimConfig, o: &VehicleFollowerOptions) -> Result<VehicleFollowe
     let command_ev = bus.notifier(Topic::Command)?;
     let stream_every = vehicle::STREAM_INTERVAL.div_f64(o.speedup);
     let mut pilot = Pilot::connect(o.link.clone(), o.origin, stream_every)?;
-    if !o.lockstep {
-        pilot.wait_heard(o.timeout)?;
-    }
+    let engaged = pilot
+        .engage_offboard(Handshake { patience: o.timeout, ..Handshake::default() }, o.lockstep)
+        .with_context(|| format!("cannot take follower {}'s vehicle into OFFBOARD", o.id))?;
     let mut log = match &o.log {
         Some(p) => {
             let mut f = std::io::BufWriter::new(
@@ -90,7 +100,11 @@ pub fn run(cfg: &SimConfig, o: &VehicleFollowerOptions) -> Result<VehicleFollowe
     let reward = mdp::RewardParams { d1: cfg.mdp.d1_m, d2: cfg.mdp.d2_m, omega: cfg.mdp.omega_per_m };
     let mut policy: Option<Box<dyn crate::FollowerPolicy>> = None;
     let mut home: Option<UavState> = None;
-    let mut report = VehicleFollowerReport::default();
+    let mut report = VehicleFollowerReport {
+        offboard_engaged_s: engaged.took.as_secs_f64(),
+        offboard_attempts: engaged.attempts,
+        ..VehicleFollowerReport::default()
+    };
     let mut answered: Option<u32> = None;
     let (t0, mut last_heard, mut silent) = (Instant::now(), Instant::now(), false);
     loop {
@@ -138,6 +152,8 @@ pub fn run(cfg: &SimConfig, o: &VehicleFollowerOptions) -> Result<VehicleFollowe
                     f.flush()?;
                 }
                 report.link_losses = pilot.link_losses();
+                report.offboard_retakes = pilot.offboard_retakes();
+                report.offboard_yielded = pilot.offboard_yielded();
                 return Ok(report);
             }
             let p = if o.lockstep {
@@ -146,7 +162,7 @@ pub fn run(cfg: &SimConfig, o: &VehicleFollowerOptions) -> Result<VehicleFollowe
                 let Some(p) = pilot.planar() else { continue };
                 p
             };
-            let me = UavState { x: p.east_m, y: p.north_m, psi: p.psi, phi: p.roll, phi_dot: p.roll_rate };
+            let me = UavState::from(p);
             let start = *home.get_or_insert(me);
             let leader = UavState { x: b.x, y: b.y, psi: b.psi, phi: b.phi, phi_dot: 0.0 };
             let z = mdp::observe(&leader, b.setpoint, &me);

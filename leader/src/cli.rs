@@ -49,9 +49,6 @@ struct FlightArgs {
     /// Test seed of the OFFBOARD mission's random roll commands.
     #[arg(long, default_value_t = 0, requires = "vehicle")]
     seed: u64,
-    /// Send PX4's OFFBOARD mode command when OFFBOARD begins (a real PX4 needs it).
-    #[arg(long, requires = "vehicle")]
-    px4_offboard: bool,
 }
 
 /// Runs the process with its parsed arguments: the binary's `main` and `flock leader` both call this.
@@ -80,7 +77,6 @@ pub fn main(a: Args) -> ExitCode {
                 },
                 speedup: v.speedup,
                 lockstep: v.lockstep,
-                px4_offboard: f.px4_offboard,
                 timeout: Duration::from_millis(a.timeout_ms),
             };
             let r = crate::vehicle_flight::run(&cfg, &o)?;

@@ -5,7 +5,10 @@
 //! the flight's phase, broadcasts its state and setpoint (the followers of this host read it
 //! from shared memory, those of other hosts through their gateway) and commands its vehicle.
 //! Phases (the paper's Section 4.3): MISSION, straight on at the start heading; OFFBOARD,
-//! the mission (the paper's random roll commands by default); RETURN, home.
+//! the mission (the paper's random roll commands by default); RETURN, home. Before the first
+//! step it takes its vehicle into PX4's OFFBOARD mode the way a PX4 needs it (setpoints
+//! streaming, then the mode command, confirmed from HEARTBEAT: `Pilot::engage_offboard`), so
+//! every phase is flown by its setpoints.
 
 use crate::MissionKind;
 use anyhow::{Context, Result};
@@ -17,7 +20,7 @@ use simulator::phases::{Phase, PhasePlan, scripted_roll};
 use simulator::process::tick_of;
 use simulator::{EpisodeId, LeaderPolicy, SimConfig, UavState};
 use std::time::{Duration, Instant};
-use vehicle::{GeoPoint, LinkConfig, Pilot};
+use vehicle::{GeoPoint, Handshake, LinkConfig, Pilot};
 
 #[derive(Debug, Clone)]
 pub struct VehicleLeaderOptions {
@@ -37,8 +40,6 @@ pub struct VehicleLeaderOptions {
     /// step waits for the vehicle's next state and for every follower's command of the step
     /// before it (as fast as the plants go).
     pub lockstep: bool,
-    /// Send PX4's OFFBOARD mode command when OFFBOARD begins (a real PX4 needs it).
-    pub px4_offboard: bool,
     /// How long to wait for the vehicle to be heard at start.
     pub timeout: Duration,
 }
@@ -52,6 +53,14 @@ pub struct VehicleLeaderReport {
     pub link_losses: u64,
     /// Decisions that came later than a tenth of a period after their time (a slow host).
     pub late_steps: u64,
+    /// Wall seconds from the first setpoint to the HEARTBEAT that confirmed OFFBOARD, and
+    /// the mode commands it took.
+    pub offboard_engaged_s: f64,
+    pub offboard_attempts: u32,
+    /// Times the vehicle was taken back into OFFBOARD after a lost link, and times it was
+    /// switched out of it by someone else (left alone).
+    pub offboard_retakes: u64,
+    pub offboard_yielded: u64,
 }
 
 pub fn run(cfg: &SimConfig, o: &VehicleLeaderOptions) -> Result<VehicleLeaderReport> {
@@ -61,16 +70,20 @@ pub fn run(cfg: &SimConfig, o: &VehicleLeaderOptions) -> Result<VehicleLeaderRep
     let broadcast = bus.broadcast_publisher()?;
     let broadcast_ev = bus.notifier(messages::bus::Topic::Broadcast)?;
     let mut pilot = Pilot::connect(o.link.clone(), o.origin, vehicle::STREAM_INTERVAL.div_f64(o.speedup))?;
-    if !o.lockstep {
-        pilot.wait_heard(o.timeout)?;
-    }
+    let engaged = pilot
+        .engage_offboard(Handshake { patience: o.timeout, ..Handshake::default() }, o.lockstep)
+        .context("cannot take the leader's vehicle into OFFBOARD")?;
     let period = Duration::from_secs_f64(cfg.uav.control_period_s / o.speedup);
     let roll_bound = cfg.mdp.roll_bound_deg.to_radians();
     let ep = EpisodeId::test(o.seed);
     let mut mission: Option<Box<dyn LeaderPolicy>> = None;
     let mut start: Option<UavState> = None;
     let mut me = UavState::default();
-    let mut report = VehicleLeaderReport::default();
+    let mut report = VehicleLeaderReport {
+        offboard_engaged_s: engaged.took.as_secs_f64(),
+        offboard_attempts: engaged.attempts,
+        ..VehicleLeaderReport::default()
+    };
     let mut last = LeaderBroadcast::default();
     let t0 = Instant::now();
     for step in 0..o.plan.steps() {
@@ -87,7 +100,7 @@ pub fn run(cfg: &SimConfig, o: &VehicleLeaderOptions) -> Result<VehicleLeaderRep
             pilot.planar()
         };
         if let Some(p) = p {
-            me = UavState { x: p.east_m, y: p.north_m, psi: p.psi, phi: p.roll, phi_dot: p.roll_rate };
+            me = p.into();
         }
         let home = *start.get_or_insert(me);
         let phase = o.plan.at(step).expect("step is inside the plan");
@@ -95,9 +108,6 @@ pub fn run(cfg: &SimConfig, o: &VehicleLeaderOptions) -> Result<VehicleLeaderRep
             Some(r) => r,
             None => {
                 let k = step - o.plan.mission;
-                if k == 0 && o.px4_offboard {
-                    pilot.link().set_offboard()?;
-                }
                 let m = mission.get_or_insert_with(|| o.mission.build(cfg, ep));
                 // As in the kinematic world: the random mission starts at r_l = 0.
                 if k == 0 && o.mission == MissionKind::Random { 0.0 } else { m.setpoint(&me, k) }
@@ -123,6 +133,8 @@ pub fn run(cfg: &SimConfig, o: &VehicleLeaderOptions) -> Result<VehicleLeaderRep
     }
     publish(&ports, &broadcast, &broadcast_ev, tick, &me, 0.0, None)?;
     report.link_losses = pilot.link_losses();
+    report.offboard_retakes = pilot.offboard_retakes();
+    report.offboard_yielded = pilot.offboard_yielded();
     Ok(report)
 }
 

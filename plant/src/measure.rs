@@ -1,12 +1,13 @@
 //! Measures the plant the way the kinematic model needs it (issue 7: "matching the model to
 //! the plant"): its straight-flight airspeed and its roll response to steps of the roll
 //! setpoint, fitted with the model's second-order roll loop. The plant runs in lockstep
-//! (20 ms steps), so the measurement is exact and faster than real time.
+//! (20 ms steps), so the measurement is exact and faster than real time. It is taken into
+//! OFFBOARD first, the PX4 way (`vehicle::Pilot::engage_offboard`).
 
 use crate::fit::{RollFit, RollTrace, fit_roll};
 use crate::launch::{PlantError, PlantOptions, PlantProcess};
 use std::time::Duration;
-use vehicle::{LinkConfig, VehicleLink, VehicleState};
+use vehicle::{Handshake, LinkConfig, Pilot, VehicleState};
 
 /// What the kinematic model takes from the plant.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -34,12 +35,12 @@ const STEPS: [(f64, f64); 9] =
     [(0.0, 2.0), (15.0, 8.0), (0.0, 8.0), (-15.0, 8.0), (0.0, 8.0), (30.0, 8.0), (0.0, 8.0), (-30.0, 8.0), (0.0, 4.0)];
 
 /// One lockstep exchange: the setpoint goes, the state of the next step comes back.
-fn step(link: &VehicleLink, plant: &mut PlantProcess, after: u32, roll: f64) -> Result<VehicleState, PlantError> {
-    link.send_roll_setpoint(roll)?;
+fn step(pilot: &mut Pilot, plant: &mut PlantProcess, after: u32, roll: f64) -> Result<VehicleState, PlantError> {
+    pilot.command(roll)?;
     let patience = Duration::from_secs(5);
-    match link.wait_newer_than(after, patience) {
-        Some(s) => Ok(s),
-        None => {
+    match pilot.wait_next(patience) {
+        Ok(_) => Ok(pilot.link().state()),
+        Err(_) => {
             plant.check_alive()?;
             Err(PlantError::Measure(format!("no state after t = {after} ms within {patience:?}")))
         }
@@ -51,22 +52,27 @@ fn step(link: &VehicleLink, plant: &mut PlantProcess, after: u32, roll: f64) -> 
 pub fn measure(o: &PlantOptions) -> Result<(PlantProfile, RollTrace, RollFit), PlantError> {
     let o = PlantOptions { lockstep_ms: Some(STEP_MS), ..o.clone() };
     // Listening before the plant starts: it says its t = 0 state once, at start.
-    let link = VehicleLink::connect(LinkConfig::new(o.peer, o.bind))?;
+    let mut pilot = Pilot::connect(LinkConfig::new(o.peer, o.bind), None, Duration::MAX)?;
     let mut plant = PlantProcess::start(&o)?;
     let since = std::time::Instant::now();
-    while link.state().attitude.is_none() {
+    while pilot.planar().is_none() {
         plant.check_alive()?;
         if since.elapsed() > Duration::from_secs(60) {
             return Err(PlantError::Measure("the plant said nothing for 60 s".into()));
         }
         std::thread::sleep(Duration::from_millis(50));
     }
-    let mut t_ms = 0u32;
+    if let Err(e) = pilot.engage_offboard(Handshake { patience: Duration::from_secs(10), ..Handshake::default() }, true)
+    {
+        plant.check_alive()?;
+        return Err(e.into());
+    }
+    let mut t_ms = pilot.link().state().time_boot_ms.unwrap_or(0);
     let mut speeds = Vec::new();
     let dt = STEP_MS as f64 / 1000.0;
     let steps_of = |s: f64| (s / dt).round() as usize;
     for i in 0..steps_of(SETTLE_S + SPEED_S) {
-        let s = step(&link, &mut plant, t_ms, 0.0)?;
+        let s = step(&mut pilot, &mut plant, t_ms, 0.0)?;
         t_ms = s.time_boot_ms.unwrap_or(t_ms + STEP_MS);
         if i >= steps_of(SETTLE_S)
             && let Some(v) = s.ground_speed()
@@ -75,7 +81,7 @@ pub fn measure(o: &PlantOptions) -> Result<(PlantProfile, RollTrace, RollFit), P
         }
     }
     let mut trace = RollTrace::default();
-    let mut last = link.state();
+    let mut last = pilot.link().state();
     for (deg, secs) in STEPS {
         let r = f64::to_radians(deg);
         for _ in 0..steps_of(secs) {
@@ -83,7 +89,7 @@ pub fn measure(o: &PlantOptions) -> Result<(PlantProfile, RollTrace, RollFit), P
             trace.t.push(t_ms as f64 / 1000.0);
             trace.setpoint.push(r);
             trace.roll.push(roll);
-            last = step(&link, &mut plant, t_ms, r)?;
+            last = step(&mut pilot, &mut plant, t_ms, r)?;
             t_ms = last.time_boot_ms.unwrap_or(t_ms + STEP_MS);
         }
     }

@@ -8,6 +8,8 @@ pub mod angles;
 pub mod cli;
 pub mod config;
 pub mod dynamics;
+#[cfg(feature = "vehicle")]
+mod from_vehicle;
 pub mod mdp;
 pub mod phases;
 pub mod process;

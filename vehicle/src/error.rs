@@ -20,4 +20,14 @@ pub enum VehicleError {
     NotHeard { addr: SocketAddr, waited: std::time::Duration },
     #[error("bad link configuration: {0}")]
     Config(String),
+    #[error(
+        "the vehicle at {addr} refused OFFBOARD: its COMMAND_ACK said {result} (is it a PX4, armed and flying, \
+         with OFFBOARD allowed?)"
+    )]
+    OffboardRefused { addr: SocketAddr, result: &'static str },
+    #[error(
+        "the vehicle at {addr} did not confirm OFFBOARD in its HEARTBEAT after {attempts} mode command(s) in \
+         {waited:?}{last}"
+    )]
+    OffboardNotConfirmed { addr: SocketAddr, attempts: u32, waited: std::time::Duration, last: String },
 }

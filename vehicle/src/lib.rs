@@ -4,6 +4,9 @@
 //! A follower or leader process opens a [`VehicleLink`], reads the newest [`VehicleState`] each control
 //! step (never blocking on the network) and commands a roll-angle setpoint with
 //! [`VehicleLink::send_roll_setpoint`]. [`RollCommander`] holds the wings level while the link is lost.
+//! [`Pilot::engage_offboard`] takes the vehicle into OFFBOARD the way a PX4 needs it: setpoints
+//! streaming first, then the mode command, confirmed from HEARTBEAT, retried a bounded number of
+//! times.
 //!
 //! Conventions: SI units, angles in radians, positions and velocities in NED (north, east, down).
 
@@ -24,9 +27,10 @@ pub use decode::{Decoded, decode_datagram};
 pub use error::VehicleError;
 pub use geo::GeoPoint;
 pub use link::{LinkStats, VehicleLink};
-pub use pilot::{Pilot, STREAM_INTERVAL};
+pub use pilot::{Engaged, Handshake, Pilot, STREAM_INTERVAL};
 pub use state::{
-    Attitude, GlobalPosition, Heartbeat, LocalPosition, PX4_MAIN_MODE_OFFBOARD, Planar, Stamped, VehicleState,
+    Attitude, CommandAck, GlobalPosition, Heartbeat, LocalPosition, PX4_MAIN_MODE_ALTCTL, PX4_MAIN_MODE_OFFBOARD,
+    Planar, Stamped, VehicleState,
 };
 
 /// The MAVLink dialect this crate speaks, re-exported so users (and test doubles) build the same messages.

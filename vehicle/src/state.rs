@@ -1,10 +1,16 @@
 use std::time::{Duration, Instant};
 
-use crate::dialect::{ATTITUDE_DATA, GLOBAL_POSITION_INT_DATA, HEARTBEAT_DATA, LOCAL_POSITION_NED_DATA, MavMessage};
+use crate::dialect::{
+    ATTITUDE_DATA, COMMAND_ACK_DATA, GLOBAL_POSITION_INT_DATA, HEARTBEAT_DATA, LOCAL_POSITION_NED_DATA, MavMessage,
+};
 use crate::geo::{self, GeoPoint};
 
 /// PX4's custom main mode number for OFFBOARD (px4_custom_mode.h).
 pub const PX4_MAIN_MODE_OFFBOARD: u8 = 6;
+
+/// PX4's custom main mode number for ALTCTL ("Altitude"), where PX4 and the plant go when the
+/// offboard stream is lost.
+pub const PX4_MAIN_MODE_ALTCTL: u8 = 2;
 
 /// MAV_MODE_FLAG_CUSTOM_MODE_ENABLED: custom_mode is meaningful.
 const CUSTOM_MODE_ENABLED: u8 = 1;
@@ -104,6 +110,33 @@ impl Heartbeat {
     }
 }
 
+/// The vehicle's last COMMAND_ACK. The `common` dialect as built here has no MAVLink 2 extension
+/// fields, so the ack does not say whom it answers: with several clients on one vehicle, an ack
+/// can be another client's (compare the command and when it came; confirm modes from HEARTBEAT).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CommandAck {
+    /// MAV_CMD.
+    pub command: u32,
+    /// MAV_RESULT (0 accepted, 1 temporarily rejected, 2 denied, 3 unsupported, 4 failed, ...).
+    pub result: u8,
+}
+
+impl CommandAck {
+    /// MAV_RESULT's name, for messages.
+    pub fn result_name(&self) -> &'static str {
+        match self.result {
+            0 => "ACCEPTED",
+            1 => "TEMPORARILY_REJECTED",
+            2 => "DENIED",
+            3 => "UNSUPPORTED",
+            4 => "FAILED",
+            5 => "IN_PROGRESS",
+            6 => "CANCELLED",
+            _ => "an unknown result",
+        }
+    }
+}
+
 /// The newest of each telemetry part; a part is None until its first message arrives.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct VehicleState {
@@ -113,6 +146,7 @@ pub struct VehicleState {
     pub attitude: Option<Stamped<Attitude>>,
     pub global: Option<Stamped<GlobalPosition>>,
     pub heartbeat: Option<Stamped<Heartbeat>>,
+    pub command_ack: Option<Stamped<CommandAck>>,
 }
 
 impl VehicleState {
@@ -133,6 +167,10 @@ impl VehicleState {
             }
             MavMessage::HEARTBEAT(m) => {
                 self.heartbeat = Some(stamp(heartbeat_from(m), now));
+                return true;
+            }
+            MavMessage::COMMAND_ACK(m) => {
+                self.command_ack = Some(stamp(ack_from(m), now));
                 return true;
             }
             _ => return false,
@@ -213,6 +251,10 @@ fn global_from(m: &GLOBAL_POSITION_INT_DATA) -> GlobalPosition {
         velocity_ned: [m.vx as f64 * 0.01, m.vy as f64 * 0.01, m.vz as f64 * 0.01],
         heading: (m.hdg != u16::MAX).then(|| (m.hdg as f64 * 0.01).to_radians()),
     }
+}
+
+fn ack_from(m: &COMMAND_ACK_DATA) -> CommandAck {
+    CommandAck { command: m.command as u32, result: m.result as u8 }
 }
 
 fn heartbeat_from(m: &HEARTBEAT_DATA) -> Heartbeat {
