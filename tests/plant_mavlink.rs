@@ -1,15 +1,18 @@
-//! The JSBSim plant over MAVLink (issue 7): `flock plant measure` flies it in lockstep and
-//! fits the kinematic model to it; a link to the plant in real time notices a lost link
-//! within 2 s, commands wings level, and resumes when the link returns. Needs python3 with
-//! jsbsim and pymavlink (the test tries to pip-install them; where that is impossible it
-//! says so and passes, except under CI=true, where it fails).
+//! The JSBSim plant over MAVLink (issues 7 and 16): `flock plant measure` flies it in lockstep
+//! and fits the kinematic model to it; a link to the plant in real time takes it into OFFBOARD
+//! the PX4 way, notices a lost link within 2 s, commands wings level, and resumes when the link
+//! returns; MAVSDK (a real MAVLink SDK, as PX4 users script with) finds a healthy PX4 in it,
+//! starts, flies and stops offboard, and watches one aircraft of a formation flock flies. Needs
+//! python3 with jsbsim and pymavlink, and mavsdk for the MAVSDK tests (the tests try to
+//! pip-install them; where that is impossible they say so and pass, except under CI=true,
+//! where they fail).
 
 mod support;
 
 use plant::{PlantOptions, PlantProcess};
 use std::process::Command;
 use std::time::{Duration, Instant};
-use vehicle::{LinkConfig, RollCommander, VehicleLink};
+use vehicle::{Handshake, LinkConfig, Pilot};
 
 fn python_plant() -> bool {
     if plant::launch::check_python("python3").is_ok() {
@@ -59,9 +62,11 @@ fn the_plant_follows_roll_steps_and_the_fit_describes_it() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
-/// Real time: a lost link (the plant frozen with SIGSTOP) is noticed within 2 s and the
-/// commander falls back to wings level; when the plant runs again the policy's roll returns
-/// and the aircraft rolls to it.
+/// Real time: the PX4 handshake takes the plant into OFFBOARD (setpoints first, then the mode
+/// command, confirmed from HEARTBEAT); a lost link (the plant frozen with SIGSTOP) is noticed
+/// within 2 s and the commander falls back to wings level; when the plant runs again the
+/// pilot has it in OFFBOARD again (taken back if its failsafe had left it) and the aircraft
+/// rolls to the policy's roll.
 #[test]
 fn a_lost_link_is_noticed_within_2_s_and_flight_resumes_when_it_returns() {
     if !python_plant() {
@@ -69,47 +74,55 @@ fn a_lost_link_is_noticed_within_2_s_and_flight_resumes_when_it_returns() {
     }
     let dir = temp_dir("plant-link");
     let o = PlantOptions::local(&dir).unwrap();
-    let link = VehicleLink::connect(LinkConfig::new(o.peer, o.bind)).unwrap();
+    let mut pilot = Pilot::connect(LinkConfig::new(o.peer, o.bind), None, vehicle::STREAM_INTERVAL).unwrap();
     let mut plant = PlantProcess::start(&o).unwrap();
-    let mut commander = RollCommander::new(&link);
     let policy = 20f64.to_radians();
-    // Fly the policy's roll until the aircraft holds it.
-    let fly = |commander: &mut RollCommander<&VehicleLink>, secs: f64| -> Vec<(f64, f64)> {
-        let start = Instant::now();
-        let mut seen = Vec::new();
-        while start.elapsed().as_secs_f64() < secs {
-            let r = commander.command(Some(policy));
-            link.send_roll_setpoint(r).unwrap();
-            seen.push((r, link.state().attitude.map_or(f64::NAN, |a| a.value.roll)));
-            std::thread::sleep(Duration::from_millis(100));
-        }
-        seen
-    };
     let start = Instant::now();
-    while !link.link_alive() {
+    while pilot.planar().is_none() {
         plant.check_alive().unwrap();
         assert!(start.elapsed() < Duration::from_secs(60), "the plant never spoke");
         std::thread::sleep(Duration::from_millis(50));
     }
-    let before = fly(&mut commander, 5.0);
+    // Before the handshake the plant is in ALTCTL: setpoints alone are not flown.
+    let altctl = pilot.link().state().heartbeat.unwrap().value;
+    assert_eq!(altctl.px4_main_mode(), Some(vehicle::PX4_MAIN_MODE_ALTCTL));
+    let e = pilot.engage_offboard(Handshake::default(), false).unwrap();
+    eprintln!("OFFBOARD engaged: {e:?}");
+    assert!(pilot.in_offboard() && pilot.link().state().heartbeat.unwrap().value.is_offboard());
+    assert!(e.took >= Duration::from_secs(1), "the stream ran a second first: {e:?}");
+    assert!(e.confirmed_after < Duration::from_millis(500), "{e:?}");
+    // Fly the policy's roll until the aircraft holds it.
+    let fly = |pilot: &mut Pilot, secs: f64| -> Vec<(f64, f64)> {
+        let start = Instant::now();
+        let mut seen = Vec::new();
+        while start.elapsed().as_secs_f64() < secs {
+            let r = pilot.command(policy).unwrap();
+            seen.push((r, pilot.link().state().attitude.map_or(f64::NAN, |a| a.value.roll)));
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        seen
+    };
+    let before = fly(&mut pilot, 5.0);
     let roll = before.last().unwrap().1;
     assert!((roll - policy).abs() < 2f64.to_radians(), "roll {} deg", roll.to_degrees());
     // The link goes (the plant freezes): within 2 s (+ one control period) wings level.
     let pid = plant.pid().to_string();
     assert!(Command::new("kill").args(["-STOP", &pid]).status().unwrap().success());
     let lost = Instant::now();
-    while commander.command(Some(policy)) != 0.0 {
+    while pilot.command(policy).unwrap() != 0.0 {
         assert!(lost.elapsed() < Duration::from_millis(2300), "the lost link went unnoticed");
         std::thread::sleep(Duration::from_millis(50));
     }
     let noticed = lost.elapsed();
     assert!(noticed >= Duration::from_millis(1500), "noticed after {noticed:?}: too soon for a 2 s timeout");
-    assert!(commander.failsafe_active());
+    assert!(pilot.failsafe_active() && !pilot.in_offboard());
     std::thread::sleep(Duration::from_secs(1));
     assert!(Command::new("kill").args(["-CONT", &pid]).status().unwrap().success());
-    // The link returns by itself; the policy flies again.
-    let after = fly(&mut commander, 5.0);
-    assert!(!commander.failsafe_active() && commander.link_losses() == 1);
+    // The link returns by itself; the policy flies again, in OFFBOARD.
+    let after = fly(&mut pilot, 6.0);
+    assert!(!pilot.failsafe_active() && pilot.link_losses() == 1);
+    assert!(pilot.in_offboard(), "not back in OFFBOARD (retakes {})", pilot.offboard_retakes());
+    assert_eq!(pilot.offboard_yielded(), 0);
     assert_eq!(after.last().unwrap().0, policy);
     let roll = after.last().unwrap().1;
     assert!((roll - policy).abs() < 2f64.to_radians(), "roll {} deg after the link returned", roll.to_degrees());
@@ -413,5 +426,146 @@ fn the_follower_binary_flies_wings_level_while_its_vehicle_link_is_lost_and_resu
     assert!(back.0 - resume < Duration::from_secs(1) && back.1 == 10.0, "{back:?}");
     assert!(flown.iter().filter(|f| f.0 > resume + Duration::from_secs(1)).all(|f| f.1 == 10.0));
     drop(plant);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// MAVSDK's Python binding (PyPI `mavsdk` >= 4) importable, pip-installing it if needed.
+fn python_mavsdk() -> bool {
+    if !python_plant() {
+        return false;
+    }
+    let ok = || Command::new("python3").args(["-c", "import mavsdk"]).output().is_ok_and(|o| o.status.success());
+    if ok() {
+        return true;
+    }
+    let _ = Command::new("python3").args(["-m", "pip", "install", "--quiet", "mavsdk"]).status();
+    if ok() {
+        return true;
+    }
+    support::skip_or_fail_in_ci("python3 with mavsdk (python3 -m pip install mavsdk)");
+    false
+}
+
+/// Runs tests/python/mavsdk_plant.py with `args`; its JSON, or a panic with its words. Killed
+/// (by its PID) if it has not finished within `limit`.
+fn mavsdk_script(args: &[&str], limit: Duration) -> serde_json::Value {
+    let script = support::tests_dir().join("python/mavsdk_plant.py");
+    let mut child = Command::new("python3")
+        .arg(&script)
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let since = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if since.elapsed() > limit {
+            let _ = Command::new("kill").args(["-KILL", &child.id().to_string()]).status();
+            let _ = child.wait();
+            panic!("mavsdk_plant.py {args:?} did not finish within {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let out = child.wait_with_output().unwrap();
+    let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "mavsdk_plant.py {args:?} failed ({}):\n{stderr}", out.status);
+    let json = stdout.lines().last().unwrap_or("");
+    serde_json::from_str(json).unwrap_or_else(|e| panic!("not JSON ({e}): {stdout}\n{stderr}"))
+}
+
+/// MAVSDK as a ground station on the plant (real time): it finds a PX4 fixed wing, health all
+/// ok, home and in air, a version, the parameters and an empty mission; offboard starts only
+/// the PX4 way, the aircraft follows +20 and -20 deg of roll, offboard stops into Hold (a
+/// circle), and Hold is accepted again.
+#[test]
+fn mavsdk_finds_a_healthy_px4_and_flies_offboard_start_attitude_stop_on_the_plant() {
+    if !python_mavsdk() {
+        return;
+    }
+    let dir = temp_dir("plant-mavsdk");
+    let o = PlantOptions::local(&dir).unwrap();
+    let mut plant = PlantProcess::start(&o).unwrap();
+    let r = mavsdk_script(&["check", "--plant", &o.bind.to_string()], Duration::from_secs(150));
+    plant.check_alive().unwrap();
+    eprintln!("MAVSDK on the plant: {r}");
+    let f = |k: &str| r[k].as_f64().unwrap_or_else(|| panic!("{k} missing: {r}"));
+    // The plant loads in 1-2 s; MAVSDK waits for it.
+    assert!(f("discovery_s") < 30.0 && f("health_all_ok_s") < 10.0, "{r}");
+    assert!(r["health"].as_object().unwrap().values().all(|v| v == true), "{r}");
+    assert_eq!(r["version"], "0.2.0");
+    assert_eq!((r["mission_items"].as_u64(), r["mav_sys_id"].as_u64()), (Some(0), Some(1)), "{r}");
+    assert_eq!(f("com_of_loss_t"), 1.0);
+    assert_eq!(r["mode_before"], "ALTCTL");
+    assert!(f("offboard_mode_s") < 2.0 && f("hold_mode_s") < 2.0, "{r}");
+    // The roll loop: 0 -> 20 deg in about 0.7 s, 20 -> -20 in about 1.6 s; a loaded machine
+    // may be slower, never by seconds.
+    assert!(f("roll_plus20_within_2deg_s") < 2.5 && f("roll_minus20_within_2deg_s") < 3.5, "{r}");
+    assert!(f("roll_plus20_error_deg") < 1.0 && f("roll_minus20_error_deg") < 1.0, "{r}");
+    assert!(f("hold_turned_deg_in_6s") > 20.0 && f("hold_mean_roll_deg") > 10.0, "{r}");
+    for w in r["sdk_warnings"].as_array().unwrap() {
+        let w = w.as_str().unwrap().to_lowercase();
+        assert!(!w.contains("unsupported") && !w.contains("not supported"), "MAVSDK: {w}");
+    }
+    drop(plant);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Both clients on one plant at once: `flock plant formation` (the real leader and follower
+/// processes, 5x real time) flies while MAVSDK, as a ground station, watches the follower's
+/// aircraft: it sees a healthy PX4 in OFFBOARD, flying, and the formation is not disturbed.
+#[test]
+fn mavsdk_watches_a_follower_while_flock_flies_the_formation() {
+    if !python_mavsdk() {
+        return;
+    }
+    let flock = support::flock();
+    let dir = temp_dir("formation-mavsdk");
+    std::fs::create_dir_all(&dir).unwrap();
+    let m = Command::new(&flock).args(["plant", "measure", "--out"]).arg(dir.join("measure")).output().unwrap();
+    assert!(m.status.success(), "{}", String::from_utf8_lossy(&m.stderr));
+    let out = dir.join("run");
+    let mut formation = Command::new(&flock)
+        .args(["plant", "formation", "--policy", "imitation", "--speedup", "5", "--config"])
+        .arg(dir.join("measure/kinematic-profile.toml"))
+        .args(["--mission-s", "5", "--offboard-s", "40", "--return-s", "5", "--out"])
+        .arg(&out)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let _stop = support::InterruptOnPanic(formation.id());
+    let since = Instant::now();
+    while !out.join("plants.json").exists() {
+        assert!(formation.try_wait().unwrap().is_none(), "the formation ended before its plants started");
+        assert!(since.elapsed() < Duration::from_secs(60), "no plants.json");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_millis(100)); // written in one go; let it land
+    let plants: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("plants.json")).unwrap()).unwrap();
+    let follower = plants.as_array().unwrap().iter().find(|p| p["uav"] == 1).expect("follower 1's plant");
+    let (addr, sysid) = (follower["mavlink_udp"].as_str().unwrap(), follower["sysid"].to_string());
+    let w = mavsdk_script(&["watch", "--plant", addr, "--sysid", &sysid, "--duration", "6"], Duration::from_secs(90));
+    eprintln!("MAVSDK watching follower 1: {w}");
+    let modes: Vec<&str> = w["modes"].as_array().unwrap().iter().map(|m| m.as_str().unwrap()).collect();
+    assert!(modes.contains(&"OFFBOARD"), "MAVSDK never saw OFFBOARD: {w}");
+    assert_eq!(w["health_all_ok"], true, "{w}");
+    // 6 s at 5x is 30 s of flight at 40 m/s.
+    assert!(w["moved_m"].as_f64().unwrap() > 300.0, "{w}");
+    let since = Instant::now();
+    let status = loop {
+        if let Some(s) = formation.try_wait().unwrap() {
+            break s;
+        }
+        assert!(since.elapsed() < Duration::from_secs(180), "the formation did not finish");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert!(status.success(), "the formation failed ({status})");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert!(summary["steps_logged"]["OFFBOARD"].as_u64().unwrap() >= 36, "{summary}");
+    let log = std::fs::read_to_string(out.join("follower-1.csv")).unwrap();
+    let header: Vec<&str> = log.lines().next().unwrap().split(',').collect();
+    let alive = header.iter().position(|h| *h == "link_alive").unwrap();
+    assert!(log.lines().skip(1).all(|l| l.split(',').nth(alive) == Some("1")), "the follower lost its plant");
     let _ = std::fs::remove_dir_all(&dir);
 }

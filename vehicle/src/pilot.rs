@@ -146,8 +146,8 @@ impl Pilot {
     pub fn engage_offboard(&mut self, handshake: Handshake, lockstep: bool) -> Result<Engaged, VehicleError> {
         self.handshake = handshake;
         let addr = self.link.config().vehicle;
-        let start = Instant::now();
         self.wait_heard(handshake.patience)?;
+        let start = Instant::now();
         let warm_ms = handshake.warmup.as_millis().min(u32::MAX as u128) as u32;
         // 1. The stream, for `warmup` of the vehicle's clock.
         let t0 = self.vehicle_ms();
