@@ -172,7 +172,11 @@ fn fly(cfg: &SimConfig, a: &FormationArgs, run_id: &str, out: &Path, config_file
         p.heading_deg = 90.0;
         (p.north_m, p.east_m, p.alt_m) = placement(cfg, a.followers, id, a.start_ahead);
         links.push((id, p.bind, p.peer, p.sysid));
-        plants.push(PlantProcess::start(&p)?);
+        // Ctrl-C stops the plants with the processes (killed by their PIDs).
+        crate::interrupt::install(false);
+        let plant = PlantProcess::start(&p)?;
+        crate::interrupt::register_child(plant.pid());
+        plants.push(plant);
     }
     // Where each plant listens, for a ground station (MAVSDK, QGroundControl) to watch it
     // beside the flock: the plant sends its telemetry to every client it hears from.
