@@ -76,8 +76,10 @@ fn bad_input_starts_no_process() {
 }
 
 /// Waits up to 10 s for a child, kills it if it is still running, returns its output.
+/// Waits for a process to end by itself (killed after 20 s: longer than a follower may
+/// spend handing its last transitions to a learner, `FLUSH_LIMIT`, 10 s).
 fn finish(mut c: Child) -> Output {
-    let deadline = Instant::now() + Duration::from_secs(10);
+    let deadline = Instant::now() + Duration::from_secs(20);
     while c.try_wait().unwrap().is_none() && Instant::now() < deadline {
         std::thread::sleep(Duration::from_millis(20));
     }
@@ -256,7 +258,7 @@ fn a_killed_learner_leaves_the_followers_flying_and_every_transition_accounted()
     let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(report["steps"], 60 * 30, "the flock did not fly every step");
     let (leader, f1, f2) = (finish(leader), finish(f1), finish(f2));
-    assert!(leader.status.success());
+    assert!(leader.status.success(), "leader: {}", String::from_utf8_lossy(&leader.stderr));
     for (k, f) in [(1, f1), (2, f2)] {
         assert!(f.status.success(), "{}", String::from_utf8_lossy(&f.stderr));
         let r: serde_json::Value = serde_json::from_slice(&f.stdout).unwrap();

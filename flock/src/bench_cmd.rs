@@ -6,7 +6,7 @@
 //!   follower alone, then N pushing at once;
 //! - weights, learner -> every follower: from the learner's `publish_weights` (loan, one
 //!   copy of the actor into shared memory, send, notify) until the last of N followers has
-//!   taken the blob (`follower::weights::LiveWeights`, the follower's code) and run one
+//!   taken the blob (`follower_process::weights::LiveWeights`, the follower's code) and run one
 //!   forward pass of its actor over it, in place.
 //!
 //! - throughput: N followers push as fast as they can; transitions per second the learner
@@ -112,7 +112,7 @@ fn now_ns() -> u64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
 }
 
-/// The actor the followers fly (the spec of `follower::process`).
+/// The actor the followers fly (the spec of `follower_process`).
 fn actor_spec() -> MlpSpec {
     MlpSpec::deep(6, Activation::Tanh)
 }
@@ -429,7 +429,7 @@ fn weights_figure(n: u32, count: u64, spec: &MlpSpec, t: &Topology) -> Result<(L
     let weights = stage.learner.weights_publisher(spec.num_params())?;
     let weights_ev = stage.learner.notifier(Topic::Weights)?;
     let params: Vec<f32> = (0..spec.num_params()).map(|i| (i % 97) as f32 * 1e-3).collect();
-    let header = |version| follower::weights::header(&spec, version, 0.1);
+    let header = |version| messages::weights::header(&spec, version, 0.1);
     stage.wait_ready(&sub, &ev)?;
     refresh(&weights)?;
     publish_weights(&weights, &weights_ev, header(1), &params)?;
@@ -472,7 +472,7 @@ fn peer(p: PeerArgs) -> Result<()> {
     // Push peers take the one-value go blob raw; weights peers hold blobs as a follower does.
     let (raw, mut live) = match p.role {
         Role::Push => (Some(bus.weights_subscriber()?), None),
-        Role::Weights => (None, Some(follower::weights::LiveWeights::subscribe(&bus, p.id)?)),
+        Role::Weights => (None, Some(follower_process::weights::LiveWeights::subscribe(&bus, p.id)?)),
     };
     // What "runs the new version" means: one forward pass over the blob, where it lies.
     let mut ws = nn::Workspace::new();

@@ -66,7 +66,7 @@ pub enum Command {
     /// Process: the leader of one run.
     Leader(leader::cli::Args),
     /// Process: one follower of one run.
-    Follower(follower::cli::Args),
+    Follower(follower_process::cli::Args),
     /// Process: the learner of one run (transitions in, weights out).
     Learner(learner_process::cli::Args),
     /// Process: one host's Zenoh gateway (mirrors a run's services between hosts).
@@ -143,7 +143,7 @@ pub fn run(cli: Cli) -> Result<std::process::ExitCode> {
         Command::Act(a) => done(crate::act_cmd::run(a)),
         Command::Simulator(a) => Ok(simulator_process::cli::main(a)),
         Command::Leader(a) => Ok(leader::cli::main(a)),
-        Command::Follower(a) => Ok(follower::cli::main(a)),
+        Command::Follower(a) => Ok(follower_process::cli::main(a)),
         Command::Learner(a) => Ok(learner_process::cli::main(a)),
         Command::Gateway(a) => Ok(gateway::cli::main(a)),
     }

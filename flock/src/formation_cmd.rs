@@ -288,7 +288,7 @@ fn read_log(path: &Path, id: u32) -> Result<Vec<Row>> {
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
     ensure!(
-        header.join(",") == follower::vehicle_flight::LOG_HEADER,
+        header.join(",") == follower_process::vehicle_flight::LOG_HEADER,
         "{} is not a follower flight log",
         path.display()
     );

@@ -11,7 +11,7 @@ use crate::interrupt::{self, defer_to_interrupt};
 use crate::progress::Reporter;
 use crate::train_cmd::{TrainArgs, evaluate_into_summary};
 use anyhow::{Context, Result, bail, ensure};
-use follower::process::FollowerReport;
+use follower_process::FollowerReport;
 use learner::learner_core::Feed;
 use learner::{MethodKind, RunConfig};
 use learner_process::{CheckpointInfo, LearnerReport};

@@ -375,7 +375,7 @@ impl<'a> LearnerLoop<'a> {
     /// The actor's weights with the current version and `s`'s exploration sigma.
     fn publish(&self, s: &Schedule) -> Result<(), BusError> {
         let actor = self.intake.method().actor();
-        let h = follower::weights::header(actor.spec(), self.intake.weights_version(), s.sigma);
+        let h = messages::weights::header(actor.spec(), self.intake.weights_version(), s.sigma);
         publish_weights(&self.weights, &self.weights_ev, h, actor.params())
     }
 

@@ -3,7 +3,7 @@
 //! setpoint to the simulator. In training mode it flies the learner's actor with
 //! exploration and sends its transitions to the learner.
 
-use crate::PolicyKind;
+use follower::PolicyKind;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -168,7 +168,7 @@ pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<FollowerReport
 }
 
 enum Brain {
-    Fly { kind: PolicyKind, policy: Option<Box<dyn crate::FollowerPolicy>> },
+    Fly { kind: PolicyKind, policy: Option<Box<dyn follower::FollowerPolicy>> },
     Learn(Box<Learning>),
 }
 
@@ -207,7 +207,7 @@ struct Learning {
     reward: mdp::RewardParams,
     action_bound: f64,
     roll_bound: f64,
-    command: crate::Command,
+    command: follower::Command,
 }
 
 impl Learning {
@@ -238,7 +238,7 @@ impl Learning {
             reward: cfg.mdp.reward_params(),
             action_bound: cfg.mdp.action_bound(),
             roll_bound: cfg.mdp.roll_bound(),
-            command: crate::Command { action: 0.0, setpoint: 0.0 },
+            command: follower::Command { action: 0.0, setpoint: 0.0 },
         };
         // The learner publishes its initial actor before anything flies: wait for it.
         let start = std::time::Instant::now();
@@ -363,7 +363,7 @@ impl Learning {
         })?;
         let mu = actor.forward_with(params, &input, 1, &mut self.ws)[0];
         let explored = mdp::explore(mu, self.sigma, &mut self.explore.as_mut().expect("set above").1);
-        self.command = crate::Command {
+        self.command = follower::Command {
             action: explored.roll_command(self.action_bound),
             setpoint: explored.setpoint(z[3], self.action_bound, self.roll_bound),
         };

@@ -1,9 +1,9 @@
 //! `follower`: one follower as a process (iceoryx2). `flock fly` starts N of them; they run
 //! by hand too.
 
-use crate::PolicyKind;
-use crate::process::{self, FollowerProcessOptions, Mode};
+use crate::follower_loop::{self as process, FollowerProcessOptions, Mode};
 use clap::Parser;
+use follower::PolicyKind;
 use simulator::SimConfig;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -66,7 +66,7 @@ struct LogArgs {
 
 /// Runs the process with its parsed arguments: the binary's `main` and `flock follower` both call this.
 pub fn main(a: Args) -> ExitCode {
-    let run = || -> anyhow::Result<crate::process::FollowerReport> {
+    let run = || -> anyhow::Result<crate::follower_loop::FollowerReport> {
         let cfg = match &a.config {
             Some(p) => SimConfig::from_run_file(p)?,
             None => SimConfig::default(),
@@ -87,7 +87,7 @@ pub fn main(a: Args) -> ExitCode {
             };
             let r = crate::vehicle_flight::run(&cfg, &o)?;
             eprintln!("follower {}: {}", a.id, serde_json::to_string(&r)?);
-            return Ok(crate::process::FollowerReport { follower: a.id, steps: r.steps, ..Default::default() });
+            return Ok(crate::follower_loop::FollowerReport { follower: a.id, steps: r.steps, ..Default::default() });
         }
         let mode = if a.train {
             Mode::Train { deterministic: a.deterministic }

@@ -11,8 +11,8 @@
 //! Every decision goes to a CSV flight log (`LOG_HEADER`), from which `flock formation`
 //! makes the recording and the figures.
 
-use crate::PolicyKind;
 use anyhow::{Context, Result, bail};
+use follower::PolicyKind;
 use messages::bus::{Bus, Topic, send, wait};
 use messages::{RollCommand, check_protocol, flags};
 use simulator::phases::{Phase, scripted_roll};
@@ -98,7 +98,7 @@ pub fn run(cfg: &SimConfig, o: &VehicleFollowerOptions) -> Result<VehicleFollowe
     let period = Duration::from_secs_f64(cfg.uav.control_period_s / o.speedup);
     let roll_bound = cfg.mdp.roll_bound();
     let reward = cfg.mdp.reward_params();
-    let mut policy: Option<Box<dyn crate::FollowerPolicy>> = None;
+    let mut policy: Option<Box<dyn follower::FollowerPolicy>> = None;
     let mut home: Option<UavState> = None;
     let mut report = VehicleFollowerReport {
         offboard_engaged_s: engaged.took.as_secs_f64(),
