@@ -166,12 +166,6 @@ pub fn run(a: FlyArgs) -> Result<()> {
         Some(dir)
     };
     let run_id = new_run_id("fly");
-    let common = |cmd: &mut Command| {
-        cmd.arg("--run-id").arg(&run_id);
-        if let Some(c) = &a.config {
-            cmd.arg("--config").arg(c);
-        }
-    };
     let run = RunArgs { run_id: run_id.clone(), config: a.config.clone() };
     let sim_args = simulator_process::cli::Args {
         episodes: a.episodes,
@@ -181,20 +175,18 @@ pub fn run(a: FlyArgs) -> Result<()> {
         command_timeout_ms: a.command_timeout_ms,
         realtime: a.realtime,
         record: dir.as_ref().map(|d| d.join("recording.mcap")),
-        ..simulator_process::cli::Args::new(run, a.followers)
+        ..simulator_process::cli::Args::new(run.clone(), a.followers)
     };
     let mut sim = process("simulator")?;
     sim.args(sim_args.to_args()).stdout(Stdio::piped());
     let mut flock = Flock(Vec::new());
     flock.spawn("simulator", &mut sim)?;
     let mut lead = process("leader")?;
-    common(&mut lead);
-    lead.args(["--mission", &a.leader]).stdout(Stdio::null());
+    lead.args(leader::cli::Args::new(run.clone(), &a.leader).to_args()).stdout(Stdio::null());
     flock.spawn("leader", &mut lead)?;
     for k in 1..=a.followers {
         let mut f = process("follower")?;
-        common(&mut f);
-        f.args(["--id", &k.to_string(), "--policy", &a.policy]).stdout(Stdio::null());
+        f.args(follower_process::cli::Args::flying(run.clone(), k, &a.policy).to_args()).stdout(Stdio::null());
         flock.spawn(&format!("follower {k}"), &mut f)?;
     }
 

@@ -20,6 +20,7 @@
 use crate::fly_cmd::{Flock, new_run_id, process};
 use crate::plant_fly::{PlantFlight, StationScore, kinematic_twin};
 use anyhow::{Context, Result, bail, ensure};
+use messages::cli::{RunArgs, ToArgs};
 use plant::{PlantOptions, PlantProcess};
 use recording::{Frame, Station, UavFrame};
 use simulator::phases::Phase;
@@ -186,57 +187,59 @@ fn fly(cfg: &SimConfig, a: &FormationArgs, run_id: &str, out: &Path, config_file
         .collect();
     std::fs::write(out.join("plants.json"), serde_json::to_string_pretty(&addresses)?)?;
     let mut kids = Flock(Vec::new());
-    let gateway = |side: &str| -> Result<Command> {
-        let mut c = process("gateway")?;
-        c.args(["--run-id", run_id, "--side", side, "--followers", &a.followers.to_string()]);
-        c.args(["--idle-exit-ms", "1000", "--timeout-ms", "120000"]);
-        let (listen, connect) = match (a.role, a.listen.is_empty() && a.connect.is_empty()) {
+    let gateway = |side: gateway::Side| -> Result<Command> {
+        let mut g = gateway::cli::Args::new(run_id, side);
+        g.followers = Some(a.followers);
+        (g.idle_exit_ms, g.timeout_ms) = (1000, 120_000);
+        (g.zenoh.listen, g.zenoh.connect) = match (a.role, a.listen.is_empty() && a.connect.is_empty()) {
             (Role::Leader, true) => (vec!["tcp/0.0.0.0:7447".to_string()], vec![]),
             (Role::Followers, true) => (vec![], vec!["tcp/127.0.0.1:7447".to_string()]),
             _ => (a.listen.clone(), a.connect.clone()),
         };
-        for e in &listen {
-            c.args(["--listen", e]);
-        }
-        for e in &connect {
-            c.args(["--connect", e]);
-        }
-        c.args(&a.gateway_args).stdout(Stdio::null());
+        let mut c = process("gateway")?;
+        c.args(g.to_args()).args(&a.gateway_args).stdout(Stdio::null());
         Ok(c)
     };
-    let vehicle = |c: &mut Command, bind: std::net::SocketAddr, peer: std::net::SocketAddr, sysid: u8| {
-        c.args(["--vehicle", &format!("udp:{bind}"), "--vehicle-bind", &format!("udp:{peer}")]);
-        c.args(["--sysid", &sysid.to_string()]);
-        match a.lockstep {
-            true => c.arg("--lockstep"),
-            false => c.args(["--speedup", &a.speedup.to_string()]),
-        };
-        c.arg("--config").arg(config_file);
-        c.args(["--run-id", run_id]);
+    let run = RunArgs::with_config(run_id, config_file);
+    let vehicle = |bind: std::net::SocketAddr, peer: std::net::SocketAddr, sysid: u8| vehicle::cli::VehicleArgs {
+        sysid,
+        speedup: a.speedup,
+        lockstep: a.lockstep,
+        ..vehicle::cli::VehicleArgs::at(&format!("udp:{bind}"), &format!("udp:{peer}"))
     };
     // The followers' host: its gateway creates the run's services (no leader process here).
     if a.role == Role::Followers {
-        kids.spawn("gateway", &mut gateway("followers")?)?;
+        kids.spawn("gateway", &mut gateway(gateway::Side::Followers)?)?;
     }
     for &(id, bind, peer, sysid) in &links {
-        let mut c;
         if id == 0 {
-            c = process("leader")?;
-            vehicle(&mut c, bind, peer, sysid);
-            c.args(["--mission", &a.mission, "--seed", &a.seed.to_string(), "--followers", &a.followers.to_string()]);
-            c.args(["--mission-s", &a.mission_s.to_string(), "--offboard-s", &a.offboard_s.to_string()]);
-            c.args(["--return-s", &a.return_s.to_string(), "--timeout-ms", "120000"]);
-            c.stdout(Stdio::null());
+            let args = leader::cli::Args {
+                timeout_ms: 120_000,
+                vehicle: vehicle(bind, peer, sysid),
+                flight: leader::cli::FlightArgs {
+                    followers: a.followers,
+                    mission_s: a.mission_s,
+                    offboard_s: a.offboard_s,
+                    return_s: a.return_s,
+                    seed: a.seed,
+                },
+                ..leader::cli::Args::new(run.clone(), &a.mission)
+            };
+            let mut c = process("leader")?;
+            c.args(args.to_args()).stdout(Stdio::null());
             kids.spawn("leader", &mut c)?;
             if a.role == Role::Leader {
-                kids.spawn("gateway", &mut gateway("flock")?)?;
+                kids.spawn("gateway", &mut gateway(gateway::Side::Flock)?)?;
             }
         } else {
-            c = process("follower")?;
-            vehicle(&mut c, bind, peer, sysid);
-            c.args(["--id", &id.to_string(), "--policy", &a.policy, "--timeout-ms", "120000"]);
-            c.arg("--log").arg(out.join(format!("follower-{id}.csv")));
-            c.stdout(Stdio::null());
+            let args = follower_process::cli::Args {
+                timeout_ms: 120_000,
+                vehicle: vehicle(bind, peer, sysid),
+                log: follower_process::cli::LogArgs { log: Some(out.join(format!("follower-{id}.csv"))) },
+                ..follower_process::cli::Args::flying(run.clone(), id as u32, &a.policy)
+            };
+            let mut c = process("follower")?;
+            c.args(args.to_args()).stdout(Stdio::null());
             kids.spawn(&format!("follower {id}"), &mut c)?;
         }
     }

@@ -266,12 +266,12 @@ pub fn run(a: TrainArgs) -> Result<()> {
     let policy_path = p.dir.join("policy.safetensors");
     let checkpoint = p.dir.join("checkpoint.safetensors");
     let run_id = new_run_id("train");
-    let with = |name: &str| -> Result<Command> {
-        let mut c = process(name)?;
-        c.arg("--run-id").arg(&run_id).arg("--config").arg(&p.config).stdout(Stdio::piped());
+    let run = RunArgs::with_config(&run_id, &p.config);
+    let leader_cmd = || -> Result<Command> {
+        let mut c = process("leader")?;
+        c.args(leader::cli::Args::new(run.clone(), "random").to_args()).stdout(Stdio::piped());
         Ok(c)
     };
-    let run = RunArgs::with_config(&run_id, &p.config);
     let learner_args = |resume: bool| learner_process::cli::Args {
         run: run.clone(),
         method: p.method,
@@ -298,11 +298,9 @@ pub fn run(a: TrainArgs) -> Result<()> {
     let follower_cmd = |k: u64, follower_processes: &mut Vec<FollowerProcess>| -> Result<Command> {
         let sender = messages::reliable::new_sender_id();
         follower_processes.push(FollowerProcess { follower: k as u32, sender, died_at_s: None });
-        let mut c = with("follower")?;
-        c.args(["--id", &k.to_string(), "--train", "--sender", &sender.to_string()]);
-        if a.deterministic {
-            c.arg("--deterministic");
-        }
+        let args = follower_process::cli::Args::training(run.clone(), k as u32, sender, a.deterministic);
+        let mut c = process("follower")?;
+        c.args(args.to_args()).stdout(Stdio::piped());
         Ok(c)
     };
     let started = Instant::now();
@@ -327,7 +325,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
     let progress = Arc::new(Mutex::new(LearnerProgress::default()));
     flock.spawn("learner", &mut learner_cmd(p.resume)?)?;
     forward_learner_stderr(&mut flock.0[1].1, progress.clone());
-    flock.spawn("leader", &mut with("leader")?)?;
+    flock.spawn("leader", &mut leader_cmd()?)?;
     for k in 1..=n {
         flock.spawn(&format!("follower {k}"), &mut follower_cmd(k, &mut follower_processes)?)?;
     }
@@ -370,7 +368,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
             restarts[i] += 1;
             let mut cmd = match name.as_str() {
                 "learner" => learner_cmd(checkpoint.exists())?,
-                "leader" => with("leader")?,
+                "leader" => leader_cmd()?,
                 f => {
                     let k: u32 = f.trim_start_matches("follower ").parse()?;
                     // The newest process of follower k is the one that died.

@@ -3,58 +3,91 @@
 use crate::MissionKind;
 use crate::process::{self, LeaderProcessOptions};
 use clap::Parser;
+use messages::cli::{ArgList, RunArgs, ToArgs};
 use simulator::SimConfig;
-use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
-#[derive(Debug, Parser)]
+#[derive(Debug, Clone, PartialEq, Parser)]
 #[command(name = "leader", version, about = "The flock leader process: flies its mission, broadcasts its state")]
 pub struct Args {
-    /// Run id of the simulator to join.
-    #[arg(long)]
-    run_id: String,
+    #[command(flatten)]
+    pub run: RunArgs,
     /// Mission: random (the paper's U(-15, 15) deg roll commands) or racetrack.
     #[arg(long, default_value = "random")]
-    mission: String,
+    pub mission: String,
     /// How long to wait for the simulator, and for each next step (milliseconds).
     #[arg(long, default_value_t = 30_000)]
-    timeout_ms: u64,
-    /// TOML run file overriding simulator parameters (its [learner] section is ignored).
-    #[arg(long, value_name = "FILE")]
-    config: Option<PathBuf>,
+    pub timeout_ms: u64,
     /// With --vehicle: fly a MAVLink vehicle (the JSBSim plant, or a PX4 in offboard mode)
     /// instead of the kinematic simulator; the leader is then the run's clock.
     #[command(flatten)]
-    vehicle: vehicle::cli::VehicleArgs,
+    pub vehicle: vehicle::cli::VehicleArgs,
     #[command(flatten)]
-    flight: FlightArgs,
+    pub flight: FlightArgs,
 }
 
 /// The flight of a leader on a vehicle.
-#[derive(Debug, clap::Args)]
-struct FlightArgs {
+#[derive(Debug, Clone, PartialEq, clap::Args)]
+pub struct FlightArgs {
     /// Followers of the run (the run's services are sized for them).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=4096), requires = "vehicle")]
-    followers: u32,
+    pub followers: u32,
     /// MISSION phase: seconds straight on at the start heading (UAVs apart).
     #[arg(long, default_value_t = 10, requires = "vehicle")]
-    mission_s: u32,
+    pub mission_s: u32,
     /// OFFBOARD phase: seconds of the leader's mission, the followers flying their policy.
     #[arg(long, default_value_t = 120, requires = "vehicle")]
-    offboard_s: u32,
+    pub offboard_s: u32,
     /// RETURN phase: seconds flying home.
     #[arg(long, default_value_t = 20, requires = "vehicle")]
-    return_s: u32,
+    pub return_s: u32,
     /// Test seed of the OFFBOARD mission's random roll commands.
     #[arg(long, default_value_t = 0, requires = "vehicle")]
-    seed: u64,
+    pub seed: u64,
+}
+
+impl Default for FlightArgs {
+    /// As the command line leaves them.
+    fn default() -> FlightArgs {
+        FlightArgs { followers: 1, mission_s: 10, offboard_s: 120, return_s: 20, seed: 0 }
+    }
+}
+
+impl ToArgs for Args {
+    fn write_args(&self, a: &mut ArgList) {
+        a.group(&self.run);
+        a.value("--mission", &self.mission);
+        a.value("--timeout-ms", self.timeout_ms);
+        if self.vehicle.vehicle.is_some() {
+            a.0.extend(self.vehicle.to_args());
+            let f = &self.flight;
+            a.value("--followers", f.followers);
+            a.value("--mission-s", f.mission_s);
+            a.value("--offboard-s", f.offboard_s);
+            a.value("--return-s", f.return_s);
+            a.value("--seed", f.seed);
+        }
+    }
+}
+
+impl Args {
+    /// The leader of run `run` flying `mission`, every other option at its default.
+    pub fn new(run: RunArgs, mission: &str) -> Args {
+        Args {
+            run,
+            mission: mission.to_string(),
+            timeout_ms: 30_000,
+            vehicle: vehicle::cli::VehicleArgs::default(),
+            flight: FlightArgs::default(),
+        }
+    }
 }
 
 /// Runs the process with its parsed arguments: the binary's `main` and `flock leader` both call this.
 pub fn main(a: Args) -> ExitCode {
     let run = || -> anyhow::Result<u64> {
-        let cfg = match &a.config {
+        let cfg = match &a.run.config {
             Some(p) => SimConfig::from_run_file(p)?,
             None => SimConfig::default(),
         };
@@ -64,7 +97,7 @@ pub fn main(a: Args) -> ExitCode {
             let period = cfg.uav.control_period_s;
             let steps = |s: u32| (s as f64 / period).round() as u32;
             let o = crate::vehicle_flight::VehicleLeaderOptions {
-                run_id: a.run_id.clone(),
+                run_id: a.run.run_id.clone(),
                 followers: f.followers as usize,
                 mission,
                 seed: f.seed,
@@ -83,8 +116,11 @@ pub fn main(a: Args) -> ExitCode {
             println!("{}", serde_json::to_string(&r)?);
             return Ok(r.steps);
         }
-        let o =
-            LeaderProcessOptions { run_id: a.run_id.clone(), mission, timeout: Duration::from_millis(a.timeout_ms) };
+        let o = LeaderProcessOptions {
+            run_id: a.run.run_id.clone(),
+            mission,
+            timeout: Duration::from_millis(a.timeout_ms),
+        };
         Ok(process::run(&cfg, &o)?)
     };
     match run() {
@@ -93,5 +129,31 @@ pub fn main(a: Args) -> ExitCode {
             eprintln!("leader: error: {e:#}");
             ExitCode::from(1)
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    fn parse(a: &Args) -> Args {
+        Args::try_parse_from(std::iter::once("leader".into()).chain(a.to_args())).unwrap()
+    }
+
+    #[test]
+    fn a_command_line_built_from_args_parses_back_to_them() {
+        let run = RunArgs::with_config("r7", Path::new("/tmp/c.toml"));
+        let plain = Args { timeout_ms: 5, ..Args::new(run.clone(), "racetrack") };
+        assert_eq!(parse(&plain), plain);
+        let vehicle = Args {
+            vehicle: vehicle::cli::VehicleArgs {
+                lockstep: true,
+                ..vehicle::cli::VehicleArgs::at("udp:1.2.3.4:5", "udp:0.0.0.0:6")
+            },
+            flight: FlightArgs { followers: 3, mission_s: 1, offboard_s: 2, return_s: 3, seed: 4 },
+            ..Args::new(run, "random")
+        };
+        assert_eq!(parse(&vehicle), vehicle);
     }
 }

@@ -17,7 +17,7 @@
 //! counted.
 //!
 //! Wire (PROTOCOL.md): a follower's numbers travel in the transition itself (`sender`,
-//! `seq`, `floor`), the learner's answers on the `learner/ack` service ([`crate::DurableAck`]);
+//! `seq`, `floor`), the learner's answers on the `learner/durable` service ([`crate::DurableAck`]);
 //! a gateway's as a Zenoh attachment ([`SeqHeader`]) and on the `learner/ack` key.
 
 use std::collections::{HashMap, VecDeque};

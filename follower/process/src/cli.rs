@@ -4,70 +4,108 @@
 use crate::follower_loop::{self as process, FollowerProcessOptions, Mode};
 use clap::Parser;
 use follower::PolicyKind;
+use messages::cli::{ArgList, RunArgs, ToArgs};
 use simulator::SimConfig;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
-#[derive(Debug, Parser)]
+#[derive(Debug, Clone, PartialEq, Parser)]
 #[command(
     name = "follower",
     version,
     about = "A flock follower process: z from its state and the leader's broadcast, a roll setpoint out"
 )]
 pub struct Args {
-    /// Run id of the simulator to join.
-    #[arg(long)]
-    run_id: String,
+    #[command(flatten)]
+    pub run: RunArgs,
     /// This follower's UAV id (1..=N).
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..=4096))]
-    id: u32,
+    pub id: u32,
     /// Policy: imitation, random, hold, or a policy file from `flock train`.
     #[arg(long, default_value = "imitation", conflicts_with = "train")]
-    policy: String,
+    pub policy: String,
     /// Learn instead: fly the learner's actor with exploration, send transitions to the
     /// learner process of this run, take every newer weights blob it publishes.
     #[arg(long)]
-    train: bool,
+    pub train: bool,
     /// With --train: fly each step with the weights the learner (run with --deterministic)
     /// publishes after the previous step, waiting for them.
     #[arg(long, requires = "train")]
-    deterministic: bool,
+    pub deterministic: bool,
     /// With --train: transitions held until the learner has them in a checkpoint (a
     /// restarted learner gets them again); when full, the oldest is dropped and counted.
     #[arg(long, default_value_t = process::DEFAULT_OUTBOX as u64, requires = "train",
           value_parser = clap::value_parser!(u64).range(1..=16_777_216))]
-    outbox: u64,
+    pub outbox: u64,
     /// With --train: the number this process gives its transitions (a launcher that starts
     /// followers again tells their processes apart by it) [default: a random one].
     #[arg(long, requires = "train", value_parser = clap::value_parser!(u64).range(1..))]
-    sender: Option<u64>,
+    pub sender: Option<u64>,
     /// How long to wait for the simulator, and for each next step (milliseconds).
     #[arg(long, default_value_t = 30_000)]
-    timeout_ms: u64,
-    /// TOML run file overriding simulator parameters (its [learner] section is ignored).
-    #[arg(long, value_name = "FILE")]
-    config: Option<PathBuf>,
+    pub timeout_ms: u64,
     /// With --vehicle: fly a MAVLink vehicle (the JSBSim plant, or a PX4 in offboard mode)
     /// instead of the kinematic simulator, with the same policy (not with --train).
     #[command(flatten)]
-    vehicle: vehicle::cli::VehicleArgs,
+    pub vehicle: vehicle::cli::VehicleArgs,
     #[command(flatten)]
-    log: LogArgs,
+    pub log: LogArgs,
 }
 
 /// Where the follower writes its decisions when it flies a vehicle.
-#[derive(Debug, clap::Args)]
-struct LogArgs {
+#[derive(Debug, Clone, Default, PartialEq, clap::Args)]
+pub struct LogArgs {
     /// With --vehicle: a flight log, one CSV row per decision.
     #[arg(long, value_name = "FILE", requires = "vehicle")]
-    log: Option<PathBuf>,
+    pub log: Option<PathBuf>,
+}
+
+impl ToArgs for Args {
+    fn write_args(&self, a: &mut ArgList) {
+        a.group(&self.run);
+        a.value("--id", self.id);
+        if self.train {
+            a.switch("--train", true);
+            a.switch("--deterministic", self.deterministic);
+            a.value("--outbox", self.outbox);
+            a.value_opt("--sender", self.sender);
+        } else {
+            a.value("--policy", &self.policy);
+        }
+        a.value("--timeout-ms", self.timeout_ms);
+        a.0.extend(self.vehicle.to_args());
+        a.path_opt("--log", self.log.log.as_deref());
+    }
+}
+
+impl Args {
+    /// Follower `id` of run `run` flying `policy`, every other option at its default.
+    pub fn flying(run: RunArgs, id: u32, policy: &str) -> Args {
+        Args {
+            run,
+            id,
+            policy: policy.to_string(),
+            train: false,
+            deterministic: false,
+            outbox: process::DEFAULT_OUTBOX as u64,
+            sender: None,
+            timeout_ms: 30_000,
+            vehicle: vehicle::cli::VehicleArgs::default(),
+            log: LogArgs::default(),
+        }
+    }
+
+    /// Follower `id` of run `run` learning (`--train`), numbering its transitions as `sender`.
+    pub fn training(run: RunArgs, id: u32, sender: u64, deterministic: bool) -> Args {
+        Args { train: true, deterministic, sender: Some(sender), ..Args::flying(run, id, "imitation") }
+    }
 }
 
 /// Runs the process with its parsed arguments: the binary's `main` and `flock follower` both call this.
 pub fn main(a: Args) -> ExitCode {
     let run = || -> anyhow::Result<crate::follower_loop::FollowerReport> {
-        let cfg = match &a.config {
+        let cfg = match &a.run.config {
             Some(p) => SimConfig::from_run_file(p)?,
             None => SimConfig::default(),
         };
@@ -75,7 +113,7 @@ pub fn main(a: Args) -> ExitCode {
             anyhow::ensure!(!a.train, "--train learns in the kinematic simulator, not with --vehicle");
             let v = &a.vehicle;
             let o = crate::vehicle_flight::VehicleFollowerOptions {
-                run_id: a.run_id.clone(),
+                run_id: a.run.run_id.clone(),
                 id: a.id,
                 policy: PolicyKind::parse_or_load(&a.policy, &cfg)?,
                 link,
@@ -95,7 +133,7 @@ pub fn main(a: Args) -> ExitCode {
             Mode::Fly(PolicyKind::parse_or_load(&a.policy, &cfg)?)
         };
         let o = FollowerProcessOptions {
-            run_id: a.run_id.clone(),
+            run_id: a.run.run_id.clone(),
             id: a.id,
             mode,
             timeout: Duration::from_millis(a.timeout_ms),
@@ -113,5 +151,30 @@ pub fn main(a: Args) -> ExitCode {
             eprintln!("follower {}: error: {e:#}", a.id);
             ExitCode::from(1)
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    fn parse(a: &Args) -> Args {
+        Args::try_parse_from(std::iter::once("follower".into()).chain(a.to_args())).unwrap()
+    }
+
+    #[test]
+    fn a_command_line_built_from_args_parses_back_to_them() {
+        let run = RunArgs::with_config("r7", Path::new("/tmp/c.toml"));
+        let fly = Args { timeout_ms: 77, ..Args::flying(run.clone(), 3, "hold:5") };
+        assert_eq!(parse(&fly), fly);
+        let train = Args { outbox: 99, ..Args::training(run.clone(), 2, 12345, true) };
+        assert_eq!(parse(&train), train);
+        let vehicle = Args {
+            vehicle: vehicle::cli::VehicleArgs::at("udp:127.0.0.1:14580", "udp:0.0.0.0:14590"),
+            log: LogArgs { log: Some(PathBuf::from("/tmp/f.csv")) },
+            ..Args::flying(run, 1, "random")
+        };
+        assert_eq!(parse(&vehicle), vehicle);
     }
 }
