@@ -260,220 +260,288 @@ fn stop_on_interrupt(flock: &mut Flock, p: &Plan, checkpoint: &Path) -> ! {
     std::process::exit(interrupt::EXIT_INTERRUPTED);
 }
 
+/// Plans the run, starts every process, supervises them until the simulator has flown
+/// every episode, then evaluates the policy and writes the summary.
 pub fn run(a: TrainArgs) -> Result<()> {
     let p = plan(&a)?;
-    let n = p.followers;
-    let policy_path = p.dir.join("policy.safetensors");
-    let checkpoint = p.dir.join("checkpoint.safetensors");
-    let run_id = new_run_id("train");
-    let run = RunArgs::with_config(&run_id, &p.config);
-    let leader_cmd = || -> Result<Command> {
-        let mut c = process("leader")?;
-        c.args(leader::cli::Args::new(run.clone(), "random").to_args()).stdout(Stdio::piped());
-        Ok(c)
-    };
-    let learner_args = |resume: bool| learner_process::cli::Args {
-        run: run.clone(),
-        method: p.method,
-        seed: p.seed,
-        followers: n as u32,
-        publish_every: a.publish_every,
-        deterministic: a.deterministic,
-        policy_out: policy_path.clone(),
-        curve_out: Some(p.dir.join("curve.csv")),
-        checkpoint: Some(checkpoint.clone()),
-        checkpoint_every: a.checkpoint_every,
-        resume,
-        timeout_ms: 30_000,
-    };
-    let learner_cmd = |resume: bool| -> Result<Command> {
-        let mut c = process("learner")?;
-        c.args(learner_args(resume).to_args()).stdout(Stdio::piped()).stderr(Stdio::piped());
-        Ok(c)
-    };
-    // Every follower process this run starts: (follower id, its sender number, when it
-    // died). The learner counts what it took per sender, so the transitions of a follower
-    // that died are still accounted for.
-    let mut follower_processes: Vec<FollowerProcess> = Vec::new();
-    let follower_cmd = |k: u64, follower_processes: &mut Vec<FollowerProcess>| -> Result<Command> {
-        let sender = messages::reliable::new_sender_id();
-        follower_processes.push(FollowerProcess { follower: k as u32, sender, died_at_s: None });
-        let args = follower_process::cli::Args::training(run.clone(), k as u32, sender, a.deterministic);
-        let mut c = process("follower")?;
-        c.args(args.to_args()).stdout(Stdio::piped());
-        Ok(c)
-    };
-    let started = Instant::now();
+    let mut s = Supervisor::new(&a, &p);
     // Ctrl-C or SIGTERM: the learner writes checkpoint and policy before the run stops.
     interrupt::install(true);
-    let mut flock = Flock(Vec::new());
-    let sim_args = simulator_process::cli::Args {
-        episodes: p.world_episodes,
-        first_episode: p.first_world_episode,
-        family: simulator_process::cli::FamilyArg::Train,
-        seed: p.seed,
-        start: simulator_process::cli::StartArg::Random,
-        // Deterministic: every command must come, a step waits as long as the learner may take.
-        command_timeout_ms: if a.deterministic { 30_000 } else { 2000 },
-        record: a.record.clone(),
-        ..simulator_process::cli::Args::new(run.clone(), n as u32)
-    };
-    let mut sim = process("simulator")?;
-    sim.args(sim_args.to_args()).stdout(Stdio::piped());
-    flock.spawn("simulator", &mut sim)?;
-    let sim_out = collect_stdout(&mut flock.0[0].1);
-    let progress = Arc::new(Mutex::new(LearnerProgress::default()));
-    flock.spawn("learner", &mut learner_cmd(p.resume)?)?;
-    forward_learner_stderr(&mut flock.0[1].1, progress.clone());
-    flock.spawn("leader", &mut leader_cmd()?)?;
-    for k in 1..=n {
-        flock.spawn(&format!("follower {k}"), &mut follower_cmd(k, &mut follower_processes)?)?;
-    }
-    let mode = if a.deterministic { "deterministic" } else { "free running" };
-    eprintln!(
-        "train {}: simulator, leader, learner and {n} follower process(es) ({mode}), {} world episode(s), run id {run_id}",
-        p.method, p.world_episodes
-    );
-
-    // Supervise until the simulator has flown every episode.
-    let done_before = p.first_world_episode * n;
-    let mut bar = Reporter::new(&format!("train {}", p.method), p.episodes, "episodes");
-    let mut restarts = vec![0u32; flock.0.len()];
-    let mut finished = vec![false; flock.0.len()];
-    let sim_status = loop {
-        if interrupt::requested() {
-            stop_on_interrupt(&mut flock, &p, &checkpoint);
-        }
-        if let Some(s) = flock.0[0].1.try_wait()? {
-            break s;
-        }
-        for i in 1..flock.0.len() {
-            if finished[i] {
-                continue;
-            }
-            let Some(status) = flock.0[i].1.try_wait()? else { continue };
-            let name = flock.0[i].0.clone();
-            if status.success() {
-                // It saw the simulator's final state (a process exits cleanly only then);
-                // the simulator itself may take a moment longer to exit.
-                finished[i] = true;
-                continue;
-            }
-            if a.deterministic {
-                bail!("the {name} died ({status}): a deterministic run cannot go on without it");
-            }
-            if restarts[i] == MAX_RESTARTS {
-                bail!("the {name} died {} times; giving up", MAX_RESTARTS + 1);
-            }
-            restarts[i] += 1;
-            let mut cmd = match name.as_str() {
-                "learner" => learner_cmd(checkpoint.exists())?,
-                "leader" => leader_cmd()?,
-                f => {
-                    let k: u32 = f.trim_start_matches("follower ").parse()?;
-                    // The newest process of follower k is the one that died.
-                    if let Some(dead) = follower_processes.iter_mut().rev().find(|p| p.follower == k) {
-                        dead.died_at_s = Some(started.elapsed().as_secs_f64());
-                    }
-                    follower_cmd(k as u64, &mut follower_processes)?
-                }
-            };
-            eprintln!("flock: the {name} died ({status}); starting it again ({} of {MAX_RESTARTS})", restarts[i]);
-            // Its ports would count against the services' limits until removed.
-            messages::Bus::clean_dead_nodes();
-            flock.replace(i, &mut cmd)?;
-            if name == "learner" {
-                forward_learner_stderr(&mut flock.0[i].1, progress.clone());
-            }
-        }
-        if let Ok(pr) = progress.lock() {
-            bar.update(pr.episodes.max(done_before), &pr.message);
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    let sim_out = sim_out.join().unwrap_or_default();
+    let mut flock = s.start()?;
+    let sim_status = s.supervise(&mut flock)?;
+    let sim_out = s.sim_out.take().map(|h| h.join().unwrap_or_default()).unwrap_or_default();
     if !sim_status.success() {
         // Killed by the Ctrl-C of a terminal (it goes to every process)? The handler's flag
         // may be a moment behind the simulator's death.
         std::thread::sleep(Duration::from_millis(200));
         if interrupt::requested() {
-            stop_on_interrupt(&mut flock, &p, &checkpoint);
+            stop_on_interrupt(&mut flock, &p, &s.checkpoint);
         }
         defer_to_interrupt();
         bail!("the simulator failed ({sim_status})");
     }
     let outs = flock.wait_rest(Duration::from_secs(120))?;
-    bar.finish("");
+    s.bar.finish("");
     // Policy, curve and checkpoint are written: Ctrl-C during the evaluation stops at once.
     interrupt::stop_at_once_from_now();
-    let learner_report: LearnerReport =
-        serde_json::from_str(outs[0].trim()).context("cannot read the learner's report")?;
-    let followers: Vec<FollowerReport> = outs[2..]
-        .iter()
-        .map(|o| serde_json::from_str(o.trim()))
-        .collect::<Result<_, _>>()
-        .context("follower reports")?;
-    // The learner's counter is cumulative over the run; this invocation's share:
-    let received = learner_report.transitions.saturating_sub(p.transitions_before);
-    let rejected = learner_report.rejected();
-    let accounts = account(&follower_processes, &followers, &learner_report);
-    let total = |f: fn(&FollowerAccount) -> u64| accounts.iter().map(f).sum::<u64>();
-    let (sent, dropped) = (total(|a| a.sent), total(|a| a.dropped));
-    let lost_with_followers = total(|a| a.untaken_at_exit + a.lost_with_killed_processes);
-    // Whatever else is missing went with a killed learner (0 while the outboxes held it).
-    let lost_with_learners = sent.saturating_sub(received + rejected + dropped + lost_with_followers);
-    let seconds = started.elapsed().as_secs_f64();
-    let mut simulator: serde_json::Value = serde_json::from_str(sim_out.trim()).unwrap_or_default();
-    if let Some(o) = simulator.as_object_mut() {
-        o.remove("episode_means");
+    s.summarize(&flock, &outs, &sim_out)
+}
+
+/// Starts and supervises the processes of one `flock train` run.
+struct Supervisor<'a> {
+    a: &'a TrainArgs,
+    p: &'a Plan,
+    run: RunArgs,
+    policy_path: PathBuf,
+    checkpoint: PathBuf,
+    /// Every follower process this run starts: (follower id, its sender number, when it
+    /// died). The learner counts what it took per sender, so the transitions of a follower
+    /// that died are still accounted for.
+    follower_processes: Vec<FollowerProcess>,
+    started: Instant,
+    progress: Arc<Mutex<LearnerProgress>>,
+    bar: Reporter,
+    /// Restarts per process (index as in the flock).
+    restarts: Vec<u32>,
+    /// The simulator's standard output, read to the end by a thread.
+    sim_out: Option<std::thread::JoinHandle<String>>,
+}
+
+impl<'a> Supervisor<'a> {
+    fn new(a: &'a TrainArgs, p: &'a Plan) -> Supervisor<'a> {
+        Supervisor {
+            run: RunArgs::with_config(&new_run_id("train"), &p.config),
+            policy_path: p.dir.join("policy.safetensors"),
+            checkpoint: p.dir.join("checkpoint.safetensors"),
+            follower_processes: Vec::new(),
+            started: Instant::now(),
+            progress: Arc::new(Mutex::new(LearnerProgress::default())),
+            bar: Reporter::new(&format!("train {}", p.method), p.episodes, "episodes"),
+            restarts: Vec::new(),
+            sim_out: None,
+            a,
+            p,
+        }
     }
-    let names: Vec<&str> = flock.0.iter().map(|(n, _)| n.as_str()).collect();
-    let restarted: serde_json::Map<String, serde_json::Value> =
-        names.iter().zip(&restarts).filter(|(_, r)| **r > 0).map(|(n, r)| (n.to_string(), (*r).into())).collect();
-    let died: Vec<serde_json::Value> = follower_processes
-        .iter()
-        .filter_map(|f| {
-            f.died_at_s.map(|t| serde_json::json!({"follower": f.follower, "sender": f.sender, "died_at_s": t}))
-        })
-        .collect();
-    let summary = serde_json::json!({
-        "method": p.method.name(),
-        "seed": p.seed,
-        "mode": if a.deterministic { "processes, deterministic" } else { "processes" },
-        "follower_processes": n,
-        "episodes": learner_report.episodes,
-        "budget_episodes": p.episodes,
-        "updates": learner_report.updates,
-        "seconds": seconds,
-        "restarts": restarted,
-        "followers_died": died,
-        "learner": learner_report,
-        "followers": followers,
-        "simulator": simulator,
-        "transitions_per_follower": accounts,
-        "transitions_sent": sent,
-        "transitions_dropped": dropped,
-        "transitions_received": received,
-        "transitions_rejected": rejected,
-        "transitions_lost_with_killed_followers": lost_with_followers,
-        "transitions_lost_with_killed_learners": lost_with_learners,
-    });
-    evaluate_into_summary(&p.cfg.sim(), &policy_path, &p.dir, n as usize, summary)?;
-    println!("processes   simulator, leader, learner, {n} follower(s); {seconds:.1} s");
-    println!(
-        "transitions {sent} sent, {received} inserted by the learner, {rejected} rejected, {dropped} dropped (outbox full), \
-         {lost_with_followers} lost with killed followers, {lost_with_learners} lost with killed learners"
-    );
-    if !restarted.is_empty() {
-        println!("restarts    {}", serde_json::Value::Object(restarted));
+
+    fn simulator_cmd(&self) -> Result<Command> {
+        let args = simulator_process::cli::Args {
+            episodes: self.p.world_episodes,
+            first_episode: self.p.first_world_episode,
+            family: simulator_process::cli::FamilyArg::Train,
+            seed: self.p.seed,
+            start: simulator_process::cli::StartArg::Random,
+            // Deterministic: every command must come, a step waits as long as the learner may take.
+            command_timeout_ms: if self.a.deterministic { 30_000 } else { 2000 },
+            record: self.a.record.clone(),
+            ..simulator_process::cli::Args::new(self.run.clone(), self.p.followers as u32)
+        };
+        let mut c = process("simulator")?;
+        c.args(args.to_args()).stdout(Stdio::piped());
+        Ok(c)
     }
-    // Every transition sent is accounted for: inserted, refused, dropped from a full outbox,
-    // or gone with a follower that died holding it. A killed learner costs nothing: the
-    // followers hold what it had not yet written into a checkpoint.
-    ensure!(
-        lost_with_learners == 0 && sent == received + rejected + dropped + lost_with_followers,
-        "{} transition(s) sent are unaccounted for",
-        sent.abs_diff(received + rejected + dropped + lost_with_followers)
-    );
-    Ok(())
+
+    fn leader_cmd(&self) -> Result<Command> {
+        let mut c = process("leader")?;
+        c.args(leader::cli::Args::new(self.run.clone(), "random").to_args()).stdout(Stdio::piped());
+        Ok(c)
+    }
+
+    fn learner_cmd(&self, resume: bool) -> Result<Command> {
+        let (a, p) = (self.a, self.p);
+        let args = learner_process::cli::Args {
+            run: self.run.clone(),
+            method: p.method,
+            seed: p.seed,
+            followers: p.followers as u32,
+            publish_every: a.publish_every,
+            deterministic: a.deterministic,
+            policy_out: self.policy_path.clone(),
+            curve_out: Some(p.dir.join("curve.csv")),
+            checkpoint: Some(self.checkpoint.clone()),
+            checkpoint_every: a.checkpoint_every,
+            resume,
+            timeout_ms: 30_000,
+        };
+        let mut c = process("learner")?;
+        c.args(args.to_args()).stdout(Stdio::piped()).stderr(Stdio::piped());
+        Ok(c)
+    }
+
+    /// A new process of follower `k`, with a sender number of its own.
+    fn follower_cmd(&mut self, k: u32) -> Result<Command> {
+        let sender = messages::reliable::new_sender_id();
+        self.follower_processes.push(FollowerProcess { follower: k, sender, died_at_s: None });
+        let args = follower_process::cli::Args::training(self.run.clone(), k, sender, self.a.deterministic);
+        let mut c = process("follower")?;
+        c.args(args.to_args()).stdout(Stdio::piped());
+        Ok(c)
+    }
+
+    /// Simulator, learner, leader and followers, in this order (the flock's indices).
+    fn start(&mut self) -> Result<Flock> {
+        let mut flock = Flock(Vec::new());
+        flock.spawn("simulator", &mut self.simulator_cmd()?)?;
+        self.sim_out = Some(collect_stdout(&mut flock.0[0].1));
+        flock.spawn("learner", &mut self.learner_cmd(self.p.resume)?)?;
+        forward_learner_stderr(&mut flock.0[1].1, self.progress.clone());
+        flock.spawn("leader", &mut self.leader_cmd()?)?;
+        for k in 1..=self.p.followers as u32 {
+            let mut c = self.follower_cmd(k)?;
+            flock.spawn(&format!("follower {k}"), &mut c)?;
+        }
+        self.restarts = vec![0; flock.0.len()];
+        let mode = if self.a.deterministic { "deterministic" } else { "free running" };
+        eprintln!(
+            "train {}: simulator, leader, learner and {} follower process(es) ({mode}), {} world episode(s), run id {}",
+            self.p.method, self.p.followers, self.p.world_episodes, self.run.run_id
+        );
+        Ok(flock)
+    }
+
+    /// Until the simulator has flown every episode: starts again what dies (not in
+    /// deterministic mode), stops everything on Ctrl-C, shows the progress.
+    fn supervise(&mut self, flock: &mut Flock) -> Result<std::process::ExitStatus> {
+        let done_before = self.p.first_world_episode * self.p.followers;
+        let mut finished = vec![false; flock.0.len()];
+        loop {
+            if interrupt::requested() {
+                stop_on_interrupt(flock, self.p, &self.checkpoint);
+            }
+            if let Some(s) = flock.0[0].1.try_wait()? {
+                return Ok(s);
+            }
+            for i in 1..flock.0.len() {
+                if finished[i] {
+                    continue;
+                }
+                let Some(status) = flock.0[i].1.try_wait()? else { continue };
+                if status.success() {
+                    // It saw the simulator's final state (a process exits cleanly only then);
+                    // the simulator itself may take a moment longer to exit.
+                    finished[i] = true;
+                    continue;
+                }
+                self.restart(flock, i, status)?;
+            }
+            if let Ok(pr) = self.progress.lock() {
+                self.bar.update(pr.episodes.max(done_before), &pr.message);
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    /// Starts process `i` again after it died with `status` (a learner from the run's
+    /// checkpoint, a follower as a new sender), or gives up.
+    fn restart(&mut self, flock: &mut Flock, i: usize, status: std::process::ExitStatus) -> Result<()> {
+        let name = flock.0[i].0.clone();
+        if self.a.deterministic {
+            bail!("the {name} died ({status}): a deterministic run cannot go on without it");
+        }
+        if self.restarts[i] == MAX_RESTARTS {
+            bail!("the {name} died {} times; giving up", MAX_RESTARTS + 1);
+        }
+        self.restarts[i] += 1;
+        let mut cmd = match name.as_str() {
+            "learner" => self.learner_cmd(self.checkpoint.exists())?,
+            "leader" => self.leader_cmd()?,
+            f => {
+                let k: u32 = f.trim_start_matches("follower ").parse()?;
+                // The newest process of follower k is the one that died.
+                if let Some(dead) = self.follower_processes.iter_mut().rev().find(|p| p.follower == k) {
+                    dead.died_at_s = Some(self.started.elapsed().as_secs_f64());
+                }
+                self.follower_cmd(k)?
+            }
+        };
+        eprintln!("flock: the {name} died ({status}); starting it again ({} of {MAX_RESTARTS})", self.restarts[i]);
+        // Its ports would count against the services' limits until removed.
+        messages::Bus::clean_dead_nodes();
+        flock.replace(i, &mut cmd)?;
+        if name == "learner" {
+            forward_learner_stderr(&mut flock.0[i].1, self.progress.clone());
+        }
+        Ok(())
+    }
+
+    /// The reports read, every transition accounted for, the policy evaluated, the summary
+    /// written; fails unless the counts add up.
+    fn summarize(&self, flock: &Flock, outs: &[String], sim_out: &str) -> Result<()> {
+        let (a, p, n) = (self.a, self.p, self.p.followers);
+        let learner_report: LearnerReport =
+            serde_json::from_str(outs[0].trim()).context("cannot read the learner's report")?;
+        let followers: Vec<FollowerReport> = outs[2..]
+            .iter()
+            .map(|o| serde_json::from_str(o.trim()))
+            .collect::<Result<_, _>>()
+            .context("follower reports")?;
+        // The learner's counter is cumulative over the run; this invocation's share:
+        let received = learner_report.transitions.saturating_sub(p.transitions_before);
+        let rejected = learner_report.rejected();
+        let accounts = account(&self.follower_processes, &followers, &learner_report);
+        let total = |f: fn(&FollowerAccount) -> u64| accounts.iter().map(f).sum::<u64>();
+        let (sent, dropped) = (total(|a| a.sent), total(|a| a.dropped));
+        let lost_with_followers = total(|a| a.untaken_at_exit + a.lost_with_killed_processes);
+        // Whatever else is missing went with a killed learner (0 while the outboxes held it).
+        let lost_with_learners = sent.saturating_sub(received + rejected + dropped + lost_with_followers);
+        let seconds = self.started.elapsed().as_secs_f64();
+        let simulator = match serde_json::from_str::<simulator_process::SimReport>(sim_out.trim()) {
+            Ok(r) => serde_json::json!({ "g_ave": r.g_ave, "steps": r.steps, "missed": r.missed }),
+            Err(_) => serde_json::Value::Null,
+        };
+        let names: Vec<&str> = flock.0.iter().map(|(n, _)| n.as_str()).collect();
+        let restarted: serde_json::Map<String, serde_json::Value> = names
+            .iter()
+            .zip(&self.restarts)
+            .filter(|(_, r)| **r > 0)
+            .map(|(n, r)| (n.to_string(), (*r).into()))
+            .collect();
+        let died: Vec<serde_json::Value> = self
+            .follower_processes
+            .iter()
+            .filter_map(|f| {
+                f.died_at_s.map(|t| serde_json::json!({"follower": f.follower, "sender": f.sender, "died_at_s": t}))
+            })
+            .collect();
+        let summary = serde_json::json!({
+            "method": p.method.name(),
+            "seed": p.seed,
+            "mode": if a.deterministic { "processes, deterministic" } else { "processes" },
+            "follower_processes": n,
+            "episodes": learner_report.episodes,
+            "budget_episodes": p.episodes,
+            "updates": learner_report.updates,
+            "seconds": seconds,
+            "restarts": restarted,
+            "followers_died": died,
+            "learner": learner_report,
+            "followers": followers,
+            "simulator": simulator,
+            "transitions_per_follower": accounts,
+            "transitions_sent": sent,
+            "transitions_dropped": dropped,
+            "transitions_received": received,
+            "transitions_rejected": rejected,
+            "transitions_lost_with_killed_followers": lost_with_followers,
+            "transitions_lost_with_killed_learners": lost_with_learners,
+        });
+        evaluate_into_summary(&p.cfg.sim(), &self.policy_path, &p.dir, n as usize, summary)?;
+        println!("processes   simulator, leader, learner, {n} follower(s); {seconds:.1} s");
+        println!(
+            "transitions {sent} sent, {received} inserted by the learner, {rejected} rejected, {dropped} dropped (outbox full), \
+             {lost_with_followers} lost with killed followers, {lost_with_learners} lost with killed learners"
+        );
+        if !restarted.is_empty() {
+            println!("restarts    {}", serde_json::Value::Object(restarted));
+        }
+        // Every transition sent is accounted for: inserted, refused, dropped from a full outbox,
+        // or gone with a follower that died holding it. A killed learner costs nothing: the
+        // followers hold what it had not yet written into a checkpoint.
+        ensure!(
+            lost_with_learners == 0 && sent == received + rejected + dropped + lost_with_followers,
+            "{} transition(s) sent are unaccounted for",
+            sent.abs_diff(received + rejected + dropped + lost_with_followers)
+        );
+        Ok(())
+    }
 }
