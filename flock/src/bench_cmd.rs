@@ -127,7 +127,7 @@ fn marked(id: u32, step: u32, stamp: u64, version: u64, episode: u64) -> Transit
 }
 
 /// p50 and p99 of nanosecond samples, in microseconds.
-#[derive(Debug, Clone, Copy, serde::Serialize)]
+#[derive(Debug, Clone, Copy, serde::Serialize, serde::Deserialize)]
 pub struct Latency {
     pub samples: usize,
     pub p50_us: f64,
@@ -408,13 +408,8 @@ fn push_figure(n: u32, count: u64, gap_us: u64, t: &Topology) -> Result<Pushed> 
     }
     let span = first.map_or(0.0, |f| (last - f).as_secs_f64());
     let outs = stage.finish()?;
-    let report: serde_json::Value = serde_json::from_str(outs[0].trim()).context("a peer's report")?;
-    let send_call: Latency = Latency {
-        samples: report["samples"].as_u64().unwrap_or(0) as usize,
-        p50_us: report["p50_us"].as_f64().unwrap_or(f64::NAN),
-        p99_us: report["p99_us"].as_f64().unwrap_or(f64::NAN),
-        max_us: report["max_us"].as_f64().unwrap_or(f64::NAN),
-    };
+    // A peer prints the cost of its send calls as one Latency (JSON).
+    let send_call: Latency = serde_json::from_str(outs[0].trim()).context("a peer's report")?;
     let per_second = if span > 0.0 { (want - 1) as f64 / span } else { f64::NAN };
     Ok(Pushed { latency: Latency::of(lat)?, send_call, per_second })
 }

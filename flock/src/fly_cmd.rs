@@ -108,8 +108,8 @@ impl Flock {
     }
 
     /// Waits (up to `grace` in all) for every child but the first to exit successfully,
-    /// returning their standard output.
-    pub fn wait_rest(&mut self, grace: Duration) -> Result<Vec<String>> {
+    /// returning each one's name and standard output.
+    pub fn wait_rest(&mut self, grace: Duration) -> Result<Vec<(String, String)>> {
         let deadline = Instant::now() + grace;
         let mut outs = Vec::new();
         for (name, c) in self.0.iter_mut().skip(1) {
@@ -126,7 +126,7 @@ impl Flock {
                 use std::io::Read;
                 o.read_to_string(&mut out)?;
             }
-            outs.push(out);
+            outs.push((name.clone(), out));
         }
         Ok(outs)
     }

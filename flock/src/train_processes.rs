@@ -466,15 +466,16 @@ impl<'a> Supervisor<'a> {
 
     /// The reports read, every transition accounted for, the policy evaluated, the summary
     /// written; fails unless the counts add up.
-    fn summarize(&self, flock: &Flock, outs: &[String], sim_out: &str) -> Result<()> {
+    fn summarize(&self, flock: &Flock, outs: &[(String, String)], sim_out: &str) -> Result<()> {
         let (a, p, n) = (self.a, self.p, self.p.followers);
+        let learner_out = outs.iter().find(|(name, _)| name == "learner").map(|(_, o)| o.as_str()).unwrap_or("");
         let learner_report: LearnerReport =
-            serde_json::from_str(outs[0].trim()).context("cannot read the learner's report")?;
-        let followers: Vec<FollowerReport> = outs[2..]
+            serde_json::from_str(learner_out.trim()).context("cannot read the learner's report")?;
+        let followers: Vec<FollowerReport> = outs
             .iter()
-            .map(|o| serde_json::from_str(o.trim()))
-            .collect::<Result<_, _>>()
-            .context("follower reports")?;
+            .filter(|(name, _)| name.starts_with("follower "))
+            .map(|(name, o)| serde_json::from_str(o.trim()).with_context(|| format!("the {name}'s report")))
+            .collect::<Result<_>>()?;
         // The learner's counter is cumulative over the run; this invocation's share:
         let received = learner_report.transitions.saturating_sub(p.transitions_before);
         let rejected = learner_report.rejected();
