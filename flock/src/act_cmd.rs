@@ -8,6 +8,7 @@ use anyhow::{Context, Result, ensure};
 use follower::PolicyKind;
 use std::io::{BufRead, Write};
 
+/// The flags of `flock act`.
 #[derive(Debug, clap::Args)]
 pub struct ActArgs {
     /// A policy file of `flock train`.
@@ -18,6 +19,7 @@ pub struct ActArgs {
     pub config: Option<std::path::PathBuf>,
 }
 
+/// Reads observations until end of input and prints the actor's answer to each.
 pub fn run(a: ActArgs) -> Result<()> {
     let cfg = crate::cli::load_config(a.config.as_ref())?.sim();
     ensure!(a.policy.exists(), "{} does not exist", a.policy.display());

@@ -37,6 +37,7 @@ use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicU16, Ordering};
 use std::time::{Duration, Instant};
 
+/// The benchmarks of `flock bench`.
 #[derive(Debug, clap::Subcommand)]
 pub enum Bench {
     /// Transition push and weights latency between processes over iceoryx2.
@@ -46,6 +47,7 @@ pub enum Bench {
     Peer(PeerArgs),
 }
 
+/// The flags of `flock bench transport`.
 #[derive(Debug, clap::Args)]
 pub struct TransportArgs {
     /// Follower processes for the many-follower figures.
@@ -72,12 +74,14 @@ pub struct TransportArgs {
     pub json: bool,
 }
 
+/// Where the learner's other host is (`--across`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Across {
     /// Two network namespaces on this machine joined by a veth pair (needs root).
     Veth,
 }
 
+/// What a `flock bench peer` follower does.
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
 pub enum Role {
     /// Pushes transitions.
@@ -86,6 +90,7 @@ pub enum Role {
     Weights,
 }
 
+/// The flags of the hidden `flock bench peer` (the driver spells them).
 #[derive(Debug, clap::Args)]
 pub struct PeerArgs {
     #[arg(long)]
@@ -129,9 +134,13 @@ fn marked(id: u32, step: u32, stamp: u64, version: u64, episode: u64) -> Transit
 /// p50 and p99 of nanosecond samples, in microseconds.
 #[derive(Debug, Clone, Copy, serde::Serialize)]
 pub struct Latency {
+    /// Samples measured.
     pub samples: usize,
+    /// Median, microseconds.
     pub p50_us: f64,
+    /// 99th percentile, microseconds.
     pub p99_us: f64,
+    /// Largest sample, microseconds.
     pub max_us: f64,
 }
 
@@ -144,6 +153,7 @@ impl Latency {
     }
 }
 
+/// Runs one benchmark (the driver, or a peer the driver started).
 pub fn run(b: Bench) -> Result<()> {
     match b {
         Bench::Transport(a) => transport(a),

@@ -11,6 +11,7 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 
+/// The `flock` command line.
 #[derive(Debug, Parser)]
 #[command(
     name = "flock",
@@ -21,10 +22,12 @@ reinforcement learning (CACER, Wang et al., ACML 2019). One leader flies its own
 each follower picks a roll-angle setpoint once per second to stay 40-65 m from it."
 )]
 pub struct Cli {
+    /// The subcommand to run.
     #[command(subcommand)]
     pub command: Command,
 }
 
+/// The subcommands of `flock`.
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Fly episodes with a chosen follower policy and write one CSV row per UAV per control step.
@@ -41,6 +44,7 @@ pub enum Command {
     Fly(crate::fly_cmd::FlyArgs),
     /// The paper's experiments.
     Experiment {
+        /// Which experiment.
         #[command(subcommand)]
         which: crate::experiment_cmd::Experiment,
     },
@@ -52,11 +56,13 @@ pub enum Command {
     Act(crate::act_cmd::ActArgs),
     /// The JSBSim 6-DoF plant over MAVLink: measure it and fit the kinematic model to it.
     Plant {
+        /// What to do with the plant.
         #[command(subcommand)]
         which: crate::plant_cmd::PlantCommand,
     },
     /// Benchmarks that need real processes (the others are `cargo bench` targets).
     Bench {
+        /// Which benchmark.
         #[command(subcommand)]
         which: crate::bench_cmd::Bench,
     },
@@ -76,6 +82,7 @@ pub enum Command {
 /// The one seed-family argument of every command (the simulator process's too).
 pub use simulator_process::cli::FamilyArg;
 
+/// The flags of `flock rollout`.
 #[derive(Debug, clap::Args)]
 pub struct RolloutArgs {
     /// Number of followers (UAV ids 1..=N; the leader is UAV 0).

@@ -5,6 +5,7 @@ use follower::PolicyKind;
 use learner::eval::{TEST_EPISODES, evaluate};
 use std::path::PathBuf;
 
+/// The flags of `flock eval`.
 #[derive(Debug, clap::Args)]
 pub struct EvalArgs {
     /// A policy file (from `flock train`), or `imitation` (copies the leader's setpoint and
@@ -19,6 +20,8 @@ pub struct EvalArgs {
     pub config: Option<PathBuf>,
 }
 
+/// Evaluates the policy on test seeds 0..episodes and prints G_Ave, Var and the fraction of
+/// steps in the band.
 pub fn run(a: EvalArgs) -> Result<()> {
     let sim = crate::cli::load_config(a.config.as_ref())?.sim();
     let policy = PolicyKind::parse_or_load(&a.policy, &sim)?;

@@ -14,8 +14,10 @@ use std::path::{Path, PathBuf};
 /// Default training budget per method and seed: fits the whole default comparison in
 /// under 15 minutes on 2 cores (BENCHMARKS.md has the measured rates).
 pub const DEFAULT_EPISODES: u64 = 3000;
+/// Default seeds per learning method: 0, 1 and 2.
 pub const DEFAULT_SEEDS: u64 = 3;
 
+/// The experiments of `flock experiment`.
 #[derive(Debug, clap::Subcommand)]
 pub enum Experiment {
     /// Train every method, evaluate each with the Table 2 protocol, print a table shaped like
@@ -30,6 +32,7 @@ pub enum Experiment {
     Ablations(AblationsArgs),
 }
 
+/// The flags of `flock experiment ablations`.
 #[derive(Debug, clap::Args)]
 pub struct AblationsArgs {
     /// Folder of variants (*.toml, each opening with a comment that says what it changes).
@@ -41,6 +44,7 @@ pub struct AblationsArgs {
     /// The method to ablate.
     #[arg(long, default_value = "cacer-dp")]
     pub method: String,
+    /// Episodes, seeds, workers and checkpoints of every variant.
     #[command(flatten)]
     pub budget: BudgetArgs,
     /// Run folder [default: runs/ablations-<UTC time>]; one sub-folder per variant, each
@@ -80,6 +84,7 @@ impl BudgetArgs {
     }
 }
 
+/// The flags of `flock experiment readings`.
 #[derive(Debug, clap::Args)]
 pub struct ReadingsArgs {
     /// Folder of reading files (*.toml, each opening with a comment that says what it reads).
@@ -90,8 +95,10 @@ pub struct ReadingsArgs {
     pub out: Option<PathBuf>,
 }
 
+/// The flags of `flock experiment table2`.
 #[derive(Debug, clap::Args)]
 pub struct Table2Args {
+    /// Episodes, seeds, workers and checkpoints of every method.
     #[command(flatten)]
     pub budget: BudgetArgs,
     /// Methods to compare (comma-separated) [default: all six].
@@ -107,6 +114,7 @@ pub struct Table2Args {
     pub out: Option<PathBuf>,
 }
 
+/// Runs one experiment, printing its table and writing its run folder.
 pub fn run(which: Experiment) -> Result<()> {
     match which {
         Experiment::Table2(a) => table2(a),

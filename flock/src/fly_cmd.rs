@@ -11,6 +11,7 @@ use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+/// The flags of `flock fly`.
 #[derive(Debug, clap::Args)]
 pub struct FlyArgs {
     /// Follower policy: a policy file from `flock train`, or imitation, random, hold.
@@ -57,7 +58,6 @@ pub struct FlyArgs {
     pub no_record: bool,
 }
 
-/// A run id no other run on this machine has: the prefix, this process id, and the time.
 /// Where `flock fly`'s followers start.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum FlyStart {
@@ -69,6 +69,7 @@ pub enum FlyStart {
     AtLeader,
 }
 
+/// A run id no other run on this machine has: the prefix, this process id, and the time.
 pub fn new_run_id(prefix: &str) -> String {
     let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.subsec_nanos());
     format!("{prefix}-{}-{nanos}", std::process::id())
@@ -143,6 +144,8 @@ impl Drop for Flock {
     }
 }
 
+/// Starts the flock's processes, waits for the simulator's report, and prints it (or its
+/// summary); a recording and a run folder unless `--no-record`.
 pub fn run(a: FlyArgs) -> Result<()> {
     let cfg = crate::cli::load_config(a.config.as_ref())?.sim();
     // Check everything before starting anything.

@@ -30,6 +30,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+/// What flies on this host (`--role`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Role {
     /// Leader and followers on this host (shared memory between them).
@@ -40,11 +41,13 @@ pub enum Role {
     Followers,
 }
 
+/// The flags of `flock plant formation`.
 #[derive(Debug, clap::Args)]
 pub struct FormationArgs {
     /// What flies on this host.
     #[arg(long, value_enum, default_value_t = Role::Both)]
     pub role: Role,
+    /// Follower processes, one plant each (UAV ids 1..=N).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=8))]
     pub followers: u32,
     /// Follower policy: a policy file, or imitation, random, hold:<deg>.
@@ -108,6 +111,7 @@ fn placement(cfg: &SimConfig, followers: u32, id: u32, start_ahead: f64) -> (f64
     (north, start_ahead * cfg.mdp.d2_m, 100.0 + 30.0 * id as f64)
 }
 
+/// Flies the formation (this host's part of it) and writes the run folder.
 pub fn run(a: FormationArgs) -> Result<()> {
     let cfg = crate::cli::load_config(a.config.as_ref())?.sim();
     ensure!(a.speedup.is_finite() && (0.1..=50.0).contains(&a.speedup), "--speedup must be 0.1-50");

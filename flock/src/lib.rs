@@ -1,5 +1,6 @@
 //! The library behind the `flock` command, so that tests and other tools can run
 //! every subcommand in-process.
+#![warn(missing_docs)]
 
 pub mod act_cmd;
 pub mod bench_cmd;

@@ -21,10 +21,13 @@ pub fn ip(args: &[&str]) -> bool {
     Command::new("ip").args(args).stdout(Stdio::null()).stderr(Stdio::null()).status().is_ok_and(|s| s.success())
 }
 
+/// Why the two hosts cannot be made.
 #[derive(Debug, thiserror::Error)]
 pub enum NetnsError {
+    /// No namespaces on this machine: not root, or no iproute2.
     #[error("cannot create network namespaces here (needs root and iproute2: `ip netns add` failed)")]
     Unavailable,
+    /// An `ip` command of the setup failed (its arguments).
     #[error("setting up the namespaces failed at `ip {0}`")]
     Setup(String),
 }

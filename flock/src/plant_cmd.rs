@@ -10,6 +10,7 @@ use simulator::SimConfig;
 use std::io::Write;
 use std::path::PathBuf;
 
+/// The subcommands of `flock plant`.
 #[derive(Debug, clap::Subcommand)]
 pub enum PlantCommand {
     /// Measure the plant's straight-flight airspeed and roll step response; fit the model.
@@ -24,6 +25,7 @@ pub enum PlantCommand {
     Formation(crate::formation_cmd::FormationArgs),
 }
 
+/// The flags of `flock plant fly`.
 #[derive(Debug, clap::Args)]
 pub struct FlyArgs {
     /// Follower policy: a policy file, or imitation, random, hold:<deg>.
@@ -32,6 +34,7 @@ pub struct FlyArgs {
     /// Leader mission: random (the paper's random roll commands) or racetrack.
     #[arg(long, default_value = "random")]
     pub mission: String,
+    /// Followers, one plant each (UAV ids 1..=N).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=8))]
     pub followers: u32,
     /// Control steps (one control period each).
@@ -44,6 +47,7 @@ pub struct FlyArgs {
     /// How far behind the leader the followers start, in outer band radii.
     #[arg(long, default_value_t = 1.5)]
     pub start_behind: f64,
+    /// Test seed of the flight: the leader's random roll commands, a random policy's draws.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Output folder [default: runs/plant-fly-<time>].
@@ -51,6 +55,7 @@ pub struct FlyArgs {
     pub out: Option<PathBuf>,
 }
 
+/// The flags of `flock plant measure`.
 #[derive(Debug, clap::Args)]
 pub struct MeasureArgs {
     /// Output folder [default: runs/plant-<time>].
@@ -67,6 +72,7 @@ pub struct MeasureArgs {
     pub python: String,
 }
 
+/// Runs one plant subcommand.
 pub fn run(c: PlantCommand) -> Result<()> {
     match c {
         PlantCommand::Measure(a) => measure_cmd(a),

@@ -24,11 +24,15 @@ use vehicle::{Handshake, LinkConfig, Pilot};
 /// What to fly on the plant.
 #[derive(Debug, Clone)]
 pub struct PlantFlight {
+    /// Followers, 1 to 8 (UAV ids 1..=N).
     pub followers: usize,
     /// Control steps.
     pub steps: u32,
+    /// The followers' policy.
     pub policy: PolicyKind,
+    /// The leader's mission.
     pub mission: MissionKind,
+    /// Test seed of the flight: the leader's random roll commands, a random policy's draws.
     pub seed: u64,
     /// How far behind the leader each follower starts, in band outer radii (d2).
     pub start_behind_d2: f64,
@@ -149,8 +153,11 @@ pub fn fly(
 /// mean cost per step (-g, Eq. 5) and each follower's last distance.
 #[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct StationScore {
+    /// Share of follower decisions taken with d1 <= rho <= d2, in [0, 1].
     pub in_band_fraction: f64,
+    /// Mean cost per follower step (-g of Eq. 5).
     pub mean_cost_per_step: f64,
+    /// Each follower's distance rho to the leader at the last step (m), by id - 1.
     pub final_rho_m: Vec<f64>,
     #[serde(skip)]
     in_band: u64,
@@ -161,6 +168,7 @@ pub struct StationScore {
 }
 
 impl StationScore {
+    /// Counts one control step's followers.
     pub fn add(&mut self, cfg: &SimConfig, f: &Frame) {
         for u in f.uavs.iter().filter(|u| u.id > 0) {
             if let Some(s) = &u.station {

@@ -12,6 +12,7 @@ use plots::{Band, Chart, Figure, Line};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+/// The flags of `flock plot`.
 #[derive(Debug, clap::Args)]
 pub struct PlotArgs {
     /// A run folder (curve.csv / curves.csv, flight.csv), or one of those files.
@@ -21,24 +22,32 @@ pub struct PlotArgs {
     pub out: Option<PathBuf>,
 }
 
+/// File stem of Figure 4 (training curves), `.png` and `.svg`.
 pub const FIGURE4: &str = "figure4-training-curves";
+/// File stem of Figure 5 (trajectories).
 pub const FIGURE5: &str = "figure5-trajectories";
+/// File stem of Figure 6 (g, rho and z3 over time).
 pub const FIGURE6: &str = "figure6-station-keeping";
 
 /// What the figures need to know of the run's configuration.
 #[derive(Debug, Clone, Copy)]
 pub struct PlotConfig {
+    /// Control period T (s): the time axis of Figures 5 and 6.
     pub control_period_s: f64,
+    /// Inner radius d1 of the band (m), drawn in Figure 6.
     pub d1_m: f64,
+    /// Outer radius d2 of the band (m), drawn in Figure 6.
     pub d2_m: f64,
 }
 
 impl PlotConfig {
+    /// The values of a run's simulator configuration.
     pub fn of(cfg: &simulator::SimConfig) -> PlotConfig {
         PlotConfig { control_period_s: cfg.uav.control_period_s, d1_m: cfg.mdp.d1_m, d2_m: cfg.mdp.d2_m }
     }
 }
 
+/// Draws every figure the files found allow, and prints where each went.
 pub fn run(a: PlotArgs) -> Result<()> {
     let (dir, files) = if a.path.is_dir() {
         let found: Vec<PathBuf> =

@@ -5,6 +5,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use std::io::IsTerminal;
 use std::time::{Duration, Instant};
 
+/// A progress report of one long job on standard error: a bar or periodic lines.
 pub struct Reporter {
     bar: Option<ProgressBar>,
     label: String,
@@ -77,6 +78,7 @@ impl Reporter {
         }
     }
 
+    /// Ends the report with `msg` (on a terminal, the bar stays with it).
     pub fn finish(&self, msg: &str) {
         match &self.bar {
             Some(b) => b.finish_with_message(msg.to_string()),

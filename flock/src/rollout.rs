@@ -13,24 +13,37 @@ use recording::{Frame, Recorder};
 use simulator::{EpisodeId, Family, SimConfig, Start, World};
 use std::io::Write;
 
+/// Where the followers start (`--start`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum StartChoice {
+    /// At the leader's state for imitation (the paper's test protocol), random otherwise.
     Auto,
+    /// Offset in +-100 m, heading within +-45 deg of the leader's.
     Random,
+    /// At the leader's state.
     AtLeader,
 }
 
+/// What `flock rollout` flies.
 #[derive(Debug, Clone)]
 pub struct RolloutOptions {
+    /// Followers per episode (UAV ids 1..=N; the leader is UAV 0).
     pub followers: usize,
+    /// Episodes to fly.
     pub episodes: u64,
+    /// Run seed (training) or first test seed: episode e uses test seed `seed + e`.
     pub seed: u64,
+    /// Which seed family the episodes come from.
     pub family: Family,
+    /// The followers' policy.
     pub policy: PolicyKind,
+    /// The leader's mission.
     pub mission: MissionKind,
+    /// Where the followers start.
     pub start: StartChoice,
 }
 
+/// The first line of the table: one column per field of a row (degrees, metres, m/s).
 pub const CSV_HEADER: &str = "episode,step,uav,role,x_m,y_m,psi_deg,phi_deg,roll_setpoint_deg,airspeed_m_s,\
 z1_m,z2_m,z3_deg,z4_deg,z5_deg,z6_deg,rho_m,g";
 

@@ -14,6 +14,7 @@ use std::path::{Path, PathBuf};
 /// Training budget when --episodes is not given.
 pub const DEFAULT_EPISODES: u64 = 2000;
 
+/// The flags of `flock train`.
 #[derive(Debug, clap::Args)]
 pub struct TrainArgs {
     /// Learning method: cacla, cacer, cacer-p, cacer-dp, ddpg.
@@ -70,6 +71,8 @@ pub struct TrainArgs {
     pub envs: u64,
 }
 
+/// Trains as the flags say (over processes unless `--in-process`), evaluates the policy,
+/// and leaves everything in the run folder.
 pub fn run(a: TrainArgs) -> Result<()> {
     if !a.in_process {
         return crate::train_processes::run(a);

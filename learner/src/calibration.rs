@@ -46,14 +46,28 @@ pub fn paper_imitation() -> (f64, f64) {
         .expect("Table 2 has an Imitation row")
 }
 
+/// Why the readings could not be scored.
 #[derive(Debug, thiserror::Error)]
 pub enum CalibrationError {
+    /// The readings directory cannot be read.
     #[error("cannot list the readings in {path}")]
-    List { path: String, source: std::io::Error },
+    List {
+        /// The directory.
+        path: String,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The directory holds no `*.toml` file (the directory).
     #[error("no reading (*.toml) in {0}")]
     Empty(String),
+    /// A reading that does not load as a run configuration.
     #[error("reading {path}")]
-    Config { path: String, source: RunConfigError },
+    Config {
+        /// The file.
+        path: String,
+        /// What is wrong with it (unreadable, not TOML, an invalid value).
+        source: RunConfigError,
+    },
 }
 
 /// The `*.toml` files of `dir`, sorted by name.
@@ -107,12 +121,16 @@ pub fn score(sim: &SimConfig) -> (EvalResult, EvalResult) {
 /// One configuration file of a reading or a variant: its name (the file's stem), what it
 /// reads (its opening comment's first sentence) and the configuration it resolves to.
 pub struct Variant {
+    /// The file's stem (`eta-psi-0.1-rad-s`).
     pub name: String,
+    /// The file's opening comment, first sentence: what it reads.
     pub summary: String,
+    /// The run configuration it resolves to (with the files it `extends` laid under it).
     pub config: RunConfig,
 }
 
 impl Variant {
+    /// Reads and resolves one file; an unreadable one is a [`CalibrationError::Config`] too.
     pub fn read(path: &Path) -> Result<Variant, CalibrationError> {
         let config = |source| CalibrationError::Config { path: path.display().to_string(), source };
         let text = std::fs::read_to_string(path)

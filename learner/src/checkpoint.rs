@@ -9,24 +9,46 @@ use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
+/// The `format` metadata of every flock checkpoint.
 pub const CHECKPOINT_FORMAT: &str = "flock-checkpoint";
 /// Version 2: the one learner core's named records (`learner.run`, `learner.counters`, a
 /// section per feed). Version 1 is still read (`learner_core::legacy`).
 pub const CHECKPOINT_VERSION: &str = "2";
 const OLDER_VERSIONS_READ: [&str; 1] = ["1"];
 
+/// Why a checkpoint cannot be read, written or used.
 #[derive(Debug, thiserror::Error)]
 pub enum CheckpointError {
+    /// The file cannot be read.
     #[error("cannot read checkpoint {path}")]
-    Read { path: String, source: std::io::Error },
+    Read {
+        /// The checkpoint file.
+        path: String,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The file cannot be written.
     #[error("cannot write checkpoint {path}")]
-    Write { path: String, source: std::io::Error },
+    Write {
+        /// The checkpoint file.
+        path: String,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// Not a safetensors file of [`CHECKPOINT_FORMAT`], or of a version this build does not read.
     #[error("not a flock checkpoint: {0}")]
     Format(String),
+    /// An entry this method or feed needs is not there (its name).
     #[error("checkpoint lacks {0}")]
     Missing(String),
+    /// An entry that is there but cannot be used.
     #[error("checkpoint entry {name}: {message}")]
-    Invalid { name: String, message: String },
+    Invalid {
+        /// The entry (array or metadata key).
+        name: String,
+        /// What is wrong with it.
+        message: String,
+    },
 }
 
 impl CheckpointError {
@@ -54,23 +76,29 @@ fn bytes_of<T: Copy, const N: usize>(v: &[T], to: impl Fn(T) -> [u8; N]) -> Vec<
 }
 
 impl Checkpoint {
+    /// An empty checkpoint, to fill with the `put_*` methods.
     pub fn new() -> Self {
         Self::default()
     }
 
+    /// Stores an f32 array under `name` (replacing any of that name).
     pub fn put_f32(&mut self, name: &str, v: &[f32]) {
         self.arrays.insert(name.into(), Array::F32(v.to_vec()));
     }
+    /// Stores an f64 array under `name`.
     pub fn put_f64(&mut self, name: &str, v: &[f64]) {
         self.arrays.insert(name.into(), Array::F64(v.to_vec()));
     }
+    /// Stores a u64 array under `name`.
     pub fn put_u64(&mut self, name: &str, v: &[u64]) {
         self.arrays.insert(name.into(), Array::U64(v.to_vec()));
     }
+    /// Stores a metadata string under `name`.
     pub fn put_meta(&mut self, name: &str, value: impl ToString) {
         self.meta.insert(name.into(), value.to_string());
     }
 
+    /// Array `name`: missing or of another dtype is an error.
     pub fn f32(&self, name: &str) -> Result<&[f32], CheckpointError> {
         match self.arrays.get(name) {
             Some(Array::F32(v)) => Ok(v),
@@ -78,6 +106,7 @@ impl Checkpoint {
             None => Err(CheckpointError::Missing(name.into())),
         }
     }
+    /// Array `name`, as f64.
     pub fn f64(&self, name: &str) -> Result<&[f64], CheckpointError> {
         match self.arrays.get(name) {
             Some(Array::F64(v)) => Ok(v),
@@ -85,6 +114,7 @@ impl Checkpoint {
             None => Err(CheckpointError::Missing(name.into())),
         }
     }
+    /// Array `name`, as u64.
     pub fn u64(&self, name: &str) -> Result<&[u64], CheckpointError> {
         match self.arrays.get(name) {
             Some(Array::U64(v)) => Ok(v),
@@ -92,14 +122,16 @@ impl Checkpoint {
             None => Err(CheckpointError::Missing(name.into())),
         }
     }
+    /// Metadata `name`.
     pub fn meta(&self, name: &str) -> Result<&str, CheckpointError> {
         self.meta.get(name).map(String::as_str).ok_or_else(|| CheckpointError::Missing(format!("metadata {name}")))
     }
-    /// A metadata value parsed as `T`.
+    /// Whether array `name` is stored.
     pub fn has_array(&self, name: &str) -> bool {
         self.arrays.contains_key(name)
     }
 
+    /// Whether metadata `name` is stored.
     pub fn has_meta(&self, name: &str) -> bool {
         self.meta.contains_key(name)
     }
@@ -114,6 +146,7 @@ impl Checkpoint {
         serde_json::from_str(self.meta(name)?).map_err(|e| CheckpointError::invalid(name, e))
     }
 
+    /// A metadata value parsed as `T`.
     pub fn meta_parse<T: std::str::FromStr>(&self, name: &str) -> Result<T, CheckpointError> {
         self.meta(name)?
             .parse()
@@ -167,6 +200,7 @@ impl Checkpoint {
         self.put_u64(name, &v);
     }
 
+    /// The generator stored by [`Checkpoint::put_rng`], at the position it had.
     pub fn rng(&self, name: &str) -> Result<ChaCha8Rng, CheckpointError> {
         use rand::SeedableRng;
         let v = self.u64(name)?;
@@ -190,6 +224,7 @@ impl Checkpoint {
         self.put_u64(&format!("{prefix}.next"), &[r.next as u64]);
     }
 
+    /// A ring stored by [`Checkpoint::put_ring`].
     pub fn ring(&self, prefix: &str) -> Result<RingState, CheckpointError> {
         let name = format!("{prefix}.transitions");
         let flat = self.f32(&name)?;
@@ -207,6 +242,7 @@ impl Checkpoint {
         self.put_f64(&format!("{prefix}.max_priority"), &[p.max_priority]);
     }
 
+    /// A prioritised buffer stored by [`Checkpoint::put_prioritized`].
     pub fn prioritized(&self, prefix: &str) -> Result<PrioritizedState, CheckpointError> {
         let max = format!("{prefix}.max_priority");
         let max_priority = match self.f64(&max)? {
@@ -220,6 +256,7 @@ impl Checkpoint {
         })
     }
 
+    /// The safetensors file's bytes, with the format and its version in the metadata.
     pub fn to_bytes(&self) -> Result<Vec<u8>, CheckpointError> {
         let encoded: Vec<(String, Dtype, Vec<u8>, usize)> = self
             .arrays
@@ -244,6 +281,8 @@ impl Checkpoint {
         safetensors::serialize(views, &Some(meta)).map_err(|e| CheckpointError::Format(e.to_string()))
     }
 
+    /// Reads a checkpoint of this format, of version [`CHECKPOINT_VERSION`] or an older one it
+    /// still reads.
     pub fn from_bytes(bytes: &[u8]) -> Result<Self, CheckpointError> {
         let st = SafeTensors::deserialize(bytes).map_err(|e| CheckpointError::Format(format!("{e:?}")))?;
         let (_, header) = SafeTensors::read_metadata(bytes).map_err(|e| CheckpointError::Format(format!("{e:?}")))?;
@@ -288,6 +327,7 @@ impl Checkpoint {
         std::fs::rename(&tmp, path).map_err(werr)
     }
 
+    /// Reads the file at `path` (see [`Checkpoint::from_bytes`]).
     pub fn load(path: &Path) -> Result<Self, CheckpointError> {
         let bytes =
             std::fs::read(path).map_err(|source| CheckpointError::Read { path: path.display().to_string(), source })?;

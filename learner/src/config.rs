@@ -43,10 +43,13 @@ pub struct LearnerConfig {
     pub beta_start: f64,
     /// sigma, alpha, beta are multiplied by this every `decay_every_episodes` episodes ...
     pub decay: f64,
+    /// Follower-episodes between two decays (100).
     pub decay_every_episodes: u64,
     /// ... and never fall below these.
     pub sigma_min: f64,
+    /// Floor of the actor step size alpha.
     pub alpha_min: f64,
+    /// Floor of the critic step size beta.
     pub beta_min: f64,
 }
 
@@ -82,8 +85,11 @@ impl Default for LearnerConfig {
 #[derive(Debug, Clone, thiserror::Error)]
 #[error("learner.{key} = {value} is out of range: {allowed}")]
 pub struct InvalidHyperparameter {
+    /// The key under `[learner]`.
     pub key: &'static str,
+    /// The value given.
     pub value: String,
+    /// The range it must be in.
     pub allowed: String,
 }
 
@@ -102,6 +108,8 @@ fn finite_in(key: &'static str, v: f64, lo: f64, hi: f64, lo_open: bool) -> Resu
 }
 
 impl LearnerConfig {
+    /// Checks every hyperparameter's range (and capacity >= 2 x batch, so that D1 fits a
+    /// batch); methods are built only from a valid one.
     pub fn validate(&self) -> Result<(), InvalidHyperparameter> {
         if self.batch == 0 || self.batch > 65_536 {
             return Err(bad("batch", self.batch, "must be >= 1 and <= 65536"));

@@ -31,6 +31,7 @@ pub struct Curve {
 }
 
 impl Curve {
+    /// The closed blocks, oldest first.
     pub fn points(&self) -> &[CurvePoint] {
         &self.points
     }
@@ -59,6 +60,7 @@ impl Curve {
         self.block.clear();
     }
 
+    /// Stores the points and the block in progress (`curve.*`, `trainer.block`).
     pub fn save(&self, ck: &mut Checkpoint) {
         ck.put_u64("curve.episodes", &self.points.iter().map(|c| c.episodes).collect::<Vec<_>>());
         ck.put_u64("curve.updates", &self.points.iter().map(|c| c.updates).collect::<Vec<_>>());

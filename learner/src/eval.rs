@@ -9,12 +9,14 @@ use simulator::{EpisodeId, RandomLeader, SimConfig, Start, World};
 /// Test episodes of the protocol.
 pub const TEST_EPISODES: u64 = 100;
 
+/// A policy's row of Table 2 (the test protocol of SPEC.md).
 #[derive(Debug, Clone, PartialEq)]
 pub struct EvalResult {
     /// Eq. 15 over every step of every episode.
     pub g_ave: f64,
     /// Population variance of the per-episode mean rewards.
     pub var: f64,
+    /// Mean reward per step of each test episode, in test-seed order.
     pub episode_means: Vec<f64>,
     /// Fraction of follower steps that ended inside the band d1 <= rho <= d2.
     pub in_band: f64,

@@ -29,8 +29,10 @@ pub const PAPER_TABLE2: [(MethodKind, f64, f64); 6] = [
 /// The paper's budget: 50,000 episodes of 30 steps, one update per transition.
 pub const PAPER_EPISODES: u64 = 50_000;
 
+/// What the comparison runs and where it keeps its files.
 #[derive(Debug, Clone)]
 pub struct ExperimentOptions {
+    /// The methods to compare (Imitation is evaluated, not trained).
     pub methods: Vec<MethodKind>,
     /// Training episodes per learning method and seed.
     pub episodes: u64,
@@ -59,11 +61,17 @@ impl ExperimentOptions {
 /// One trained and evaluated (method, seed).
 #[derive(Debug, Clone)]
 pub struct JobResult {
+    /// The method trained (or, for Imitation, only evaluated).
     pub method: MethodKind,
+    /// Run seed of the training (Imitation: 0, its one job).
     pub seed: u64,
+    /// The trained policy's Table 2 row.
     pub eval: EvalResult,
+    /// The training curve (Figure 4); empty for Imitation.
     pub curve: Vec<CurvePoint>,
+    /// Learner updates run in training.
     pub updates: u64,
+    /// Seconds of training, across every resume of the job.
     pub train_seconds: f64,
     /// The job had finished in an earlier run of the experiment (its result.json was read).
     pub reused: bool,
@@ -72,26 +80,50 @@ pub struct JobResult {
 /// A row of the table: one method over all seeds.
 #[derive(Debug, Clone)]
 pub struct MethodSummary {
+    /// The method of the row.
     pub method: MethodKind,
+    /// Mean of the seeds' G_Ave (Eq. 15).
     pub g_ave_mean: f64,
     /// Sample standard deviation of G_Ave over seeds (0 for one seed).
     pub g_ave_std: f64,
+    /// Mean of the seeds' Var.
     pub var_mean: f64,
+    /// Mean of the seeds' fraction of follower steps inside the band d1 <= rho <= d2.
     pub in_band_mean: f64,
+    /// Seeds the row is over (1 for Imitation).
     pub seeds: usize,
 }
 
+/// Every job and the table over them.
 #[derive(Debug, Clone)]
 pub struct ExperimentResult {
+    /// Every job, in Table 2's row order, then by seed.
     pub jobs: Vec<JobResult>,
+    /// One row per method, in Table 2's row order.
     pub summary: Vec<MethodSummary>,
+    /// Wall-clock seconds of the whole experiment.
     pub wall_seconds: f64,
 }
 
 /// What a worker reports while it trains.
 pub enum Event {
-    Started { method: MethodKind, seed: u64 },
-    Progress { method: MethodKind, seed: u64, progress: Progress },
+    /// A worker took a job (also one whose result is already on disk).
+    Started {
+        /// The job's method.
+        method: MethodKind,
+        /// The job's seed.
+        seed: u64,
+    },
+    /// A trainer's progress, at most every 250 ms and at the end of its budget.
+    Progress {
+        /// The job's method.
+        method: MethodKind,
+        /// The job's seed.
+        seed: u64,
+        /// Where its training stands.
+        progress: Progress,
+    },
+    /// A job's result: trained and evaluated now, or read from disk.
     Finished(Box<JobResult>),
 }
 

@@ -40,8 +40,12 @@ impl Feed {
 /// What run a checkpoint belongs to (its metadata `learner.run`, JSON).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunRecord {
+    /// The loop that feeds the core; a resume needs the same one.
     pub feed: Feed,
+    /// The method trained.
     pub method: MethodKind,
+    /// Run seed: the streams of the network initialisation, the replay sampling and every
+    /// episode.
     pub seed: u64,
     /// Followers per world (ids 1..=followers).
     pub followers: usize,
@@ -100,18 +104,22 @@ impl LearnerCore {
         })
     }
 
+    /// What run this core belongs to.
     pub fn run(&self) -> &RunRecord {
         &self.run
     }
 
+    /// The simulator settings of the run (the training episode length closes follower-episodes).
     pub fn sim(&self) -> &SimConfig {
         &self.sim
     }
 
+    /// The hyperparameters it trains with.
     pub fn learner_config(&self) -> &LearnerConfig {
         &self.learn
     }
 
+    /// The method, with its networks and buffers.
     pub fn method(&self) -> &dyn Method {
         self.method.as_ref()
     }
@@ -121,6 +129,7 @@ impl LearnerCore {
         self.method.as_mut()
     }
 
+    /// Transitions, follower-episodes and update credit so far.
     pub fn counters(&self) -> &Counters {
         &self.counters
     }
@@ -130,6 +139,7 @@ impl LearnerCore {
         self.method.metrics().updates
     }
 
+    /// The training curve so far (a point per 100 follower-episodes).
     pub fn curve(&self) -> &Curve {
         &self.curve
     }

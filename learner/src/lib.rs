@@ -1,6 +1,7 @@
 //! The learning core: the six methods of the paper (CACLA, CACER, CACER-P, CACER-DP,
 //! DDPG, Imitation) over the `nn` networks and the `replay` buffers, the in-process
 //! trainer, the Table 2 evaluation, checkpoints and the paper's experiment.
+#![warn(missing_docs)]
 
 pub mod calibration;
 pub mod checkpoint;

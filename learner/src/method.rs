@@ -11,15 +11,23 @@ use std::str::FromStr;
 /// Which method: the names users type.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum MethodKind {
+    /// CACLA (Van Hasselt and Wiering): one tanh hidden layer of 32, no replay, one online
+    /// update per transition.
     Cacla,
+    /// CACER: Algorithm 1 + Algorithm 2, uniform replay D.
     Cacer,
+    /// CACER-P: CACER with proportional PER on one buffer (Eqs. 10 to 12).
     CacerP,
+    /// CACER-DP: Algorithm 1 + Algorithm 3, the double prioritised replay D1 and D2.
     CacerDp,
+    /// DDPG (Lillicrap et al.): critic Q(z, a), target networks, uniform replay.
     Ddpg,
+    /// Imitation: copies the leader's roll setpoint; learns nothing.
     Imitation,
 }
 
 impl MethodKind {
+    /// Every method, in the row order of Table 2.
     pub const ALL: [MethodKind; 6] = [
         MethodKind::Cacla,
         MethodKind::Imitation,
@@ -29,6 +37,7 @@ impl MethodKind {
         MethodKind::CacerDp,
     ];
 
+    /// The name users type and files carry (`cacer-dp`).
     pub fn name(&self) -> &'static str {
         match self {
             MethodKind::Cacla => "cacla",
@@ -64,6 +73,7 @@ impl fmt::Display for MethodKind {
     }
 }
 
+/// A method name that is none of [`MethodKind::ALL`] (the name given).
 #[derive(Debug, Clone, thiserror::Error)]
 #[error("unknown method '{0}': expected one of cacla, cacer, cacer-p, cacer-dp, ddpg, imitation")]
 pub struct UnknownMethod(pub String);
@@ -95,7 +105,9 @@ impl FromStr for MethodKind {
 /// What one learner update did.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct UpdateStats {
+    /// Actor loss of the update: Eq. 8's squared error (DDPG: -mean Q); 0 when no actor step ran.
     pub actor_loss: f32,
+    /// Critic loss: mean of w_i delta_i^2 over the batch (w = 1 without prioritised replay).
     pub critic_loss: f32,
     /// Mean |delta| of the critic's batch.
     pub td_abs_mean: f32,
@@ -104,6 +116,7 @@ pub struct UpdateStats {
 /// The learner's counters and buffer fill levels, for progress lines and metrics.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct MethodMetrics {
+    /// Learner updates run so far.
     pub updates: u64,
     /// Transitions in the actor's buffer (D1 of CACER-DP; the one buffer otherwise).
     pub actor_buffer: usize,
@@ -111,11 +124,13 @@ pub struct MethodMetrics {
     pub critic_buffer: usize,
     /// Bias-corrected running TD variance of Eq. 14 (CACER-DP), 0 otherwise.
     pub td_variance: f64,
+    /// What the latest update did.
     pub last: UpdateStats,
 }
 
 /// A learning method: the actor it trains, where transitions go, what one update does.
 pub trait Method: Send {
+    /// Which method this is.
     fn kind(&self) -> MethodKind;
     /// The deterministic actor Act(z) (tanh output in [-1, 1]; times the action bound it
     /// is the roll command a_r).
@@ -124,17 +139,24 @@ pub trait Method: Send {
     fn insert(&mut self, t: &Transition, s: &Schedule);
     /// One learner update; None while the buffers hold less than a batch.
     fn update(&mut self, s: &Schedule) -> Option<UpdateStats>;
+    /// Counters and fill levels now.
     fn metrics(&self) -> MethodMetrics;
+    /// Writes everything the method needs to resume (networks, Adam state, buffers, RNGs).
     fn save(&self, ck: &mut Checkpoint);
+    /// Restores what [`Method::save`] wrote, into a method built with the same settings.
     fn load(&mut self, ck: &Checkpoint) -> Result<(), CheckpointError>;
 }
 
+/// Why a method cannot be built.
 #[derive(Debug, thiserror::Error)]
 pub enum BuildError {
+    /// Imitation has no learner.
     #[error("imitation copies the leader's setpoint and has nothing to train")]
     NothingToTrain,
+    /// A hyperparameter out of range.
     #[error(transparent)]
     Hyperparameter(#[from] crate::config::InvalidHyperparameter),
+    /// A replay buffer cannot be made with these settings.
     #[error(transparent)]
     Replay(#[from] replay::ReplayError),
 }

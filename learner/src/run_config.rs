@@ -10,24 +10,39 @@ use std::path::Path;
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RunConfig {
+    /// `[uav]`: the RK4 step, the control period (s) and gravity.
     pub uav: UavConfig,
+    /// `[disturbance]`: the stochastic terms of Eq. 1.
     pub disturbance: DisturbanceConfig,
+    /// `[mdp]`: Eqs. 3 to 5 (action and roll bounds, the band d1..d2, omega) and gamma.
     pub mdp: MdpConfig,
+    /// `[episode]`: control periods per training and test episode, and the starts.
     pub episode: EpisodeConfig,
+    /// `[learner]`: the methods' hyperparameters.
     pub learner: LearnerConfig,
 }
 
+/// Why a run configuration cannot be used.
 #[derive(Debug, thiserror::Error)]
 pub enum RunConfigError {
+    /// Not TOML, or not the keys of a run configuration.
     #[error("config file {path}: {message}")]
-    Parse { path: String, message: String },
+    Parse {
+        /// The file (or the origin given for a string).
+        path: String,
+        /// The parser's message.
+        message: String,
+    },
+    /// A file cannot be read, or a simulator value is out of range.
     #[error(transparent)]
     Sim(#[from] simulator::ConfigError),
+    /// A learner hyperparameter is out of range.
     #[error(transparent)]
     Learner(#[from] crate::config::InvalidHyperparameter),
 }
 
 impl RunConfig {
+    /// Parses and validates `text`; `origin` names it in errors.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, RunConfigError> {
         let cfg: RunConfig =
             toml::from_str(text).map_err(|e| RunConfigError::Parse { path: origin.into(), message: e.to_string() })?;
@@ -54,12 +69,14 @@ impl RunConfig {
         }
     }
 
+    /// Checks every section's ranges.
     pub fn validate(&self) -> Result<(), RunConfigError> {
         self.sim().validate()?;
         self.learner.validate()?;
         Ok(())
     }
 
+    /// The simulator's part of the configuration.
     pub fn sim(&self) -> SimConfig {
         SimConfig {
             uav: self.uav.clone(),
@@ -69,6 +86,7 @@ impl RunConfig {
         }
     }
 
+    /// The configuration as TOML (every key, defaults included).
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(self).expect("a RunConfig always serialises")
     }

@@ -27,6 +27,7 @@ use std::path::Path;
 /// What to train.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrainOptions {
+    /// The method to train (not Imitation).
     pub method: MethodKind,
     /// Total training episodes.
     pub episodes: u64,
@@ -48,24 +49,35 @@ impl TrainOptions {
 /// A snapshot for progress reports.
 #[derive(Debug, Clone, Copy)]
 pub struct Progress {
+    /// Follower-episodes done.
     pub episodes_done: u64,
+    /// Follower-episodes of the budget.
     pub episodes_total: u64,
+    /// Transitions inserted so far.
     pub transitions: u64,
     /// Mean reward per step of the latest round's episodes.
     pub last_round_g: f64,
+    /// Sigma, alpha, beta and eta in force.
     pub schedule: Schedule,
+    /// The method's counters and its latest update.
     pub metrics: MethodMetrics,
+    /// Seconds of training, across every resume.
     pub elapsed_s: f64,
 }
 
+/// Why training cannot start or go on.
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {
+    /// The method cannot be built.
     #[error(transparent)]
     Build(#[from] BuildError),
+    /// A checkpoint cannot be read, written or resumed.
     #[error(transparent)]
     Checkpoint(#[from] CheckpointError),
+    /// Options out of range, or a checkpoint of another run or feed.
     #[error("invalid training options: {0}")]
     Options(String),
+    /// A policy file cannot be written or read.
     #[error(transparent)]
     Policy(#[from] nn::NnError),
 }
@@ -94,6 +106,8 @@ struct Env {
 }
 
 impl Trainer {
+    /// A fresh trainer; checks the options (1-4096 environments, 1-256 followers, a budget
+    /// that is a multiple of the followers).
     pub fn new(sim: SimConfig, learn: LearnerConfig, opts: TrainOptions) -> Result<Self, TrainError> {
         Self::check(&sim, &opts)?;
         let run = RunRecord { feed: Feed::InProcess, method: opts.method, seed: opts.seed, followers: opts.followers };
@@ -117,6 +131,7 @@ impl Trainer {
         Ok(())
     }
 
+    /// What it trains (a resumed trainer's are the checkpoint's, with any new budget).
     pub fn options(&self) -> &TrainOptions {
         &self.opts
     }
@@ -126,6 +141,7 @@ impl Trainer {
         &self.core
     }
 
+    /// The method it trains.
     pub fn method(&self) -> &dyn Method {
         self.core.method()
     }
@@ -140,18 +156,22 @@ impl Trainer {
         self.core.elapsed_seconds()
     }
 
+    /// Follower-episodes done so far.
     pub fn episodes_done(&self) -> u64 {
         self.core.counters().episodes
     }
 
+    /// Whether the budget of follower-episodes is spent.
     pub fn is_done(&self) -> bool {
         self.episodes_done() >= self.opts.episodes
     }
 
+    /// The training curve so far.
     pub fn curve(&self) -> &Curve {
         self.core.curve()
     }
 
+    /// The schedule in force now (what the next round flies with).
     pub fn schedule(&self) -> Schedule {
         self.core.schedule()
     }

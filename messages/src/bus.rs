@@ -27,14 +27,24 @@ use iceoryx2::service::port_factory::{event, publish_subscribe as pubsub};
 use std::fmt::Display;
 use std::time::{Duration, Instant};
 
+/// The iceoryx2 service flavour of every port: inter-process, shared memory.
 pub type Ipc = ipc::Service;
 
+/// What can go wrong on the bus.
 #[derive(Debug, thiserror::Error)]
 pub enum BusError {
+    /// An iceoryx2 call failed.
     #[error("{context}: {message}")]
-    Iceoryx { context: String, message: String },
+    Iceoryx {
+        /// What the process was doing.
+        context: String,
+        /// iceoryx2's error.
+        message: String,
+    },
+    /// A run id that cannot be part of a service name.
     #[error("invalid run id '{0}': use letters, digits, '-' and '_' (at most 64)")]
     RunId(String),
+    /// A message of another protocol version.
     #[error(transparent)]
     Protocol(#[from] crate::types::ProtocolMismatch),
 }
@@ -101,12 +111,12 @@ struct Qos {
     nodes: usize,
 }
 
+/// This process's iceoryx2 node in one run: it opens the run's services and their ports.
 pub struct Bus {
     node: Node<Ipc>,
     run: String,
 }
 
-/// A run id becomes part of every service name.
 /// The environment variable that separates shared-memory domains: processes with different
 /// values (or one with and one without) never see each other's services, as if they ran
 /// on different hosts (the network tests run two "hosts" on one machine this way).
@@ -138,6 +148,7 @@ fn domain_config(domain: Option<&str>) -> Result<Config, BusError> {
     Ok(c)
 }
 
+/// A run id becomes part of every service name: 1-64 letters, digits, '-' or '_'.
 pub fn check_run_id(run: &str) -> Result<(), BusError> {
     let ok =
         !run.is_empty() && run.len() <= 64 && run.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
@@ -164,6 +175,7 @@ impl Bus {
         Ok(Bus { node, run: run.to_string() })
     }
 
+    /// The run id its services are named by.
     pub fn run_id(&self) -> &str {
         &self.run
     }
@@ -343,10 +355,12 @@ impl Bus {
         self.node.service_builder(&self.name(t)?).event().open().map_err(iox(format!("open {} events", t.name())))
     }
 
+    /// A notifier of topic `t`'s event service, to wake its readers after a send.
     pub fn notifier(&self, t: Topic) -> Result<Notifier<Ipc>, BusError> {
         self.open_events(t)?.notifier_builder().create().map_err(iox(format!("{} notifier", t.name())))
     }
 
+    /// A listener of topic `t`'s event service, to block on (see [`wait`]).
     pub fn listener(&self, t: Topic) -> Result<Listener<Ipc>, BusError> {
         self.open_events(t)?.listener_builder().create().map_err(iox(format!("{} listener", t.name())))
     }
@@ -378,6 +392,7 @@ impl Bus {
             .map_err(iox(format!("open the {} service", t.name())))
     }
 
+    /// Every UAV's state of each step, as one slice (leader first).
     pub fn state_subscriber(&self) -> Result<Subscriber<Ipc, [UavState], ()>, BusError> {
         let s = self
             .node
@@ -388,16 +403,19 @@ impl Bus {
         s.subscriber_builder().create().map_err(iox("state subscriber"))
     }
 
+    /// For the leader process: one broadcast per control step.
     pub fn broadcast_publisher(&self) -> Result<Publisher<Ipc, LeaderBroadcast, ()>, BusError> {
         let s = self.open::<LeaderBroadcast>(Topic::Broadcast)?;
         s.publisher_builder().create().map_err(iox("broadcast publisher"))
     }
 
+    /// The leader's broadcast, for the followers (and observers).
     pub fn broadcast_subscriber(&self) -> Result<Subscriber<Ipc, LeaderBroadcast, ()>, BusError> {
         let s = self.open::<LeaderBroadcast>(Topic::Broadcast)?;
         s.subscriber_builder().create().map_err(iox("broadcast subscriber"))
     }
 
+    /// A roll-command publisher (the leader's or a follower's; also carries [`Hello`]s).
     pub fn command_publisher(&self) -> Result<Publisher<Ipc, RollCommand, ()>, BusError> {
         let s = self.open::<RollCommand>(Topic::Command)?;
         s.publisher_builder().create().map_err(iox("command publisher"))
@@ -411,6 +429,8 @@ impl Bus {
 }
 
 impl Bus {
+    /// A follower's transition publisher: a full learner buffer refuses the sample (see
+    /// [`deliver`]), never overwrites one.
     pub fn transition_publisher(&self) -> Result<Publisher<Ipc, TransitionMsg, ()>, BusError> {
         let s = self.open::<TransitionMsg>(Topic::Transition)?;
         // Never overwritten: a full buffer refuses the sample, and the follower decides
@@ -421,15 +441,18 @@ impl Bus {
             .map_err(iox("transition publisher"))
     }
 
+    /// The learner's transition subscriber, buffering 256 per follower.
     pub fn transition_subscriber(&self) -> Result<Subscriber<Ipc, TransitionMsg, ()>, BusError> {
         let s = self.open::<TransitionMsg>(Topic::Transition)?;
         s.subscriber_builder().buffer_size(TRANSITION_BUFFER).create().map_err(iox("transition subscriber"))
     }
 
+    /// The learner's metrics publisher (one message per follower-episode).
     pub fn metrics_publisher(&self) -> Result<Publisher<Ipc, LearnerMetricsMsg, ()>, BusError> {
         self.open::<LearnerMetricsMsg>(Topic::Metrics)?.publisher_builder().create().map_err(iox("metrics publisher"))
     }
 
+    /// Metrics for recorders; a reader that falls behind loses the oldest.
     pub fn metrics_subscriber(&self) -> Result<Subscriber<Ipc, LearnerMetricsMsg, ()>, BusError> {
         self.open::<LearnerMetricsMsg>(Topic::Metrics)?.subscriber_builder().create().map_err(iox("metrics subscriber"))
     }
@@ -451,6 +474,8 @@ impl Bus {
             .map_err(iox("ack publisher"))
     }
 
+    /// A follower's view of the learner's acknowledgements: the newest slice, also to a
+    /// follower that joins late.
     pub fn ack_subscriber(&self) -> Result<Subscriber<Ipc, [DurableAck], ()>, BusError> {
         self.open_acks()?.subscriber_builder().history_request(1).create().map_err(iox("ack subscriber"))
     }
@@ -469,6 +494,7 @@ impl Bus {
         self.open_weights()?.publisher_builder().initial_max_slice_len(len).create().map_err(iox("weights publisher"))
     }
 
+    /// A follower's weights subscriber: the newest blob, also to a follower that joins late.
     pub fn weights_subscriber(&self) -> Result<Subscriber<Ipc, [f32], WeightsHeader>, BusError> {
         self.open_weights()?.subscriber_builder().history_request(1).create().map_err(iox("weights subscriber"))
     }
@@ -501,9 +527,13 @@ pub fn publish_acks(p: &Publisher<Ipc, [DurableAck], ()>, acks: &[DurableAck]) -
 
 /// The simulator's ports.
 pub struct SimulatorPorts {
+    /// Every UAV's state, one slice per step.
     pub state: Publisher<Ipc, [UavState], ()>,
+    /// Wakes the state's readers.
     pub state_ev: Notifier<Ipc>,
+    /// The roll commands and hellos of the leader and the followers.
     pub commands: Subscriber<Ipc, RollCommand, ()>,
+    /// Woken by a command.
     pub command_ev: Listener<Ipc>,
     /// Wakes the learner (at shutdown, so that it sees the final state).
     pub transition_ev: Notifier<Ipc>,
@@ -578,6 +608,7 @@ pub struct Hello {
 const HELLO_EVERY: Duration = Duration::from_millis(100);
 
 impl Hello {
+    /// A hello from UAV `uav` (0 the leader, 1..N a follower), not yet sent.
     pub fn new(uav: u32) -> Self {
         Hello { uav, last: None }
     }

@@ -5,6 +5,7 @@
 //! so that a process built from another contract refuses it with a clear message instead
 //! of reading garbage. Service names are namespaced by a run id (`flock/<run>/state`), so
 //! two runs on one machine never mix.
+#![warn(missing_docs)]
 
 pub mod bus;
 pub mod cli;

@@ -34,14 +34,19 @@ pub fn new_sender_id() -> u64 {
 /// sender still holds (anything older it gave up; the receiver must not wait for it).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SeqHeader {
+    /// The sending process: a random non-zero number, new at every start.
     pub sender: u64,
+    /// The transition's number: 0, 1, 2, ... per sender.
     pub seq: u64,
+    /// The oldest number the sender still holds (`floor <= seq`).
     pub floor: u64,
 }
 
 impl SeqHeader {
+    /// Encoded length, bytes (three little-endian u64: sender, seq, floor).
     pub const LEN: usize = 24;
 
+    /// The attachment's bytes (PROTOCOL.md, "Transitions without loss").
     pub fn encode(&self) -> [u8; Self::LEN] {
         let mut b = [0u8; Self::LEN];
         b[0..8].copy_from_slice(&self.sender.to_le_bytes());
@@ -50,6 +55,7 @@ impl SeqHeader {
         b
     }
 
+    /// None unless `b` is [`SeqHeader::LEN`] bytes with `floor <= seq`.
     pub fn decode(b: &[u8]) -> Option<SeqHeader> {
         if b.len() != Self::LEN {
             return None;
@@ -63,6 +69,7 @@ impl SeqHeader {
 /// The learner side's word to one flock host.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Ack {
+    /// The sender it answers.
     pub sender: u64,
     /// Every transition numbered below this was written into the learner host's shared
     /// memory (or counted there as dropped): the sender may forget them.
@@ -76,8 +83,10 @@ pub struct Ack {
 }
 
 impl Ack {
+    /// Encoded length, bytes (five little-endian u64; `gap` as 0 or 1).
     pub const LEN: usize = 40;
 
+    /// The `learner/ack` payload (PROTOCOL.md).
     pub fn encode(&self) -> [u8; Self::LEN] {
         let mut b = [0u8; Self::LEN];
         for (i, v) in [self.sender, self.processed, self.taken, self.expected, self.gap as u64].into_iter().enumerate()
@@ -87,6 +96,7 @@ impl Ack {
         b
     }
 
+    /// None unless `b` is [`Ack::LEN`] bytes.
     pub fn decode(b: &[u8]) -> Option<Ack> {
         if b.len() != Self::LEN {
             return None;
@@ -130,6 +140,7 @@ pub struct Outbox<T = Vec<u8>> {
 }
 
 impl<T: Clone> Outbox<T> {
+    /// An empty outbox of sender `sender` that holds at most `cap` transitions (panics on 0).
     pub fn new(sender: u64, cap: usize) -> Outbox<T> {
         assert!(cap > 0, "an outbox holds at least one transition");
         Outbox {
@@ -147,6 +158,7 @@ impl<T: Clone> Outbox<T> {
         }
     }
 
+    /// The sender number it puts in every [`SeqHeader`].
     pub fn sender(&self) -> u64 {
         self.sender
     }
@@ -156,6 +168,7 @@ impl<T: Clone> Outbox<T> {
         self.held.len()
     }
 
+    /// Whether nothing is held (everything pushed was acknowledged or dropped).
     pub fn is_empty(&self) -> bool {
         self.held.is_empty()
     }
@@ -278,6 +291,7 @@ struct FromSender {
 /// What a receiver knows of one sender, as a checkpoint keeps it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SenderState {
+    /// The sender's number ([`SeqHeader::sender`]).
     pub sender: u64,
     /// The next number it takes.
     pub expected: u64,
@@ -293,12 +307,15 @@ pub struct Inbox {
     senders: HashMap<u64, FromSender>,
     /// Transitions a sender gave up before they arrived (its outbox overflowed).
     pub skipped: u64,
+    /// Transitions taken before (resends), ignored.
     pub duplicates: u64,
     /// Transitions that came after a missing one (ignored; sent again after it).
     pub out_of_order: u64,
 }
 
 impl Inbox {
+    /// The verdict on one arriving transition; a sender seen for the first time starts at its
+    /// `floor`.
     pub fn offer(&mut self, h: &SeqHeader) -> Verdict {
         let s = self.senders.entry(h.sender).or_insert(FromSender {
             expected: h.floor,

@@ -25,22 +25,29 @@ pub mod flags {
 
 /// Which seed family an episode belongs to (mirrors `simulator::Family`).
 pub const FAMILY_TRAIN: u32 = 1;
+/// Family of a test episode (the test seeds of the Table 2 protocol); training is [`FAMILY_TRAIN`].
 pub const FAMILY_TEST: u32 = 2;
 
 /// Where one episode step stands: sent with every state, broadcast and command.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
 #[repr(C)]
 pub struct Tick {
+    /// [`PROTOCOL_VERSION`] of the sender; a reader refuses any other ([`check_protocol`]).
     pub protocol: u32,
+    /// [`FAMILY_TRAIN`] or [`FAMILY_TEST`].
     pub family: u32,
+    /// Run seed (training) or test seed (test episodes).
     pub seed: u64,
+    /// Episode index within its family and seed, from 0.
     pub episode: u64,
     /// Control step within the episode, from 0.
     pub step: u32,
+    /// Bits of the `flags` module: episode start and end, shutdown, hello, flight phase.
     pub flags: u32,
 }
 
 impl Tick {
+    /// Whether both name the same control step of the same episode (protocol and flags aside).
     pub fn same_step(&self, other: &Tick) -> bool {
         self.family == other.family
             && self.seed == other.seed
@@ -55,13 +62,19 @@ impl Tick {
 #[repr(C)]
 #[type_name("flock.UavState.v1")]
 pub struct UavState {
+    /// The control step this state starts.
     pub tick: Tick,
     /// 0 = leader, 1..N followers.
     pub uav: u32,
+    /// Padding, written as zero.
     pub _pad: u32,
+    /// Position x in the world frame, m.
     pub x: f64,
+    /// Position y in the world frame, m.
     pub y: f64,
+    /// Heading psi, rad from +x.
     pub psi: f64,
+    /// Roll phi, rad.
     pub phi: f64,
     /// Airspeed drawn for the period that just ended (0 at the start of an episode).
     pub airspeed: f64,
@@ -72,11 +85,17 @@ pub struct UavState {
 #[repr(C)]
 #[type_name("flock.LeaderBroadcast.v1")]
 pub struct LeaderBroadcast {
+    /// The control step the broadcast is for.
     pub tick: Tick,
+    /// Leader's position x, m.
     pub x: f64,
+    /// Leader's position y, m.
     pub y: f64,
+    /// Leader's heading psi, rad from +x.
     pub psi: f64,
+    /// Leader's roll phi, rad.
     pub phi: f64,
+    /// The leader's roll setpoint r_l for this step, rad (z6 of Eq. 2).
     pub setpoint: f64,
 }
 
@@ -85,8 +104,11 @@ pub struct LeaderBroadcast {
 #[repr(C)]
 #[type_name("flock.RollCommand.v1")]
 pub struct RollCommand {
+    /// The step (of the broadcast) the command answers.
     pub tick: Tick,
+    /// The follower it sets, 1..N.
     pub uav: u32,
+    /// Padding, written as zero.
     pub _pad: u32,
     /// Roll setpoint r (rad).
     pub setpoint: f64,
@@ -103,7 +125,9 @@ pub struct RollCommand {
 pub struct TransitionMsg {
     /// The tick of z (the step the action was taken in).
     pub tick: Tick,
+    /// Follower id, 1..N.
     pub follower: u32,
+    /// Padding, written as zero.
     pub _pad: u32,
     /// Raw MDP state z (metres, radians), as the replay buffers store it.
     pub z: [f32; 6],
@@ -111,6 +135,7 @@ pub struct TransitionMsg {
     pub action: f32,
     /// Reward g of the step (Eq. 5).
     pub reward: f32,
+    /// The next observation z' (same units as `z`), reached at the end of the control period.
     pub z_next: [f32; 6],
     /// Version of the weights that chose the action.
     pub weights_version: u64,
@@ -141,8 +166,11 @@ impl TransitionMsg {
 #[repr(C)]
 #[type_name("flock.DurableAck.v1")]
 pub struct DurableAck {
+    /// [`PROTOCOL_VERSION`] of the learner.
     pub protocol: u32,
+    /// Follower id, 1..N.
     pub follower: u32,
+    /// The follower process (its `TransitionMsg::sender`) this answers.
     pub sender: u64,
     /// Every number below this is in a checkpoint the learner wrote: the sender may forget it.
     pub durable: u64,
@@ -155,6 +183,7 @@ pub struct DurableAck {
 }
 
 impl DurableAck {
+    /// The learner's [`Ack`](crate::reliable::Ack) of follower `follower`'s sender, as a message.
     pub fn of(follower: u32, a: &crate::reliable::Ack) -> DurableAck {
         DurableAck {
             protocol: PROTOCOL_VERSION,
@@ -167,6 +196,7 @@ impl DurableAck {
         }
     }
 
+    /// Back to a [`reliable::Ack`](crate::reliable::Ack): `durable` is its `processed`.
     pub fn ack(&self) -> crate::reliable::Ack {
         crate::reliable::Ack {
             sender: self.sender,
@@ -183,27 +213,40 @@ impl DurableAck {
 #[repr(C)]
 #[type_name("flock.LearnerMetrics.v1")]
 pub struct LearnerMetricsMsg {
+    /// [`PROTOCOL_VERSION`] of the learner.
     pub protocol: u32,
+    /// Padding, written as zero.
     pub _pad: u32,
     /// The world episode and step of the transition that ended the follower-episode.
     pub episode: u64,
+    /// Control step of that transition, from 0.
     pub step: u32,
+    /// Follower id (1..N) whose follower-episode ended.
     pub follower: u32,
+    /// Learner updates run so far.
     pub updates: u64,
+    /// Transitions inserted into the buffers so far.
     pub transitions: u64,
     /// Follower-episodes done.
     pub episodes: u64,
+    /// Version of the newest weights the learner published.
     pub weights_version: u64,
     /// Versions between the newest weights and the ones that chose the latest transition.
     pub policy_lag: u64,
     /// Transitions refused so far (every reason).
     pub rejected: u64,
+    /// Transitions held in the actor's buffer (D1 of CACER-DP; the one buffer otherwise).
     pub actor_buffer: u64,
+    /// Transitions held in the critic's buffer (D2 of CACER-DP; the one buffer otherwise).
     pub critic_buffer: u64,
     /// Running TD variance of Eq. 14 (CACER-DP; 0 otherwise).
     pub td_variance: f64,
+    /// Actor loss of the latest update (Eq. 8's weighted squared error; DDPG: -mean Q).
     pub actor_loss: f32,
+    /// Critic loss of the latest update: mean squared TD error (Eq. 7), importance-weighted
+    /// for the prioritised methods.
     pub critic_loss: f32,
+    /// Mean |delta| (Eq. 7) of the latest critic batch.
     pub td_abs_mean: f32,
     /// Mean reward per step of the follower-episode that just ended.
     pub episode_g: f32,
@@ -218,6 +261,7 @@ pub const MAX_LAYER_WIDTHS: usize = 8;
 #[repr(C)]
 #[type_name("flock.WeightsHeader.v2")]
 pub struct WeightsHeader {
+    /// [`PROTOCOL_VERSION`] of the learner.
     pub protocol: u32,
     /// How many entries of `sizes` are used.
     pub layers: u32,
@@ -231,6 +275,7 @@ pub struct WeightsHeader {
     pub sizes: [u32; MAX_LAYER_WIDTHS],
     /// Activation of the hidden layers and of the output layer: 0 relu, 1 tanh, 2 identity.
     pub hidden: u32,
+    /// Activation of the output layer (same codes).
     pub output: u32,
 }
 
@@ -240,7 +285,9 @@ pub struct WeightsHeader {
     "message of protocol version {found}, this build speaks version {expected}: run processes of one build together"
 )]
 pub struct ProtocolMismatch {
+    /// The version the message carries.
     pub found: u32,
+    /// The version this build speaks ([`PROTOCOL_VERSION`]).
     pub expected: u32,
 }
 

@@ -6,10 +6,20 @@
 
 use crate::types::*;
 
+/// A payload that cannot be decoded.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum WireError {
+    /// Not the record's size (or a multiple of it, for states).
     #[error("{what}: {found} bytes, expected {expected}")]
-    Length { what: &'static str, found: usize, expected: usize },
+    Length {
+        /// The record (its type name).
+        what: &'static str,
+        /// Bytes received.
+        found: usize,
+        /// Bytes expected: one record (for a weights blob, at least its header).
+        expected: usize,
+    },
+    /// A record of another protocol version (which record, the versions).
     #[error("{0}: {1}")]
     Protocol(&'static str, ProtocolMismatch),
 }
@@ -58,19 +68,25 @@ impl Reader<'_> {
 
 /// A message with a fixed wire size.
 pub trait Wire: Sized {
+    /// The iceoryx2 type name (`flock.UavState.v1`), for errors.
     const NAME: &'static str;
+    /// Encoded size, bytes (PROTOCOL.md).
     const SIZE: usize;
+    /// Writes the fields in order.
     fn put(&self, w: &mut Writer);
+    /// Reads the fields in order from [`Wire::SIZE`] bytes.
     fn get(r: &mut Reader) -> Self;
     /// The protocol version the message carries.
     fn protocol(&self) -> u32;
 
+    /// The record's payload, [`Wire::SIZE`] bytes.
     fn encode(&self) -> Vec<u8> {
         let mut w = Writer(Vec::with_capacity(Self::SIZE));
         self.put(&mut w);
         w.0
     }
 
+    /// Checks the length, then the protocol version.
     fn decode(bytes: &[u8]) -> Result<Self, WireError> {
         if bytes.len() != Self::SIZE {
             return Err(WireError::Length { what: Self::NAME, found: bytes.len(), expected: Self::SIZE });
@@ -312,6 +328,7 @@ pub fn encode_states(states: &[UavState]) -> Vec<u8> {
     w.0
 }
 
+/// Refuses a payload that is empty or not a whole number of states.
 pub fn decode_states(bytes: &[u8]) -> Result<Vec<UavState>, WireError> {
     if bytes.is_empty() || !bytes.len().is_multiple_of(UavState::SIZE) {
         return Err(WireError::Length { what: "[flock.UavState.v1]", found: bytes.len(), expected: UavState::SIZE });
@@ -319,7 +336,7 @@ pub fn decode_states(bytes: &[u8]) -> Result<Vec<UavState>, WireError> {
     bytes.chunks(UavState::SIZE).map(UavState::decode).collect()
 }
 
-/// A weights blob: the 32-byte header, then the parameters as little-endian f32.
+/// A weights blob: the 72-byte header, then the parameters as little-endian f32.
 pub fn encode_weights(h: &WeightsHeader, params: &[f32]) -> Vec<u8> {
     let mut w = Writer(Vec::with_capacity(WeightsHeader::SIZE + 4 * params.len()));
     h.put(&mut w);
@@ -327,6 +344,8 @@ pub fn encode_weights(h: &WeightsHeader, params: &[f32]) -> Vec<u8> {
     w.0
 }
 
+/// Header and parameters of a weights blob; refuses a length that is not the header plus
+/// 4 bytes per parameter.
 pub fn decode_weights(bytes: &[u8]) -> Result<(WeightsHeader, Vec<f32>), WireError> {
     if bytes.len() < WeightsHeader::SIZE || !(bytes.len() - WeightsHeader::SIZE).is_multiple_of(4) {
         let expected = WeightsHeader::SIZE;

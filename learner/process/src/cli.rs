@@ -11,9 +11,11 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
+/// The learner process's command line (the `learner` binary and `flock learner`).
 #[derive(Debug, Clone, PartialEq, Parser)]
 #[command(name = "learner", version, about = "The flock learner process: transitions in, weights out")]
 pub struct Args {
+    /// The run to join and its configuration file.
     #[command(flatten)]
     pub run: RunArgs,
     /// Learning method: cacla, cacer, cacer-p, cacer-dp, ddpg.

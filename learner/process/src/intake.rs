@@ -35,6 +35,7 @@ pub struct LearnerReport {
     pub transitions: u64,
     /// Transitions inserted per follower id (index 0 unused: the leader sends none).
     pub per_follower: Vec<u64>,
+    /// Learner updates run so far.
     pub updates: u64,
     /// Follower-episodes completed (a follower's last transition of an episode).
     pub episodes: u64,
@@ -47,8 +48,11 @@ pub struct LearnerReport {
     pub newest_version_in_transitions: u64,
     /// Refused transitions by reason.
     pub rejected_protocol: u64,
+    /// Refused: a NaN or infinity, or an action outside [-1, 1].
     pub rejected_values: u64,
+    /// Refused: follower id 0 or above the run's followers.
     pub rejected_follower: u64,
+    /// Refused: not from a training episode.
     pub rejected_family: u64,
     /// Checkpoints written by this learner process.
     pub checkpoints: u64,
@@ -68,7 +72,9 @@ pub struct LearnerReport {
 /// Transitions taken from one follower process.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct SenderCount {
+    /// Follower id of the sender, 1..N.
     pub follower: u32,
+    /// The follower process's number (`TransitionMsg::sender`).
     pub sender: u64,
     /// Taken (inserted, or refused and counted), each once.
     pub taken: u64,
@@ -77,6 +83,7 @@ pub struct SenderCount {
 }
 
 impl LearnerReport {
+    /// Transitions refused so far, every reason.
     pub fn rejected(&self) -> u64 {
         self.rejected_protocol + self.rejected_values + self.rejected_follower + self.rejected_family
     }
@@ -134,6 +141,7 @@ pub struct Intake {
 }
 
 impl Intake {
+    /// A fresh intake: new networks and empty buffers for `followers` followers (ids 1..=N).
     pub fn new(
         kind: MethodKind,
         learn: &LearnerConfig,
@@ -164,10 +172,12 @@ impl Intake {
         &self.core
     }
 
+    /// The method, with its networks and buffers.
     pub fn method(&self) -> &dyn Method {
         self.core.method()
     }
 
+    /// The training curve so far (a point per 100 follower-episodes).
     pub fn curve(&self) -> &Curve {
         self.core.curve()
     }
@@ -459,8 +469,11 @@ fn legacy_record(ck: &Checkpoint) -> Result<IntakeRecord, CheckpointError> {
 pub struct CheckpointInfo {
     /// Which loop wrote it.
     pub feed: Feed,
+    /// The method the checkpoint trains.
     pub method: MethodKind,
+    /// Its run seed.
     pub seed: u64,
+    /// Followers per world episode (ids 1..=followers).
     pub followers: usize,
     /// Follower-episodes done.
     pub episodes: u64,

@@ -32,10 +32,14 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+/// How the learner process runs (built from its command line, see `cli::Args`).
 #[derive(Debug, Clone)]
 pub struct LearnerProcessOptions {
+    /// Run id: names the services it opens.
     pub run_id: String,
+    /// The method to train (not Imitation).
     pub method: MethodKind,
+    /// Seed of the network initialisation and the replay sampling.
     pub seed: u64,
     /// Followers of the run (ids 1..=followers).
     pub followers: usize,
@@ -52,6 +56,7 @@ pub struct LearnerProcessOptions {
     /// The checkpoint: written every `checkpoint_every` follower-episodes (at the end of a
     /// world episode) and at the end.
     pub checkpoint: Option<PathBuf>,
+    /// Follower-episodes between two checkpoints.
     pub checkpoint_every: u64,
     /// Start from `checkpoint` instead of fresh networks.
     pub resume: bool,
@@ -71,16 +76,23 @@ const END_QUIET: Duration = Duration::from_millis(150);
 /// How long a stopping learner keeps inserting transitions already queued for it.
 pub const DRAIN_LIMIT: Duration = Duration::from_secs(3);
 
+/// Why the learner process stopped without finishing its run.
 #[derive(Debug, thiserror::Error)]
 pub enum LearnerProcessError {
+    /// The bus failed (or no simulator appeared).
     #[error(transparent)]
     Bus(#[from] BusError),
+    /// The method cannot be built.
     #[error(transparent)]
     Build(#[from] method::BuildError),
+    /// The policy file cannot be written.
     #[error(transparent)]
     Policy(#[from] nn::NnError),
+    /// A checkpoint cannot be read or written.
     #[error(transparent)]
     Checkpoint(#[from] CheckpointError),
+    /// The run went wrong: no transition within the timeout, a step some follower never
+    /// completed (deterministic), bad options, a file it cannot write.
     #[error("{0}")]
     Run(String),
 }
@@ -93,10 +105,15 @@ const PROGRESS_EVERY: Duration = Duration::from_millis(500);
 /// (`g`: the newest curve point's G_Ave, null before the first).
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Progress {
+    /// Follower-episodes done.
     pub episodes: u64,
+    /// Learner updates run.
     pub updates: u64,
+    /// Transitions inserted.
     pub transitions: u64,
+    /// G_Ave of the newest curve point (Eq. 15); None before the first.
     pub g: Option<f64>,
+    /// Version of the weights last published.
     pub version: u64,
 }
 

@@ -2,6 +2,7 @@
 //! the learner core (`learner::learner_core`), publishes the actor's weights, acknowledges
 //! what is durable and writes checkpoints. The learning itself (methods, core, checkpoints)
 //! is the `learner` crate, which knows no transport.
+#![warn(missing_docs)]
 
 pub mod cli;
 pub mod intake;
