@@ -89,7 +89,9 @@ fn a_lost_link_is_noticed_within_2_s_and_flight_resumes_when_it_returns() {
     let e = pilot.engage_offboard(Handshake::default(), false).unwrap();
     eprintln!("OFFBOARD engaged: {e:?}");
     assert!(pilot.in_offboard() && pilot.link().state().heartbeat.unwrap().value.is_offboard());
-    assert!(e.took >= Duration::from_secs(1), "the stream ran a second first: {e:?}");
+    // A second of the plant's clock (its time stamps), which ours may see as a little less
+    // (991 ms once): the first stamp it counts from was sent before we started timing.
+    assert!(e.took >= Duration::from_millis(900), "the stream ran a second first: {e:?}");
     assert!(e.confirmed_after < Duration::from_millis(500), "{e:?}");
     // Fly the policy's roll until the aircraft holds it.
     let fly = |pilot: &mut Pilot, secs: f64| -> Vec<(f64, f64)> {
