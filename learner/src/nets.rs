@@ -18,13 +18,18 @@ pub fn normalise(z: &[f32; 6], out: &mut [f32]) {
 /// A network with its optimiser, gradient buffer and scratch space.
 #[derive(Clone)]
 pub struct Trained {
+    /// The network (its parameters in one flat buffer).
     pub net: Mlp,
+    /// Adam's moments and step count for `net`'s parameters.
     pub adam: Adam,
+    /// The gradient of the last backward pass, one per parameter.
     pub grads: Vec<f32>,
+    /// Scratch space of forward and backward passes.
     pub ws: Workspace,
 }
 
 impl Trained {
+    /// A network of shape `spec` with fresh weights from `rng` and a fresh optimiser.
     pub fn new(spec: MlpSpec, rng: &mut impl rand::Rng) -> Self {
         let net = Mlp::new(spec, rng);
         let n = net.params().len();
@@ -40,11 +45,17 @@ impl Trained {
 /// One mini-batch, gathered and normalised, row-major.
 #[derive(Default, Clone)]
 pub struct Batch {
+    /// Rows in the batch.
     pub len: usize,
+    /// z of each row, normalised (6 per row).
     pub z: Vec<f32>,
+    /// z' of each row, normalised (6 per row).
     pub z_next: Vec<f32>,
+    /// The action taken, in the actor's range [-1, 1].
     pub action: Vec<f32>,
+    /// The reward g (Eq. 5).
     pub reward: Vec<f32>,
+    /// The importance weight of each row (Eq. 12; 1 for uniform sampling).
     pub weight: Vec<f32>,
 }
 
@@ -164,6 +175,7 @@ pub struct OneBatchUpdate {
 }
 
 impl OneBatchUpdate {
+    /// One actor and critic step on one mini-batch (the update CACER and CACER-P share).
     pub fn run(
         &mut self,
         actor: &mut Trained,

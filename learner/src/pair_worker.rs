@@ -39,6 +39,7 @@ struct Shared {
 unsafe impl Sync for Shared {}
 unsafe impl Send for Shared {}
 
+/// A second thread that runs one half of an update while the caller runs the other.
 pub struct PairWorker {
     shared: Arc<Shared>,
     handle: Option<JoinHandle<()>>,
@@ -51,6 +52,7 @@ impl Default for PairWorker {
 }
 
 impl PairWorker {
+    /// Starts the helper thread (it sleeps until a job comes).
     pub fn new() -> Self {
         let shared =
             Arc::new(Shared { state: AtomicU8::new(IDLE), job: UnsafeCell::new(None), panic: UnsafeCell::new(None) });

@@ -10,6 +10,7 @@ use nn::{Activation, Mlp, MlpSpec};
 use rand_chacha::ChaCha8Rng;
 use replay::{Transition, UniformBuffer};
 
+/// CACER: Algorithm 1 with Algorithm 2, one uniform replay buffer D.
 pub struct Cacer {
     gamma: f32,
     batch_size: usize,
@@ -24,6 +25,7 @@ pub struct Cacer {
 }
 
 impl Cacer {
+    /// CACER with the settings of `cfg`, discount `gamma` (Eq. 7) and the run's streams.
     pub fn new(cfg: &LearnerConfig, gamma: f64, mut rngs: Rngs) -> Result<Self, replay::ReplayError> {
         Ok(Cacer {
             gamma: gamma as f32,

@@ -61,6 +61,7 @@ struct Settings {
     variance_bias_correction: bool,
 }
 
+/// CACER-DP: Algorithm 1 with Algorithm 3; D1 (positive-TD tuples) feeds the actor, D2 the critic.
 pub struct CacerDp {
     settings: Settings,
     lambda: f64,
@@ -74,6 +75,7 @@ pub struct CacerDp {
 }
 
 impl CacerDp {
+    /// CACER-DP with the settings of `cfg`, discount `gamma` (Eq. 7) and the run's streams.
     pub fn new(cfg: &LearnerConfig, gamma: f64, mut rngs: Rngs) -> Result<Self, replay::ReplayError> {
         let actor = Trained::new(MlpSpec::deep(6, Activation::Tanh), &mut rngs.init);
         let critic = Trained::new(MlpSpec::deep(6, Activation::Identity), &mut rngs.init);

@@ -13,6 +13,7 @@ use nn::{Activation, Mlp, MlpSpec};
 use rand_chacha::ChaCha8Rng;
 use replay::{PrioritizedBuffer, Sampled, Transition};
 
+/// CACER-P: CACER with proportional prioritised replay on one buffer (Eqs. 10-12).
 pub struct CacerP {
     gamma: f32,
     batch_size: usize,
@@ -29,6 +30,7 @@ pub struct CacerP {
 }
 
 impl CacerP {
+    /// CACER-P with the settings of `cfg`, discount `gamma` (Eq. 7) and the run's streams.
     pub fn new(cfg: &LearnerConfig, gamma: f64, mut rngs: Rngs) -> Result<Self, replay::ReplayError> {
         Ok(CacerP {
             gamma: gamma as f32,

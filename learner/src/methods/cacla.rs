@@ -12,6 +12,7 @@ use crate::schedule::Schedule;
 use nn::{Activation, Mlp, MlpSpec, Workspace};
 use replay::Transition;
 
+/// CACLA: 32-unit actor and critic, one online update per transition, no replay.
 pub struct Cacla {
     gamma: f32,
     reward_scale: f32,
@@ -25,6 +26,7 @@ pub struct Cacla {
 }
 
 impl Cacla {
+    /// CACLA with the settings of `cfg`, discount `gamma` (Eq. 7) and the run's streams.
     pub fn new(cfg: &LearnerConfig, gamma: f64, mut rngs: Rngs) -> Self {
         Cacla {
             gamma: gamma as f32,

@@ -13,6 +13,7 @@ use nn::{Activation, Mlp, MlpSpec, Workspace};
 use rand_chacha::ChaCha8Rng;
 use replay::{Transition, UniformBuffer};
 
+/// DDPG: deterministic actor, critic Q(z, a), soft-updated target networks, uniform replay.
 pub struct Ddpg {
     gamma: f32,
     batch_size: usize,
@@ -55,6 +56,7 @@ fn soft_update(target: &mut Mlp, online: &Mlp, tau: f32) {
 }
 
 impl Ddpg {
+    /// DDPG with the settings of `cfg`, discount `gamma` and the run's streams.
     pub fn new(cfg: &LearnerConfig, gamma: f64, mut rngs: Rngs) -> Result<Self, replay::ReplayError> {
         let actor = Trained::new(MlpSpec::deep(6, Activation::Tanh), &mut rngs.init);
         let critic = Trained::new(MlpSpec::deep(7, Activation::Identity), &mut rngs.init);

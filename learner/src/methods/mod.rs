@@ -13,12 +13,16 @@ use simulator::{EpisodeId, Purpose};
 /// actor's (or the only) buffer and for the critic's buffer of CACER-DP (separate, so that
 /// the two halves can run in parallel without changing what either draws).
 pub struct Rngs {
+    /// Network initialisation.
     pub init: ChaCha8Rng,
+    /// Mini-batches of the actor's (or the only) buffer.
     pub actor: ChaCha8Rng,
+    /// Mini-batches of CACER-DP's critic buffer.
     pub critic: ChaCha8Rng,
 }
 
 impl Rngs {
+    /// The streams of run seed `seed`.
     pub fn new(seed: u64) -> Self {
         let run = EpisodeId::train(seed, 0);
         Rngs {
