@@ -207,7 +207,7 @@ pub fn run(a: FlyArgs) -> Result<()> {
     let report: SimReport = serde_json::from_str(out.trim()).context("cannot read the simulator's report")?;
     if let Some(d) = &dir {
         let summary = serde_json::json!({ "policy": a.policy, "followers": a.followers, "episodes": a.episodes,
-            "family": a.family.name(), "seed": a.seed, "leader": a.leader, "simulator": report,
+            "family": messages::cli::choice_name(&a.family), "seed": a.seed, "leader": a.leader, "simulator": report,
             "files": { "recording": "recording.mcap", "config": "config.toml" } });
         std::fs::write(d.join("summary.json"), serde_json::to_string_pretty(&summary)? + "\n")?;
         eprintln!("run folder  {}", d.display());

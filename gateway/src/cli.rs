@@ -39,7 +39,7 @@ pub struct Args {
 impl ToArgs for Args {
     fn write_args(&self, a: &mut ArgList) {
         a.value("--run-id", &self.run_id);
-        a.value("--side", self.side.name());
+        a.choice("--side", self.side);
         a.value_opt("--followers", self.followers);
         a.group(&self.zenoh);
         a.value("--idle-exit-ms", self.idle_exit_ms);
@@ -118,10 +118,8 @@ mod tests {
             timeout_ms: 999,
             ..Args::new("r9", Side::Learner)
         };
-        let argv = std::iter::once("gateway".into()).chain(a.to_args());
-        assert_eq!(Args::try_parse_from(argv).unwrap(), a);
+        assert_eq!(messages::cli::reparsed(&a).unwrap(), a);
         let plain = Args::new("r9", Side::Flock);
-        let argv = std::iter::once("gateway".into()).chain(plain.to_args());
-        assert_eq!(Args::try_parse_from(argv).unwrap(), plain);
+        assert_eq!(messages::cli::reparsed(&plain).unwrap(), plain);
     }
 }

@@ -130,15 +130,6 @@ impl Counters {
 }
 
 impl Side {
-    /// As on the command line.
-    pub fn name(self) -> &'static str {
-        match self {
-            Side::Flock => "flock",
-            Side::Learner => "learner",
-            Side::Followers => "followers",
-        }
-    }
-
     /// The topics this side takes from the network into shared memory.
     fn from_network(self) -> &'static [Topic] {
         match self {

@@ -138,7 +138,7 @@ mod tests {
     use std::path::Path;
 
     fn parse(a: &Args) -> Args {
-        Args::try_parse_from(std::iter::once("leader".into()).chain(a.to_args())).unwrap()
+        messages::cli::reparsed(a).unwrap()
     }
 
     #[test]

@@ -266,8 +266,9 @@ pub fn read_counters(ck: &Checkpoint) -> Result<Counters, CheckpointError> {
 }
 
 /// Checkpoints of format version 1 (before the one core): the trainer's had no `mode`, the
-/// learner process's `mode = processes`, and counters were arrays read by position. Read
-/// here, and only here, so that runs stopped under an older flock still resume.
+/// learner process's `mode = processes`, and counters were arrays read by position. The
+/// core's part is read here (each feed reads its own section's older form beside its
+/// record), so that runs stopped under an older flock still resume.
 pub(crate) mod legacy {
     use super::*;
 

@@ -36,6 +36,11 @@ impl ToArgs for RunArgs {
     }
 }
 
+/// A `ValueEnum` value as its command line spells it (`StartArg::AtLeader`: `at-leader`).
+pub fn choice_name(v: &impl clap::ValueEnum) -> String {
+    v.to_possible_value().map(|p| p.get_name().to_string()).expect("no value of ours is skipped")
+}
+
 /// Parsed arguments that can be given back as a command line: parsing `to_args()` gives
 /// the same value again (each `Args` tests it).
 pub trait ToArgs {
@@ -48,6 +53,12 @@ pub trait ToArgs {
         self.write_args(&mut a);
         a.0
     }
+}
+
+/// `args` given back as a command line and parsed again: equal to `args` for every
+/// `Args` (each one's round-trip test compares them).
+pub fn reparsed<A: clap::Parser + ToArgs>(args: &A) -> Result<A, clap::Error> {
+    A::try_parse_from(std::iter::once(OsString::from("process")).chain(args.to_args()))
 }
 
 /// A command line being written.
@@ -79,6 +90,11 @@ impl ArgList {
         if let Some(p) = p {
             self.path(flag, p);
         }
+    }
+
+    /// `--flag value` for a value of a clap `ValueEnum`, spelled as clap parses it.
+    pub fn choice(&mut self, flag: &str, v: impl clap::ValueEnum) {
+        self.value(flag, choice_name(&v));
     }
 
     /// `--flag` when set.

@@ -133,8 +133,7 @@ mod tests {
             resume: true,
             timeout_ms: 1234,
         };
-        let argv = std::iter::once("learner".into()).chain(a.to_args());
-        assert_eq!(Args::try_parse_from(argv).unwrap(), a);
+        assert_eq!(messages::cli::reparsed(&a).unwrap(), a);
         let e = Args::try_parse_from([
             "learner",
             "--run-id",

@@ -120,6 +120,12 @@ struct SenderRecord {
     expected: u64,
 }
 
+impl Rejected {
+    fn total(&self) -> u64 {
+        self.protocol + self.values + self.follower + self.family
+    }
+}
+
 const INTAKE_KEY: &str = "intake";
 
 /// The learner process's feed of the learner core: checks, orders and counts what the
@@ -355,7 +361,7 @@ impl Intake {
             episodes: c.episodes,
             weights_version: r.weights_version,
             policy_lag: r.weights_version.saturating_sub(t.weights_version),
-            rejected: self.report().rejected(),
+            rejected: r.rejected.total(),
             actor_buffer: m.actor_buffer as u64,
             critic_buffer: m.critic_buffer as u64,
             td_variance: m.td_variance,
@@ -412,7 +418,7 @@ impl Intake {
                 return Err(CheckpointError::invalid(name, format!("the checkpoint has {have}, this run {want}")));
             }
         }
-        let record = if ck.has_meta(INTAKE_KEY) { ck.json(INTAKE_KEY)? } else { legacy_record(&ck)? };
+        let record = read_record(&ck)?;
         // The run's settings, as the simulator and the followers fly them.
         let mut i = Intake::around(LearnerCore::restore(&ck, learn, sim)?, record);
         let states: Vec<SenderState> = i
@@ -430,6 +436,11 @@ impl Intake {
         i.resumed_at_episodes = Some(i.episodes());
         Ok(i)
     }
+}
+
+/// The learner process's section of a checkpoint, of either format.
+fn read_record(ck: &Checkpoint) -> Result<IntakeRecord, CheckpointError> {
+    if ck.has_meta(INTAKE_KEY) { ck.json(INTAKE_KEY) } else { legacy_record(ck) }
 }
 
 /// The learner process's section of a format-1 checkpoint: arrays read by position.
@@ -490,8 +501,7 @@ impl CheckpointInfo {
         let run = read_run(&ck)?;
         let counters = read_counters(&ck)?;
         let world_episodes = match run.feed {
-            Feed::Processes if ck.has_meta(INTAKE_KEY) => ck.json::<IntakeRecord>(INTAKE_KEY)?.world_episodes,
-            Feed::Processes => legacy_record(&ck)?.world_episodes,
+            Feed::Processes => read_record(&ck)?.world_episodes,
             Feed::InProcess => counters.episodes / run.followers as u64,
         };
         Ok(CheckpointInfo {

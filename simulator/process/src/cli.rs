@@ -56,9 +56,9 @@ impl ToArgs for Args {
         a.value("--followers", self.followers);
         a.value("--episodes", self.episodes);
         a.value("--first-episode", self.first_episode);
-        a.value("--family", self.family.name());
+        a.choice("--family", self.family);
         a.value("--seed", self.seed);
-        a.value("--start", self.start.name());
+        a.choice("--start", self.start);
         a.value("--command-timeout-ms", self.command_timeout_ms);
         a.value("--start-timeout-ms", self.start_timeout_ms);
         a.value_opt("--realtime", self.realtime);
@@ -95,16 +95,6 @@ pub enum FamilyArg {
     Test,
 }
 
-impl FamilyArg {
-    /// As on the command line.
-    pub fn name(self) -> &'static str {
-        match self {
-            FamilyArg::Train => "train",
-            FamilyArg::Test => "test",
-        }
-    }
-}
-
 impl From<FamilyArg> for Family {
     fn from(f: FamilyArg) -> Family {
         match f {
@@ -121,16 +111,6 @@ pub enum StartArg {
     Random,
     /// At the leader's state (the imitation protocol).
     AtLeader,
-}
-
-impl StartArg {
-    /// As on the command line.
-    pub fn name(self) -> &'static str {
-        match self {
-            StartArg::Random => "random",
-            StartArg::AtLeader => "at-leader",
-        }
-    }
 }
 
 /// Runs the process with its parsed arguments: the binary's `main` and `flock simulator` both call this.
@@ -199,10 +179,8 @@ mod tests {
             realtime: Some(2.5),
             record: Some(PathBuf::from("/tmp/r.mcap")),
         };
-        let argv = std::iter::once("simulator".into()).chain(a.to_args());
-        assert_eq!(Args::try_parse_from(argv).unwrap(), a);
+        assert_eq!(messages::cli::reparsed(&a).unwrap(), a);
         let plain = Args::new(RunArgs::new("r8"), 1);
-        let argv = std::iter::once("simulator".into()).chain(plain.to_args());
-        assert_eq!(Args::try_parse_from(argv).unwrap(), plain);
+        assert_eq!(messages::cli::reparsed(&plain).unwrap(), plain);
     }
 }
