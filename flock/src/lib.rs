@@ -11,6 +11,7 @@ pub mod fly_cmd;
 pub mod formation_cmd;
 pub mod interrupt;
 pub mod netns;
+pub mod peak_cmd;
 pub mod plant_cmd;
 pub mod plant_fly;
 pub mod plot_cmd;

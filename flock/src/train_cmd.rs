@@ -32,8 +32,9 @@ pub struct TrainArgs {
     /// Run seed: fixes every random draw of the run.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Threads for one learner update (2 runs CACER-DP's actor and critic halves in
-    /// parallel; same result bit for bit) [default: learner.threads of the config, 1].
+    /// Threads for one learner update (2 splits the networks' products between two
+    /// threads, CACER-DP's halves side by side; same result bit for bit) [default:
+    /// learner.threads of the config, 1].
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=2))]
     pub threads: Option<u64>,
     /// TOML file overriding any parameter (see README: Configuration).
@@ -125,6 +126,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
     // Ctrl-C or SIGTERM: the trainer finishes its round, then writes checkpoint and policy.
     crate::interrupt::install(true);
     let round = (opts.followers * opts.envs) as u64;
+    let started = std::time::Instant::now();
     while !trainer.is_done() {
         let next_checkpoint = (trainer.episodes_done() / a.checkpoint_every + 1) * a.checkpoint_every;
         // One round at a time (cut at the checkpoints as before: the same rounds, the same bits).
@@ -186,6 +188,8 @@ pub fn run(a: TrainArgs) -> Result<()> {
         }
     }
     bar.finish("");
+    // Training wall time (as the process mode's summary has it), the evaluation excluded.
+    let seconds = started.elapsed().as_secs_f64();
     if let Some(r) = recorder {
         let s = r.finish()?;
         eprintln!(
@@ -209,6 +213,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         "envs": opts.envs,
         "followers_per_env": opts.followers,
         "updates": m.updates,
+        "seconds": seconds,
     });
     evaluate_into_summary(&cfg.sim(), &policy_path, &dir, opts.followers, summary)
 }

@@ -1,57 +1,137 @@
-//! Learner updates per second of each method at batch 32 (issue 3), single thread, and
-//! CACER-DP with its actor and critic halves on two threads.
+//! Learner updates per second of each method at batch 32, against the machine's FMA peak
+//! (issues 3 and 14): `cargo bench -p learner --bench updates [-- --json] [-- --rounds N] [-- FILTER]`.
 //!
-//! Each method is first trained in-process for 200 episodes (6,000 transitions), so that
-//! its buffers, priorities and networks are in a state training really meets (D1 of
-//! CACER-DP holds the positive-delta transitions, the actor batches D' are their real
-//! size); then each iteration is one update. CACLA has no replay: its iteration is one
-//! online update on one transition.
+//! First the FMA peak of one core (`nn::peak`), then per case: the method trains in
+//! process for 600 episodes (18,000 transitions and updates), so that its buffers,
+//! priorities and networks are in a state training really meets (D1 of CACER-DP holds the
+//! positive-delta transitions, the actor's batches D' are their real size; Adam is past
+//! step 16,600, where its v correction becomes exactly 1, as it is for 99 % of the paper's
+//! 1.5 M updates, see `nn::adam`); then rounds of updates, each
+//! about half a second, interleaved across the cases so that a change in the machine's load
+//! hits all of them alike. Reported: the median round's updates/s, the products' FLOPs per
+//! update (counted by `nn::flops` on every thread) and the fraction of the peak (of one core
+//! for one thread, of two for two). CACLA has no replay: its iteration is one online update
+//! on one transition.
 
-use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use learner::{LearnerConfig, MethodKind, TrainOptions, Trainer};
+use learner::{LearnerConfig, Method, MethodKind, TrainOptions, Trainer};
 use simulator::SimConfig;
+use std::time::{Duration, Instant};
 
-fn bench(c: &mut Criterion) {
-    let mut group = c.benchmark_group("update");
-    group.throughput(Throughput::Elements(1));
-    let cases = [
+/// Episodes of in-process training before a case is timed.
+const WARM_UP_EPISODES: u64 = 600;
+
+struct Case {
+    kind: MethodKind,
+    threads: usize,
+    trainer: Trainer,
+    rates: Vec<f64>,
+    flops: Vec<f64>,
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let json = args.iter().any(|a| a == "--json");
+    let rounds = args
+        .iter()
+        .position(|a| a == "--rounds")
+        .and_then(|i| args.get(i + 1))
+        .map(|v| v.parse::<usize>().expect("--rounds takes a count"))
+        .unwrap_or(5);
+    // `cargo bench` passes `--bench`; a filter word picks cases by name.
+    let filter = args.iter().skip(1).find(|a| !a.starts_with("--") && a.parse::<usize>().is_err()).cloned();
+
+    let peak = nn::peak::measure(Duration::from_millis(500), 5);
+    nn::flops::start_counting();
+    let mut cases: Vec<Case> = [
         (MethodKind::Cacla, 1),
         (MethodKind::Cacer, 1),
+        (MethodKind::Cacer, 2),
         (MethodKind::CacerP, 1),
+        (MethodKind::CacerP, 2),
         (MethodKind::CacerDp, 1),
         (MethodKind::CacerDp, 2),
         (MethodKind::Ddpg, 1),
-    ];
-    for (kind, threads) in cases {
+        (MethodKind::Ddpg, 2),
+    ]
+    .into_iter()
+    .filter(|(k, t)| filter.as_ref().is_none_or(|f| name(*k, *t).contains(f.as_str())))
+    .map(|(kind, threads)| {
         let cfg = LearnerConfig { threads, ..Default::default() };
-        let opts = TrainOptions::new(kind, 200, 1, 1);
-        let mut trainer = Trainer::new(SimConfig::default(), cfg, opts).unwrap();
+        let mut trainer =
+            Trainer::new(SimConfig::default(), cfg, TrainOptions::new(kind, WARM_UP_EPISODES, 1, 1)).unwrap();
         trainer.run(&mut |_| {});
-        let s = trainer.schedule();
-        let m = trainer.method_mut();
-        let metrics = m.metrics();
-        eprintln!(
-            "{kind}: actor buffer {}, critic buffer {}, updates so far {}",
-            metrics.actor_buffer, metrics.critic_buffer, metrics.updates
-        );
-        let sample = replay::Transition {
-            z: [50.0, 10.0, 0.1, 0.05, 0.0, 0.1],
-            action: 0.2,
-            reward: -3.0,
-            z_next: [51.0, 9.0, 0.1, 0.1, 0.0, 0.0],
-        };
-        group.bench_function(format!("{}_threads{threads}", kind.name()), |b| {
-            b.iter(|| {
-                if kind == MethodKind::Cacla {
+        Case { kind, threads, trainer, rates: Vec::new(), flops: Vec::new() }
+    })
+    .collect();
+
+    let sample = replay::Transition {
+        z: [50.0, 10.0, 0.1, 0.05, 0.0, 0.1],
+        action: 0.2,
+        reward: -3.0,
+        z_next: [51.0, 9.0, 0.1, 0.1, 0.0, 0.0],
+    };
+    for _ in 0..rounds {
+        for c in &mut cases {
+            let s = c.trainer.schedule();
+            let m = c.trainer.method_mut();
+            let one = |m: &mut dyn Method| {
+                if c.kind == MethodKind::Cacla {
                     m.insert(&sample, &s);
                 } else {
                     m.update(&s).expect("buffers hold a batch");
                 }
-            })
-        });
+            };
+            // Warm the caches, then count.
+            for _ in 0..20 {
+                one(m);
+            }
+            let (start, flops0) = (Instant::now(), nn::flops::product_flops());
+            let mut n = 0u64;
+            while start.elapsed() < Duration::from_millis(500) {
+                for _ in 0..10 {
+                    one(m);
+                }
+                n += 10;
+            }
+            let secs = start.elapsed().as_secs_f64();
+            c.rates.push(n as f64 / secs);
+            c.flops.push((nn::flops::product_flops() - flops0) as f64 / n as f64);
+        }
     }
-    group.finish();
+
+    let gflops = peak.flops_per_second / 1e9;
+    if !json {
+        println!("FMA peak: {gflops:.1} GFLOP/s per core ({} lanes)", peak.lanes);
+        println!("{:<18} {:>12} {:>14} {:>10} {:>9}", "case", "updates/s", "MFLOP/update", "GFLOP/s", "% peak");
+    }
+    let mut rows = Vec::new();
+    for c in &cases {
+        let rate = median(&c.rates);
+        let flops = median(&c.flops);
+        let achieved = rate * flops / 1e9;
+        let share = achieved / (gflops * c.threads as f64) * 100.0;
+        let case = name(c.kind, c.threads);
+        if json {
+            rows.push(format!(
+                "{{\"case\":\"{case}\",\"updates_per_second\":{rate:.1},\"mflop_per_update\":{:.3},\"gflops\":{achieved:.2},\"percent_of_peak\":{share:.1},\"rounds\":{:?}}}",
+                flops / 1e6,
+                c.rates.iter().map(|r| r.round()).collect::<Vec<_>>()
+            ));
+        } else {
+            println!("{case:<18} {rate:>12.0} {:>14.2} {achieved:>10.1} {share:>8.1}%", flops / 1e6);
+        }
+    }
+    if json {
+        println!("{{\"peak_gflops\":{gflops:.2},\"lanes\":{},\"cases\":[{}]}}", peak.lanes, rows.join(","));
+    }
 }
 
-criterion_group!(updates, bench);
-criterion_main!(updates);
+fn name(kind: MethodKind, threads: usize) -> String {
+    format!("{}_threads{threads}", kind.name())
+}
+
+fn median(v: &[f64]) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    s[s.len() / 2]
+}

@@ -12,8 +12,9 @@ pub struct LearnerConfig {
     pub capacity: usize,
     /// Learner updates per environment transition.
     pub replay_ratio: f64,
-    /// Threads for one update: 2 runs CACER-DP's actor and critic halves in parallel
-    /// (same results as 1, bit for bit).
+    /// Threads for one update: 2 splits every large product of the networks' passes
+    /// between two threads (CACER-DP: its actor and critic halves side by side); the same
+    /// results as 1, bit for bit.
     pub threads: usize,
     /// Rewards enter the critic multiplied by this.
     pub reward_scale: f64,

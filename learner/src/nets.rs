@@ -1,8 +1,22 @@
 //! What every method shares: input normalisation, a network trained with Adam, mini-batch
 //! gathering, the TD error (Eq. 7), and the weighted actor and critic steps.
 
-use nn::{Adam, Mlp, MlpSpec, Workspace};
+use nn::{Adam, Mlp, MlpSpec, PairWorker, Workspace};
 use replay::Transition;
+use std::sync::Arc;
+
+/// The helper thread that every pass of a method splits its products with when the
+/// learner runs on two threads (`threads = 2`), else None.
+pub fn team(threads: usize) -> Option<Arc<PairWorker>> {
+    (threads >= 2).then(|| Arc::new(PairWorker::new()))
+}
+
+/// A workspace whose passes split their products with `team`.
+pub fn workspace(team: &Option<Arc<PairWorker>>) -> Workspace {
+    let mut ws = Workspace::new();
+    ws.set_team(team.clone());
+    ws
+}
 
 /// SPEC.md's network input: z1, z2 divided by 100 m, angles divided by pi.
 pub const INPUT_SCALE: [f32; 6] = nn::SPEC_INPUT_SCALE;
@@ -34,6 +48,12 @@ impl Trained {
         let net = Mlp::new(spec, rng);
         let n = net.params().len();
         Trained { net, adam: Adam::new(n), grads: vec![0.0; n], ws: Workspace::new() }
+    }
+
+    /// The same network whose passes split their products with `team`.
+    pub fn with_team(mut self, team: &Option<Arc<PairWorker>>) -> Self {
+        self.ws.set_team(team.clone());
+        self
     }
 
     /// One Adam step with the gradients in `grads`.
@@ -120,9 +140,18 @@ pub fn td_errors(
     }
 }
 
-/// Critic gradient for the loss (1/N_b) sum_i w_i delta_i^2 (Eqs. 6 and 12), using the
-/// forward pass `td_errors` cached in `ws`; the target is held fixed (semi-gradient).
-/// Writes the gradient into `grads`; the caller applies it. Returns the loss.
+/// dLoss/dV for the critic's loss (1/N_b) sum_i w_i delta_i^2 (Eqs. 6 and 12) into
+/// `d_out`, the target held fixed (semi-gradient); returns the loss.
+fn critic_loss(b: &Batch, delta: &[f32], d_out: &mut Vec<f32>) -> f32 {
+    let n = b.len as f32;
+    d_out.clear();
+    d_out.extend(delta.iter().zip(&b.weight).map(|(d, w)| -2.0 * w * d / n));
+    delta.iter().zip(&b.weight).map(|(d, w)| w * d * d).sum::<f32>() / n
+}
+
+/// Critic gradient of Eqs. 6 and 12, using the forward pass `td_errors` cached in `ws`.
+/// Writes the gradient into `grads`; the caller applies it (CACER-DP's two threads, where
+/// the other half still reads the critic). Returns the loss.
 pub fn critic_gradient(
     net: &Mlp,
     ws: &mut Workspace,
@@ -131,11 +160,17 @@ pub fn critic_gradient(
     delta: &[f32],
     d_out: &mut Vec<f32>,
 ) -> f32 {
-    let n = b.len as f32;
-    d_out.clear();
-    d_out.extend(delta.iter().zip(&b.weight).map(|(d, w)| -2.0 * w * d / n));
-    let loss = delta.iter().zip(&b.weight).map(|(d, w)| w * d * d).sum::<f32>() / n;
+    let loss = critic_loss(b, delta, d_out);
     net.backward(ws, d_out, grads, None);
+    loss
+}
+
+/// The critic step of Eqs. 6 and 12 with step size `lr`: its gradient, from the forward
+/// pass `td_errors` cached in `c.ws`, goes straight into Adam (`Mlp::backward_adam`; the
+/// same bits as `critic_gradient` then `Trained::apply`). Returns the loss.
+pub fn critic_step(c: &mut Trained, b: &Batch, delta: &[f32], lr: f64, d_out: &mut Vec<f32>) -> f32 {
+    let loss = critic_loss(b, delta, d_out);
+    c.net.backward_adam(&mut c.ws, d_out, &mut c.adam, lr, None);
     loss
 }
 
@@ -153,8 +188,7 @@ pub fn actor_step(a: &mut Trained, b: &Batch, lr: f64, d_out: &mut Vec<f32>) -> 
     let pred = a.net.forward(&b.z, b.len, &mut a.ws);
     d_out.resize(b.len, 0.0);
     let loss = nn::weighted_mse_grad(pred, &b.action, Some(&b.weight), b.len as f32, d_out);
-    a.net.backward(&mut a.ws, d_out, &mut a.grads, None);
-    a.apply(lr);
+    a.net.backward_adam(&mut a.ws, d_out, &mut a.adam, lr, None);
     loss
 }
 
@@ -175,6 +209,11 @@ pub struct OneBatchUpdate {
 }
 
 impl OneBatchUpdate {
+    /// Scratch whose passes split their products with `team`.
+    pub fn with_team(team: &Option<Arc<PairWorker>>) -> Self {
+        OneBatchUpdate { ws_next: workspace(team), ..Default::default() }
+    }
+
     /// One actor and critic step on one mini-batch (the update CACER and CACER-P share).
     pub fn run(
         &mut self,
@@ -188,9 +227,7 @@ impl OneBatchUpdate {
         self.keep.extend(self.delta.iter().map(|d| *d > 0.0));
         self.batch.select_into(&self.keep, &mut self.positive);
         let actor_loss = actor_step(actor, &self.positive, s.alpha, &mut self.d_out);
-        let critic_loss =
-            critic_gradient(&critic.net, &mut critic.ws, &mut critic.grads, &self.batch, &self.delta, &mut self.d_out);
-        critic.apply(s.beta);
+        let critic_loss = critic_step(critic, &self.batch, &self.delta, s.beta, &mut self.d_out);
         crate::method::UpdateStats { actor_loss, critic_loss, td_abs_mean: mean_abs(&self.delta) }
     }
 }

@@ -13,7 +13,6 @@ struct Trainer {
     net: Mlp,
     adam: Adam,
     ws: Workspace,
-    grads: Vec<f32>,
     d_out: Vec<f32>,
     x: Vec<f32>,
     target: Vec<f32>,
@@ -28,7 +27,6 @@ impl Trainer {
         let n = net.params().len();
         Trainer {
             adam: Adam::new(n),
-            grads: vec![0.0; n],
             d_out: vec![0.0; batch],
             x: (0..batch * inputs).map(|_| rng.random_range(-1.0..1.0)).collect(),
             target: (0..batch).map(|_| rng.random_range(-1.0..1.0)).collect(),
@@ -41,8 +39,7 @@ impl Trainer {
     fn step(&mut self) -> f32 {
         let pred = self.net.forward(&self.x, self.batch, &mut self.ws);
         let loss = weighted_mse_grad(pred, &self.target, None, self.batch as f32, &mut self.d_out);
-        self.net.backward(&mut self.ws, &self.d_out, &mut self.grads, None);
-        self.adam.step(self.net.params_mut(), &self.grads, 1e-4);
+        self.net.backward_adam(&mut self.ws, &self.d_out, &mut self.adam, 1e-4, None);
         loss
     }
 }

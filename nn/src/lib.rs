@@ -1,13 +1,17 @@
 //! Small MLPs for the actor and the critic: one flat f32 parameter buffer, forward,
-//! backward, Adam, and safetensors policy files. Single-threaded by design: the
-//! learner runs one network update per environment step, and the nets are small.
+//! backward, Adam, and safetensors policy files, on the crate's own FMA kernels.
 
 pub mod adam;
 mod error;
+pub mod flops;
+mod gemm;
 mod kernels;
 mod loops;
 mod loss;
 pub mod mlp;
+pub mod pair;
+mod passes;
+pub mod peak;
 pub mod policy_file;
 mod policy_format;
 mod spec;
@@ -16,5 +20,6 @@ mod workspace;
 pub use adam::*;
 pub use error::NnError;
 pub use mlp::*;
+pub use pair::PairWorker;
 pub use policy_file::*;
 pub use workspace::Workspace;

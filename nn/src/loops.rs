@@ -1,4 +1,5 @@
-//! Small-batch products as plain loops (see `kernels.rs` for when they are used).
+//! Batch-1 products as plain loops: the batched kernel of `gemm.rs` puts the batch in the
+//! vector lanes, which a single row would leave 7/8 empty (policy inference, CACLA).
 //!
 //! Each loop exists in a portable and an AVX2 version, picked at run time. Neither uses
 //! fused multiply-add and both keep one summation order, so these paths give the same

@@ -31,12 +31,15 @@
 //! Initialisation follows PyTorch's `nn.Linear` default: every weight and bias of layer
 //! `l` is drawn from `U(-1/sqrt(n_l), 1/sqrt(n_l))`, in buffer order.
 //!
-//! Numerics: batches of up to 6 rows (forward) and 3 rows (backward) run the crate's own
-//! loops, which give the same bits on every x86-64 CPU; larger batches run
-//! `matrixmultiply`, whose kernel (and so the last bits) depends on the CPU's features.
+//! Numerics: every product is the crate's own, with one summation order on every CPU,
+//! with or without AVX2, so a pass gives the same bits everywhere: batches of two rows
+//! and more run `gemm.rs` (each sum one fused multiply-add chain), a single row runs the
+//! dot products of `loops.rs` (policy inference, CACLA's online steps).
 
 use crate::NnError;
-use crate::kernels::{act_grad, bias_act, col_sums, dy_w, dyt_x, x_wt};
+use crate::adam::Adam;
+use crate::passes::{Sink, descend, forward_layer};
+use crate::workspace::{to_feature_major, to_row_major};
 use rand::Rng;
 
 pub use crate::spec::{Activation, MlpSpec, TensorInfo};
@@ -103,18 +106,6 @@ impl Mlp {
         &mut self.params
     }
 
-    /// Weight and bias slices of layer `l`.
-    fn layer(&self, l: usize) -> (&[f32], &[f32]) {
-        self.layer_of(&self.params, l)
-    }
-
-    /// Weight and bias slices of layer `l` in a parameter buffer of this layout.
-    fn layer_of<'p>(&self, params: &'p [f32], l: usize) -> (&'p [f32], &'p [f32]) {
-        let (wo, bo) = self.offsets[l];
-        let out = self.spec.sizes[l + 1];
-        (&params[wo..bo], &params[bo..bo + out])
-    }
-
     /// Forward pass for `batch` rows of x (row-major batch x inputs); caches what
     /// backward needs in ws; returns batch x outputs.
     pub fn forward<'w>(&self, x: &[f32], batch: usize, ws: &'w mut Workspace) -> &'w [f32] {
@@ -132,42 +123,63 @@ impl Mlp {
     /// (batch x outputs, after the output activation). Overwrites `grads` (len
     /// num_params, same layout as params) with the parameter gradients; if `d_input` is
     /// given, also writes dLoss/dx (batch x inputs) into it.
-    pub fn backward(&self, ws: &mut Workspace, d_out: &[f32], grads: &mut [f32], mut d_input: Option<&mut [f32]>) {
+    pub fn backward(&self, ws: &mut Workspace, d_out: &[f32], grads: &mut [f32], d_input: Option<&mut [f32]>) {
+        assert_eq!(grads.len(), self.params.len(), "backward: grads length");
+        self.check_backward(ws, d_out, d_input.as_deref());
+        descend(&self.spec, &self.offsets, ws, d_out, Sink::Grads(&self.params, grads), d_input);
+    }
+
+    /// Backward and one Adam step with step size `lr` in one pass: each strip of
+    /// parameters is updated as soon as its gradient is known (while it is still in the
+    /// cache), and the gradient is never stored whole. The same bits as `backward` then
+    /// `adam.step(params, grads, lr)`. `d_input` as in `backward` (computed from the
+    /// weights before the step).
+    pub fn backward_adam(
+        &mut self,
+        ws: &mut Workspace,
+        d_out: &[f32],
+        adam: &mut Adam,
+        lr: f64,
+        d_input: Option<&mut [f32]>,
+    ) {
+        assert_eq!(adam.m.len(), self.params.len(), "backward_adam: Adam of another network");
+        self.check_backward(ws, d_out, d_input.as_deref());
+        let step = adam.begin_step(lr);
+        if self.params.len() <= WHOLE_GRADIENT {
+            // A small net (CACLA's): its whole gradient fits in L1, and one Adam pass over
+            // it costs less than a call per strip.
+            let n = self.params.len();
+            let mut grads = std::mem::take(&mut ws.strip2);
+            crate::workspace::grow(&mut grads, n);
+            descend(&self.spec, &self.offsets, ws, d_out, Sink::Grads(&self.params, &mut grads[..n]), d_input);
+            adam.update_range(&step, 0, &mut self.params, &grads[..n]);
+            ws.strip2 = grads;
+        } else {
+            let Adam { m, v, .. } = adam;
+            let sink = Sink::Adam { params: &mut self.params, m, v, step };
+            descend(&self.spec, &self.offsets, ws, d_out, sink, d_input);
+        }
+    }
+
+    /// dLoss/dx only (batch x inputs), for a loss that flows through this network into
+    /// another one (DDPG's actor step through the critic): no parameter gradient is formed.
+    pub fn backward_input(&self, ws: &mut Workspace, d_out: &[f32], d_input: &mut [f32]) {
+        self.check_backward(ws, d_out, Some(d_input));
+        descend(&self.spec, &self.offsets, ws, d_out, Sink::InputOnly(&self.params), Some(d_input));
+    }
+
+    /// Panics unless ws holds this network's latest forward and the buffers fit it.
+    fn check_backward(&self, ws: &Workspace, d_out: &[f32], d_input: Option<&[f32]>) {
         let sizes = &self.spec.sizes;
-        let batch = ws.batch;
         assert!(
-            ws.sizes == *sizes && batch > 0 && ws.owner == self.params.as_ptr() as usize,
+            ws.sizes == *sizes && ws.batch > 0 && ws.owner == self.params.as_ptr() as usize,
             "backward: the workspace holds a forward of another network ({:?}), not of this {:?}",
             ws.sizes,
             sizes
         );
-        assert_eq!(d_out.len(), batch * self.spec.outputs(), "backward: d_out length");
-        assert_eq!(grads.len(), self.params.len(), "backward: grads length");
-        if let Some(d) = d_input.as_deref() {
-            assert_eq!(d.len(), batch * sizes[0], "backward: d_input length");
-        }
-        let layers = self.spec.num_layers();
-        let Workspace { acts, delta, .. } = ws;
-        let [mut cur, mut next] = delta.each_mut();
-        cur[..d_out.len()].copy_from_slice(d_out);
-        act_grad(&mut cur[..d_out.len()], &acts[layers][..d_out.len()], self.spec.output);
-        for l in (0..layers).rev() {
-            let (fan_in, out) = (sizes[l], sizes[l + 1]);
-            let (w, _) = self.layer(l);
-            let (wo, bo) = self.offsets[l];
-            let dz = &cur[..batch * out];
-            let x = &acts[l][..batch * fan_in];
-            let (gw, gb) = grads[wo..bo + out].split_at_mut(bo - wo);
-            dyt_x(dz, x, gw, batch, fan_in, out);
-            col_sums(dz, gb);
-            if l > 0 {
-                let dx = &mut next[..batch * fan_in];
-                dy_w(dz, w, dx, batch, fan_in, out);
-                act_grad(dx, x, self.spec.hidden);
-                std::mem::swap(&mut cur, &mut next);
-            } else if let Some(dx) = d_input.take() {
-                dy_w(dz, w, dx, batch, fan_in, out);
-            }
+        assert_eq!(d_out.len(), ws.batch * self.spec.outputs(), "backward: d_out length");
+        if let Some(d) = d_input {
+            assert_eq!(d.len(), ws.batch * sizes[0], "backward: d_input length");
         }
     }
 
@@ -195,7 +207,8 @@ impl MlpSpec {
             sizes[0]
         );
         ws.prepare(sizes, batch, params.as_ptr() as usize);
-        ws.acts[0][..x.len()].copy_from_slice(x);
+        let ld = ws.ld;
+        to_feature_major(x, batch, sizes[0], ld, &mut ws.acts[0]);
         let layers = self.num_layers();
         for l in 0..layers {
             let (fan_in, out) = (sizes[l], sizes[l + 1]);
@@ -203,10 +216,19 @@ impl MlpSpec {
             let (w, b) = (&params[wo..bo], &params[bo..bo + out]);
             let act = if l + 1 == layers { self.output } else { self.hidden };
             let (done, rest) = ws.acts.split_at_mut(l + 1);
-            let y = &mut rest[0][..batch * out];
-            x_wt(&done[l][..batch * fan_in], w, y, batch, fan_in, out);
-            bias_act(y, b, act);
+            let y = &mut rest[0][..out * ld];
+            crate::flops::count(batch, fan_in, out);
+            forward_layer(ws.team.as_deref(), (w, b), &done[l], y, (fan_in, out, ld), act);
         }
-        &ws.acts[sizes.len() - 1][..batch * self.outputs()]
+        let outputs = self.outputs();
+        let last = &ws.acts[layers];
+        if outputs == 1 {
+            return &last[..batch];
+        }
+        to_row_major(last, batch, outputs, ld, outputs, &mut ws.out);
+        &ws.out[..batch * outputs]
     }
 }
+
+/// Networks up to this many parameters take their Adam step after the whole gradient.
+const WHOLE_GRADIENT: usize = 4096;

@@ -131,3 +131,50 @@ fn backward_on_a_clones_workspace_panics() {
     let mut g = vec![0.0; b.params().len()];
     b.backward(&mut ws, &[1.0], &mut g, None);
 }
+
+/// The fused backward + Adam pass leaves the same bits as backward then Adam::step, over
+/// several steps (Adam's moments carry on), at the paper's batch, an odd batch and batch 1,
+/// for a net with several outputs too; its input gradient is the unfused one.
+#[test]
+fn backward_adam_is_backward_then_adam_to_the_bit() {
+    let odd = MlpSpec { sizes: vec![7, 30, 13, 3], hidden: Activation::Relu, output: Activation::Tanh };
+    for (spec, batch) in
+        [(MlpSpec::deep(6, Activation::Tanh), 32), (MlpSpec::deep(6, Activation::Identity), 13), (odd, 1)]
+    {
+        let mut fused = random_mlp(spec.clone(), 70);
+        let mut plain = fused.clone();
+        let (mut adam_f, mut adam_p) = (nn::Adam::new(spec.num_params()), nn::Adam::new(spec.num_params()));
+        let (mut ws_f, mut ws_p) = (Workspace::new(), Workspace::new());
+        let mut grads = vec![0.0; spec.num_params()];
+        for step in 0..4 {
+            let x = random_vec(&mut rng(71 + step), batch * spec.inputs(), 1.0);
+            let c = random_vec(&mut rng(81 + step), batch * spec.outputs(), 1.0);
+            let (mut dx_f, mut dx_p) = (vec![0.0; x.len()], vec![0.0; x.len()]);
+            fused.forward(&x, batch, &mut ws_f);
+            fused.backward_adam(&mut ws_f, &c, &mut adam_f, 1e-3, Some(&mut dx_f));
+            plain.forward(&x, batch, &mut ws_p);
+            plain.backward(&mut ws_p, &c, &mut grads, Some(&mut dx_p));
+            adam_p.step(plain.params_mut(), &grads, 1e-3);
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(fused.params()), bits(plain.params()), "{:?} step {step}", spec.sizes);
+            assert_eq!(bits(&adam_f.m), bits(&adam_p.m));
+            assert_eq!(bits(&adam_f.v), bits(&adam_p.v));
+            assert_eq!(bits(&dx_f), bits(&dx_p));
+            assert_ne!(fused.params(), random_mlp(spec.clone(), 70).params(), "the step moved the weights");
+        }
+    }
+}
+
+/// The input gradient alone is the one backward gives beside the parameter gradients.
+#[test]
+fn backward_input_is_backwards_input_gradient() {
+    let net = random_mlp(MlpSpec::deep(7, Activation::Identity), 90);
+    let x = random_vec(&mut rng(91), 32 * 7, 1.0);
+    let c = random_vec(&mut rng(92), 32, 1.0);
+    let (_, want) = analytic(&net, &x, &c, 32);
+    let mut ws = Workspace::new();
+    net.forward(&x, 32, &mut ws);
+    let mut got = vec![f32::NAN; x.len()];
+    net.backward_input(&mut ws, &c, &mut got);
+    assert_eq!(got, want);
+}

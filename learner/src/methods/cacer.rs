@@ -27,17 +27,18 @@ pub struct Cacer {
 impl Cacer {
     /// CACER with the settings of `cfg`, discount `gamma` (Eq. 7) and the run's streams.
     pub fn new(cfg: &LearnerConfig, gamma: f64, mut rngs: Rngs) -> Result<Self, replay::ReplayError> {
+        let team = crate::nets::team(cfg.threads);
         Ok(Cacer {
             gamma: gamma as f32,
             batch_size: cfg.batch,
             reward_scale: cfg.reward_scale as f32,
-            actor: Trained::new(MlpSpec::deep(6, Activation::Tanh), &mut rngs.init),
-            critic: Trained::new(MlpSpec::deep(6, Activation::Identity), &mut rngs.init),
+            actor: Trained::new(MlpSpec::deep(6, Activation::Tanh), &mut rngs.init).with_team(&team),
+            critic: Trained::new(MlpSpec::deep(6, Activation::Identity), &mut rngs.init).with_team(&team),
             // Algorithm 1, line 1: an empty buffer D of capacity N.
             buffer: UniformBuffer::new(cfg.capacity)?,
             rng: rngs.actor,
             slots: Vec::new(),
-            step: OneBatchUpdate::default(),
+            step: OneBatchUpdate::with_team(&team),
             metrics: MethodMetrics::default(),
         })
     }

@@ -14,7 +14,7 @@ use super::{ACTOR_REPLAY_RNG, CRITIC_REPLAY_RNG, Rngs};
 use crate::checkpoint::{Checkpoint, CheckpointError};
 use crate::config::LearnerConfig;
 use crate::method::{Method, MethodKind, MethodMetrics, UpdateStats};
-use crate::nets::{Batch, Trained, actor_step, critic_gradient, mean_abs, td_errors};
+use crate::nets::{Batch, Trained, actor_step, critic_gradient, critic_step, mean_abs, td_errors};
 use crate::pair_worker::PairWorker;
 use crate::schedule::Schedule;
 use nn::{Activation, Mlp, MlpSpec, Workspace};
@@ -77,6 +77,8 @@ pub struct CacerDp {
 impl CacerDp {
     /// CACER-DP with the settings of `cfg`, discount `gamma` (Eq. 7) and the run's streams.
     pub fn new(cfg: &LearnerConfig, gamma: f64, mut rngs: Rngs) -> Result<Self, replay::ReplayError> {
+        // Two threads run the two halves side by side (measured a little faster, 1.58-1.68x
+        // one thread, than splitting every pass as the other methods do, 1.57x: BENCHMARKS.md).
         let actor = Trained::new(MlpSpec::deep(6, Activation::Tanh), &mut rngs.init);
         let critic = Trained::new(MlpSpec::deep(6, Activation::Identity), &mut rngs.init);
         Ok(CacerDp {
@@ -144,18 +146,11 @@ impl ActorSide {
 }
 
 impl CriticSide {
-    /// Algorithm 3, lines 15-20, and the gradient of line 21 (written into `grads`; the
-    /// caller applies it). Returns (loss, mean |delta|), or None while D2 holds less than a batch.
-    fn gradient(
-        &mut self,
-        critic: &Mlp,
-        ws: &mut Workspace,
-        grads: &mut [f32],
-        st: Settings,
-        s: &Schedule,
-    ) -> Option<(f32, f32)> {
+    /// Algorithm 3, lines 15-20: a batch from D2, its TD errors (V(z)'s forward pass left
+    /// in `ws`), its new priorities (Eq. 11). False while D2 holds less than a batch.
+    fn sample(&mut self, critic: &Mlp, ws: &mut Workspace, st: Settings, s: &Schedule) -> bool {
         if self.d2.len() < st.batch_size {
-            return None;
+            return false;
         }
         let sc = &mut self.scratch;
         self.d2.sample(st.batch_size, s.eta, &mut self.rng, &mut sc.sampled);
@@ -166,7 +161,36 @@ impl CriticSide {
         for (x, d) in sc.sampled.iter().zip(&sc.delta) {
             self.d2.update_priority(x.slot, d.abs() as f64 + st.eps);
         }
+        true
+    }
+
+    /// Lines 15-20 and the gradient of line 21, written into `grads` for the caller to
+    /// apply (while the actor's half still reads the critic on the other thread).
+    /// Returns (loss, mean |delta|), or None while D2 holds less than a batch.
+    fn gradient(
+        &mut self,
+        critic: &Mlp,
+        ws: &mut Workspace,
+        grads: &mut [f32],
+        st: Settings,
+        s: &Schedule,
+    ) -> Option<(f32, f32)> {
+        if !self.sample(critic, ws, st, s) {
+            return None;
+        }
+        let sc = &mut self.scratch;
         let loss = critic_gradient(critic, ws, grads, &sc.batch, &sc.delta, &mut sc.d_out);
+        Some((loss, mean_abs(&sc.delta)))
+    }
+
+    /// Lines 15-21 on one thread, once nothing reads the critic any more: the gradient
+    /// goes straight into the Adam step (the same bits as `gradient` then the step).
+    fn step(&mut self, critic: &mut Trained, st: Settings, s: &Schedule) -> Option<(f32, f32)> {
+        if !self.sample(&critic.net, &mut critic.ws, st, s) {
+            return None;
+        }
+        let sc = &mut self.scratch;
+        let loss = critic_step(critic, &sc.batch, &sc.delta, s.beta, &mut sc.d_out);
         Some((loss, mean_abs(&sc.delta)))
     }
 }
@@ -195,19 +219,23 @@ impl Method for CacerDp {
 
     fn update(&mut self, s: &Schedule) -> Option<UpdateStats> {
         let st = self.settings;
-        let Trained { net, adam, grads, ws } = &mut self.critic;
-        let critic: &Mlp = net;
         let (actor_side, critic_side) = (&mut self.actor_side, &mut self.critic_side);
         let (actor_loss, critic_result) = if let Some(worker) = &self.worker {
-            worker.join(|| actor_side.update(critic, st, s), || critic_side.gradient(critic, ws, grads, st, s))
+            let Trained { net, adam, grads, ws } = &mut self.critic;
+            let critic: &Mlp = net;
+            let (a, c) =
+                worker.join(|| actor_side.update(critic, st, s), || critic_side.gradient(critic, ws, grads, st, s));
+            // Line 21: the critic's Adam step, once nobody reads the critic any more.
+            if c.is_some() {
+                adam.step(net.params_mut(), grads, s.beta);
+            }
+            (a, c)
         } else {
-            let a = actor_side.update(critic, st, s);
-            (a, critic_side.gradient(critic, ws, grads, st, s))
+            // The actor's half first (it reads the critic before this update), then the
+            // critic's whole step.
+            let a = actor_side.update(&self.critic.net, st, s);
+            (a, critic_side.step(&mut self.critic, st, s))
         };
-        // Line 21: the critic's Adam step, once nobody reads the critic any more.
-        if critic_result.is_some() {
-            adam.step(net.params_mut(), grads, s.beta);
-        }
         let (critic_loss, td_abs_mean) = critic_result?;
         let stats = UpdateStats { actor_loss: actor_loss.unwrap_or(0.0), critic_loss, td_abs_mean };
         self.metrics.updates += 1;

@@ -32,18 +32,19 @@ pub struct CacerP {
 impl CacerP {
     /// CACER-P with the settings of `cfg`, discount `gamma` (Eq. 7) and the run's streams.
     pub fn new(cfg: &LearnerConfig, gamma: f64, mut rngs: Rngs) -> Result<Self, replay::ReplayError> {
+        let team = crate::nets::team(cfg.threads);
         Ok(CacerP {
             gamma: gamma as f32,
             batch_size: cfg.batch,
             reward_scale: cfg.reward_scale as f32,
             eps: cfg.priority_eps,
             lambda: cfg.lambda,
-            actor: Trained::new(MlpSpec::deep(6, Activation::Tanh), &mut rngs.init),
-            critic: Trained::new(MlpSpec::deep(6, Activation::Identity), &mut rngs.init),
+            actor: Trained::new(MlpSpec::deep(6, Activation::Tanh), &mut rngs.init).with_team(&team),
+            critic: Trained::new(MlpSpec::deep(6, Activation::Identity), &mut rngs.init).with_team(&team),
             buffer: PrioritizedBuffer::new(cfg.capacity, cfg.lambda)?,
             rng: rngs.actor,
             sampled: Vec::new(),
-            step: OneBatchUpdate::default(),
+            step: OneBatchUpdate::with_team(&team),
             metrics: MethodMetrics::default(),
         })
     }

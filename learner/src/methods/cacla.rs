@@ -7,7 +7,7 @@ use super::Rngs;
 use crate::checkpoint::{Checkpoint, CheckpointError};
 use crate::config::LearnerConfig;
 use crate::method::{Method, MethodKind, MethodMetrics, UpdateStats};
-use crate::nets::{Batch, Trained, actor_step, critic_gradient, td_errors};
+use crate::nets::{Batch, Trained, actor_step, critic_step, td_errors};
 use crate::schedule::Schedule;
 use nn::{Activation, Mlp, MlpSpec, Workspace};
 use replay::Transition;
@@ -60,9 +60,7 @@ impl Method for Cacla {
         let actor_loss =
             if delta > 0.0 { actor_step(&mut self.actor, &self.batch, s.alpha, &mut self.d_out) } else { 0.0 };
         // Eq. 6.
-        let c = &mut self.critic;
-        let critic_loss = critic_gradient(&c.net, &mut c.ws, &mut c.grads, &self.batch, &self.delta, &mut self.d_out);
-        c.apply(s.beta);
+        let critic_loss = critic_step(&mut self.critic, &self.batch, &self.delta, s.beta, &mut self.d_out);
         self.metrics.updates += 1;
         self.metrics.last = UpdateStats { actor_loss, critic_loss, td_abs_mean: delta.abs() };
     }

@@ -7,7 +7,7 @@ use super::{ACTOR_REPLAY_RNG, Rngs};
 use crate::checkpoint::{Checkpoint, CheckpointError};
 use crate::config::LearnerConfig;
 use crate::method::{Method, MethodKind, MethodMetrics, UpdateStats};
-use crate::nets::{Batch, Trained, critic_gradient, mean_abs};
+use crate::nets::{Batch, Trained, critic_step, mean_abs};
 use crate::schedule::Schedule;
 use nn::{Activation, Mlp, MlpSpec, Workspace};
 use rand_chacha::ChaCha8Rng;
@@ -33,7 +33,6 @@ pub struct Ddpg {
     d_out: Vec<f32>,
     d_input: Vec<f32>,
     d_action: Vec<f32>,
-    scratch_grads: Vec<f32>,
     ws: Workspace,
     ws2: Workspace,
     metrics: MethodMetrics,
@@ -58,9 +57,9 @@ fn soft_update(target: &mut Mlp, online: &Mlp, tau: f32) {
 impl Ddpg {
     /// DDPG with the settings of `cfg`, discount `gamma` and the run's streams.
     pub fn new(cfg: &LearnerConfig, gamma: f64, mut rngs: Rngs) -> Result<Self, replay::ReplayError> {
-        let actor = Trained::new(MlpSpec::deep(6, Activation::Tanh), &mut rngs.init);
-        let critic = Trained::new(MlpSpec::deep(7, Activation::Identity), &mut rngs.init);
-        let n_critic = critic.net.params().len();
+        let team = crate::nets::team(cfg.threads);
+        let actor = Trained::new(MlpSpec::deep(6, Activation::Tanh), &mut rngs.init).with_team(&team);
+        let critic = Trained::new(MlpSpec::deep(7, Activation::Identity), &mut rngs.init).with_team(&team);
         Ok(Ddpg {
             gamma: gamma as f32,
             batch_size: cfg.batch,
@@ -80,9 +79,8 @@ impl Ddpg {
             d_out: Vec::new(),
             d_input: Vec::new(),
             d_action: Vec::new(),
-            scratch_grads: vec![0.0; n_critic],
-            ws: Workspace::new(),
-            ws2: Workspace::new(),
+            ws: crate::nets::workspace(&team),
+            ws2: crate::nets::workspace(&team),
             metrics: MethodMetrics::default(),
         })
     }
@@ -122,9 +120,7 @@ impl Method for Ddpg {
         let q = self.critic.net.forward(&self.za, n, &mut self.critic.ws);
         self.delta.clear();
         self.delta.extend(self.target.iter().zip(q).map(|(y, q)| y - q));
-        let c = &mut self.critic;
-        let critic_loss = critic_gradient(&c.net, &mut c.ws, &mut c.grads, b, &self.delta, &mut self.d_out);
-        c.apply(s.beta);
+        let critic_loss = critic_step(&mut self.critic, b, &self.delta, s.beta, &mut self.d_out);
 
         // Actor step: ascend Q(z, mu(z)); dQ/da from the critic's input gradient.
         let a_pi = self.actor.net.forward(&b.z, n, &mut self.actor.ws).to_vec();
@@ -134,11 +130,12 @@ impl Method for Ddpg {
         self.d_out.clear();
         self.d_out.resize(n, -1.0 / n as f32);
         self.d_input.resize(n * 7, 0.0);
-        self.critic.net.backward(&mut self.ws, &self.d_out, &mut self.scratch_grads, Some(&mut self.d_input));
+        // Only dQ/d(input): the critic's parameter gradient of this loss is never used.
+        self.critic.net.backward_input(&mut self.ws, &self.d_out, &mut self.d_input);
         self.d_action.clear();
         self.d_action.extend(self.d_input.chunks_exact(7).map(|r| r[6]));
-        self.actor.net.backward(&mut self.actor.ws, &self.d_action, &mut self.actor.grads, None);
-        self.actor.apply(s.alpha);
+        let a = &mut self.actor;
+        a.net.backward_adam(&mut a.ws, &self.d_action, &mut a.adam, s.alpha, None);
 
         soft_update(&mut self.target_actor, &self.actor.net, self.tau);
         soft_update(&mut self.target_critic, &self.critic.net, self.tau);
