@@ -26,6 +26,8 @@ struct Case {
     trainer: Trainer,
     rates: Vec<f64>,
     flops: Vec<f64>,
+    /// Split jobs posted to the helper thread, and how many of them the caller took back.
+    jobs: (u64, u64),
 }
 
 fn main() {
@@ -60,7 +62,7 @@ fn main() {
         let mut trainer =
             Trainer::new(SimConfig::default(), cfg, TrainOptions::new(kind, WARM_UP_EPISODES, 1, 1)).unwrap();
         trainer.run(&mut |_| {});
-        Case { kind, threads, trainer, rates: Vec::new(), flops: Vec::new() }
+        Case { kind, threads, trainer, rates: Vec::new(), flops: Vec::new(), jobs: (0, 0) }
     })
     .collect();
 
@@ -85,7 +87,7 @@ fn main() {
             for _ in 0..20 {
                 one(m);
             }
-            let (start, flops0) = (Instant::now(), nn::flops::product_flops());
+            let (start, flops0, jobs0) = (Instant::now(), nn::flops::product_flops(), nn::pair::job_counts());
             let mut n = 0u64;
             while start.elapsed() < Duration::from_millis(500) {
                 for _ in 0..10 {
@@ -96,13 +98,19 @@ fn main() {
             let secs = start.elapsed().as_secs_f64();
             c.rates.push(n as f64 / secs);
             c.flops.push((nn::flops::product_flops() - flops0) as f64 / n as f64);
+            let jobs = nn::pair::job_counts();
+            c.jobs.0 += jobs.0 - jobs0.0;
+            c.jobs.1 += jobs.1 - jobs0.1;
         }
     }
 
     let gflops = peak.flops_per_second / 1e9;
     if !json {
         println!("FMA peak: {gflops:.1} GFLOP/s per core ({} lanes)", peak.lanes);
-        println!("{:<18} {:>12} {:>14} {:>10} {:>9}", "case", "updates/s", "MFLOP/update", "GFLOP/s", "% peak");
+        println!(
+            "{:<18} {:>12} {:>14} {:>10} {:>9} {:>14}",
+            "case", "updates/s", "MFLOP/update", "GFLOP/s", "% peak", "taken back"
+        );
     }
     let mut rows = Vec::new();
     for c in &cases {
@@ -113,12 +121,19 @@ fn main() {
         let case = name(c.kind, c.threads);
         if json {
             rows.push(format!(
-                "{{\"case\":\"{case}\",\"updates_per_second\":{rate:.1},\"mflop_per_update\":{:.3},\"gflops\":{achieved:.2},\"percent_of_peak\":{share:.1},\"rounds\":{:?}}}",
+                "{{\"case\":\"{case}\",\"jobs_posted\":{},\"jobs_taken_back\":{},\"updates_per_second\":{rate:.1},\"mflop_per_update\":{:.3},\"gflops\":{achieved:.2},\"percent_of_peak\":{share:.1},\"rounds\":{:?}}}",
+                c.jobs.0,
+                c.jobs.1,
                 flops / 1e6,
                 c.rates.iter().map(|r| r.round()).collect::<Vec<_>>()
             ));
         } else {
-            println!("{case:<18} {rate:>12.0} {:>14.2} {achieved:>10.1} {share:>8.1}%", flops / 1e6);
+            let back = if c.jobs.0 == 0 {
+                "-".to_string()
+            } else {
+                format!("{:.1}%", c.jobs.1 as f64 / c.jobs.0 as f64 * 100.0)
+            };
+            println!("{case:<18} {rate:>12.0} {:>14.2} {achieved:>10.1} {share:>8.1}% {back:>14}", flops / 1e6);
         }
     }
     if json {

@@ -132,12 +132,15 @@ pub fn td_errors(
     delta: &mut Vec<f32>,
 ) {
     delta.clear();
-    let v_next = critic.forward(&b.z_next, b.len, ws_next);
-    delta.extend(b.reward.iter().zip(v_next).map(|(g, v)| g + gamma * v));
-    let v = critic.forward(&b.z, b.len, ws);
-    for (d, v) in delta.iter_mut().zip(v) {
-        *d -= v;
-    }
+    // With a team, the two passes side by side, one whole pass per thread (their own
+    // products then run unsplit: the team is busy); the same bits either way.
+    let (v_next, v) = match ws.team().cloned() {
+        Some(t) if b.len > 1 => {
+            t.join(|| critic.forward(&b.z_next, b.len, ws_next), || critic.forward(&b.z, b.len, ws))
+        }
+        _ => (critic.forward(&b.z_next, b.len, ws_next), critic.forward(&b.z, b.len, ws)),
+    };
+    delta.extend(b.reward.iter().zip(v_next).zip(v).map(|((g, vn), v)| g + gamma * vn - v));
 }
 
 /// dLoss/dV for the critic's loss (1/N_b) sum_i w_i delta_i^2 (Eqs. 6 and 12) into

@@ -82,15 +82,21 @@ fn resume_rejects_a_damaged_checkpoint() {
     assert!(Trainer::resume(&ck, None).is_err());
 }
 
+/// Every method on two threads (CACER-DP's halves side by side, the others' passes split)
+/// trains the same bits as on one.
 #[test]
 fn two_threads_give_the_same_bits_as_one() {
-    let run = |threads| {
-        let cfg = LearnerConfig { threads, ..small() };
-        let mut t = Trainer::new(SimConfig::default(), cfg, opts(MethodKind::CacerDp, 8, 2)).unwrap();
-        t.run(&mut |_| {});
-        (t.method().actor().params().to_vec(), t.method().metrics())
-    };
-    assert_eq!(run(1), run(2));
+    for method in [MethodKind::Cacer, MethodKind::CacerP, MethodKind::CacerDp, MethodKind::Ddpg, MethodKind::Cacla] {
+        let run = |threads| {
+            let cfg = LearnerConfig { threads, ..small() };
+            let mut t = Trainer::new(SimConfig::default(), cfg, opts(method, 8, 2)).unwrap();
+            t.run(&mut |_| {});
+            (t.method().actor().params().to_vec(), t.method().metrics())
+        };
+        let (one, two) = (run(1), run(2));
+        assert!(one.1.updates > 0 || method == MethodKind::Cacla, "{method}: no update ran");
+        assert_eq!(one, two, "{method}");
+    }
 }
 
 #[test]

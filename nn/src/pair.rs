@@ -37,6 +37,16 @@ const TAKEN_BACK: u8 = 4;
 /// The worker is being dropped.
 const EXIT: u8 = 5;
 
+/// Jobs posted and jobs taken back, over every worker of the process (for benchmarks: the
+/// share of split work the helpers really did).
+static POSTED_ALL: AtomicU64 = AtomicU64::new(0);
+static TAKEN_BACK_ALL: AtomicU64 = AtomicU64::new(0);
+
+/// (jobs posted, jobs the caller ran itself) so far, over every worker of the process.
+pub fn job_counts() -> (u64, u64) {
+    (POSTED_ALL.load(Ordering::Relaxed), TAKEN_BACK_ALL.load(Ordering::Relaxed))
+}
+
 /// How long the helper spins for the next job before it parks.
 const SPIN: Duration = Duration::from_millis(2);
 
@@ -51,6 +61,9 @@ struct Shared {
     panic: UnsafeCell<Option<Box<dyn Any + Send>>>,
     /// Jobs the caller ran itself because the helper had not claimed them.
     taken_back: AtomicU64,
+    /// Jobs posted so far: a helper woken from its sleep by a new one spins again (more
+    /// jobs follow), instead of going back to sleep when that one was taken back.
+    posted: AtomicU64,
 }
 
 // SAFETY: `job` and `panic` are only touched by one side at a time, handed over through
@@ -85,6 +98,7 @@ impl PairWorker {
             job: UnsafeCell::new(None),
             panic: UnsafeCell::new(None),
             taken_back: AtomicU64::new(0),
+            posted: AtomicU64::new(0),
         });
         let s = shared.clone();
         let handle = thread::Builder::new()
@@ -118,6 +132,8 @@ impl PairWorker {
         // after which nobody touches the closure.
         let ptr: *mut (dyn FnMut() + Send + 'static) = unsafe { std::mem::transmute(ptr) };
         unsafe { *self.shared.job.get() = Some(Job(ptr)) };
+        self.shared.posted.fetch_add(1, Ordering::Relaxed);
+        POSTED_ALL.fetch_add(1, Ordering::Relaxed);
         self.shared.state.store(POSTED, Ordering::Release);
         self.handle.as_ref().expect("worker alive").thread().unpark();
 
@@ -126,6 +142,7 @@ impl PairWorker {
             if self.shared.state.compare_exchange(POSTED, TAKEN_BACK, Ordering::Acquire, Ordering::Acquire).is_ok() {
                 // The helper never claimed it: run it here.
                 self.shared.taken_back.fetch_add(1, Ordering::Relaxed);
+                TAKEN_BACK_ALL.fetch_add(1, Ordering::Relaxed);
                 // SAFETY: we won the claim, so the job is ours alone.
                 let Job(ptr) = unsafe { (*self.shared.job.get()).take() }.expect("a job was posted");
                 catch_unwind(AssertUnwindSafe(|| unsafe { (*ptr)() })).err()
@@ -150,7 +167,8 @@ impl PairWorker {
 
 fn helper_loop(s: &Shared) {
     loop {
-        let idle_since = Instant::now();
+        let mut idle_since = Instant::now();
+        let mut seen = s.posted.load(Ordering::Relaxed);
         loop {
             match s.state.load(Ordering::Acquire) {
                 POSTED => {
@@ -160,7 +178,16 @@ fn helper_loop(s: &Shared) {
                 }
                 EXIT => return,
                 _ if idle_since.elapsed() < SPIN => std::hint::spin_loop(),
-                _ => thread::park_timeout(Duration::from_millis(50)),
+                _ => {
+                    thread::park_timeout(Duration::from_millis(50));
+                    // Woken by jobs (even ones the caller took back before we got here):
+                    // more are coming, so spin for the next one.
+                    let now = s.posted.load(Ordering::Relaxed);
+                    if now != seen {
+                        seen = now;
+                        idle_since = Instant::now();
+                    }
+                }
             }
         }
         // SAFETY: the caller stored the job before POSTED (Release; our claim is Acquire)

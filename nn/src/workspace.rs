@@ -57,6 +57,11 @@ impl Workspace {
         self.team = team;
     }
 
+    /// The team set by `set_team`.
+    pub fn team(&self) -> Option<&Arc<PairWorker>> {
+        self.team.as_ref()
+    }
+
     /// Makes room for a forward pass of `sizes` at `batch` and records its shape.
     pub(crate) fn prepare(&mut self, sizes: &[usize], batch: usize, owner: usize) {
         self.owner = owner;

@@ -9,12 +9,15 @@ use crate::config::LearnerConfig;
 use crate::method::{Method, MethodKind, MethodMetrics, UpdateStats};
 use crate::nets::{Batch, Trained, critic_step, mean_abs};
 use crate::schedule::Schedule;
-use nn::{Activation, Mlp, MlpSpec, Workspace};
+use nn::{Activation, Mlp, MlpSpec, PairWorker, Workspace};
 use rand_chacha::ChaCha8Rng;
 use replay::{Transition, UniformBuffer};
+use std::sync::Arc;
 
 /// DDPG: deterministic actor, critic Q(z, a), soft-updated target networks, uniform replay.
 pub struct Ddpg {
+    /// The second thread of `threads = 2` (also in every workspace below).
+    team: Option<Arc<PairWorker>>,
     gamma: f32,
     batch_size: usize,
     reward_scale: f32,
@@ -47,11 +50,26 @@ fn join_action(z: &[f32], a: &[f32], out: &mut Vec<f32>) {
     }
 }
 
-/// theta' <- tau theta + (1 - tau) theta'.
+/// theta' <- tau theta + (1 - tau) theta', through AVX2 where the CPU has it (the same
+/// multiply and add per parameter at any width: the same bits).
 fn soft_update(target: &mut Mlp, online: &Mlp, tau: f32) {
-    for (t, o) in target.params_mut().iter_mut().zip(online.params()) {
-        *t += tau * (o - *t);
+    #[inline(always)]
+    fn body(target: &mut [f32], online: &[f32], tau: f32) {
+        for (t, o) in target.iter_mut().zip(online) {
+            *t += tau * (o - *t);
+        }
     }
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn avx2(target: &mut [f32], online: &[f32], tau: f32) {
+        body(target, online, tau)
+    }
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU was just checked to support AVX2.
+        return unsafe { avx2(target.params_mut(), online.params(), tau) };
+    }
+    body(target.params_mut(), online.params(), tau)
 }
 
 impl Ddpg {
@@ -61,6 +79,7 @@ impl Ddpg {
         let actor = Trained::new(MlpSpec::deep(6, Activation::Tanh), &mut rngs.init).with_team(&team);
         let critic = Trained::new(MlpSpec::deep(7, Activation::Identity), &mut rngs.init).with_team(&team);
         Ok(Ddpg {
+            team: team.clone(),
             gamma: gamma as f32,
             batch_size: cfg.batch,
             reward_scale: cfg.reward_scale as f32,
@@ -137,8 +156,17 @@ impl Method for Ddpg {
         let a = &mut self.actor;
         a.net.backward_adam(&mut a.ws, &self.d_action, &mut a.adam, s.alpha, None);
 
-        soft_update(&mut self.target_actor, &self.actor.net, self.tau);
-        soft_update(&mut self.target_critic, &self.critic.net, self.tau);
+        let (ta, tc, tau) = (&mut self.target_actor, &mut self.target_critic, self.tau);
+        let (actor, critic) = (&self.actor.net, &self.critic.net);
+        match &self.team {
+            Some(t) => {
+                t.join(|| soft_update(ta, actor, tau), || soft_update(tc, critic, tau));
+            }
+            None => {
+                soft_update(ta, actor, tau);
+                soft_update(tc, critic, tau);
+            }
+        }
         let stats = UpdateStats { actor_loss, critic_loss, td_abs_mean: mean_abs(&self.delta) };
         self.metrics.updates += 1;
         self.metrics.last = stats;
