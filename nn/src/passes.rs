@@ -144,8 +144,10 @@ fn weight_rows(
         Dest::Grads(g) => g.len(),
         Dest::Adam { p, .. } => p.len(),
     } / fan_in;
-    for first in (0..n_rows).step_by(STRIP) {
-        let n = STRIP.min(n_rows - first);
+    // Strips only matter on the way into Adam; a gradient buffer takes all rows at once.
+    let strip_rows = if matches!(dest, Dest::Grads(_)) { n_rows.max(1) } else { STRIP };
+    for first in (0..n_rows).step_by(strip_rows) {
+        let n = strip_rows.min(n_rows - first);
         dest.put(first * fan_in..(first + n) * fan_in, strip, |c| {
             if ld == 1 {
                 loops::dyt_x(&dz[first..first + n], rows, c, 1, fan_in, n);
