@@ -11,6 +11,8 @@
 //! that order, on every path: the AVX2 + FMA kernel and the portable one (`f32::mul_add`,
 //! a correctly rounded FMA everywhere) give the same bits, on any CPU.
 
+use crate::kernels::relu;
+
 /// Lanes of one vector register of the AVX2 kernel; B's rows are read in whole vectors.
 pub(crate) const LANES: usize = 8;
 /// Rows of C per register tile (6 x 2 vectors = 12 accumulators, 2 loads of B and one
@@ -61,8 +63,7 @@ impl Epilogue<'_> {
             Some(b) => x + b[row],
             None => x,
         };
-        // Written as "x > 0 or zero" so that NaN gives 0, as the vector path does.
-        if self.relu && x.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) { 0.0 } else { x }
+        if self.relu { relu(x) } else { x }
     }
 }
 
@@ -170,23 +171,9 @@ mod avx2 {
                 let bias = epilogue.bias.map_or(std::ptr::null(), |b| b.as_ptr().add(i));
                 let e = (bias, epilogue.relu);
                 if width > LANES {
-                    match rows {
-                        6 => tile::<6, 2>(k, a, s, b, ldb, c, ldc, width, e),
-                        5 => tile::<5, 2>(k, a, s, b, ldb, c, ldc, width, e),
-                        4 => tile::<4, 2>(k, a, s, b, ldb, c, ldc, width, e),
-                        3 => tile::<3, 2>(k, a, s, b, ldb, c, ldc, width, e),
-                        2 => tile::<2, 2>(k, a, s, b, ldb, c, ldc, width, e),
-                        _ => tile::<1, 2>(k, a, s, b, ldb, c, ldc, width, e),
-                    }
+                    tile_of_rows::<2>(rows, k, a, s, b, ldb, c, ldc, width, e)
                 } else {
-                    match rows {
-                        6 => tile::<6, 1>(k, a, s, b, ldb, c, ldc, width, e),
-                        5 => tile::<5, 1>(k, a, s, b, ldb, c, ldc, width, e),
-                        4 => tile::<4, 1>(k, a, s, b, ldb, c, ldc, width, e),
-                        3 => tile::<3, 1>(k, a, s, b, ldb, c, ldc, width, e),
-                        2 => tile::<2, 1>(k, a, s, b, ldb, c, ldc, width, e),
-                        _ => tile::<1, 1>(k, a, s, b, ldb, c, ldc, width, e),
-                    }
+                    tile_of_rows::<1>(rows, k, a, s, b, ldb, c, ldc, width, e)
                 }
             }
         };
@@ -204,6 +191,35 @@ mod avx2 {
                 for i in (0..m).step_by(MR) {
                     at(i, j);
                 }
+            }
+        }
+    }
+
+    /// `tile` with R = `rows` (1..=6) picked at run time.
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    unsafe fn tile_of_rows<const V: usize>(
+        rows: usize,
+        k: usize,
+        a: *const f32,
+        s: Strides,
+        b: *const f32,
+        ldb: usize,
+        c: *mut f32,
+        ldc: usize,
+        width: usize,
+        e: (*const f32, bool),
+    ) {
+        // SAFETY: the caller's bounds, passed on unchanged.
+        unsafe {
+            match rows {
+                6 => tile::<6, V>(k, a, s, b, ldb, c, ldc, width, e),
+                5 => tile::<5, V>(k, a, s, b, ldb, c, ldc, width, e),
+                4 => tile::<4, V>(k, a, s, b, ldb, c, ldc, width, e),
+                3 => tile::<3, V>(k, a, s, b, ldb, c, ldc, width, e),
+                2 => tile::<2, V>(k, a, s, b, ldb, c, ldc, width, e),
+                _ => tile::<1, V>(k, a, s, b, ldb, c, ldc, width, e),
             }
         }
     }

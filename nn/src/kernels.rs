@@ -3,25 +3,23 @@
 
 use crate::Activation;
 
-/// y = act(y + bias) for every unit (row of `ld` lanes) of `y`.
-pub(crate) fn bias_act(y: &mut [f32], bias: &[f32], ld: usize, act: Activation) {
-    if ld == 1 {
-        // One row: the units side by side, one vectorised pass.
-        y.iter_mut().zip(bias).for_each(|(v, b)| *v += b);
-        return activate(y, act);
-    }
-    for (row, b) in y.chunks_exact_mut(ld).zip(bias) {
-        for v in row.iter_mut() {
-            *v += b;
-        }
-        activate(row, act);
-    }
+/// y = act(y + bias) for a single row (the batched passes add the bias and ReLU in the
+/// products' epilogue, `gemm::Epilogue`).
+pub(crate) fn bias_act(y: &mut [f32], bias: &[f32], act: Activation) {
+    y.iter_mut().zip(bias).for_each(|(v, b)| *v += b);
+    activate(y, act);
 }
 
-fn activate(y: &mut [f32], act: Activation) {
+/// max(x, 0) with -0 and NaN giving +0, as `_mm256_max_ps(x, 0)` does in the epilogue.
+#[inline(always)]
+pub(crate) fn relu(x: f32) -> f32 {
+    if x > 0.0 { x } else { 0.0 }
+}
+
+/// y = act(y), elementwise.
+pub(crate) fn activate(y: &mut [f32], act: Activation) {
     match act {
-        // As the products' epilogue computes it: -0 and NaN give +0.
-        Activation::Relu => y.iter_mut().for_each(|v| *v = if *v > 0.0 { *v } else { 0.0 }),
+        Activation::Relu => y.iter_mut().for_each(|v| *v = relu(*v)),
         Activation::Tanh => y.iter_mut().for_each(|v| *v = v.tanh()),
         Activation::Identity => {}
     }

@@ -7,7 +7,7 @@
 
 use crate::adam::{AdamStep, update};
 use crate::gemm::{Epilogue, MR, Strides, gemm, gemm_then, padded};
-use crate::kernels::{act_grad, bias_act, lane_sums};
+use crate::kernels::{act_grad, activate, bias_act, lane_sums};
 use crate::loops;
 use crate::pair::PairWorker;
 use crate::spec::{Activation, MlpSpec};
@@ -44,13 +44,13 @@ pub(crate) fn forward_layer(
     let units = |w: &[f32], b: &[f32], y: &mut [f32], n: usize| {
         if ld == 1 {
             loops::x_wt(&x[..fan_in], w, y, fan_in, n);
-            bias_act(y, b, ld, act);
+            bias_act(y, b, act);
         } else {
             // The bias (and ReLU) as the product leaves the registers; tanh after.
             let epilogue = Epilogue { bias: Some(b), relu: act == Activation::Relu };
             gemm_then((n, ld, fan_in), w, Strides { row: fan_in, col: 1 }, x, ld, y, ld, epilogue);
             if act == Activation::Tanh {
-                y.iter_mut().for_each(|v| *v = v.tanh());
+                activate(y, act);
             }
         }
     };

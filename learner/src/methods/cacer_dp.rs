@@ -221,13 +221,13 @@ impl Method for CacerDp {
         let st = self.settings;
         let (actor_side, critic_side) = (&mut self.actor_side, &mut self.critic_side);
         let (actor_loss, critic_result) = if let Some(worker) = &self.worker {
-            let Trained { net, adam, grads, ws } = &mut self.critic;
+            let Trained { net, grads, ws, .. } = &mut self.critic;
             let critic: &Mlp = net;
             let (a, c) =
                 worker.join(|| actor_side.update(critic, st, s), || critic_side.gradient(critic, ws, grads, st, s));
             // Line 21: the critic's Adam step, once nobody reads the critic any more.
             if c.is_some() {
-                adam.step(net.params_mut(), grads, s.beta);
+                self.critic.apply(s.beta);
             }
             (a, c)
         } else {

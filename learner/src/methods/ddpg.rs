@@ -9,15 +9,12 @@ use crate::config::LearnerConfig;
 use crate::method::{Method, MethodKind, MethodMetrics, UpdateStats};
 use crate::nets::{Batch, Trained, critic_step, mean_abs};
 use crate::schedule::Schedule;
-use nn::{Activation, Mlp, MlpSpec, PairWorker, Workspace};
+use nn::{Activation, Mlp, MlpSpec, Workspace};
 use rand_chacha::ChaCha8Rng;
 use replay::{Transition, UniformBuffer};
-use std::sync::Arc;
 
 /// DDPG: deterministic actor, critic Q(z, a), soft-updated target networks, uniform replay.
 pub struct Ddpg {
-    /// The second thread of `threads = 2` (also in every workspace below).
-    team: Option<Arc<PairWorker>>,
     gamma: f32,
     batch_size: usize,
     reward_scale: f32,
@@ -79,7 +76,6 @@ impl Ddpg {
         let actor = Trained::new(MlpSpec::deep(6, Activation::Tanh), &mut rngs.init).with_team(&team);
         let critic = Trained::new(MlpSpec::deep(7, Activation::Identity), &mut rngs.init).with_team(&team);
         Ok(Ddpg {
-            team: team.clone(),
             gamma: gamma as f32,
             batch_size: cfg.batch,
             reward_scale: cfg.reward_scale as f32,
@@ -158,7 +154,8 @@ impl Method for Ddpg {
 
         let (ta, tc, tau) = (&mut self.target_actor, &mut self.target_critic, self.tau);
         let (actor, critic) = (&self.actor.net, &self.critic.net);
-        match &self.team {
+        // The team of `threads = 2`, as every workspace of this method has it.
+        match self.ws.team() {
             Some(t) => {
                 t.join(|| soft_update(ta, actor, tau), || soft_update(tc, critic, tau));
             }
