@@ -1,6 +1,7 @@
 //! `flock experiment table2`: the paper's comparison of the six methods;
 //! `flock experiment readings`: the learning-free rows under every reading of the paper;
-//! `flock experiment ablations`: one method under one learner-side change at a time.
+//! `flock experiment ablations`: one method under one learner-side change at a time;
+//! `flock experiment td-sign` (its own file): why the CACER family trails, measured.
 
 use crate::progress::Reporter;
 use anyhow::{Context, Result};
@@ -30,6 +31,11 @@ pub enum Experiment {
     /// Train one method under a baseline configuration and under each variant of a folder
     /// (one change each), same seeds and budget, and print what each change moves.
     Ablations(AblationsArgs),
+    /// Why the CACER family trails DDPG: train one method, and at each milestone measure how
+    /// often the sign of a TD error agrees with the true advantage of the explored action
+    /// (paired rollouts with common random numbers), with the correlation of a - Act(z) and
+    /// delta over the actor's batches during training.
+    TdSign(crate::td_sign_cmd::TdSignArgs),
 }
 
 /// The flags of `flock experiment ablations`.
@@ -120,6 +126,7 @@ pub fn run(which: Experiment) -> Result<()> {
         Experiment::Table2(a) => table2(a),
         Experiment::Readings(a) => readings(a),
         Experiment::Ablations(a) => ablations(a),
+        Experiment::TdSign(a) => crate::td_sign_cmd::run(a),
     }
 }
 

@@ -18,5 +18,6 @@ pub mod plot_cmd;
 pub mod progress;
 pub mod rollout;
 pub mod run_dir;
+pub mod td_sign_cmd;
 pub mod train_cmd;
 pub mod train_processes;

@@ -12,13 +12,14 @@ use simulator::Start;
 use std::path::{Path, PathBuf};
 
 /// Training budget when --episodes is not given.
-pub const DEFAULT_EPISODES: u64 = 2000;
+pub const DEFAULT_EPISODES: u64 = 3000;
 
 /// The flags of `flock train`.
 #[derive(Debug, clap::Args)]
 pub struct TrainArgs {
-    /// Learning method: cacla, cacer, cacer-p, cacer-dp, ddpg.
-    #[arg(long, default_value = "cacer-dp")]
+    /// Learning method: cacla, cacer, cacer-p, cacer-dp (the paper's), ddpg (the default:
+    /// it ranks first in the project's own Table 2, README "Reproducing the paper").
+    #[arg(long, default_value_t = learner::DEFAULT_METHOD.name().to_string())]
     pub method: String,
     /// Training follower-episodes of 30 control steps (1 s each); N followers fly one
     /// episode together behind one leader, so this is rounded up to a multiple of N

@@ -219,9 +219,10 @@ mod tests {
 
     #[test]
     fn more_heading_noise_costs_the_imitation_follower_more() {
-        let calm = SimConfig::default();
-        let mut windy = SimConfig::default();
-        windy.disturbance.eta_psi_std_deg_s = 5.73;
+        // SPEC.md's reading until 2026-12-22 (1 deg/s) against the default (0.1 rad/s).
+        let mut calm = SimConfig::default();
+        calm.disturbance.eta_psi_std_deg_s = 1.0;
+        let windy = SimConfig::default();
         let (a, _) = score(&calm);
         let (b, _) = score(&windy);
         assert!(b.g_ave < a.g_ave - 10.0, "calm {} windy {}", a.g_ave, b.g_ave);

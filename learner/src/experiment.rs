@@ -10,7 +10,8 @@ use crate::method::MethodKind;
 use crate::run_config::RunConfig;
 use crate::trainer::{Progress, TrainError, TrainOptions, Trainer};
 use follower::PolicyKind;
-use simulator::Start;
+use nn::PolicyFile;
+use simulator::{SimConfig, Start};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Mutex, mpsc};
@@ -193,10 +194,7 @@ fn run_job(
     }
     let train_seconds = trainer.elapsed_seconds();
     let policy_file = trainer.policy()?;
-    let policy = PolicyKind::from_file(policy_file.clone(), method.name(), &sim)
-        .map_err(|e| TrainError::Options(e.to_string()))?;
-    let mut make = |ep| policy.build(&sim, ep, 1);
-    let eval = evaluate(&sim, TEST_EPISODES, 0, Start::Random, &mut make);
+    let eval = evaluate_policy(&policy_file, method, &sim)?;
     let result = JobResult {
         method,
         seed,
@@ -212,6 +210,14 @@ fn run_job(
         write_result(dir, &result, opts.episodes).map_err(|e| io("cannot write", dir, e))?;
     }
     Ok(result)
+}
+
+/// The Table 2 protocol on a trained actor (100 test episodes from the random start).
+pub fn evaluate_policy(file: &PolicyFile, method: MethodKind, sim: &SimConfig) -> Result<EvalResult, TrainError> {
+    let policy =
+        PolicyKind::from_file(file.clone(), method.name(), sim).map_err(|e| TrainError::Options(e.to_string()))?;
+    let mut make = |ep| policy.build(sim, ep, 1);
+    Ok(evaluate(sim, TEST_EPISODES, 0, Start::Random, &mut make))
 }
 
 /// result.json of a finished job: the evaluation (with every episode's mean), the budget,

@@ -2,6 +2,7 @@
 
 use crate::checkpoint::{Checkpoint, CheckpointError};
 use crate::config::LearnerConfig;
+use crate::diagnostics::ActorBatchStats;
 use crate::schedule::Schedule;
 use nn::Mlp;
 use replay::Transition;
@@ -25,6 +26,13 @@ pub enum MethodKind {
     /// Imitation: copies the leader's roll setpoint; learns nothing.
     Imitation,
 }
+
+/// The method `flock train` and the learner process train when none is given: the one that
+/// ranks first in the project's own Table 2 under SPEC.md's default environment (README,
+/// "Reproducing the paper": DDPG -4.18 and 79.6 % of test steps in the band at 3,000
+/// episodes, 5 seeds; CACER-DP, the paper's method, -24.06 and 28.1 %). `--method cacer-dp`
+/// trains the paper's.
+pub const DEFAULT_METHOD: MethodKind = MethodKind::Ddpg;
 
 impl MethodKind {
     /// Every method, in the row order of Table 2.
@@ -135,6 +143,9 @@ pub trait Method: Send {
     /// The deterministic actor Act(z) (tanh output in [-1, 1]; times the action bound it
     /// is the roll command a_r).
     fn actor(&self) -> &Mlp;
+    /// The critic: V(z) for CACLA and the CACER family, Q(z, a) for DDPG (the action is its
+    /// seventh input, in the actor's range).
+    fn critic(&self) -> &Mlp;
     /// Stores one transition (CACLA, which has no replay, learns from it here).
     fn insert(&mut self, t: &Transition, s: &Schedule);
     /// One learner update; None while the buffers hold less than a batch.
@@ -145,6 +156,16 @@ pub trait Method: Send {
     fn save(&self, ck: &mut Checkpoint);
     /// Restores what [`Method::save`] wrote, into a method built with the same settings.
     fn load(&mut self, ck: &Checkpoint) -> Result<(), CheckpointError>;
+    /// Starts (or stops) recording what the actor's batches relate (a - Act(z) against
+    /// delta: [`crate::diagnostics`]) from the next update on. False for a method whose
+    /// actor does not learn from TD-error signs (DDPG, CACLA). Training is unchanged.
+    fn record_actor_batches(&mut self, _on: bool) -> bool {
+        false
+    }
+    /// What the actor's batches held since the last call (None while not recording).
+    fn take_actor_batches(&mut self) -> Option<ActorBatchStats> {
+        None
+    }
 }
 
 /// Why a method cannot be built.

@@ -205,6 +205,8 @@ pub struct OneBatchUpdate {
     pub batch: Batch,
     /// The TD errors `run` computed, batch order.
     pub delta: Vec<f32>,
+    /// Records a - Act(z) against delta per batch when switched on (issue 23's diagnostic).
+    pub recorder: crate::diagnostics::ActorBatchRecorder,
     positive: Batch,
     keep: Vec<bool>,
     d_out: Vec<f32>,
@@ -226,6 +228,7 @@ impl OneBatchUpdate {
         s: &crate::schedule::Schedule,
     ) -> crate::method::UpdateStats {
         td_errors(&critic.net, &mut critic.ws, &mut self.ws_next, &self.batch, gamma, &mut self.delta);
+        self.recorder.add(&actor.net, &self.batch.z, &self.batch.action, &self.delta);
         self.keep.clear();
         self.keep.extend(self.delta.iter().map(|d| *d > 0.0));
         self.batch.select_into(&self.keep, &mut self.positive);

@@ -109,4 +109,20 @@ mod tests {
         let back = RunConfig::from_toml_str(&c.to_toml(), "t").unwrap();
         assert_eq!(back, c);
     }
+
+    /// SPEC.md's default environment is the calibrated reading, to the bit (so runs under
+    /// the default and under `--config configs/readings/eta-psi-0.1-rad-s.toml` are one
+    /// experiment), and the old default stays available under its own name.
+    #[test]
+    fn the_default_is_the_calibrated_reading_and_one_degree_per_second_is_a_file() {
+        let readings = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/readings");
+        let load = |f: &str| RunConfig::load(Some(&readings.join(f))).unwrap();
+        let default = RunConfig::default();
+        assert_eq!(load("eta-psi-0.1-rad-s.toml").to_toml(), default.to_toml());
+        assert_eq!(load("spec.toml").to_toml(), default.to_toml());
+        assert!((default.disturbance.eta_psi_std_deg_s.to_radians() - 0.1).abs() < 1e-15);
+        let old = load("eta-psi-1-deg-s.toml");
+        assert_eq!(old.disturbance.eta_psi_std_deg_s, 1.0);
+        assert_eq!(RunConfig { disturbance: default.disturbance.clone(), ..old }.to_toml(), default.to_toml());
+    }
 }

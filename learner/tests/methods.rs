@@ -99,6 +99,35 @@ fn two_threads_give_the_same_bits_as_one() {
     }
 }
 
+/// Recording what the actor's batches relate (issue 23's diagnostic) trains the same bits,
+/// and it records every actor batch of the CACER family (none for DDPG and CACLA).
+#[test]
+fn recording_the_actor_batches_changes_nothing() {
+    for method in [MethodKind::Cacer, MethodKind::CacerP, MethodKind::CacerDp, MethodKind::Ddpg, MethodKind::Cacla] {
+        for threads in [1, 2] {
+            let run = |record: bool| {
+                let cfg = LearnerConfig { threads, ..small() };
+                let mut t = Trainer::new(SimConfig::default(), cfg, opts(method, 8, 2)).unwrap();
+                let records = t.method_mut().record_actor_batches(record);
+                t.run(&mut |_| {});
+                let stats = t.method_mut().take_actor_batches();
+                (t.method().actor().params().to_vec(), t.method().critic().params().to_vec(), records, stats)
+            };
+            let (off, on) = (run(false), run(true));
+            assert_eq!((&off.0, &off.1), (&on.0, &on.1), "{method} threads {threads}");
+            let family = matches!(method, MethodKind::Cacer | MethodKind::CacerP | MethodKind::CacerDp);
+            assert_eq!(on.2, family, "{method}");
+            if family {
+                let s = on.3.unwrap();
+                assert!(s.batches > 100 && s.signed.n == 32 * s.batches, "{method}: {s:?}");
+                assert!(s.signed.correlation().is_some(), "{method}");
+            } else {
+                assert_eq!(on.3, None, "{method}");
+            }
+        }
+    }
+}
+
 #[test]
 fn different_seeds_train_different_policies() {
     let mut a = Trainer::new(SimConfig::default(), small(), opts(MethodKind::Cacer, 3, 1)).unwrap();

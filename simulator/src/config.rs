@@ -144,6 +144,11 @@ impl Default for UavConfig {
     }
 }
 
+/// SPEC.md's sigma_psi: 0.1 rad/s in degrees per second, spelled as the reading file
+/// `configs/readings/eta-psi-0.1-rad-s.toml` spells it (18 / pi), so that the default and
+/// that reading are the same bits.
+pub const ETA_PSI_STD_DEG_S: f64 = 5.729577951308232;
+
 impl Default for DisturbanceConfig {
     fn default() -> Self {
         Self {
@@ -151,7 +156,9 @@ impl Default for DisturbanceConfig {
             airspeed_std_m_s: 0.8,
             eta_x_std_m_s: 1.0,
             eta_y_std_m_s: 1.0,
-            eta_psi_std_deg_s: 1.0,
+            // SPEC.md: 0.1 rad/s, the reading that reproduces the paper's Imitation row
+            // (1 deg/s until 2026-12-22: configs/readings/eta-psi-1-deg-s.toml).
+            eta_psi_std_deg_s: ETA_PSI_STD_DEG_S,
             eta_phi_std_deg_s: 0.0,
             hold: DisturbanceHold::ControlPeriod,
             omega_n_mean_rad_s: 6.3,

@@ -65,6 +65,7 @@ pub trait LeaderPolicy {
 
 /// The paper's leader: `a_l ~ U(-15 deg, 15 deg)`, `r_l = clamp(phi_l + a_l)`
 /// (Algorithm 1, lines 10-11).
+#[derive(Clone)]
 pub struct RandomLeader {
     rng: ChaCha8Rng,
     action_bound: f64,
@@ -231,6 +232,19 @@ impl World {
         self.fleet.set_state(id, state);
     }
 
+    /// The same UAVs in the same state at the same step, drawing their disturbances from the
+    /// streams of `episode` from now on instead of their own: a rollout from this state under
+    /// other draws (the paired rollouts of `learner::td_sign`). `episode()` names the draws.
+    pub fn with_draws_of(&self, episode: EpisodeId) -> World {
+        let n = self.fleet.len();
+        World {
+            episode,
+            disturbance_rngs: (0..n).map(|k| episode.stream(k as u32, Purpose::Disturbance)).collect(),
+            roll_disturbance_rngs: (0..n).map(|k| episode.stream(k as u32, Purpose::RollDisturbance)).collect(),
+            ..self.clone()
+        }
+    }
+
     pub fn episode(&self) -> EpisodeId {
         self.episode
     }
@@ -346,6 +360,25 @@ impl World {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_world_with_other_draws_starts_where_this_one_stands() {
+        let cfg = SimConfig::default();
+        let ep = EpisodeId::train(3, 7);
+        let mut w = World::new(&cfg, 1, ep, Start::Random);
+        let mut leader = RandomLeader::new(&cfg, ep);
+        w.step(&[0.1], &mut leader);
+        let (mut same, mut other) = (w.clone(), w.with_draws_of(EpisodeId::train(99, 0)));
+        assert_eq!((other.uav(0), other.uav(1), other.step_index()), (w.uav(0), w.uav(1), 1));
+        assert_eq!(other.leader_setpoint(), w.leader_setpoint());
+        // The clone flies the world's own draws, the branch another sequence.
+        w.advance(&[0.0]);
+        same.advance(&[0.0]);
+        other.advance(&[0.0]);
+        assert_eq!(same.uav(1), w.uav(1));
+        assert_ne!(other.uav(1), w.uav(1));
+        assert_eq!(other.episode(), EpisodeId::train(99, 0));
+    }
 
     fn fly(cfg: &SimConfig, followers: usize, ep: EpisodeId, start: Start) -> Vec<Vec<UavState>> {
         let mut w = World::new(cfg, followers, ep, start);

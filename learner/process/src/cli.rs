@@ -18,8 +18,9 @@ pub struct Args {
     /// The run to join and its configuration file.
     #[command(flatten)]
     pub run: RunArgs,
-    /// Learning method: cacla, cacer, cacer-p, cacer-dp, ddpg.
-    #[arg(long, default_value = "cacer-dp")]
+    /// Learning method: cacla, cacer, cacer-p, cacer-dp (the paper's), ddpg (the default:
+    /// first in the project's Table 2, README).
+    #[arg(long, default_value_t = learner::DEFAULT_METHOD)]
     pub method: MethodKind,
     /// Seed of the network initialisation and the replay sampling.
     #[arg(long, default_value_t = 0)]

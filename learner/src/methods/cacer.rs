@@ -53,6 +53,10 @@ impl Method for Cacer {
         &self.actor.net
     }
 
+    fn critic(&self) -> &Mlp {
+        &self.critic.net
+    }
+
     fn insert(&mut self, t: &Transition, _s: &Schedule) {
         // Algorithm 2, lines 1-2: the ring drops the oldest tuple when full.
         self.buffer.push(*t);
@@ -93,5 +97,14 @@ impl Method for Cacer {
         self.rng = ck.rng(ACTOR_REPLAY_RNG)?;
         self.metrics.updates = ck.scalar_u64("method.updates")?;
         Ok(())
+    }
+
+    fn record_actor_batches(&mut self, on: bool) -> bool {
+        self.step.recorder.set(on);
+        true
+    }
+
+    fn take_actor_batches(&mut self) -> Option<crate::diagnostics::ActorBatchStats> {
+        self.step.recorder.take()
     }
 }

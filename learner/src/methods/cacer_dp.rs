@@ -41,6 +41,8 @@ struct ActorSide {
     scratch: Scratch,
     positive: Batch,
     keep: Vec<bool>,
+    /// a - Act(z) against delta over D1's batches, when switched on (issue 23).
+    recorder: crate::diagnostics::ActorBatchRecorder,
 }
 
 /// Everything the critic's half owns besides the critic network itself.
@@ -101,6 +103,7 @@ impl CacerDp {
                 scratch: Scratch::default(),
                 positive: Batch::default(),
                 keep: Vec::new(),
+                recorder: Default::default(),
             },
             critic_side: CriticSide {
                 d2: PrioritizedBuffer::new(cfg.capacity, cfg.lambda)?,
@@ -137,6 +140,7 @@ impl ActorSide {
             };
             self.d1.update_priority(x.slot, p);
         }
+        self.recorder.add(&self.actor.net, &sc.batch.z, &sc.batch.action, &sc.delta);
         // Line 12: D' holds the tuples with delta > 0; line 14: the actor step.
         self.keep.clear();
         self.keep.extend(sc.delta.iter().map(|d| *d > 0.0));
@@ -202,6 +206,10 @@ impl Method for CacerDp {
 
     fn actor(&self) -> &Mlp {
         &self.actor_side.actor.net
+    }
+
+    fn critic(&self) -> &Mlp {
+        &self.critic.net
     }
 
     fn insert(&mut self, t: &Transition, _s: &Schedule) {
@@ -289,5 +297,14 @@ impl Method for CacerDp {
         c.rng = ck.rng(CRITIC_REPLAY_RNG)?;
         self.metrics.updates = ck.scalar_u64("method.updates")?;
         Ok(())
+    }
+
+    fn record_actor_batches(&mut self, on: bool) -> bool {
+        self.actor_side.recorder.set(on);
+        true
+    }
+
+    fn take_actor_batches(&mut self) -> Option<crate::diagnostics::ActorBatchStats> {
+        self.actor_side.recorder.take()
     }
 }

@@ -59,6 +59,10 @@ impl Method for CacerP {
         &self.actor.net
     }
 
+    fn critic(&self) -> &Mlp {
+        &self.critic.net
+    }
+
     fn insert(&mut self, t: &Transition, _s: &Schedule) {
         // New tuples enter with the largest priority seen so far.
         self.buffer.push(*t);
@@ -102,5 +106,14 @@ impl Method for CacerP {
         self.rng = ck.rng(ACTOR_REPLAY_RNG)?;
         self.metrics.updates = ck.scalar_u64("method.updates")?;
         Ok(())
+    }
+
+    fn record_actor_batches(&mut self, on: bool) -> bool {
+        self.step.recorder.set(on);
+        true
+    }
+
+    fn take_actor_batches(&mut self) -> Option<crate::diagnostics::ActorBatchStats> {
+        self.step.recorder.take()
     }
 }

@@ -51,6 +51,10 @@ impl Method for Cacla {
         &self.actor.net
     }
 
+    fn critic(&self) -> &Mlp {
+        &self.critic.net
+    }
+
     fn insert(&mut self, t: &Transition, s: &Schedule) {
         self.batch.gather(std::iter::once((t, 1.0)), self.reward_scale);
         // Eq. 7 for this one transition.

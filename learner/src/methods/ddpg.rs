@@ -110,6 +110,10 @@ impl Method for Ddpg {
         &self.actor.net
     }
 
+    fn critic(&self) -> &Mlp {
+        &self.critic.net
+    }
+
     fn insert(&mut self, t: &Transition, _s: &Schedule) {
         self.buffer.push(*t);
     }
