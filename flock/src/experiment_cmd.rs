@@ -197,16 +197,7 @@ fn run_in_folder(
     dir: &Path,
     label: &str,
 ) -> Result<(experiment::ExperimentResult, Vec<PathBuf>)> {
-    let config_path = dir.join("config.toml");
-    match std::fs::read_to_string(&config_path) {
-        Ok(old) if old != cfg.to_toml() => anyhow::bail!(
-            "{} holds an experiment with another configuration ({}): choose another --out",
-            dir.display(),
-            config_path.display()
-        ),
-        Ok(_) => eprintln!("resuming the experiment in {}", dir.display()),
-        Err(_) => std::fs::write(&config_path, cfg.to_toml())?,
-    }
+    crate::run_dir::claim_config(dir, cfg)?;
     let opts = ExperimentOptions { jobs_dir: Some(dir.join("jobs")), ..opts };
     let learning = opts.methods.iter().filter(|m| m.learns()).count() as u64;
     let total_episodes = learning * opts.seeds * opts.episodes;

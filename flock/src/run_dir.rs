@@ -43,8 +43,52 @@ pub fn create(explicit: Option<&Path>, name: &str) -> Result<PathBuf> {
     unreachable!()
 }
 
+/// Writes the experiment's configuration into `dir/config.toml`, or, if the folder holds
+/// one already (an interrupted experiment), checks that it is the same configuration and
+/// says so. The files are compared as configurations, not as text, so that a folder written
+/// before a key was added (with that key at its default) still resumes. Returns true when
+/// resuming.
+pub fn claim_config(dir: &Path, cfg: &learner::RunConfig) -> Result<bool> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let path = dir.join("config.toml");
+    let Ok(old) = std::fs::read_to_string(&path) else {
+        std::fs::write(&path, cfg.to_toml()).with_context(|| format!("cannot write {}", path.display()))?;
+        return Ok(false);
+    };
+    let same = learner::RunConfig::from_toml_str(&old, &path.display().to_string()).is_ok_and(|o| o == *cfg);
+    anyhow::ensure!(
+        same,
+        "{} holds an experiment with another configuration ({}): choose another --out",
+        dir.display(),
+        path.display()
+    );
+    std::fs::write(&path, cfg.to_toml()).with_context(|| format!("cannot write {}", path.display()))?;
+    eprintln!("resuming the experiment in {}", dir.display());
+    Ok(true)
+}
+
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn a_folder_resumes_only_its_own_configuration() {
+        let dir = std::env::temp_dir().join(format!("flock-claim-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let cfg = learner::RunConfig::default();
+        assert!(!super::claim_config(&dir, &cfg).unwrap());
+        assert!(super::claim_config(&dir, &cfg).unwrap());
+        // A file without a key (an older version's) is the same configuration.
+        let text = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+        let shorter: String = text.lines().filter(|l| !l.starts_with("zeta_std")).map(|l| format!("{l}\n")).collect();
+        std::fs::write(dir.join("config.toml"), shorter).unwrap();
+        assert!(super::claim_config(&dir, &cfg).unwrap());
+        let mut other = cfg.clone();
+        other.learner.batch = 64;
+        let e = super::claim_config(&dir, &other).unwrap_err().to_string();
+        assert!(e.contains("another configuration"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
     #[test]
     fn stamp_has_the_documented_shape() {
         let s = super::utc_stamp();

@@ -77,16 +77,7 @@ pub fn run(a: TdSignArgs) -> Result<()> {
     let last = *milestones.last().unwrap();
     let cfg = crate::cli::load_config(a.config.as_ref())?;
     let dir = crate::run_dir::create(a.out.as_deref(), &format!("td-sign-{}", a.method))?;
-    let config_path = dir.join("config.toml");
-    match std::fs::read_to_string(&config_path) {
-        Ok(old) if old != cfg.to_toml() => anyhow::bail!(
-            "{} holds an experiment with another configuration ({}): choose another --out",
-            dir.display(),
-            config_path.display()
-        ),
-        Ok(_) => eprintln!("resuming the experiment in {}", dir.display()),
-        Err(_) => std::fs::write(&config_path, cfg.to_toml())?,
-    }
+    crate::run_dir::claim_config(&dir, &cfg)?;
     // Checkpoints stay out of the repository (results are committed, checkpoints never).
     let ck_dir = dir.join("checkpoints");
     std::fs::create_dir_all(&ck_dir)?;
@@ -156,8 +147,9 @@ pub fn run(a: TdSignArgs) -> Result<()> {
         eprintln!("measuring {} seed {} at {m} episodes ({} samples x {} pairs)", a.method, a.seed, opts.samples, opts.pairs);
         let started = std::time::Instant::now();
         let eval = learner::experiment::evaluate_policy(&at.policy()?, a.method, &sim)?;
-        let sign =
+        let (sign, samples) =
             learner::td_sign::measure(&sim, at.method().actor(), at.method().critic(), kind, at.schedule().sigma, &opts);
+        write_samples(&dir.join(format!("samples-{m}.csv")), &samples)?;
         eprintln!("measured in {:.0} s", started.elapsed().as_secs_f64());
         let r = Milestone {
             method: a.method,
@@ -211,6 +203,21 @@ fn write_rows(path: &Path, rows: &[String]) -> Result<()> {
     Ok(())
 }
 
+/// Every measured sample (4 significant digits), for analyses beyond the table.
+fn write_samples(path: &Path, samples: &[learner::td_sign::SampleRecord]) -> Result<()> {
+    let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
+    writeln!(f, "deviation,signal,advantage,advantage_se,own_draw,critic_paired")?;
+    for r in samples {
+        writeln!(
+            f,
+            "{:.4e},{:.4e},{:.4e},{:.4e},{:.4e},{:.4e}",
+            r.deviation, r.signal, r.advantage, r.advantage_se, r.own_draw, r.critic_paired
+        )?;
+    }
+    f.flush()?;
+    Ok(())
+}
+
 fn correlation_row(method: MethodKind, seed: u64, episodes: u64, s: &ActorBatchStats) -> String {
     let num = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.5}"));
     let (slo, shi) = s.signed.interval95().unzip();
@@ -260,6 +267,27 @@ fn format_table(results: &[Milestone], rows: &[String]) -> String {
             pct(&s.ceiling),
             if m.method == MethodKind::Ddpg { "-".to_string() } else { format!("{:.3}", s.action_share_of_td_variance) },
         ));
+    }
+    out.push_str("\nWhich way the update moves Act(z) (CACLA's rule: toward a when delta > 0; DDPG: along Q's slope in the action) against the way the true return rises (paired rollouts of Act(z) +- 0.1):\n\n");
+    out.push_str("| method | episodes | direction agreement | ceiling (half vs half) |\n| --- | --- | --- | --- |\n");
+    for m in results {
+        if m.sign.direction_agreement.n > 0 {
+            out.push_str(&format!(
+                "| {} | {} | {} | {} |\n",
+                m.method.paper_name(),
+                m.episodes,
+                pct(&m.sign.direction_agreement),
+                pct(&m.sign.slope_ceiling)
+            ));
+        }
+    }
+    out.push_str("\nA > 0 among the samples whose signal is above a quantile of the positive signals (does a larger TD error point more often to a better action?):\n\n");
+    out.push_str("| method | episodes | signal > 0 | above its median | above its 75th percentile | above its 90th percentile |\n| --- | --- | --- | --- | --- | --- |\n");
+    for m in results {
+        let cells: Vec<String> = m.sign.precision_above_quantile.iter().map(|(_, p)| pct(p)).collect();
+        if !cells.is_empty() {
+            out.push_str(&format!("| {} | {} | {} |\n", m.method.paper_name(), m.episodes, cells.join(" | ")));
+        }
     }
     if !rows.is_empty() {
         out.push_str("\nCorrelation of (a - Act(z)) and of |a - Act(z)| with delta over the actor's batches, pooled over ranges of training (correlation.csv has every block of 100 episodes):\n\n");

@@ -34,6 +34,10 @@ pub struct LearnerConfig {
     /// false reads it literally, by the raw var_t from var_0 = 0 (early priorities up to
     /// 1 / sqrt(tau)).
     pub variance_bias_correction: bool,
+    /// CACER-DP's actor learns from the D1 tuples whose TD error exceeds this many running TD
+    /// standard deviations (Eq. 14's variance, bias-corrected); 0 is Algorithm 3's delta > 0.
+    /// Not in the paper: issue 23's test of whether noisy TD-error signs hold the actor back.
+    pub actor_delta_threshold: f64,
     /// Soft-update rate of DDPG's target networks.
     pub target_tau: f64,
     /// Exploration sigma at the start, in actor-output units ([-1, 1]; 0.25 = 3.75 deg).
@@ -69,6 +73,7 @@ impl Default for LearnerConfig {
             eta_anneal_transitions: 600_000,
             variance_tau: 0.001,
             variance_bias_correction: true,
+            actor_delta_threshold: 0.0,
             target_tau: 0.001,
             sigma_start: 0.25,
             alpha_start: 0.01,
@@ -133,6 +138,7 @@ impl LearnerConfig {
         finite_in("eta_end", self.eta_end, 0.0, 1.0, false)?;
         finite_in("variance_tau", self.variance_tau, 0.0, 1.0, true)?;
         finite_in("target_tau", self.target_tau, 0.0, 1.0, true)?;
+        finite_in("actor_delta_threshold", self.actor_delta_threshold, 0.0, 100.0, false)?;
         finite_in("sigma_start", self.sigma_start, 0.0, 10.0, false)?;
         finite_in("alpha_start", self.alpha_start, 0.0, 10.0, true)?;
         finite_in("beta_start", self.beta_start, 0.0, 10.0, true)?;

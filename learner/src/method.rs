@@ -177,6 +177,16 @@ pub enum BuildError {
     /// A hyperparameter out of range.
     #[error(transparent)]
     Hyperparameter(#[from] crate::config::InvalidHyperparameter),
+    /// A setting only one method reads, given to another.
+    #[error("learner.{key} applies to {applies_to} only, not to {method}")]
+    NotForThisMethod {
+        /// The key under `[learner]`.
+        key: &'static str,
+        /// The method(s) that read it.
+        applies_to: &'static str,
+        /// The method being built.
+        method: MethodKind,
+    },
     /// A replay buffer cannot be made with these settings.
     #[error(transparent)]
     Replay(#[from] replay::ReplayError),
@@ -186,6 +196,9 @@ pub enum BuildError {
 /// replay sampling (streams NetworkInit, ActorReplay and CriticReplay of the run seed).
 pub fn build(kind: MethodKind, cfg: &LearnerConfig, gamma: f64, seed: u64) -> Result<Box<dyn Method>, BuildError> {
     cfg.validate()?;
+    if cfg.actor_delta_threshold != 0.0 && kind != MethodKind::CacerDp {
+        return Err(BuildError::NotForThisMethod { key: "actor_delta_threshold", applies_to: "cacer-dp", method: kind });
+    }
     let rngs = crate::methods::Rngs::new(seed);
     Ok(match kind {
         MethodKind::Imitation => return Err(BuildError::NothingToTrain),
@@ -218,5 +231,9 @@ mod tests {
         let bad = LearnerConfig { batch: 0, ..Default::default() };
         let e = build(MethodKind::CacerDp, &bad, 0.95, 0).err().unwrap().to_string();
         assert!(e.contains("learner.batch"), "{e}");
+        let cacer_dp_only = LearnerConfig { actor_delta_threshold: 1.0, ..Default::default() };
+        assert!(build(MethodKind::CacerDp, &cacer_dp_only, 0.95, 0).is_ok());
+        let e = build(MethodKind::Cacer, &cacer_dp_only, 0.95, 0).err().unwrap().to_string();
+        assert!(e.contains("actor_delta_threshold") && e.contains("cacer-dp only"), "{e}");
     }
 }

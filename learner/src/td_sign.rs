@@ -120,6 +120,15 @@ pub struct SignReport {
     /// sign(A over one half of the pairs) = sign(A over the other half): how far the
     /// estimate of A agrees with itself (a ceiling for any signal).
     pub ceiling: Proportion,
+    /// The way the actor's update moves Act(z) (CACLA's rule: toward a, for the samples with
+    /// delta > 0; DDPG: along the critic's slope in the action) agrees with the way the
+    /// true return rises, sign(Q(z, Act(z) + h) - Q(z, Act(z) - h)) by paired rollouts
+    /// (h = [`GRADIENT_STEP`]).
+    #[serde(default)]
+    pub direction_agreement: Proportion,
+    /// The true slope's sign over one half of the pairs agrees with the other half's.
+    #[serde(default)]
+    pub slope_ceiling: Proportion,
     /// Var(delta_a - delta_mu) / Var(delta_a) on the transitions' own draws: the share of
     /// the TD error's variance the action explains (V critics only).
     pub action_share_of_td_variance: f64,
@@ -127,7 +136,38 @@ pub struct SignReport {
     pub mean_abs_advantage: f64,
     /// Mean |signal|.
     pub mean_abs_signal: f64,
+    /// A > 0 among the samples whose signal exceeds the q-quantile of the positive signals,
+    /// for q = 0, 0.5, 0.75, 0.9: does a larger TD error point more often to a better
+    /// action? (q = 0 is [`SignReport::precision`].)
+    #[serde(default)]
+    pub precision_above_quantile: Vec<(f64, Proportion)>,
 }
+
+/// One measured sample, for a table of every sample (`samples-<episodes>.csv`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SampleRecord {
+    /// The explored action minus Act(z), actor-output units.
+    pub deviation: f32,
+    /// The actor's signal (delta, or Q(z, a) - Q(z, Act(z))).
+    pub signal: f64,
+    /// The advantage estimate A (mean over the pairs) and its standard error.
+    pub advantage: f64,
+    /// Standard error of `advantage`.
+    pub advantage_se: f64,
+    /// What the action did on the transition's own draws.
+    pub own_draw: f64,
+    /// The critic's one-step advantage on the own draws.
+    pub critic_paired: f64,
+}
+
+/// Rollouts per pair: a, Act(z), Act(z) + h, Act(z) - h.
+const BRANCHES: usize = 4;
+
+/// h of the true slope's finite difference, in actor-output units (1.5 deg of roll command).
+pub const GRADIENT_STEP: f32 = 0.1;
+
+/// The quantiles of [`SignReport::precision_above_quantile`].
+pub const PRECISION_QUANTILES: [f64; 4] = [0.0, 0.5, 0.75, 0.9];
 
 /// One UAV world and leader, flown as one branch of a pair.
 #[derive(Clone)]
@@ -170,7 +210,8 @@ impl CriticEval<'_> {
 }
 
 /// Measures `actor` and `critic` as the module says, under `sim`, with the exploration
-/// `sigma` of training. `pairs` must be even and at least 2.
+/// `sigma` of training. `pairs` must be even and at least 2. Returns the report and every
+/// sample.
 pub fn measure(
     sim: &SimConfig,
     actor: &Mlp,
@@ -178,7 +219,7 @@ pub fn measure(
     kind: CriticKind,
     sigma: f64,
     opts: &SignOptions,
-) -> SignReport {
+) -> (SignReport, Vec<SampleRecord>) {
     assert!(opts.pairs >= 2 && opts.pairs % 2 == 0, "pairs must be even and >= 2");
     let gamma = sim.mdp.gamma;
     let action_bound = sim.mdp.action_bound();
@@ -192,10 +233,12 @@ pub fn measure(
     let (mut sum_abs_a, mut sum_abs_signal) = (0.0f64, 0.0f64);
     let mut sample = 0usize;
     let mut episode = 0u64;
-    // Scratch for the branches of one sample: 2 per pair, pair 0 on the transition's draws.
-    let rows = 2 * (opts.pairs + 1);
+    // Scratch for the branches of one sample: 4 per pair (a, Act(z), Act(z) +- h), pair 0
+    // on the transition's own draws.
+    let rows = BRANCHES * (opts.pairs + 1);
     let mut batch_in = vec![0.0f32; 6 * rows];
     let mut batch_mu = vec![0.0f32; rows];
+    let mut records = Vec::with_capacity(opts.samples);
     while sample < opts.samples {
         let ep = EpisodeId { family: Family::Train, seed: SAMPLE_SEED_BASE + opts.seed, episode };
         episode += 1;
@@ -212,8 +255,10 @@ pub fn measure(
                 mdp::Explored { action: act }.setpoint(phi, action_bound, w.roll_bound())
             };
 
-            // The branches: pair m flies a (2m) and Act(z) (2m + 1) from the same state and
-            // draws; pair 0 on the transition's own draws, pairs 1.. on draws of their own.
+            // The branches: pair m flies a (4m), Act(z) (4m + 1), Act(z) + h (4m + 2) and
+            // Act(z) - h (4m + 3) from the same state and draws; pair 0 on the transition's
+            // own draws, pairs 1.. on draws of their own.
+            let first = [a, mu, (mu + GRADIENT_STEP).min(1.0), (mu - GRADIENT_STEP).max(-1.0)];
             let mut branches: Vec<Branch> = Vec::with_capacity(rows);
             for m in 0..=opts.pairs {
                 let (w, l) = if m == 0 {
@@ -227,12 +272,11 @@ pub fn measure(
                     (world.with_draws_of(draws), RandomLeader::new(sim, draws))
                 };
                 let b = Branch { world: w, leader: l, ret: 0.0 };
-                branches.push(b.clone());
-                branches.push(b);
+                branches.extend(std::iter::repeat_n(b, BRANCHES));
             }
-            // First step: a or Act(z).
+            // First step: a, Act(z) or Act(z) +- h.
             for (i, b) in branches.iter_mut().enumerate() {
-                let act = if i % 2 == 0 { a } else { mu };
+                let act = first[i % BRANCHES];
                 let r = setpoint(act, z[3], &b.world);
                 b.world.step(&[r], &mut b.leader);
                 b.ret = b.world.reward(0);
@@ -255,18 +299,22 @@ pub fn measure(
                     b.ret += discount * b.world.reward(0);
                 }
             }
-            let diff = |m: usize| branches[2 * m].ret - branches[2 * m + 1].ret;
-            let own = diff(0);
-            let est: Vec<f64> = (1..=opts.pairs).map(diff).collect();
+            let ret = |m: usize, k: usize| branches[BRANCHES * m + k].ret;
+            let own = ret(0, 0) - ret(0, 1);
+            let est: Vec<f64> = (1..=opts.pairs).map(|m| ret(m, 0) - ret(m, 1)).collect();
             let adv = est.iter().sum::<f64>() / est.len() as f64;
             let var = est.iter().map(|d| (d - adv).powi(2)).sum::<f64>() / (est.len() - 1) as f64;
             let se = (var / est.len() as f64).sqrt();
             let half = opts.pairs / 2;
             let first_half = est[..half].iter().sum::<f64>();
             let second_half = est[half..].iter().sum::<f64>();
+            // The true local slope's sign: Q(z, Act(z) + h) - Q(z, Act(z) - h) over the pairs.
+            let slopes: Vec<f64> = (1..=opts.pairs).map(|m| ret(m, 2) - ret(m, 3)).collect();
+            let slope = slopes.iter().sum::<f64>();
+            let (slope_1, slope_2) = (slopes[..half].iter().sum::<f64>(), slopes[half..].iter().sum::<f64>());
 
-            // The actor's signal.
-            let signal = match kind {
+            // The actor's signal, and the critic's one-step advantage on the own draws.
+            let (signal, critic_paired) = match kind {
                 CriticKind::StateValue => {
                     let v = critic.values(&[(z, 0.0), (z_a, 0.0), (z_mu, 0.0)]).to_vec();
                     let delta_a = g_a + gamma * v[1] as f64 - v[0] as f64;
@@ -275,16 +323,29 @@ pub fn measure(
                     report.critic_paired_agreement.add((x > 0.0) == (adv > 0.0));
                     n_var += 1.0;
                     (s_d, s_dd, s_x, s_xx) = (s_d + delta_a, s_dd + delta_a * delta_a, s_x + x, s_xx + x * x);
-                    delta_a
+                    (delta_a, x)
                 }
                 CriticKind::ActionValue => {
                     let q = critic.values(&[(z, a), (z, mu)]);
                     let x = (q[0] - q[1]) as f64;
                     report.critic_paired_agreement.add((x > 0.0) == (adv > 0.0));
-                    x
+                    (x, x)
                 }
             };
             let positive = signal > 0.0;
+            // Which way the update moves Act(z): CACLA's rule toward a when delta > 0 (not at
+            // all otherwise); DDPG's along dQ/da, here Q(z, Act(z) + h) - Q(z, Act(z) - h).
+            let moves = match kind {
+                CriticKind::StateValue => positive.then_some(a > mu),
+                CriticKind::ActionValue => {
+                    let q = critic.values(&[(z, first[2]), (z, first[3])]);
+                    Some(q[0] > q[1])
+                }
+            };
+            if let Some(up) = moves {
+                report.direction_agreement.add(up == (slope > 0.0));
+            }
+            report.slope_ceiling.add((slope_1 > 0.0) == (slope_2 > 0.0));
             report.signal_positive.add(positive);
             report.better.add(adv > 0.0);
             report.agreement.add(positive == (adv > 0.0));
@@ -300,6 +361,14 @@ pub fn measure(
             report.ceiling.add((first_half > 0.0) == (second_half > 0.0));
             sum_abs_a += adv.abs();
             sum_abs_signal += signal.abs();
+            records.push(SampleRecord {
+                deviation: a - mu,
+                signal,
+                advantage: adv,
+                advantage_se: se,
+                own_draw: own,
+                critic_paired,
+            });
 
             // The sample's transition is the world's own next step.
             let r = setpoint(a, z[3], &world);
@@ -315,7 +384,29 @@ pub fn measure(
         let var_x = s_xx / n_var - (s_x / n_var).powi(2);
         report.action_share_of_td_variance = if var_d > 0.0 { var_x / var_d } else { 0.0 };
     }
-    report
+    report.precision_above_quantile = precision_above_quantiles(&records);
+    (report, records)
+}
+
+/// A > 0 among the samples whose signal exceeds each quantile of the positive signals.
+fn precision_above_quantiles(records: &[SampleRecord]) -> Vec<(f64, Proportion)> {
+    let mut positive: Vec<f64> = records.iter().map(|r| r.signal).filter(|s| *s > 0.0).collect();
+    positive.sort_by(f64::total_cmp);
+    PRECISION_QUANTILES
+        .iter()
+        .map(|&q| {
+            let threshold = if q == 0.0 || positive.is_empty() {
+                0.0
+            } else {
+                positive[((positive.len() - 1) as f64 * q).floor() as usize]
+            };
+            let mut p = Proportion::default();
+            for r in records.iter().filter(|r| r.signal > threshold) {
+                p.add(r.advantage > 0.0);
+            }
+            (q, p)
+        })
+        .collect()
 }
 
 #[cfg(test)]
@@ -341,14 +432,17 @@ mod tests {
         let actor = Mlp::new(nn::MlpSpec::deep(6, nn::Activation::Tanh), &mut rng);
         let critic = Mlp::new(nn::MlpSpec::deep(6, nn::Activation::Identity), &mut rng);
         let opts = SignOptions { samples: 40, pairs: 4, horizon: 10, seed: 0 };
-        let r = measure(&SimConfig::default(), &actor, &critic, CriticKind::StateValue, 0.25, &opts);
+        let (r, samples) = measure(&SimConfig::default(), &actor, &critic, CriticKind::StateValue, 0.25, &opts);
+        assert_eq!(samples.len(), 40);
+        assert_eq!(r.precision_above_quantile[0].1, r.precision);
+        assert!(r.precision_above_quantile.windows(2).all(|w| w[0].1.n >= w[1].1.n));
         assert_eq!(r.agreement.n, 40);
         assert_eq!(r.precision.n + r.better_when_negative.n, 40);
         assert_eq!(r.precision.n, r.signal_positive.hits);
         assert_eq!(r.precision.hits + r.better_when_negative.hits, r.better.hits);
         assert!(r.decisive_agreement.n <= 40 && r.ceiling.n == 40);
         // The same options give the same report.
-        let again = measure(&SimConfig::default(), &actor, &critic, CriticKind::StateValue, 0.25, &opts);
+        let (again, _) = measure(&SimConfig::default(), &actor, &critic, CriticKind::StateValue, 0.25, &opts);
         assert_eq!(r, again);
     }
 
@@ -361,7 +455,7 @@ mod tests {
         let actor = Mlp::new(nn::MlpSpec::deep(6, nn::Activation::Tanh), &mut rng);
         let critic = Mlp::new(nn::MlpSpec::deep(6, nn::Activation::Identity), &mut rng);
         let opts = SignOptions { samples: 30, pairs: 2, horizon: 20, seed: 1 };
-        let r = measure(&SimConfig::default(), &actor, &critic, CriticKind::StateValue, 0.0, &opts);
+        let (r, _) = measure(&SimConfig::default(), &actor, &critic, CriticKind::StateValue, 0.0, &opts);
         assert_eq!((r.better.hits, r.better.n), (0, 30));
         assert_eq!(r.mean_abs_advantage, 0.0);
         assert_eq!(r.action_share_of_td_variance, 0.0);

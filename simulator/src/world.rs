@@ -516,7 +516,7 @@ mod tests {
         close(mean_std(&|h| h.airspeed), (10.0, 0.8));
         close(mean_std(&|h| h.eta_x), (0.0, 1.0));
         close(mean_std(&|h| h.eta_y), (0.0, 1.0));
-        close(mean_std(&|h| h.eta_psi), (0.0, 1f64.to_radians()));
+        close(mean_std(&|h| h.eta_psi), (0.0, 0.1)); // SPEC.md: 0.1 rad/s
         close(mean_std(&|h| h.omega_n), (6.3, 0.1));
         close(mean_std(&|h| h.zeta), (0.5561, 0.01));
     }

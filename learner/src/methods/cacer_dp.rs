@@ -61,6 +61,8 @@ struct Settings {
     eps: f64,
     /// Eq. 13 over the bias-corrected variance (SPEC.md) or the raw one.
     variance_bias_correction: bool,
+    /// D' takes the tuples with delta > this many running TD standard deviations (0: SPEC.md).
+    actor_delta_threshold: f64,
 }
 
 /// CACER-DP: Algorithm 1 with Algorithm 3; D1 (positive-TD tuples) feeds the actor, D2 the critic.
@@ -90,6 +92,7 @@ impl CacerDp {
                 reward_scale: cfg.reward_scale as f32,
                 eps: cfg.priority_eps,
                 variance_bias_correction: cfg.variance_bias_correction,
+                actor_delta_threshold: cfg.actor_delta_threshold,
             },
             lambda: cfg.lambda,
             worker: (cfg.threads >= 2).then(PairWorker::new),
@@ -141,9 +144,15 @@ impl ActorSide {
             self.d1.update_priority(x.slot, p);
         }
         self.recorder.add(&self.actor.net, &sc.batch.z, &sc.batch.action, &sc.delta);
-        // Line 12: D' holds the tuples with delta > 0; line 14: the actor step.
+        // Line 12: D' holds the tuples with delta > 0 (or, with actor_delta_threshold k > 0,
+        // delta > k running standard deviations); line 14: the actor step.
+        let threshold = if st.actor_delta_threshold > 0.0 {
+            (st.actor_delta_threshold * self.variance.corrected().sqrt()) as f32
+        } else {
+            0.0
+        };
         self.keep.clear();
-        self.keep.extend(sc.delta.iter().map(|d| *d > 0.0));
+        self.keep.extend(sc.delta.iter().map(|d| *d > threshold));
         sc.batch.select_into(&self.keep, &mut self.positive);
         Some(actor_step(&mut self.actor, &self.positive, s.alpha, &mut sc.d_out))
     }
