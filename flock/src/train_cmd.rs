@@ -23,7 +23,7 @@ pub struct TrainArgs {
     pub method: String,
     /// Training follower-episodes of 30 control steps (1 s each); N followers fly one
     /// episode together behind one leader, so this is rounded up to a multiple of N
-    /// [default: 2000; with --resume, the checkpoint's budget (in-process) or 2000].
+    /// [default: 3000; with --resume, the checkpoint's budget (in-process) or 3000].
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     pub episodes: Option<u64>,
     /// Followers behind the leader: follower processes, or (--in-process) followers per
