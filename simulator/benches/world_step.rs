@@ -28,9 +28,51 @@ fn bench_world(c: &mut Criterion, followers: usize) {
     group.finish();
 }
 
+/// A whole control step as training flies it: every follower observes, the world flies
+/// the period, every follower's reward; SPEC.md's model against one plane (SPEC-FLOCK.md:
+/// neighbour slots, the separation term, the check at every RK4 substep). Issue 24's bar:
+/// one plane within 1.5x of the step without.
+fn bench_flock_step(c: &mut Criterion, followers: usize, same_altitude: bool) {
+    let mut cfg = SimConfig::default();
+    cfg.flock.same_altitude = same_altitude;
+    let ep = EpisodeId::train(1, 0);
+    let mut group = c.benchmark_group("control_step");
+    group.throughput(Throughput::Elements(30 * followers as u64));
+    let name = if same_altitude { "one_plane" } else { "spec" };
+    group.bench_function(format!("{followers}_followers_{name}"), |b| {
+        b.iter_batched_ref(
+            || {
+                let w = World::new(&cfg, followers, ep, Start::Random);
+                let z = vec![0.0; w.inputs()];
+                (w, RandomLeader::new(&cfg, ep), vec![0.1; followers], z)
+            },
+            |(w, leader, setpoints, z)| {
+                let mut sum = 0.0;
+                for _ in 0..30 {
+                    for f in 0..followers {
+                        w.observe_into(f, z);
+                        sum += z[0];
+                    }
+                    w.step(setpoints, leader);
+                    for f in 0..followers {
+                        sum += w.reward(f);
+                    }
+                }
+                std::hint::black_box(sum)
+            },
+            BatchSize::SmallInput,
+        );
+    });
+    group.finish();
+}
+
 fn benches(c: &mut Criterion) {
     bench_world(c, 1);
     bench_world(c, 64);
+    for n in [8, 64] {
+        bench_flock_step(c, n, false);
+        bench_flock_step(c, n, true);
+    }
 }
 
 criterion_group!(world, benches);

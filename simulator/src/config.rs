@@ -128,6 +128,47 @@ pub struct EpisodeConfig {
     pub imitation_start: ImitationStart,
 }
 
+/// Many followers in the leader's plane (`../shared/SPEC-FLOCK.md`). Off by default:
+/// SPEC.md's followers fly at different heights and cannot collide.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FlockConfig {
+    /// Every follower in the leader's plane: neighbour slots in the observation, the
+    /// separation term of the reward, the start that keeps followers apart.
+    pub same_altitude: bool,
+    /// Two UAVs closer than this have collided (m).
+    pub d_col_m: f64,
+    /// Closer than this is a loss of separation (m); also the reach of the reward's
+    /// separation term and of the separation rule.
+    pub d_safe_m: f64,
+    /// A follower sees the other followers within this range (m).
+    pub r_sense_m: f64,
+    /// Neighbour slots k in the observation (6 + 5 k network inputs).
+    pub neighbours: u32,
+    /// Weight c_sep of the reward's separation term.
+    pub c_sep: f64,
+    /// Gain of the "blind + rule" baseline's separation rule (deg of roll command per unit of
+    /// summed weight (1 - d / d_safe)).
+    pub rule_gain_deg: f64,
+}
+
+/// The most neighbour slots an observation may have.
+pub const MAX_NEIGHBOURS: u32 = 8;
+
+impl Default for FlockConfig {
+    fn default() -> Self {
+        Self {
+            same_altitude: false,
+            d_col_m: 3.0,
+            d_safe_m: 15.0,
+            r_sense_m: 150.0,
+            neighbours: 4,
+            c_sep: 100.0,
+            rule_gain_deg: 15.0,
+        }
+    }
+}
+
 /// All parameters of the plant and the MDP.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -136,6 +177,7 @@ pub struct SimConfig {
     pub disturbance: DisturbanceConfig,
     pub mdp: MdpConfig,
     pub episode: EpisodeConfig,
+    pub flock: FlockConfig,
 }
 
 impl Default for UavConfig {
@@ -420,7 +462,33 @@ impl SimConfig {
         }
         check("episode.start_offset_half_width_m", e.start_offset_half_width_m, Range::at_least(0.0))?;
         check("episode.start_heading_spread_deg", e.start_heading_spread_deg, Range::between(0.0, 180.0))?;
+
+        let f = &self.flock;
+        check("flock.d_col_m", f.d_col_m, Range::at_least(0.0))?;
+        if !(f.d_safe_m.is_finite() && f.d_safe_m > f.d_col_m) {
+            return Err(ConfigError::OutOfRange {
+                key: "flock.d_col_m",
+                value: f.d_col_m.to_string(),
+                allowed: format!("must be < flock.d_safe_m = {} (a collision is the worst loss of separation)", f.d_safe_m),
+            });
+        }
+        check("flock.r_sense_m", f.r_sense_m, Range::above(0.0))?;
+        check("flock.c_sep", f.c_sep, Range::at_least(0.0))?;
+        check("flock.rule_gain_deg", f.rule_gain_deg, Range::between(0.0, 90.0))?;
+        if f.neighbours > MAX_NEIGHBOURS || (f.same_altitude && f.neighbours == 0) {
+            return Err(ConfigError::OutOfRange {
+                key: "flock.neighbours",
+                value: f.neighbours.to_string(),
+                allowed: format!("must be between 1 and {MAX_NEIGHBOURS} (with flock.same_altitude)"),
+            });
+        }
         Ok(())
+    }
+
+    /// The width of a follower's observation, the networks' input: SPEC.md's 6, or with
+    /// `flock.same_altitude` 6 + 5 k (SPEC-FLOCK.md's neighbour slots).
+    pub fn inputs(&self) -> usize {
+        if self.flock.same_altitude { 6 + crate::flock::SLOT_WIDTH * self.flock.neighbours as usize } else { 6 }
     }
 
     /// RK4 substeps per control period.
@@ -534,6 +602,27 @@ mod tests {
         let m = SimConfig::from_toml_file(&dir.join("missing.toml")).unwrap_err().to_string();
         assert!(m.contains("nowhere.toml"), "{m}");
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn the_flock_section_is_off_by_default_and_its_bad_values_are_named() {
+        let d = SimConfig::default();
+        assert!(!d.flock.same_altitude);
+        assert_eq!(d.inputs(), 6);
+        let c = SimConfig::from_toml_str("[flock]\nsame_altitude = true\n").unwrap();
+        assert_eq!((c.inputs(), c.flock.d_col_m, c.flock.d_safe_m, c.flock.r_sense_m), (26, 3.0, 15.0, 150.0));
+        let c = SimConfig::from_toml_str("[flock]\nsame_altitude = true\nneighbours = 2\n").unwrap();
+        assert_eq!(c.inputs(), 16);
+        let m = err("[flock]\nsame_altitude = true\nneighbours = 0\n");
+        assert!(m.contains("flock.neighbours"), "{m}");
+        let m = err("[flock]\nneighbours = 9\n");
+        assert!(m.contains("flock.neighbours"), "{m}");
+        let m = err("[flock]\nd_col_m = 15\n");
+        assert!(m.contains("flock.d_col_m") && m.contains("flock.d_safe_m"), "{m}");
+        let m = err("[flock]\nd_safe_m = 2\n");
+        assert!(m.contains("flock.d_col_m"), "{m}");
+        let m = err("[flock]\nsame_altitud = true\n");
+        assert!(m.contains("same_altitud"), "{m}");
     }
 
     #[test]

@@ -123,6 +123,16 @@ impl Fleet {
         UavState { x: self.x[i], y: self.y[i], psi: self.psi[i], phi: self.phi[i], phi_dot: self.phi_dot[i] }
     }
 
+    /// Every UAV's position, x and y (no padding lanes).
+    pub fn positions(&self) -> (&[f64], &[f64]) {
+        (&self.x[..self.len], &self.y[..self.len])
+    }
+
+    /// Every UAV's heading psi and roll phi (no padding lanes).
+    pub fn attitudes(&self) -> (&[f64], &[f64]) {
+        (&self.psi[..self.len], &self.phi[..self.len])
+    }
+
     pub fn set_state(&mut self, i: usize, s: UavState) {
         assert!(i < self.len, "UAV index {i} out of range 0..{}", self.len);
         self.x[i] = s.x;

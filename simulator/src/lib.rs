@@ -7,6 +7,7 @@
 pub mod angles;
 pub mod config;
 pub mod dynamics;
+pub mod flock;
 #[cfg(feature = "vehicle")]
 mod from_vehicle;
 pub mod mdp;
@@ -17,6 +18,7 @@ pub mod world;
 
 pub use config::{ConfigError, SimConfig};
 pub use dynamics::{Fleet, Held, UavState};
+pub use flock::SeparationStats;
 pub use mdp::{Observation, RewardParams};
 pub use rng::{Family, Purpose, StreamKey};
 pub use world::{EpisodeId, LEADER_ID, LeaderPolicy, RandomLeader, Start, World};

@@ -12,6 +12,7 @@
 use crate::angles::wrap;
 use crate::config::{DisturbanceHold, SimConfig};
 use crate::dynamics::{Fleet, Held, UavState};
+use crate::flock::{FlockParams, SeparationCheck, SeparationStats, Uavs};
 use crate::mdp::{self, Observation, RewardParams};
 use crate::rng::{Family, Purpose, StreamKey};
 use rand::Rng;
@@ -117,6 +118,10 @@ struct Params {
     steps: u32,
     start_half_width: f64,
     start_heading_spread: f64,
+    /// SPEC-FLOCK.md's model, when `flock.same_altitude` is on.
+    flock: Option<FlockParams>,
+    /// SPEC-FLOCK.md's distances, for the separation measures of any world.
+    separation: FlockParams,
 }
 
 impl Params {
@@ -145,6 +150,8 @@ impl Params {
             },
             start_half_width: cfg.episode.start_offset_half_width_m,
             start_heading_spread: cfg.episode.start_heading_spread_deg.to_radians(),
+            flock: cfg.flock.same_altitude.then(|| FlockParams::new(&cfg.flock)),
+            separation: FlockParams::new(&cfg.flock),
         }
     }
 
@@ -185,6 +192,9 @@ pub struct World {
     setpoints: Vec<f64>,
     leader_setpoint: f64,
     step: u32,
+    /// The separation check of every RK4 substep: on with `flock.same_altitude`, or asked
+    /// for ([`World::track_separation`]).
+    separation: Option<SeparationCheck>,
 }
 
 impl World {
@@ -198,20 +208,45 @@ impl World {
         let mut rng = episode.stream(LEADER_ID, Purpose::InitialState);
         let leader = UavState { psi: uniform(&mut rng, -PI, PI), ..Default::default() };
         fleet.set_state(0, leader);
-        for k in 1..n {
-            let mut rng = episode.stream(k as u32, Purpose::InitialState);
-            let h = params.start_half_width;
-            let (dx, dy) = (uniform(&mut rng, -h, h), uniform(&mut rng, -h, h));
-            let spread = params.start_heading_spread;
-            let dpsi = uniform(&mut rng, -spread, spread);
-            let s = match start {
-                Start::Random => UavState { x: dx, y: dy, psi: wrap(leader.psi + dpsi), phi: 0.0, phi_dot: 0.0 },
-                Start::AtLeader => leader,
-            };
-            fleet.set_state(k, s);
+        match params.flock {
+            None => {
+                for k in 1..n {
+                    let mut rng = episode.stream(k as u32, Purpose::InitialState);
+                    let s = Self::start_draw(&params, &mut rng, &leader, params.start_half_width);
+                    fleet.set_state(k, if start == Start::AtLeader { leader } else { s });
+                }
+            }
+            // SPEC-FLOCK.md: every policy (Imitation too) starts apart: each follower drawn
+            // again from its own start stream until d_safe from the leader and every
+            // follower placed before it, in a square of half-side max(h, d_safe sqrt(N))
+            // (SPEC-FLOCK.md's max(100 m, 15 m sqrt(N)) at the defaults: the same share of
+            // the square covered whatever d_safe is).
+            Some(fp) => {
+                let h = params.start_half_width.max(fp.d_safe * (followers as f64).sqrt());
+                for k in 1..n {
+                    let mut rng = episode.stream(k as u32, Purpose::InitialState);
+                    let mut tries = 0u32;
+                    let s = loop {
+                        let s = Self::start_draw(&params, &mut rng, &leader, h);
+                        let apart = (0..k).all(|j| {
+                            let o = fleet.state(j);
+                            (s.x - o.x).powi(2) + (s.y - o.y).powi(2) >= fp.d_safe * fp.d_safe
+                        });
+                        if apart {
+                            break s;
+                        }
+                        tries += 1;
+                        // Covering under a fifth of the square, a draw is apart with
+                        // probability > 0.2: this is a bug, not bad luck.
+                        assert!(tries < 1_000_000, "no start for follower {k} of {followers} after {tries} draws");
+                    };
+                    fleet.set_state(k, s);
+                }
+            }
         }
         let disturbance_rngs = (0..n).map(|k| episode.stream(k as u32, Purpose::Disturbance)).collect();
         let roll_disturbance_rngs = (0..n).map(|k| episode.stream(k as u32, Purpose::RollDisturbance)).collect();
+        let separation = params.flock.map(|_| SeparationCheck::new(n));
         World {
             held: vec![Held::default(); n],
             params,
@@ -222,6 +257,64 @@ impl World {
             setpoints: Vec::with_capacity(n),
             leader_setpoint: 0.0,
             step: 0,
+            separation,
+        }
+    }
+
+    /// One follower's start as SPEC.md draws it: offset uniform in [-h, h]^2 around the
+    /// leader, heading within the spread of the leader's, wings level.
+    fn start_draw(params: &Params, rng: &mut ChaCha8Rng, leader: &UavState, h: f64) -> UavState {
+        let (dx, dy) = (uniform(rng, -h, h), uniform(rng, -h, h));
+        let spread = params.start_heading_spread;
+        let dpsi = uniform(rng, -spread, spread);
+        UavState { x: leader.x + dx, y: leader.y + dy, psi: wrap(leader.psi + dpsi), phi: 0.0, phi_dot: 0.0 }
+    }
+
+    /// Whether SPEC-FLOCK.md's model is on (`flock.same_altitude`).
+    pub fn same_altitude(&self) -> bool {
+        self.params.flock.is_some()
+    }
+
+    /// Checks separation at every RK4 substep from now on (always on with
+    /// `flock.same_altitude`): the measures of a flock in a world of SPEC.md's model, whose
+    /// followers would share one plane. Flies the same bits.
+    pub fn track_separation(&mut self) {
+        if self.separation.is_none() {
+            self.separation = Some(SeparationCheck::new(self.fleet.len()));
+        }
+    }
+
+    /// What the separation check counted since the episode started (None if it is off).
+    pub fn separation_stats(&self) -> Option<SeparationStats> {
+        self.separation.as_ref().map(|c| c.stats())
+    }
+
+    /// The smallest pair distance over the RK4 substeps of the last period flown (m; None
+    /// if the separation check is off).
+    pub fn period_min_separation(&self) -> Option<f64> {
+        self.separation.as_ref().map(|c| c.period_min())
+    }
+
+    /// Distance from follower `f` (0-based) to the nearest other UAV, leader included (m).
+    pub fn nearest_distance(&self, f: usize) -> f64 {
+        let (x, y) = self.fleet.positions();
+        crate::flock::nearest_distance(x, y, f + 1)
+    }
+
+    /// The width of an observation ([`World::observe_into`]): 6, or 6 + 5 k in one plane.
+    pub fn inputs(&self) -> usize {
+        6 + self.params.flock.map_or(0, |p| crate::flock::SLOT_WIDTH * p.neighbours)
+    }
+
+    /// Follower `f`'s whole observation into `out` ([`World::inputs`] values): Eq. 2's z,
+    /// then, in one plane, SPEC-FLOCK.md's neighbour slots.
+    pub fn observe_into(&self, f: usize, out: &mut [f64]) {
+        assert_eq!(out.len(), self.inputs(), "an observation of this world has {} values", self.inputs());
+        out[..6].copy_from_slice(&self.observe(f));
+        if let Some(p) = &self.params.flock {
+            let (x, y) = self.fleet.positions();
+            let (psi, phi) = self.fleet.attitudes();
+            crate::flock::neighbour_slots(Uavs { x, y, psi, phi }, f + 1, p, &mut out[6..]);
         }
     }
 
@@ -307,8 +400,21 @@ impl World {
         mdp::observe(&self.fleet.state(0), self.leader_setpoint, &self.fleet.state(f + 1))
     }
 
-    /// Eq. 5 for follower `f` at the current state.
+    /// The reward follower `f` learns from at the current state: Eq. 5, less SPEC-FLOCK.md's
+    /// separation term in one plane.
     pub fn reward(&self, f: usize) -> f64 {
+        let g = self.station_reward(f);
+        match &self.params.flock {
+            None => g,
+            Some(p) => {
+                let (x, y) = self.fleet.positions();
+                g - crate::flock::separation_penalty(x, y, f + 1, p)
+            }
+        }
+    }
+
+    /// Eq. 5 alone (SPEC.md's g, what G_Ave measures in every model).
+    pub fn station_reward(&self, f: usize) -> f64 {
         mdp::reward(&self.observe(f), &self.params.reward)
     }
 
@@ -321,23 +427,43 @@ impl World {
         setpoints.clear();
         setpoints.push(self.leader_setpoint);
         setpoints.extend(follower_setpoints.iter().map(|r| r.clamp(-bd, bd)));
+        if let Some(c) = &mut self.separation {
+            c.start_period();
+        }
         match self.params.hold {
             // SPEC.md: one draw per period, held over its RK4 steps.
-            DisturbanceHold::ControlPeriod => {
+            DisturbanceHold::ControlPeriod if self.separation.is_none() => {
                 self.draw_all(&setpoints);
                 self.fleet.fly(self.params.dt, self.params.substeps);
+            }
+            // RK4 step by step (the same bits as the whole period in one call), with the
+            // separation check after each.
+            DisturbanceHold::ControlPeriod => {
+                self.draw_all(&setpoints);
+                for _ in 0..self.params.substeps {
+                    self.fleet.fly(self.params.dt, 1);
+                    self.check_separation();
+                }
             }
             // The other reading: a new draw before every RK4 step (`held` keeps the last).
             DisturbanceHold::Rk4Step => {
                 for _ in 0..self.params.substeps {
                     self.draw_all(&setpoints);
                     self.fleet.fly(self.params.dt, 1);
+                    self.check_separation();
                 }
             }
         }
         self.setpoints = setpoints;
         self.fleet.wrap_headings();
         self.step += 1;
+    }
+
+    fn check_separation(&mut self) {
+        if let Some(c) = &mut self.separation {
+            let (x, y) = self.fleet.positions();
+            c.check(x, y, &self.params.separation);
+        }
     }
 
     /// Draws every UAV's disturbances and sets what it holds, with its setpoint.
@@ -419,6 +545,83 @@ mod tests {
         assert_eq!(w.follower(0), w.leader());
         assert_eq!(w.follower(1), w.leader());
         assert_eq!(w.episode_steps(), 120);
+    }
+
+    fn one_plane() -> SimConfig {
+        let mut cfg = SimConfig::default();
+        cfg.flock.same_altitude = true;
+        cfg
+    }
+
+    #[test]
+    fn in_one_plane_followers_start_apart_imitation_included() {
+        let cfg = one_plane();
+        for (n, start) in [(8usize, Start::Random), (64, Start::Random), (8, Start::AtLeader)] {
+            let h = 100f64.max(15.0 * (n as f64).sqrt());
+            for e in 0..20 {
+                let w = World::new(&cfg, n, EpisodeId::test(e), start);
+                for i in 0..=n {
+                    let a = w.uav(i);
+                    if i > 0 {
+                        assert!(a.x.abs() <= h && a.y.abs() <= h);
+                    }
+                    for j in 0..i {
+                        let b = w.uav(j);
+                        assert!(((a.x - b.x).powi(2) + (a.y - b.y).powi(2)).sqrt() >= 15.0, "{i} {j} of {n}");
+                    }
+                }
+            }
+        }
+        // Off, the start is SPEC.md's, bit for bit (the first follower's draw is the same
+        // whenever it was apart already).
+        let (on, off) = (World::new(&cfg, 1, EpisodeId::test(3), Start::Random), World::new(&SimConfig::default(), 1, EpisodeId::test(3), Start::Random));
+        if ((off.follower(0).x).powi(2) + (off.follower(0).y).powi(2)).sqrt() >= 15.0 {
+            assert_eq!(on.follower(0), off.follower(0));
+        }
+    }
+
+    #[test]
+    fn checking_separation_every_substep_flies_the_same_bits() {
+        let cfg = SimConfig::default();
+        let ep = EpisodeId::train(42, 7);
+        let mut tracked = World::new(&cfg, 3, ep, Start::Random);
+        tracked.track_separation();
+        let mut plain = World::new(&cfg, 3, ep, Start::Random);
+        let (mut l1, mut l2) = (RandomLeader::new(&cfg, ep), RandomLeader::new(&cfg, ep));
+        while !plain.is_done() {
+            plain.step(&[0.1, -0.2, 0.3], &mut l1);
+            tracked.step(&[0.1, -0.2, 0.3], &mut l2);
+            for i in 0..=3 {
+                assert_eq!(plain.uav(i), tracked.uav(i));
+            }
+        }
+        let s = tracked.separation_stats().unwrap();
+        assert_eq!(s.follower_substeps, 3 * 30 * 20);
+        assert!(plain.separation_stats().is_none());
+    }
+
+    #[test]
+    fn in_one_plane_the_observation_has_the_slots_and_the_reward_the_separation_term() {
+        let cfg = one_plane();
+        let mut w = World::new(&cfg, 3, EpisodeId::test(0), Start::Random);
+        assert_eq!(w.inputs(), 26);
+        // Followers 1 and 2 at 7.5 m from each other, 3 and the leader far off.
+        let l = w.leader();
+        w.set_state(1, UavState { x: 50.0, y: 0.0, psi: l.psi, ..Default::default() });
+        w.set_state(2, UavState { x: 57.5, y: 0.0, psi: l.psi, ..Default::default() });
+        w.set_state(3, UavState { x: -50.0, y: 0.0, psi: l.psi, ..Default::default() });
+        let mut z = vec![0.0; 26];
+        w.observe_into(0, &mut z);
+        assert_eq!(&z[..6], &w.observe(0));
+        assert_eq!(z[6], 1.0);
+        assert!(((z[7] * z[7] + z[8] * z[8]).sqrt() - 0.075).abs() < 1e-12);
+        assert_eq!(z[11], 1.0, "follower 3, 100 m away, is within R_sense");
+        assert_eq!(&z[16..], &[0.0; 10]);
+        assert_eq!(w.reward(0), w.station_reward(0) - 25.0);
+        assert_eq!(w.reward(2), w.station_reward(2));
+        let off = World::new(&SimConfig::default(), 3, EpisodeId::test(0), Start::Random);
+        assert_eq!(off.inputs(), 6);
+        assert_eq!(off.reward(0), off.station_reward(0));
     }
 
     #[test]

@@ -1,0 +1,310 @@
+//! Many followers in the leader's plane (`../shared/SPEC-FLOCK.md`): what a follower sees of
+//! its neighbours, the separation term of its reward, and the separation checks at every
+//! RK4 substep (collisions, losses of separation, the smallest distance).
+//!
+//! Positions are the fleet's structure of arrays: index 0 is the leader, 1..=N the
+//! followers (UAV ids).
+
+use crate::angles::wrap;
+use crate::config::FlockConfig;
+use std::f64::consts::PI;
+
+/// Values per neighbour slot: (present, dx / 100 m, dy / 100 m, dpsi / pi, phi / pi).
+pub const SLOT_WIDTH: usize = 5;
+
+/// The scale of a slot's distances (SPEC.md's z1, z2 scale).
+const SLOT_METRES: f64 = 100.0;
+
+/// SPEC-FLOCK.md's parameters in the units the model computes in.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FlockParams {
+    pub d_col: f64,
+    pub d_safe: f64,
+    pub r_sense: f64,
+    pub neighbours: usize,
+    pub c_sep: f64,
+}
+
+impl FlockParams {
+    pub fn new(cfg: &FlockConfig) -> Self {
+        FlockParams {
+            d_col: cfg.d_col_m,
+            d_safe: cfg.d_safe_m,
+            r_sense: cfg.r_sense_m,
+            neighbours: cfg.neighbours as usize,
+            c_sep: cfg.c_sep,
+        }
+    }
+}
+
+/// What the slots need of every UAV: position, heading, roll.
+#[derive(Debug, Clone, Copy)]
+pub struct Uavs<'a> {
+    pub x: &'a [f64],
+    pub y: &'a [f64],
+    pub psi: &'a [f64],
+    pub phi: &'a [f64],
+}
+
+/// SPEC-FLOCK.md's observation beyond z: the k nearest other followers of UAV `me` within
+/// R_sense, nearest first (ties by id), each slot (1, dx / 100, dy / 100, wrap(psi_j -
+/// psi_i) / pi, phi_j / pi) with (dx, dy) rotated into `me`'s heading frame (forward, left),
+/// as Eq. 2 rotates into the leader's; empty slots all zeros. `out` holds 5 k values.
+pub fn neighbour_slots(u: Uavs<'_>, me: usize, p: &FlockParams, out: &mut [f64]) {
+    let k = p.neighbours;
+    assert_eq!(out.len(), SLOT_WIDTH * k, "neighbour slots: {} values for k = {k}", out.len());
+    out.fill(0.0);
+    // The k nearest as (d^2, id), kept sorted by insertion: k is small (<= 8).
+    let mut best = [(f64::INFINITY, usize::MAX); crate::config::MAX_NEIGHBOURS as usize];
+    let best = &mut best[..k];
+    let (xi, yi) = (u.x[me], u.y[me]);
+    let reach = p.r_sense * p.r_sense;
+    for j in 1..u.x.len() {
+        if j == me {
+            continue;
+        }
+        let (dx, dy) = (u.x[j] - xi, u.y[j] - yi);
+        let d2 = dx * dx + dy * dy;
+        // Ids rise through the loop, so a tie keeps the lower id first.
+        if d2 > reach || d2 >= best[k - 1].0 {
+            continue;
+        }
+        let mut at = k - 1;
+        while at > 0 && best[at - 1].0 > d2 {
+            best[at] = best[at - 1];
+            at -= 1;
+        }
+        best[at] = (d2, j);
+    }
+    let (s, c) = crate::trig::sin_cos(u.psi[me]);
+    for (slot, &(_, j)) in out.chunks_exact_mut(SLOT_WIDTH).zip(best.iter()) {
+        if j == usize::MAX {
+            break;
+        }
+        let (dx, dy) = (u.x[j] - xi, u.y[j] - yi);
+        slot[0] = 1.0;
+        slot[1] = (c * dx + s * dy) / SLOT_METRES;
+        slot[2] = (-s * dx + c * dy) / SLOT_METRES;
+        slot[3] = wrap(u.psi[j] - u.psi[me]) / PI;
+        slot[4] = u.phi[j] / PI;
+    }
+}
+
+/// SPEC-FLOCK.md's separation term for UAV `me`: c_sep sum over every other UAV (leader
+/// included) closer than d_safe of (1 - d / d_safe)^2. The reward is g - this.
+pub fn separation_penalty(x: &[f64], y: &[f64], me: usize, p: &FlockParams) -> f64 {
+    let mut sum = 0.0;
+    for j in 0..x.len() {
+        if j == me {
+            continue;
+        }
+        let (dx, dy) = (x[j] - x[me], y[j] - y[me]);
+        let d2 = dx * dx + dy * dy;
+        if d2 < p.d_safe * p.d_safe {
+            let t = 1.0 - d2.sqrt() / p.d_safe;
+            sum += t * t;
+        }
+    }
+    p.c_sep * sum
+}
+
+/// The distance from UAV `me` to the nearest other UAV (leader included); infinite alone.
+pub fn nearest_distance(x: &[f64], y: &[f64], me: usize) -> f64 {
+    let mut d2 = f64::INFINITY;
+    for j in 0..x.len() {
+        if j != me {
+            let (dx, dy) = (x[j] - x[me], y[j] - y[me]);
+            d2 = d2.min(dx * dx + dy * dy);
+        }
+    }
+    d2.sqrt()
+}
+
+/// SPEC-FLOCK.md's counts over the substeps flown so far (the measures of a flock).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SeparationStats {
+    /// (pair, substep) with d < d_col, over every pair of UAVs (leader included).
+    pub collisions: u64,
+    /// Follower-substeps whose nearest other UAV was closer than d_safe.
+    pub los_follower_substeps: u64,
+    /// Follower-substeps checked.
+    pub follower_substeps: u64,
+    /// The smallest pair distance seen (m); infinite with fewer than two UAVs.
+    pub min_separation: f64,
+}
+
+impl Default for SeparationStats {
+    fn default() -> Self {
+        SeparationStats { collisions: 0, los_follower_substeps: 0, follower_substeps: 0, min_separation: f64::INFINITY }
+    }
+}
+
+/// The check run after every RK4 substep: a sweep over the UAVs sorted by x (the order
+/// barely changes between substeps, so an insertion sort is nearly linear), pairs farther
+/// apart in x than max(d_safe, the closest pair so far) skipped.
+#[derive(Debug, Clone, Default)]
+pub struct SeparationCheck {
+    order: Vec<usize>,
+    in_los: Vec<bool>,
+    stats: SeparationStats,
+    /// The closest pair since `start_period` (m).
+    period_min: f64,
+}
+
+impl SeparationCheck {
+    pub fn new(uavs: usize) -> Self {
+        SeparationCheck {
+            order: (0..uavs).collect(),
+            in_los: vec![false; uavs],
+            stats: SeparationStats::default(),
+            period_min: f64::INFINITY,
+        }
+    }
+
+    pub fn stats(&self) -> SeparationStats {
+        self.stats
+    }
+
+    /// Starts a control period: `period_min` forgets the last one.
+    pub fn start_period(&mut self) {
+        self.period_min = f64::INFINITY;
+    }
+
+    /// The smallest pair distance over the substeps since `start_period` (m).
+    pub fn period_min(&self) -> f64 {
+        self.period_min
+    }
+
+    /// Checks one instant: every UAV's position in `x`, `y` (index 0 the leader).
+    pub fn check(&mut self, x: &[f64], y: &[f64], p: &FlockParams) {
+        let n = self.order.len();
+        debug_assert!(x.len() >= n && y.len() >= n);
+        let order = &mut self.order;
+        for i in 1..n {
+            let mut at = i;
+            let id = order[i];
+            while at > 0 && x[order[at - 1]] > x[id] {
+                order[at] = order[at - 1];
+                at -= 1;
+            }
+            order[at] = id;
+        }
+        self.in_los.fill(false);
+        let (col2, safe2) = (p.d_col * p.d_col, p.d_safe * p.d_safe);
+        let mut closest2 = f64::INFINITY;
+        for a in 0..n {
+            let i = order[a];
+            for &j in &order[a + 1..] {
+                let dx = x[j] - x[i];
+                // Sorted by x: every later UAV is at least this far away.
+                if dx * dx >= closest2.max(safe2) {
+                    break;
+                }
+                let dy = y[j] - y[i];
+                let d2 = dx * dx + dy * dy;
+                closest2 = closest2.min(d2);
+                if d2 < safe2 {
+                    self.in_los[i] = true;
+                    self.in_los[j] = true;
+                    self.stats.collisions += (d2 < col2) as u64;
+                }
+            }
+        }
+        let followers = n.saturating_sub(1) as u64;
+        self.stats.follower_substeps += followers;
+        self.stats.los_follower_substeps += self.in_los[1..n.max(1)].iter().filter(|&&b| b).count() as u64;
+        self.stats.min_separation = self.stats.min_separation.min(closest2.sqrt());
+        self.period_min = self.period_min.min(closest2.sqrt());
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn params(k: usize) -> FlockParams {
+        FlockParams { d_col: 3.0, d_safe: 15.0, r_sense: 150.0, neighbours: k, c_sep: 100.0 }
+    }
+
+    #[test]
+    fn slots_are_nearest_first_rotated_into_the_own_heading_and_empty_slots_are_zero() {
+        // UAV 1 at the origin heading +90 deg (along +y). Follower 2 is 20 m along +y (20 m
+        // ahead), follower 3 is 10 m along +x (10 m to the right: left = -0.1), follower 4
+        // is 200 m away (beyond R_sense). The leader (0) is never a slot.
+        let x = [1.0, 0.0, 0.0, 10.0, 200.0];
+        let y = [1.0, 0.0, 20.0, 0.0, 0.0];
+        let psi = [0.0, PI / 2.0, PI / 2.0 + 0.5, -PI / 2.0, 0.0];
+        let phi = [0.0, 0.0, 0.2, -0.1, 0.0];
+        let u = Uavs { x: &x, y: &y, psi: &psi, phi: &phi };
+        let mut out = [9.0; 15];
+        neighbour_slots(u, 1, &params(3), &mut out);
+        let near = &out[0..5];
+        assert_eq!(near[0], 1.0);
+        assert!(near[1].abs() < 1e-12 && (near[2] + 0.1).abs() < 1e-12, "{near:?}");
+        // wrap(-pi/2 - pi/2) = -pi -> -1.
+        assert!((near[3] + 1.0).abs() < 1e-12 && (near[4] + 0.1 / PI).abs() < 1e-15, "{near:?}");
+        let next = &out[5..10];
+        assert!((next[1] - 0.2).abs() < 1e-12 && next[2].abs() < 1e-12, "{next:?}");
+        assert!((next[3] - 0.5 / PI).abs() < 1e-12 && (next[4] - 0.2 / PI).abs() < 1e-15);
+        assert_eq!(&out[10..15], &[0.0; 5], "beyond R_sense: an empty slot");
+        // A tie in distance: the lower id first.
+        let x = [0.0, 0.0, 5.0, -5.0];
+        let y = [50.0, 0.0, 0.0, 0.0];
+        let z = [0.0; 4];
+        let mut out = [0.0; 5];
+        neighbour_slots(Uavs { x: &x, y: &y, psi: &z, phi: &z }, 1, &params(1), &mut out);
+        assert_eq!(out[1], 0.05);
+    }
+
+    #[test]
+    fn the_separation_term_at_zero_half_and_full_d_safe() {
+        let p = params(4);
+        let at = |d: f64| separation_penalty(&[0.0, d], &[0.0, 0.0], 1, &p);
+        assert_eq!(at(0.0), 100.0);
+        assert_eq!(at(7.5), 25.0);
+        assert_eq!(at(15.0), 0.0);
+        assert_eq!(at(40.0), 0.0);
+        // Every UAV within d_safe counts, the leader included.
+        let two = separation_penalty(&[0.0, 7.5, 15.0], &[0.0, 0.0, 0.0], 1, &p);
+        assert_eq!(two, 50.0);
+    }
+
+    #[test]
+    fn the_check_counts_collisions_losses_and_the_closest_pair_like_the_quadratic_count() {
+        let p = params(4);
+        // Leader, then followers: 1 and 2 collide (2 m), 3 is 10 m from 2, 4 far away.
+        let x = [100.0, 0.0, 2.0, 12.0, -60.0];
+        let y = [0.0, 0.0, 0.0, 0.0, 30.0];
+        let mut c = SeparationCheck::new(5);
+        c.check(&x, &y, &p);
+        let s = c.stats();
+        assert_eq!((s.collisions, s.los_follower_substeps, s.follower_substeps), (1, 3, 4));
+        assert_eq!(s.min_separation, 2.0);
+        // Random clouds against the O(N^2) count.
+        let mut state = 12345u64;
+        let mut next = || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for n in [1usize, 2, 9, 40] {
+            let mut c = SeparationCheck::new(n);
+            let (mut want_col, mut want_los, mut want_min) = (0u64, 0u64, f64::INFINITY);
+            for _ in 0..30 {
+                let x: Vec<f64> = (0..n).map(|_| 80.0 * next()).collect();
+                let y: Vec<f64> = (0..n).map(|_| 80.0 * next()).collect();
+                c.check(&x, &y, &p);
+                for i in 0..n {
+                    let near = nearest_distance(&x, &y, i);
+                    want_los += (i > 0 && near < 15.0) as u64;
+                    want_min = want_min.min(near);
+                    for j in i + 1..n {
+                        want_col += (((x[i] - x[j]).powi(2) + (y[i] - y[j]).powi(2)).sqrt() < 3.0) as u64;
+                    }
+                }
+            }
+            let s = c.stats();
+            assert_eq!((s.collisions, s.los_follower_substeps), (want_col, want_los), "n = {n}");
+            assert_eq!(s.min_separation, want_min, "n = {n}");
+        }
+    }
+}
