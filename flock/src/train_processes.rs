@@ -188,7 +188,7 @@ fn plan(a: &TrainArgs) -> Result<Plan> {
     }
     cfg.validate()?;
     // Builds the method once here so that bad input fails before anything starts.
-    learner::build(method, &cfg.learner, cfg.mdp.gamma, a.seed)?;
+    learner::build(method, &cfg.learner, cfg.mdp.gamma, a.seed, cfg.sim().inputs())?;
     let world_episodes = a.episodes.unwrap_or(crate::train_cmd::DEFAULT_EPISODES).div_ceil(n);
     let suffix = if a.deterministic { "-deterministic" } else { "" };
     let dir = crate::run_dir::create(a.out.as_deref(), &format!("train-{method}-seed{}-{n}f{suffix}", a.seed))?;

@@ -67,10 +67,10 @@ fn main() {
     .collect();
 
     let sample = replay::Transition {
-        z: [50.0, 10.0, 0.1, 0.05, 0.0, 0.1],
+        z: &[50.0, 10.0, 0.1, 0.05, 0.0, 0.1],
         action: 0.2,
         reward: -3.0,
-        z_next: [51.0, 9.0, 0.1, 0.1, 0.0, 0.0],
+        z_next: &[51.0, 9.0, 0.1, 0.1, 0.0, 0.0],
     };
     for _ in 0..rounds {
         for c in &mut cases {
@@ -78,7 +78,7 @@ fn main() {
             let m = c.trainer.method_mut();
             let one = |m: &mut dyn Method| {
                 if c.kind == MethodKind::Cacla {
-                    m.insert(&sample, &s);
+                    m.insert(sample, &s);
                 } else {
                     m.update(&s).expect("buffers hold a batch");
                 }

@@ -217,22 +217,35 @@ impl Checkpoint {
         Ok(rng)
     }
 
-    /// A ring of transitions: 14 f32 per transition (z, action, reward, z_next) and the next slot.
+    /// A ring of transitions: `2 w + 2` f32 per transition (z, action, reward, z'; 14 for
+    /// SPEC.md's w = 6, the rows of every older checkpoint), its width w and the next slot.
     pub fn put_ring(&mut self, prefix: &str, r: &RingState) {
-        let flat: Vec<f32> = r.data.iter().flat_map(transition_to_row).collect();
-        self.put_f32(&format!("{prefix}.transitions"), &flat);
+        self.put_f32(&format!("{prefix}.transitions"), &r.rows);
+        self.put_u64(&format!("{prefix}.width"), &[r.width as u64]);
         self.put_u64(&format!("{prefix}.next"), &[r.next as u64]);
     }
 
-    /// A ring stored by [`Checkpoint::put_ring`].
-    pub fn ring(&self, prefix: &str) -> Result<RingState, CheckpointError> {
-        let name = format!("{prefix}.transitions");
-        let flat = self.f32(&name)?;
-        if flat.len() % 14 != 0 {
-            return Err(CheckpointError::Invalid { name, message: "length is not a multiple of 14".into() });
+    /// A ring stored by [`Checkpoint::put_ring`], for a run whose observations are `width`
+    /// wide (a ring stored without its width is of SPEC.md's 6).
+    pub fn ring(&self, prefix: &str, width: usize) -> Result<RingState, CheckpointError> {
+        let width_name = format!("{prefix}.width");
+        let stored = if self.has_array(&width_name) { self.scalar_u64(&width_name)? as usize } else { 6 };
+        if stored != width {
+            return Err(CheckpointError::Invalid {
+                name: width_name,
+                message: format!("transitions of width {stored}, this run's observations are {width} wide"),
+            });
         }
-        let data = flat.chunks_exact(14).map(row_to_transition).collect();
-        Ok(RingState { data, next: self.scalar_u64(&format!("{prefix}.next"))? as usize })
+        let name = format!("{prefix}.transitions");
+        let rows = self.f32(&name)?;
+        let row_len = Transition::row_len(width);
+        if !rows.len().is_multiple_of(row_len) {
+            return Err(CheckpointError::Invalid {
+                name,
+                message: format!("length is not a multiple of {row_len} (width {width})"),
+            });
+        }
+        Ok(RingState { width, rows: rows.to_vec(), next: self.scalar_u64(&format!("{prefix}.next"))? as usize })
     }
 
     /// A prioritised buffer: its ring, the raw priority of every stored slot, the max seen.
@@ -242,15 +255,16 @@ impl Checkpoint {
         self.put_f64(&format!("{prefix}.max_priority"), &[p.max_priority]);
     }
 
-    /// A prioritised buffer stored by [`Checkpoint::put_prioritized`].
-    pub fn prioritized(&self, prefix: &str) -> Result<PrioritizedState, CheckpointError> {
+    /// A prioritised buffer stored by [`Checkpoint::put_prioritized`], for observations of
+    /// `width` values (as [`Checkpoint::ring`]).
+    pub fn prioritized(&self, prefix: &str, width: usize) -> Result<PrioritizedState, CheckpointError> {
         let max = format!("{prefix}.max_priority");
         let max_priority = match self.f64(&max)? {
             [m] => *m,
             _ => return Err(CheckpointError::Invalid { name: max, message: "expected one value".into() }),
         };
         Ok(PrioritizedState {
-            ring: self.ring(prefix)?,
+            ring: self.ring(prefix, width)?,
             priorities: self.f64(&format!("{prefix}.priorities"))?.to_vec(),
             max_priority,
         })
@@ -335,15 +349,49 @@ impl Checkpoint {
     }
 }
 
-fn transition_to_row(t: &Transition) -> [f32; 14] {
-    let mut r = [0.0; 14];
-    r[..6].copy_from_slice(&t.z);
-    r[6] = t.action;
-    r[7] = t.reward;
-    r[8..].copy_from_slice(&t.z_next);
-    r
-}
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::method::{MethodKind, build};
+    use crate::{LearnerConfig, Schedule};
 
-fn row_to_transition(r: &[f32]) -> Transition {
-    Transition { z: r[..6].try_into().unwrap(), action: r[6], reward: r[7], z_next: r[8..14].try_into().unwrap() }
+    /// Width 6 stores today's rows, 14 f32 (z, action, reward, z') each, and a ring
+    /// written before rings recorded their width (none stored) loads as width 6.
+    #[test]
+    fn width_6_rows_are_the_format_of_older_checkpoints() {
+        let cfg = LearnerConfig { capacity: 200, ..Default::default() };
+        let s = Schedule::at(&cfg, 0, 0);
+        let rows: Vec<[f32; 14]> = (0..50)
+            .map(|i| {
+                let f = i as f32;
+                [f, 1.0 + f, 0.1, -0.2, 0.3, 0.01 * f, (0.3 * f).sin(), -f, 2.0 + f, 3.0, 0.2, -0.1, 0.0, 0.5]
+            })
+            .collect();
+        for kind in [MethodKind::Cacer, MethodKind::CacerP, MethodKind::CacerDp, MethodKind::Ddpg] {
+            let mut m = build(kind, &cfg, 0.95, 2, 6).unwrap();
+            for r in &rows {
+                m.insert(Transition { z: &r[..6], action: r[6], reward: r[7], z_next: &r[8..] }, &s);
+            }
+            for _ in 0..5 {
+                m.update(&s);
+            }
+            let mut ck = Checkpoint::new();
+            m.save(&mut ck);
+            let ring = if kind == MethodKind::CacerDp { "d2" } else { "buffer" };
+            assert_eq!(ck.f32(&format!("{ring}.transitions")).unwrap(), rows.concat(), "{kind}");
+            for prefix in ["buffer", "d1", "d2"] {
+                ck.arrays.remove(&format!("{prefix}.width"));
+            }
+            let old = Checkpoint::from_bytes(&ck.to_bytes().unwrap()).unwrap();
+            let mut back = build(kind, &cfg, 0.95, 2, 6).unwrap();
+            back.load(&old).unwrap();
+            for _ in 0..5 {
+                assert_eq!(back.update(&s), m.update(&s), "{kind}");
+            }
+            assert_eq!(back.actor().params(), m.actor().params(), "{kind}");
+            // A run of another width refuses them, naming both.
+            let e = build(kind, &cfg, 0.95, 2, 26).unwrap().load(&old).err().unwrap().to_string();
+            assert!(e.contains("width 6") && e.contains("26 wide"), "{kind}: {e}");
+        }
+    }
 }

@@ -83,7 +83,8 @@ pub struct ActorBatchStats {
 }
 
 impl ActorBatchStats {
-    /// Adds one batch: `z` normalised (6 per row), the actions taken and their TD errors.
+    /// Adds one batch: `z` normalised (the actor's inputs per row), the actions taken and
+    /// their TD errors.
     /// `ws` is the recorder's own scratch, so that nothing the update caches is disturbed.
     pub fn add_batch(&mut self, actor: &Mlp, z: &[f32], action: &[f32], delta: &[f32], ws: &mut Workspace) {
         let n = delta.len();

@@ -8,7 +8,7 @@ use crate::checkpoint::{Checkpoint, CheckpointError};
 use crate::config::LearnerConfig;
 use crate::curve::Curve;
 use crate::method::{self, BuildError, Method, MethodKind};
-use crate::nets::INPUT_SCALE;
+use crate::nets::input_scale;
 use crate::schedule::Schedule;
 use nn::PolicyFile;
 use replay::Transition;
@@ -75,11 +75,23 @@ pub struct Ingested {
     pub episode_end: Option<f64>,
 }
 
+/// A transition refused by [`LearnerCore::ingest`]: its z or z' is not of the run's width.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("a transition of width {found}, this run's observations are {expected} wide")]
+pub struct WidthMismatch {
+    /// The run's width (`SimConfig::inputs()`).
+    pub expected: usize,
+    /// The transition's (of z', if z has the run's).
+    pub found: usize,
+}
+
 /// The method, its schedule inputs, the counters and the curve.
 pub struct LearnerCore {
     run: RunRecord,
     learn: LearnerConfig,
     sim: SimConfig,
+    /// Values in an observation: `sim.inputs()`, the networks' input width.
+    inputs: usize,
     method: Box<dyn Method>,
     counters: Counters,
     curve: Curve,
@@ -92,8 +104,10 @@ pub struct LearnerCore {
 impl LearnerCore {
     /// A fresh core: new networks and empty buffers.
     pub fn new(run: RunRecord, learn: &LearnerConfig, sim: &SimConfig) -> Result<LearnerCore, BuildError> {
+        let inputs = sim.inputs();
         Ok(LearnerCore {
-            method: method::build(run.method, learn, sim.mdp.gamma, run.seed)?,
+            method: method::build(run.method, learn, sim.mdp.gamma, run.seed, inputs)?,
+            inputs,
             counters: Counters { per_follower: vec![0; run.followers + 1], ..Default::default() },
             run,
             learn: learn.clone(),
@@ -112,6 +126,11 @@ impl LearnerCore {
     /// The simulator settings of the run (the training episode length closes follower-episodes).
     pub fn sim(&self) -> &SimConfig {
         &self.sim
+    }
+
+    /// Values in an observation, what every transition it takes holds in z and z'.
+    pub fn inputs(&self) -> usize {
+        self.inputs
     }
 
     /// The hyperparameters it trains with.
@@ -156,8 +175,19 @@ impl LearnerCore {
 
     /// Inserts follower `follower`'s transition of step `step` of world episode `episode`
     /// with schedule `s`, runs the updates the replay ratio owes (Algorithm 1, line 13),
-    /// and closes the follower-episode into the curve at its last step.
-    pub fn ingest(&mut self, follower: u32, episode: u64, step: u32, t: &Transition, s: &Schedule) -> Ingested {
+    /// and closes the follower-episode into the curve at its last step. A transition of
+    /// another width than the run's is refused, and changes nothing.
+    pub fn ingest(
+        &mut self,
+        follower: u32,
+        episode: u64,
+        step: u32,
+        t: Transition<'_>,
+        s: &Schedule,
+    ) -> Result<Ingested, WidthMismatch> {
+        if let Some(&found) = [t.z.len(), t.z_next.len()].iter().find(|&&w| w != self.inputs) {
+            return Err(WidthMismatch { expected: self.inputs, found });
+        }
         self.method.insert(t, s);
         let c = &mut self.counters;
         c.transitions += 1;
@@ -173,7 +203,7 @@ impl LearnerCore {
         *self.open.entry((follower, episode)).or_insert(0.0) += t.reward as f64;
         let steps = self.sim.episode.train_steps;
         if step + 1 != steps {
-            return Ingested { updates, episode_end: None };
+            return Ok(Ingested { updates, episode_end: None });
         }
         let sum = self.open.remove(&(follower, episode)).unwrap_or(0.0);
         // A follower that died mid-episode never ends it: forget what it left open.
@@ -181,7 +211,7 @@ impl LearnerCore {
         let mean = sum / steps as f64;
         self.counters.episodes += 1;
         self.curve.push(mean, self.updates());
-        Ingested { updates, episode_end: Some(mean) }
+        Ok(Ingested { updates, episode_end: Some(mean) })
     }
 
     /// Closes the curve's last partial block (the end of the run).
@@ -209,13 +239,15 @@ impl LearnerCore {
         put("control_period_s", sim.uav.control_period_s.to_string());
         put("airspeed_mean_m_s", sim.disturbance.airspeed_mean_m_s.to_string());
         put("sim_config_toml", sim.to_toml());
-        PolicyFile { mlp: m.actor().clone(), input_scale: INPUT_SCALE.to_vec(), metadata }
+        put(follower::LAYOUT_KEY, follower::observation_layout(sim));
+        PolicyFile { mlp: m.actor().clone(), input_scale: input_scale(self.inputs), metadata }
     }
 
     /// The core's part of a checkpoint: the run, the settings, the counters, the curve and
     /// the method. A feed adds its own section (a JSON metadata entry) beside it.
     pub fn save_into(&self, ck: &mut Checkpoint) {
         ck.put_json(RUN_KEY, &self.run);
+        ck.put_meta(INPUTS_KEY, self.inputs);
         ck.put_meta("sim_config", self.sim.to_toml());
         ck.put_meta("learner_config", toml::to_string(&self.learn).expect("a LearnerConfig always serialises"));
         ck.put_json(COUNTERS_KEY, &Counters { elapsed_s: self.elapsed_seconds(), ..self.counters.clone() });
@@ -236,6 +268,13 @@ impl LearnerCore {
     /// that resumes it).
     pub fn restore(ck: &Checkpoint, learn: &LearnerConfig, sim: &SimConfig) -> Result<LearnerCore, CheckpointError> {
         let run = read_run(ck)?;
+        let stored = read_inputs(ck)?;
+        if stored != sim.inputs() {
+            return Err(CheckpointError::invalid(
+                INPUTS_KEY,
+                format!("the checkpoint's observations are {stored} wide, this run's {} wide", sim.inputs()),
+            ));
+        }
         let counters = read_counters(ck)?;
         if counters.per_follower.len() != run.followers + 1 {
             return Err(CheckpointError::invalid(
@@ -254,6 +293,12 @@ impl LearnerCore {
 /// The metadata entries of the core.
 const RUN_KEY: &str = "learner.run";
 const COUNTERS_KEY: &str = "learner.counters";
+const INPUTS_KEY: &str = "learner.inputs";
+
+/// The observation width a checkpoint was trained on (6, SPEC.md's, when it does not say).
+pub fn read_inputs(ck: &Checkpoint) -> Result<usize, CheckpointError> {
+    if ck.has_meta(INPUTS_KEY) { ck.meta_parse(INPUTS_KEY) } else { Ok(6) }
+}
 
 /// What run a checkpoint holds, without loading its networks and buffers.
 pub fn read_run(ck: &Checkpoint) -> Result<RunRecord, CheckpointError> {
@@ -337,10 +382,10 @@ mod tests {
         let learn = LearnerConfig { capacity: 500, ..Default::default() };
         let run = RunRecord { feed, method: MethodKind::Cacer, seed: 3, followers: 1 };
         let mut c = LearnerCore::new(run, &learn, &SimConfig::default()).unwrap();
-        let t = Transition { z: [50.0, 1.0, 0.1, 0.0, 0.0, 0.0], action: 0.5, reward: -1.0, z_next: [51.0; 6] };
+        let t = Transition { z: &[50.0, 1.0, 0.1, 0.0, 0.0, 0.0], action: 0.5, reward: -1.0, z_next: &[51.0; 6] };
         let s = c.schedule();
         for step in 0..c.sim.episode.train_steps {
-            c.ingest(1, 0, step, &t, &s);
+            c.ingest(1, 0, step, t, &s).unwrap();
         }
         c
     }
@@ -404,5 +449,32 @@ mod tests {
             assert_eq!(b.updates(), a.updates());
             assert_eq!(b.method().actor().params(), a.method().actor().params());
         }
+    }
+
+    #[test]
+    fn a_transition_of_another_width_is_refused_naming_both() {
+        let mut c = core(Feed::Processes);
+        let before = (c.counters().clone(), c.updates(), c.method().metrics());
+        let s = c.schedule();
+        let (wide, six) = ([0.1f32; 26], [0.1f32; 6]);
+        let e = c.ingest(1, 1, 0, Transition { z: &wide, action: 0.0, reward: 0.0, z_next: &wide }, &s).unwrap_err();
+        assert_eq!(e, WidthMismatch { expected: 6, found: 26 });
+        let text = e.to_string();
+        assert!(text.contains("width 26") && text.contains("are 6 wide"), "{text}");
+        // z of the run's width, z' not.
+        let e = c.ingest(1, 1, 0, Transition { z: &six, action: 0.0, reward: 0.0, z_next: &wide }, &s).unwrap_err();
+        assert_eq!(e.found, 26);
+        assert_eq!((c.counters().clone(), c.updates(), c.method().metrics()), before);
+    }
+
+    #[test]
+    fn a_checkpoint_records_its_width_and_one_of_another_is_refused_naming_both() {
+        let a = core(Feed::InProcess);
+        let mut ck = Checkpoint::new();
+        a.save_into(&mut ck);
+        assert_eq!(read_inputs(&ck).unwrap(), 6);
+        ck.put_meta(INPUTS_KEY, 26);
+        let e = LearnerCore::load(&ck).err().expect("26 is not the run's 6").to_string();
+        assert!(e.contains("learner.inputs") && e.contains("26 wide") && e.contains("this run's 6"), "{e}");
     }
 }

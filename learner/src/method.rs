@@ -144,10 +144,10 @@ pub trait Method: Send {
     /// is the roll command a_r).
     fn actor(&self) -> &Mlp;
     /// The critic: V(z) for CACLA and the CACER family, Q(z, a) for DDPG (the action is its
-    /// seventh input, in the actor's range).
+    /// last input, after z, in the actor's range).
     fn critic(&self) -> &Mlp;
     /// Stores one transition (CACLA, which has no replay, learns from it here).
-    fn insert(&mut self, t: &Transition, s: &Schedule);
+    fn insert(&mut self, t: Transition<'_>, s: &Schedule);
     /// One learner update; None while the buffers hold less than a batch.
     fn update(&mut self, s: &Schedule) -> Option<UpdateStats>;
     /// Counters and fill levels now.
@@ -190,23 +190,36 @@ pub enum BuildError {
     /// A replay buffer cannot be made with these settings.
     #[error(transparent)]
     Replay(#[from] replay::ReplayError),
+    /// Observations narrower than SPEC.md's z (the value given).
+    #[error("observations of {0} values: the networks take at least SPEC.md's {n}", n = crate::nets::RAW_INPUTS)]
+    TooFewInputs(usize),
 }
 
-/// Builds a fresh learner of `kind`. `seed` fixes the network initialisation and the
-/// replay sampling (streams NetworkInit, ActorReplay and CriticReplay of the run seed).
-pub fn build(kind: MethodKind, cfg: &LearnerConfig, gamma: f64, seed: u64) -> Result<Box<dyn Method>, BuildError> {
+/// Builds a fresh learner of `kind` for observations of `inputs` values (the run's
+/// `SimConfig::inputs()`). `seed` fixes the network initialisation and the replay sampling
+/// (streams NetworkInit, ActorReplay and CriticReplay of the run seed).
+pub fn build(
+    kind: MethodKind,
+    cfg: &LearnerConfig,
+    gamma: f64,
+    seed: u64,
+    inputs: usize,
+) -> Result<Box<dyn Method>, BuildError> {
     cfg.validate()?;
+    if inputs < crate::nets::RAW_INPUTS {
+        return Err(BuildError::TooFewInputs(inputs));
+    }
     if cfg.actor_delta_threshold != 0.0 && kind != MethodKind::CacerDp {
         return Err(BuildError::NotForThisMethod { key: "actor_delta_threshold", applies_to: "cacer-dp", method: kind });
     }
     let rngs = crate::methods::Rngs::new(seed);
     Ok(match kind {
         MethodKind::Imitation => return Err(BuildError::NothingToTrain),
-        MethodKind::Cacla => Box::new(crate::methods::cacla::Cacla::new(cfg, gamma, rngs)),
-        MethodKind::Cacer => Box::new(crate::methods::cacer::Cacer::new(cfg, gamma, rngs)?),
-        MethodKind::CacerP => Box::new(crate::methods::cacer_p::CacerP::new(cfg, gamma, rngs)?),
-        MethodKind::CacerDp => Box::new(crate::methods::cacer_dp::CacerDp::new(cfg, gamma, rngs)?),
-        MethodKind::Ddpg => Box::new(crate::methods::ddpg::Ddpg::new(cfg, gamma, rngs)?),
+        MethodKind::Cacla => Box::new(crate::methods::cacla::Cacla::new(cfg, gamma, rngs, inputs)),
+        MethodKind::Cacer => Box::new(crate::methods::cacer::Cacer::new(cfg, gamma, rngs, inputs)?),
+        MethodKind::CacerP => Box::new(crate::methods::cacer_p::CacerP::new(cfg, gamma, rngs, inputs)?),
+        MethodKind::CacerDp => Box::new(crate::methods::cacer_dp::CacerDp::new(cfg, gamma, rngs, inputs)?),
+        MethodKind::Ddpg => Box::new(crate::methods::ddpg::Ddpg::new(cfg, gamma, rngs, inputs)?),
     })
 }
 
@@ -227,13 +240,15 @@ mod tests {
     #[test]
     fn imitation_and_bad_hyperparameters_do_not_build() {
         let cfg = LearnerConfig::default();
-        assert!(matches!(build(MethodKind::Imitation, &cfg, 0.95, 0), Err(BuildError::NothingToTrain)));
+        assert!(matches!(build(MethodKind::Imitation, &cfg, 0.95, 0, 6), Err(BuildError::NothingToTrain)));
         let bad = LearnerConfig { batch: 0, ..Default::default() };
-        let e = build(MethodKind::CacerDp, &bad, 0.95, 0).err().unwrap().to_string();
+        let e = build(MethodKind::CacerDp, &bad, 0.95, 0, 6).err().unwrap().to_string();
         assert!(e.contains("learner.batch"), "{e}");
         let cacer_dp_only = LearnerConfig { actor_delta_threshold: 1.0, ..Default::default() };
-        assert!(build(MethodKind::CacerDp, &cacer_dp_only, 0.95, 0).is_ok());
-        let e = build(MethodKind::Cacer, &cacer_dp_only, 0.95, 0).err().unwrap().to_string();
+        assert!(build(MethodKind::CacerDp, &cacer_dp_only, 0.95, 0, 6).is_ok());
+        let e = build(MethodKind::Cacer, &cacer_dp_only, 0.95, 0, 6).err().unwrap().to_string();
         assert!(e.contains("actor_delta_threshold") && e.contains("cacer-dp only"), "{e}");
+        let e = build(MethodKind::Ddpg, &cfg, 0.95, 0, 5).err().unwrap().to_string();
+        assert!(e.contains("observations of 5 values") && e.contains("at least SPEC.md's 6"), "{e}");
     }
 }

@@ -21,12 +21,36 @@ pub fn workspace(team: &Option<Arc<PairWorker>>) -> Workspace {
 /// SPEC.md's network input: z1, z2 divided by 100 m, angles divided by pi.
 pub const INPUT_SCALE: [f32; 6] = nn::SPEC_INPUT_SCALE;
 
-/// Normalises one raw state into `out` (6 values).
+/// The first [`INPUT_SCALE`]`.len()` values of an observation are SPEC.md's raw z; any after
+/// them (the neighbour slots of a wide observation) come at network scale already.
+pub const RAW_INPUTS: usize = INPUT_SCALE.len();
+
+/// The scale of each of `width` inputs (`width >= 6`): [`INPUT_SCALE`], then 1.
+pub fn input_scale(width: usize) -> Vec<f32> {
+    assert!(width >= RAW_INPUTS, "an observation holds at least SPEC.md's {RAW_INPUTS} values, got {width}");
+    let mut scale = INPUT_SCALE.to_vec();
+    scale.resize(width, 1.0);
+    scale
+}
+
+/// Normalises one observation `z` into `out` (as long): the first 6 values times
+/// [`INPUT_SCALE`], the rest copied.
 #[inline]
-pub fn normalise(z: &[f32; 6], out: &mut [f32]) {
-    for i in 0..6 {
-        out[i] = z[i] * INPUT_SCALE[i];
+pub fn normalise(z: &[f32], out: &mut [f32]) {
+    let (raw, scaled) = z.split_at(RAW_INPUTS);
+    let (out_raw, out_scaled) = out.split_at_mut(RAW_INPUTS);
+    for i in 0..RAW_INPUTS {
+        out_raw[i] = raw[i] * INPUT_SCALE[i];
     }
+    out_scaled.copy_from_slice(scaled);
+}
+
+/// Appends the normalised `z` to `out`.
+#[inline]
+fn push_normalised(z: &[f32], out: &mut Vec<f32>) {
+    let start = out.len();
+    out.resize(start + z.len(), 0.0);
+    normalise(z, &mut out[start..]);
 }
 
 /// A network with its optimiser, gradient buffer and scratch space.
@@ -67,9 +91,11 @@ impl Trained {
 pub struct Batch {
     /// Rows in the batch.
     pub len: usize,
-    /// z of each row, normalised (6 per row).
+    /// Inputs per row of `z` and `z_next` (the transitions' width; set by `gather`).
+    pub width: usize,
+    /// z of each row, normalised (`width` per row).
     pub z: Vec<f32>,
-    /// z' of each row, normalised (6 per row).
+    /// z' of each row, normalised (`width` per row).
     pub z_next: Vec<f32>,
     /// The action taken, in the actor's range [-1, 1].
     pub action: Vec<f32>,
@@ -80,20 +106,25 @@ pub struct Batch {
 }
 
 impl Batch {
-    /// Gathers transitions with their importance weights (1 for uniform replay).
-    pub fn gather<'a>(&mut self, items: impl Iterator<Item = (&'a Transition, f32)>, reward_scale: f32) {
+    /// Gathers transitions with their importance weights (1 for uniform replay); the batch
+    /// takes their width (the first's; an empty batch keeps its own).
+    ///
+    /// # Panics
+    /// If the transitions are not all of one width, or narrower than SPEC.md's 6.
+    pub fn gather<'a>(&mut self, items: impl Iterator<Item = (Transition<'a>, f32)>, reward_scale: f32) {
         self.len = 0;
         self.z.clear();
         self.z_next.clear();
         self.action.clear();
         self.reward.clear();
         self.weight.clear();
-        let mut buf = [0.0f32; 6];
         for (t, w) in items {
-            normalise(&t.z, &mut buf);
-            self.z.extend_from_slice(&buf);
-            normalise(&t.z_next, &mut buf);
-            self.z_next.extend_from_slice(&buf);
+            if self.len == 0 {
+                self.width = t.width();
+            }
+            t.check_width(self.width);
+            push_normalised(t.z, &mut self.z);
+            push_normalised(t.z_next, &mut self.z_next);
             self.action.push(t.action);
             self.reward.push(t.reward * reward_scale);
             self.weight.push(w);
@@ -104,14 +135,16 @@ impl Batch {
     /// The rows where `keep[i]` holds, into `out` (the temporal buffer D' of Algorithms 2-3).
     pub fn select_into(&self, keep: &[bool], out: &mut Batch) {
         out.len = 0;
+        out.width = self.width;
         out.z.clear();
         out.z_next.clear();
         out.action.clear();
         out.reward.clear();
         out.weight.clear();
+        let w = self.width;
         for (i, _) in keep.iter().enumerate().filter(|(_, k)| **k) {
-            out.z.extend_from_slice(&self.z[6 * i..6 * i + 6]);
-            out.z_next.extend_from_slice(&self.z_next[6 * i..6 * i + 6]);
+            out.z.extend_from_slice(&self.z[w * i..w * i + w]);
+            out.z_next.extend_from_slice(&self.z_next[w * i..w * i + w]);
             out.action.push(self.action[i]);
             out.reward.push(self.reward[i]);
             out.weight.push(self.weight[i]);

@@ -16,7 +16,7 @@ use crate::config::LearnerConfig;
 use crate::curve::Curve;
 use crate::learner_core::{Feed, LearnerCore, RunRecord, read_run};
 use crate::method::{BuildError, Method, MethodKind, MethodMetrics};
-use crate::nets::INPUT_SCALE;
+use crate::nets::normalise;
 use crate::schedule::Schedule;
 use nn::{PolicyFile, Workspace};
 use rand_chacha::ChaCha8Rng;
@@ -221,20 +221,32 @@ impl Trainer {
             .collect();
         let steps = envs[0].world.episode_steps();
         let rows = n * f;
-        let mut input = vec![0.0f32; 6 * rows];
+        // Every follower's observation (SPEC.md's z, then its neighbour slots in one plane),
+        // as f64 for the setpoint and f32 for the replay, and the actor's normalised input.
+        let w = sim.inputs();
+        let mut z64 = vec![0.0f64; w * rows];
+        let mut z32 = vec![0.0f32; w * rows];
+        let mut z_next = vec![0.0f32; w];
+        let mut z_next64 = vec![0.0f64; w];
+        let mut input = vec![0.0f32; w * rows];
         let mut mu = vec![0.0f32; rows];
-        let mut zs = Vec::with_capacity(rows);
         let mut setpoints = vec![0.0f64; f];
+        let mut actions = vec![0.0f32; f];
         let mut ws = Workspace::new();
         let (mut g_sum, mut ended) = (0.0, 0usize);
         for step in 0..steps {
             // Act(z) for every follower of every environment.
-            zs.clear();
-            zs.extend(envs.iter().flat_map(|env| (0..f).map(|k| env.world.observe(k))));
-            for (r, z) in zs.iter().enumerate() {
-                for i in 0..6 {
-                    input[6 * r + i] = z[i] as f32 * INPUT_SCALE[i];
+            for (e, env) in envs.iter().enumerate() {
+                for k in 0..f {
+                    let r = e * f + k;
+                    env.world.observe_into(k, &mut z64[w * r..w * (r + 1)]);
                 }
+            }
+            for (d, v) in z32.iter_mut().zip(&z64) {
+                *d = *v as f32;
+            }
+            for (z, out) in z32.chunks_exact(w).zip(input.chunks_exact_mut(w)) {
+                normalise(z, out);
             }
             let actor = self.core.method().actor();
             if f == 1 {
@@ -242,27 +254,33 @@ impl Trainer {
             } else {
                 // One row at a time, as each follower process runs its actor.
                 for r in 0..rows {
-                    actor.predict(&input[6 * r..6 * r + 6], 1, &mut ws, &mut mu[r..r + 1]);
+                    actor.predict(&input[w * r..w * (r + 1)], 1, &mut ws, &mut mu[r..r + 1]);
                 }
             }
             for (e, env) in envs.iter_mut().enumerate() {
-                let mut actions = [0.0f32; 256];
                 for k in 0..f {
-                    let z = zs[e * f + k];
-                    let c = mdp::explore(mu[e * f + k], s.sigma, &mut env.explore[k]);
+                    let r = e * f + k;
+                    let c = mdp::explore(mu[r], s.sigma, &mut env.explore[k]);
                     actions[k] = c.action;
-                    setpoints[k] = c.setpoint(z[3], action_bound, env.world.roll_bound());
+                    setpoints[k] = c.setpoint(z64[w * r + 3], action_bound, env.world.roll_bound());
                 }
                 env.world.step(&setpoints, &mut env.leader);
                 for k in 0..f {
+                    let r = e * f + k;
+                    env.world.observe_into(k, &mut z_next64);
+                    for (d, v) in z_next.iter_mut().zip(&z_next64) {
+                        *d = *v as f32;
+                    }
                     let t = Transition {
-                        z: zs[e * f + k].map(|v| v as f32),
+                        z: &z32[w * r..w * (r + 1)],
                         action: actions[k],
                         reward: env.world.reward(k) as f32,
-                        z_next: env.world.observe(k).map(|v| v as f32),
+                        z_next: &z_next,
                     };
                     let episode = first + e as u64;
-                    if let Some(g) = self.core.ingest(k as u32 + 1, episode, step as u32, &t, &s).episode_end {
+                    let ingested = self.core.ingest(k as u32 + 1, episode, step as u32, t, &s);
+                    // The core was built for this configuration's width.
+                    if let Some(g) = ingested.expect("the trainer flies its configuration's observations").episode_end {
                         (g_sum, ended) = (g_sum + g, ended + 1);
                     }
                 }

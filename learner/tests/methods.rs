@@ -156,9 +156,24 @@ fn different_seeds_train_different_policies() {
     assert_ne!(a.method().actor().params(), b.method().actor().params());
 }
 
-fn transition(i: usize) -> Transition {
+/// A transition of width 6, owned; `view()` is what the learner takes.
+#[derive(Clone, Copy)]
+struct Tr {
+    z: [f32; 6],
+    action: f32,
+    reward: f32,
+    z_next: [f32; 6],
+}
+
+impl Tr {
+    fn view(&self) -> Transition<'_> {
+        Transition { z: &self.z, action: self.action, reward: self.reward, z_next: &self.z_next }
+    }
+}
+
+fn transition(i: usize) -> Tr {
     let f = i as f32;
-    Transition {
+    Tr {
         z: [30.0 + f, -20.0 + 0.5 * f, 0.1, 0.05, -0.02, 0.1],
         action: (0.37 * f).sin(),
         reward: if i.is_multiple_of(3) { 0.5 } else { -(f % 7.0) * 3.0 },
@@ -170,9 +185,9 @@ fn transition(i: usize) -> Transition {
 fn td_error_is_eq7_with_normalised_inputs() {
     let mut rng = simulator::EpisodeId::train(0, 0).stream(0, simulator::Purpose::NetworkInit);
     let mut critic = Trained::new(MlpSpec::deep(6, Activation::Identity), &mut rng);
-    let ts: Vec<Transition> = (0..5).map(transition).collect();
+    let ts: Vec<Tr> = (0..5).map(transition).collect();
     let mut b = Batch::default();
-    b.gather(ts.iter().map(|t| (t, 1.0)), 1.0);
+    b.gather(ts.iter().map(|t| (t.view(), 1.0)), 1.0);
     let (mut ws, mut ws2, mut delta) = (Workspace::new(), Workspace::new(), Vec::new());
     td_errors(&critic.net, &mut critic.ws, &mut ws2, &b, 0.95, &mut delta);
     for (t, d) in ts.iter().zip(&delta) {
@@ -191,10 +206,10 @@ fn td_error_is_eq7_with_normalised_inputs() {
 #[test]
 fn cacer_dp_puts_only_positive_delta_transitions_into_d1() {
     let cfg = small();
-    let mut m = build(MethodKind::CacerDp, &cfg, 0.95, 1).unwrap();
+    let mut m = build(MethodKind::CacerDp, &cfg, 0.95, 1, 6).unwrap();
     let s = Schedule::at(&cfg, 0, 0);
     for i in 0..200 {
-        m.insert(&transition(i), &s);
+        m.insert(transition(i).view(), &s);
     }
     let metrics = m.metrics();
     assert_eq!(metrics.critic_buffer, 200);
@@ -206,7 +221,7 @@ fn cacer_dp_puts_only_positive_delta_transitions_into_d1() {
     let (mut ws, mut ws2, mut delta) = (Workspace::new(), Workspace::new(), Vec::new());
     for i in 0..200 {
         let mut b = Batch::default();
-        b.gather(std::iter::once((&transition(i), 1.0)), 1.0);
+        b.gather(std::iter::once((transition(i).view(), 1.0)), 1.0);
         td_errors(&critic.net, &mut ws, &mut ws2, &b, 0.95, &mut delta);
         positive += (delta[0] > 0.0) as usize;
     }
@@ -241,14 +256,14 @@ fn one_batch_update_moves_the_actor_toward_positive_delta_actions_only_and_cuts_
     let mut actor = Trained::new(MlpSpec::deep(6, Activation::Tanh), &mut rng);
     let mut critic = Trained::new(MlpSpec::deep(6, Activation::Identity), &mut rng);
     // Rewards far above and below what a fresh critic predicts: delta's sign is the reward's.
-    let ts: Vec<Transition> = (0..32)
+    let ts: Vec<Tr> = (0..32)
         .map(|i| {
             let (reward, action) = if i % 2 == 0 { (30.0, 0.8) } else { (-30.0, -0.8) };
-            Transition { reward, action, ..transition(i) }
+            Tr { reward, action, ..transition(i) }
         })
         .collect();
     let mut step = OneBatchUpdate::default();
-    step.batch.gather(ts.iter().map(|t| (t, 1.0)), 1.0);
+    step.batch.gather(ts.iter().map(|t| (t.view(), 1.0)), 1.0);
     let norm: Vec<f32> = step.batch.z.clone();
     let mut ws = Workspace::new();
     let before: Vec<f32> = actor.net.forward(&norm, 32, &mut ws).to_vec();

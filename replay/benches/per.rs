@@ -8,10 +8,13 @@ use replay::{PrioritizedBuffer, Transition, UniformBuffer};
 
 const N: usize = 100_000;
 
+/// A transition of SPEC.md's width 6, all zeros.
+const ZERO: Transition<'static> = Transition { z: &[0.0; 6], action: 0.0, reward: 0.0, z_next: &[0.0; 6] };
+
 fn full_buffer(rng: &mut ChaCha8Rng) -> PrioritizedBuffer {
-    let mut buf = PrioritizedBuffer::new(N, 0.6).unwrap();
+    let mut buf = PrioritizedBuffer::new(N, 6, 0.6).unwrap();
     for _ in 0..N {
-        let s = buf.push(Transition::default());
+        let s = buf.push(ZERO);
         buf.update_priority(s, rng.random_range(0.01..3.0));
     }
     buf
@@ -31,10 +34,10 @@ fn bench(c: &mut Criterion) {
             black_box(&out);
         })
     });
-    c.bench_function("per push, N=1e5 (full, evicting)", |b| b.iter(|| black_box(buf.push(Transition::default()))));
-    let mut uni = UniformBuffer::new(N).unwrap();
+    c.bench_function("per push, N=1e5 (full, evicting)", |b| b.iter(|| black_box(buf.push(ZERO))));
+    let mut uni = UniformBuffer::new(N, 6).unwrap();
     for _ in 0..N {
-        uni.push(Transition::default());
+        uni.push(ZERO);
     }
     let mut slots = Vec::with_capacity(32);
     c.bench_function("uniform sample(32), N=1e5", |b| {

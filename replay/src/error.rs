@@ -8,6 +8,8 @@
 pub enum ReplayError {
     #[error("capacity must be at least 1, got {0}")]
     InvalidCapacity(usize),
+    #[error("observation width must be at least 1, got {0}")]
+    InvalidWidth(usize),
     #[error("lambda (priority exponent of Eq. 10) must be finite and >= 0, got {0}")]
     InvalidLambda(f64),
     #[error("invalid replay state: {0}")]

@@ -12,10 +12,10 @@ pub struct Sampled {
 }
 
 /// A prioritised buffer's contents for checkpoints.
-#[derive(Debug, Clone, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct PrioritizedState {
     pub ring: RingState,
-    /// Raw priority p of each stored slot (`priorities.len() == ring.data.len()`).
+    /// Raw priority p of each stored slot (`priorities.len() == ring.len()`).
     pub priorities: Vec<f64>,
     pub max_priority: f64,
 }
@@ -34,12 +34,13 @@ pub struct PrioritizedBuffer {
 }
 
 impl PrioritizedBuffer {
-    /// Errors if `capacity` is 0 or `lambda` is negative or not finite.
-    pub fn new(capacity: usize, lambda: f64) -> Result<Self, ReplayError> {
+    /// A buffer of `capacity` transitions whose z and z' hold `width` values each.
+    /// Errors if `capacity` or `width` is 0 or `lambda` is negative or not finite.
+    pub fn new(capacity: usize, width: usize, lambda: f64) -> Result<Self, ReplayError> {
         if !(lambda.is_finite() && lambda >= 0.0) {
             return Err(ReplayError::InvalidLambda(lambda));
         }
-        let ring = Ring::new(capacity)?;
+        let ring = Ring::new(capacity, width)?;
         Ok(Self {
             ring,
             lambda,
@@ -54,7 +55,10 @@ impl PrioritizedBuffer {
     /// Insert with the largest priority seen so far in this buffer
     /// (Algorithm 3 lines 2 and 4; 1.0 before any priority was set); evicts
     /// the oldest when full, which also drops its old priority. Returns the slot.
-    pub fn push(&mut self, t: Transition) -> usize {
+    ///
+    /// # Panics
+    /// If `t` is not of the buffer's width.
+    pub fn push(&mut self, t: Transition<'_>) -> usize {
         let slot = self.ring.push(t);
         let p = self.max_priority;
         if slot == self.priorities.len() {
@@ -82,9 +86,14 @@ impl PrioritizedBuffer {
         self.lambda
     }
 
+    /// Values in each transition's z (and z').
+    pub fn width(&self) -> usize {
+        self.ring.width()
+    }
+
     /// # Panics
     /// If `slot >= len()`.
-    pub fn get(&self, slot: usize) -> &Transition {
+    pub fn get(&self, slot: usize) -> Transition<'_> {
         self.ring.get(slot)
     }
 
@@ -170,16 +179,17 @@ impl PrioritizedBuffer {
         }
     }
 
-    /// Rebuilds a buffer from [`PrioritizedBuffer::state`]. The trees are
-    /// rebuilt from the raw priorities with the same arithmetic as live
+    /// Rebuilds a buffer from [`PrioritizedBuffer::state`], of the state's width. The
+    /// trees are rebuilt from the raw priorities with the same arithmetic as live
     /// updates, so the restored buffer samples bit for bit like the original.
     pub fn from_state(capacity: usize, lambda: f64, s: PrioritizedState) -> Result<Self, ReplayError> {
-        let mut buf = Self::new(capacity, lambda)?;
-        if s.priorities.len() != s.ring.data.len() {
+        let mut buf = Self::new(capacity, s.ring.width, lambda)?;
+        let ring = Ring::from_state(capacity, s.ring)?;
+        if s.priorities.len() != ring.len() {
             return Err(ReplayError::InvalidState(format!(
                 "{} priorities for {} transitions",
                 s.priorities.len(),
-                s.ring.data.len()
+                ring.len()
             )));
         }
         if !(s.max_priority.is_finite() && s.max_priority > 0.0) {
@@ -202,7 +212,7 @@ impl PrioritizedBuffer {
                 )));
             }
         }
-        buf.ring = Ring::from_state(capacity, s.ring)?;
+        buf.ring = ring;
         for (slot, &p) in s.priorities.iter().enumerate() {
             buf.set_leaf(slot, p);
         }

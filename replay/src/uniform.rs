@@ -10,13 +10,17 @@ pub struct UniformBuffer {
 }
 
 impl UniformBuffer {
-    /// Errors if `capacity` is 0.
-    pub fn new(capacity: usize) -> Result<Self, ReplayError> {
-        Ok(Self { ring: Ring::new(capacity)? })
+    /// A buffer of `capacity` transitions whose z and z' hold `width` values each.
+    /// Errors if either is 0.
+    pub fn new(capacity: usize, width: usize) -> Result<Self, ReplayError> {
+        Ok(Self { ring: Ring::new(capacity, width)? })
     }
 
     /// Stores `t`, evicting the oldest when full; returns the slot written.
-    pub fn push(&mut self, t: Transition) -> usize {
+    ///
+    /// # Panics
+    /// If `t` is not of the buffer's width.
+    pub fn push(&mut self, t: Transition<'_>) -> usize {
         self.ring.push(t)
     }
 
@@ -32,9 +36,14 @@ impl UniformBuffer {
         self.ring.capacity()
     }
 
+    /// Values in each transition's z (and z').
+    pub fn width(&self) -> usize {
+        self.ring.width()
+    }
+
     /// # Panics
     /// If `slot >= len()`.
-    pub fn get(&self, slot: usize) -> &Transition {
+    pub fn get(&self, slot: usize) -> Transition<'_> {
         self.ring.get(slot)
     }
 
@@ -56,8 +65,8 @@ impl UniformBuffer {
         self.ring.state()
     }
 
-    /// Rebuilds a buffer from [`UniformBuffer::state`]; errors if `s` could
-    /// not have come from a buffer of this `capacity`.
+    /// Rebuilds a buffer from [`UniformBuffer::state`], of the state's width; errors if
+    /// `s` could not have come from a buffer of this `capacity`.
     pub fn from_state(capacity: usize, s: RingState) -> Result<Self, ReplayError> {
         Ok(Self { ring: Ring::from_state(capacity, s)? })
     }

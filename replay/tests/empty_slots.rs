@@ -43,9 +43,9 @@ fn prioritized_never_samples_beyond_len() {
     let mut out = Vec::new();
     for cap in [1usize, 3, 5, 7, 100, 1000, 1023, 1025] {
         for fill in [1, cap / 2 + 1, cap.saturating_sub(1).max(1), cap] {
-            let mut buf = PrioritizedBuffer::new(cap, 0.6).unwrap();
+            let mut buf = PrioritizedBuffer::new(cap, 6, 0.6).unwrap();
             for i in 0..fill {
-                let s = buf.push(tr(i));
+                let s = buf.push(tr(i).view());
                 // Wild magnitudes, the last stored slot tiny, so the top of
                 // the cumulative mass is where round-off bites.
                 let p = if i + 1 == fill { 1e-12 } else { (rng.random_range(-8.0..8.0f64)).exp() };
@@ -69,9 +69,9 @@ fn prioritized_never_samples_beyond_len() {
 fn uniform_never_samples_beyond_len() {
     let mut rng = ChaCha8Rng::seed_from_u64(32);
     let mut out = Vec::new();
-    let mut buf = UniformBuffer::new(1000).unwrap();
+    let mut buf = UniformBuffer::new(1000, 6).unwrap();
     for i in 0..37 {
-        buf.push(tr(i));
+        buf.push(tr(i).view());
     }
     for _ in 0..1000 {
         buf.sample(32, &mut rng, &mut out);

@@ -8,9 +8,9 @@ use rand_chacha::ChaCha8Rng;
 use replay::PrioritizedBuffer;
 
 fn buffer(priorities: &[f64], lambda: f64) -> PrioritizedBuffer {
-    let mut buf = PrioritizedBuffer::new(priorities.len() + 3, lambda).unwrap();
+    let mut buf = PrioritizedBuffer::new(priorities.len() + 3, 6, lambda).unwrap();
     for (i, &p) in priorities.iter().enumerate() {
-        let slot = buf.push(tr(i));
+        let slot = buf.push(tr(i).view());
         buf.update_priority(slot, p);
     }
     buf

@@ -12,9 +12,9 @@ const DRAWS: usize = 200_000;
 const LAMBDA: f64 = 0.6;
 
 fn buffer(priorities: &[f64], lambda: f64) -> PrioritizedBuffer {
-    let mut buf = PrioritizedBuffer::new(priorities.len(), lambda).unwrap();
+    let mut buf = PrioritizedBuffer::new(priorities.len(), 6, lambda).unwrap();
     for (i, &p) in priorities.iter().enumerate() {
-        let slot = buf.push(tr(i));
+        let slot = buf.push(tr(i).view());
         buf.update_priority(slot, p);
     }
     buf
@@ -97,9 +97,9 @@ fn test_rejects_uniform_sampling() {
     assert!(stat > 100.0 * CHI2_999_DF29, "prioritised vs uniform: {stat}");
 
     // ... and uniform counts fail the Eq. 10 test the buffer passes above.
-    let mut uni = UniformBuffer::new(n).unwrap();
+    let mut uni = UniformBuffer::new(n, 6).unwrap();
     for i in 0..n {
-        uni.push(tr(i));
+        uni.push(tr(i).view());
     }
     let mut rng = ChaCha8Rng::seed_from_u64(6);
     let mut out = Vec::new();
@@ -123,9 +123,9 @@ fn frequencies_follow_updates_after_wrap() {
     // trees must track the live contents.
     let p = varied_priorities();
     let n = p.len();
-    let mut buf = PrioritizedBuffer::new(n, LAMBDA).unwrap();
+    let mut buf = PrioritizedBuffer::new(n, 6, LAMBDA).unwrap();
     for i in 0..3 * n + 11 {
-        let slot = buf.push(tr(i));
+        let slot = buf.push(tr(i).view());
         buf.update_priority(slot, 100.0 / (1 + i % 13) as f64);
     }
     for (slot, &q) in p.iter().enumerate() {

@@ -84,9 +84,9 @@ fn find_agrees_with_naive_prefix_sums() {
 #[test]
 fn buffer_probabilities_sum_to_one_after_churn() {
     let mut rng = ChaCha8Rng::seed_from_u64(24);
-    let mut buf = PrioritizedBuffer::new(513, 0.6).unwrap();
+    let mut buf = PrioritizedBuffer::new(513, 6, 0.6).unwrap();
     for i in 0..2000 {
-        buf.push(tr(i));
+        buf.push(tr(i).view());
         for _ in 0..3 {
             let s = rng.random_range(0..buf.len());
             buf.update_priority(s, log_uniform(&mut rng, 1e-4, 1e4));

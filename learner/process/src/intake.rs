@@ -20,7 +20,8 @@ use std::path::Path;
 pub enum Refusal {
     /// Another protocol version.
     Protocol,
-    /// A NaN or infinity in z, z' or the reward, or an action outside [-1, 1].
+    /// A NaN or infinity in z, z' or the reward, an action outside [-1, 1], or z of
+    /// another width than the run's observations.
     Values,
     /// Follower id 0 (the leader) or above the run's followers.
     Follower,
@@ -48,7 +49,7 @@ pub struct LearnerReport {
     pub newest_version_in_transitions: u64,
     /// Refused transitions by reason.
     pub rejected_protocol: u64,
-    /// Refused: a NaN or infinity, or an action outside [-1, 1].
+    /// Refused: a NaN or infinity, an action outside [-1, 1], or z of another width.
     pub rejected_values: u64,
     /// Refused: follower id 0 or above the run's followers.
     pub rejected_follower: u64,
@@ -253,7 +254,7 @@ impl Intake {
     pub fn check(&self, t: &TransitionMsg) -> Result<(), Refusal> {
         check_protocol(&t.tick).map_err(|_| Refusal::Protocol)?;
         let finite = t.z.iter().chain(&t.z_next).all(|v| v.is_finite()) && t.reward.is_finite();
-        if !finite || !(-1.0..=1.0).contains(&t.action) {
+        if !finite || !(-1.0..=1.0).contains(&t.action) || t.z.len() != self.core.inputs() {
             return Err(Refusal::Values);
         }
         if t.follower == 0 || t.follower as usize > self.core.run().followers {
@@ -326,8 +327,11 @@ impl Intake {
     /// completed a world episode (every follower's last transition of it is in), the
     /// moment a checkpoint is consistent.
     pub fn ingest(&mut self, t: &TransitionMsg, s: &Schedule) -> bool {
-        let transition = Transition { z: t.z, action: t.action, reward: t.reward, z_next: t.z_next };
-        let done = self.core.ingest(t.follower, t.tick.episode, t.tick.step, &transition, s);
+        let transition = Transition { z: &t.z, action: t.action, reward: t.reward, z_next: &t.z_next };
+        let done = self
+            .core
+            .ingest(t.follower, t.tick.episode, t.tick.step, transition, s)
+            .expect("check() refuses transitions of another width than the run's");
         let r = &mut self.record;
         r.newest_version_in_transitions = r.newest_version_in_transitions.max(t.weights_version);
         let Some(g) = done.episode_end else { return false };

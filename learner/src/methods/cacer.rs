@@ -25,17 +25,18 @@ pub struct Cacer {
 }
 
 impl Cacer {
-    /// CACER with the settings of `cfg`, discount `gamma` (Eq. 7) and the run's streams.
-    pub fn new(cfg: &LearnerConfig, gamma: f64, mut rngs: Rngs) -> Result<Self, replay::ReplayError> {
+    /// CACER with the settings of `cfg`, discount `gamma` (Eq. 7), the run's streams and
+    /// observations of `inputs` values.
+    pub fn new(cfg: &LearnerConfig, gamma: f64, mut rngs: Rngs, inputs: usize) -> Result<Self, replay::ReplayError> {
         let team = crate::nets::team(cfg.threads);
         Ok(Cacer {
             gamma: gamma as f32,
             batch_size: cfg.batch,
             reward_scale: cfg.reward_scale as f32,
-            actor: Trained::new(MlpSpec::deep(6, Activation::Tanh), &mut rngs.init).with_team(&team),
-            critic: Trained::new(MlpSpec::deep(6, Activation::Identity), &mut rngs.init).with_team(&team),
+            actor: Trained::new(MlpSpec::deep(inputs, Activation::Tanh), &mut rngs.init).with_team(&team),
+            critic: Trained::new(MlpSpec::deep(inputs, Activation::Identity), &mut rngs.init).with_team(&team),
             // Algorithm 1, line 1: an empty buffer D of capacity N.
-            buffer: UniformBuffer::new(cfg.capacity)?,
+            buffer: UniformBuffer::new(cfg.capacity, inputs)?,
             rng: rngs.actor,
             slots: Vec::new(),
             step: OneBatchUpdate::with_team(&team),
@@ -57,9 +58,9 @@ impl Method for Cacer {
         &self.critic.net
     }
 
-    fn insert(&mut self, t: &Transition, _s: &Schedule) {
+    fn insert(&mut self, t: Transition<'_>, _s: &Schedule) {
         // Algorithm 2, lines 1-2: the ring drops the oldest tuple when full.
-        self.buffer.push(*t);
+        self.buffer.push(t);
     }
 
     fn update(&mut self, s: &Schedule) -> Option<UpdateStats> {
@@ -90,9 +91,11 @@ impl Method for Cacer {
     }
 
     fn load(&mut self, ck: &Checkpoint) -> Result<(), CheckpointError> {
+        // The buffer first: one of another width says so, rather than the networks' sizes.
+        let buffer = ck.ring("buffer", self.buffer.width())?;
         ck.load_trained("actor", &mut self.actor)?;
         ck.load_trained("critic", &mut self.critic)?;
-        self.buffer = UniformBuffer::from_state(self.buffer.capacity(), ck.ring("buffer")?)
+        self.buffer = UniformBuffer::from_state(self.buffer.capacity(), buffer)
             .map_err(|e| CheckpointError::Invalid { name: "buffer".into(), message: e.to_string() })?;
         self.rng = ck.rng(ACTOR_REPLAY_RNG)?;
         self.metrics.updates = ck.scalar_u64("method.updates")?;

@@ -79,12 +79,13 @@ pub struct CacerDp {
 }
 
 impl CacerDp {
-    /// CACER-DP with the settings of `cfg`, discount `gamma` (Eq. 7) and the run's streams.
-    pub fn new(cfg: &LearnerConfig, gamma: f64, mut rngs: Rngs) -> Result<Self, replay::ReplayError> {
+    /// CACER-DP with the settings of `cfg`, discount `gamma` (Eq. 7), the run's streams and
+    /// observations of `inputs` values.
+    pub fn new(cfg: &LearnerConfig, gamma: f64, mut rngs: Rngs, inputs: usize) -> Result<Self, replay::ReplayError> {
         // Two threads run the two halves side by side (measured a little faster, 1.58-1.68x
         // one thread, than splitting every pass as the other methods do, 1.57x: BENCHMARKS.md).
-        let actor = Trained::new(MlpSpec::deep(6, Activation::Tanh), &mut rngs.init);
-        let critic = Trained::new(MlpSpec::deep(6, Activation::Identity), &mut rngs.init);
+        let actor = Trained::new(MlpSpec::deep(inputs, Activation::Tanh), &mut rngs.init);
+        let critic = Trained::new(MlpSpec::deep(inputs, Activation::Identity), &mut rngs.init);
         Ok(CacerDp {
             settings: Settings {
                 gamma: gamma as f32,
@@ -100,7 +101,7 @@ impl CacerDp {
             // Algorithm 1, line 1: D1 of capacity N/2 and D2 of capacity N.
             actor_side: ActorSide {
                 actor,
-                d1: PrioritizedBuffer::new(cfg.capacity / 2, cfg.lambda)?,
+                d1: PrioritizedBuffer::new(cfg.capacity / 2, inputs, cfg.lambda)?,
                 variance: RunningVariance::new(cfg.variance_tau),
                 rng: rngs.actor,
                 scratch: Scratch::default(),
@@ -109,7 +110,7 @@ impl CacerDp {
                 recorder: Default::default(),
             },
             critic_side: CriticSide {
-                d2: PrioritizedBuffer::new(cfg.capacity, cfg.lambda)?,
+                d2: PrioritizedBuffer::new(cfg.capacity, inputs, cfg.lambda)?,
                 rng: rngs.critic,
                 scratch: Scratch::default(),
             },
@@ -221,7 +222,7 @@ impl Method for CacerDp {
         &self.critic.net
     }
 
-    fn insert(&mut self, t: &Transition, _s: &Schedule) {
+    fn insert(&mut self, t: Transition<'_>, _s: &Schedule) {
         let st = self.settings;
         let sc = &mut self.insert_scratch;
         sc.batch.gather(std::iter::once((t, 1.0)), st.reward_scale);
@@ -229,9 +230,9 @@ impl Method for CacerDp {
         // Algorithm 3, lines 1-2: into D1 (oldest out when full) with the largest priority
         // so far, only if delta > 0; lines 3-4: always into D2.
         if sc.delta[0] > 0.0 {
-            self.actor_side.d1.push(*t);
+            self.actor_side.d1.push(t);
         }
-        self.critic_side.d2.push(*t);
+        self.critic_side.d2.push(t);
     }
 
     fn update(&mut self, s: &Schedule) -> Option<UpdateStats> {
@@ -285,13 +286,14 @@ impl Method for CacerDp {
     fn load(&mut self, ck: &Checkpoint) -> Result<(), CheckpointError> {
         let invalid =
             |name: &str, e: replay::ReplayError| CheckpointError::Invalid { name: name.into(), message: e.to_string() };
+        // The buffers first: ones of another width say so, rather than the networks' sizes.
+        let d1 = ck.prioritized("d1", self.actor_side.d1.width())?;
+        let d2 = ck.prioritized("d2", self.critic_side.d2.width())?;
         ck.load_trained("actor", &mut self.actor_side.actor)?;
         ck.load_trained("critic", &mut self.critic)?;
         let (a, c) = (&mut self.actor_side, &mut self.critic_side);
-        a.d1 = PrioritizedBuffer::from_state(a.d1.capacity(), self.lambda, ck.prioritized("d1")?)
-            .map_err(|e| invalid("d1", e))?;
-        c.d2 = PrioritizedBuffer::from_state(c.d2.capacity(), self.lambda, ck.prioritized("d2")?)
-            .map_err(|e| invalid("d2", e))?;
+        a.d1 = PrioritizedBuffer::from_state(a.d1.capacity(), self.lambda, d1).map_err(|e| invalid("d1", e))?;
+        c.d2 = PrioritizedBuffer::from_state(c.d2.capacity(), self.lambda, d2).map_err(|e| invalid("d2", e))?;
         a.variance.var = match ck.f64("variance.var")? {
             [v] => *v,
             _ => {

@@ -30,8 +30,9 @@ pub struct CacerP {
 }
 
 impl CacerP {
-    /// CACER-P with the settings of `cfg`, discount `gamma` (Eq. 7) and the run's streams.
-    pub fn new(cfg: &LearnerConfig, gamma: f64, mut rngs: Rngs) -> Result<Self, replay::ReplayError> {
+    /// CACER-P with the settings of `cfg`, discount `gamma` (Eq. 7), the run's streams and
+    /// observations of `inputs` values.
+    pub fn new(cfg: &LearnerConfig, gamma: f64, mut rngs: Rngs, inputs: usize) -> Result<Self, replay::ReplayError> {
         let team = crate::nets::team(cfg.threads);
         Ok(CacerP {
             gamma: gamma as f32,
@@ -39,9 +40,9 @@ impl CacerP {
             reward_scale: cfg.reward_scale as f32,
             eps: cfg.priority_eps,
             lambda: cfg.lambda,
-            actor: Trained::new(MlpSpec::deep(6, Activation::Tanh), &mut rngs.init).with_team(&team),
-            critic: Trained::new(MlpSpec::deep(6, Activation::Identity), &mut rngs.init).with_team(&team),
-            buffer: PrioritizedBuffer::new(cfg.capacity, cfg.lambda)?,
+            actor: Trained::new(MlpSpec::deep(inputs, Activation::Tanh), &mut rngs.init).with_team(&team),
+            critic: Trained::new(MlpSpec::deep(inputs, Activation::Identity), &mut rngs.init).with_team(&team),
+            buffer: PrioritizedBuffer::new(cfg.capacity, inputs, cfg.lambda)?,
             rng: rngs.actor,
             sampled: Vec::new(),
             step: OneBatchUpdate::with_team(&team),
@@ -63,9 +64,9 @@ impl Method for CacerP {
         &self.critic.net
     }
 
-    fn insert(&mut self, t: &Transition, _s: &Schedule) {
+    fn insert(&mut self, t: Transition<'_>, _s: &Schedule) {
         // New tuples enter with the largest priority seen so far.
-        self.buffer.push(*t);
+        self.buffer.push(t);
     }
 
     fn update(&mut self, s: &Schedule) -> Option<UpdateStats> {
@@ -99,9 +100,11 @@ impl Method for CacerP {
     }
 
     fn load(&mut self, ck: &Checkpoint) -> Result<(), CheckpointError> {
+        // The buffer first: one of another width says so, rather than the networks' sizes.
+        let buffer = ck.prioritized("buffer", self.buffer.width())?;
         ck.load_trained("actor", &mut self.actor)?;
         ck.load_trained("critic", &mut self.critic)?;
-        self.buffer = PrioritizedBuffer::from_state(self.buffer.capacity(), self.lambda, ck.prioritized("buffer")?)
+        self.buffer = PrioritizedBuffer::from_state(self.buffer.capacity(), self.lambda, buffer)
             .map_err(|e| CheckpointError::Invalid { name: "buffer".into(), message: e.to_string() })?;
         self.rng = ck.rng(ACTOR_REPLAY_RNG)?;
         self.metrics.updates = ck.scalar_u64("method.updates")?;

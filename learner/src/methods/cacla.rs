@@ -26,13 +26,14 @@ pub struct Cacla {
 }
 
 impl Cacla {
-    /// CACLA with the settings of `cfg`, discount `gamma` (Eq. 7) and the run's streams.
-    pub fn new(cfg: &LearnerConfig, gamma: f64, mut rngs: Rngs) -> Self {
+    /// CACLA with the settings of `cfg`, discount `gamma` (Eq. 7), the run's streams and
+    /// observations of `inputs` values.
+    pub fn new(cfg: &LearnerConfig, gamma: f64, mut rngs: Rngs, inputs: usize) -> Self {
         Cacla {
             gamma: gamma as f32,
             reward_scale: cfg.reward_scale as f32,
-            actor: Trained::new(MlpSpec::cacla(6, Activation::Tanh), &mut rngs.init),
-            critic: Trained::new(MlpSpec::cacla(6, Activation::Identity), &mut rngs.init),
+            actor: Trained::new(MlpSpec::cacla(inputs, Activation::Tanh), &mut rngs.init),
+            critic: Trained::new(MlpSpec::cacla(inputs, Activation::Identity), &mut rngs.init),
             ws_next: Workspace::new(),
             batch: Batch::default(),
             delta: Vec::new(),
@@ -55,7 +56,7 @@ impl Method for Cacla {
         &self.critic.net
     }
 
-    fn insert(&mut self, t: &Transition, s: &Schedule) {
+    fn insert(&mut self, t: Transition<'_>, s: &Schedule) {
         self.batch.gather(std::iter::once((t, 1.0)), self.reward_scale);
         // Eq. 7 for this one transition.
         td_errors(&self.critic.net, &mut self.critic.ws, &mut self.ws_next, &self.batch, self.gamma, &mut self.delta);

@@ -19,6 +19,8 @@ pub struct Ddpg {
     batch_size: usize,
     reward_scale: f32,
     tau: f32,
+    /// Values in an observation; the critic takes one more, the action.
+    inputs: usize,
     actor: Trained,
     critic: Trained,
     target_actor: Mlp,
@@ -38,10 +40,10 @@ pub struct Ddpg {
     metrics: MethodMetrics,
 }
 
-/// Rows of [z (6), a (1)]: the critic's input.
-fn join_action(z: &[f32], a: &[f32], out: &mut Vec<f32>) {
+/// Rows of [z (`inputs`), a (1)]: the critic's input.
+fn join_action(z: &[f32], inputs: usize, a: &[f32], out: &mut Vec<f32>) {
     out.clear();
-    for (row, act) in z.chunks_exact(6).zip(a) {
+    for (row, act) in z.chunks_exact(inputs).zip(a) {
         out.extend_from_slice(row);
         out.push(*act);
     }
@@ -70,21 +72,23 @@ fn soft_update(target: &mut Mlp, online: &Mlp, tau: f32) {
 }
 
 impl Ddpg {
-    /// DDPG with the settings of `cfg`, discount `gamma` and the run's streams.
-    pub fn new(cfg: &LearnerConfig, gamma: f64, mut rngs: Rngs) -> Result<Self, replay::ReplayError> {
+    /// DDPG with the settings of `cfg`, discount `gamma`, the run's streams and observations
+    /// of `inputs` values.
+    pub fn new(cfg: &LearnerConfig, gamma: f64, mut rngs: Rngs, inputs: usize) -> Result<Self, replay::ReplayError> {
         let team = crate::nets::team(cfg.threads);
-        let actor = Trained::new(MlpSpec::deep(6, Activation::Tanh), &mut rngs.init).with_team(&team);
-        let critic = Trained::new(MlpSpec::deep(7, Activation::Identity), &mut rngs.init).with_team(&team);
+        let actor = Trained::new(MlpSpec::deep(inputs, Activation::Tanh), &mut rngs.init).with_team(&team);
+        let critic = Trained::new(MlpSpec::deep(inputs + 1, Activation::Identity), &mut rngs.init).with_team(&team);
         Ok(Ddpg {
             gamma: gamma as f32,
             batch_size: cfg.batch,
             reward_scale: cfg.reward_scale as f32,
             tau: cfg.target_tau as f32,
+            inputs,
             target_actor: actor.net.clone(),
             target_critic: critic.net.clone(),
             actor,
             critic,
-            buffer: UniformBuffer::new(cfg.capacity)?,
+            buffer: UniformBuffer::new(cfg.capacity, inputs)?,
             rng: rngs.actor,
             slots: Vec::new(),
             batch: Batch::default(),
@@ -114,8 +118,8 @@ impl Method for Ddpg {
         &self.critic.net
     }
 
-    fn insert(&mut self, t: &Transition, _s: &Schedule) {
-        self.buffer.push(*t);
+    fn insert(&mut self, t: Transition<'_>, _s: &Schedule) {
+        self.buffer.push(t);
     }
 
     fn update(&mut self, s: &Schedule) -> Option<UpdateStats> {
@@ -130,12 +134,12 @@ impl Method for Ddpg {
 
         // Critic target y = g + gamma Q'(z', mu'(z')) (time limits bootstrap too).
         let a_next = self.target_actor.forward(&b.z_next, n, &mut self.ws).to_vec();
-        join_action(&b.z_next, &a_next, &mut self.za);
+        join_action(&b.z_next, self.inputs, &a_next, &mut self.za);
         let q_next = self.target_critic.forward(&self.za, n, &mut self.ws2);
         self.target.clear();
         self.target.extend(b.reward.iter().zip(q_next).map(|(g, q)| g + self.gamma * q));
         // Critic step on (y - Q(z, a))^2.
-        join_action(&b.z, &b.action, &mut self.za);
+        join_action(&b.z, self.inputs, &b.action, &mut self.za);
         let q = self.critic.net.forward(&self.za, n, &mut self.critic.ws);
         self.delta.clear();
         self.delta.extend(self.target.iter().zip(q).map(|(y, q)| y - q));
@@ -143,16 +147,17 @@ impl Method for Ddpg {
 
         // Actor step: ascend Q(z, mu(z)); dQ/da from the critic's input gradient.
         let a_pi = self.actor.net.forward(&b.z, n, &mut self.actor.ws).to_vec();
-        join_action(&b.z, &a_pi, &mut self.za);
+        join_action(&b.z, self.inputs, &a_pi, &mut self.za);
         let q_pi = self.critic.net.forward(&self.za, n, &mut self.ws);
         let actor_loss = -q_pi.iter().sum::<f32>() / n as f32;
         self.d_out.clear();
         self.d_out.resize(n, -1.0 / n as f32);
-        self.d_input.resize(n * 7, 0.0);
+        let critic_inputs = self.inputs + 1;
+        self.d_input.resize(n * critic_inputs, 0.0);
         // Only dQ/d(input): the critic's parameter gradient of this loss is never used.
         self.critic.net.backward_input(&mut self.ws, &self.d_out, &mut self.d_input);
         self.d_action.clear();
-        self.d_action.extend(self.d_input.chunks_exact(7).map(|r| r[6]));
+        self.d_action.extend(self.d_input.chunks_exact(critic_inputs).map(|r| r[critic_inputs - 1]));
         let a = &mut self.actor;
         a.net.backward_adam(&mut a.ws, &self.d_action, &mut a.adam, s.alpha, None);
 
@@ -189,6 +194,8 @@ impl Method for Ddpg {
     }
 
     fn load(&mut self, ck: &Checkpoint) -> Result<(), CheckpointError> {
+        // The buffer first: one of another width says so, rather than the networks' sizes.
+        let buffer = ck.ring("buffer", self.buffer.width())?;
         ck.load_trained("actor", &mut self.actor)?;
         ck.load_trained("critic", &mut self.critic)?;
         for (name, net) in
@@ -200,7 +207,7 @@ impl Method for Ddpg {
             }
             net.params_mut().copy_from_slice(v);
         }
-        self.buffer = UniformBuffer::from_state(self.buffer.capacity(), ck.ring("buffer")?)
+        self.buffer = UniformBuffer::from_state(self.buffer.capacity(), buffer)
             .map_err(|e| CheckpointError::Invalid { name: "buffer".into(), message: e.to_string() })?;
         self.rng = ck.rng(ACTOR_REPLAY_RNG)?;
         self.metrics.updates = ck.scalar_u64("method.updates")?;

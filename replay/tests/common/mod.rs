@@ -3,11 +3,38 @@
 
 use replay::Transition;
 
+/// The values of a transition of width 6, owned, for tests to push views of.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tr {
+    pub z: [f32; 6],
+    pub action: f32,
+    pub reward: f32,
+    pub z_next: [f32; 6],
+}
+
+impl Tr {
+    pub fn view(&self) -> Transition<'_> {
+        Transition { z: &self.z, action: self.action, reward: self.reward, z_next: &self.z_next }
+    }
+}
+
 /// A transition tagged by `i` in every field, so eviction tests can tell
 /// which push a slot holds.
-pub fn tr(i: usize) -> Transition {
+pub fn tr(i: usize) -> Tr {
     let x = i as f32;
-    Transition { z: [x; 6], action: (x / 1000.0).clamp(-1.0, 1.0), reward: x, z_next: [x + 0.5; 6] }
+    Tr { z: [x; 6], action: (x / 1000.0).clamp(-1.0, 1.0), reward: x, z_next: [x + 0.5; 6] }
+}
+
+/// The rows of `tr(i)` for each i, as a ring state stores them.
+pub fn rows(is: impl Iterator<Item = usize>) -> Vec<f32> {
+    let mut out = Vec::new();
+    for i in is {
+        let t = tr(i);
+        let mut row = [0.0; 14];
+        t.view().write_row(6, &mut row);
+        out.extend_from_slice(&row);
+    }
+    out
 }
 
 /// Pearson's statistic sum (O - E)^2 / E.
