@@ -149,6 +149,7 @@ impl Drop for Flock {
 pub fn run(a: FlyArgs) -> Result<()> {
     let cfg = crate::cli::load_config(a.config.as_ref())?.sim();
     // Check everything before starting anything.
+    cfg.require_altitudes_apart("`flock fly`")?;
     let policy = PolicyKind::parse_or_load(&a.policy, &cfg)?;
     let _: leader::MissionKind = a.leader.parse()?;
     if let Some(k) = a.realtime {

@@ -114,6 +114,7 @@ fn placement(cfg: &SimConfig, followers: u32, id: u32, start_ahead: f64) -> (f64
 /// Flies the formation (this host's part of it) and writes the run folder.
 pub fn run(a: FormationArgs) -> Result<()> {
     let cfg = crate::cli::load_config(a.config.as_ref())?.sim();
+    cfg.require_altitudes_apart("`flock plant formation`")?;
     ensure!(a.speedup.is_finite() && (0.1..=50.0).contains(&a.speedup), "--speedup must be 0.1-50");
     ensure!(a.start_ahead.is_finite() && a.start_ahead.abs() <= 20.0, "--start-ahead must be within +-20");
     ensure!(a.offboard_s >= 1, "--offboard-s must be at least 1");

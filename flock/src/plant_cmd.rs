@@ -129,6 +129,7 @@ fn measure_cmd(a: MeasureArgs) -> Result<()> {
 
 fn fly_cmd(a: FlyArgs) -> Result<()> {
     let cfg = crate::cli::load_config(a.config.as_ref())?.sim();
+    cfg.require_altitudes_apart("`flock plant fly`")?;
     ensure!(
         (25.0..=70.0).contains(&cfg.disturbance.airspeed_mean_m_s),
         "the profile's airspeed {} m/s is not one the c172x flies (25-70 m/s): give the \

@@ -3,10 +3,10 @@
 use crate::config::LearnerConfig;
 use serde::{Deserialize, Serialize};
 use simulator::SimConfig;
-use simulator::config::{DisturbanceConfig, EpisodeConfig, MdpConfig, UavConfig};
+use simulator::config::{DisturbanceConfig, EpisodeConfig, FlockConfig, MdpConfig, UavConfig};
 use std::path::Path;
 
-/// `[uav]`, `[disturbance]`, `[mdp]`, `[episode]` (see `SimConfig`) and `[learner]`.
+/// `[uav]`, `[disturbance]`, `[mdp]`, `[episode]`, `[flock]` (see `SimConfig`) and `[learner]`.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RunConfig {
@@ -18,6 +18,8 @@ pub struct RunConfig {
     pub mdp: MdpConfig,
     /// `[episode]`: control periods per training and test episode, and the starts.
     pub episode: EpisodeConfig,
+    /// `[flock]`: many followers in one plane (SPEC-FLOCK.md; off by default).
+    pub flock: FlockConfig,
     /// `[learner]`: the methods' hyperparameters.
     pub learner: LearnerConfig,
 }
@@ -83,6 +85,7 @@ impl RunConfig {
             disturbance: self.disturbance.clone(),
             mdp: self.mdp.clone(),
             episode: self.episode.clone(),
+            flock: self.flock.clone(),
         }
     }
 
@@ -108,6 +111,10 @@ mod tests {
         assert!(e.contains("uav.dt_s"), "{e}");
         let back = RunConfig::from_toml_str(&c.to_toml(), "t").unwrap();
         assert_eq!(back, c);
+        let c = RunConfig::from_toml_str("[flock]\nsame_altitude = true\nneighbours = 3\n", "t").unwrap();
+        assert_eq!(c.sim().inputs(), 21);
+        let e = RunConfig::from_toml_str("[flock]\nd_col_m = 20\n", "t").unwrap_err().to_string();
+        assert!(e.contains("flock.d_col_m"), "{e}");
     }
 
     /// SPEC.md's default environment is the calibrated reading, to the bit (so runs under

@@ -238,6 +238,12 @@ pub enum ConfigError {
     Parse { path: String, message: String },
     #[error("{key} = {value} is out of range: {allowed}")]
     OutOfRange { key: &'static str, value: String, allowed: String },
+    #[error(
+        "flock.same_altitude = true: {what} does not fly followers in one plane yet (their \
+         messages carry SPEC.md's 6 observation values); one plane runs in one process: \
+         `flock train --in-process`, `flock eval`, `flock rollout`, `flock experiment flock`"
+    )]
+    OnePlaneInProcessOnly { what: String },
 }
 
 /// An allowed interval for one key; `describe` is what the error message says.
@@ -489,6 +495,15 @@ impl SimConfig {
     /// `flock.same_altitude` 6 + 5 k (SPEC-FLOCK.md's neighbour slots).
     pub fn inputs(&self) -> usize {
         if self.flock.same_altitude { 6 + crate::flock::SLOT_WIDTH * self.flock.neighbours as usize } else { 6 }
+    }
+
+    /// Refuses SPEC-FLOCK.md's model for `what`, a path that flies SPEC.md's 6-value
+    /// observations only (the processes, the plant): a clear error before anything starts.
+    pub fn require_altitudes_apart(&self, what: &str) -> Result<(), ConfigError> {
+        if self.flock.same_altitude {
+            return Err(ConfigError::OnePlaneInProcessOnly { what: what.to_string() });
+        }
+        Ok(())
     }
 
     /// RK4 substeps per control period.

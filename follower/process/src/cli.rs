@@ -109,6 +109,7 @@ pub fn main(a: Args) -> ExitCode {
             Some(p) => SimConfig::from_run_file(p)?,
             None => SimConfig::default(),
         };
+        cfg.require_altitudes_apart("a follower process")?;
         if let Some(link) = a.vehicle.link()? {
             anyhow::ensure!(!a.train, "--train learns in the kinematic simulator, not with --vehicle");
             let v = &a.vehicle;
