@@ -104,13 +104,15 @@ pub fn fly_episode(
         world.set_leader_setpoint(r);
     }
     let mut setpoints = vec![0.0; n + 1];
+    let mut z = vec![0.0; world.inputs()];
     for _ in 0..max_steps {
         if world.is_done() {
             break;
         }
         setpoints[0] = world.leader_setpoint();
         for (f, policy) in policies.iter_mut().enumerate() {
-            setpoints[f + 1] = policy.command(&world.observe(f)).setpoint;
+            world.observe_into(f, &mut z);
+            setpoints[f + 1] = policy.command(&z).setpoint;
         }
         let mut frame = simulator_process::record::capture(world, e, &setpoints);
         world.step(&setpoints[1..], leader.as_mut());

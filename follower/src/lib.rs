@@ -3,4 +3,7 @@
 
 pub mod policy;
 
-pub use policy::{Actor, Command, FollowerPolicy, PolicyError, PolicyKind, UnknownPolicy};
+pub use policy::{
+    Actor, Blind, Command, FollowerPolicy, LAYOUT_KEY, PolicyError, PolicyKind, SeparationRule, UnknownPolicy,
+    observation_layout,
+};

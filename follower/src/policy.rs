@@ -4,7 +4,7 @@ use nn::{PolicyFile, Workspace};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use simulator::config::ImitationStart;
-use simulator::{EpisodeId, Observation, Purpose, SimConfig, mdp};
+use simulator::{EpisodeId, Purpose, SimConfig, mdp};
 use std::fmt;
 use std::path::Path;
 use std::str::FromStr;
@@ -20,16 +20,17 @@ pub struct Command {
     pub setpoint: f64,
 }
 
-/// A follower's policy: z in, roll setpoint out (Algorithm 1, lines 5-6).
+/// A follower's policy: its observation in (Eq. 2's z1..z6, then in one plane
+/// SPEC-FLOCK.md's neighbour slots), roll setpoint out (Algorithm 1, lines 5-6).
 pub trait FollowerPolicy {
-    fn command(&mut self, z: &Observation) -> Command;
+    fn command(&mut self, z: &[f64]) -> Command;
 }
 
 /// Copies the leader's roll setpoint, r_f = r_l = z6 (the paper's imitation baseline).
 pub struct Imitation;
 
 impl FollowerPolicy for Imitation {
-    fn command(&mut self, z: &Observation) -> Command {
+    fn command(&mut self, z: &[f64]) -> Command {
         Command { action: z[5] - z[3], setpoint: z[5] }
     }
 }
@@ -42,7 +43,7 @@ pub struct RandomRoll {
 }
 
 impl FollowerPolicy for RandomRoll {
-    fn command(&mut self, z: &Observation) -> Command {
+    fn command(&mut self, z: &[f64]) -> Command {
         let a = -self.action_bound + 2.0 * self.action_bound * self.rng.random::<f64>();
         Command { action: a, setpoint: mdp::roll_setpoint(z[3], a, self.roll_bound) }
     }
@@ -54,7 +55,7 @@ pub struct Hold {
 }
 
 impl FollowerPolicy for Hold {
-    fn command(&mut self, z: &Observation) -> Command {
+    fn command(&mut self, z: &[f64]) -> Command {
         Command { action: self.setpoint - z[3], setpoint: self.setpoint }
     }
 }
@@ -68,9 +69,69 @@ pub struct Actor {
 }
 
 impl FollowerPolicy for Actor {
-    fn command(&mut self, z: &Observation) -> Command {
+    fn command(&mut self, z: &[f64]) -> Command {
         let a = self.policy.act(z, &mut self.ws) as f64 * self.action_bound;
         Command { action: a, setpoint: mdp::roll_setpoint(z[3], a, self.roll_bound) }
+    }
+}
+
+/// A 6-input actor flown in a world whose observation is wider (SPEC-FLOCK.md's "blind"
+/// baseline: it sees z1..z6 only), its command corrected by the separation rule if any.
+pub struct Blind {
+    actor: Actor,
+    rule: Option<SeparationRule>,
+}
+
+impl FollowerPolicy for Blind {
+    fn command(&mut self, z: &[f64]) -> Command {
+        let mut a = self.actor.policy.act(&z[..6], &mut self.actor.ws) as f64 * self.actor.action_bound;
+        if let Some(rule) = &self.rule {
+            a = mdp::clamp_action(a + rule.correction(z), self.actor.action_bound);
+        }
+        Command { action: a, setpoint: mdp::roll_setpoint(z[3], a, self.actor.roll_bound) }
+    }
+}
+
+/// Reynolds' separation as SPEC-FLOCK.md's "blind + rule" baseline flies it: turn away from
+/// every UAV within d_safe that the follower senses (the leader from z1..z3, the other
+/// followers from the neighbour slots), each weighted by (1 - d / d_safe); the summed roll
+/// correction bounded by the action bound.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SeparationRule {
+    /// d_safe (m).
+    pub d_safe: f64,
+    /// Roll command per unit of summed weight (rad).
+    pub gain: f64,
+    /// The action bound (rad).
+    pub action_bound: f64,
+}
+
+impl SeparationRule {
+    pub fn new(cfg: &SimConfig) -> Self {
+        SeparationRule {
+            d_safe: cfg.flock.d_safe_m,
+            gain: cfg.flock.rule_gain_deg.to_radians(),
+            action_bound: cfg.mdp.action_bound(),
+        }
+    }
+
+    /// The roll correction (rad) for an observation with neighbour slots. A UAV to the left
+    /// calls for a right turn: psi' = -(g / s) tan(phi), so a positive roll.
+    pub fn correction(&self, z: &[f64]) -> f64 {
+        let away = |distance: f64, left: f64| {
+            let w = (1.0 - distance / self.d_safe).max(0.0);
+            if left >= 0.0 { w } else { -w }
+        };
+        // The leader sits at -(z1, z2) in its own frame; the follower's frame is turned by
+        // z3 from it, so its left component is sin(z3) z1 - cos(z3) z2.
+        let (s3, c3) = z[2].sin_cos();
+        let mut sum = away((z[0] * z[0] + z[1] * z[1]).sqrt(), s3 * z[0] - c3 * z[1]);
+        for slot in z[6..].chunks_exact(simulator::flock::SLOT_WIDTH) {
+            if slot[0] == 1.0 {
+                sum += away(100.0 * (slot[1] * slot[1] + slot[2] * slot[2]).sqrt(), slot[2]);
+            }
+        }
+        (self.gain * sum).clamp(-self.action_bound, self.action_bound)
     }
 }
 
@@ -85,6 +146,9 @@ pub enum PolicyKind {
     },
     /// A trained actor loaded from a policy file.
     Actor(Arc<PolicyFile>),
+    /// A 6-input actor flown in one plane seeing z1..z6 only (`blind:<file>`), with the
+    /// separation rule on top when `rule` (`blind+rule:<file>`): SPEC-FLOCK.md's baselines.
+    Blind { policy: Arc<PolicyFile>, rule: bool },
 }
 
 impl fmt::Debug for PolicyKind {
@@ -99,6 +163,9 @@ impl PartialEq for PolicyKind {
             (PolicyKind::Imitation, PolicyKind::Imitation) | (PolicyKind::Random, PolicyKind::Random) => true,
             (PolicyKind::Hold { roll_deg: a }, PolicyKind::Hold { roll_deg: b }) => a == b,
             (PolicyKind::Actor(a), PolicyKind::Actor(b)) => Arc::ptr_eq(a, b),
+            (PolicyKind::Blind { policy: a, rule: ra }, PolicyKind::Blind { policy: b, rule: rb }) => {
+                Arc::ptr_eq(a, b) && ra == rb
+            }
             _ => false,
         }
     }
@@ -106,7 +173,9 @@ impl PartialEq for PolicyKind {
 
 /// A policy name that is not one of [`PolicyKind`]'s.
 #[derive(Debug, thiserror::Error)]
-#[error("unknown follower policy '{0}': expected one of imitation, random, hold, hold:<deg>, or a policy file")]
+#[error(
+    "unknown follower policy '{0}': expected one of imitation, random, hold, hold:<deg>, a policy file, blind:<file> or blind+rule:<file>"
+)]
 pub struct UnknownPolicy(pub String);
 
 /// Why a policy argument could not be used.
@@ -142,36 +211,90 @@ impl fmt::Display for PolicyKind {
             PolicyKind::Imitation => write!(f, "imitation"),
             PolicyKind::Random => write!(f, "random"),
             PolicyKind::Hold { roll_deg } => write!(f, "hold({roll_deg} deg)"),
-            PolicyKind::Actor(p) => {
-                write!(f, "actor({})", p.metadata.get("method").map(String::as_str).unwrap_or("unknown method"))
-            }
+            PolicyKind::Actor(p) => write!(f, "actor({})", method_of(p)),
+            PolicyKind::Blind { policy, rule: false } => write!(f, "blind actor({})", method_of(policy)),
+            PolicyKind::Blind { policy, rule: true } => write!(f, "blind actor({}) + separation rule", method_of(policy)),
         }
     }
 }
 
+fn method_of(p: &PolicyFile) -> &str {
+    p.metadata.get("method").map(String::as_str).unwrap_or("unknown method")
+}
+
+/// The metadata key of a policy file that names its observation layout.
+pub const LAYOUT_KEY: &str = "observation";
+
+/// The observation layout a run of `cfg` flies, as a policy file records it: SPEC.md's
+/// `z1..z6`, or `z1..z6 + k neighbour slots` in one plane.
+pub fn observation_layout(cfg: &SimConfig) -> String {
+    layout_of(cfg.inputs())
+}
+
+fn layout_of(inputs: usize) -> String {
+    if inputs == 6 {
+        "z1..z6".into()
+    } else {
+        format!("z1..z6 + {} neighbour slots", (inputs - 6) / simulator::flock::SLOT_WIDTH)
+    }
+}
+
 impl PolicyKind {
-    /// A policy name, or else the path of a policy file (checked against `cfg`).
+    /// A policy name, or else the path of a policy file (checked against `cfg`), or
+    /// `blind:<file>` / `blind+rule:<file>` (a 6-input policy flown in one plane).
     pub fn parse_or_load(arg: &str, cfg: &SimConfig) -> Result<PolicyKind, PolicyError> {
         if let Ok(kind) = arg.parse() {
             return Ok(kind);
         }
-        let path = Path::new(arg);
-        if !path.exists() {
-            return Err(UnknownPolicy(arg.to_string()).into());
+        let load = |file: &str| -> Result<PolicyFile, PolicyError> {
+            if !Path::new(file).exists() {
+                return Err(UnknownPolicy(arg.to_string()).into());
+            }
+            PolicyFile::load(Path::new(file)).map_err(|source| PolicyError::File { path: file.into(), source })
+        };
+        for (prefix, rule) in [("blind+rule:", true), ("blind:", false)] {
+            if let Some(file) = arg.strip_prefix(prefix) {
+                return Self::blind(load(file)?, file, cfg, rule);
+            }
         }
-        let file = PolicyFile::load(path).map_err(|source| PolicyError::File { path: arg.into(), source })?;
-        Self::from_file(file, arg, cfg)
+        Self::from_file(load(arg)?, arg, cfg)
     }
 
-    /// Wraps a loaded policy, checking that it expects 6 inputs and this run's action bound.
-    pub fn from_file(file: PolicyFile, name: &str, cfg: &SimConfig) -> Result<PolicyKind, PolicyError> {
-        let inputs = file.mlp.spec().sizes[0];
-        if inputs != 6 {
+    /// SPEC-FLOCK.md's blind baselines: a policy of SPEC.md's 6 inputs flown in one plane.
+    pub fn blind(file: PolicyFile, name: &str, cfg: &SimConfig, rule: bool) -> Result<PolicyKind, PolicyError> {
+        if !cfg.flock.same_altitude {
             return Err(PolicyError::Mismatch {
                 path: name.into(),
-                key: "network inputs",
-                trained: inputs.to_string(),
-                here: "6 (z1..z6)".into(),
+                key: "flock.same_altitude",
+                trained: "a blind baseline flies in one plane".into(),
+                here: "false".into(),
+            });
+        }
+        let mut six = cfg.clone();
+        six.flock.same_altitude = false;
+        match Self::from_file(file, name, &six)? {
+            PolicyKind::Actor(policy) => Ok(PolicyKind::Blind { policy, rule }),
+            _ => unreachable!("from_file gives an actor"),
+        }
+    }
+
+    /// Wraps a loaded policy, checking that its observation layout is this run's (6 inputs,
+    /// or 6 + 5 k in one plane) and so is its action bound.
+    pub fn from_file(file: PolicyFile, name: &str, cfg: &SimConfig) -> Result<PolicyKind, PolicyError> {
+        let inputs = file.mlp.spec().sizes[0];
+        let trained = file.metadata.get(LAYOUT_KEY).cloned().unwrap_or_else(|| layout_of(inputs));
+        let here = observation_layout(cfg);
+        if inputs != cfg.inputs() || trained != here {
+            let hint = if inputs == 6 && cfg.flock.same_altitude {
+                " (to fly it with followers that see nothing of each other, name it blind:<file>)"
+            } else {
+                ""
+            };
+            return Err(PolicyError::Mismatch {
+                path: name.into(),
+                key: "observation layout",
+                trained: format!("{inputs} inputs, {trained}"),
+                here: format!("{} inputs, {here}{hint}", cfg.inputs()),
             });
         }
         if let Some(trained) = file.metadata.get("action_bound_deg")
@@ -207,13 +330,20 @@ impl PolicyKind {
                 action_bound: cfg.mdp.action_bound(),
                 roll_bound,
             }),
+            PolicyKind::Blind { policy, rule } => Box::new(Blind {
+                actor: Actor { policy: policy.clone(), ws: Workspace::new(), action_bound: cfg.mdp.action_bound(), roll_bound },
+                rule: rule.then(|| SeparationRule::new(cfg)),
+            }),
         }
     }
 
     /// True for the imitation follower, which the paper starts at the leader's state
-    /// (unless `episode.imitation_start = "random"` reads the paper otherwise).
+    /// (unless `episode.imitation_start = "random"` reads the paper otherwise); never in one
+    /// plane, where that start is a collision (SPEC-FLOCK.md).
     pub fn starts_at_leader(&self, cfg: &SimConfig) -> bool {
-        matches!(self, PolicyKind::Imitation) && cfg.episode.imitation_start == ImitationStart::AtLeader
+        matches!(self, PolicyKind::Imitation)
+            && cfg.episode.imitation_start == ImitationStart::AtLeader
+            && !cfg.flock.same_altitude
     }
 
     /// Where this policy's followers start a test episode (`starts_at_leader`).
@@ -257,6 +387,34 @@ mod tests {
         let cfg = SimConfig::default();
         let mut p = PolicyKind::Hold { roll_deg: 50.0 }.build(&cfg, EpisodeId::train(1, 0), 1);
         assert_eq!(p.command(&[0.0; 6]).setpoint, 30f64.to_radians());
+    }
+
+    #[test]
+    fn the_separation_rule_turns_away_from_what_is_near() {
+        let mut cfg = SimConfig::default();
+        cfg.flock.same_altitude = true;
+        let rule = SeparationRule::new(&cfg);
+        let a = 15f64.to_radians();
+        // Leader 50 m ahead, no neighbours: nothing to do.
+        let mut z = vec![0.0; 26];
+        z[0] = -50.0;
+        assert_eq!(rule.correction(&z), 0.0);
+        // A neighbour 7.5 m to the left (dy = +0.075): weight 0.5, turn right (positive).
+        z[6..11].copy_from_slice(&[1.0, 0.0, 0.075, 0.0, 0.0]);
+        assert!((rule.correction(&z) - 0.5 * a).abs() < 1e-12);
+        // Another at 7.5 m to the right cancels it; one more on the left wins again.
+        z[11..16].copy_from_slice(&[1.0, 0.0, -0.075, 0.0, 0.0]);
+        assert!(rule.correction(&z).abs() < 1e-12);
+        z[16..21].copy_from_slice(&[1.0, 0.03, 0.0, 0.0, 0.0]);
+        assert!((rule.correction(&z) - 0.8 * a).abs() < 1e-12);
+        // Bounded by the action bound.
+        z[21..26].copy_from_slice(&[1.0, 0.0, 0.01, 0.0, 0.0]);
+        assert_eq!(rule.correction(&z), a);
+        // The leader 5 m to the follower's right (z2 = +5 in the leader's frame, same
+        // heading: the leader is at -z2 = 5 m to the right): turn left, negative.
+        let mut z = vec![0.0; 26];
+        z[1] = 5.0;
+        assert!((rule.correction(&z) + (1.0 - 5.0 / 15.0) * a).abs() < 1e-12);
     }
 
     #[test]

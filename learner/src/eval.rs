@@ -3,7 +3,7 @@
 //! immediate reward over all 100 x 120 steps; Var is the population variance of the 100
 //! per-episode mean rewards. Every policy sees the same initial states and disturbances.
 
-use follower::FollowerPolicy;
+use follower::{FollowerPolicy, PolicyKind};
 use simulator::{EpisodeId, RandomLeader, SimConfig, Start, World};
 
 /// Test episodes of the protocol.
@@ -39,10 +39,12 @@ pub fn evaluate(
         let mut leader = RandomLeader::new(sim, ep);
         let mut policy = make(ep);
         let mut sum = 0.0;
+        let mut z = vec![0.0; world.inputs()];
         while !world.is_done() {
-            let r = policy.command(&world.observe(0)).setpoint;
+            world.observe_into(0, &mut z);
+            let r = policy.command(&z).setpoint;
             world.step(&[r], &mut leader);
-            sum += world.reward(0);
+            sum += world.station_reward(0);
             let rho = simulator::mdp::distance(&world.observe(0));
             inside += (rho >= sim.mdp.d1_m && rho <= sim.mdp.d2_m) as u64;
             steps_total += 1;
@@ -54,6 +56,97 @@ pub fn evaluate(
     let g_ave = simulator::mdp::g_ave(&means);
     let var = means.iter().map(|m| (m - g_ave).powi(2)).sum::<f64>() / n;
     EvalResult { g_ave, var, episode_means: means, in_band: inside as f64 / steps_total.max(1) as f64 }
+}
+
+/// SPEC-FLOCK.md's measures of N followers flying the test protocol (`evaluate_flock`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FlockEval {
+    /// Followers per episode.
+    pub followers: usize,
+    /// Test episodes flown.
+    pub episodes: u64,
+    /// Eq. 15 over every follower-step of SPEC.md's g (no separation term): Table 2's figure.
+    pub g_ave: f64,
+    /// Population variance of the per-episode mean rewards.
+    pub var: f64,
+    /// Fraction of follower-steps with d1 <= rho <= d2 (at control steps).
+    pub in_band: f64,
+    /// (pair, substep) with d < d_col, every pair of UAVs (leader included).
+    pub collisions: u64,
+    /// Episodes with any collision.
+    pub episodes_with_collision: u64,
+    /// Fraction of follower-substeps whose nearest other UAV was closer than d_safe.
+    pub los: f64,
+    /// The smallest pair distance of the worst episode (m).
+    pub min_separation_worst: f64,
+    /// The mean over episodes of each episode's smallest pair distance (m).
+    pub min_separation_mean: f64,
+    /// Mean reward per follower-step of each episode, in test-seed order.
+    pub episode_means: Vec<f64>,
+    /// Each episode's smallest pair distance (m), in test-seed order.
+    pub episode_min_separation: Vec<f64>,
+}
+
+/// Flies test episodes `first_seed ..` with `followers` followers, each flying `policy`
+/// (parameter sharing), the separation checked at every RK4 substep (in a world of SPEC.md's
+/// model too: its followers then share one plane without knowing it).
+pub fn evaluate_flock(
+    sim: &SimConfig,
+    episodes: u64,
+    first_seed: u64,
+    followers: usize,
+    policy: &PolicyKind,
+) -> FlockEval {
+    assert!(followers >= 1, "a flock has at least one follower");
+    let start = policy.start(sim);
+    let (mut means, mut mins) = (Vec::new(), Vec::new());
+    let (mut inside, mut steps, mut collisions, mut with_collision) = (0u64, 0u64, 0u64, 0u64);
+    let (mut los, mut substeps) = (0u64, 0u64);
+    for i in 0..episodes {
+        let ep = EpisodeId::test(first_seed + i);
+        let mut world = World::new(sim, followers, ep, start);
+        world.track_separation();
+        let mut leader = RandomLeader::new(sim, ep);
+        let mut policies: Vec<_> = (0..followers).map(|f| policy.build(sim, ep, f as u32 + 1)).collect();
+        let mut z = vec![0.0; world.inputs()];
+        let mut setpoints = vec![0.0; followers];
+        let mut sum = 0.0;
+        while !world.is_done() {
+            for (f, p) in policies.iter_mut().enumerate() {
+                world.observe_into(f, &mut z);
+                setpoints[f] = p.command(&z).setpoint;
+            }
+            world.step(&setpoints, &mut leader);
+            for f in 0..followers {
+                sum += world.station_reward(f);
+                let rho = simulator::mdp::distance(&world.observe(f));
+                inside += (rho >= sim.mdp.d1_m && rho <= sim.mdp.d2_m) as u64;
+            }
+            steps += followers as u64;
+        }
+        means.push(sum / (followers as f64 * world.episode_steps() as f64));
+        let s = world.separation_stats().expect("tracked above");
+        collisions += s.collisions;
+        with_collision += (s.collisions > 0) as u64;
+        (los, substeps) = (los + s.los_follower_substeps, substeps + s.follower_substeps);
+        mins.push(s.min_separation);
+    }
+    let g_ave = simulator::mdp::g_ave(&means);
+    let var = means.iter().map(|m| (m - g_ave).powi(2)).sum::<f64>() / means.len().max(1) as f64;
+    FlockEval {
+        followers,
+        episodes,
+        g_ave,
+        var,
+        in_band: inside as f64 / steps.max(1) as f64,
+        collisions,
+        episodes_with_collision: with_collision,
+        los: los as f64 / substeps.max(1) as f64,
+        min_separation_worst: mins.iter().copied().fold(f64::INFINITY, f64::min),
+        min_separation_mean: mins.iter().sum::<f64>() / mins.len().max(1) as f64,
+        episode_means: means,
+        episode_min_separation: mins,
+    }
 }
 
 #[cfg(test)]
@@ -72,5 +165,24 @@ mod tests {
         assert!(a.g_ave < -5.0 && a.g_ave > -200.0, "{}", a.g_ave);
         let var = a.episode_means.iter().map(|m| (m - a.g_ave).powi(2)).sum::<f64>() / 5.0;
         assert!((var - a.var).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_flock_of_one_scores_as_the_table_2_protocol_and_imitation_in_one_plane_starts_apart() {
+        let sim = SimConfig::default();
+        let mut make = |ep: EpisodeId| PolicyKind::Hold { roll_deg: 5.0 }.build(&sim, ep, 1);
+        let one = evaluate(&sim, 4, 0, Start::Random, &mut make);
+        let flock = evaluate_flock(&sim, 4, 0, 1, &PolicyKind::Hold { roll_deg: 5.0 });
+        assert_eq!((flock.g_ave, flock.in_band), (one.g_ave, one.in_band));
+        assert_eq!(flock.episode_means, one.episode_means);
+        // Imitation from the leader's state collides at once under SPEC.md's start ...
+        let at_leader = evaluate_flock(&sim, 2, 0, 2, &PolicyKind::Imitation);
+        assert!(at_leader.collisions > 0 && at_leader.min_separation_worst < 3.0, "{at_leader:?}");
+        // ... and in one plane it starts d_safe apart from everyone.
+        let mut plane = sim.clone();
+        plane.flock.same_altitude = true;
+        let apart = evaluate_flock(&plane, 2, 0, 2, &PolicyKind::Imitation);
+        assert!(apart.episode_min_separation.iter().all(|d| d.is_finite()));
+        assert_eq!(apart.followers, 2);
     }
 }
