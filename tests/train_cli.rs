@@ -243,3 +243,100 @@ fn errors_print_each_cause_once() {
     once(&["train", "--config", "absent.toml", "--in-process"], "No such file or directory");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// SPEC-FLOCK.md's switch on, for the one-plane tests.
+fn one_plane_config(dir: &Path) -> PathBuf {
+    let p = dir.join("plane.toml");
+    std::fs::write(&p, "[flock]\nsame_altitude = true\n").unwrap();
+    p
+}
+
+#[test]
+fn experiment_flock_tabulates_every_row_at_every_size_and_resumes() {
+    let dir = fresh_dir("flock-experiment");
+    let args = [
+        "experiment",
+        "flock",
+        "--followers",
+        "3,1",
+        "--seeds",
+        "1",
+        "--methods",
+        "ddpg",
+        "--train-followers",
+        "2",
+        "--episodes",
+        "8",
+        "--single-episodes",
+        "4",
+        "--test-episodes",
+        "2",
+        "--jobs",
+        "2",
+        "--out",
+        "flock",
+    ];
+    let table = ok(&args, &dir);
+    // Imitation, blind, blind + rule and the learned flock, at N = 1 and N = 3.
+    let rows: Vec<&str> = table.lines().filter(|l| l.starts_with("| 1 |") || l.starts_with("| 3 |")).collect();
+    assert_eq!(rows.len(), 8, "{table}");
+    assert!(table.contains("blind + separation rule (DDPG)") && table.contains("learned flock (DDPG)"), "{table}");
+    let run = dir.join("flock");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
+    let rows = summary["summary"].as_array().unwrap();
+    assert_eq!(rows.len(), 8);
+    for r in rows {
+        for key in ["in_band", "g_ave", "collisions", "los", "min_separation_worst", "min_separation_mean"] {
+            assert!(r[key].is_number(), "{key} missing in {r}");
+        }
+    }
+    for fig in ["trajectories-8.png", "min-separation-8.png", "against-n.png"] {
+        let (w, h, var) = support::png_stats(&run.join(fig));
+        assert!(w > 100 && h > 100 && var > 0.0, "{fig} is blank");
+    }
+    // The flock policy records its layout; the blind one is SPEC.md's.
+    let learned = nn::PolicyFile::load(&run.join("train/flock-ddpg-seed0/policy.safetensors")).unwrap();
+    assert_eq!(learned.metadata["observation"], "z1..z6 + 4 neighbour slots");
+    assert_eq!(learned.mlp.spec().inputs(), 26);
+    let blind = nn::PolicyFile::load(&run.join("train/single-ddpg-seed0/policy.safetensors")).unwrap();
+    assert_eq!(blind.metadata["observation"], "z1..z6");
+    // The same --out again trains and scores nothing and prints the same table.
+    let out = flock(&args, &dir);
+    assert!(out.status.success());
+    assert_eq!(String::from_utf8(out.stdout).unwrap(), table);
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(!log.contains("N=1 seed"), "scored again: {log}");
+}
+
+#[test]
+fn one_plane_eval_reports_the_separation_and_refuses_what_it_cannot_fly() {
+    let dir = fresh_dir("one-plane-eval");
+    let plane = one_plane_config(&dir);
+    let plane = plane.to_str().unwrap();
+    ok(&["train", "--in-process", "--method", "ddpg", "--episodes", "4", "--out", "blind"], &dir);
+    let policy = dir.join("blind/policy.safetensors");
+    let policy = policy.to_str().unwrap();
+    // A policy of SPEC.md's 6 inputs is refused in one plane, with the way to fly it blind.
+    let out = flock(&["eval", "--policy", policy, "--config", plane, "--episodes", "1"], &dir);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("blind:") && err.contains("z1..z6"), "{err}");
+    // Flown blind + rule by 4 followers: the measures of SPEC-FLOCK.md, printed and in JSON.
+    let rule = format!("blind+rule:{policy}");
+    let text = ok(
+        &["eval", "--policy", &rule, "--config", plane, "--followers", "4", "--episodes", "2", "--summary", "s.json"],
+        &dir,
+    );
+    assert!(text.contains("collisions") && text.contains("LoS") && text.contains("min separation"), "{text}");
+    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("s.json")).unwrap()).unwrap();
+    assert_eq!(s["flock"]["followers"], 4);
+    assert!(s["flock"]["min_separation_worst"].as_f64().unwrap() >= 0.0);
+    assert!(s["flock"]["collisions"].is_u64() && s["flock"]["los"].is_number());
+    // The processes fly SPEC.md's 6 values only: a clear error before anything starts.
+    let out = flock(&["train", "--config", plane, "--episodes", "2", "--out", "procs"], &dir);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("same_altitude") && err.contains("--in-process"), "{err}");
+    assert!(!dir.join("procs").exists(), "a refused run left its folder");
+}

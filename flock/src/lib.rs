@@ -19,5 +19,6 @@ pub mod progress;
 pub mod rollout;
 pub mod run_dir;
 pub mod td_sign_cmd;
+pub mod flock_experiment_cmd;
 pub mod train_cmd;
 pub mod train_processes;

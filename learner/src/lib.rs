@@ -9,6 +9,7 @@ pub mod config;
 pub mod curve;
 pub mod diagnostics;
 pub mod eval;
+pub mod flock_experiment;
 pub mod experiment;
 pub mod learner_core;
 pub mod method;
