@@ -277,15 +277,20 @@ fn experiment_flock_tabulates_every_row_at_every_size_and_resumes() {
         "flock",
     ];
     let table = ok(&args, &dir);
-    // Imitation, blind, blind + rule and the learned flock, at N = 1 and N = 3.
+    // Imitation, blind, blind + rule, the learned flock and it + rule, at N = 1 and N = 3.
     let rows: Vec<&str> = table.lines().filter(|l| l.starts_with("| 1 |") || l.starts_with("| 3 |")).collect();
-    assert_eq!(rows.len(), 8, "{table}");
-    assert!(table.contains("blind + separation rule (DDPG)") && table.contains("learned flock (DDPG)"), "{table}");
+    assert_eq!(rows.len(), 10, "{table}");
+    assert!(
+        table.contains("blind + separation rule (DDPG)")
+            && table.contains("learned flock (DDPG)")
+            && table.contains("learned flock + separation rule (DDPG)"),
+        "{table}"
+    );
     let run = dir.join("flock");
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
     let rows = summary["summary"].as_array().unwrap();
-    assert_eq!(rows.len(), 8);
+    assert_eq!(rows.len(), 10);
     for r in rows {
         for key in ["in_band", "g_ave", "collisions", "los", "min_separation_worst", "min_separation_mean"] {
             assert!(r[key].is_number(), "{key} missing in {r}");

@@ -11,7 +11,8 @@ pub struct EvalArgs {
     /// A policy file (from `flock train`), or `imitation` (copies the leader's setpoint and
     /// starts at the leader's state, as in the paper), `random` or `hold`; in one plane
     /// (`[flock] same_altitude = true`) also `blind:<file>` or `blind+rule:<file>`, a
-    /// 6-input policy flown seeing nothing of the other followers (SPEC-FLOCK.md's baselines).
+    /// 6-input policy flown seeing nothing of the other followers (SPEC-FLOCK.md's baselines),
+    /// or `rule:<file>`, a one-plane policy with the separation rule on its roll command.
     #[arg(long)]
     pub policy: String,
     /// Followers per episode, all flying the policy. With more than one, or in one plane,
@@ -74,16 +75,32 @@ fn write_summary(path: &std::path::Path, json: &serde_json::Value) -> Result<()>
 /// SPEC-FLOCK.md's measures of a flock, one per line.
 pub fn print_flock(policy: &PolicyKind, sim: &simulator::SimConfig, r: &FlockEval) {
     let f = &sim.flock;
-    let plane = if f.same_altitude { "one plane (flock.same_altitude)" } else { "SPEC.md's model, measured as one plane" };
+    let plane =
+        if f.same_altitude { "one plane (flock.same_altitude)" } else { "SPEC.md's model, measured as one plane" };
     println!("policy          {policy}");
     println!("flock           {} followers, {plane}", r.followers);
-    println!("episodes        {} test episodes of {} control steps, exploration off", r.episodes, sim.episode.test_steps);
+    println!(
+        "episodes        {} test episodes of {} control steps, exploration off",
+        r.episodes, sim.episode.test_steps
+    );
     println!("G_Ave           {:.3} (Eq. 5 without the separation term)", r.g_ave);
-    println!("in band         {:.1} % of follower-steps with {} m <= rho <= {} m", 100.0 * r.in_band, sim.mdp.d1_m, sim.mdp.d2_m);
+    println!(
+        "in band         {:.1} % of follower-steps with {} m <= rho <= {} m",
+        100.0 * r.in_band,
+        sim.mdp.d1_m,
+        sim.mdp.d2_m
+    );
     println!(
         "collisions      {} (pair, substep) closer than {} m, in {} of {} episodes",
         r.collisions, f.d_col_m, r.episodes_with_collision, r.episodes
     );
-    println!("LoS             {:.2} % of follower-substeps with another UAV closer than {} m", 100.0 * r.los, f.d_safe_m);
-    println!("min separation  {:.2} m in the worst episode, {:.2} m mean over episodes", r.min_separation_worst, r.min_separation_mean);
+    println!(
+        "LoS             {:.2} % of follower-substeps with another UAV closer than {} m",
+        100.0 * r.los,
+        f.d_safe_m
+    );
+    println!(
+        "min separation  {:.2} m in the worst episode, {:.2} m mean over episodes",
+        r.min_separation_worst, r.min_separation_mean
+    );
 }

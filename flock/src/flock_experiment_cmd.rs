@@ -69,7 +69,8 @@ pub fn run(a: FlockArgs) -> Result<()> {
         None => crate::run_dir::create(None, "flock")?,
     };
     crate::run_dir::claim_config(&dir, &cfg)?;
-    let jobs = a.jobs.map(|j| j as usize).unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let jobs =
+        a.jobs.map(|j| j as usize).unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let mut followers = a.followers.clone();
     followers.sort_unstable();
     followers.dedup();
@@ -162,7 +163,13 @@ fn trace(sim: &SimConfig, followers: usize, policy: &follower::PolicyKind, seed:
 }
 
 /// The experiment's figures, from its folder's policies (seed 0) and its table.
-fn figures(dir: &Path, sim: &SimConfig, methods: &[MethodKind], followers: &[usize], summary: &[FlockSummary]) -> Result<()> {
+fn figures(
+    dir: &Path,
+    sim: &SimConfig,
+    methods: &[MethodKind],
+    followers: &[usize],
+    summary: &[FlockSummary],
+) -> Result<()> {
     let plane = one_plane(sim);
     let rows = flock_experiment::rows(methods);
     let n = 8;
@@ -177,7 +184,12 @@ fn figures(dir: &Path, sim: &SimConfig, methods: &[MethodKind], followers: &[usi
             title: format!("{}: {n} followers in one plane, test seed 0", row.describe()),
             x_label: "x (m)".into(),
             y_label: "y (m)".into(),
-            lines: t.tracks.iter().enumerate().map(|(u, p)| Line { label: name(u), points: p.clone(), colour: u }).collect(),
+            lines: t
+                .tracks
+                .iter()
+                .enumerate()
+                .map(|(u, p)| Line { label: name(u), points: p.clone(), colour: u })
+                .collect(),
             equal_aspect: true,
             ..Default::default()
         });

@@ -64,7 +64,10 @@ const CORRELATION_HEADER: &str = "method,seed,episodes,batches,rows,positive_fra
 /// Runs the experiment as the flags say.
 pub fn run(a: TdSignArgs) -> Result<()> {
     anyhow::ensure!(a.method.learns(), "imitation learns nothing: choose cacer-dp, cacer, cacer-p or ddpg");
-    anyhow::ensure!(a.method != MethodKind::Cacla, "cacla has no replay batches; choose cacer-dp, cacer, cacer-p or ddpg");
+    anyhow::ensure!(
+        a.method != MethodKind::Cacla,
+        "cacla has no replay batches; choose cacer-dp, cacer, cacer-p or ddpg"
+    );
     anyhow::ensure!(a.pairs % 2 == 0, "--pairs must be even (the two halves of the pairs are compared)");
     anyhow::ensure!(a.checkpoint_every % CURVE_BLOCK == 0, "--checkpoint-every must be a multiple of {CURVE_BLOCK}");
     let mut milestones = a.milestones.clone();
@@ -84,11 +87,13 @@ pub fn run(a: TdSignArgs) -> Result<()> {
     std::fs::write(ck_dir.join(".gitignore"), "*\n")?;
     let checkpoint = ck_dir.join("checkpoint.safetensors");
     let sim = cfg.sim();
-    let opts = SignOptions { samples: a.samples as usize, pairs: a.pairs as usize, horizon: a.horizon as u32, seed: a.seed };
+    let opts =
+        SignOptions { samples: a.samples as usize, pairs: a.pairs as usize, horizon: a.horizon as u32, seed: a.seed };
     let kind = if a.method == MethodKind::Ddpg { CriticKind::ActionValue } else { CriticKind::StateValue };
 
     let mut trainer = if checkpoint.exists() {
-        let t = Trainer::resume(&checkpoint, Some(last)).with_context(|| format!("cannot resume {}", checkpoint.display()))?;
+        let t = Trainer::resume(&checkpoint, Some(last))
+            .with_context(|| format!("cannot resume {}", checkpoint.display()))?;
         let o = t.options();
         anyhow::ensure!(
             (o.method, o.seed, o.envs, o.followers) == (a.method, a.seed, 1, 1),
@@ -113,7 +118,8 @@ pub fn run(a: TdSignArgs) -> Result<()> {
     for &m in &milestones {
         let json = dir.join(format!("milestone-{m}.json"));
         if let Ok(text) = std::fs::read_to_string(&json) {
-            let r: Milestone = serde_json::from_str(&text).with_context(|| format!("cannot read {}", json.display()))?;
+            let r: Milestone =
+                serde_json::from_str(&text).with_context(|| format!("cannot read {}", json.display()))?;
             results.push(r);
             continue;
         }
@@ -144,11 +150,20 @@ pub fn run(a: TdSignArgs) -> Result<()> {
             trainer.save_checkpoint(&saved)?;
             &trainer
         };
-        eprintln!("measuring {} seed {} at {m} episodes ({} samples x {} pairs)", a.method, a.seed, opts.samples, opts.pairs);
+        eprintln!(
+            "measuring {} seed {} at {m} episodes ({} samples x {} pairs)",
+            a.method, a.seed, opts.samples, opts.pairs
+        );
         let started = std::time::Instant::now();
         let eval = learner::experiment::evaluate_policy(&at.policy()?, a.method, &sim)?;
-        let (sign, samples) =
-            learner::td_sign::measure(&sim, at.method().actor(), at.method().critic(), kind, at.schedule().sigma, &opts);
+        let (sign, samples) = learner::td_sign::measure(
+            &sim,
+            at.method().actor(),
+            at.method().critic(),
+            kind,
+            at.schedule().sigma,
+            &opts,
+        );
         write_samples(&dir.join(format!("samples-{m}.csv")), &samples)?;
         eprintln!("measured in {:.0} s", started.elapsed().as_secs_f64());
         let r = Milestone {
@@ -265,7 +280,11 @@ fn format_table(results: &[Milestone], rows: &[String]) -> String {
             pct(&s.own_draw_agreement),
             pct(&s.critic_paired_agreement),
             pct(&s.ceiling),
-            if m.method == MethodKind::Ddpg { "-".to_string() } else { format!("{:.3}", s.action_share_of_td_variance) },
+            if m.method == MethodKind::Ddpg {
+                "-".to_string()
+            } else {
+                format!("{:.3}", s.action_share_of_td_variance)
+            },
         ));
     }
     out.push_str("\nWhich way the update moves Act(z) (CACLA's rule: toward a when delta > 0; DDPG: along Q's slope in the action) against the way the true return rises (paired rollouts of Act(z) +- 0.1):\n\n");

@@ -75,16 +75,19 @@ impl FollowerPolicy for Actor {
     }
 }
 
-/// A 6-input actor flown in a world whose observation is wider (SPEC-FLOCK.md's "blind"
-/// baseline: it sees z1..z6 only), its command corrected by the separation rule if any.
+/// An actor that sees the first `sees` values of the observation (6 for SPEC-FLOCK.md's
+/// "blind" baseline, all of them for a flock policy), its command corrected by the
+/// separation rule if any.
 pub struct Blind {
     actor: Actor,
+    sees: usize,
     rule: Option<SeparationRule>,
 }
 
 impl FollowerPolicy for Blind {
     fn command(&mut self, z: &[f64]) -> Command {
-        let mut a = self.actor.policy.act(&z[..6], &mut self.actor.ws) as f64 * self.actor.action_bound;
+        let seen = &z[..self.sees.min(z.len())];
+        let mut a = self.actor.policy.act(seen, &mut self.actor.ws) as f64 * self.actor.action_bound;
         if let Some(rule) = &self.rule {
             a = mdp::clamp_action(a + rule.correction(z), self.actor.action_bound);
         }
@@ -148,7 +151,13 @@ pub enum PolicyKind {
     Actor(Arc<PolicyFile>),
     /// A 6-input actor flown in one plane seeing z1..z6 only (`blind:<file>`), with the
     /// separation rule on top when `rule` (`blind+rule:<file>`): SPEC-FLOCK.md's baselines.
-    Blind { policy: Arc<PolicyFile>, rule: bool },
+    Blind {
+        policy: Arc<PolicyFile>,
+        rule: bool,
+    },
+    /// A policy of this world's layout with the separation rule on top (`rule:<file>`): a
+    /// learned flock policy shielded at flight time.
+    Ruled(Arc<PolicyFile>),
 }
 
 impl fmt::Debug for PolicyKind {
@@ -166,6 +175,7 @@ impl PartialEq for PolicyKind {
             (PolicyKind::Blind { policy: a, rule: ra }, PolicyKind::Blind { policy: b, rule: rb }) => {
                 Arc::ptr_eq(a, b) && ra == rb
             }
+            (PolicyKind::Ruled(a), PolicyKind::Ruled(b)) => Arc::ptr_eq(a, b),
             _ => false,
         }
     }
@@ -174,7 +184,7 @@ impl PartialEq for PolicyKind {
 /// A policy name that is not one of [`PolicyKind`]'s.
 #[derive(Debug, thiserror::Error)]
 #[error(
-    "unknown follower policy '{0}': expected one of imitation, random, hold, hold:<deg>, a policy file, blind:<file> or blind+rule:<file>"
+    "unknown follower policy '{0}': expected one of imitation, random, hold, hold:<deg>, a policy file, blind:<file>, blind+rule:<file> or rule:<file>"
 )]
 pub struct UnknownPolicy(pub String);
 
@@ -213,7 +223,10 @@ impl fmt::Display for PolicyKind {
             PolicyKind::Hold { roll_deg } => write!(f, "hold({roll_deg} deg)"),
             PolicyKind::Actor(p) => write!(f, "actor({})", method_of(p)),
             PolicyKind::Blind { policy, rule: false } => write!(f, "blind actor({})", method_of(policy)),
-            PolicyKind::Blind { policy, rule: true } => write!(f, "blind actor({}) + separation rule", method_of(policy)),
+            PolicyKind::Blind { policy, rule: true } => {
+                write!(f, "blind actor({}) + separation rule", method_of(policy))
+            }
+            PolicyKind::Ruled(p) => write!(f, "actor({}) + separation rule", method_of(p)),
         }
     }
 }
@@ -241,7 +254,8 @@ fn layout_of(inputs: usize) -> String {
 
 impl PolicyKind {
     /// A policy name, or else the path of a policy file (checked against `cfg`), or
-    /// `blind:<file>` / `blind+rule:<file>` (a 6-input policy flown in one plane).
+    /// `blind:<file>` / `blind+rule:<file>` (a 6-input policy flown in one plane), or
+    /// `rule:<file>` (a policy of this world's layout with the separation rule on top).
     pub fn parse_or_load(arg: &str, cfg: &SimConfig) -> Result<PolicyKind, PolicyError> {
         if let Ok(kind) = arg.parse() {
             return Ok(kind);
@@ -256,6 +270,9 @@ impl PolicyKind {
             if let Some(file) = arg.strip_prefix(prefix) {
                 return Self::blind(load(file)?, file, cfg, rule);
             }
+        }
+        if let Some(file) = arg.strip_prefix("rule:") {
+            return Self::ruled(load(file)?, file, cfg);
         }
         Self::from_file(load(arg)?, arg, cfg)
     }
@@ -274,6 +291,23 @@ impl PolicyKind {
         six.flock.same_altitude = false;
         match Self::from_file(file, name, &six)? {
             PolicyKind::Actor(policy) => Ok(PolicyKind::Blind { policy, rule }),
+            _ => unreachable!("from_file gives an actor"),
+        }
+    }
+
+    /// A policy of this world's layout flown with the separation rule on top (one plane only:
+    /// the rule reads the neighbour slots).
+    pub fn ruled(file: PolicyFile, name: &str, cfg: &SimConfig) -> Result<PolicyKind, PolicyError> {
+        if !cfg.flock.same_altitude {
+            return Err(PolicyError::Mismatch {
+                path: name.into(),
+                key: "flock.same_altitude",
+                trained: "the separation rule flies in one plane".into(),
+                here: "false".into(),
+            });
+        }
+        match Self::from_file(file, name, cfg)? {
+            PolicyKind::Actor(policy) => Ok(PolicyKind::Ruled(policy)),
             _ => unreachable!("from_file gives an actor"),
         }
     }
@@ -331,8 +365,24 @@ impl PolicyKind {
                 roll_bound,
             }),
             PolicyKind::Blind { policy, rule } => Box::new(Blind {
-                actor: Actor { policy: policy.clone(), ws: Workspace::new(), action_bound: cfg.mdp.action_bound(), roll_bound },
+                actor: Actor {
+                    policy: policy.clone(),
+                    ws: Workspace::new(),
+                    action_bound: cfg.mdp.action_bound(),
+                    roll_bound,
+                },
+                sees: 6,
                 rule: rule.then(|| SeparationRule::new(cfg)),
+            }),
+            PolicyKind::Ruled(policy) => Box::new(Blind {
+                actor: Actor {
+                    policy: policy.clone(),
+                    ws: Workspace::new(),
+                    action_bound: cfg.mdp.action_bound(),
+                    roll_bound,
+                },
+                sees: cfg.inputs(),
+                rule: Some(SeparationRule::new(cfg)),
             }),
         }
     }
@@ -415,6 +465,31 @@ mod tests {
         let mut z = vec![0.0; 26];
         z[1] = 5.0;
         assert!((rule.correction(&z) + (1.0 - 5.0 / 15.0) * a).abs() < 1e-12);
+    }
+
+    /// `rule:<file>` flies a policy of the world's own layout with the rule's correction on
+    /// top, and only in one plane.
+    #[test]
+    fn a_ruled_policy_is_the_policy_plus_the_rule() {
+        use rand::SeedableRng;
+        let mut cfg = SimConfig::default();
+        cfg.flock.same_altitude = true;
+        let spec = nn::MlpSpec { sizes: vec![26, 8, 1], hidden: nn::Activation::Tanh, output: nn::Activation::Tanh };
+        let mlp = nn::Mlp::new(spec, &mut ChaCha8Rng::seed_from_u64(3));
+        let file = || PolicyFile { mlp: mlp.clone(), input_scale: vec![0.01; 26], metadata: Default::default() };
+        let ep = EpisodeId::test(0);
+        let mut plain = PolicyKind::from_file(file(), "p", &cfg).unwrap().build(&cfg, ep, 1);
+        let ruled = PolicyKind::ruled(file(), "p", &cfg).unwrap();
+        assert!(ruled.to_string().contains("separation rule"), "{ruled}");
+        let mut ruled = ruled.build(&cfg, ep, 1);
+        let mut z = vec![0.0; 26];
+        z[0] = -50.0;
+        z[6..11].copy_from_slice(&[1.0, 0.0, 0.075, 0.0, 0.0]);
+        let (a, b) = (plain.command(&z).action, ruled.command(&z).action);
+        let want = mdp::clamp_action(a + SeparationRule::new(&cfg).correction(&z), cfg.mdp.action_bound());
+        assert!((b - want).abs() < 1e-12 && b != a, "{a} {b} {want}");
+        let e = PolicyKind::ruled(file(), "p", &SimConfig::default()).unwrap_err().to_string();
+        assert!(e.contains("flock.same_altitude"), "{e}");
     }
 
     #[test]

@@ -174,7 +174,11 @@ mod tests {
         let (mut a, mut b, mut all) = (Moments::default(), Moments::default(), Moments::default());
         for i in 0..10 {
             let (x, y) = (i as f64, (i * i) as f64 % 7.0);
-            if i < 4 { a.add(x, y) } else { b.add(x, y) }
+            if i < 4 {
+                a.add(x, y)
+            } else {
+                b.add(x, y)
+            }
             all.add(x, y);
         }
         a.merge(&b);

@@ -56,6 +56,8 @@ pub enum RowKind {
     Imitation,
     /// A shared policy trained in one plane.
     Learned(MethodKind),
+    /// The same, its roll command corrected by the separation rule at flight time.
+    LearnedRule(MethodKind),
 }
 
 impl RowKind {
@@ -66,6 +68,7 @@ impl RowKind {
             RowKind::BlindRule(m) => format!("blind+rule-{}", m.name()),
             RowKind::Imitation => "imitation".into(),
             RowKind::Learned(m) => format!("learned-{}", m.name()),
+            RowKind::LearnedRule(m) => format!("learned+rule-{}", m.name()),
         }
     }
 
@@ -76,6 +79,7 @@ impl RowKind {
             RowKind::BlindRule(m) => format!("blind + separation rule ({})", m.paper_name()),
             RowKind::Imitation => "Imitation".into(),
             RowKind::Learned(m) => format!("learned flock ({})", m.paper_name()),
+            RowKind::LearnedRule(m) => format!("learned flock + separation rule ({})", m.paper_name()),
         }
     }
 
@@ -224,7 +228,10 @@ fn train(
     }
     let policy = trainer.policy()?;
     policy.save(&dir.join("policy.safetensors"))?;
-    trainer.curve().write_csv(&dir.join("curve.csv"), job.method, job.seed).map_err(|e| io_err("cannot write", &dir, e))?;
+    trainer
+        .curve()
+        .write_csv(&dir.join("curve.csv"), job.method, job.seed)
+        .map_err(|e| io_err("cannot write", &dir, e))?;
     let record = want(trainer.method().metrics().updates, trainer.elapsed_seconds());
     let json = serde_json::to_string_pretty(&record).expect("a record serialises") + "\n";
     std::fs::write(&result, json).map_err(|e| io_err("cannot write", &result, e))?;
@@ -237,6 +244,7 @@ pub fn rows(methods: &[MethodKind]) -> Vec<RowKind> {
     rows.extend(methods.iter().map(|&m| RowKind::Blind(m)));
     rows.extend(methods.iter().map(|&m| RowKind::BlindRule(m)));
     rows.extend(methods.iter().map(|&m| RowKind::Learned(m)));
+    rows.extend(methods.iter().map(|&m| RowKind::LearnedRule(m)));
     rows
 }
 
@@ -260,6 +268,7 @@ fn policy_of(
         RowKind::Blind(m) => PolicyKind::blind(find(m, false), m.name(), sim, false).map_err(bad)?,
         RowKind::BlindRule(m) => PolicyKind::blind(find(m, false), m.name(), sim, true).map_err(bad)?,
         RowKind::Learned(m) => PolicyKind::from_file(find(m, true), m.name(), sim).map_err(bad)?,
+        RowKind::LearnedRule(m) => PolicyKind::ruled(find(m, true), m.name(), sim).map_err(bad)?,
     })
 }
 
@@ -373,7 +382,9 @@ pub fn run(
         let r = FlockEvalRecord { row: row.name(), seed, eval };
         let json = serde_json::to_string_pretty(&r).expect("a record serialises") + "\n";
         let tmp = path.with_extension("json.tmp");
-        std::fs::write(&tmp, json).and_then(|_| std::fs::rename(&tmp, &path)).map_err(|e| io_err("cannot write", &path, e))?;
+        std::fs::write(&tmp, json)
+            .and_then(|_| std::fs::rename(&tmp, &path))
+            .map_err(|e| io_err("cannot write", &path, e))?;
         Ok(r)
     })?;
     let summary = summarise(&opts.followers, &rows(&opts.methods), &records);
@@ -390,7 +401,7 @@ pub fn trained_policy(dir: &Path, row: RowKind, seed: u64, sim: &SimConfig) -> R
     let trained = match row {
         RowKind::Imitation => vec![],
         RowKind::Blind(m) | RowKind::BlindRule(m) => vec![load(job(m, false))?],
-        RowKind::Learned(m) => vec![load(job(m, true))?],
+        RowKind::Learned(m) | RowKind::LearnedRule(m) => vec![load(job(m, true))?],
     };
     policy_of(row, seed, &one_plane(sim), &trained)
 }

@@ -210,7 +210,11 @@ pub fn build(
         return Err(BuildError::TooFewInputs(inputs));
     }
     if cfg.actor_delta_threshold != 0.0 && kind != MethodKind::CacerDp {
-        return Err(BuildError::NotForThisMethod { key: "actor_delta_threshold", applies_to: "cacer-dp", method: kind });
+        return Err(BuildError::NotForThisMethod {
+            key: "actor_delta_threshold",
+            applies_to: "cacer-dp",
+            method: kind,
+        });
     }
     let rngs = crate::methods::Rngs::new(seed);
     Ok(match kind {

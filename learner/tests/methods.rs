@@ -138,7 +138,11 @@ fn cacer_dp_actor_learns_only_from_tuples_above_the_threshold() {
         let mut t = Trainer::new(SimConfig::default(), cfg, opts(MethodKind::CacerDp, 6, 1)).unwrap();
         let (actor0, critic0) = (t.method().actor().params().to_vec(), t.method().critic().params().to_vec());
         t.run(&mut |_| {});
-        (actor0 != t.method().actor().params(), critic0 != t.method().critic().params(), t.method().actor().params().to_vec())
+        (
+            actor0 != t.method().actor().params(),
+            critic0 != t.method().critic().params(),
+            t.method().actor().params().to_vec(),
+        )
     };
     let (never, spec, some) = (run(100.0), run(0.0), run(1.0));
     assert_eq!((never.0, never.1), (false, true));
