@@ -93,6 +93,38 @@ fn pythons_mcap_reader_finds_every_channel_and_one_state_per_uav_per_step() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// In one plane (SPEC-FLOCK.md) a recording carries each follower's nearest distance and
+/// marks every loss of separation, in messages the `mcap` package decodes against their
+/// schemas.
+#[test]
+fn a_one_plane_recording_carries_the_nearest_distance_and_marks_losses_of_separation() {
+    let dir = fresh_dir("mcap-plane");
+    std::fs::write(dir.join("plane.toml"), "[flock]\nsame_altitude = true\n").unwrap();
+    // Six followers circling at 30 deg of roll (17.7 m radius) from starts 15 m apart or
+    // more: they come closer than d_safe.
+    run_ok(
+        Command::new(support::flock())
+            .args(["rollout", "--policy", "hold", "--hold-roll-deg", "30", "--followers", "6", "--episodes", "2"])
+            .args(["--family", "test", "--config", "plane.toml", "--out", "r.csv", "--record", "r.mcap"])
+            .current_dir(&dir),
+    );
+    let out = run_ok(Command::new(python()).arg(script("read_mcap.py")).arg(dir.join("r.mcap")));
+    let r: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(r["bad"], serde_json::json!([]), "{r}");
+    let ch = &r["channels"];
+    assert_eq!(ch["/flock/separation"]["schema"], "flock.Separation", "{ch}");
+    let fields = ch["/follower/3/station"]["schema_fields"].as_array().unwrap();
+    for f in ["nearest_m", "loss_of_separation"] {
+        assert!(fields.iter().any(|x| x == f), "{f}: {fields:?}");
+    }
+    assert_eq!(r["counts"]["/flock/separation"], 240, "{r}");
+    let flagged = r["loss_of_separation"].as_object().unwrap();
+    let periods = flagged.get("/flock/separation").and_then(|v| v.as_u64()).unwrap_or(0);
+    let stations: u64 = flagged.iter().filter(|(t, _)| t.ends_with("/station")).map(|(_, n)| n.as_u64().unwrap()).sum();
+    assert!(periods > 0 && periods <= 240 && stations > 0 && stations <= 6 * 240, "{flagged:?}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[test]
 fn a_numpy_forward_pass_from_the_documented_layout_gives_flocks_actions() {
     let dir = fresh_dir("policy");

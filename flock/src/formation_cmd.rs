@@ -337,7 +337,7 @@ fn read_log(path: &Path, id: u32) -> Result<Vec<Row>> {
                 phi_rad: rad("phi_deg")?,
                 setpoint_rad: rad("roll_setpoint_deg")?,
                 airspeed_m_s: num("ground_speed_m_s")?,
-                station: Some(Station { z, rho_m: num("rho_m")?, g: num("g")? }),
+                station: Some(Station { z, rho_m: num("rho_m")?, g: num("g")?, nearest_m: None }),
             },
         });
     }
@@ -354,9 +354,9 @@ fn report(cfg: &SimConfig, a: &FormationArgs, out: &Path) -> Result<serde_json::
     let mut frames: BTreeMap<u32, (Phase, Frame)> = BTreeMap::new();
     for id in 1..=a.followers {
         for r in read_log(&out.join(format!("follower-{id}.csv")), id)? {
-            let (_, f) = frames
-                .entry(r.step)
-                .or_insert_with(|| (r.phase, Frame { episode: 0, step: r.step, uavs: vec![r.leader] }));
+            let (_, f) = frames.entry(r.step).or_insert_with(|| {
+                (r.phase, Frame { episode: 0, step: r.step, uavs: vec![r.leader], separation: None })
+            });
             f.uavs.push(r.follower);
         }
     }

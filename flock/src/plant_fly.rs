@@ -107,9 +107,14 @@ pub fn fly(
         let zs: Vec<_> = uavs[1..].iter().map(|u| mdp::observe(&uavs[0], r_l, u)).collect();
         let mut setpoints = vec![r_l];
         setpoints.extend(policies.iter_mut().zip(&zs).map(|(p, z)| p.command(z).setpoint));
-        let mut frame = Frame { episode: 0, step, uavs: Vec::new() };
+        let mut frame = Frame { episode: 0, step, uavs: Vec::new(), separation: None };
         for (id, u) in uavs.iter().enumerate() {
-            let station = (id > 0).then(|| Station { z: zs[id - 1], rho_m: mdp::distance(&zs[id - 1]), g: f64::NAN });
+            let station = (id > 0).then(|| Station {
+                z: zs[id - 1],
+                rho_m: mdp::distance(&zs[id - 1]),
+                g: f64::NAN,
+                nearest_m: None,
+            });
             let (x_m, y_m, psi_rad, phi_rad) = (u.x, u.y, u.psi, u.phi);
             let setpoint_rad = setpoints[id];
             frame.uavs.push(UavFrame {

@@ -8,8 +8,9 @@
 //! | --- | --- | --- |
 //! | `/uav/<id>/state` | `flock.UavState` | position, heading, roll, roll setpoint, airspeed |
 //! | `/leader/broadcast` | `flock.LeaderBroadcast` | what the leader broadcasts: its state and setpoint |
-//! | `/follower/<id>/station` | `flock.Station` | reward g (Eq. 5), rho, z1, z2, z3 |
-//! | `/scene` | `foxglove.SceneUpdate` | aircraft (arrows), their trails, the 40-65 m ring round the leader |
+//! | `/follower/<id>/station` | `flock.Station` | reward g (Eq. 5), rho, z1, z2, z3; in one plane the nearest other UAV and whether it is a loss of separation |
+//! | `/flock/separation` | `flock.Separation` | in one plane: the smallest pair distance over the RK4 substeps of the period flown, whether it was a loss of separation, collisions so far |
+//! | `/scene` | `foxglove.SceneUpdate` | aircraft (arrows), their trails, the 40-65 m ring round the leader; in one plane a red d_safe ring round every follower in a loss of separation |
 //! | `/tf` | `foxglove.FrameTransform` | `world` -> `uav<id>`, one per UAV per step |
 //! | `/poses` | `foxglove.PosesInFrame` | every UAV's pose in `world` |
 //! | `/learner/metrics` (and others) | `flock.Metrics` | named numbers (updates, losses, buffer sizes, ...) |
@@ -40,6 +41,17 @@ pub struct Station {
     pub rho_m: f64,
     /// The step's reward (Eq. 5), from the state reached at the end of the period.
     pub g: f64,
+    /// In one plane (SPEC-FLOCK.md): the distance to the nearest other UAV, leader included (m).
+    pub nearest_m: Option<f64>,
+}
+
+/// In one plane: the separation over the RK4 substeps of the period flown after a frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PeriodSeparation {
+    /// The smallest pair distance over the period's substeps (m).
+    pub min_pair_m: f64,
+    /// (pair, substep) collisions since the episode started.
+    pub collisions: u64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -61,6 +73,8 @@ pub struct Frame {
     pub episode: u64,
     pub step: u32,
     pub uavs: Vec<UavFrame>,
+    /// In one plane, once the step is flown.
+    pub separation: Option<PeriodSeparation>,
 }
 
 /// What a recording needs of the run's configuration.
@@ -71,6 +85,8 @@ pub struct RecordConfig {
     /// The station-keeping band (the ring round the leader in the scene).
     pub d1_m: f64,
     pub d2_m: f64,
+    /// In one plane: d_safe (m), closer than which is a loss of separation.
+    pub d_safe_m: Option<f64>,
 }
 
 /// What a finished recording holds.
@@ -98,9 +114,12 @@ pub struct Recorder {
     frames: u64,
     trails: Vec<VecDeque<(f64, f64)>>,
     band_m: (f64, f64),
+    d_safe_m: Option<f64>,
 }
 
-fn flock_schema(name: &str) -> Value {
+/// The JSON schema of one of flock's own messages; `one_plane` adds the separation fields
+/// of `flock.Station` (a recording of SPEC-FLOCK.md's model writes them in every message).
+fn flock_schema(name: &str, one_plane: bool) -> Value {
     let n = json!({ "type": "number" });
     let i = json!({ "type": "integer" });
     let props = match name {
@@ -110,8 +129,15 @@ fn flock_schema(name: &str) -> Value {
             "x_m": n, "y_m": n, "psi_deg": n, "phi_deg": n, "roll_setpoint_deg": n }),
         "flock.Station" => json!({ "episode": i, "step": i, "follower": i, "g": n, "rho_m": n,
             "z1_m": n, "z2_m": n, "z3_deg": n, "in_band": { "type": "boolean" } }),
+        "flock.Separation" => json!({ "episode": i, "step": i, "min_pair_m": n,
+            "loss_of_separation": { "type": "boolean" }, "collisions": i }),
         _ => json!({}),
     };
+    let mut props = props;
+    if name == "flock.Station" && one_plane {
+        props["nearest_m"] = n.clone();
+        props["loss_of_separation"] = json!({ "type": "boolean" });
+    }
     let mut s = json!({ "title": name, "type": "object", "properties": props });
     if name == "flock.Metrics" {
         s["description"] = "Named numbers (a learner's or a process's counters and losses)".into();
@@ -139,6 +165,7 @@ impl Recorder {
             frames: 0,
             trails: Vec::new(),
             band_m: (cfg.d1_m, cfg.d2_m),
+            d_safe_m: cfg.d_safe_m,
         })
     }
 
@@ -157,7 +184,7 @@ impl Recorder {
                             foxglove::SCENE_UPDATE => foxglove::scene_update_schema(),
                             foxglove::FRAME_TRANSFORM => foxglove::frame_transform_schema(),
                             foxglove::POSES_IN_FRAME => foxglove::poses_in_frame_schema(),
-                            other => flock_schema(other),
+                            other => flock_schema(other, self.d_safe_m.is_some()),
                         };
                         let bytes = serde_json::to_vec(&body).map_err(|e| self.err(e))?;
                         let id = self.writer.add_schema(schema, "jsonschema", &bytes).map_err(|e| self.err(e))?;
@@ -206,8 +233,12 @@ impl Recorder {
             }
             if let Some(s) = &u.station {
                 let inside = (self.band_m.0..=self.band_m.1).contains(&s.rho_m);
-                let st = json!({ "episode": e, "step": t, "follower": u.id, "g": s.g, "rho_m": s.rho_m,
+                let mut st = json!({ "episode": e, "step": t, "follower": u.id, "g": s.g, "rho_m": s.rho_m,
                     "z1_m": s.z[0], "z2_m": s.z[1], "z3_deg": deg(s.z[2]), "in_band": inside });
+                if let Some(d) = s.nearest_m {
+                    st["nearest_m"] = json!(d);
+                    st["loss_of_separation"] = json!(self.d_safe_m.is_some_and(|safe| d < safe));
+                }
                 self.write(&format!("/follower/{}/station", u.id), "flock.Station", ns, &st)?;
             }
             let tf = json!({ "timestamp": foxglove::time(ns), "parent_frame_id": "world",
@@ -232,25 +263,36 @@ impl Recorder {
             let mut lines = vec![foxglove::line(foxglove::LineKind::Strip, &pts, 0.8, foxglove::colour(c, 0.7))];
             if u.id == 0 {
                 for r in [self.band_m.0, self.band_m.1] {
-                    let ring: Vec<(f64, f64)> = (0..72)
-                        .map(|k| {
-                            let a = k as f64 * std::f64::consts::TAU / 72.0;
-                            (u.x_m + r * a.cos(), u.y_m + r * a.sin())
-                        })
-                        .collect();
                     lines.push(foxglove::line(
                         foxglove::LineKind::Loop,
-                        &ring,
+                        &circle(u.x_m, u.y_m, r),
                         0.5,
                         foxglove::colour([0.0, 0.62, 0.45], 0.8),
                     ));
                 }
+            }
+            // A loss of separation: a red ring of radius d_safe round the follower.
+            if let (Some(d), Some(safe)) = (u.station.and_then(|s| s.nearest_m), self.d_safe_m)
+                && d < safe
+            {
+                lines.push(foxglove::line(
+                    foxglove::LineKind::Loop,
+                    &circle(u.x_m, u.y_m, safe),
+                    0.6,
+                    foxglove::colour([0.84, 0.15, 0.16], 1.0),
+                ));
             }
             let arrow = foxglove::arrow(u.x_m, u.y_m, u.psi_rad, 12.0, foxglove::colour(c, 1.0));
             let label = foxglove::text(u.x_m, u.y_m, &name, foxglove::colour(c, 1.0));
             entities.push(foxglove::entity(ns, &format!("uav{}", u.id), vec![arrow], lines, vec![label]));
         }
         self.write("/scene", foxglove::SCENE_UPDATE, ns, &json!({ "deletions": [], "entities": entities }))?;
+        if let Some(s) = &f.separation {
+            let m = json!({ "episode": e, "step": t, "min_pair_m": s.min_pair_m,
+                "loss_of_separation": self.d_safe_m.is_some_and(|safe| s.min_pair_m < safe),
+                "collisions": s.collisions });
+            self.write("/flock/separation", "flock.Separation", ns, &m)?;
+        }
         let p = json!({ "timestamp": foxglove::time(ns), "frame_id": "world", "poses": poses });
         self.write("/poses", foxglove::POSES_IN_FRAME, ns, &p)
     }
@@ -270,6 +312,16 @@ impl Recorder {
     }
 }
 
+/// 72 points round (x, y) at radius r.
+fn circle(x: f64, y: f64, r: f64) -> Vec<(f64, f64)> {
+    (0..72)
+        .map(|k| {
+            let a = k as f64 * std::f64::consts::TAU / 72.0;
+            (x + r * a.cos(), y + r * a.sin())
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -284,10 +336,15 @@ mod tests {
                 phi_rad: 0.0,
                 setpoint_rad: 0.2,
                 airspeed_m_s: 10.0,
-                station: (id > 0).then_some(Station { z: [50.0, 0.0, 0.1, 0.0, 0.0, 0.0], rho_m: 50.0, g: -1.0 }),
+                station: (id > 0).then_some(Station {
+                    z: [50.0, 0.0, 0.1, 0.0, 0.0, 0.0],
+                    rho_m: 50.0,
+                    g: -1.0,
+                    nearest_m: None,
+                }),
             })
             .collect();
-        Frame { episode: 0, step, uavs }
+        Frame { episode: 0, step, uavs, separation: None }
     }
 
     #[test]
@@ -295,7 +352,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("recording-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("r.mcap");
-        let cfg = RecordConfig { control_period_s: 1.0, d1_m: 40.0, d2_m: 65.0 };
+        let cfg = RecordConfig { control_period_s: 1.0, d1_m: 40.0, d2_m: 65.0, d_safe_m: None };
         let mut rec = Recorder::create(&path, cfg).unwrap();
         for step in 0..10 {
             rec.frame(&frame(step, 3)).unwrap();
@@ -315,7 +372,7 @@ mod tests {
 
     #[test]
     fn an_unwritable_path_is_a_clear_error() {
-        let cfg = RecordConfig { control_period_s: 1.0, d1_m: 40.0, d2_m: 65.0 };
+        let cfg = RecordConfig { control_period_s: 1.0, d1_m: 40.0, d2_m: 65.0, d_safe_m: None };
         let e = Recorder::create(Path::new("/nonexistent-dir/x.mcap"), cfg).err().unwrap().to_string();
         assert!(e.contains("/nonexistent-dir/x.mcap"), "{e}");
     }

@@ -475,7 +475,10 @@ impl SimConfig {
             return Err(ConfigError::OutOfRange {
                 key: "flock.d_col_m",
                 value: f.d_col_m.to_string(),
-                allowed: format!("must be < flock.d_safe_m = {} (a collision is the worst loss of separation)", f.d_safe_m),
+                allowed: format!(
+                    "must be < flock.d_safe_m = {} (a collision is the worst loss of separation)",
+                    f.d_safe_m
+                ),
             });
         }
         check("flock.r_sense_m", f.r_sense_m, Range::above(0.0))?;

@@ -574,7 +574,10 @@ mod tests {
         }
         // Off, the start is SPEC.md's, bit for bit (the first follower's draw is the same
         // whenever it was apart already).
-        let (on, off) = (World::new(&cfg, 1, EpisodeId::test(3), Start::Random), World::new(&SimConfig::default(), 1, EpisodeId::test(3), Start::Random));
+        let (on, off) = (
+            World::new(&cfg, 1, EpisodeId::test(3), Start::Random),
+            World::new(&SimConfig::default(), 1, EpisodeId::test(3), Start::Random),
+        );
         if ((off.follower(0).x).powi(2) + (off.follower(0).y).powi(2)).sqrt() >= 15.0 {
             assert_eq!(on.follower(0), off.follower(0));
         }

@@ -2,7 +2,7 @@
 
 Prints one JSON object: every channel with its schema name and encodings, the number of
 messages per topic, and whether every message decoded as JSON with the fields its schema
-names. Usage: python3 read_mcap.py FILE
+names, and how many messages per topic mark a loss of separation. Usage: python3 read_mcap.py FILE
 """
 import json
 import sys
@@ -24,6 +24,7 @@ def main(path):
                 "schema_fields": sorted(json.loads(schema.data)["properties"].keys()),
             }
         counts = {}
+        flagged = {}  # messages that mark a loss of separation, per topic
         bad = []
         last_time = {}
         for schema, channel, message in reader.iter_messages():
@@ -36,8 +37,10 @@ def main(path):
                 bad.append({"topic": channel.topic, "time went back": message.log_time})
             last_time[channel.topic] = message.log_time
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if doc.get("loss_of_separation") is True:
+                flagged[channel.topic] = flagged.get(channel.topic, 0) + 1
         compression = sorted({c.compression for c in summary.chunk_indexes})
-    print(json.dumps({"channels": channels, "counts": counts, "bad": bad[:5], "compression": compression}))
+    print(json.dumps({"channels": channels, "counts": counts, "bad": bad[:5], "loss_of_separation": flagged, "compression": compression}))
 
 
 if __name__ == "__main__":

@@ -1,11 +1,16 @@
 //! A control step of the world as a recording frame (`recording::Frame`): what `flock
 //! rollout`, `flock train`'s flight and the simulator process record.
 
-use recording::{Frame, RecordConfig, Station, UavFrame};
+use recording::{Frame, PeriodSeparation, RecordConfig, Station, UavFrame};
 use simulator::{World, mdp};
 
 pub fn record_config(cfg: &simulator::SimConfig) -> RecordConfig {
-    RecordConfig { control_period_s: cfg.uav.control_period_s, d1_m: cfg.mdp.d1_m, d2_m: cfg.mdp.d2_m }
+    RecordConfig {
+        control_period_s: cfg.uav.control_period_s,
+        d1_m: cfg.mdp.d1_m,
+        d2_m: cfg.mdp.d2_m,
+        d_safe_m: cfg.flock.same_altitude.then_some(cfg.flock.d_safe_m),
+    }
 }
 
 /// The world before it flies step `world.step_index()`, with this step's setpoints (index
@@ -16,7 +21,8 @@ pub fn capture(world: &World, episode: u64, setpoints: &[f64]) -> Frame {
             let s = world.uav(id);
             let station = (id > 0).then(|| {
                 let z = world.observe(id - 1);
-                Station { z, rho_m: mdp::distance(&z), g: f64::NAN }
+                let nearest_m = world.same_altitude().then(|| world.nearest_distance(id - 1));
+                Station { z, rho_m: mdp::distance(&z), g: f64::NAN, nearest_m }
             });
             UavFrame {
                 id: id as u32,
@@ -30,16 +36,22 @@ pub fn capture(world: &World, episode: u64, setpoints: &[f64]) -> Frame {
             }
         })
         .collect();
-    Frame { episode, step: world.step_index(), uavs }
+    Frame { episode, step: world.step_index(), uavs, separation: None }
 }
 
-/// After the step: each follower's reward (Eq. 5) and the airspeed drawn for the period.
+/// After the step: each follower's reward (Eq. 5), the airspeed drawn for the period and,
+/// in one plane, the separation over its substeps.
 pub fn complete(frame: &mut Frame, world: &World) {
     for u in &mut frame.uavs {
         u.airspeed_m_s = world.held(u.id as usize).airspeed;
         if let Some(s) = &mut u.station {
             s.g = world.reward(u.id as usize - 1);
         }
+    }
+    if world.same_altitude()
+        && let (Some(min_pair_m), Some(stats)) = (world.period_min_separation(), world.separation_stats())
+    {
+        frame.separation = Some(PeriodSeparation { min_pair_m, collisions: stats.collisions });
     }
 }
 
