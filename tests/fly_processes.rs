@@ -66,6 +66,56 @@ fn a_trained_policy_file_flies_over_processes() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// In one plane (SPEC-FLOCK.md) every follower process builds its neighbour slots from the
+/// simulator's slice of states: the flight over processes is the in-process one, to the
+/// bit, separation measures included.
+#[test]
+fn a_flock_in_one_plane_flies_over_processes_as_in_process() {
+    let dir = std::env::temp_dir().join(format!("flock-fly-plane-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let plane = dir.join("plane.toml");
+    std::fs::write(&plane, "[flock]\nsame_altitude = true\n").unwrap();
+    let out = Command::new(support::flock())
+        .args(["train", "--in-process", "--method", "ddpg", "--episodes", "4", "--out"])
+        .arg(dir.join("run"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let file = dir.join("run/policy.safetensors");
+    // The separation rule reads the neighbour slots: what the processes build is flown.
+    let policy = format!("blind+rule:{}", file.display());
+    let args = ["--policy", &policy, "--followers", "5", "--episodes", "2", "--config", plane.to_str().unwrap()];
+    let report = fly_json(&args);
+    assert_eq!(report["missed"], serde_json::json!([0, 0, 0, 0, 0, 0]));
+    let mut sim = SimConfig::default();
+    sim.flock.same_altitude = true;
+    let kind = PolicyKind::parse_or_load(&policy, &sim).unwrap();
+    let inproc = learner::eval::evaluate_flock(&sim, 2, 0, 5, &kind);
+    let p = &report["one_plane"];
+    assert_eq!(p["collisions"].as_u64().unwrap(), inproc.collisions, "{p}");
+    assert_eq!(p["episodes_with_collision"].as_u64().unwrap(), inproc.episodes_with_collision);
+    assert_eq!(p["los"].as_f64().unwrap(), inproc.los, "{p}");
+    assert_eq!(p["in_band"].as_f64().unwrap(), inproc.in_band, "{p}");
+    let mins: Vec<f64> = p["episode_min_separation"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    assert_eq!(mins, inproc.episode_min_separation);
+    assert!((report["g_ave"].as_f64().unwrap() - inproc.g_ave).abs() < 1e-9, "{report} {}", inproc.g_ave);
+    assert!(inproc.los > 0.0, "five followers meet: the measures are not all zero");
+    // The summary a user reads says it too.
+    let out =
+        flock(&["fly", "--no-record", "--policy", &policy, "--followers", "2", "--config", plane.to_str().unwrap()]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success() && text.contains("one plane") && text.contains("LoS"), "{text}");
+    // Learning over processes in one plane is refused before anything starts.
+    let refused = dir.join("refused");
+    let out =
+        flock(&["train", "--episodes", "2", "--config", plane.to_str().unwrap(), "--out", refused.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--in-process"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[test]
 fn bad_input_starts_no_process() {
     let out = flock(&["fly", "--policy", "no-such-policy"]);

@@ -149,7 +149,6 @@ impl Drop for Flock {
 pub fn run(a: FlyArgs) -> Result<()> {
     let cfg = crate::cli::load_config(a.config.as_ref())?.sim();
     // Check everything before starting anything.
-    cfg.require_altitudes_apart("`flock fly`")?;
     let policy = PolicyKind::parse_or_load(&a.policy, &cfg)?;
     let _: leader::MissionKind = a.leader.parse()?;
     if let Some(k) = a.realtime {
@@ -221,5 +220,19 @@ pub fn run(a: FlyArgs) -> Result<()> {
     println!("G_Ave       {:.3}", report.g_ave);
     println!("steps       {}", report.steps);
     println!("missed      {} command(s) per UAV (leader first)", serde_json::to_string(&report.missed)?);
+    if let Some(p) = &report.one_plane {
+        let f = &cfg.flock;
+        let mins = &p.episode_min_separation;
+        let worst = mins.iter().copied().fold(f64::INFINITY, f64::min);
+        let mean = mins.iter().sum::<f64>() / mins.len().max(1) as f64;
+        println!("one plane   (SPEC-FLOCK.md; collisions and LoS checked at every RK4 substep)");
+        println!("in band     {:.1} % of follower-steps", 100.0 * p.in_band);
+        println!(
+            "collisions  {} (pair-substeps < {} m) in {} of {} episodes",
+            p.collisions, f.d_col_m, p.episodes_with_collision, a.episodes
+        );
+        println!("LoS         {:.2} % of follower-substeps (nearest UAV < {} m)", 100.0 * p.los, f.d_safe_m);
+        println!("min sep     {worst:.2} m worst episode, {mean:.2} m mean");
+    }
     Ok(())
 }

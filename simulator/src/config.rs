@@ -239,9 +239,10 @@ pub enum ConfigError {
     #[error("{key} = {value} is out of range: {allowed}")]
     OutOfRange { key: &'static str, value: String, allowed: String },
     #[error(
-        "flock.same_altitude = true: {what} does not fly followers in one plane yet (their \
-         messages carry SPEC.md's 6 observation values); one plane runs in one process: \
-         `flock train --in-process`, `flock eval`, `flock rollout`, `flock experiment flock`"
+        "flock.same_altitude = true: {what} does not fly followers in one plane yet (a \
+         transition message carries SPEC.md's 6 observation values, a plant no neighbours); \
+         one plane flies in `flock fly` (over processes), `flock train --in-process`, \
+         `flock eval`, `flock rollout` and `flock experiment flock`"
     )]
     OnePlaneInProcessOnly { what: String },
 }

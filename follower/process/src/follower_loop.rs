@@ -88,6 +88,10 @@ pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<FollowerReport
         Mode::Train { deterministic } => Brain::Learn(Box::new(Learning::connect(&bus, cfg, o, *deterministic)?)),
     };
     let mut own: Option<messages::UavState> = None;
+    // In one plane (SPEC-FLOCK.md) the policy sees its neighbours: every UAV's state of the
+    // step, from the same slice as its own.
+    let plane = cfg.flock.same_altitude.then(|| OnePlane::new(cfg));
+    let mut everyone: Vec<messages::UavState> = Vec::new();
     let mut report = FollowerReport { follower: o.id, ..Default::default() };
     let mut last_heard = std::time::Instant::now();
     loop {
@@ -124,6 +128,10 @@ pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<FollowerReport
                 if let Some(s) = sample.payload().iter().find(|s| s.uav == o.id) {
                     check_protocol(&s.tick)?;
                     own = Some(*s);
+                    if plane.is_some() {
+                        everyone.clear();
+                        everyone.extend_from_slice(sample.payload());
+                    }
                 }
             }
             // A follower that (re)joins mid-run can see a broadcast whose state went out
@@ -141,7 +149,11 @@ pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<FollowerReport
                     if b.tick.flags & flags::EPISODE_START != 0 || policy.is_none() {
                         *policy = Some(kind.build(cfg, ep, o.id));
                     }
-                    policy.as_mut().expect("built above").command(&z)
+                    let policy = policy.as_mut().expect("built above");
+                    match &plane {
+                        None => policy.command(&z),
+                        Some(p) => policy.command(&p.observation(&z, &everyone, o.id)?),
+                    }
                 }
                 Brain::Learn(l) => {
                     if l.step(&b.tick, ep, &z)? {
@@ -164,6 +176,46 @@ pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<FollowerReport
             )?;
             report.steps += 1;
         }
+    }
+}
+
+/// SPEC-FLOCK.md's observation over processes: z, then the neighbour slots built from
+/// every UAV's state in the simulator's slice, as `World::observe_into` builds them.
+struct OnePlane {
+    params: simulator::flock::FlockParams,
+    inputs: usize,
+}
+
+impl OnePlane {
+    fn new(cfg: &SimConfig) -> Self {
+        OnePlane { params: simulator::flock::FlockParams::new(&cfg.flock), inputs: cfg.inputs() }
+    }
+
+    fn observation(&self, z: &Observation, slice: &[messages::UavState], me: u32) -> Result<Vec<f64>, BusError> {
+        // The slots index UAVs by id (0 = the leader): the slice must hold every one.
+        let n = slice.len();
+        let (mut x, mut y, mut psi, mut phi) = (vec![f64::NAN; n], vec![f64::NAN; n], vec![0.0; n], vec![0.0; n]);
+        for s in slice {
+            let i = s.uav as usize;
+            if i >= n {
+                return Err(BusError::Iceoryx {
+                    context: "states".into(),
+                    message: format!("UAV id {i} in a slice of {n} states"),
+                });
+            }
+            (x[i], y[i], psi[i], phi[i]) = (s.x, s.y, s.psi, s.phi);
+        }
+        if x.iter().any(|v| v.is_nan()) || me as usize >= n {
+            return Err(BusError::Iceoryx {
+                context: "states".into(),
+                message: format!("the slice of {n} states misses a UAV (follower {me} needs all of them in one plane)"),
+            });
+        }
+        let mut out = vec![0.0; self.inputs];
+        out[..6].copy_from_slice(z);
+        let u = simulator::flock::Uavs { x: &x, y: &y, psi: &psi, phi: &phi };
+        simulator::flock::neighbour_slots(u, me as usize, &self.params, &mut out[6..]);
+        Ok(out)
     }
 }
 

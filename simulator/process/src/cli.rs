@@ -116,9 +116,7 @@ pub enum StartArg {
 /// Runs the process with its parsed arguments: the binary's `main` and `flock simulator` both call this.
 pub fn main(a: Args) -> ExitCode {
     let cfg = match &a.run.config {
-        Some(p) => match SimConfig::from_run_file(p)
-            .and_then(|c| c.require_altitudes_apart("a simulator process").map(|()| c))
-        {
+        Some(p) => match SimConfig::from_run_file(p) {
             Ok(c) => c,
             Err(e) => {
                 eprintln!("simulator: error: {:#}", anyhow::Error::from(e));

@@ -8,4 +8,4 @@ pub mod record;
 pub mod sim_loop;
 
 pub use bridge::{PhaseFlags, episode_of, kinematic, leader_kinematic, tick_of};
-pub use sim_loop::{ProcessError, SimProcessOptions, SimReport, run};
+pub use sim_loop::{OnePlaneReport, ProcessError, SimProcessOptions, SimReport, run};

@@ -45,6 +45,24 @@ pub struct SimReport {
     pub missed: Vec<u64>,
     /// Control steps flown.
     pub steps: u64,
+    /// In one plane (SPEC-FLOCK.md): the measures of a flock.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub one_plane: Option<OnePlaneReport>,
+}
+
+/// SPEC-FLOCK.md's measures of a flight in one plane, over every episode flown.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct OnePlaneReport {
+    /// Fraction of follower-steps that end with 40 m <= rho <= 65 m.
+    pub in_band: f64,
+    /// (pair, substep) closer than d_col.
+    pub collisions: u64,
+    /// Episodes with a collision.
+    pub episodes_with_collision: u64,
+    /// Fraction of follower-substeps whose nearest other UAV is closer than d_safe.
+    pub los: f64,
+    /// The smallest pair distance of each episode (m).
+    pub episode_min_separation: Vec<f64>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -180,7 +198,10 @@ pub fn run(cfg: &SimConfig, o: &SimProcessOptions) -> Result<SimReport, ProcessE
     handshake(&ports, n, o.start_timeout)?;
     eprintln!("simulator: run {}: the leader and {} follower(s) connected", o.run_id, o.followers);
 
-    let mut report = SimReport { episode_means: Vec::new(), g_ave: 0.0, missed: vec![0; n], steps: 0 };
+    let mut report = SimReport { episode_means: Vec::new(), g_ave: 0.0, missed: vec![0; n], steps: 0, one_plane: None };
+    let plane = cfg.flock.same_altitude;
+    let (mut inside, mut follower_steps, mut los, mut substeps) = (0u64, 0u64, 0u64, 0u64);
+    let mut one_plane = OnePlaneReport::default();
     let mut setpoints = vec![0.0; n];
     let mut present = vec![true; n];
     let mut last_tick = tick_of(o.episode(0), 0, 0);
@@ -230,9 +251,15 @@ pub fn run(cfg: &SimConfig, o: &SimProcessOptions) -> Result<SimReport, ProcessE
                     }
                 }
             }
+            // G_Ave is of SPEC.md's g in every model (in one plane, without the separation term).
             for (f, s) in sums.iter_mut().enumerate() {
-                *s += world.reward(f);
+                *s += world.station_reward(f);
+                if plane {
+                    let rho = simulator::mdp::distance(&world.observe(f));
+                    inside += (rho >= cfg.mdp.d1_m && rho <= cfg.mdp.d2_m) as u64;
+                }
             }
+            follower_steps += o.followers as u64;
             report.steps += 1;
         }
         // The state after the last step: nothing to fly, but followers that learn send the
@@ -245,6 +272,17 @@ pub fn run(cfg: &SimConfig, o: &SimProcessOptions) -> Result<SimReport, ProcessE
         }
         last_tick = end;
         report.episode_means.push(sums.iter().map(|s| s / world.episode_steps() as f64).collect());
+        if let Some(s) = world.separation_stats().filter(|_| plane) {
+            one_plane.collisions += s.collisions;
+            one_plane.episodes_with_collision += (s.collisions > 0) as u64;
+            (los, substeps) = (los + s.los_follower_substeps, substeps + s.follower_substeps);
+            one_plane.episode_min_separation.push(s.min_separation);
+        }
+    }
+    if plane {
+        one_plane.in_band = inside as f64 / follower_steps.max(1) as f64;
+        one_plane.los = los as f64 / substeps.max(1) as f64;
+        report.one_plane = Some(one_plane);
     }
     publish_shutdown(&ports, last_tick, n)?;
     if let Some(r) = recorder.as_mut()
