@@ -511,3 +511,85 @@ fn a_learner_killed_across_hosts_loses_no_transition() {
         assert!(f["transitions_resent"].as_u64().unwrap() > 0, "{f}");
     }
 }
+
+/// SPEC-FLOCK.md's flock in one plane with followers on both hosts: the simulator, the
+/// leader and followers 1-2 on one, followers 3-4 on the other (a `followers` side gateway
+/// carries every UAV's state and the broadcast to them, their commands back). Each follower
+/// builds its neighbour slots from the states it gets; the flight is the in-process one, to
+/// the bit.
+#[test]
+fn a_one_plane_flock_flies_with_followers_on_both_hosts() {
+    let _serial = one_at_a_time();
+    let Some(h) = hosts("p") else { return };
+    let (a, b) = (&h.addr[0], &h.addr[1]);
+    let r = TwoHostRun::new(&h, "plane");
+    let plane = r.dir.join("plane.toml");
+    std::fs::write(&plane, "[flock]\nsame_altitude = true\n").unwrap();
+    let out = Command::new(support::flock())
+        .args(["train", "--in-process", "--method", "ddpg", "--episodes", "4", "--out"])
+        .arg(r.dir.join("run"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let policy = format!("blind+rule:{}", r.dir.join("run/policy.safetensors").display());
+    let (plane_s, run) = (plane.to_str().unwrap().to_string(), r.run.clone());
+    let common = ["--run-id", &run, "--config", &plane_s];
+    let mut p = Procs(Vec::new());
+    // Host 0: the followers' gateway (it creates the run's services there), followers 3-4.
+    p.start(
+        "gateway A",
+        h.cmd(0, &support::flock())
+            .arg("gateway")
+            .args(["--run-id", &run, "--side", "followers", "--followers", "4"])
+            .args(["--listen", &format!("tcp/{a}:7447")]),
+    );
+    // Host 1: the simulator first, its gateway, the leader, followers 1-2.
+    p.start(
+        "simulator",
+        h.cmd(1, &support::flock())
+            .arg("simulator")
+            .args(common)
+            .args(["--followers", "4", "--episodes", "2", "--family", "test", "--start", "random"])
+            .args(["--start-timeout-ms", "60000"]),
+    );
+    p.start(
+        "gateway B",
+        h.cmd(1, &support::flock())
+            .arg("gateway")
+            .args(["--run-id", &run, "--side", "flock", "--connect", &format!("tcp/{a}:7447")])
+            .args(["--listen", &format!("tcp/{b}:7448")]),
+    );
+    p.start("leader", h.cmd(1, &support::flock()).arg("leader").args(common));
+    for k in 1..=4 {
+        let host = if k <= 2 { 1 } else { 0 };
+        p.start(
+            &format!("follower {k}"),
+            h.cmd(host, &support::flock()).arg("follower").args(common).args([
+                "--id",
+                &k.to_string(),
+                "--policy",
+                &policy,
+            ]),
+        );
+    }
+    let long = Duration::from_secs(120);
+    let sim = json(&p.finish("simulator", long));
+    for k in 1..=4 {
+        p.finish(&format!("follower {k}"), long);
+    }
+    p.finish("leader", long);
+    let _ = p.finish("gateway B", long);
+    let _ = p.finish("gateway A", long);
+
+    let mut cfg = simulator::SimConfig::default();
+    cfg.flock.same_altitude = true;
+    let kind = follower::PolicyKind::parse_or_load(&policy, &cfg).unwrap();
+    let inproc = learner::eval::evaluate_flock(&cfg, 2, 0, 4, &kind);
+    assert_eq!(sim["missed"], serde_json::json!([0, 0, 0, 0, 0]), "{sim}");
+    let o = &sim["one_plane"];
+    assert_eq!(o["collisions"].as_u64().unwrap(), inproc.collisions, "{o}");
+    assert_eq!(o["los"].as_f64().unwrap(), inproc.los, "{o}");
+    assert_eq!(o["in_band"].as_f64().unwrap(), inproc.in_band, "{o}");
+    let mins: Vec<f64> = o["episode_min_separation"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    assert_eq!(mins, inproc.episode_min_separation, "{o}");
+}

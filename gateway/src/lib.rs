@@ -44,8 +44,9 @@ pub enum Side {
     Flock,
     /// The learner runs here.
     Learner,
-    /// Followers flying vehicles run here; their leader on another host (whose gateway is a
-    /// `flock` side: the leader process creates its run's services there).
+    /// Followers run here (flying vehicles, or the simulator's UAVs), their leader on another
+    /// host (whose gateway is a `flock` side: the simulator or the leader process creates
+    /// the run's services there).
     Followers,
 }
 
@@ -135,7 +136,9 @@ impl Side {
         match self {
             Side::Flock => &[Topic::Weights, Topic::Metrics, Topic::Ack, Topic::Command],
             Side::Learner => &[Topic::State, Topic::Transition],
-            Side::Followers => &[Topic::Broadcast],
+            // The states too: a follower in one plane (SPEC-FLOCK.md) sees its neighbours,
+            // and a simulated follower on this host its own state.
+            Side::Followers => &[Topic::Broadcast, Topic::State],
         }
     }
 

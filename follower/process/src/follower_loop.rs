@@ -21,6 +21,10 @@ use std::time::{Duration, Instant};
 /// (about 8 MB; at 30 transitions per episode, 2,184 episodes without a learner).
 pub const DEFAULT_OUTBOX: usize = 65_536;
 
+/// How long a follower waits for its state of a step whose broadcast came first (across
+/// hosts); one that (re)joins mid-run misses one state and skips that step after this.
+pub const STATE_GRACE: Duration = Duration::from_millis(250);
+
 /// How long a follower, at the end of the run, waits for the learner to take what it holds.
 pub const FLUSH_LIMIT: Duration = Duration::from_secs(10);
 
@@ -78,6 +82,7 @@ pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<FollowerReport
     let states = bus.state_subscriber()?;
     let broadcasts = bus.broadcast_subscriber()?;
     let broadcast_ev = bus.listener(Topic::Broadcast)?;
+    let state_ev = bus.listener(Topic::State)?;
     let command = bus.command_publisher()?;
     let command_ev = bus.notifier(Topic::Command)?;
     let mut hello = Some(Hello::new(o.id));
@@ -122,9 +127,18 @@ pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<FollowerReport
                 return Ok(report);
             }
             // The simulator published this step's states before the leader read them, so
-            // our own state for the step is already in the buffer.
+            // our own state for the step is in the buffer, or (across hosts, where the
+            // broadcast can overtake it) on its way: wait a moment for it.
+            let grace = Instant::now() + STATE_GRACE;
             while own.is_none_or(|s| !s.tick.same_step(&b.tick)) {
-                let Some(sample) = states.receive().map_err(rx)? else { break };
+                let Some(sample) = states.receive().map_err(rx)? else {
+                    let left = grace.saturating_duration_since(Instant::now());
+                    if left.is_zero() {
+                        break;
+                    }
+                    wait(&state_ev, left)?;
+                    continue;
+                };
                 if let Some(s) = sample.payload().iter().find(|s| s.uav == o.id) {
                     check_protocol(&s.tick)?;
                     own = Some(*s);
