@@ -106,13 +106,6 @@ fn a_flock_in_one_plane_flies_over_processes_as_in_process() {
         flock(&["fly", "--no-record", "--policy", &policy, "--followers", "2", "--config", plane.to_str().unwrap()]);
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success() && text.contains("one plane") && text.contains("LoS"), "{text}");
-    // Learning over processes in one plane is refused before anything starts.
-    let refused = dir.join("refused");
-    let out =
-        flock(&["train", "--episodes", "2", "--config", plane.to_str().unwrap(), "--out", refused.to_str().unwrap()]);
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("--in-process"), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

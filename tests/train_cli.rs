@@ -338,10 +338,10 @@ fn one_plane_eval_reports_the_separation_and_refuses_what_it_cannot_fly() {
     assert_eq!(s["flock"]["followers"], 4);
     assert!(s["flock"]["min_separation_worst"].as_f64().unwrap() >= 0.0);
     assert!(s["flock"]["collisions"].is_u64() && s["flock"]["los"].is_number());
-    // The processes fly SPEC.md's 6 values only: a clear error before anything starts.
-    let out = flock(&["train", "--config", plane, "--episodes", "2", "--out", "procs"], &dir);
+    // The plants know nothing of each other yet: a clear error before anything starts.
+    let out = flock(&["plant", "formation", "--config", plane, "--followers", "2", "--out", "plants"], &dir);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("same_altitude") && err.contains("--in-process"), "{err}");
-    assert!(!dir.join("procs").exists(), "a refused run left its folder");
+    assert!(err.contains("same_altitude") && err.contains("flock fly"), "{err}");
+    assert!(!dir.join("plants").exists(), "a refused run left its folder");
 }

@@ -55,6 +55,30 @@ fn deterministic_processes_train_the_in_process_policy_bit_for_bit() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// SPEC-FLOCK.md's flock in one plane trains over processes as in-process: each follower
+/// process builds its neighbour slots and the reward's separation term from the
+/// simulator's slice of states and sends 26-value observations; bit for bit.
+#[test]
+fn a_flock_in_one_plane_trains_over_processes_as_in_process() {
+    let dir = fresh_dir("plane");
+    std::fs::write(dir.join("plane.toml"), "[flock]\nsame_altitude = true\n").unwrap();
+    let common = ["--method", "ddpg", "--followers", "4", "--episodes", "40", "--seed", "2", "--config", "plane.toml"];
+    ok(&[&["train", "--deterministic", "--out", "p"][..], &common].concat(), &dir);
+    ok(&[&["train", "--in-process", "--out", "i"][..], &common].concat(), &dir);
+    let (sp, si) = (summary(&dir.join("p")), summary(&dir.join("i")));
+    assert!(sp["updates"].as_u64().unwrap() > 1000, "too few updates to mean anything: {sp}");
+    assert_eq!(sp["updates"], si["updates"]);
+    let a = nn::PolicyFile::load(&dir.join("p/policy.safetensors")).unwrap();
+    assert_eq!(a.mlp.spec().inputs(), 26);
+    assert_eq!(a.metadata["observation"], "z1..z6 + 4 neighbour slots");
+    let (a, b) = (
+        std::fs::read(dir.join("p/policy.safetensors")).unwrap(),
+        std::fs::read(dir.join("i/policy.safetensors")).unwrap(),
+    );
+    assert!(a == b, "one plane: the deterministic processes and the in-process trainer differ");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// The PID of the child of `parent` whose command line matches `pattern`.
 fn child_pid(parent: u32, pattern: &str) -> Option<String> {
     let out = Command::new("pgrep").args(["-P", &parent.to_string(), "-f", "--", pattern]).output().unwrap();

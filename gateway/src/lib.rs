@@ -66,7 +66,7 @@ pub struct GatewayOptions {
     pub outbox: usize,
 }
 
-/// The default `outbox`: 65,536 transitions (about 8.5 MB), over a minute of a 16-follower
+/// The default `outbox`: 65,536 transitions (at most about 29 MB), over a minute of a 16-follower
 /// flock training at full speed.
 pub const DEFAULT_OUTBOX: usize = 65_536;
 

@@ -3,7 +3,7 @@
 use iceoryx2::prelude::*;
 
 /// Bumped whenever any message below changes layout or meaning.
-pub const PROTOCOL_VERSION: u32 = 3;
+pub const PROTOCOL_VERSION: u32 = 4;
 
 /// Bits of `flags`.
 pub mod flags {
@@ -118,25 +118,31 @@ pub struct RollCommand {
     pub weights_version: u64,
 }
 
+/// The widest observation a transition carries: SPEC.md's 6 values, then SPEC-FLOCK.md's
+/// neighbour slots (5 values each, at most 8 slots: `simulator::config::MAX_NEIGHBOURS`).
+pub const MAX_OBSERVATION: usize = 6 + 5 * 8;
+
 /// One transition (z, a, g, z') of one follower, for the learner's buffers.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("flock.Transition.v2")]
+#[type_name("flock.Transition.v3")]
 pub struct TransitionMsg {
     /// The tick of z (the step the action was taken in).
     pub tick: Tick,
     /// Follower id, 1..N.
     pub follower: u32,
-    /// Padding, written as zero.
-    pub _pad: u32,
-    /// Raw MDP state z (metres, radians), as the replay buffers store it.
-    pub z: [f32; 6],
+    /// How many values of `z` and `z_next` are the observation (6; 6 + 5 k in one plane);
+    /// the rest are zero.
+    pub inputs: u32,
+    /// Raw observation z (metres, radians; the neighbour slots at network scale), as the
+    /// replay buffers store it.
+    pub z: [f32; MAX_OBSERVATION],
     /// Action in actor units, [-1, 1].
     pub action: f32,
-    /// Reward g of the step (Eq. 5).
+    /// Reward g of the step (Eq. 5, less SPEC-FLOCK.md's separation term in one plane).
     pub reward: f32,
-    /// The next observation z' (same units as `z`), reached at the end of the control period.
-    pub z_next: [f32; 6],
+    /// The next observation z' (same layout as `z`), reached at the end of the control period.
+    pub z_next: [f32; MAX_OBSERVATION],
     /// Version of the weights that chose the action.
     pub weights_version: u64,
     /// The follower process that numbered it: a random number, new at every start (0: not
@@ -148,7 +154,56 @@ pub struct TransitionMsg {
     pub floor: u64,
 }
 
+impl Default for TransitionMsg {
+    /// SPEC.md's 6-value observation, every value zero.
+    fn default() -> Self {
+        TransitionMsg {
+            tick: Tick::default(),
+            follower: 0,
+            inputs: 6,
+            z: [0.0; MAX_OBSERVATION],
+            action: 0.0,
+            reward: 0.0,
+            z_next: [0.0; MAX_OBSERVATION],
+            weights_version: 0,
+            sender: 0,
+            seq: 0,
+            floor: 0,
+        }
+    }
+}
+
 impl TransitionMsg {
+    /// Puts the observations `z` and `z_next` (as long as each other, at most
+    /// [`MAX_OBSERVATION`]) into the message as f32, the rest zero.
+    pub fn set_observations(&mut self, z: &[f64], z_next: &[f64]) {
+        assert!(
+            z.len() == z_next.len() && z.len() <= MAX_OBSERVATION,
+            "observations of {} and {} values",
+            z.len(),
+            z_next.len()
+        );
+        self.inputs = z.len() as u32;
+        self.z = [0.0; MAX_OBSERVATION];
+        self.z_next = [0.0; MAX_OBSERVATION];
+        for (d, v) in self.z.iter_mut().zip(z) {
+            *d = *v as f32;
+        }
+        for (d, v) in self.z_next.iter_mut().zip(z_next) {
+            *d = *v as f32;
+        }
+    }
+
+    /// The observation z (its `inputs` values; None if `inputs` is out of range).
+    pub fn observation(&self) -> Option<&[f32]> {
+        self.z.get(..self.inputs as usize)
+    }
+
+    /// The next observation z'.
+    pub fn next_observation(&self) -> Option<&[f32]> {
+        self.z_next.get(..self.inputs as usize)
+    }
+
     /// The numbers it travels with, if it has any.
     pub fn seq_header(&self) -> Option<crate::reliable::SeqHeader> {
         (self.sender != 0).then_some(crate::reliable::SeqHeader {
@@ -312,7 +367,7 @@ mod tests {
         assert_eq!(std::mem::size_of::<LeaderBroadcast>(), 32 + 5 * 8);
         assert_eq!(std::mem::size_of::<RollCommand>(), 32 + 8 + 3 * 8);
         assert_eq!(std::mem::align_of::<UavState>(), 8);
-        assert_eq!(std::mem::size_of::<TransitionMsg>(), 128);
+        assert_eq!(std::mem::size_of::<TransitionMsg>(), 448);
         assert_eq!(std::mem::size_of::<DurableAck>(), 48);
         assert_eq!(std::mem::size_of::<WeightsHeader>(), 72);
     }

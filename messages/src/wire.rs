@@ -176,12 +176,12 @@ impl Wire for RollCommand {
 }
 
 impl Wire for TransitionMsg {
-    const NAME: &'static str = "flock.Transition.v2";
-    const SIZE: usize = 128;
+    const NAME: &'static str = "flock.Transition.v3";
+    const SIZE: usize = 448;
     fn put(&self, w: &mut Writer) {
         put_tick(w, &self.tick);
         w.u32(self.follower);
-        w.u32(0);
+        w.u32(self.inputs);
         self.z.iter().for_each(|v| w.f32(*v));
         w.f32(self.action);
         w.f32(self.reward);
@@ -194,13 +194,13 @@ impl Wire for TransitionMsg {
     fn get(r: &mut Reader) -> Self {
         let tick = get_tick(r);
         let follower = r.u32();
-        let _pad = r.u32();
+        let inputs = r.u32();
         let z = std::array::from_fn(|_| r.f32());
         let (action, reward) = (r.f32(), r.f32());
         let z_next = std::array::from_fn(|_| r.f32());
         let weights_version = r.u64();
         let (sender, seq, floor) = (r.u64(), r.u64(), r.u64());
-        TransitionMsg { tick, follower, _pad: 0, z, action, reward, z_next, weights_version, sender, seq, floor }
+        TransitionMsg { tick, follower, inputs, z, action, reward, z_next, weights_version, sender, seq, floor }
     }
     fn protocol(&self) -> u32 {
         self.tick.protocol
@@ -388,19 +388,22 @@ mod tests {
         let c = RollCommand { tick: tick(), uav: 3, _pad: 0, setpoint: 0.2, action: -0.1, weights_version: 8 };
         assert_eq!(c.encode(), raw(&c));
         assert_eq!(RollCommand::decode(&c.encode()).unwrap(), c);
-        let t = TransitionMsg {
+        let mut t = TransitionMsg {
             tick: tick(),
             follower: 4,
-            _pad: 0,
-            z: [1.0, 2.0, 3.0, 4.0, 5.0, 6.0],
             action: 0.25,
             reward: -3.5,
-            z_next: [6.0, 5.0, 4.0, 3.0, 2.0, 1.0],
             weights_version: 99,
             sender: 0xfeed,
             seq: 12,
             floor: 10,
+            ..Default::default()
         };
+        let wide: Vec<f64> = (0..26).map(|i| i as f64 * 0.5).collect();
+        let next: Vec<f64> = wide.iter().map(|v| -v).collect();
+        t.set_observations(&wide, &next);
+        assert_eq!(t.observation().unwrap().len(), 26);
+        assert_eq!(t.next_observation().unwrap()[25], -12.5);
         assert_eq!(t.encode(), raw(&t));
         let a = DurableAck {
             protocol: PROTOCOL_VERSION,

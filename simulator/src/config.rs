@@ -240,11 +240,11 @@ pub enum ConfigError {
     OutOfRange { key: &'static str, value: String, allowed: String },
     #[error(
         "flock.same_altitude = true: {what} does not fly followers in one plane yet (a \
-         transition message carries SPEC.md's 6 observation values, a plant no neighbours); \
-         one plane flies in `flock fly` (over processes), `flock train --in-process`, \
-         `flock eval`, `flock rollout` and `flock experiment flock`"
+         plant's follower sees no other follower's state); one plane flies in `flock fly`, \
+         `flock train` (over processes or --in-process), `flock eval`, `flock rollout` and \
+         `flock experiment flock`"
     )]
-    OnePlaneInProcessOnly { what: String },
+    OnePlaneUnsupported { what: String },
 }
 
 /// An allowed interval for one key; `describe` is what the error message says.
@@ -501,11 +501,11 @@ impl SimConfig {
         if self.flock.same_altitude { 6 + crate::flock::SLOT_WIDTH * self.flock.neighbours as usize } else { 6 }
     }
 
-    /// Refuses SPEC-FLOCK.md's model for `what`, a path that flies SPEC.md's 6-value
-    /// observations only (the processes, the plant): a clear error before anything starts.
+    /// Refuses SPEC-FLOCK.md's model for `what`, a path whose followers see no other
+    /// follower (the plant today): a clear error before anything starts.
     pub fn require_altitudes_apart(&self, what: &str) -> Result<(), ConfigError> {
         if self.flock.same_altitude {
-            return Err(ConfigError::OnePlaneInProcessOnly { what: what.to_string() });
+            return Err(ConfigError::OnePlaneUnsupported { what: what.to_string() });
         }
         Ok(())
     }

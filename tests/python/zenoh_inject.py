@@ -13,12 +13,13 @@ import zenoh
 
 def transition():
     # An episode end (step 29) of an episode the run never flies: the learner would count it.
-    # Protocol 3 (messages::PROTOCOL_VERSION): a well-formed message, refused only for who sent it.
+    # Protocol 4 (messages::PROTOCOL_VERSION): a well-formed message, refused only for who sent it.
+    # SPEC.md's 6 observation values, then zeros up to the record's 46 (PROTOCOL.md).
     # sender 0: not numbered (a third party's; PROTOCOL.md).
-    tick = struct.pack("<IIQQII", 3, 1, 0, 1000, 29, 0)
-    z = struct.pack("<6f", 50.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    tick = struct.pack("<IIQQII", 4, 1, 0, 1000, 29, 0)
+    z = struct.pack("<46f", 50.0, *([0.0] * 45))
     numbers = struct.pack("<QQQ", 0, 0, 0)  # sender, seq, floor
-    return tick + struct.pack("<II", 1, 0) + z + struct.pack("<ff", 0.5, -1.0) + z + struct.pack("<Q", 0) + numbers
+    return tick + struct.pack("<II", 1, 6) + z + struct.pack("<ff", 0.5, -1.0) + z + struct.pack("<Q", 0) + numbers
 
 
 def main(endpoint, run, seconds, tls):
@@ -35,7 +36,7 @@ def main(endpoint, run, seconds, tls):
         conf.insert_json5("transport/link/tls/verify_name_on_connect", "false")
     out = {"puts": 0, "errors": 0}
     payload = transition()
-    assert len(payload) == 128
+    assert len(payload) == 448
     try:
         with zenoh.open(conf) as session:
             pub = session.declare_publisher(f"flock/{run}/learner/transition")

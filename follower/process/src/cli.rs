@@ -109,13 +109,9 @@ pub fn main(a: Args) -> ExitCode {
             Some(p) => SimConfig::from_run_file(p)?,
             None => SimConfig::default(),
         };
-        // A follower flies one plane over processes; it does not learn there yet.
-        if a.train || a.vehicle.link()?.is_some() {
-            cfg.require_altitudes_apart(if a.train {
-                "a learning follower process"
-            } else {
-                "a follower on a vehicle"
-            })?;
+        // One plane flies and learns over processes; a vehicle has no neighbours' states.
+        if a.vehicle.link()?.is_some() {
+            cfg.require_altitudes_apart("a follower on a vehicle")?;
         }
         if let Some(link) = a.vehicle.link()? {
             anyhow::ensure!(!a.train, "--train learns in the kinematic simulator, not with --vehicle");

@@ -18,7 +18,8 @@ use simulator_process::episode_of;
 use std::time::{Duration, Instant};
 
 /// Transitions a follower holds until the learner has them in a checkpoint, by default
-/// (about 8 MB; at 30 transitions per episode, 2,184 episodes without a learner).
+/// (at most about 29 MB of 448-byte records; at 30 transitions per episode, 2,184 episodes
+/// without a learner).
 pub const DEFAULT_OUTBOX: usize = 65_536;
 
 /// How long a follower waits for its state of a step whose broadcast came first (across
@@ -166,11 +167,18 @@ pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<FollowerReport
                     let policy = policy.as_mut().expect("built above");
                     match &plane {
                         None => policy.command(&z),
-                        Some(p) => policy.command(&p.observation(&z, &everyone, o.id)?),
+                        Some(p) => policy.command(&p.observation(&z, &everyone, o.id)?.0),
                     }
                 }
                 Brain::Learn(l) => {
-                    if l.step(&b.tick, ep, &z)? {
+                    let sent = match &plane {
+                        None => l.step(&b.tick, ep, &z, None)?,
+                        Some(p) => {
+                            let (wide, penalty) = p.observation(&z, &everyone, o.id)?;
+                            l.step(&b.tick, ep, &wide, Some(penalty))?
+                        }
+                    };
+                    if sent {
                         report.transitions_sent += 1;
                     }
                     l.command
@@ -194,7 +202,8 @@ pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<FollowerReport
 }
 
 /// SPEC-FLOCK.md's observation over processes: z, then the neighbour slots built from
-/// every UAV's state in the simulator's slice, as `World::observe_into` builds them.
+/// every UAV's state in the simulator's slice, as `World::observe_into` builds them; and
+/// the reward's separation term at that state, as `World::reward` computes it.
 struct OnePlane {
     params: simulator::flock::FlockParams,
     inputs: usize,
@@ -205,7 +214,7 @@ impl OnePlane {
         OnePlane { params: simulator::flock::FlockParams::new(&cfg.flock), inputs: cfg.inputs() }
     }
 
-    fn observation(&self, z: &Observation, slice: &[messages::UavState], me: u32) -> Result<Vec<f64>, BusError> {
+    fn observation(&self, z: &Observation, slice: &[messages::UavState], me: u32) -> Result<(Vec<f64>, f64), BusError> {
         // The slots index UAVs by id (0 = the leader): the slice must hold every one.
         let n = slice.len();
         let (mut x, mut y, mut psi, mut phi) = (vec![f64::NAN; n], vec![f64::NAN; n], vec![0.0; n], vec![0.0; n]);
@@ -229,7 +238,7 @@ impl OnePlane {
         out[..6].copy_from_slice(z);
         let u = simulator::flock::Uavs { x: &x, y: &y, psi: &psi, phi: &phi };
         simulator::flock::neighbour_slots(u, me as usize, &self.params, &mut out[6..]);
-        Ok(out)
+        Ok((out, simulator::flock::separation_penalty(&x, &y, me as usize, &self.params)))
     }
 }
 
@@ -269,7 +278,7 @@ struct Learning {
     explore: Option<(u64, ChaCha8Rng)>,
     /// False once the learner stopped taking transitions (until it takes one again).
     learner_patient: bool,
-    pending: Option<(Tick, Observation, f32, u64)>,
+    pending: Option<(Tick, Vec<f64>, f32, u64)>,
     reward: mdp::RewardParams,
     action_bound: f64,
     roll_bound: f64,
@@ -295,7 +304,12 @@ impl Learning {
             outbox: Outbox::new(o.sender.unwrap_or_else(new_sender_id), o.outbox.max(1)),
             acks: bus.ack_subscriber()?,
             ws: Workspace::new(),
-            scale: nn::spec_input_scale(),
+            // SPEC.md's scale for z, then the neighbour slots as they come (at network scale).
+            scale: {
+                let mut scale = nn::spec_input_scale();
+                scale.resize(cfg.inputs(), 1.0);
+                scale
+            },
             version: 0,
             sigma: 0.0,
             explore: None,
@@ -370,7 +384,15 @@ impl Learning {
     /// One step: send the previous step's transition now that its reward and next state
     /// are known (true if there was one), and choose this step's command (none is due at
     /// the end of an episode; the ack carries the last one).
-    fn step(&mut self, tick: &Tick, ep: simulator::EpisodeId, z: &Observation) -> Result<bool, BusError> {
+    /// `z` is the whole observation (6 values, or 6 + 5 k in one plane); `penalty` the
+    /// separation term of the reward at this state in one plane.
+    fn step(
+        &mut self,
+        tick: &Tick,
+        ep: simulator::EpisodeId,
+        z: &[f64],
+        penalty: Option<f64>,
+    ) -> Result<bool, BusError> {
         let mut sent = false;
         // The previous step's transition, now that its reward and next state are known.
         if let Some((prev, z_prev, a_prev, v_prev)) = self.pending.take()
@@ -379,18 +401,18 @@ impl Learning {
             && prev.episode == tick.episode
             && prev.step + 1 == tick.step
         {
-            let t = TransitionMsg {
+            // Eq. 5 from the state reached (less the separation term in one plane).
+            let z6: &Observation = z[..6].try_into().expect("an observation starts with z1..z6");
+            let g = mdp::reward(z6, &self.reward);
+            let mut t = TransitionMsg {
                 tick: prev,
                 follower: self.id,
-                _pad: 0,
-                z: z_prev.map(|v| v as f32),
                 action: a_prev,
-                // Eq. 5 from the state reached.
-                reward: mdp::reward(z, &self.reward) as f32,
-                z_next: z.map(|v| v as f32),
+                reward: penalty.map_or(g, |p| g - p) as f32,
                 weights_version: v_prev,
                 ..Default::default()
             };
+            t.set_observations(&z_prev, z);
             self.outbox.push(t);
             sent = true;
         }
@@ -433,7 +455,7 @@ impl Learning {
             action: explored.roll_command(self.action_bound),
             setpoint: explored.setpoint(z[3], self.action_bound, self.roll_bound),
         };
-        self.pending = Some((*tick, *z, explored.action, self.version));
+        self.pending = Some((*tick, z.to_vec(), explored.action, self.version));
         Ok(sent)
     }
 }

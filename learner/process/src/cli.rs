@@ -77,7 +77,6 @@ impl ToArgs for Args {
 pub fn main(a: Args) -> ExitCode {
     let run = || -> anyhow::Result<process::LearnerReport> {
         let cfg = RunConfig::load(a.run.config.as_deref())?;
-        cfg.sim().require_altitudes_apart("a learner process")?;
         let method = a.method;
         // Ctrl-C or SIGTERM: stop, keeping the training (checkpoint and policy written).
         let stop = Arc::new(AtomicBool::new(false));

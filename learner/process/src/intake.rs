@@ -253,8 +253,11 @@ impl Intake {
     /// action in the actor's range, a follower of this run.
     pub fn check(&self, t: &TransitionMsg) -> Result<(), Refusal> {
         check_protocol(&t.tick).map_err(|_| Refusal::Protocol)?;
-        let finite = t.z.iter().chain(&t.z_next).all(|v| v.is_finite()) && t.reward.is_finite();
-        if !finite || !(-1.0..=1.0).contains(&t.action) || t.z.len() != self.core.inputs() {
+        let (Some(z), Some(z_next)) = (t.observation(), t.next_observation()) else {
+            return Err(Refusal::Values);
+        };
+        let finite = z.iter().chain(z_next).all(|v| v.is_finite()) && t.reward.is_finite();
+        if !finite || !(-1.0..=1.0).contains(&t.action) || z.len() != self.core.inputs() {
             return Err(Refusal::Values);
         }
         if t.follower == 0 || t.follower as usize > self.core.run().followers {
@@ -327,7 +330,8 @@ impl Intake {
     /// completed a world episode (every follower's last transition of it is in), the
     /// moment a checkpoint is consistent.
     pub fn ingest(&mut self, t: &TransitionMsg, s: &Schedule) -> bool {
-        let transition = Transition { z: &t.z, action: t.action, reward: t.reward, z_next: &t.z_next };
+        let (z, z_next) = t.observation().zip(t.next_observation()).expect("check() refuses a width out of range");
+        let transition = Transition { z, action: t.action, reward: t.reward, z_next };
         let done = self
             .core
             .ingest(t.follower, t.tick.episode, t.tick.step, transition, s)
@@ -531,15 +535,15 @@ mod tests {
     }
 
     fn msg(follower: u32, episode: u64, step: u32) -> TransitionMsg {
-        TransitionMsg {
+        let mut t = TransitionMsg {
             tick: Tick { protocol: PROTOCOL_VERSION, family: FAMILY_TRAIN, seed: 1, episode, step, flags: 0 },
             follower,
             action: 0.25,
             reward: -2.0,
-            z: [50.0, 0.1, 0.2, 0.0, 0.0, 0.0],
-            z_next: [51.0, 0.1, 0.2, 0.0, 0.0, 0.0],
             ..Default::default()
-        }
+        };
+        t.set_observations(&[50.0, 0.1, 0.2, 0.0, 0.0, 0.0], &[51.0, 0.1, 0.2, 0.0, 0.0, 0.0]);
+        t
     }
 
     #[test]
@@ -560,6 +564,13 @@ mod tests {
         let mut test = good;
         test.tick.family = messages::FAMILY_TEST;
         assert_eq!(i.check(&test), Err(Refusal::Family));
+        // An observation of another width than the run's, or a width out of range.
+        let mut wide = good;
+        wide.set_observations(&[0.5; 26], &[0.5; 26]);
+        assert_eq!(i.check(&wide), Err(Refusal::Values));
+        let mut broken = good;
+        broken.inputs = 1000;
+        assert_eq!(i.check(&broken), Err(Refusal::Values));
     }
 
     #[test]
