@@ -68,6 +68,12 @@ fn a_flock_in_one_plane_trains_over_processes_as_in_process() {
     let (sp, si) = (summary(&dir.join("p")), summary(&dir.join("i")));
     assert!(sp["updates"].as_u64().unwrap() > 1000, "too few updates to mean anything: {sp}");
     assert_eq!(sp["updates"], si["updates"]);
+    // Measured as the flock it was trained as: SPEC-FLOCK.md's protocol at 4 followers.
+    for s in [&sp, &si] {
+        assert_eq!(s["eval"]["flock"]["followers"], 4, "{s}");
+        assert!(s["eval"]["flock"]["collisions"].is_u64() && s["eval"]["flock"]["los"].is_number());
+    }
+    assert_eq!(sp["eval"], si["eval"]);
     let a = nn::PolicyFile::load(&dir.join("p/policy.safetensors")).unwrap();
     assert_eq!(a.mlp.spec().inputs(), 26);
     assert_eq!(a.metadata["observation"], "z1..z6 + 4 neighbour slots");
