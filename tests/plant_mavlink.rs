@@ -571,3 +571,72 @@ fn mavsdk_watches_a_follower_while_flock_flies_the_formation() {
     assert!(log.lines().skip(1).all(|l| l.split(',').nth(alive) == Some("1")), "the follower lost its plant");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// SPEC-FLOCK.md's flock in one plane on the plants: three followers at the leader's
+/// altitude, each sharing its plant's state with the others for its neighbour slots (the
+/// separation rule reads them), in lockstep; the run's summary measures the separation
+/// from the plants' own positions, and the recording marks each follower's nearest UAV.
+#[test]
+fn three_plants_fly_in_one_plane_and_the_run_measures_their_separation() {
+    if !python_plant() {
+        return;
+    }
+    let flock = support::flock();
+    let dir = temp_dir("formation-plane");
+    std::fs::create_dir_all(&dir).unwrap();
+    let m = Command::new(&flock).args(["plant", "measure", "--out"]).arg(dir.join("measure")).output().unwrap();
+    assert!(m.status.success(), "{}", String::from_utf8_lossy(&m.stderr));
+    let profile = dir.join("measure/kinematic-profile.toml");
+    let plane = dir.join("plane.toml");
+    std::fs::write(
+        &plane,
+        format!("extends = {:?}\n[flock]\nsame_altitude = true\nr_sense_m = 2000.0\n", profile.display().to_string()),
+    )
+    .unwrap();
+    // (A sensing range that holds the whole flock: every slot is filled from the peers.)
+    // A policy of the plant's profile (SPEC.md's 6 inputs), flown blind + the rule.
+    let t = Command::new(&flock)
+        .args(["train", "--in-process", "--episodes", "4", "--config"])
+        .arg(&profile)
+        .arg("--out")
+        .arg(dir.join("policy"))
+        .output()
+        .unwrap();
+    assert!(t.status.success(), "{}", String::from_utf8_lossy(&t.stderr));
+    let policy = format!("blind+rule:{}", dir.join("policy/policy.safetensors").display());
+    let out = dir.join("flight");
+    let f = Command::new(&flock)
+        .args(["plant", "formation", "--followers", "3", "--lockstep", "--policy", &policy, "--config"])
+        .arg(&plane)
+        .args(["--mission-s", "3", "--offboard-s", "20", "--return-s", "3", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(f.status.success(), "{}", String::from_utf8_lossy(&f.stderr));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["steps_logged"]["OFFBOARD"], 20, "{summary}");
+    let p = &summary["one_plane"];
+    assert!(p["los_fraction_of_follower_steps"].is_number() && p["collisions_pair_steps"].is_u64(), "{summary}");
+    // Started d1 apart at one altitude, 160 m for this profile: far beyond d_col.
+    assert!(p["min_separation_m"].as_f64().unwrap() > 3.0, "{summary}");
+    // Every follower's log holds the whole flight (none waited out its peers).
+    for id in 1..=3 {
+        let log = std::fs::read_to_string(out.join(format!("follower-{id}.csv"))).unwrap();
+        assert_eq!(log.lines().count(), 1 + 26, "follower {id}");
+    }
+    // `flock plant fly` (one process, the plants in lockstep) in one plane too.
+    let fly = dir.join("fly");
+    let f = Command::new(&flock)
+        .args(["plant", "fly", "--followers", "2", "--steps", "10", "--policy", &policy, "--config"])
+        .arg(&plane)
+        .arg("--out")
+        .arg(&fly)
+        .output()
+        .unwrap();
+    assert!(f.status.success(), "{}", String::from_utf8_lossy(&f.stderr));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(fly.join("summary.json")).unwrap()).unwrap();
+    assert!(summary["one_plane"]["min_separation_m"].as_f64().unwrap() > 3.0, "{summary}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

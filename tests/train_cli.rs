@@ -315,7 +315,7 @@ fn experiment_flock_tabulates_every_row_at_every_size_and_resumes() {
 }
 
 #[test]
-fn one_plane_eval_reports_the_separation_and_refuses_what_it_cannot_fly() {
+fn one_plane_eval_reports_the_separation_and_refuses_a_layout_that_does_not_fit() {
     let dir = fresh_dir("one-plane-eval");
     let plane = one_plane_config(&dir);
     let plane = plane.to_str().unwrap();
@@ -338,10 +338,17 @@ fn one_plane_eval_reports_the_separation_and_refuses_what_it_cannot_fly() {
     assert_eq!(s["flock"]["followers"], 4);
     assert!(s["flock"]["min_separation_worst"].as_f64().unwrap() >= 0.0);
     assert!(s["flock"]["collisions"].is_u64() && s["flock"]["los"].is_number());
-    // The plants know nothing of each other yet: a clear error before anything starts.
-    let out = flock(&["plant", "formation", "--config", plane, "--followers", "2", "--out", "plants"], &dir);
-    assert!(!out.status.success());
+    // A one-plane policy of another k is refused by name of both layouts; a flock of no
+    // neighbour slots is refused at config load, naming the key.
+    std::fs::write(dir.join("k2.toml"), "[flock]\nsame_altitude = true\nneighbours = 2\n").unwrap();
+    ok(&["train", "--in-process", "--config", "k2.toml", "--followers", "2", "--episodes", "4", "--out", "k2"], &dir);
+    let k2 = dir.join("k2/policy.safetensors");
+    let out = flock(&["eval", "--policy", k2.to_str().unwrap(), "--config", plane, "--episodes", "1"], &dir);
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("same_altitude") && err.contains("flock fly"), "{err}");
-    assert!(!dir.join("plants").exists(), "a refused run left its folder");
+    assert!(!out.status.success() && err.contains("2 neighbour slots") && err.contains("4 neighbour slots"), "{err}");
+    std::fs::write(dir.join("k0.toml"), "[flock]\nsame_altitude = true\nneighbours = 0\n").unwrap();
+    let out = flock(&["train", "--config", "k0.toml", "--episodes", "2", "--out", "k0"], &dir);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("flock.neighbours"), "{err}");
+    assert!(!dir.join("k0").exists(), "a refused run left its folder");
 }

@@ -102,19 +102,21 @@ pub struct FormationArgs {
 }
 
 /// Where UAV `id` (0 = leader) starts: north, east, altitude (m) about the shared origin;
-/// all head east. Followers side by side `start_ahead` d2 ahead, 30 m above one another.
+/// all head east. Followers side by side `start_ahead` d2 ahead, 30 m above one another
+/// (the paper's different heights), or in one plane (`flock.same_altitude`) all at the
+/// leader's altitude, d1 apart.
 fn placement(cfg: &SimConfig, followers: u32, id: u32, start_ahead: f64) -> (f64, f64, f64) {
     if id == 0 {
         return (0.0, 0.0, 100.0);
     }
     let north = (id as f64 - (followers as f64 + 1.0) / 2.0) * cfg.mdp.d1_m;
-    (north, start_ahead * cfg.mdp.d2_m, 100.0 + 30.0 * id as f64)
+    let altitude = if cfg.flock.same_altitude { 100.0 } else { 100.0 + 30.0 * id as f64 };
+    (north, start_ahead * cfg.mdp.d2_m, altitude)
 }
 
 /// Flies the formation (this host's part of it) and writes the run folder.
 pub fn run(a: FormationArgs) -> Result<()> {
     let cfg = crate::cli::load_config(a.config.as_ref())?.sim();
-    cfg.require_altitudes_apart("`flock plant formation`")?;
     ensure!(a.speedup.is_finite() && (0.1..=50.0).contains(&a.speedup), "--speedup must be 0.1-50");
     ensure!(a.start_ahead.is_finite() && a.start_ahead.abs() <= 20.0, "--start-ahead must be within +-20");
     ensure!(a.offboard_s >= 1, "--offboard-s must be at least 1");
@@ -240,7 +242,10 @@ fn fly(cfg: &SimConfig, a: &FormationArgs, run_id: &str, out: &Path, config_file
             let args = follower_process::cli::Args {
                 timeout_ms: 120_000,
                 vehicle: vehicle(bind, peer, sysid),
-                log: follower_process::cli::LogArgs { log: Some(out.join(format!("follower-{id}.csv"))) },
+                log: follower_process::cli::LogArgs {
+                    log: Some(out.join(format!("follower-{id}.csv"))),
+                    flock_followers: cfg.flock.same_altitude.then_some(a.followers),
+                },
                 ..follower_process::cli::Args::flying(run.clone(), id as u32, &a.policy)
             };
             let mut c = process("follower")?;
@@ -344,6 +349,16 @@ fn read_log(path: &Path, id: u32) -> Result<Vec<Row>> {
     Ok(rows)
 }
 
+/// SPEC-FLOCK.md's measures of the OFFBOARD phase from the plants' positions at each
+/// decision, each follower's nearest distance written into the frames for the recording.
+fn plant_separation(cfg: &SimConfig, frames: &mut BTreeMap<u32, (Phase, Frame)>) -> serde_json::Value {
+    let mut tally = crate::plant_fly::PlantSeparation::default();
+    for (phase, frame) in frames.values_mut() {
+        tally.add(cfg, frame, *phase == Phase::Offboard);
+    }
+    tally.to_json(cfg)
+}
+
 fn kinematic(u: &UavFrame) -> UavState {
     UavState { x: u.x_m, y: u.y_m, psi: u.psi_rad, phi: u.phi_rad, phi_dot: 0.0 }
 }
@@ -360,6 +375,9 @@ fn report(cfg: &SimConfig, a: &FormationArgs, out: &Path) -> Result<serde_json::
             f.uavs.push(r.follower);
         }
     }
+    // In one plane: each follower's nearest other UAV at every decision, from the plants'
+    // own positions (the recording marks losses of separation).
+    let separation = cfg.flock.same_altitude.then(|| plant_separation(cfg, &mut frames));
     let offboard: Vec<&Frame> = frames.values().filter(|(p, _)| *p == Phase::Offboard).map(|(_, f)| f).collect();
     ensure!(!offboard.is_empty(), "the followers logged no OFFBOARD step: did the leader's broadcast reach them?");
     let first = offboard[0].step;
@@ -430,6 +448,7 @@ fn report(cfg: &SimConfig, a: &FormationArgs, out: &Path) -> Result<serde_json::
         "offboard_final_rho_m": score.final_rho_m,
         "first_in_band_s": first_in_band,
         "kinematic_model_same_start": twin,
+        "one_plane": separation,
         "figures": figures.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
     });
     std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;

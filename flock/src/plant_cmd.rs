@@ -129,7 +129,6 @@ fn measure_cmd(a: MeasureArgs) -> Result<()> {
 
 fn fly_cmd(a: FlyArgs) -> Result<()> {
     let cfg = crate::cli::load_config(a.config.as_ref())?.sim();
-    cfg.require_altitudes_apart("`flock plant fly`")?;
     ensure!(
         (25.0..=70.0).contains(&cfg.disturbance.airspeed_mean_m_s),
         "the profile's airspeed {} m/s is not one the c172x flies (25-70 m/s): give the \
@@ -155,9 +154,16 @@ fn fly_cmd(a: FlyArgs) -> Result<()> {
     let mut rec =
         recording::Recorder::create(&out.join("recording.mcap"), simulator_process::record::record_config(&cfg))?;
     let mut score = crate::plant_fly::StationScore::default();
+    let mut separation = crate::plant_fly::PlantSeparation::default();
     eprintln!("flying {} follower(s) and the leader on the JSBSim plant for {} steps ...", a.followers, a.steps);
     let start = crate::plant_fly::fly(&cfg, &flight, &out.join("plant"), &mut |f| {
         crate::rollout::write_frame(&mut csv, f)?;
+        // In one plane: each follower's nearest UAV in the recording, and the measures.
+        let mut f = f.clone();
+        if cfg.flock.same_altitude {
+            separation.add(&cfg, &mut f, true);
+        }
+        let f = &f;
         rec.frame(f)?;
         score.add(&cfg, f);
         Ok(())
@@ -178,6 +184,7 @@ fn fly_cmd(a: FlyArgs) -> Result<()> {
         "mean_cost_per_step": score.mean_cost_per_step,
         "final_rho_m": score.final_rho_m,
         "kinematic_model_same_start": twin,
+        "one_plane": cfg.flock.same_altitude.then(|| separation.to_json(&cfg)),
     });
     std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
     println!("{summary}");

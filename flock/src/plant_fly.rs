@@ -61,7 +61,8 @@ pub fn fly(
         p.lockstep_ms = Some(period_ms);
         p.speed_mps = cfg.disturbance.airspeed_mean_m_s;
         p.heading_deg = 90.0;
-        p.alt_m = 100.0 + 30.0 * id as f64;
+        // Different heights as in the paper, or one plane (SPEC-FLOCK.md).
+        p.alt_m = if cfg.flock.same_altitude { 100.0 } else { 100.0 + 30.0 * id as f64 };
         if id > 0 {
             p.east_m = -o.start_behind_d2 * cfg.mdp.d2_m;
             p.north_m = (id as f64 - (n as f64 + 1.0) / 2.0) * cfg.mdp.d1_m;
@@ -92,6 +93,7 @@ pub fn fly(
     let mut mission = o.mission.build(cfg, ep);
     let mut policies: Vec<_> = (1..=n).map(|f| o.policy.build(cfg, ep, f as u32)).collect();
     let reward = cfg.mdp.reward_params();
+    let plane = cfg.flock.same_altitude.then(|| simulator::flock::FlockParams::new(&cfg.flock));
     let mut uavs = Vec::new();
     for p in pilots.iter_mut() {
         uavs.push(UavState::from(p.wait_next(Duration::from_secs(10))?));
@@ -105,8 +107,20 @@ pub fn fly(
     };
     for step in 0..o.steps {
         let zs: Vec<_> = uavs[1..].iter().map(|u| mdp::observe(&uavs[0], r_l, u)).collect();
+        // In one plane each follower also sees its neighbours, from the plants' states.
+        let (x, y): (Vec<f64>, Vec<f64>) = uavs.iter().map(|u| (u.x, u.y)).unzip();
+        let (psi, phi): (Vec<f64>, Vec<f64>) = uavs.iter().map(|u| (u.psi, u.phi)).unzip();
+        let observation = |f: usize| -> Vec<f64> {
+            let mut out = zs[f].to_vec();
+            if let Some(p) = &plane {
+                out.resize(cfg.inputs(), 0.0);
+                let u = simulator::flock::Uavs { x: &x, y: &y, psi: &psi, phi: &phi };
+                simulator::flock::neighbour_slots(u, f + 1, p, &mut out[6..]);
+            }
+            out
+        };
         let mut setpoints = vec![r_l];
-        setpoints.extend(policies.iter_mut().zip(&zs).map(|(p, z)| p.command(z).setpoint));
+        setpoints.extend(policies.iter_mut().enumerate().map(|(f, p)| p.command(&observation(f)).setpoint));
         let mut frame = Frame { episode: 0, step, uavs: Vec::new(), separation: None };
         for (id, u) in uavs.iter().enumerate() {
             let station = (id > 0).then(|| Station {
@@ -206,4 +220,60 @@ pub fn kinematic_twin(cfg: &SimConfig, o: &PlantFlight, start: &[UavState]) -> S
     });
     flown.expect("scoring a frame cannot fail");
     score
+}
+
+/// SPEC-FLOCK.md's measures of a flight in one plane on the plants, from their positions
+/// at each decision (a plant gives no RK4 substeps: control-step resolution).
+#[derive(Debug, Clone, Default)]
+pub struct PlantSeparation {
+    follower_steps: u64,
+    los: u64,
+    collisions: u64,
+    steps_with_collision: u64,
+    min_separation: Option<f64>,
+}
+
+impl PlantSeparation {
+    /// Writes each follower's nearest other UAV into `frame`; counts the frame if `counted`.
+    pub fn add(&mut self, cfg: &SimConfig, frame: &mut Frame, counted: bool) {
+        let f = &cfg.flock;
+        let at: Vec<(f64, f64)> = frame.uavs.iter().map(|u| (u.x_m, u.y_m)).collect();
+        let d = |i: usize, j: usize| (at[i].0 - at[j].0).hypot(at[i].1 - at[j].1);
+        let mut collided = false;
+        for i in 0..at.len() {
+            for j in i + 1..at.len() {
+                let dij = d(i, j);
+                if counted {
+                    self.min_separation = Some(self.min_separation.map_or(dij, |m: f64| m.min(dij)));
+                    if dij < f.d_col_m {
+                        self.collisions += 1;
+                        collided = true;
+                    }
+                }
+            }
+        }
+        self.steps_with_collision += collided as u64;
+        for i in 0..frame.uavs.len() {
+            let nearest = (0..at.len()).filter(|&j| j != i).map(|j| d(i, j)).fold(f64::INFINITY, f64::min);
+            if let Some(s) = &mut frame.uavs[i].station {
+                s.nearest_m = Some(nearest);
+                if counted {
+                    self.follower_steps += 1;
+                    self.los += (nearest < f.d_safe_m) as u64;
+                }
+            }
+        }
+    }
+
+    /// The measures as the run's summary holds them.
+    pub fn to_json(&self, cfg: &SimConfig) -> serde_json::Value {
+        serde_json::json!({
+            "resolution": "control steps (the plants' positions at each decision)",
+            "d_col_m": cfg.flock.d_col_m, "d_safe_m": cfg.flock.d_safe_m,
+            "collisions_pair_steps": self.collisions,
+            "steps_with_collision": self.steps_with_collision,
+            "los_fraction_of_follower_steps": self.los as f64 / self.follower_steps.max(1) as f64,
+            "min_separation_m": self.min_separation,
+        })
+    }
 }

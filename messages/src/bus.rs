@@ -224,7 +224,9 @@ impl Bus {
             .node
             .service_builder(&self.name(Topic::State)?)
             .publish_subscribe::<[UavState]>()
-            .max_publishers(1)
+            // The simulator (or a gateway, or a vehicle leader), and in one plane on the
+            // plants every follower sharing its own state (`peer_state_publisher`).
+            .max_publishers(uavs + 1)
             .max_subscribers(subs)
             .max_nodes(nodes)
             .subscriber_max_buffer_size(BUFFER)
@@ -401,6 +403,18 @@ impl Bus {
             .open()
             .map_err(iox("open the state service"))?;
         s.subscriber_builder().create().map_err(iox("state subscriber"))
+    }
+
+    /// For a follower flying a vehicle in one plane: its own state of each step, a slice
+    /// of one, for the other followers' neighbour slots.
+    pub fn peer_state_publisher(&self) -> Result<Publisher<Ipc, [UavState], ()>, BusError> {
+        let s = self
+            .node
+            .service_builder(&self.name(Topic::State)?)
+            .publish_subscribe::<[UavState]>()
+            .open()
+            .map_err(iox("open the state service"))?;
+        s.publisher_builder().initial_max_slice_len(1).create().map_err(iox("peer state publisher"))
     }
 
     /// For the leader process: one broadcast per control step.

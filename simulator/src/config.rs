@@ -238,13 +238,6 @@ pub enum ConfigError {
     Parse { path: String, message: String },
     #[error("{key} = {value} is out of range: {allowed}")]
     OutOfRange { key: &'static str, value: String, allowed: String },
-    #[error(
-        "flock.same_altitude = true: {what} does not fly followers in one plane yet (a \
-         plant's follower sees no other follower's state); one plane flies in `flock fly`, \
-         `flock train` (over processes or --in-process), `flock eval`, `flock rollout` and \
-         `flock experiment flock`"
-    )]
-    OnePlaneUnsupported { what: String },
 }
 
 /// An allowed interval for one key; `describe` is what the error message says.
@@ -499,15 +492,6 @@ impl SimConfig {
     /// `flock.same_altitude` 6 + 5 k (SPEC-FLOCK.md's neighbour slots).
     pub fn inputs(&self) -> usize {
         if self.flock.same_altitude { 6 + crate::flock::SLOT_WIDTH * self.flock.neighbours as usize } else { 6 }
-    }
-
-    /// Refuses SPEC-FLOCK.md's model for `what`, a path whose followers see no other
-    /// follower (the plant today): a clear error before anything starts.
-    pub fn require_altitudes_apart(&self, what: &str) -> Result<(), ConfigError> {
-        if self.flock.same_altitude {
-            return Err(ConfigError::OnePlaneUnsupported { what: what.to_string() });
-        }
-        Ok(())
     }
 
     /// RK4 substeps per control period.

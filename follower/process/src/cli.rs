@@ -53,12 +53,17 @@ pub struct Args {
     pub log: LogArgs,
 }
 
-/// Where the follower writes its decisions when it flies a vehicle.
+/// Where the follower writes its decisions when it flies a vehicle, and who else flies.
+
 #[derive(Debug, Clone, Default, PartialEq, clap::Args)]
 pub struct LogArgs {
     /// With --vehicle: a flight log, one CSV row per decision.
     #[arg(long, value_name = "FILE", requires = "vehicle")]
     pub log: Option<PathBuf>,
+    /// With --vehicle in one plane (`flock.same_altitude`): the flock's followers (ids
+    /// 1..=N), each sharing its vehicle's state with the others for their neighbour slots.
+    #[arg(long, value_name = "N", requires = "vehicle", value_parser = clap::value_parser!(u32).range(1..=4096))]
+    pub flock_followers: Option<u32>,
 }
 
 impl ToArgs for Args {
@@ -76,6 +81,7 @@ impl ToArgs for Args {
         a.value("--timeout-ms", self.timeout_ms);
         a.0.extend(self.vehicle.to_args());
         a.path_opt("--log", self.log.log.as_deref());
+        a.value_opt("--flock-followers", self.log.flock_followers);
     }
 }
 
@@ -109,10 +115,6 @@ pub fn main(a: Args) -> ExitCode {
             Some(p) => SimConfig::from_run_file(p)?,
             None => SimConfig::default(),
         };
-        // One plane flies and learns over processes; a vehicle has no neighbours' states.
-        if a.vehicle.link()?.is_some() {
-            cfg.require_altitudes_apart("a follower on a vehicle")?;
-        }
         if let Some(link) = a.vehicle.link()? {
             anyhow::ensure!(!a.train, "--train learns in the kinematic simulator, not with --vehicle");
             let v = &a.vehicle;
@@ -126,6 +128,16 @@ pub fn main(a: Args) -> ExitCode {
                 lockstep: v.lockstep,
                 log: a.log.log.clone(),
                 timeout: Duration::from_millis(a.timeout_ms),
+                flock_followers: match (cfg.flock.same_altitude, a.log.flock_followers) {
+                    (true, Some(n)) => {
+                        anyhow::ensure!(a.id <= n, "--id {} is not one of the --flock-followers {n}", a.id);
+                        Some(n)
+                    }
+                    (true, None) => anyhow::bail!(
+                        "flock.same_altitude = true with --vehicle needs --flock-followers N: the followers share their states"
+                    ),
+                    (false, _) => None,
+                },
             };
             let r = crate::vehicle_flight::run(&cfg, &o)?;
             eprintln!("follower {}: {}", a.id, serde_json::to_string(&r)?);

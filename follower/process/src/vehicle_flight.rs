@@ -13,7 +13,11 @@
 
 use anyhow::{Context, Result, bail};
 use follower::PolicyKind;
-use messages::bus::{Bus, Topic, send, wait};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use messages::bus::{Bus, Ipc, Topic, send, wait};
 use messages::{RollCommand, check_protocol, flags};
 use simulator::phases::{Phase, scripted_roll};
 use simulator::{SimConfig, UavState, mdp};
@@ -43,6 +47,91 @@ pub struct VehicleFollowerOptions {
     /// How long to wait for the run's services and the vehicle at start, and how long a
     /// silent leader is waited for before the follower gives up (wings level meanwhile).
     pub timeout: Duration,
+    /// In one plane (SPEC-FLOCK.md): the flock's followers, who share their vehicles'
+    /// states for each other's neighbour slots (None: SPEC.md's 6-value observation).
+    pub flock_followers: Option<u32>,
+}
+
+/// In one plane on vehicles: every follower shares its vehicle's state of each step on the
+/// run's state service (a slice of one) and builds its neighbour slots from the others'
+/// (the leader's from its broadcast). In lockstep it waits for every other follower's state
+/// of the step; in real time for up to half a period, then flies with the newest it has.
+struct Peers {
+    publisher: Publisher<Ipc, [messages::UavState], ()>,
+    subscriber: Subscriber<Ipc, [messages::UavState], ()>,
+    listener: Listener<Ipc>,
+    notifier: Notifier<Ipc>,
+    /// The newest state heard of each UAV id (0, the leader, unused).
+    latest: Vec<Option<messages::UavState>>,
+    params: simulator::flock::FlockParams,
+    inputs: usize,
+}
+
+impl Peers {
+    fn open(bus: &Bus, cfg: &SimConfig, followers: u32) -> Result<Peers> {
+        Ok(Peers {
+            publisher: bus.peer_state_publisher()?,
+            subscriber: bus.state_subscriber()?,
+            listener: bus.listener(Topic::State)?,
+            notifier: bus.notifier(Topic::State)?,
+            latest: vec![None; followers as usize + 1],
+            params: simulator::flock::FlockParams::new(&cfg.flock),
+            inputs: cfg.inputs(),
+        })
+    }
+
+    fn share(&self, tick: messages::Tick, id: u32, me: &UavState) -> Result<()> {
+        let s = messages::UavState { tick, uav: id, x: me.x, y: me.y, psi: me.psi, phi: me.phi, ..Default::default() };
+        let sample = self.publisher.loan_slice_uninit(1).map_err(|e| anyhow::anyhow!("loan a state: {e}"))?;
+        sample.write_from_fn(|_| s).send().map_err(|e| anyhow::anyhow!("send the state: {e}"))?;
+        self.notifier.notify().map_err(|e| anyhow::anyhow!("notify the state: {e}"))?;
+        Ok(())
+    }
+
+    /// Takes the states that came; waits until every other follower's of `tick`'s step is
+    /// in, or `patience` passed.
+    fn gather(&mut self, tick: &messages::Tick, id: u32, patience: Duration) -> Result<()> {
+        let deadline = Instant::now() + patience;
+        loop {
+            while let Some(sample) = self.subscriber.receive().map_err(|e| anyhow::anyhow!("receive states: {e}"))? {
+                for s in sample.payload() {
+                    let i = s.uav as usize;
+                    // Followers only (the leader's comes with its broadcast), not this one.
+                    if i > 0 && i < self.latest.len() && s.uav != id {
+                        self.latest[i] = Some(*s);
+                    }
+                }
+            }
+            let all = (1..self.latest.len())
+                .filter(|&i| i != id as usize)
+                .all(|i| self.latest[i].is_some_and(|s| s.tick.same_step(tick)));
+            let left = deadline.saturating_duration_since(Instant::now());
+            if all || left.is_zero() {
+                return Ok(());
+            }
+            wait(&self.listener, left)?;
+        }
+    }
+
+    /// z, then the neighbour slots from the newest states (a follower never heard of is
+    /// out of sensing range).
+    fn observation(&self, z: &simulator::Observation, leader: &UavState, id: u32, me: &UavState) -> Vec<f64> {
+        let n = self.latest.len();
+        let (mut x, mut y, mut psi, mut phi) = (vec![1e12; n], vec![1e12; n], vec![0.0; n], vec![0.0; n]);
+        (x[0], y[0], psi[0], phi[0]) = (leader.x, leader.y, leader.psi, leader.phi);
+        for (i, s) in self.latest.iter().enumerate().skip(1) {
+            if let Some(s) = s {
+                (x[i], y[i], psi[i], phi[i]) = (s.x, s.y, s.psi, s.phi);
+            }
+        }
+        let me_i = id as usize;
+        (x[me_i], y[me_i], psi[me_i], phi[me_i]) = (me.x, me.y, me.psi, me.phi);
+        let mut out = vec![0.0; self.inputs];
+        out[..6].copy_from_slice(z);
+        let u = simulator::flock::Uavs { x: &x, y: &y, psi: &psi, phi: &phi };
+        simulator::flock::neighbour_slots(u, me_i, &self.params, &mut out[6..]);
+        out
+    }
 }
 
 #[derive(Debug, Clone, Copy, Default, serde::Serialize)]
@@ -80,6 +169,7 @@ pub fn run(cfg: &SimConfig, o: &VehicleFollowerOptions) -> Result<VehicleFollowe
     let broadcast_ev = bus.listener(Topic::Broadcast)?;
     let command = bus.command_publisher()?;
     let command_ev = bus.notifier(Topic::Command)?;
+    let mut peers = o.flock_followers.map(|n| Peers::open(&bus, cfg, n)).transpose()?;
     let stream_every = vehicle::STREAM_INTERVAL.div_f64(o.speedup);
     let mut pilot = Pilot::connect(o.link.clone(), o.origin, stream_every)?;
     let engaged = pilot
@@ -166,12 +256,20 @@ pub fn run(cfg: &SimConfig, o: &VehicleFollowerOptions) -> Result<VehicleFollowe
             let start = *home.get_or_insert(me);
             let leader = simulator_process::leader_kinematic(&b);
             let z = mdp::observe(&leader, b.setpoint, &me);
+            let observation = match &mut peers {
+                None => z.to_vec(),
+                Some(p) => {
+                    p.share(b.tick, o.id, &me)?;
+                    p.gather(&b.tick, o.id, if o.lockstep { o.timeout } else { period / 2 })?;
+                    p.observation(&z, &leader, o.id, &me)
+                }
+            };
             let phase = Phase::of_flags(b.tick.flags);
             let (wanted, action) = match scripted_roll(phase, &me, &start, roll_bound) {
                 Some(r) => (r, 0.0),
                 None => {
                     let ep = episode_of(&b.tick).context("a broadcast of an unknown seed family")?;
-                    let c = policy.get_or_insert_with(|| o.policy.build(cfg, ep, o.id)).command(&z);
+                    let c = policy.get_or_insert_with(|| o.policy.build(cfg, ep, o.id)).command(&observation);
                     (c.setpoint, c.action)
                 }
             };
