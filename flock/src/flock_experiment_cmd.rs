@@ -197,9 +197,16 @@ fn figures(
     Figure::new(panels).with_height(800).save(&dir.join("trajectories-8"))?;
 
     let f = &sim.flock;
+    // The first method's rows and Imitation (every row would crowd the chart).
     let lines = rows
         .iter()
         .enumerate()
+        .filter(|(_, row)| match row {
+            RowKind::Imitation => true,
+            RowKind::Blind(m) | RowKind::BlindRule(m) | RowKind::Learned(m) | RowKind::LearnedRule(m) => {
+                *m == methods[0]
+            }
+        })
         .map(|(k, &row)| {
             let policy = flock_experiment::trained_policy(dir, row, 0, sim)?;
             Ok(Line { label: row.describe(), points: trace(&plane, n, &policy, 0).period_min, colour: k })
@@ -211,8 +218,8 @@ fn figures(
         y_label: "min pair distance (m)".into(),
         lines,
         bands: vec![
-            Band { label: format!("collision (< d_col = {} m)", f.d_col_m), lo: 0.0, hi: f.d_col_m },
             Band { label: format!("loss of separation (< d_safe = {} m)", f.d_safe_m), lo: f.d_col_m, hi: f.d_safe_m },
+            Band { label: format!("collision (< d_col = {} m)", f.d_col_m), lo: 0.0, hi: f.d_col_m },
         ],
         ..Default::default()
     }])

@@ -66,8 +66,9 @@ pub enum PlotError {
     Draw { path: String, message: String },
 }
 
-/// Distinct colours (Okabe-Ito, readable for colour-blind eyes), then black for index 8+.
-const PALETTE: [RGBColor; 8] = [
+/// Distinct colours (Okabe-Ito, readable for colour-blind eyes, then four darker ones for
+/// charts of up to 12 lines), repeating after that.
+const PALETTE: [RGBColor; 12] = [
     RGBColor(0, 0, 0),
     RGBColor(230, 159, 0),
     RGBColor(86, 180, 233),
@@ -76,6 +77,10 @@ const PALETTE: [RGBColor; 8] = [
     RGBColor(0, 114, 178),
     RGBColor(204, 121, 167),
     RGBColor(120, 120, 120),
+    RGBColor(153, 0, 0),
+    RGBColor(102, 51, 153),
+    RGBColor(128, 128, 0),
+    RGBColor(0, 90, 60),
 ];
 
 pub fn colour(i: usize) -> RGBColor {
@@ -203,8 +208,9 @@ where
         .axis_desc_style(("sans-serif", 17))
         .light_line_style(RGBColor(244, 244, 244))
         .draw()?;
-    for b in &c.bands {
-        let fill = RGBColor(0, 158, 115).mix(0.15).filled();
+    // The first band green (the station-keeping band), a second one red.
+    for (k, b) in c.bands.iter().enumerate() {
+        let fill = if k == 0 { RGBColor(0, 158, 115).mix(0.15) } else { RGBColor(213, 40, 40).mix(0.25) }.filled();
         chart
             .draw_series(std::iter::once(Rectangle::new([(x0, b.lo), (x1, b.hi)], fill)))?
             .label(&b.label)

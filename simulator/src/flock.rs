@@ -59,14 +59,14 @@ pub fn neighbour_slots(u: Uavs<'_>, me: usize, p: &FlockParams, out: &mut [f64])
     let best = &mut best[..k];
     let (xi, yi) = (u.x[me], u.y[me]);
     let reach = p.r_sense * p.r_sense;
-    for j in 1..u.x.len() {
-        if j == me {
-            continue;
-        }
-        let (dx, dy) = (u.x[j] - xi, u.y[j] - yi);
+    // The k-th best so far, in a register: most UAVs fail this one test (iterators, not
+    // indices, so that the loop has no bounds checks).
+    let mut kth = f64::INFINITY;
+    for (j, (x, y)) in u.x.iter().zip(u.y).enumerate().skip(1) {
+        let (dx, dy) = (x - xi, y - yi);
         let d2 = dx * dx + dy * dy;
         // Ids rise through the loop, so a tie keeps the lower id first.
-        if d2 > reach || d2 >= best[k - 1].0 {
+        if d2 >= kth || d2 > reach || j == me {
             continue;
         }
         let mut at = k - 1;
@@ -75,6 +75,7 @@ pub fn neighbour_slots(u: Uavs<'_>, me: usize, p: &FlockParams, out: &mut [f64])
             at -= 1;
         }
         best[at] = (d2, j);
+        kth = best[k - 1].0;
     }
     let (s, c) = crate::trig::sin_cos(u.psi[me]);
     for (slot, &(_, j)) in out.chunks_exact_mut(SLOT_WIDTH).zip(best.iter()) {
@@ -94,13 +95,11 @@ pub fn neighbour_slots(u: Uavs<'_>, me: usize, p: &FlockParams, out: &mut [f64])
 /// included) closer than d_safe of (1 - d / d_safe)^2. The reward is g - this.
 pub fn separation_penalty(x: &[f64], y: &[f64], me: usize, p: &FlockParams) -> f64 {
     let mut sum = 0.0;
-    for j in 0..x.len() {
-        if j == me {
-            continue;
-        }
-        let (dx, dy) = (x[j] - x[me], y[j] - y[me]);
+    let (xi, yi, safe2) = (x[me], y[me], p.d_safe * p.d_safe);
+    for (j, (xj, yj)) in x.iter().zip(y).enumerate() {
+        let (dx, dy) = (xj - xi, yj - yi);
         let d2 = dx * dx + dy * dy;
-        if d2 < p.d_safe * p.d_safe {
+        if d2 < safe2 && j != me {
             let t = 1.0 - d2.sqrt() / p.d_safe;
             sum += t * t;
         }
