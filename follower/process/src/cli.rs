@@ -188,7 +188,7 @@ mod tests {
         assert_eq!(parse(&train), train);
         let vehicle = Args {
             vehicle: vehicle::cli::VehicleArgs::at("udp:127.0.0.1:14580", "udp:0.0.0.0:14590"),
-            log: LogArgs { log: Some(PathBuf::from("/tmp/f.csv")) },
+            log: LogArgs { log: Some(PathBuf::from("/tmp/f.csv")), flock_followers: Some(4) },
             ..Args::flying(run, 1, "random")
         };
         assert_eq!(parse(&vehicle), vehicle);
