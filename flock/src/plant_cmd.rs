@@ -70,6 +70,11 @@ pub struct MeasureArgs {
     /// The Python interpreter with jsbsim and pymavlink.
     #[arg(long, default_value = "python3")]
     pub python: String,
+    /// The kinematic environment the profile is matched from [default: SPEC.md's]: its
+    /// disturbances, band and reward, lengths then scaled to the plant's airspeed (e.g. a
+    /// reading of configs/readings/).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
 }
 
 /// Runs one plant subcommand.
@@ -88,21 +93,25 @@ fn measure_cmd(a: MeasureArgs) -> Result<()> {
         a.speed_mps
     );
     ensure!(a.alt_m.is_finite() && (30.0..=3000.0).contains(&a.alt_m), "--alt-m must be 30-3000 m");
+    let base = crate::cli::load_config(a.config.as_ref())?.sim();
     let out = a.out.unwrap_or_else(|| PathBuf::from("runs").join(crate::fly_cmd::new_run_id("plant")));
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     let o = PlantOptions { speed_mps: a.speed_mps, alt_m: a.alt_m, python: a.python, ..PlantOptions::local(&out)? };
     eprintln!("flying the JSBSim plant in lockstep: straight, then roll steps of +-15 and +-30 deg ...");
     let (profile, trace, fit) = measure(&o)?;
     std::fs::write(out.join("plant-profile.toml"), toml::to_string(&profile)?)?;
-    let matched = matched_config(&profile, &SimConfig::default());
+    let matched = matched_config(&profile, &base);
     matched.validate().context("the matched kinematic profile")?;
-    let k = profile.airspeed_mps / SimConfig::default().disturbance.airspeed_mean_m_s;
+    let k = profile.airspeed_mps / base.disturbance.airspeed_mean_m_s;
     std::fs::write(
         out.join("kinematic-profile.toml"),
         format!(
             "# The kinematic model matched to the JSBSim plant by `flock plant measure`: the plant's\n\
-             # airspeed and fitted roll loop; lengths scaled by k = {k:.3} (airspeed / 10 m/s).\n\
+             # airspeed and fitted roll loop; lengths scaled by k = {k:.3} (airspeed / {:.0} m/s of\n\
+             # the base environment, {}).\n\
              # Train with it: flock train --config <this file>\n{}",
+            base.disturbance.airspeed_mean_m_s,
+            a.config.as_ref().map_or("SPEC.md's".to_string(), |p| p.display().to_string()),
             matched.to_toml()
         ),
     )?;
