@@ -111,13 +111,8 @@ pub fn fly(
         let (x, y): (Vec<f64>, Vec<f64>) = uavs.iter().map(|u| (u.x, u.y)).unzip();
         let (psi, phi): (Vec<f64>, Vec<f64>) = uavs.iter().map(|u| (u.psi, u.phi)).unzip();
         let observation = |f: usize| -> Vec<f64> {
-            let mut out = zs[f].to_vec();
-            if let Some(p) = &plane {
-                out.resize(cfg.inputs(), 0.0);
-                let u = simulator::flock::Uavs { x: &x, y: &y, psi: &psi, phi: &phi };
-                simulator::flock::neighbour_slots(u, f + 1, p, &mut out[6..]);
-            }
-            out
+            let u = simulator::flock::Uavs { x: &x, y: &y, psi: &psi, phi: &phi };
+            plane.as_ref().map_or_else(|| zs[f].to_vec(), |p| simulator::flock::observation(&zs[f], u, f + 1, p))
         };
         let mut setpoints = vec![r_l];
         setpoints.extend(policies.iter_mut().enumerate().map(|(f, p)| p.command(&observation(f)).setpoint));

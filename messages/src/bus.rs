@@ -394,26 +394,25 @@ impl Bus {
             .map_err(iox(format!("open the {} service", t.name())))
     }
 
-    /// Every UAV's state of each step, as one slice (leader first).
-    pub fn state_subscriber(&self) -> Result<Subscriber<Ipc, [UavState], ()>, BusError> {
-        let s = self
-            .node
+    /// The state service (a slice type, which `open` cannot name).
+    fn open_states(&self) -> Result<pubsub::PortFactory<Ipc, [UavState], ()>, BusError> {
+        self.node
             .service_builder(&self.name(Topic::State)?)
             .publish_subscribe::<[UavState]>()
             .open()
-            .map_err(iox("open the state service"))?;
+            .map_err(iox("open the state service"))
+    }
+
+    /// Every UAV's state of each step, as one slice (leader first).
+    pub fn state_subscriber(&self) -> Result<Subscriber<Ipc, [UavState], ()>, BusError> {
+        let s = self.open_states()?;
         s.subscriber_builder().create().map_err(iox("state subscriber"))
     }
 
     /// For a follower flying a vehicle in one plane: its own state of each step, a slice
     /// of one, for the other followers' neighbour slots.
     pub fn peer_state_publisher(&self) -> Result<Publisher<Ipc, [UavState], ()>, BusError> {
-        let s = self
-            .node
-            .service_builder(&self.name(Topic::State)?)
-            .publish_subscribe::<[UavState]>()
-            .open()
-            .map_err(iox("open the state service"))?;
+        let s = self.open_states()?;
         s.publisher_builder().initial_max_slice_len(1).create().map_err(iox("peer state publisher"))
     }
 

@@ -46,6 +46,15 @@ pub struct Uavs<'a> {
     pub phi: &'a [f64],
 }
 
+/// UAV `me`'s whole observation in one plane: Eq. 2's z, then its neighbour slots
+/// ([`neighbour_slots`]), 6 + 5 k values. Every place that flies one plane builds it here.
+pub fn observation(z: &[f64; 6], u: Uavs<'_>, me: usize, p: &FlockParams) -> Vec<f64> {
+    let mut out = vec![0.0; 6 + SLOT_WIDTH * p.neighbours];
+    out[..6].copy_from_slice(z);
+    neighbour_slots(u, me, p, &mut out[6..]);
+    out
+}
+
 /// SPEC-FLOCK.md's observation beyond z: the k nearest other followers of UAV `me` within
 /// R_sense, nearest first (ties by id), each slot (1, dx / 100, dy / 100, wrap(psi_j -
 /// psi_i) / pi, phi_j / pi) with (dx, dy) rotated into `me`'s heading frame (forward, left),

@@ -206,12 +206,11 @@ pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<FollowerReport
 /// the reward's separation term at that state, as `World::reward` computes it.
 struct OnePlane {
     params: simulator::flock::FlockParams,
-    inputs: usize,
 }
 
 impl OnePlane {
     fn new(cfg: &SimConfig) -> Self {
-        OnePlane { params: simulator::flock::FlockParams::new(&cfg.flock), inputs: cfg.inputs() }
+        OnePlane { params: simulator::flock::FlockParams::new(&cfg.flock) }
     }
 
     fn observation(&self, z: &Observation, slice: &[messages::UavState], me: u32) -> Result<(Vec<f64>, f64), BusError> {
@@ -234,10 +233,8 @@ impl OnePlane {
                 message: format!("the slice of {n} states misses a UAV (follower {me} needs all of them in one plane)"),
             });
         }
-        let mut out = vec![0.0; self.inputs];
-        out[..6].copy_from_slice(z);
         let u = simulator::flock::Uavs { x: &x, y: &y, psi: &psi, phi: &phi };
-        simulator::flock::neighbour_slots(u, me as usize, &self.params, &mut out[6..]);
+        let out = simulator::flock::observation(z, u, me as usize, &self.params);
         Ok((out, simulator::flock::separation_penalty(&x, &y, me as usize, &self.params)))
     }
 }

@@ -64,7 +64,6 @@ struct Peers {
     /// The newest state heard of each UAV id (0, the leader, unused).
     latest: Vec<Option<messages::UavState>>,
     params: simulator::flock::FlockParams,
-    inputs: usize,
 }
 
 impl Peers {
@@ -76,7 +75,6 @@ impl Peers {
             notifier: bus.notifier(Topic::State)?,
             latest: vec![None; followers as usize + 1],
             params: simulator::flock::FlockParams::new(&cfg.flock),
-            inputs: cfg.inputs(),
         })
     }
 
@@ -126,11 +124,8 @@ impl Peers {
         }
         let me_i = id as usize;
         (x[me_i], y[me_i], psi[me_i], phi[me_i]) = (me.x, me.y, me.psi, me.phi);
-        let mut out = vec![0.0; self.inputs];
-        out[..6].copy_from_slice(z);
         let u = simulator::flock::Uavs { x: &x, y: &y, psi: &psi, phi: &phi };
-        simulator::flock::neighbour_slots(u, me_i, &self.params, &mut out[6..]);
-        out
+        simulator::flock::observation(z, u, me_i, &self.params)
     }
 }
 
