@@ -66,7 +66,40 @@ fn bench_flock_step(c: &mut Criterion, followers: usize, same_altitude: bool) {
     group.finish();
 }
 
+/// B pair worlds (one leader, one follower each) stepped together, as flock_rl's
+/// FlockVectorEnv steps them (`World::step_together`: their UAVs share the SIMD lanes),
+/// single thread: the Rust rate issue 25's Python figures stand beside.
+fn bench_pairs_together(c: &mut Criterion, worlds: usize) {
+    let cfg = SimConfig::default();
+    let mut group = c.benchmark_group("pairs_together");
+    group.throughput(Throughput::Elements(30 * worlds as u64));
+    group.bench_function(format!("{worlds}_worlds"), |b| {
+        b.iter_batched_ref(
+            || {
+                (0..worlds as u64)
+                    .map(|k| {
+                        let ep = EpisodeId::train(1, k);
+                        (World::new(&cfg, 1, ep, Start::Random), RandomLeader::new(&cfg, ep))
+                    })
+                    .collect::<Vec<_>>()
+            },
+            |pairs| {
+                let setpoints = [0.1];
+                let sps: Vec<&[f64]> = vec![&setpoints; worlds];
+                for _ in 0..30 {
+                    let (mut ws, mut ls): (Vec<&mut World>, Vec<&mut dyn simulator::LeaderPolicy>) =
+                        pairs.iter_mut().map(|(w, l)| (w, l as &mut dyn simulator::LeaderPolicy)).unzip();
+                    World::step_together(&mut ws, &sps, &mut ls);
+                }
+            },
+            BatchSize::LargeInput,
+        );
+    });
+    group.finish();
+}
+
 fn benches(c: &mut Criterion) {
+    bench_pairs_together(c, 1024);
     bench_world(c, 1);
     bench_world(c, 64);
     for n in [8, 64] {

@@ -219,6 +219,74 @@ impl Fleet {
         }
     }
 
+    /// [`Fleet::fly`] for several fleets at once, their UAVs packed into the same SIMD
+    /// lanes: a fleet of two UAVs (a leader-follower pair) fills half of a group of
+    /// [`LANES`] alone. Each lane computes what it would alone, so every fleet ends with
+    /// the bits `fly` gives it.
+    pub fn fly_together(fleets: &mut [&mut Fleet], dt: f64, substeps: u32) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU supports AVX2, checked just above.
+                unsafe { Self::fly_together_avx2(fleets, dt, substeps) };
+                return;
+            }
+        }
+        Self::fly_together_portable(fleets, dt, substeps);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn fly_together_avx2(fleets: &mut [&mut Fleet], dt: f64, substeps: u32) {
+        Self::fly_together_portable(fleets, dt, substeps);
+    }
+
+    #[inline(always)]
+    fn fly_together_portable(fleets: &mut [&mut Fleet], dt: f64, substeps: u32) {
+        let lens: Vec<usize> = fleets.iter().map(|f| f.len).collect();
+        let uavs: Vec<(usize, usize)> =
+            lens.iter().enumerate().flat_map(|(f, &n)| (0..n).map(move |i| (f, i))).collect();
+        for group in uavs.chunks(LANES) {
+            // Lanes past the last UAV repeat the first: valid numbers, never stored.
+            let (mut lane, k) = {
+                let at = |l: usize| group.get(l).copied().unwrap_or(group[0]);
+                let get = |v: fn(&Fleet) -> &Vec<f64>| -> L {
+                    std::array::from_fn(|l| {
+                        let (f, i) = at(l);
+                        v(fleets[f])[i]
+                    })
+                };
+                let lane = Lanes {
+                    x: get(|f| &f.x),
+                    y: get(|f| &f.y),
+                    psi: get(|f| &f.psi),
+                    phi: get(|f| &f.phi),
+                    p: get(|f| &f.phi_dot),
+                };
+                let k = Coeffs {
+                    s: get(|f| &f.airspeed),
+                    ex: get(|f| &f.eta_x),
+                    ey: get(|f| &f.eta_y),
+                    ep: get(|f| &f.eta_psi),
+                    er: get(|f| &f.eta_phi),
+                    gs: get(|f| &f.g_over_s),
+                    w2: get(|f| &f.omega_sq),
+                    zw2: get(|f| &f.two_zeta_omega),
+                    sp: get(|f| &f.setpoint),
+                };
+                (lane, k)
+            };
+            for _ in 0..substeps {
+                rk4_step(&mut lane, &k, dt);
+            }
+            for (l, &(f, i)) in group.iter().enumerate() {
+                let fl = &mut *fleets[f];
+                (fl.x[i], fl.y[i], fl.psi[i], fl.phi[i], fl.phi_dot[i]) =
+                    (lane.x[l], lane.y[l], lane.psi[l], lane.phi[l], lane.p[l]);
+            }
+        }
+    }
+
     /// Wraps every heading to [-pi, pi).
     pub fn wrap_headings(&mut self) {
         for psi in &mut self.psi[..self.len] {
@@ -300,6 +368,41 @@ mod tests {
 
     fn calm(setpoint: f64) -> Held {
         Held { setpoint, ..Held::default() }
+    }
+
+    #[test]
+    fn fleets_flown_together_end_with_the_bits_each_gets_alone() {
+        // Fleets of 2, 3 and 1 UAVs (6 UAVs: one full group of lanes and a part one).
+        let make = |len: usize, k: f64| {
+            let mut f = Fleet::new(len, G);
+            for i in 0..len {
+                let v = k + i as f64;
+                f.set_state(i, UavState { x: v, y: -v, psi: 0.3 * v, phi: 0.01 * v, phi_dot: -0.02 * v });
+                let h = Held {
+                    airspeed: 9.0 + 0.1 * v,
+                    eta_x: 0.2,
+                    eta_y: -0.1 * v,
+                    eta_psi: 0.01 * v,
+                    eta_phi: 0.001,
+                    omega_n: 6.3,
+                    zeta: 0.55,
+                    setpoint: 0.2 - 0.05 * v,
+                };
+                f.set_held(i, &h, G);
+            }
+            f
+        };
+        let (mut a, mut b, mut c) = (make(2, 1.0), make(3, 5.0), make(1, -2.0));
+        let (mut a1, mut b1, mut c1) = (a.clone(), b.clone(), c.clone());
+        Fleet::fly_together(&mut [&mut a, &mut b, &mut c], 0.05, 20);
+        for f in [&mut a1, &mut b1, &mut c1] {
+            f.fly(0.05, 20);
+        }
+        for (together, alone) in [(&a, &a1), (&b, &b1), (&c, &c1)] {
+            for i in 0..together.len() {
+                assert_eq!(together.state(i), alone.state(i), "UAV {i}");
+            }
+        }
     }
 
     #[test]

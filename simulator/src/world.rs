@@ -421,15 +421,7 @@ impl World {
     /// Flies one control period: follower f holds `follower_setpoints[f]` (clamped to
     /// +-r_bd), the leader its current setpoint; every UAV draws its disturbances.
     pub fn advance(&mut self, follower_setpoints: &[f64]) {
-        assert_eq!(follower_setpoints.len(), self.followers(), "one setpoint per follower is needed");
-        let bd = self.params.roll_bound;
-        let mut setpoints = std::mem::take(&mut self.setpoints);
-        setpoints.clear();
-        setpoints.push(self.leader_setpoint);
-        setpoints.extend(follower_setpoints.iter().map(|r| r.clamp(-bd, bd)));
-        if let Some(c) = &mut self.separation {
-            c.start_period();
-        }
+        let setpoints = self.begin_period(follower_setpoints);
         match self.params.hold {
             // SPEC.md: one draw per period, held over its RK4 steps.
             DisturbanceHold::ControlPeriod if self.separation.is_none() => {
@@ -454,6 +446,25 @@ impl World {
                 }
             }
         }
+        self.end_period(setpoints);
+    }
+
+    /// Every UAV's setpoint of the period (the leader's, then the followers' clamped to
+    /// +-r_bd), in the world's scratch vector, which [`World::end_period`] gives back.
+    fn begin_period(&mut self, follower_setpoints: &[f64]) -> Vec<f64> {
+        assert_eq!(follower_setpoints.len(), self.followers(), "one setpoint per follower is needed");
+        let bd = self.params.roll_bound;
+        let mut setpoints = std::mem::take(&mut self.setpoints);
+        setpoints.clear();
+        setpoints.push(self.leader_setpoint);
+        setpoints.extend(follower_setpoints.iter().map(|r| r.clamp(-bd, bd)));
+        if let Some(c) = &mut self.separation {
+            c.start_period();
+        }
+        setpoints
+    }
+
+    fn end_period(&mut self, setpoints: Vec<f64>) {
         self.setpoints = setpoints;
         self.fleet.wrap_headings();
         self.step += 1;
@@ -472,6 +483,52 @@ impl World {
             let h = self.params.draw(&mut self.disturbance_rngs[id], &mut self.roll_disturbance_rngs[id], r);
             self.fleet.set_held(id, &h, self.params.gravity);
             self.held[id] = h;
+        }
+    }
+
+    /// [`World::step`] for several worlds at once (each with its followers' setpoints and
+    /// its leader): where the period is flown in one piece (SPEC.md's hold, no separation
+    /// check per substep) their UAVs share the SIMD lanes ([`Fleet::fly_together`]), so a
+    /// batch of pair worlds flies at the rate of one large world; every world ends with
+    /// the bits its own `step` gives it.
+    pub fn step_together(
+        worlds: &mut [&mut World],
+        follower_setpoints: &[&[f64]],
+        leaders: &mut [&mut dyn LeaderPolicy],
+    ) {
+        assert!(
+            worlds.len() == follower_setpoints.len() && worlds.len() == leaders.len(),
+            "one setpoint list and one leader per world"
+        );
+        let Some(first) = worlds.first() else { return };
+        let (dt, substeps) = (first.params.dt, first.params.substeps);
+        // Worlds of another period length, or that check or redraw per substep, fly alone.
+        let joins = |w: &World| {
+            w.separation.is_none()
+                && w.params.hold == DisturbanceHold::ControlPeriod
+                && w.params.dt == dt
+                && w.params.substeps == substeps
+        };
+        let mut open = Vec::with_capacity(worlds.len());
+        for (w, sp) in worlds.iter_mut().zip(follower_setpoints) {
+            if joins(w) {
+                let setpoints = w.begin_period(sp);
+                w.draw_all(&setpoints);
+                open.push(Some(setpoints));
+            } else {
+                w.advance(sp);
+                open.push(None);
+            }
+        }
+        let mut fleets: Vec<&mut Fleet> =
+            worlds.iter_mut().zip(&open).filter(|(_, o)| o.is_some()).map(|(w, _)| &mut w.fleet).collect();
+        Fleet::fly_together(&mut fleets, dt, substeps);
+        for ((w, leader), o) in worlds.iter_mut().zip(leaders.iter_mut()).zip(open) {
+            if let Some(setpoints) = o {
+                w.end_period(setpoints);
+            }
+            let r = leader.setpoint(&w.leader(), w.step);
+            w.set_leader_setpoint(r);
         }
     }
 
@@ -504,6 +561,40 @@ mod tests {
         assert_eq!(same.uav(1), w.uav(1));
         assert_ne!(other.uav(1), w.uav(1));
         assert_eq!(other.episode(), EpisodeId::train(99, 0));
+    }
+
+    #[test]
+    fn worlds_stepped_together_end_with_the_bits_each_own_step_gives() {
+        let cfg = SimConfig::default();
+        let mut plane = cfg.clone();
+        plane.flock.same_altitude = true;
+        // Pairs, a world of three, and a one-plane world (which flies alone).
+        let setups = [(&cfg, 1), (&cfg, 1), (&cfg, 3), (&plane, 2), (&cfg, 1)];
+        let make = |k: usize| {
+            let (c, n) = setups[k];
+            let ep = EpisodeId::train(9, k as u64);
+            (World::new(c, n, ep, Start::Random), RandomLeader::new(c, ep))
+        };
+        let (mut alone, mut together): (Vec<_>, Vec<_>) = (0..setups.len()).map(|k| (make(k), make(k))).unzip();
+        for t in 0..12 {
+            let sps: Vec<Vec<f64>> = (0..setups.len())
+                .map(|k| (0..setups[k].1).map(|f| 0.05 * (t + k + f) as f64 - 0.3).collect())
+                .collect();
+            for ((w, l), sp) in alone.iter_mut().zip(&sps) {
+                w.step(sp, l);
+            }
+            let (mut ws, mut ls): (Vec<&mut World>, Vec<&mut dyn LeaderPolicy>) =
+                together.iter_mut().map(|(w, l)| (w, l as &mut dyn LeaderPolicy)).unzip();
+            let refs: Vec<&[f64]> = sps.iter().map(|v| v.as_slice()).collect();
+            World::step_together(&mut ws, &refs, &mut ls);
+            for ((a, _), (b, _)) in alone.iter().zip(&together) {
+                assert_eq!(a.step_index(), b.step_index());
+                assert_eq!(a.leader_setpoint(), b.leader_setpoint());
+                for id in 0..=a.followers() {
+                    assert_eq!(a.uav(id), b.uav(id), "step {t}, UAV {id}");
+                }
+            }
+        }
     }
 
     fn fly(cfg: &SimConfig, followers: usize, ep: EpisodeId, start: Start) -> Vec<Vec<UavState>> {
