@@ -70,7 +70,9 @@ pub struct Actor {
 
 impl FollowerPolicy for Actor {
     fn command(&mut self, z: &[f64]) -> Command {
-        let a = self.policy.act(z, &mut self.ws) as f64 * self.action_bound;
+        // Clamped to the action space: a no-op for a tanh actor, the clip of a Gaussian
+        // mean for an identity-output one (a PPO actor exported from Python).
+        let a = self.policy.act(z, &mut self.ws).clamp(-1.0, 1.0) as f64 * self.action_bound;
         Command { action: a, setpoint: mdp::roll_setpoint(z[3], a, self.roll_bound) }
     }
 }
@@ -87,7 +89,7 @@ pub struct Blind {
 impl FollowerPolicy for Blind {
     fn command(&mut self, z: &[f64]) -> Command {
         let seen = &z[..self.sees.min(z.len())];
-        let mut a = self.actor.policy.act(seen, &mut self.actor.ws) as f64 * self.actor.action_bound;
+        let mut a = self.actor.policy.act(seen, &mut self.actor.ws).clamp(-1.0, 1.0) as f64 * self.actor.action_bound;
         if let Some(rule) = &self.rule {
             a = mdp::clamp_action(a + rule.correction(z), self.actor.action_bound);
         }
