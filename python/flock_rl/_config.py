@@ -3,6 +3,9 @@
 import os
 
 import numpy as np
+from gymnasium import spaces
+
+from ._native import Batch
 from collections.abc import Mapping
 
 FAMILIES = ("train", "test")
@@ -65,3 +68,32 @@ def as_actions(actions, shapes, what):
     if np.any(np.abs(a) > 1.0):
         raise ValueError(f"{what} {a.tolist()} is outside the action space Box(-1, 1)")
     return a.reshape(shapes[0])
+
+
+def make_batch(config, overrides, *, family, start, **kwargs):
+    """The native engine of an environment, its arguments checked."""
+    path, flat = split_config(config, overrides)
+    return Batch(
+        family=check_choice("family", family, FAMILIES),
+        start=check_choice("start", start, STARTS),
+        config=path,
+        overrides=flat,
+        **kwargs,
+    )
+
+
+def check_render_mode(render_mode, modes):
+    if render_mode is not None and render_mode not in modes:
+        raise ValueError(f"render_mode must be None or one of {modes}, not {render_mode!r}")
+    return render_mode
+
+
+def observation_space(batch):
+    """One follower's observation: z raw (m, rad), then any neighbour slots, float64."""
+    low, high = batch.observation_bounds()
+    return spaces.Box(np.array(low), np.array(high), dtype=np.float64)
+
+
+def action_space():
+    """One follower's action a in [-1, 1] (Eq. 3 scales it by the action bound)."""
+    return spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)

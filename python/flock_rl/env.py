@@ -4,11 +4,9 @@ import math
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 from gymnasium.error import ResetNeeded
 
 from . import _config
-from ._native import Batch
 from .render import draw_flight
 
 
@@ -28,21 +26,10 @@ class FlockEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
 
     def __init__(self, config=None, *, family="train", start="random", render_mode=None, **overrides):
-        path, flat = _config.split_config(config, overrides)
-        self._batch = Batch(
-            num_worlds=1,
-            followers=1,
-            family=_config.check_choice("family", family, _config.FAMILIES),
-            start=_config.check_choice("start", start, _config.STARTS),
-            config=path,
-            overrides=flat,
-        )
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or 'rgb_array', not {render_mode!r}")
-        self.render_mode = render_mode
-        self.observation_space = spaces.Box(*map(np.array, self._batch.observation_bounds()), dtype=np.float64)
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
-        self.metadata = dict(self.metadata, render_fps=max(1, round(4 / self._batch.control_period_s)))
+        self._batch = _config.make_batch(config, overrides, family=family, start=start, num_worlds=1, followers=1)
+        self.render_mode = _config.check_render_mode(render_mode, self.metadata["render_modes"])
+        self.observation_space = _config.observation_space(self._batch)
+        self.action_space = _config.action_space()
         self._phase = "unstarted"
         self._track = []
 

@@ -4,11 +4,9 @@ import functools
 import math
 
 import numpy as np
-from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from . import _config
-from ._native import Batch
 from .render import draw_flight
 
 
@@ -27,22 +25,12 @@ class ParallelFlockEnv(ParallelEnv):
     def __init__(self, followers=2, config=None, *, family="train", start="random", render_mode=None, **overrides):
         if isinstance(followers, bool) or not isinstance(followers, int) or followers < 1:
             raise ValueError(f"followers must be a positive int, not {followers!r}")
-        path, flat = _config.split_config(config, overrides)
-        self._batch = Batch(
-            num_worlds=1,
-            followers=followers,
-            family=_config.check_choice("family", family, _config.FAMILIES),
-            start=_config.check_choice("start", start, _config.STARTS),
-            config=path,
-            overrides=flat,
-        )
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or 'rgb_array', not {render_mode!r}")
-        self.render_mode = render_mode
+        self._batch = _config.make_batch(config, overrides, family=family, start=start, num_worlds=1, followers=followers)
+        self.render_mode = _config.check_render_mode(render_mode, self.metadata["render_modes"])
         self.possible_agents = [f"follower_{i}" for i in range(1, followers + 1)]
         self.agents = []
-        self._obs_space = spaces.Box(*map(np.array, self._batch.observation_bounds()), dtype=np.float64)
-        self._act_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+        self._obs_space = _config.observation_space(self._batch)
+        self._act_space = _config.action_space()
         self._started = False
         self._track = []
 

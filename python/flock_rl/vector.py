@@ -3,13 +3,11 @@
 import os
 
 import numpy as np
-from gymnasium import spaces
 from gymnasium.error import ResetNeeded
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from . import _config
-from ._native import Batch
 
 
 class FlockVectorEnv(VectorEnv):
@@ -30,20 +28,12 @@ class FlockVectorEnv(VectorEnv):
             raise ValueError(f"num_envs must be a positive int, not {num_envs!r}")
         if threads is None:
             threads = min(os.cpu_count() or 1, 8) if num_envs >= 256 else 1
-        path, flat = _config.split_config(config, overrides)
-        self._batch = Batch(
-            num_worlds=num_envs,
-            followers=1,
-            family=_config.check_choice("family", family, _config.FAMILIES),
-            start=_config.check_choice("start", start, _config.STARTS),
-            config=path,
-            overrides=flat,
-            autoreset=True,
-            threads=threads,
+        self._batch = _config.make_batch(
+            config, overrides, family=family, start=start, num_worlds=num_envs, followers=1, autoreset=True, threads=threads
         )
         self.num_envs = num_envs
-        self.single_observation_space = spaces.Box(*map(np.array, self._batch.observation_bounds()), dtype=np.float64)
-        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+        self.single_observation_space = _config.observation_space(self._batch)
+        self.single_action_space = _config.action_space()
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.render_mode = None
