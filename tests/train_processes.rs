@@ -380,6 +380,173 @@ fn sigterm_keeps_the_in_process_training() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// Processes started by hand, killed (SIGKILL) when the test ends, their shared memory removed.
+struct ByHand(Vec<Child>);
+
+impl ByHand {
+    fn start(&mut self, args: &[&str]) -> usize {
+        let child = Command::new(support::flock())
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("start a flock process");
+        self.0.push(child);
+        self.0.len() - 1
+    }
+
+    fn sigterm(&self, i: usize) {
+        assert!(Command::new("kill").args(["-TERM", &self.0[i].id().to_string()]).status().unwrap().success());
+    }
+
+    /// Waits up to `limit` for process `i` to exit; its status, standard output and error.
+    fn wait(&mut self, i: usize, limit: Duration) -> (std::process::ExitStatus, String, String) {
+        let deadline = Instant::now() + limit;
+        let status = loop {
+            if let Some(s) = self.0[i].try_wait().unwrap() {
+                break s;
+            }
+            assert!(Instant::now() < deadline, "process {i} still runs after {limit:?}");
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        let read = |r: Option<&mut dyn std::io::Read>| {
+            let mut s = String::new();
+            if let Some(r) = r {
+                let _ = r.read_to_string(&mut s);
+            }
+            s
+        };
+        let c = &mut self.0[i];
+        let out = read(c.stdout.as_mut().map(|r| r as &mut dyn std::io::Read));
+        let err = read(c.stderr.as_mut().map(|r| r as &mut dyn std::io::Read));
+        (status, out, err)
+    }
+}
+
+impl Drop for ByHand {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        Bus::clean_dead_nodes();
+    }
+}
+
+/// A learner started by hand (as systemd, a container or a cluster manager starts one)
+/// keeps its work on SIGTERM: it drains what is queued, writes checkpoint, policy and curve,
+/// prints its report and exits 130, with no error line.
+#[test]
+fn a_learner_started_by_hand_writes_its_training_on_sigterm() {
+    let dir = fresh_dir("learner-sigterm");
+    let run = format!("bysig{}", std::process::id());
+    let (policy, curve, ck) =
+        (dir.join("policy.safetensors"), dir.join("curve.csv"), dir.join("checkpoint.safetensors"));
+    let mut p = ByHand(Vec::new());
+    p.start(&["simulator", "--run-id", &run, "--followers", "1", "--family", "train", "--episodes", "100000"]);
+    let learner = p.start(&[
+        "learner",
+        "--run-id",
+        &run,
+        "--followers",
+        "1",
+        "--timeout-ms",
+        "60000",
+        "--checkpoint-every",
+        "1000000",
+        "--policy-out",
+        policy.to_str().unwrap(),
+        "--curve-out",
+        curve.to_str().unwrap(),
+        "--checkpoint",
+        ck.to_str().unwrap(),
+    ]);
+    p.start(&["leader", "--run-id", &run]);
+    p.start(&["follower", "--run-id", &run, "--id", "1", "--train"]);
+    std::thread::sleep(Duration::from_secs(6));
+    assert!(!ck.exists() && !policy.exists(), "nothing is written before the stop");
+    p.sigterm(learner);
+    let (status, out, err) = p.wait(learner, Duration::from_secs(20));
+    assert_eq!(status.code(), Some(130), "{err}");
+    assert!(!err.to_lowercase().contains("error"), "{err}");
+    assert!(err.contains("learner: interrupted"), "{err}");
+    let report: serde_json::Value = serde_json::from_str(out.trim()).unwrap_or_else(|e| panic!("{e}: {out}"));
+    assert_eq!(report["interrupted"], true, "{report}");
+    assert!(report["episodes"].as_u64().unwrap() > 0 && report["updates"].as_u64().unwrap() > 0, "{report}");
+    assert!(report["checkpoints"].as_u64().unwrap() >= 1, "{report}");
+    for f in [&policy, &curve, &ck] {
+        assert!(f.metadata().is_ok_and(|m| m.len() > 0), "{} was not written", f.display());
+    }
+    drop(p);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A learner blocked on its events (its run's simulator up, no follower yet: the learner host
+/// of a cross-host run waiting for the network) used to end with "error: wait for an event:
+/// InterruptSignal" on SIGTERM and write nothing; it stops as a busy one does.
+#[test]
+fn an_idle_learner_started_by_hand_stops_cleanly_on_sigterm() {
+    let dir = fresh_dir("learner-sigterm-idle");
+    let run = format!("bysigi{}", std::process::id());
+    let (policy, ck) = (dir.join("policy.safetensors"), dir.join("checkpoint.safetensors"));
+    let mut p = ByHand(Vec::new());
+    p.start(&["simulator", "--run-id", &run, "--followers", "1", "--family", "train", "--episodes", "100"]);
+    let learner = p.start(&[
+        "learner",
+        "--run-id",
+        &run,
+        "--followers",
+        "1",
+        "--timeout-ms",
+        "60000",
+        "--policy-out",
+        policy.to_str().unwrap(),
+        "--checkpoint",
+        ck.to_str().unwrap(),
+    ]);
+    std::thread::sleep(Duration::from_secs(3));
+    p.sigterm(learner);
+    let (status, out, err) = p.wait(learner, Duration::from_secs(20));
+    assert_eq!(status.code(), Some(130), "{err}");
+    assert!(!err.to_lowercase().contains("error"), "{err}");
+    let report: serde_json::Value = serde_json::from_str(out.trim()).unwrap_or_else(|e| panic!("{e}: {out}"));
+    assert_eq!(report["interrupted"], true, "{report}");
+    assert!(policy.exists() && ck.exists());
+    drop(p);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A learner still waiting for its run's simulator stops at once on SIGTERM (it used to
+/// wait out its timeout and then fail).
+#[test]
+fn a_learner_waiting_for_its_run_stops_at_once_on_sigterm() {
+    let dir = fresh_dir("learner-sigterm-waiting");
+    let run = format!("bysigw{}", std::process::id());
+    let policy = dir.join("policy.safetensors");
+    let mut p = ByHand(Vec::new());
+    let learner = p.start(&[
+        "learner",
+        "--run-id",
+        &run,
+        "--followers",
+        "1",
+        "--timeout-ms",
+        "30000",
+        "--policy-out",
+        policy.to_str().unwrap(),
+    ]);
+    std::thread::sleep(Duration::from_millis(700));
+    let t = Instant::now();
+    p.sigterm(learner);
+    let (status, _, err) = p.wait(learner, Duration::from_secs(5));
+    assert!(t.elapsed() < Duration::from_secs(2), "took {:?}", t.elapsed());
+    assert_eq!(status.code(), Some(130), "{err}");
+    assert!(err.contains("stopped before the run's simulator appeared") && !err.contains("error"), "{err}");
+    assert!(!policy.exists());
+    drop(p);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// Every method trains over processes: the follower flies whatever actor the learner trains
 /// (its shape comes with the weights), CACLA's 6-32-1 as the deep methods' 6-256-256-128-1.
 #[test]

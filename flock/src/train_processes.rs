@@ -229,7 +229,11 @@ fn stop_on_interrupt(flock: &mut Flock, p: &Plan, checkpoint: &Path) -> ! {
         }
     };
     let mut report = String::new();
-    if stopped.is_some_and(|s| s.success())
+    // The learner writes its report, then exits 130 (interrupted) or 0 (it had finished).
+    let reported = |s: std::process::ExitStatus| {
+        s.success() || s.code() == Some(i32::from(learner_process::cli::EXIT_INTERRUPTED))
+    };
+    if stopped.is_some_and(reported)
         && let Some(mut out) = learner.stdout.take()
     {
         let _ = out.read_to_string(&mut report);

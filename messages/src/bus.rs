@@ -334,14 +334,23 @@ impl Bus {
 
     /// Waits (up to `timeout`) until the simulator has created the services of this run.
     pub fn wait_for_services(&self, timeout: Duration) -> Result<(), BusError> {
+        self.wait_for_services_unless(timeout, || false).map(|_| ())
+    }
+
+    /// [`Bus::wait_for_services`], giving up early (`Ok(false)`) once `stopped` says so: a
+    /// process asked to stop (SIGTERM) before its run began does not wait out the timeout.
+    pub fn wait_for_services_unless(&self, timeout: Duration, stopped: impl Fn() -> bool) -> Result<bool, BusError> {
         let start = Instant::now();
         loop {
+            if stopped() {
+                return Ok(false);
+            }
             // The weights event is the last service `create_services` makes: once it can be
             // opened, every service of the run can (opening an earlier one raced with the
             // simulator still creating the rest).
             let r = self.node.service_builder(&self.name(Topic::Weights)?).event().open();
             match r {
-                Ok(_) => return Ok(()),
+                Ok(_) => return Ok(true),
                 Err(e) if start.elapsed() >= timeout => {
                     return Err(BusError::Iceoryx {
                         context: format!("no simulator of run '{}' appeared within {timeout:?}", self.run),
@@ -660,6 +669,12 @@ pub const WAIT_SLICE: Duration = Duration::from_millis(50);
 /// Blocks until the listener is notified or `timeout` (at most [`WAIT_SLICE`]) passes;
 /// true if notified. Callers check their subscribers either way.
 pub fn wait(l: &Listener<Ipc>, timeout: Duration) -> Result<bool, BusError> {
-    let n = l.timed_wait(|_| {}, timeout.min(WAIT_SLICE)).map_err(iox("wait for an event"))?;
-    Ok(n > 0)
+    match l.timed_wait(|_| {}, timeout.min(WAIT_SLICE)) {
+        Ok(n) => Ok(n > 0),
+        // A signal cut the wait short: not a failure of the bus. A process that handles the
+        // signal has set its stop flag, and its loop looks at it (and at its buffers) as
+        // after any wake-up; one that does not was ended by the signal already.
+        Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(false),
+        Err(e) => Err(iox("wait for an event")(e)),
+    }
 }

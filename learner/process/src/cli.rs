@@ -73,6 +73,9 @@ impl ToArgs for Args {
     }
 }
 
+/// Exit status of a learner stopped by Ctrl-C or SIGTERM (128 + SIGINT, as `flock` uses).
+pub const EXIT_INTERRUPTED: u8 = 130;
+
 /// Runs the process with its parsed arguments: the binary's `main` and `flock learner` both call this.
 pub fn main(a: Args) -> ExitCode {
     let run = || -> anyhow::Result<process::LearnerReport> {
@@ -102,9 +105,22 @@ pub fn main(a: Args) -> ExitCode {
         Ok(process::run(&cfg.sim(), &cfg.learner, &o)?)
     };
     match run() {
+        // Stopped by a signal: the training is written; 130 says so, as a shell reports Ctrl-C.
+        Ok(r) if r.interrupted => {
+            println!("{}", serde_json::to_string(&r).expect("a report always serialises"));
+            eprintln!(
+                "learner: interrupted after {} follower-episodes: checkpoint, policy and curve written",
+                r.episodes
+            );
+            ExitCode::from(EXIT_INTERRUPTED)
+        }
         Ok(r) => {
             println!("{}", serde_json::to_string(&r).expect("a report always serialises"));
             ExitCode::SUCCESS
+        }
+        Err(e) if matches!(e.downcast_ref(), Some(process::LearnerProcessError::StoppedBeforeStart)) => {
+            eprintln!("learner: {e}");
+            ExitCode::from(EXIT_INTERRUPTED)
         }
         Err(e) => {
             eprintln!("learner: error: {e:#}");

@@ -95,6 +95,9 @@ pub enum LearnerProcessError {
     /// completed (deterministic), bad options, a file it cannot write.
     #[error("{0}")]
     Run(String),
+    /// Ctrl-C or SIGTERM came before the run's simulator appeared: nothing was learned.
+    #[error("stopped before the run's simulator appeared: nothing learned, nothing written")]
+    StoppedBeforeStart,
 }
 
 /// How often the learner tells a launcher where it stands (one line on standard error).
@@ -162,7 +165,9 @@ pub fn run(
 ) -> Result<LearnerReport, LearnerProcessError> {
     let intake = start(sim, learn, o)?;
     let bus = Bus::new(&o.run_id)?;
-    bus.wait_for_services(o.timeout)?;
+    if !bus.wait_for_services_unless(o.timeout, || o.stop.load(Ordering::SeqCst))? {
+        return Err(LearnerProcessError::StoppedBeforeStart);
+    }
     let mut l = LearnerLoop::connect(&bus, intake, o)?;
     l.train()?;
     l.finish()
