@@ -283,8 +283,16 @@ fn malformed_transitions_are_refused_counted_and_never_inserted() {
         let mut patient = true;
         assert!(messages::bus::deliver(&rogue, &ev, *t, &mut patient).unwrap(), "the learner takes samples");
     }
+    // A command of another protocol (a peer of another version, bridged by a gateway): the
+    // simulator refuses and counts it, and flies on.
+    let commands = bus.command_publisher().unwrap();
+    let command_ev = bus.notifier(Topic::Command).unwrap();
+    let foreign = messages::RollCommand { tick: Tick { protocol: 99, ..tick }, uav: 1, ..Default::default() };
+    messages::bus::send(&commands, &command_ev, foreign).unwrap();
     let out = sim.wait_with_output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let s: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(s["rejected_protocol"], 1, "{s}");
     let finish = |c: Child| c.wait_with_output().unwrap();
     let (l, f) = (finish(learner), finish(follower));
     assert!(finish(leader).status.success());

@@ -284,7 +284,8 @@ impl Intake {
                 &mut r.senders.last_mut().expect("just pushed").count
             }
         };
-        entry.numbered = entry.numbered.max(h.seq + 1);
+        // (A sequence number from the network may be u64::MAX: no overflow.)
+        entry.numbered = entry.numbered.max(h.seq.saturating_add(1));
         match v {
             Verdict::Take => {
                 entry.taken += 1;

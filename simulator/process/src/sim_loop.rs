@@ -48,6 +48,9 @@ pub struct SimReport {
     /// In one plane (SPEC-FLOCK.md): the measures of a flock.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub one_plane: Option<OnePlaneReport>,
+    /// Commands of another protocol version, refused (a gateway may bridge a peer's).
+    #[serde(default)]
+    pub rejected_protocol: u64,
 }
 
 /// SPEC-FLOCK.md's measures of a flight in one plane, over every episode flown.
@@ -106,7 +109,7 @@ fn publish(ports: &SimulatorPorts, world: &World, tick: Tick) -> Result<(), BusE
 }
 
 /// Waits until every UAV 0..n has said hello.
-fn handshake(ports: &SimulatorPorts, n: usize, timeout: Duration) -> Result<(), ProcessError> {
+fn handshake(ports: &SimulatorPorts, n: usize, timeout: Duration, rejected: &mut u64) -> Result<(), ProcessError> {
     let mut seen = vec![false; n];
     let start = Instant::now();
     while seen.iter().any(|s| !s) {
@@ -115,7 +118,10 @@ fn handshake(ports: &SimulatorPorts, n: usize, timeout: Duration) -> Result<(), 
             .receive()
             .map_err(|e| BusError::Iceoryx { context: "receive".into(), message: e.to_string() })?
         {
-            check_protocol(&c.tick).map_err(BusError::from)?;
+            if check_protocol(&c.tick).is_err() {
+                *rejected += 1;
+                continue;
+            }
             if c.tick.flags & flags::HELLO != 0 && (c.uav as usize) < n {
                 seen[c.uav as usize] = true;
             }
@@ -147,6 +153,7 @@ fn collect(
     setpoints: &mut [f64],
     present: &mut [bool],
     timeout: Duration,
+    rejected: &mut u64,
 ) -> Result<Vec<bool>, BusError> {
     let mut got = vec![false; setpoints.len()];
     let deadline = Instant::now() + timeout;
@@ -157,7 +164,11 @@ fn collect(
             .map_err(|e| BusError::Iceoryx { context: "receive".into(), message: e.to_string() })?
         {
             let c: &RollCommand = c.payload();
-            check_protocol(&c.tick)?;
+            // Another protocol's command is refused and counted; the run goes on.
+            if check_protocol(&c.tick).is_err() {
+                *rejected += 1;
+                continue;
+            }
             let i = c.uav as usize;
             if i >= setpoints.len() {
                 continue;
@@ -195,10 +206,18 @@ pub fn run(cfg: &SimConfig, o: &SimProcessOptions) -> Result<SimReport, ProcessE
     let ports = bus.create_services(n)?;
     // A recording also holds the learner's metrics (a fly run has no learner: none come).
     let learner_metrics = if recorder.is_some() { Some(bus.metrics_subscriber()?) } else { None };
-    handshake(&ports, n, o.start_timeout)?;
+    let mut rejected_protocol = 0;
+    handshake(&ports, n, o.start_timeout, &mut rejected_protocol)?;
     eprintln!("simulator: run {}: the leader and {} follower(s) connected", o.run_id, o.followers);
 
-    let mut report = SimReport { episode_means: Vec::new(), g_ave: 0.0, missed: vec![0; n], steps: 0, one_plane: None };
+    let mut report = SimReport {
+        episode_means: Vec::new(),
+        g_ave: 0.0,
+        missed: vec![0; n],
+        steps: 0,
+        one_plane: None,
+        rejected_protocol,
+    };
     let plane = cfg.flock.same_altitude;
     let (mut inside, mut follower_steps, mut los, mut substeps) = (0u64, 0u64, 0u64, 0u64);
     let mut one_plane = OnePlaneReport::default();
@@ -225,7 +244,8 @@ pub fn run(cfg: &SimConfig, o: &SimProcessOptions) -> Result<SimReport, ProcessE
             let step = world.step_index();
             let tick = tick_of(ep, step, if step == 0 { flags::EPISODE_START } else { 0 });
             publish(&ports, &world, tick)?;
-            let got = collect(&ports, &tick, &mut setpoints, &mut present, o.command_timeout)?;
+            let got =
+                collect(&ports, &tick, &mut setpoints, &mut present, o.command_timeout, &mut report.rejected_protocol)?;
             for (i, g) in got.iter().enumerate() {
                 report.missed[i] += (!g) as u64;
             }
@@ -266,7 +286,8 @@ pub fn run(cfg: &SimConfig, o: &SimProcessOptions) -> Result<SimReport, ProcessE
         // episode's last transition before they acknowledge, so none is in flight later.
         let end = tick_of(ep, world.step_index(), flags::EPISODE_END);
         publish(&ports, &world, end)?;
-        let got = collect(&ports, &end, &mut setpoints, &mut present, o.command_timeout)?;
+        let got =
+            collect(&ports, &end, &mut setpoints, &mut present, o.command_timeout, &mut report.rejected_protocol)?;
         for (i, g) in got.iter().enumerate() {
             report.missed[i] += (!g) as u64;
         }
