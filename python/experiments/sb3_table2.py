@@ -98,8 +98,8 @@ def run_one(algo, seed, steps, out, flock):
 
 
 def table(out, algos, seeds):
-    lines = ["| method | seeds | G_Ave (mean ± sd) | Var (mean) | in band (mean) | per seed G_Ave | train s / run |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
+    lines = ["| method | seeds | G_Ave (mean ± sd) | Var (mean) | in band (mean) | per seed G_Ave | SB3's own predict, G_Ave | train s / run |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for algo in algos:
         rs = [json.loads(p.read_text()) for s in seeds if (p := out / f"{algo}-seed{s}" / "result.json").exists()]
         if not rs:
@@ -108,7 +108,7 @@ def table(out, algos, seeds):
         lines.append(
             f"| SB3 {algo.upper()} | {len(rs)} | {g.mean():.2f} ± {g.std():.2f} | {np.mean([r['var'] for r in rs]):.1f} | "
             f"{100 * np.mean([r['in_band'] for r in rs]):.1f} % | {', '.join(f'{x:.2f}' for x in g)} | "
-            f"{np.mean([r['train_seconds'] for r in rs]):.0f} |"
+            f"{np.mean([r['sb3_predict_g_ave'] for r in rs]):.2f} | {np.mean([r['train_seconds'] for r in rs]):.0f} |"
         )
     (out / "table.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
@@ -122,6 +122,7 @@ def main():
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--steps", type=int, default=90_000, help="environment steps (3,000 episodes of 30)")
     ap.add_argument("--jobs", type=int, default=2, help="runs at a time (one core each)")
+    ap.add_argument("--table", action="store_true", help="only write OUT/table.md from the runs finished")
     ap.add_argument("--one", help=argparse.SUPPRESS)
     a = ap.parse_args()
     algos = [x for x in a.algos.split(",") if x]
@@ -129,6 +130,9 @@ def main():
     if bad:
         sys.exit(f"unknown algorithm {bad}: choose from {', '.join(ALGOS)}")
     seeds = [int(s) for s in a.seeds.split(",") if s]
+    if a.table:
+        table(a.out, algos, seeds)
+        return
     if a.one:
         algo, seed = a.one.split(":")
         run_one(algo, int(seed), a.steps, a.out, a.flock)
