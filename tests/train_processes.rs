@@ -289,13 +289,27 @@ fn malformed_transitions_are_refused_counted_and_never_inserted() {
     let command_ev = bus.notifier(Topic::Command).unwrap();
     let foreign = messages::RollCommand { tick: Tick { protocol: 99, ..tick }, uav: 1, ..Default::default() };
     messages::bus::send(&commands, &command_ev, foreign).unwrap();
+    // A leader state of another protocol (the leader refuses and counts it) and a broadcast
+    // of another protocol (the follower does).
+    let states = bus.peer_state_publisher().unwrap();
+    let state_ev = bus.notifier(Topic::State).unwrap();
+    let st = messages::UavState { tick: Tick { protocol: 99, ..tick }, uav: 0, ..Default::default() };
+    states.loan_slice_uninit(1).unwrap().write_from_fn(|_| st).send().unwrap();
+    state_ev.notify().unwrap();
+    let broadcasts = bus.broadcast_publisher().unwrap();
+    let broadcast_ev = bus.notifier(Topic::Broadcast).unwrap();
+    let b = messages::LeaderBroadcast { tick: Tick { protocol: 99, ..tick }, ..Default::default() };
+    messages::bus::send(&broadcasts, &broadcast_ev, b).unwrap();
     let out = sim.wait_with_output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let s: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(s["rejected_protocol"], 1, "{s}");
     let finish = |c: Child| c.wait_with_output().unwrap();
     let (l, f) = (finish(learner), finish(follower));
-    assert!(finish(leader).status.success());
+    let leader = finish(leader);
+    assert!(leader.status.success());
+    let leader: serde_json::Value = serde_json::from_slice(&leader.stdout).unwrap();
+    assert_eq!(leader["rejected_protocol"], 1, "{leader}");
     assert!(l.status.success(), "{}", String::from_utf8_lossy(&l.stderr));
     let l: serde_json::Value = serde_json::from_slice(&l.stdout).unwrap();
     let f: serde_json::Value = serde_json::from_slice(&f.stdout).unwrap();
@@ -304,6 +318,7 @@ fn malformed_transitions_are_refused_counted_and_never_inserted() {
         .map(|k| l[k].as_u64().unwrap())
         .collect();
     assert_eq!(counts, [1, 3, 2, 1], "{l}");
+    assert_eq!(f["rejected_protocol"], 1, "{f}");
     // Exactly the follower's transitions went in.
     assert_eq!(l["transitions"], f["transitions_sent"]);
     assert_eq!(l["transitions"], 40 * 30);

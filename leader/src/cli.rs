@@ -121,7 +121,9 @@ pub fn main(a: Args) -> ExitCode {
             mission,
             timeout: Duration::from_millis(a.timeout_ms),
         };
-        Ok(process::run(&cfg, &o)?)
+        let r = process::run(&cfg, &o)?;
+        println!("{}", serde_json::to_string(&r)?);
+        Ok(r.steps)
     };
     match run() {
         Ok(_) => ExitCode::SUCCESS,

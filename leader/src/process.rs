@@ -17,8 +17,17 @@ pub struct LeaderProcessOptions {
     pub timeout: Duration,
 }
 
-/// Runs until the simulator shuts down; returns the number of steps flown.
-pub fn run(cfg: &SimConfig, o: &LeaderProcessOptions) -> Result<u64, BusError> {
+/// What the leader process did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct LeaderReport {
+    /// Control steps flown.
+    pub steps: u64,
+    /// States of another protocol version, refused.
+    pub rejected_protocol: u64,
+}
+
+/// Runs until the simulator shuts down.
+pub fn run(cfg: &SimConfig, o: &LeaderProcessOptions) -> Result<LeaderReport, BusError> {
     let bus = Bus::new(&o.run_id)?;
     bus.wait_for_services(o.timeout)?;
     let states = bus.state_subscriber()?;
@@ -30,7 +39,7 @@ pub fn run(cfg: &SimConfig, o: &LeaderProcessOptions) -> Result<u64, BusError> {
     let mut hello = Some(Hello::new(0));
 
     let mut mission: Option<Box<dyn LeaderPolicy>> = None;
-    let mut steps = 0;
+    let (mut steps, mut rejected_protocol) = (0, 0);
     let mut last_heard = std::time::Instant::now();
     loop {
         if let Some(h) = &mut hello {
@@ -47,17 +56,21 @@ pub fn run(cfg: &SimConfig, o: &LeaderProcessOptions) -> Result<u64, BusError> {
             .receive()
             .map_err(|e| BusError::Iceoryx { context: "receive states".into(), message: e.to_string() })?
         {
-            last_heard = std::time::Instant::now();
-            hello = None;
             let all = sample.payload();
             let Some(me) = all.first() else { continue };
-            check_protocol(&me.tick)?;
+            // Another protocol's states are refused and counted; the leader flies on.
+            if check_protocol(&me.tick).is_err() {
+                rejected_protocol += 1;
+                continue;
+            }
+            last_heard = std::time::Instant::now();
+            hello = None;
             let tick = me.tick;
             if tick.flags & flags::SHUTDOWN != 0 {
                 // Pass the shutdown on to the followers, which listen to the broadcast.
                 refresh(&broadcast)?;
                 send(&broadcast, &broadcast_ev, LeaderBroadcast { tick, ..Default::default() })?;
-                return Ok(steps);
+                return Ok(LeaderReport { steps, rejected_protocol });
             }
             let state = simulator_process::kinematic(me);
             if tick.flags & flags::EPISODE_START != 0 || mission.is_none() {

@@ -74,6 +74,9 @@ pub struct FollowerReport {
     pub sender: u64,
     /// Newest weights version the follower flew with (Train mode).
     pub weights_version: u64,
+    /// Broadcasts and states of another protocol version, refused.
+    #[serde(default)]
+    pub rejected_protocol: u64,
 }
 
 /// Runs until the leader passes on the simulator's shutdown.
@@ -112,10 +115,15 @@ pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<FollowerReport
             });
         }
         while let Some(b) = broadcasts.receive().map_err(rx)? {
+            let b = *b.payload();
+            // Another protocol's broadcast (a peer of another version, bridged by a
+            // gateway) is refused and counted; the follower flies on.
+            if check_protocol(&b.tick).is_err() {
+                report.rejected_protocol += 1;
+                continue;
+            }
             last_heard = std::time::Instant::now();
             hello = None;
-            let b = *b.payload();
-            check_protocol(&b.tick)?;
             if b.tick.flags & flags::SHUTDOWN != 0 {
                 if let Brain::Learn(l) = &mut brain {
                     l.flush()?;
@@ -141,7 +149,10 @@ pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<FollowerReport
                     continue;
                 };
                 if let Some(s) = sample.payload().iter().find(|s| s.uav == o.id) {
-                    check_protocol(&s.tick)?;
+                    if check_protocol(&s.tick).is_err() {
+                        report.rejected_protocol += 1;
+                        continue;
+                    }
                     own = Some(*s);
                     if plane.is_some() {
                         everyone.clear();
