@@ -522,6 +522,8 @@ struct LocalWriter {
     bus: Bus,
     /// Learner and followers sides: the run's services, created here.
     ports: Option<messages::bus::SimulatorPorts>,
+    /// With `ports`: the run's UAVs (followers + 1), the longest state slice they hold.
+    uavs: usize,
     /// Opened lazily: the publisher needs the blob's length.
     weights: Option<(usize, Publisher<Ipc, [f32], WeightsHeader>)>,
     weights_ev: Notifier<Ipc>,
@@ -573,6 +575,7 @@ impl LocalWriter {
             durable: None,
             command: None,
             ports,
+            uavs: followers + 1,
             bus,
             patient: true,
         })
@@ -645,6 +648,11 @@ impl LocalWriter {
                     g.c.shutdown_seen.store(true, Ordering::Relaxed);
                 }
                 if let Some(p) = &self.ports {
+                    // A decodable slice of more UAVs than the services here were made for
+                    // would fail the loan (and stop this writer): refused and counted.
+                    if s.len() > self.uavs {
+                        return Ok(Written::Refused);
+                    }
                     let sample = p.state.loan_slice_uninit(s.len()).map_err(|e| anyhow::anyhow!("loan states: {e}"))?;
                     sample.write_from_fn(|i| s[i]).send().map_err(|e| anyhow::anyhow!("send states: {e}"))?;
                     p.state_ev.notify().map_err(|e| anyhow::anyhow!("notify states: {e}"))?;
