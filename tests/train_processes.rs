@@ -456,6 +456,18 @@ impl Drop for ByHand {
     }
 }
 
+/// SIGTERM to process `i` (a learner): it exits 130 within 20 s without an error line, and
+/// its report (returned) says it was interrupted.
+fn stopped_by_sigterm(p: &mut ByHand, i: usize) -> (serde_json::Value, String) {
+    p.sigterm(i);
+    let (status, out, err) = p.wait(i, Duration::from_secs(20));
+    assert_eq!(status.code(), Some(130), "{err}");
+    assert!(!err.to_lowercase().contains("error"), "{err}");
+    let report: serde_json::Value = serde_json::from_str(out.trim()).unwrap_or_else(|e| panic!("{e}: {out}"));
+    assert_eq!(report["interrupted"], true, "{report}");
+    (report, err)
+}
+
 /// A learner started by hand (as systemd, a container or a cluster manager starts one)
 /// keeps its work on SIGTERM: it drains what is queued, writes checkpoint, policy and curve,
 /// prints its report and exits 130, with no error line.
@@ -488,13 +500,8 @@ fn a_learner_started_by_hand_writes_its_training_on_sigterm() {
     p.start(&["follower", "--run-id", &run, "--id", "1", "--train"]);
     std::thread::sleep(Duration::from_secs(6));
     assert!(!ck.exists() && !policy.exists(), "nothing is written before the stop");
-    p.sigterm(learner);
-    let (status, out, err) = p.wait(learner, Duration::from_secs(20));
-    assert_eq!(status.code(), Some(130), "{err}");
-    assert!(!err.to_lowercase().contains("error"), "{err}");
+    let (report, err) = stopped_by_sigterm(&mut p, learner);
     assert!(err.contains("learner: interrupted"), "{err}");
-    let report: serde_json::Value = serde_json::from_str(out.trim()).unwrap_or_else(|e| panic!("{e}: {out}"));
-    assert_eq!(report["interrupted"], true, "{report}");
     assert!(report["episodes"].as_u64().unwrap() > 0 && report["updates"].as_u64().unwrap() > 0, "{report}");
     assert!(report["checkpoints"].as_u64().unwrap() >= 1, "{report}");
     for f in [&policy, &curve, &ck] {
@@ -528,12 +535,7 @@ fn an_idle_learner_started_by_hand_stops_cleanly_on_sigterm() {
         ck.to_str().unwrap(),
     ]);
     std::thread::sleep(Duration::from_secs(3));
-    p.sigterm(learner);
-    let (status, out, err) = p.wait(learner, Duration::from_secs(20));
-    assert_eq!(status.code(), Some(130), "{err}");
-    assert!(!err.to_lowercase().contains("error"), "{err}");
-    let report: serde_json::Value = serde_json::from_str(out.trim()).unwrap_or_else(|e| panic!("{e}: {out}"));
-    assert_eq!(report["interrupted"], true, "{report}");
+    stopped_by_sigterm(&mut p, learner);
     assert!(policy.exists() && ck.exists());
     drop(p);
     std::fs::remove_dir_all(&dir).unwrap();
