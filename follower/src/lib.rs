@@ -5,5 +5,5 @@ pub mod policy;
 
 pub use policy::{
     Actor, Blind, Command, FollowerPolicy, LAYOUT_KEY, PolicyError, PolicyKind, SeparationRule, UnknownPolicy,
-    observation_layout,
+    environment_metadata, observation_layout,
 };

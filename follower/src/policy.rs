@@ -246,6 +246,22 @@ pub fn observation_layout(cfg: &SimConfig) -> String {
     layout_of(cfg.inputs())
 }
 
+/// What a policy file records of the environment it was trained in: the settings `flock
+/// eval` and `flock fly` check (action bound, observation layout) and the rest of the run's
+/// config, for whoever reads the file. The learner and flock_rl's export both write these.
+pub fn environment_metadata(cfg: &SimConfig) -> Vec<(&'static str, String)> {
+    vec![
+        ("action_bound_deg", cfg.mdp.action_bound_deg.to_string()),
+        ("roll_bound_deg", cfg.mdp.roll_bound_deg.to_string()),
+        ("d1_m", cfg.mdp.d1_m.to_string()),
+        ("d2_m", cfg.mdp.d2_m.to_string()),
+        ("control_period_s", cfg.uav.control_period_s.to_string()),
+        ("airspeed_mean_m_s", cfg.disturbance.airspeed_mean_m_s.to_string()),
+        ("sim_config_toml", cfg.to_toml()),
+        (LAYOUT_KEY, observation_layout(cfg)),
+    ]
+}
+
 fn layout_of(inputs: usize) -> String {
     if inputs == 6 {
         "z1..z6".into()

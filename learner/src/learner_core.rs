@@ -232,14 +232,9 @@ impl LearnerCore {
         put("seed", self.run.seed.to_string());
         put("episodes", self.counters.episodes.to_string());
         put("updates", m.metrics().updates.to_string());
-        put("action_bound_deg", sim.mdp.action_bound_deg.to_string());
-        put("roll_bound_deg", sim.mdp.roll_bound_deg.to_string());
-        put("d1_m", sim.mdp.d1_m.to_string());
-        put("d2_m", sim.mdp.d2_m.to_string());
-        put("control_period_s", sim.uav.control_period_s.to_string());
-        put("airspeed_mean_m_s", sim.disturbance.airspeed_mean_m_s.to_string());
-        put("sim_config_toml", sim.to_toml());
-        put(follower::LAYOUT_KEY, follower::observation_layout(sim));
+        for (k, v) in follower::environment_metadata(sim) {
+            put(k, v);
+        }
         PolicyFile { mlp: m.actor().clone(), input_scale: input_scale(self.inputs), metadata }
     }
 

@@ -303,18 +303,8 @@ impl Batch {
 
     /// What flock writes into a policy file about the environment it was trained in (the
     /// keys `flock eval` and `flock fly` check against theirs).
-    fn policy_metadata(&self) -> Vec<(String, String)> {
-        let c = &self.setup.cfg;
-        vec![
-            ("action_bound_deg".into(), c.mdp.action_bound_deg.to_string()),
-            ("roll_bound_deg".into(), c.mdp.roll_bound_deg.to_string()),
-            ("d1_m".into(), c.mdp.d1_m.to_string()),
-            ("d2_m".into(), c.mdp.d2_m.to_string()),
-            ("control_period_s".into(), c.uav.control_period_s.to_string()),
-            ("airspeed_mean_m_s".into(), c.disturbance.airspeed_mean_m_s.to_string()),
-            ("sim_config_toml".into(), c.to_toml()),
-            (follower::LAYOUT_KEY.into(), follower::observation_layout(c)),
-        ]
+    fn policy_metadata(&self) -> Vec<(&'static str, String)> {
+        follower::environment_metadata(&self.setup.cfg)
     }
 
     /// Starts an episode in every world: episode 0 of run seed `seeds[i]`, or (without
