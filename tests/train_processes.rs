@@ -339,10 +339,11 @@ fn train_in_own_group(args: &[&str], cwd: &Path) -> Child {
         .unwrap()
 }
 
-/// The follower-episode the interrupted run says its checkpoint holds.
-fn interrupted_at(out: &Output) -> u64 {
+/// The follower-episode the interrupted run says its checkpoint holds; `code` is the exit
+/// status the signal gives (130 for SIGINT, 143 for SIGTERM).
+fn interrupted_at(out: &Output, code: i32) -> u64 {
     let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(130), "{err}");
+    assert_eq!(out.status.code(), Some(code), "{err}");
     let at = err.split("at follower-episode ").nth(1).unwrap_or_else(|| panic!("no checkpoint written: {err}"));
     at.split(' ').next().unwrap().parse().unwrap()
 }
@@ -363,7 +364,7 @@ fn ctrl_c_keeps_the_training_early_and_mid_run() {
         let out = train.wait_with_output().unwrap();
         // (2.4 s here; bounded by the learner's 3 s drain and one checkpoint write.)
         assert!(started.elapsed() < Duration::from_secs(30), "{name}: the stop took {:?}", started.elapsed());
-        let at = interrupted_at(&out);
+        let at = interrupted_at(&out, 130);
         let run = dir.join(name);
         for f in ["checkpoint.safetensors", "policy.safetensors", "curve.csv"] {
             assert!(run.join(f).exists(), "{name}: {f}");
@@ -395,7 +396,7 @@ fn sigterm_keeps_the_in_process_training() {
     std::thread::sleep(Duration::from_secs(5));
     assert!(Command::new("kill").args(["-TERM", &train.id().to_string()]).status().unwrap().success());
     let out = train.wait_with_output().unwrap();
-    let at = interrupted_at(&out);
+    let at = interrupted_at(&out, 143);
     assert!(at > 0);
     let ck = dir.join("r/checkpoint.safetensors");
     ok(&["train", "--in-process", "--resume", ck.to_str().unwrap(), "--episodes", &(at + 10).to_string()], &dir);
@@ -408,12 +409,16 @@ struct ByHand(Vec<Child>);
 
 impl ByHand {
     fn start(&mut self, args: &[&str]) -> usize {
-        let child = Command::new(support::flock())
-            .args(args)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("start a flock process");
+        self.start_in(None, args)
+    }
+
+    /// Starts a process in shared-memory domain `domain` (None: the default one).
+    fn start_in(&mut self, domain: Option<&str>, args: &[&str]) -> usize {
+        let mut c = Command::new(support::flock());
+        if let Some(d) = domain {
+            c.env(messages::bus::SHM_DOMAIN_ENV, d);
+        }
+        let child = c.args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("start a flock process");
         self.0.push(child);
         self.0.len() - 1
     }
@@ -456,12 +461,12 @@ impl Drop for ByHand {
     }
 }
 
-/// SIGTERM to process `i` (a learner): it exits 130 within 20 s without an error line, and
-/// its report (returned) says it was interrupted.
+/// SIGTERM to process `i`: it exits 143 (128 + SIGTERM) within 20 s without an error line,
+/// and its report (returned) says it was interrupted.
 fn stopped_by_sigterm(p: &mut ByHand, i: usize) -> (serde_json::Value, String) {
     p.sigterm(i);
     let (status, out, err) = p.wait(i, Duration::from_secs(20));
-    assert_eq!(status.code(), Some(130), "{err}");
+    assert_eq!(status.code(), Some(143), "{err}");
     assert!(!err.to_lowercase().contains("error"), "{err}");
     let report: serde_json::Value = serde_json::from_str(out.trim()).unwrap_or_else(|e| panic!("{e}: {out}"));
     assert_eq!(report["interrupted"], true, "{report}");
@@ -470,7 +475,7 @@ fn stopped_by_sigterm(p: &mut ByHand, i: usize) -> (serde_json::Value, String) {
 
 /// A learner started by hand (as systemd, a container or a cluster manager starts one)
 /// keeps its work on SIGTERM: it drains what is queued, writes checkpoint, policy and curve,
-/// prints its report and exits 130, with no error line.
+/// prints its report and exits 143, with no error line.
 #[test]
 fn a_learner_started_by_hand_writes_its_training_on_sigterm() {
     let dir = fresh_dir("learner-sigterm");
@@ -565,7 +570,7 @@ fn a_learner_waiting_for_its_run_stops_at_once_on_sigterm() {
     p.sigterm(learner);
     let (status, _, err) = p.wait(learner, Duration::from_secs(5));
     assert!(t.elapsed() < Duration::from_secs(2), "took {:?}", t.elapsed());
-    assert_eq!(status.code(), Some(130), "{err}");
+    assert_eq!(status.code(), Some(143), "{err}");
     assert!(err.contains("stopped before the run's simulator appeared") && !err.contains("error"), "{err}");
     assert!(!policy.exists());
     drop(p);
@@ -584,5 +589,70 @@ fn every_method_trains_over_processes() {
         assert_eq!(s["transitions_received"], 20 * 30, "{method}: {s}");
         assert!(s["restarts"].as_object().unwrap().is_empty(), "{method}: a process died: {s}");
     }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Every process kind of a run started by hand (as systemd or a container starts one) ends
+/// cleanly on SIGTERM: the follower gives the learner what its outbox holds, the leader
+/// leaves, the simulator ends the run (its shutdown reaches the learner, which writes its
+/// training and exits 0); each prints its report (`"interrupted": true`) and exits 143
+/// without an error line, and nothing of theirs is left in shared memory.
+#[test]
+fn simulator_leader_and_follower_started_by_hand_stop_cleanly_on_sigterm() {
+    let dir = fresh_dir("every-kind-sigterm");
+    let run = format!("bysigk{}", std::process::id());
+    let domain = format!("flsig{}", std::process::id());
+    let d = Some(domain.as_str());
+    let policy = dir.join("policy.safetensors");
+    let mut p = ByHand(Vec::new());
+    let sim = p
+        .start_in(d, &["simulator", "--run-id", &run, "--followers", "1", "--family", "train", "--episodes", "100000"]);
+    let learner = p.start_in(
+        d,
+        &[
+            "learner",
+            "--run-id",
+            &run,
+            "--followers",
+            "1",
+            "--timeout-ms",
+            "60000",
+            "--policy-out",
+            policy.to_str().unwrap(),
+        ],
+    );
+    let leader = p.start_in(d, &["leader", "--run-id", &run]);
+    let follower = p.start_in(d, &["follower", "--run-id", &run, "--id", "1", "--train"]);
+    std::thread::sleep(Duration::from_secs(5));
+
+    let (f, err) = stopped_by_sigterm(&mut p, follower);
+    assert!(err.contains("follower 1: interrupted"), "{err}");
+    assert!(f["steps"].as_u64().unwrap() > 0 && f["transitions_sent"].as_u64().unwrap() > 0, "{f}");
+    // The learner was there to take them: nothing is left in the outbox.
+    assert_eq!(f["transitions_untaken"], 0, "{f}");
+
+    let (l, err) = stopped_by_sigterm(&mut p, leader);
+    assert!(err.contains("leader: interrupted") && l["steps"].as_u64().unwrap() > 0, "{l}: {err}");
+
+    let (s, err) = stopped_by_sigterm(&mut p, sim);
+    assert!(err.contains("simulator: interrupted") && s["steps"].as_u64().unwrap() > 0, "{s}: {err}");
+
+    // The simulator's shutdown is the end of the run for the learner: it finishes normally.
+    let (status, out, err) = p.wait(learner, Duration::from_secs(30));
+    assert!(status.success(), "{err}");
+    let r: serde_json::Value = serde_json::from_str(out.trim()).unwrap_or_else(|e| panic!("{e}: {out}"));
+    assert!(r["updates"].as_u64().unwrap() > 0 && policy.exists(), "{r}");
+
+    // Every node removed what it had in shared memory; only the domain's own file is left,
+    // and it goes with the domain.
+    let left: Vec<_> = Bus::domain_files(&domain)
+        .unwrap()
+        .into_iter()
+        .filter(|f| !f.to_string_lossy().ends_with(".global_mgmt"))
+        .collect();
+    assert!(left.is_empty(), "left in /dev/shm: {left:?}");
+    Bus::remove_domain(&domain).unwrap();
+    assert!(Bus::domain_files(&domain).unwrap().is_empty());
+    drop(p);
     std::fs::remove_dir_all(&dir).unwrap();
 }

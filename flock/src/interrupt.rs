@@ -1,22 +1,24 @@
 //! Ctrl-C and SIGTERM for the commands that start processes.
 //!
 //! Two ways to stop. `flock fly` and the other launchers stop at once: every child is
-//! killed, what they leave in shared memory is removed, and `flock` exits with 130.
+//! killed, what they leave in shared memory is removed, and `flock` exits with 128 + the
+//! signal's number (130 for Ctrl-C, 143 for SIGTERM, as a shell reports them).
 //! `flock train` stops gracefully: the first signal only sets a flag, the supervisor (or
 //! the in-process trainer) sees it, lets the learner write its checkpoint and the policy,
-//! and then exits with 130; a second signal stops at once.
+//! and then exits the same way; a second signal stops at once.
 
 use std::process::Command;
 use std::sync::Mutex;
-use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicI32, AtomicU32, Ordering};
 use std::time::Duration;
 
-/// Exit status of a run stopped by a signal (128 + SIGINT, as a shell reports Ctrl-C).
-pub const EXIT_INTERRUPTED: i32 = 130;
+use signal_hook::consts::{SIGINT, SIGTERM};
 
 /// PIDs of the children of this `flock`, for a stop at once.
 static CHILDREN: Mutex<Vec<u32>> = Mutex::new(Vec::new());
 static SIGNALS: AtomicU32 = AtomicU32::new(0);
+/// The last signal that came (0: none).
+static LAST: AtomicI32 = AtomicI32::new(0);
 /// The command stops its children itself on the first signal.
 static GRACEFUL: AtomicBool = AtomicBool::new(false);
 
@@ -28,15 +30,35 @@ pub fn install(graceful: bool) {
     }
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| {
-        let _ = ctrlc::set_handler(|| {
-            let n = SIGNALS.fetch_add(1, Ordering::SeqCst) + 1;
-            if n == 1 && GRACEFUL.load(Ordering::SeqCst) {
-                eprintln!("flock: stopping: the learner writes its checkpoint and the policy (again to stop at once)");
-                return;
+        // The handler only queues the signal; this thread acts on it (it may print, kill
+        // and exit, which a signal handler may not).
+        let Ok(mut signals) = signal_hook::iterator::Signals::new([SIGINT, SIGTERM]) else {
+            eprintln!("flock: warning: cannot handle Ctrl-C and SIGTERM; they stop flock without cleaning up");
+            return;
+        };
+        std::thread::spawn(move || {
+            for sig in signals.forever() {
+                LAST.store(sig, Ordering::SeqCst);
+                let n = SIGNALS.fetch_add(1, Ordering::SeqCst) + 1;
+                if n == 1 && GRACEFUL.load(Ordering::SeqCst) {
+                    eprintln!(
+                        "flock: stopping: the learner writes its checkpoint and the policy (again to stop at once)"
+                    );
+                    continue;
+                }
+                stop_at_once();
             }
-            stop_at_once();
         });
     });
+}
+
+/// The exit status of a run stopped by the signal that came: 128 + its number (130 when
+/// none came).
+pub fn exit_code() -> i32 {
+    match LAST.load(Ordering::SeqCst) {
+        s @ 1..=127 => 128 + s,
+        _ => 128 + SIGINT,
+    }
 }
 
 /// The training is written: from now on a signal stops at once (and one that came while
@@ -70,7 +92,7 @@ pub fn stop_at_once() -> ! {
     std::thread::sleep(Duration::from_millis(100));
     let cleaned = messages::Bus::clean_dead_nodes();
     eprintln!("flock: interrupted: stopped {} process(es), cleaned {cleaned} dead node(s)", pids.len());
-    std::process::exit(EXIT_INTERRUPTED);
+    std::process::exit(exit_code());
 }
 
 /// When the children failed because a signal is stopping them at once, leave the exit to

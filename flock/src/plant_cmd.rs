@@ -79,6 +79,8 @@ pub struct MeasureArgs {
 
 /// Runs one plant subcommand.
 pub fn run(c: PlantCommand) -> Result<()> {
+    // Ctrl-C or SIGTERM stops the plants with flock (they end with their parent).
+    crate::interrupt::install(false);
     match c {
         PlantCommand::Measure(a) => measure_cmd(a),
         PlantCommand::Fly(a) => fly_cmd(a),

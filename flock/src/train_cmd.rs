@@ -185,7 +185,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
                 checkpoint.display(),
                 opts.episodes
             );
-            std::process::exit(crate::interrupt::EXIT_INTERRUPTED);
+            std::process::exit(crate::interrupt::exit_code());
         }
     }
     bar.finish("");

@@ -229,9 +229,10 @@ fn stop_on_interrupt(flock: &mut Flock, p: &Plan, checkpoint: &Path) -> ! {
         }
     };
     let mut report = String::new();
-    // The learner writes its report, then exits 130 (interrupted) or 0 (it had finished).
+    // The learner writes its report, then exits 130 or 143 (interrupted) or 0 (it had finished).
     let reported = |s: std::process::ExitStatus| {
-        s.success() || s.code() == Some(i32::from(learner_process::cli::EXIT_INTERRUPTED))
+        let by_signal = [messages::signals::EXIT_SIGINT, messages::signals::EXIT_SIGTERM].map(i32::from);
+        s.success() || s.code().is_some_and(|c| by_signal.contains(&c))
     };
     if stopped.is_some_and(reported)
         && let Some(mut out) = learner.stdout.take()
@@ -261,7 +262,7 @@ fn stop_on_interrupt(flock: &mut Flock, p: &Plan, checkpoint: &Path) -> ! {
         ),
         _ => eprintln!("flock: interrupted before the learner wrote a checkpoint"),
     }
-    std::process::exit(interrupt::EXIT_INTERRUPTED);
+    std::process::exit(interrupt::exit_code());
 }
 
 /// Plans the run, starts every process, supervises them until the simulator has flown

@@ -86,7 +86,8 @@ impl Args {
 
 /// Runs the process with its parsed arguments: the binary's `main` and `flock leader` both call this.
 pub fn main(a: Args) -> ExitCode {
-    let run = || -> anyhow::Result<u64> {
+    // Returns whether a stop request (Ctrl-C, SIGTERM) ended the flight.
+    let run = || -> anyhow::Result<bool> {
         let cfg = match &a.run.config {
             Some(p) => SimConfig::from_run_file(p)?,
             None => SimConfig::default(),
@@ -114,19 +115,24 @@ pub fn main(a: Args) -> ExitCode {
             };
             let r = crate::vehicle_flight::run(&cfg, &o)?;
             println!("{}", serde_json::to_string(&r)?);
-            return Ok(r.steps);
+            return Ok(false);
         }
         let o = LeaderProcessOptions {
             run_id: a.run.run_id.clone(),
             mission,
             timeout: Duration::from_millis(a.timeout_ms),
+            stop: messages::signals::install()?,
         };
         let r = process::run(&cfg, &o)?;
         println!("{}", serde_json::to_string(&r)?);
-        Ok(r.steps)
+        if r.interrupted {
+            eprintln!("leader: interrupted after {} step(s)", r.steps);
+        }
+        Ok(r.interrupted)
     };
     match run() {
-        Ok(_) => ExitCode::SUCCESS,
+        Ok(true) => ExitCode::from(messages::signals::exit_code()),
+        Ok(false) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("leader: error: {e:#}");
             ExitCode::from(1)

@@ -7,6 +7,8 @@ use messages::bus::{Bus, BusError, Hello, Topic, refresh, send, wait};
 use messages::{LeaderBroadcast, RollCommand, check_protocol, flags};
 use simulator::{LeaderPolicy, SimConfig};
 use simulator_process::episode_of;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 #[derive(Debug, Clone)]
@@ -15,6 +17,9 @@ pub struct LeaderProcessOptions {
     pub mission: MissionKind,
     /// How long to wait for the simulator to appear, and then for each next tick.
     pub timeout: Duration,
+    /// Set (by Ctrl-C or SIGTERM) to stop flying: the leader leaves the run (the simulator
+    /// holds its last setpoint and counts the misses) and reports what it flew.
+    pub stop: Arc<AtomicBool>,
 }
 
 /// What the leader process did.
@@ -24,12 +29,18 @@ pub struct LeaderReport {
     pub steps: u64,
     /// States of another protocol version, refused.
     pub rejected_protocol: u64,
+    /// Stopped by a stop request (Ctrl-C, SIGTERM) before the simulator's shutdown.
+    #[serde(default)]
+    pub interrupted: bool,
 }
 
 /// Runs until the simulator shuts down.
 pub fn run(cfg: &SimConfig, o: &LeaderProcessOptions) -> Result<LeaderReport, BusError> {
     let bus = Bus::new(&o.run_id)?;
-    bus.wait_for_services(o.timeout)?;
+    let stopped = || o.stop.load(Ordering::SeqCst);
+    if !bus.wait_for_services_unless(o.timeout, stopped)? {
+        return Ok(LeaderReport { interrupted: true, ..Default::default() });
+    }
     let states = bus.state_subscriber()?;
     let state_ev = bus.listener(Topic::State)?;
     let broadcast = bus.broadcast_publisher()?;
@@ -46,6 +57,9 @@ pub fn run(cfg: &SimConfig, o: &LeaderProcessOptions) -> Result<LeaderReport, Bu
             h.poke(&command, &command_ev)?;
         }
         wait(&state_ev, o.timeout)?;
+        if stopped() {
+            return Ok(LeaderReport { steps, rejected_protocol, interrupted: true });
+        }
         if last_heard.elapsed() > o.timeout {
             return Err(BusError::Iceoryx {
                 context: format!("no state from the simulator for {:?}", o.timeout),
@@ -70,7 +84,7 @@ pub fn run(cfg: &SimConfig, o: &LeaderProcessOptions) -> Result<LeaderReport, Bu
                 // Pass the shutdown on to the followers, which listen to the broadcast.
                 refresh(&broadcast)?;
                 send(&broadcast, &broadcast_ev, LeaderBroadcast { tick, ..Default::default() })?;
-                return Ok(LeaderReport { steps, rejected_protocol });
+                return Ok(LeaderReport { steps, rejected_protocol, interrupted: false });
             }
             let state = simulator_process::kinematic(me);
             if tick.flags & flags::EPISODE_START != 0 || mission.is_none() {

@@ -199,6 +199,57 @@ impl Bus {
         dead.into_iter().filter(|v| v.clone().try_remove_stale_resources().is_ok()).count()
     }
 
+    /// The files shared-memory domain `domain` holds in /dev/shm (iceoryx2 names them
+    /// `iox2_<domain>_...`).
+    pub fn domain_files(domain: &str) -> std::io::Result<Vec<std::path::PathBuf>> {
+        domain_config(Some(domain))
+            .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e.to_string()))?;
+        let prefix = format!("iox2_{domain}_");
+        let mut files = Vec::new();
+        for e in std::fs::read_dir("/dev/shm")? {
+            let e = e?;
+            if e.file_name().to_str().is_some_and(|n| n.starts_with(&prefix)) {
+                files.push(e.path());
+            }
+        }
+        files.sort();
+        Ok(files)
+    }
+
+    /// Removes a shared-memory domain that no process uses any more: its dead nodes'
+    /// resources, then the one file iceoryx2 keeps per domain (`..._node.global_mgmt`), which
+    /// a domain made for one run or one test would otherwise leave behind. Refuses while a
+    /// node of the domain lives. Returns how many files it removed.
+    pub fn remove_domain(domain: &str) -> Result<usize, BusError> {
+        let config = domain_config(Some(domain))?;
+        let (mut alive, mut dead) = (0, Vec::new());
+        let _ = Node::<Ipc>::list(&config, |state| {
+            match state {
+                NodeState::Dead(view) => dead.push(view),
+                _ => alive += 1,
+            }
+            CallbackProgression::Continue
+        });
+        if alive > 0 {
+            return Err(BusError::Iceoryx {
+                context: format!("remove shared-memory domain {domain}"),
+                message: format!("{alive} node(s) of it still live"),
+            });
+        }
+        for v in dead {
+            let _ = v.try_remove_stale_resources();
+        }
+        let io = |e: std::io::Error| BusError::Iceoryx {
+            context: format!("remove domain {domain}"),
+            message: e.to_string(),
+        };
+        let files = Bus::domain_files(domain).map_err(io)?;
+        for f in &files {
+            std::fs::remove_file(f).map_err(io)?;
+        }
+        Ok(files.len())
+    }
+
     /// Simulator side: creates every service for `uavs` UAVs (leader included). A crashed
     /// run's services that are still in the way are cleaned up first.
     pub fn create_services(&self, uavs: usize) -> Result<SimulatorPorts, BusError> {

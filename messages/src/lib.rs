@@ -10,6 +10,7 @@
 pub mod bus;
 pub mod cli;
 pub mod reliable;
+pub mod signals;
 pub mod types;
 pub mod weights;
 

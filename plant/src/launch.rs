@@ -113,6 +113,21 @@ impl PlantProcess {
             Some(ms) => c.args(["--lockstep", "--step-ms", &ms.to_string()]),
             None => c.args(["--speedup", &o.speedup.to_string()]),
         };
+        // The plant ends with the process that started it, however that one ends (a
+        // launcher stopped by SIGTERM or SIGKILL leaves no JSBSim flying on).
+        #[cfg(target_os = "linux")]
+        {
+            use std::os::unix::process::CommandExt;
+            // SAFETY: prctl is async-signal-safe and touches nothing of the parent's memory.
+            unsafe {
+                c.pre_exec(|| {
+                    if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+                        return Err(std::io::Error::last_os_error());
+                    }
+                    Ok(())
+                });
+            }
+        }
         let child = c
             .stdout(Stdio::null())
             .stderr(std::fs::File::create(&log)?)

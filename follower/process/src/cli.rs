@@ -155,10 +155,19 @@ pub fn main(a: Args) -> ExitCode {
             timeout: Duration::from_millis(a.timeout_ms),
             outbox: a.outbox as usize,
             sender: a.sender,
+            stop: messages::signals::install()?,
         };
         Ok(process::run(&cfg, &o)?)
     };
     match run() {
+        Ok(r) if r.interrupted => {
+            println!("{}", serde_json::to_string(&r).expect("a report serialises"));
+            eprintln!(
+                "follower {}: interrupted after {} step(s); {} transition(s) no learner had taken",
+                a.id, r.steps, r.transitions_untaken
+            );
+            ExitCode::from(messages::signals::exit_code())
+        }
         Ok(r) => {
             println!("{}", serde_json::to_string(&r).expect("a report serialises"));
             ExitCode::SUCCESS

@@ -15,6 +15,8 @@ use nn::Workspace;
 use rand_chacha::ChaCha8Rng;
 use simulator::{Observation, Purpose, SimConfig, mdp};
 use simulator_process::episode_of;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 /// Transitions a follower holds until the learner has them in a checkpoint, by default
@@ -53,6 +55,9 @@ pub struct FollowerProcessOptions {
     pub outbox: usize,
     /// Train mode: the sender number of its transitions (None: a random one).
     pub sender: Option<u64>,
+    /// Set (by Ctrl-C or SIGTERM) to stop flying: a learning follower first gives the
+    /// learner what its outbox holds (within [`FLUSH_LIMIT`]), then it reports.
+    pub stop: Arc<AtomicBool>,
 }
 
 /// What one follower process did.
@@ -77,12 +82,19 @@ pub struct FollowerReport {
     /// Broadcasts and states of another protocol version, refused.
     #[serde(default)]
     pub rejected_protocol: u64,
+    /// Stopped by a stop request (Ctrl-C, SIGTERM) before the run's shutdown.
+    #[serde(default)]
+    pub interrupted: bool,
 }
 
-/// Runs until the leader passes on the simulator's shutdown.
+/// Runs until the leader passes on the simulator's shutdown (or a stop request).
 pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<FollowerReport, BusError> {
     let bus = Bus::new(&o.run_id)?;
-    bus.wait_for_services(o.timeout)?;
+    let stopped = || o.stop.load(Ordering::SeqCst);
+    let mut report = FollowerReport { follower: o.id, ..Default::default() };
+    if !bus.wait_for_services_unless(o.timeout, stopped)? {
+        return Ok(FollowerReport { interrupted: true, ..report });
+    }
     let states = bus.state_subscriber()?;
     let broadcasts = bus.broadcast_subscriber()?;
     let broadcast_ev = bus.listener(Topic::Broadcast)?;
@@ -94,20 +106,28 @@ pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<FollowerReport
     let rx = |e: iceoryx2::port::ReceiveError| BusError::Iceoryx { context: "receive".into(), message: e.to_string() };
     let mut brain = match &o.mode {
         Mode::Fly(kind) => Brain::Fly { kind: kind.clone(), policy: None },
-        Mode::Train { deterministic } => Brain::Learn(Box::new(Learning::connect(&bus, cfg, o, *deterministic)?)),
+        Mode::Train { deterministic } => match Learning::connect(&bus, cfg, o, *deterministic)? {
+            Some(l) => Brain::Learn(Box::new(l)),
+            None => return Ok(FollowerReport { interrupted: true, ..report }),
+        },
     };
     let mut own: Option<messages::UavState> = None;
     // In one plane (SPEC-FLOCK.md) the policy sees its neighbours: every UAV's state of the
     // step, from the same slice as its own.
     let plane = cfg.flock.same_altitude.then(|| OnePlane::new(cfg));
     let mut everyone: Vec<messages::UavState> = Vec::new();
-    let mut report = FollowerReport { follower: o.id, ..Default::default() };
     let mut last_heard = std::time::Instant::now();
     loop {
         if let Some(h) = &mut hello {
             h.poke(&command, &command_ev)?;
         }
         wait(&broadcast_ev, o.timeout)?;
+        if stopped() {
+            eprintln!("follower {}: stopping: giving the learner what the outbox holds", o.id);
+            report.interrupted = true;
+            brain.finish(&mut report)?;
+            return Ok(report);
+        }
         if last_heard.elapsed() > o.timeout {
             return Err(BusError::Iceoryx {
                 context: format!("no broadcast from the leader for {:?}", o.timeout),
@@ -125,14 +145,7 @@ pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<FollowerReport
             last_heard = std::time::Instant::now();
             hello = None;
             if b.tick.flags & flags::SHUTDOWN != 0 {
-                if let Brain::Learn(l) = &mut brain {
-                    l.flush()?;
-                    report.weights_version = l.version;
-                    report.transitions_dropped = l.outbox.dropped_full;
-                    report.transitions_resent = l.outbox.resent;
-                    report.transitions_untaken = l.outbox.untaken();
-                    report.sender = l.outbox.sender();
-                }
+                brain.finish(&mut report)?;
                 return Ok(report);
             }
             // The simulator published this step's states before the leader read them, so
@@ -262,6 +275,20 @@ impl Brain {
             Brain::Learn(l) => l.version,
         }
     }
+
+    /// The end of the run (or a stop): a learning follower gives the learner what it holds
+    /// and reports its outbox.
+    fn finish(&mut self, report: &mut FollowerReport) -> Result<(), BusError> {
+        if let Brain::Learn(l) = self {
+            l.flush()?;
+            report.weights_version = l.version;
+            report.transitions_dropped = l.outbox.dropped_full;
+            report.transitions_resent = l.outbox.resent;
+            report.transitions_untaken = l.outbox.untaken();
+            report.sender = l.outbox.sender();
+        }
+        Ok(())
+    }
 }
 
 /// The learning follower: the actor as the learner last published it, exploration, and
@@ -274,6 +301,7 @@ struct Learning {
     /// Deterministic mode: the version flown last (each step needs the next one).
     lockstep: Option<Option<u64>>,
     timeout: Duration,
+    stop: Arc<AtomicBool>,
     transitions: Publisher<Ipc, TransitionMsg, ()>,
     transition_ev: Notifier<Ipc>,
     /// Every transition until the learner has it in a checkpoint.
@@ -299,7 +327,7 @@ impl Learning {
         cfg: &SimConfig,
         o: &FollowerProcessOptions,
         deterministic: bool,
-    ) -> Result<Learning, BusError> {
+    ) -> Result<Option<Learning>, BusError> {
         let mut l = Learning {
             id: o.id,
             // Whatever actor the learner trains: its shape comes with every blob.
@@ -307,6 +335,7 @@ impl Learning {
             weights_ev: bus.listener(Topic::Weights)?,
             lockstep: deterministic.then_some(None),
             timeout: o.timeout,
+            stop: o.stop.clone(),
             transitions: bus.transition_publisher()?,
             transition_ev: bus.notifier(Topic::Transition)?,
             outbox: Outbox::new(o.sender.unwrap_or_else(new_sender_id), o.outbox.max(1)),
@@ -331,6 +360,9 @@ impl Learning {
         // The learner publishes its initial actor before anything flies: wait for it.
         let start = std::time::Instant::now();
         while !l.refresh_weights()? {
+            if o.stop.load(Ordering::SeqCst) {
+                return Ok(None);
+            }
             if start.elapsed() > o.timeout {
                 return Err(BusError::Iceoryx {
                     context: format!("follower {}", o.id),
@@ -339,7 +371,7 @@ impl Learning {
             }
             wait(&l.weights_ev, o.timeout)?;
         }
-        Ok(l)
+        Ok(Some(l))
     }
 
     /// Takes the newest blob the learner has published, if any is new; true if one was.
@@ -434,6 +466,10 @@ impl Learning {
             // the previous step: fly exactly that one.
             let start = std::time::Instant::now();
             while last.is_some_and(|v| self.version <= v) {
+                // A stop request: the step flies the blob it has, the loop then stops.
+                if self.stop.load(Ordering::SeqCst) {
+                    break;
+                }
                 if start.elapsed() > self.timeout {
                     return Err(BusError::Iceoryx {
                         context: format!("follower {} (deterministic)", self.id),

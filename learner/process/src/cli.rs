@@ -7,8 +7,6 @@ use learner::{MethodKind, RunConfig};
 use messages::cli::{ArgList, RunArgs, ToArgs};
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 /// The learner process's command line (the `learner` binary and `flock learner`).
@@ -73,20 +71,13 @@ impl ToArgs for Args {
     }
 }
 
-/// Exit status of a learner stopped by Ctrl-C or SIGTERM (128 + SIGINT, as `flock` uses).
-pub const EXIT_INTERRUPTED: u8 = 130;
-
 /// Runs the process with its parsed arguments: the binary's `main` and `flock learner` both call this.
 pub fn main(a: Args) -> ExitCode {
     let run = || -> anyhow::Result<process::LearnerReport> {
         let cfg = RunConfig::load(a.run.config.as_deref())?;
         let method = a.method;
         // Ctrl-C or SIGTERM: stop, keeping the training (checkpoint and policy written).
-        let stop = Arc::new(AtomicBool::new(false));
-        {
-            let stop = stop.clone();
-            let _ = ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst));
-        }
+        let stop = messages::signals::install()?;
         let o = LearnerProcessOptions {
             run_id: a.run.run_id.clone(),
             method,
@@ -105,14 +96,14 @@ pub fn main(a: Args) -> ExitCode {
         Ok(process::run(&cfg.sim(), &cfg.learner, &o)?)
     };
     match run() {
-        // Stopped by a signal: the training is written; 130 says so, as a shell reports Ctrl-C.
+        // Stopped by a signal: the training is written; 130 (SIGINT) or 143 (SIGTERM) says so.
         Ok(r) if r.interrupted => {
             println!("{}", serde_json::to_string(&r).expect("a report always serialises"));
             eprintln!(
                 "learner: interrupted after {} follower-episodes: checkpoint, policy and curve written",
                 r.episodes
             );
-            ExitCode::from(EXIT_INTERRUPTED)
+            ExitCode::from(messages::signals::exit_code())
         }
         Ok(r) => {
             println!("{}", serde_json::to_string(&r).expect("a report always serialises"));
@@ -120,7 +111,7 @@ pub fn main(a: Args) -> ExitCode {
         }
         Err(e) if matches!(e.downcast_ref(), Some(process::LearnerProcessError::StoppedBeforeStart)) => {
             eprintln!("learner: {e}");
-            ExitCode::from(EXIT_INTERRUPTED)
+            ExitCode::from(messages::signals::exit_code())
         }
         Err(e) => {
             eprintln!("learner: error: {e:#}");

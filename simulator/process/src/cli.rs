@@ -140,6 +140,13 @@ pub fn main(a: Args) -> ExitCode {
         start_timeout: Duration::from_millis(a.start_timeout_ms),
         realtime: a.realtime,
         record: a.record,
+        stop: match messages::signals::install() {
+            Ok(stop) => stop,
+            Err(e) => {
+                eprintln!("simulator: error: cannot handle SIGINT/SIGTERM: {e}");
+                return ExitCode::from(1);
+            }
+        },
     };
     if let Some(k) = o.realtime
         && !(k.is_finite() && k > 0.0)
@@ -148,6 +155,11 @@ pub fn main(a: Args) -> ExitCode {
         return ExitCode::from(2);
     }
     match process::run(&cfg, &o) {
+        Ok(r) if r.interrupted => {
+            println!("{}", serde_json::to_string(&r).expect("a report always serialises"));
+            eprintln!("simulator: interrupted after {} step(s): shutdown sent, recording finished", r.steps);
+            ExitCode::from(messages::signals::exit_code())
+        }
         Ok(r) => {
             println!("{}", serde_json::to_string(&r).expect("a report always serialises"));
             ExitCode::SUCCESS

@@ -11,6 +11,8 @@ use crate::bridge::tick_of;
 use messages::bus::{Bus, BusError, SimulatorPorts, refresh, wait};
 use messages::{RollCommand, Tick, UavState, check_protocol, flags};
 use simulator::{EpisodeId, Family, SimConfig, Start, World};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 #[derive(Debug, Clone)]
@@ -32,6 +34,10 @@ pub struct SimProcessOptions {
     pub realtime: Option<f64>,
     /// Record every control step (MCAP) to this file.
     pub record: Option<std::path::PathBuf>,
+    /// Set (by Ctrl-C or SIGTERM) to end the run early: no step after the current one, the
+    /// shutdown goes out (the leader, followers and learner end as after the last episode:
+    /// followers flush, the learner writes its training) and the recording is finished.
+    pub stop: Arc<AtomicBool>,
 }
 
 /// What a run flew.
@@ -51,6 +57,10 @@ pub struct SimReport {
     /// Commands of another protocol version, refused (a gateway may bridge a peer's).
     #[serde(default)]
     pub rejected_protocol: u64,
+    /// The run was ended early by a stop request (Ctrl-C, SIGTERM): the episode in flight
+    /// is in `steps` but not in `episode_means` or G_Ave.
+    #[serde(default)]
+    pub interrupted: bool,
 }
 
 /// SPEC-FLOCK.md's measures of a flight in one plane, over every episode flown.
@@ -108,11 +118,20 @@ fn publish(ports: &SimulatorPorts, world: &World, tick: Tick) -> Result<(), BusE
     Ok(())
 }
 
-/// Waits until every UAV 0..n has said hello.
-fn handshake(ports: &SimulatorPorts, n: usize, timeout: Duration, rejected: &mut u64) -> Result<(), ProcessError> {
+/// Waits until every UAV 0..n has said hello; false if `stop` was set first.
+fn handshake(
+    ports: &SimulatorPorts,
+    n: usize,
+    timeout: Duration,
+    rejected: &mut u64,
+    stop: &AtomicBool,
+) -> Result<bool, ProcessError> {
     let mut seen = vec![false; n];
     let start = Instant::now();
     while seen.iter().any(|s| !s) {
+        if stop.load(Ordering::SeqCst) {
+            return Ok(false);
+        }
         while let Some(c) = ports
             .commands
             .receive()
@@ -139,7 +158,7 @@ fn handshake(ports: &SimulatorPorts, n: usize, timeout: Duration, rejected: &mut
     }
     // Every subscriber exists now: make sure the first states reach them.
     refresh(&ports.state)?;
-    Ok(())
+    Ok(true)
 }
 
 /// Collects this tick's commands into `setpoints`; returns which UAVs were heard from.
@@ -207,8 +226,10 @@ pub fn run(cfg: &SimConfig, o: &SimProcessOptions) -> Result<SimReport, ProcessE
     // A recording also holds the learner's metrics (a fly run has no learner: none come).
     let learner_metrics = if recorder.is_some() { Some(bus.metrics_subscriber()?) } else { None };
     let mut rejected_protocol = 0;
-    handshake(&ports, n, o.start_timeout, &mut rejected_protocol)?;
-    eprintln!("simulator: run {}: the leader and {} follower(s) connected", o.run_id, o.followers);
+    let started = handshake(&ports, n, o.start_timeout, &mut rejected_protocol, &o.stop)?;
+    if started {
+        eprintln!("simulator: run {}: the leader and {} follower(s) connected", o.run_id, o.followers);
+    }
 
     let mut report = SimReport {
         episode_means: Vec::new(),
@@ -217,6 +238,7 @@ pub fn run(cfg: &SimConfig, o: &SimProcessOptions) -> Result<SimReport, ProcessE
         steps: 0,
         one_plane: None,
         rejected_protocol,
+        interrupted: !started,
     };
     let plane = cfg.flock.same_altitude;
     let (mut inside, mut follower_steps, mut los, mut substeps) = (0u64, 0u64, 0u64, 0u64);
@@ -227,12 +249,21 @@ pub fn run(cfg: &SimConfig, o: &SimProcessOptions) -> Result<SimReport, ProcessE
     // Real time: step k of the run starts at start + k * period / speed-up.
     let pace = o.realtime.map(|k| (Instant::now(), Duration::from_secs_f64(cfg.uav.control_period_s / k)));
     let mut ticks: u32 = 0;
+    let stopped = || o.stop.load(Ordering::SeqCst);
     for e in 0..o.episodes {
+        if report.interrupted {
+            break;
+        }
         let ep = o.episode(e);
         let mut world = World::new(cfg, o.followers, ep, o.start);
         let mut sums = vec![0.0; o.followers];
         setpoints.iter_mut().for_each(|s| *s = 0.0);
         while !world.is_done() {
+            if stopped() {
+                eprintln!("simulator: stopping: the run ends after {} step(s), the shutdown goes out", report.steps);
+                report.interrupted = true;
+                break;
+            }
             if let Some((start, period)) = pace {
                 let due = start + period * ticks;
                 let now = Instant::now();
@@ -281,6 +312,9 @@ pub fn run(cfg: &SimConfig, o: &SimProcessOptions) -> Result<SimReport, ProcessE
             }
             follower_steps += o.followers as u64;
             report.steps += 1;
+        }
+        if report.interrupted {
+            break;
         }
         // The state after the last step: nothing to fly, but followers that learn send the
         // episode's last transition before they acknowledge, so none is in flight later.
