@@ -644,3 +644,53 @@ fn three_plants_fly_in_one_plane_and_the_run_measures_their_separation() {
     assert!(summary["one_plane"]["min_separation_m"].as_f64().unwrap() > 3.0, "{summary}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// PIDs of the JSBSim plants whose command line names `dir` (their work directory).
+fn plants_under(dir: &std::path::Path) -> Vec<u32> {
+    let needle = dir.to_string_lossy().into_owned();
+    let mut pids = Vec::new();
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Some(pid) = e.file_name().to_str().and_then(|n| n.parse::<u32>().ok()) else { continue };
+        let cmd = std::fs::read(e.path().join("cmdline")).unwrap_or_default();
+        let cmd = String::from_utf8_lossy(&cmd);
+        if cmd.contains("jsbsim_plant.py") && cmd.contains(&needle) {
+            pids.push(pid);
+        }
+    }
+    pids
+}
+
+/// The plant launcher stopped by SIGTERM (as a service manager stops it) exits 143 with no
+/// error line, and its JSBSim plant does not fly on without it.
+#[test]
+fn the_plant_launcher_stopped_by_sigterm_takes_its_plant_with_it() {
+    if !python_plant() {
+        return;
+    }
+    let dir = temp_dir("plant-sigterm");
+    let mut launcher = Command::new(support::flock())
+        .args(["plant", "measure", "--out"])
+        .arg(&dir)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while plants_under(&dir).is_empty() {
+        assert!(Instant::now() < deadline, "no plant started");
+        assert!(launcher.try_wait().unwrap().is_none(), "the launcher ended before its plant started");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    std::thread::sleep(Duration::from_secs(1));
+    assert!(Command::new("kill").args(["-TERM", &launcher.id().to_string()]).status().unwrap().success());
+    let out = launcher.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(143), "{err}");
+    assert!(!err.contains("error"), "{err}");
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while !plants_under(&dir).is_empty() {
+        assert!(Instant::now() < deadline, "the plant {:?} flies on after its launcher stopped", plants_under(&dir));
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
