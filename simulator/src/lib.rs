@@ -12,6 +12,7 @@ pub mod flock;
 mod from_vehicle;
 pub mod mdp;
 pub mod phases;
+pub mod plausible;
 pub mod rng;
 pub mod trig;
 pub mod world;

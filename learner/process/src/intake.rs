@@ -13,6 +13,7 @@ use messages::reliable::{Inbox, SenderState, Verdict};
 use messages::{DurableAck, FAMILY_TRAIN, TransitionMsg, check_protocol};
 use replay::Transition;
 use simulator::SimConfig;
+use simulator::plausible::TransitionBounds;
 use std::path::Path;
 
 /// Why a transition was refused (never inserted, always counted).
@@ -27,6 +28,9 @@ pub enum Refusal {
     Follower,
     /// Not from a training episode (test seeds never train).
     Family,
+    /// Finite, but beyond what any world of this run makes (|z1| = 1e30, a roll of 40 rad,
+    /// a positive reward): [`simulator::plausible::TransitionBounds`].
+    Implausible,
 }
 
 /// Counters of a learner, kept across restarts (the checkpoint holds them).
@@ -55,6 +59,9 @@ pub struct LearnerReport {
     pub rejected_follower: u64,
     /// Refused: not from a training episode.
     pub rejected_family: u64,
+    /// Refused: finite values beyond what the run's world makes.
+    #[serde(default)]
+    pub rejected_implausible: u64,
     /// Checkpoints written by this learner process.
     pub checkpoints: u64,
     /// Follower-episodes of the checkpoint this learner resumed from (None: a fresh start).
@@ -86,7 +93,11 @@ pub struct SenderCount {
 impl LearnerReport {
     /// Transitions refused so far, every reason.
     pub fn rejected(&self) -> u64 {
-        self.rejected_protocol + self.rejected_values + self.rejected_follower + self.rejected_family
+        self.rejected_protocol
+            + self.rejected_values
+            + self.rejected_follower
+            + self.rejected_family
+            + self.rejected_implausible
     }
 }
 
@@ -110,6 +121,8 @@ struct Rejected {
     values: u64,
     follower: u64,
     family: u64,
+    #[serde(default)]
+    implausible: u64,
 }
 
 /// Where one follower process stands: what it took, and the next number its inbox takes
@@ -123,7 +136,7 @@ struct SenderRecord {
 
 impl Rejected {
     fn total(&self) -> u64 {
-        self.protocol + self.values + self.follower + self.family
+        self.protocol + self.values + self.follower + self.family + self.implausible
     }
 }
 
@@ -145,6 +158,8 @@ pub struct Intake {
     last_episode_g: f64,
     /// Each follower process's numbered transitions, in order, once.
     inbox: Inbox,
+    /// What a transition of the run's world can hold.
+    bounds: TransitionBounds,
 }
 
 impl Intake {
@@ -162,7 +177,9 @@ impl Intake {
 
     fn around(core: LearnerCore, record: IntakeRecord) -> Intake {
         let followers = core.run().followers;
+        let bounds = TransitionBounds::new(core.sim(), followers);
         Intake {
+            bounds,
             core,
             record,
             checkpoints: 0,
@@ -238,6 +255,7 @@ impl Intake {
             newest_version_in_transitions: r.newest_version_in_transitions,
             rejected_protocol: r.rejected.protocol,
             rejected_values: r.rejected.values,
+            rejected_implausible: r.rejected.implausible,
             rejected_follower: r.rejected.follower,
             rejected_family: r.rejected.family,
             checkpoints: self.checkpoints,
@@ -250,7 +268,7 @@ impl Intake {
     }
 
     /// What the learner accepts: this protocol, a training episode, finite numbers, an
-    /// action in the actor's range, a follower of this run.
+    /// action in the actor's range, a follower of this run, values the run's world makes.
     pub fn check(&self, t: &TransitionMsg) -> Result<(), Refusal> {
         check_protocol(&t.tick).map_err(|_| Refusal::Protocol)?;
         let (Some(z), Some(z_next)) = (t.observation(), t.next_observation()) else {
@@ -265,6 +283,11 @@ impl Intake {
         }
         if t.tick.family != FAMILY_TRAIN {
             return Err(Refusal::Family);
+        }
+        let b = &self.bounds;
+        if b.check_observation(z).is_err() || b.check_observation(z_next).is_err() || b.check_reward(t.reward).is_err()
+        {
+            return Err(Refusal::Implausible);
         }
         Ok(())
     }
@@ -324,6 +347,7 @@ impl Intake {
             Refusal::Values => r.values += 1,
             Refusal::Follower => r.follower += 1,
             Refusal::Family => r.family += 1,
+            Refusal::Implausible => r.implausible += 1,
         }
     }
 
@@ -464,7 +488,7 @@ fn legacy_record(ck: &Checkpoint) -> Result<IntakeRecord, CheckpointError> {
         world_episodes,
         weights_version,
         newest_version_in_transitions,
-        rejected: Rejected { protocol, values, follower, family },
+        rejected: Rejected { protocol, values, follower, family, implausible: 0 },
         ..Default::default()
     };
     // (Checkpoints older than the numbered transitions have neither: nothing to restore.)
@@ -572,6 +596,15 @@ mod tests {
         let mut broken = good;
         broken.inputs = 1000;
         assert_eq!(i.check(&broken), Err(Refusal::Values));
+        // Finite but beyond any world of the run: refused as implausible.
+        let mut far = good;
+        far.z[0] = 1e30;
+        assert_eq!(i.check(&far), Err(Refusal::Implausible));
+        let mut spun = good;
+        spun.z_next[3] = 40.0;
+        assert_eq!(i.check(&spun), Err(Refusal::Implausible));
+        assert_eq!(i.check(&TransitionMsg { reward: 0.5, ..good }), Err(Refusal::Implausible));
+        assert_eq!(i.check(&TransitionMsg { reward: -1e9, ..good }), Err(Refusal::Implausible));
     }
 
     #[test]
