@@ -22,6 +22,9 @@ pub enum WireError {
     /// A record of another protocol version (which record, the versions).
     #[error("{0}: {1}")]
     Protocol(&'static str, ProtocolMismatch),
+    /// A count the record implies does not fit in a `usize` (which record, which count).
+    #[error("{0}: {1} overflows")]
+    Overflow(&'static str, &'static str),
 }
 
 /// Appends little-endian fields.
@@ -215,7 +218,7 @@ pub fn encode_acks(acks: &[DurableAck]) -> Vec<u8> {
 /// The records of [`encode_acks`]; a length that is not a multiple of the record's, or a
 /// record of another protocol, is refused.
 pub fn decode_acks(bytes: &[u8]) -> Result<Vec<DurableAck>, WireError> {
-    if bytes.is_empty() || bytes.len() % DurableAck::SIZE != 0 {
+    if bytes.is_empty() || !bytes.len().is_multiple_of(DurableAck::SIZE) {
         return Err(WireError::Length { what: DurableAck::NAME, found: bytes.len(), expected: DurableAck::SIZE });
     }
     bytes.chunks_exact(DurableAck::SIZE).map(DurableAck::decode).collect()
@@ -344,8 +347,21 @@ pub fn encode_weights(h: &WeightsHeader, params: &[f32]) -> Vec<u8> {
     w.0
 }
 
+/// The parameters of the actor a header's layer widths describe (`layers` 2-8 of them:
+/// weight and bias of each layer), None if the count overflows a `usize` (or `layers` is
+/// out of range). Widths near u32::MAX would wrap an unchecked count, to 0 for
+/// `[2^32-1, 2^32-1, 1]`, and a 72-byte blob would pass for that network.
+pub fn weights_param_count(h: &WeightsHeader) -> Option<usize> {
+    let sizes = h.sizes.get(..h.layers as usize).filter(|s| s.len() >= 2)?;
+    sizes.windows(2).try_fold(0usize, |sum, w| {
+        let (inputs, outputs) = (w[0] as usize, w[1] as usize);
+        outputs.checked_mul(inputs.checked_add(1)?)?.checked_add(sum)
+    })
+}
+
 /// Header and parameters of a weights blob; refuses a length that is not the header plus
-/// 4 bytes per parameter.
+/// 4 bytes per parameter, and a header whose layer widths (`layers` 2-8 of them) imply a
+/// parameter count that overflows (see [`weights_param_count`]).
 pub fn decode_weights(bytes: &[u8]) -> Result<(WeightsHeader, Vec<f32>), WireError> {
     if bytes.len() < WeightsHeader::SIZE || !(bytes.len() - WeightsHeader::SIZE).is_multiple_of(4) {
         let expected = WeightsHeader::SIZE;
@@ -356,6 +372,9 @@ pub fn decode_weights(bytes: &[u8]) -> Result<(WeightsHeader, Vec<f32>), WireErr
         });
     }
     let h = WeightsHeader::decode(&bytes[..WeightsHeader::SIZE])?;
+    if (2..=MAX_LAYER_WIDTHS).contains(&(h.layers as usize)) && weights_param_count(&h).is_none() {
+        return Err(WireError::Overflow(WeightsHeader::NAME, "the parameter count of its layer widths"));
+    }
     let params =
         bytes[WeightsHeader::SIZE..].chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect();
     Ok((h, params))
@@ -463,5 +482,47 @@ mod tests {
         let (h2, p) = decode_weights(&encode_weights(&h, &[1.0, -2.5])).unwrap();
         assert_eq!((h2, p), (h, vec![1.0, -2.5]));
         assert!(decode_weights(&[0; 33]).is_err());
+    }
+
+    /// Layer widths from the network multiply: a count that overflows is refused, not wrapped
+    /// (`[2^32-1, 2^32-1, 1]` wraps an unchecked count to exactly 0 parameters).
+    #[test]
+    fn a_weights_header_whose_parameter_count_overflows_is_refused() {
+        let mut sizes = [0; MAX_LAYER_WIDTHS];
+        sizes[..3].copy_from_slice(&[6, 32, 1]);
+        let h = WeightsHeader { protocol: PROTOCOL_VERSION, layers: 3, sizes, ..Default::default() };
+        assert_eq!(weights_param_count(&h), Some(6 * 32 + 32 + 32 + 1));
+        let params = vec![0.5; 257];
+        assert_eq!(decode_weights(&encode_weights(&h, &params)), Ok((h, params)));
+        sizes[..3].copy_from_slice(&[u32::MAX, u32::MAX, 1]);
+        let wide = WeightsHeader { sizes, ..h };
+        let unchecked: usize =
+            sizes[..3].windows(2).map(|w| (w[1] as usize).wrapping_mul(w[0] as usize + 1)).fold(0, usize::wrapping_add);
+        assert_eq!(unchecked, 0, "the count an unchecked sum gives");
+        assert_eq!(weights_param_count(&wide), None);
+        let e = decode_weights(&encode_weights(&wide, &[])).unwrap_err();
+        assert!(matches!(e, WireError::Overflow(..)), "{e}");
+        // With its layout hash (anyone can compute it) a follower takes that header's shape,
+        // and before the check a blob of no parameters passed `num_params` for it.
+        let spec = nn::MlpSpec {
+            sizes: vec![u32::MAX as usize, u32::MAX as usize, 1],
+            ..nn::MlpSpec::cacla(6, nn::Activation::Tanh)
+        };
+        let hashed = crate::weights::header(&spec, 1, 0.1);
+        assert!(crate::weights::spec_of(&hashed).is_ok());
+        assert!(matches!(decode_weights(&hashed.encode()), Err(WireError::Overflow(..))));
+        let max = WeightsHeader { layers: 8, sizes: [u32::MAX; MAX_LAYER_WIDTHS], ..h };
+        assert!(matches!(decode_weights(&encode_weights(&max, &[1.0])), Err(WireError::Overflow(..))));
+        // One layer of 2^32-1 x 2^32-1 fits in a 64-bit count: no overflow, only a length the
+        // follower refuses.
+        let one = WeightsHeader { layers: 2, sizes: [u32::MAX; MAX_LAYER_WIDTHS], ..h };
+        assert_eq!(weights_param_count(&one), Some(((1usize << 32) - 1) << 32));
+        assert!(decode_weights(&encode_weights(&one, &[])).is_ok());
+        // Layers out of range describe no network: no count, decoded as before.
+        for layers in [0, 1, 9, u32::MAX] {
+            let odd = WeightsHeader { layers, sizes: [u32::MAX; MAX_LAYER_WIDTHS], ..h };
+            assert_eq!(weights_param_count(&odd), None);
+            assert!(decode_weights(&encode_weights(&odd, &[])).is_ok());
+        }
     }
 }
