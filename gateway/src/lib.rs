@@ -268,13 +268,10 @@ fn subscribe_network(
                 }
                 // A numbered transition is taken only in its turn (a resend fills any gap);
                 // one without a number (a third party's) is taken as it comes.
-                let seq = match sample.attachment().map(|a| SeqHeader::decode(&a.to_bytes())) {
-                    None => None,
-                    Some(Some(h)) => Some(h),
-                    Some(None) => {
-                        g.c.refused.fetch_add(1, Ordering::Relaxed);
-                        return;
-                    }
+                let attachment = sample.attachment().map(|a| a.to_bytes());
+                let Ok(seq) = transition_number(attachment.as_deref()) else {
+                    g.c.refused.fetch_add(1, Ordering::Relaxed);
+                    return;
                 };
                 let Ok(mut inbox) = g.inbox.lock() else { return };
                 if let Some(h) = &seq
@@ -297,6 +294,24 @@ fn subscribe_network(
         subscribers.push(s);
     }
     Ok(subscribers)
+}
+
+/// A Zenoh attachment that is not a transition's number (PROTOCOL.md: refused, counted).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct BadAttachment;
+
+/// The number a transition from the network travels with: none without an attachment (a
+/// third party's, taken as it comes), else its [`SeqHeader`]. Refused: any other length,
+/// `floor > seq`, and `seq` u64::MAX (no sender counts that far, and the inbox's `seq + 1`
+/// would wrap).
+pub fn transition_number(attachment: Option<&[u8]>) -> Result<Option<SeqHeader>, BadAttachment> {
+    match attachment {
+        None => Ok(None),
+        Some(b) => match SeqHeader::decode(b) {
+            Some(h) if h.seq < u64::MAX => Ok(Some(h)),
+            _ => Err(BadAttachment),
+        },
+    }
 }
 
 /// Shared memory -> network: a thread per local topic, each asleep on its event; on the
@@ -376,7 +391,7 @@ fn wait_until_over(
                 p.put(a.encode().to_vec()).wait().map_err(|e| anyhow::anyhow!("put ack: {e}"))?;
             }
         }
-        let idle = g.start.elapsed().as_millis() as u64 - g.c.last_traffic_ms.load(Ordering::Relaxed);
+        let idle = idle_ms(g.start.elapsed().as_millis() as u64, g.c.last_traffic_ms.load(Ordering::Relaxed));
         let settled = o.side != Side::Flock
             || g.outbox.0.lock().map(|o| o.is_empty()).unwrap_or(true)
             || idle > 3 * o.idle_exit.as_millis() as u64;
@@ -388,6 +403,13 @@ fn wait_until_over(
             return Ok(());
         }
     }
+}
+
+/// Milliseconds since the last traffic. Another thread may store a `last` later than the
+/// `now` read just before it: that is no traffic for 0 ms, not a wrap to 584 million years
+/// (which took the run for over, and its outbox for settled).
+fn idle_ms(now: u64, last: u64) -> u64 {
+    now.saturating_sub(last)
 }
 
 /// Joins every thread; the first error (or panic) wins.
@@ -825,4 +847,34 @@ fn read_local(
         Topic::Transition => bail!("transitions go to the network through the outbox"),
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_transition_number_is_its_seq_header_and_anything_else_is_refused() {
+        let h = SeqHeader { sender: 7, seq: 100, floor: 90 };
+        assert_eq!(transition_number(None), Ok(None), "a third party's: taken as it comes");
+        assert_eq!(transition_number(Some(&h.encode())), Ok(Some(h)));
+        assert_eq!(transition_number(Some(&[])), Err(BadAttachment));
+        assert_eq!(transition_number(Some(&h.encode()[..23])), Err(BadAttachment));
+        assert_eq!(transition_number(Some(&[h.encode(), h.encode()].concat())), Err(BadAttachment));
+        let backwards = SeqHeader { sender: 7, seq: 1, floor: 2 };
+        assert_eq!(transition_number(Some(&backwards.encode())), Err(BadAttachment));
+        // The last number: refused, or the inbox's expected (seq + 1) would wrap to 0.
+        let last = SeqHeader { sender: 7, seq: u64::MAX, floor: u64::MAX };
+        assert_eq!(transition_number(Some(&last.encode())), Err(BadAttachment));
+        let almost = SeqHeader { sender: 7, seq: u64::MAX - 1, floor: 0 };
+        assert_eq!(transition_number(Some(&almost.encode())), Ok(Some(almost)));
+    }
+
+    #[test]
+    fn idle_time_does_not_wrap_when_traffic_is_stored_after_the_clock_was_read() {
+        assert_eq!(idle_ms(1_000, 400), 600);
+        assert_eq!(idle_ms(1_000, 1_000), 0);
+        assert_eq!(idle_ms(1_000, 1_001), 0);
+        assert_eq!(idle_ms(0, u64::MAX), 0);
+    }
 }
