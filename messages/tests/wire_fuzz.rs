@@ -14,7 +14,7 @@
 //!   `cargo test --release -p messages --test wire_fuzz -- --ignored write_the_seed_corpus`;
 //!   a hand-made file dropped into a folder is read as well.
 //!
-//! Case counts: each property runs `CASES` cases (about 10 s in all in release on 2 cores);
+//! Case counts: each property runs `CASES` cases (the file takes under a second in release);
 //! more with the env var `PROPTEST_CASES`, e.g. `PROPTEST_CASES=100000 cargo test --release
 //! -p messages --test wire_fuzz`.
 
