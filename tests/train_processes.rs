@@ -279,6 +279,12 @@ fn malformed_transitions_are_refused_counted_and_never_inserted() {
     let mut inf = good;
     inf.z[0] = f32::INFINITY;
     bad.push(inf);
+    // Finite but beyond any world of the run: a position of 1e30 m, a roll of 40 rad, a
+    // reward above Eq. 5's maximum of 0.
+    let (mut far, mut spun) = (good, good);
+    far.z[0] = 1e30;
+    spun.z_next[3] = 40.0;
+    bad.extend([far, spun, TransitionMsg { reward: 5.0, ..good }]);
     for t in &bad {
         let mut patient = true;
         assert!(messages::bus::deliver(&rogue, &ev, *t, &mut patient).unwrap(), "the learner takes samples");
@@ -313,11 +319,12 @@ fn malformed_transitions_are_refused_counted_and_never_inserted() {
     assert!(l.status.success(), "{}", String::from_utf8_lossy(&l.stderr));
     let l: serde_json::Value = serde_json::from_slice(&l.stdout).unwrap();
     let f: serde_json::Value = serde_json::from_slice(&f.stdout).unwrap();
-    let counts: Vec<u64> = ["rejected_protocol", "rejected_values", "rejected_follower", "rejected_family"]
-        .iter()
-        .map(|k| l[k].as_u64().unwrap())
-        .collect();
-    assert_eq!(counts, [1, 3, 2, 1], "{l}");
+    let counts: Vec<u64> =
+        ["rejected_protocol", "rejected_values", "rejected_follower", "rejected_family", "rejected_implausible"]
+            .iter()
+            .map(|k| l[k].as_u64().unwrap())
+            .collect();
+    assert_eq!(counts, [1, 3, 2, 1, 3], "{l}");
     assert_eq!(f["rejected_protocol"], 1, "{f}");
     // Exactly the follower's transitions went in.
     assert_eq!(l["transitions"], f["transitions_sent"]);

@@ -29,6 +29,9 @@ pub struct LeaderReport {
     pub steps: u64,
     /// States of another protocol version, refused.
     pub rejected_protocol: u64,
+    /// States the leader cannot use (a seed family this build does not know), refused.
+    #[serde(default)]
+    pub rejected_malformed: u64,
     /// Stopped by a stop request (Ctrl-C, SIGTERM) before the simulator's shutdown.
     #[serde(default)]
     pub interrupted: bool,
@@ -50,7 +53,7 @@ pub fn run(cfg: &SimConfig, o: &LeaderProcessOptions) -> Result<LeaderReport, Bu
     let mut hello = Some(Hello::new(0));
 
     let mut mission: Option<Box<dyn LeaderPolicy>> = None;
-    let (mut steps, mut rejected_protocol) = (0, 0);
+    let (mut steps, mut rejected_protocol, mut rejected_malformed) = (0, 0, 0);
     let mut last_heard = std::time::Instant::now();
     loop {
         if let Some(h) = &mut hello {
@@ -58,12 +61,13 @@ pub fn run(cfg: &SimConfig, o: &LeaderProcessOptions) -> Result<LeaderReport, Bu
         }
         wait(&state_ev, o.timeout)?;
         if stopped() {
-            return Ok(LeaderReport { steps, rejected_protocol, interrupted: true });
+            return Ok(LeaderReport { steps, rejected_protocol, rejected_malformed, interrupted: true });
         }
         if last_heard.elapsed() > o.timeout {
-            return Err(BusError::Iceoryx {
-                context: format!("no state from the simulator for {:?}", o.timeout),
-                message: "is it still running?".into(),
+            return Err(BusError::Timeout {
+                what: "no state from the simulator".into(),
+                waited: o.timeout,
+                hint: "is it still running?".into(),
             });
         }
         while let Some(sample) = states
@@ -84,14 +88,15 @@ pub fn run(cfg: &SimConfig, o: &LeaderProcessOptions) -> Result<LeaderReport, Bu
                 // Pass the shutdown on to the followers, which listen to the broadcast.
                 refresh(&broadcast)?;
                 send(&broadcast, &broadcast_ev, LeaderBroadcast { tick, ..Default::default() })?;
-                return Ok(LeaderReport { steps, rejected_protocol, interrupted: false });
+                return Ok(LeaderReport { steps, rejected_protocol, rejected_malformed, interrupted: false });
             }
             let state = simulator_process::kinematic(me);
             if tick.flags & flags::EPISODE_START != 0 || mission.is_none() {
-                let ep = episode_of(&tick).ok_or_else(|| BusError::Iceoryx {
-                    context: "state message".into(),
-                    message: format!("unknown seed family {}", tick.family),
-                })?;
+                // A state of no seed family this build knows: refused and counted.
+                let Some(ep) = episode_of(&tick) else {
+                    rejected_malformed += 1;
+                    continue;
+                };
                 mission = Some(o.mission.build(cfg, ep));
             }
             // The random mission starts at r_l = 0 and draws its first command at the end of

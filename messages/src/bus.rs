@@ -41,6 +41,19 @@ pub enum BusError {
         /// iceoryx2's error.
         message: String,
     },
+    /// Nothing came from a peer process within the time allowed.
+    #[error("{what} within {waited:?}: {hint}")]
+    Timeout {
+        /// What did not come.
+        what: String,
+        /// How long the process waited.
+        waited: Duration,
+        /// What to check.
+        hint: String,
+    },
+    /// A shared-memory domain that cannot be used (its name, or its files in /dev/shm).
+    #[error("shared-memory domain: {0}")]
+    Domain(String),
     /// A run id that cannot be part of a service name.
     #[error("invalid run id '{0}': use letters, digits, '-' and '_' (at most 64)")]
     RunId(String),
@@ -129,7 +142,7 @@ fn shm_config() -> Result<&'static Config, BusError> {
     CONFIG
         .get_or_init(|| domain_config(std::env::var(SHM_DOMAIN_ENV).ok().as_deref()).map_err(|e| e.to_string()))
         .as_ref()
-        .map_err(|m| BusError::Iceoryx { context: "shared-memory domain".into(), message: m.clone() })
+        .map_err(|m| BusError::Domain(m.clone()))
 }
 
 /// iceoryx2's default configuration, with the file prefix of shared-memory `domain` if any.
@@ -137,7 +150,7 @@ fn domain_config(domain: Option<&str>) -> Result<Config, BusError> {
     set_log_level(LogLevel::Error); // before iceoryx2 warns that it found no config file
     let mut c = Config::global_config().clone();
     if let Some(domain) = domain {
-        let bad = |why: String| BusError::Iceoryx { context: "shared-memory domain".into(), message: why };
+        let bad = BusError::Domain;
         let ok =
             !domain.is_empty() && domain.len() <= 32 && domain.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
         if !ok {
@@ -231,18 +244,12 @@ impl Bus {
             CallbackProgression::Continue
         });
         if alive > 0 {
-            return Err(BusError::Iceoryx {
-                context: format!("remove shared-memory domain {domain}"),
-                message: format!("{alive} node(s) of it still live"),
-            });
+            return Err(BusError::Domain(format!("cannot remove {domain}: {alive} node(s) of it still live")));
         }
         for v in dead {
             let _ = v.try_remove_stale_resources();
         }
-        let io = |e: std::io::Error| BusError::Iceoryx {
-            context: format!("remove domain {domain}"),
-            message: e.to_string(),
-        };
+        let io = |e: std::io::Error| BusError::Domain(format!("remove {domain}: {e}"));
         let files = Bus::domain_files(domain).map_err(io)?;
         for f in &files {
             std::fs::remove_file(f).map_err(io)?;
@@ -403,9 +410,10 @@ impl Bus {
             match r {
                 Ok(_) => return Ok(true),
                 Err(e) if start.elapsed() >= timeout => {
-                    return Err(BusError::Iceoryx {
-                        context: format!("no simulator of run '{}' appeared within {timeout:?}", self.run),
-                        message: e.to_string(),
+                    return Err(BusError::Timeout {
+                        what: format!("no simulator of run '{}' appeared", self.run),
+                        waited: timeout,
+                        hint: format!("start it (same run id and {SHM_DOMAIN_ENV}); iceoryx2 says {e}"),
                     });
                 }
                 Err(_) => std::thread::sleep(Duration::from_millis(20)),

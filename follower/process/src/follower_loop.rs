@@ -82,6 +82,10 @@ pub struct FollowerReport {
     /// Broadcasts and states of another protocol version, refused.
     #[serde(default)]
     pub rejected_protocol: u64,
+    /// Broadcasts and state slices the follower cannot use (a seed family this build does
+    /// not know, a slice that misses a UAV in one plane), and weights blobs refused.
+    #[serde(default)]
+    pub rejected_malformed: u64,
     /// Stopped by a stop request (Ctrl-C, SIGTERM) before the run's shutdown.
     #[serde(default)]
     pub interrupted: bool,
@@ -129,9 +133,10 @@ pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<FollowerReport
             return Ok(report);
         }
         if last_heard.elapsed() > o.timeout {
-            return Err(BusError::Iceoryx {
-                context: format!("no broadcast from the leader for {:?}", o.timeout),
-                message: "is it still running?".into(),
+            return Err(BusError::Timeout {
+                what: "no broadcast from the leader".into(),
+                waited: o.timeout,
+                hint: "is it still running?".into(),
             });
         }
         while let Some(b) = broadcasts.receive().map_err(rx)? {
@@ -176,31 +181,41 @@ pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<FollowerReport
             // A follower that (re)joins mid-run can see a broadcast whose state went out
             // before it subscribed: it skips that step (the simulator holds its setpoint).
             let Some(me) = own.filter(|s| s.tick.same_step(&b.tick)) else { continue };
-            let ep = episode_of(&b.tick).ok_or_else(|| BusError::Iceoryx {
-                context: "broadcast".into(),
-                message: format!("unknown seed family {}", b.tick.family),
-            })?;
+            // A broadcast of no seed family this build knows: refused and counted.
+            let Some(ep) = episode_of(&b.tick) else {
+                report.rejected_malformed += 1;
+                continue;
+            };
             let leader = simulator_process::leader_kinematic(&b);
             let mine = simulator_process::kinematic(&me);
             let z = mdp::observe(&leader, b.setpoint, &mine);
+            // In one plane: the whole observation, or (a slice that does not hold every UAV
+            // once) the step is refused and counted, and the simulator holds the setpoint.
+            let wide = match plane.as_ref().map(|p| p.observation(&z, &everyone, o.id)).transpose() {
+                Ok(w) => w,
+                Err(why) => {
+                    if report.rejected_malformed == 0 {
+                        eprintln!("follower {}: refused the states of a step: {why} (counted, flying on)", o.id);
+                    }
+                    report.rejected_malformed += 1;
+                    continue;
+                }
+            };
             let c = match &mut brain {
                 Brain::Fly { kind, policy } => {
                     if b.tick.flags & flags::EPISODE_START != 0 || policy.is_none() {
                         *policy = Some(kind.build(cfg, ep, o.id));
                     }
                     let policy = policy.as_mut().expect("built above");
-                    match &plane {
+                    match &wide {
                         None => policy.command(&z),
-                        Some(p) => policy.command(&p.observation(&z, &everyone, o.id)?.0),
+                        Some((w, _)) => policy.command(w),
                     }
                 }
                 Brain::Learn(l) => {
-                    let sent = match &plane {
+                    let sent = match &wide {
                         None => l.step(&b.tick, ep, &z, None)?,
-                        Some(p) => {
-                            let (wide, penalty) = p.observation(&z, &everyone, o.id)?;
-                            l.step(&b.tick, ep, &wide, Some(penalty))?
-                        }
+                        Some((w, penalty)) => l.step(&b.tick, ep, w, Some(*penalty))?,
                     };
                     if sent {
                         report.transitions_sent += 1;
@@ -237,25 +252,20 @@ impl OnePlane {
         OnePlane { params: simulator::flock::FlockParams::new(&cfg.flock) }
     }
 
-    fn observation(&self, z: &Observation, slice: &[messages::UavState], me: u32) -> Result<(Vec<f64>, f64), BusError> {
+    /// Refused (a word why) when the slice does not hold every UAV of the run once.
+    fn observation(&self, z: &Observation, slice: &[messages::UavState], me: u32) -> Result<(Vec<f64>, f64), String> {
         // The slots index UAVs by id (0 = the leader): the slice must hold every one.
         let n = slice.len();
         let (mut x, mut y, mut psi, mut phi) = (vec![f64::NAN; n], vec![f64::NAN; n], vec![0.0; n], vec![0.0; n]);
         for s in slice {
             let i = s.uav as usize;
             if i >= n {
-                return Err(BusError::Iceoryx {
-                    context: "states".into(),
-                    message: format!("UAV id {i} in a slice of {n} states"),
-                });
+                return Err(format!("UAV id {i} in a slice of {n} states"));
             }
             (x[i], y[i], psi[i], phi[i]) = (s.x, s.y, s.psi, s.phi);
         }
         if x.iter().any(|v| v.is_nan()) || me as usize >= n {
-            return Err(BusError::Iceoryx {
-                context: "states".into(),
-                message: format!("the slice of {n} states misses a UAV (follower {me} needs all of them in one plane)"),
-            });
+            return Err(format!("the slice of {n} states misses a UAV (follower {me} needs all of them in one plane)"));
         }
         let u = simulator::flock::Uavs { x: &x, y: &y, psi: &psi, phi: &phi };
         let out = simulator::flock::observation(z, u, me as usize, &self.params);
@@ -286,6 +296,7 @@ impl Brain {
             report.transitions_resent = l.outbox.resent;
             report.transitions_untaken = l.outbox.untaken();
             report.sender = l.outbox.sender();
+            report.rejected_malformed += l.weights.rejected;
         }
         Ok(())
     }
@@ -364,9 +375,10 @@ impl Learning {
                 return Ok(None);
             }
             if start.elapsed() > o.timeout {
-                return Err(BusError::Iceoryx {
-                    context: format!("follower {}", o.id),
-                    message: format!("no weights from a learner within {:?}: start the learner process", o.timeout),
+                return Err(BusError::Timeout {
+                    what: format!("follower {}: no weights from a learner", o.id),
+                    waited: o.timeout,
+                    hint: "start the learner process".into(),
                 });
             }
             wait(&l.weights_ev, o.timeout)?;
@@ -471,12 +483,13 @@ impl Learning {
                     break;
                 }
                 if start.elapsed() > self.timeout {
-                    return Err(BusError::Iceoryx {
-                        context: format!("follower {} (deterministic)", self.id),
-                        message: format!(
-                            "no weights after version {} within {:?}: is the learner running with --deterministic?",
-                            self.version, self.timeout
+                    return Err(BusError::Timeout {
+                        what: format!(
+                            "follower {} (deterministic): no weights after version {}",
+                            self.id, self.version
                         ),
+                        waited: self.timeout,
+                        hint: "is the learner running with --deterministic?".into(),
                     });
                 }
                 wait(&self.weights_ev, self.timeout)?;
@@ -489,10 +502,7 @@ impl Learning {
         }
         let input: Vec<f32> = z.iter().zip(&self.scale).map(|(v, s)| (*v as f32) * s).collect();
         // `connect` waited for the first blob, so one is always held.
-        let (actor, params) = self.weights.actor().ok_or_else(|| BusError::Iceoryx {
-            context: format!("follower {}", self.id),
-            message: "no weights held".into(),
-        })?;
+        let (actor, params) = self.weights.actor().expect("connect() waited for a blob it could take");
         let mu = actor.forward_with(params, &input, 1, &mut self.ws)[0];
         let explored = mdp::explore(mu, self.sigma, &mut self.explore.as_mut().expect("set above").1);
         self.command = follower::Command {

@@ -7,7 +7,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::sample::Sample;
 use messages::bus::{Bus, BusError, Ipc};
 use messages::weights::spec_of;
-use messages::{PROTOCOL_VERSION, ProtocolMismatch, WeightsHeader};
+use messages::{PROTOCOL_VERSION, WeightsHeader};
 use nn::MlpSpec;
 
 pub struct LiveWeights {
@@ -16,20 +16,25 @@ pub struct LiveWeights {
     held: Option<Sample<Ipc, [f32], WeightsHeader>>,
     /// The actor's shape: the newest blob's (its header carries it).
     spec: Option<MlpSpec>,
-    /// Follower id, for error messages.
+    /// Follower id, for messages.
     id: u32,
+    /// Blobs refused: another protocol version, or shape, layout hash and length that
+    /// disagree (a peer of another build, bridged by a gateway, or a hostile one).
+    pub rejected: u64,
 }
 
 impl LiveWeights {
     /// Subscribes to the run's weights (history 1: the newest blob published before we
     /// joined comes too), for whatever actor the learner trains.
     pub fn subscribe(bus: &Bus, id: u32) -> Result<LiveWeights, BusError> {
-        Ok(LiveWeights { sub: bus.weights_subscriber()?, held: None, spec: None, id })
+        Ok(LiveWeights { sub: bus.weights_subscriber()?, held: None, spec: None, id, rejected: 0 })
     }
 
     /// Takes every blob waiting: the first one, then any newer one. Returns the header of
     /// the blob now held if it changed, None if nothing was waiting. A blob of another
-    /// protocol version, or one whose shape, layout hash and length disagree, is an error.
+    /// protocol version, or one whose shape, layout hash and length disagree, is refused
+    /// and counted (the first with a word on standard error): the follower flies on with
+    /// the weights it holds.
     pub fn take_newest(&mut self) -> Result<Option<WeightsHeader>, BusError> {
         let mut taken = None;
         while let Some(s) = self
@@ -38,20 +43,35 @@ impl LiveWeights {
             .map_err(|e| BusError::Iceoryx { context: "receive weights".into(), message: e.to_string() })?
         {
             let h = *s.user_header();
-            if h.protocol != PROTOCOL_VERSION {
-                return Err(ProtocolMismatch { found: h.protocol, expected: PROTOCOL_VERSION }.into());
-            }
-            let bad = |message: String| BusError::Iceoryx { context: format!("follower {}", self.id), message };
-            let spec = spec_of(&h).map_err(|why| bad(format!("weights blob v{}: {why}", h.version)))?;
-            if s.payload().len() != spec.num_params() {
-                return Err(bad(format!(
-                    "weights blob v{} of {} has {} values, the network has {}",
-                    h.version,
-                    spec.describe(),
-                    s.payload().len(),
-                    spec.num_params()
-                )));
-            }
+            let checked = if h.protocol != PROTOCOL_VERSION {
+                Err(format!("protocol {} (this build speaks {PROTOCOL_VERSION})", h.protocol))
+            } else {
+                spec_of(&h).map_err(|why| why.to_string()).and_then(|spec| {
+                    if s.payload().len() == spec.num_params() {
+                        Ok(spec)
+                    } else {
+                        Err(format!(
+                            "{} has {} values, the network has {}",
+                            spec.describe(),
+                            s.payload().len(),
+                            spec.num_params()
+                        ))
+                    }
+                })
+            };
+            let spec = match checked {
+                Ok(spec) => spec,
+                Err(why) => {
+                    if self.rejected == 0 {
+                        eprintln!(
+                            "follower {}: refused weights blob v{}: {why} (counted, flying on)",
+                            self.id, h.version
+                        );
+                    }
+                    self.rejected += 1;
+                    continue;
+                }
+            };
             if taken.is_none_or(|t: WeightsHeader| h.version > t.version) {
                 // Dropping the old sample hands its memory back to the publisher.
                 self.held = Some(s);
