@@ -329,11 +329,10 @@ proptest! {
 }
 
 /// A sender that skips ahead (its outbox overflowed) twice by nearly 2^64: the inbox's count
-/// of skipped transitions wraps in `reliable::Inbox::offer` (`skipped += floor - expected`,
-/// a panic in a debug build, inside Zenoh's callback and with the inbox locked). Not the
-/// gateway's arithmetic: `messages/src/reliable.rs` would saturate it.
+/// of skipped transitions used to wrap in `reliable::Inbox::offer` (a panic in a debug
+/// build, inside Zenoh's callback and with the inbox locked); it saturates. A transition
+/// numbered u64::MAX is refused and counted.
 #[test]
-#[ignore = "fails until reliable::Inbox::offer saturates `skipped` (messages/src/reliable.rs)"]
 fn skipping_ahead_twice_by_nearly_2_to_the_64_does_not_wrap_the_skipped_count() {
     let mut inbox = Inbox::default();
     let far = u64::MAX - 1;
@@ -343,4 +342,7 @@ fn skipping_ahead_twice_by_nearly_2_to_the_64_does_not_wrap_the_skipped_count() 
         assert_eq!(inbox.offer(&h(far, far)), Verdict::Take);
     }
     assert_eq!(inbox.skipped, u64::MAX);
+    let max = SeqHeader { sender: 3, seq: u64::MAX, floor: u64::MAX };
+    assert_eq!(inbox.offer(&max), Verdict::Gap);
+    assert_eq!(inbox.refused, 1);
 }

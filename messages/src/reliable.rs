@@ -311,6 +311,9 @@ pub struct Inbox {
     pub duplicates: u64,
     /// Transitions that came after a missing one (ignored; sent again after it).
     pub out_of_order: u64,
+    /// Transitions numbered u64::MAX (no sender gets there: a hostile or broken one),
+    /// refused (as a gap that asks for nothing) and counted.
+    pub refused: u64,
 }
 
 impl Inbox {
@@ -322,8 +325,13 @@ impl Inbox {
             processed: h.floor,
             ..Default::default()
         });
+        // (Numbers from the network: nothing may wrap.)
+        if h.seq == u64::MAX {
+            self.refused += 1;
+            return Verdict::Gap;
+        }
         if s.expected < h.floor {
-            self.skipped += h.floor - s.expected;
+            self.skipped = self.skipped.saturating_add(h.floor - s.expected);
             s.expected = h.floor;
         }
         match h.seq.cmp(&s.expected) {

@@ -42,6 +42,10 @@ pub fn spec_of(h: &WeightsHeader) -> Result<MlpSpec, String> {
     if !(2..=MAX_LAYER_WIDTHS).contains(&n) || h.sizes[..n].contains(&0) {
         return Err(format!("a network of {n} layer widths {:?}", &h.sizes[..n.min(MAX_LAYER_WIDTHS)]));
     }
+    // Widths near u32::MAX wrap an unchecked parameter count (to 0 for [2^32-1, 2^32-1, 1]).
+    if crate::wire::weights_param_count(h).is_none() {
+        return Err(format!("layer widths {:?} whose parameter count overflows", &h.sizes[..n]));
+    }
     let spec = MlpSpec {
         sizes: h.sizes[..n].iter().map(|w| *w as usize).collect(),
         hidden: activation(h.hidden)?,

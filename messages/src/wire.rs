@@ -502,14 +502,14 @@ mod tests {
         assert_eq!(weights_param_count(&wide), None);
         let e = decode_weights(&encode_weights(&wide, &[])).unwrap_err();
         assert!(matches!(e, WireError::Overflow(..)), "{e}");
-        // With its layout hash (anyone can compute it) a follower takes that header's shape,
-        // and before the check a blob of no parameters passed `num_params` for it.
+        // With its layout hash (anyone can compute it) a follower took that header's shape,
+        // and a blob of no parameters passed `num_params` for it: `spec_of` refuses it too.
         let spec = nn::MlpSpec {
             sizes: vec![u32::MAX as usize, u32::MAX as usize, 1],
             ..nn::MlpSpec::cacla(6, nn::Activation::Tanh)
         };
         let hashed = crate::weights::header(&spec, 1, 0.1);
-        assert!(crate::weights::spec_of(&hashed).is_ok());
+        assert!(crate::weights::spec_of(&hashed).unwrap_err().contains("overflows"));
         assert!(matches!(decode_weights(&hashed.encode()), Err(WireError::Overflow(..))));
         let max = WeightsHeader { layers: 8, sizes: [u32::MAX; MAX_LAYER_WIDTHS], ..h };
         assert!(matches!(decode_weights(&encode_weights(&max, &[1.0])), Err(WireError::Overflow(..))));

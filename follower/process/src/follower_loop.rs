@@ -342,7 +342,7 @@ impl Learning {
         let mut l = Learning {
             id: o.id,
             // Whatever actor the learner trains: its shape comes with every blob.
-            weights: crate::weights::LiveWeights::subscribe(bus, o.id)?,
+            weights: crate::weights::LiveWeights::subscribe(bus, o.id)?.expecting_inputs(cfg.inputs()),
             weights_ev: bus.listener(Topic::Weights)?,
             lockstep: deterministic.then_some(None),
             timeout: o.timeout,

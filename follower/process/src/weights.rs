@@ -21,13 +21,22 @@ pub struct LiveWeights {
     /// Blobs refused: another protocol version, or shape, layout hash and length that
     /// disagree (a peer of another build, bridged by a gateway, or a hostile one).
     pub rejected: u64,
+    /// The actor's input width the follower feeds it (None: any), and one output.
+    inputs: Option<usize>,
 }
 
 impl LiveWeights {
     /// Subscribes to the run's weights (history 1: the newest blob published before we
     /// joined comes too), for whatever actor the learner trains.
     pub fn subscribe(bus: &Bus, id: u32) -> Result<LiveWeights, BusError> {
-        Ok(LiveWeights { sub: bus.weights_subscriber()?, held: None, spec: None, id, rejected: 0 })
+        Ok(LiveWeights { sub: bus.weights_subscriber()?, held: None, spec: None, id, rejected: 0, inputs: None })
+    }
+
+    /// Takes only actors of `inputs` inputs and one output (the observation the follower
+    /// builds, the roll action it needs): any other is refused and counted.
+    pub fn expecting_inputs(mut self, inputs: usize) -> LiveWeights {
+        self.inputs = Some(inputs);
+        self
     }
 
     /// Takes every blob waiting: the first one, then any newer one. Returns the header of
@@ -47,7 +56,14 @@ impl LiveWeights {
                 Err(format!("protocol {} (this build speaks {PROTOCOL_VERSION})", h.protocol))
             } else {
                 spec_of(&h).map_err(|why| why.to_string()).and_then(|spec| {
-                    if s.payload().len() == spec.num_params() {
+                    let (first, last) = (spec.sizes[0], spec.sizes[spec.sizes.len() - 1]);
+                    if self.inputs.is_some_and(|i| i != first || last != 1) {
+                        Err(format!(
+                            "{} is not an actor of {} inputs and 1 output",
+                            spec.describe(),
+                            self.inputs.unwrap_or(0)
+                        ))
+                    } else if s.payload().len() == spec.num_params() {
                         Ok(spec)
                     } else {
                         Err(format!(
