@@ -211,8 +211,9 @@ fn training_runs_across_two_hosts_and_a_python_client_reads_the_flock() {
     assert!(python_zenoh(), "python3 with eclipse-zenoh==1.10.2 is needed (pip install eclipse-zenoh==1.10.2)");
     let (a, b) = (&h.addr[0], &h.addr[1]);
     let mut r = TwoHostRun::new(&h, "net");
-    r.learner_host(&strings(&["--listen", &format!("tcp/{a}:7447")]));
-    let gb = ["--connect", &format!("tcp/{a}:7447"), "--listen", &format!("tcp/{b}:7448")];
+    // Plain TCP between the test's own namespaces: opted into (--insecure).
+    r.learner_host(&strings(&["--listen", &format!("tcp/{a}:7447"), "--insecure"]));
+    let gb = ["--connect", &format!("tcp/{a}:7447"), "--listen", &format!("tcp/{b}:7448"), "--insecure"];
     r.flock_host(&["--episodes", "40"], &strings(&gb));
     // A client nobody here wrote, on the flock host's gateway.
     let script = support::tests_dir().join("python/zenoh_listen.py");
@@ -278,7 +279,7 @@ fn training_runs_with_both_gateways_as_clients_of_a_zenoh_router() {
     let mut line = String::new();
     BufReader::new(router.stderr.take().unwrap()).read_line(&mut line).unwrap();
     assert_eq!(line.trim(), "ready", "the router: {line}");
-    let client = strings(&["--mode", "client", "--connect", &router_at]);
+    let client = strings(&["--mode", "client", "--connect", &router_at, "--insecure"]);
     let mut r = TwoHostRun::new(&h, "rtr");
     r.learner_host(&client);
     r.flock_host(&["--episodes", "40"], &client);
@@ -291,32 +292,35 @@ fn training_runs_with_both_gateways_as_clients_of_a_zenoh_router() {
     assert!(f1["weights_version"].as_u64().unwrap() > 0, "{f1}");
 }
 
-/// A certificate authority and certificates it signed, made with openssl.
+/// The run's certificate authority and the hosts' certificates it signed, made by `flock
+/// gateway certs`; a rogue authority is the same command in another folder.
 struct Certs {
     dir: PathBuf,
+    rogue: PathBuf,
+}
+
+/// `flock gateway certs --out DIR --name NAME...` (and `extra` flags): its output.
+fn gateway_certs(dir: &Path, names: &[&str], extra: &[&str]) -> Output {
+    let mut c = support::process("gateway");
+    c.arg("certs").arg("--out").arg(dir).args(extra);
+    for n in names {
+        c.args(["--name", n]);
+    }
+    c.output().unwrap()
 }
 
 impl Certs {
     fn make(dir: &Path) -> Certs {
-        std::fs::create_dir_all(dir).unwrap();
-        let sh = |script: &str| {
-            let ok = Command::new("sh").arg("-c").arg(script).current_dir(dir).stderr(Stdio::null()).status().unwrap();
-            assert!(ok.success(), "openssl: {script}");
+        let ok = |dir: &Path, names: &[&str]| {
+            let o = gateway_certs(dir, names, &[]);
+            assert!(o.status.success(), "flock gateway certs: {}", String::from_utf8_lossy(&o.stderr));
         };
-        for ca in ["ca", "rogue-ca"] {
-            sh(&format!(
-                "openssl req -x509 -newkey rsa:2048 -nodes -keyout {ca}.key -out {ca}.pem -days 2 -subj /CN={ca}"
-            ));
-        }
-        // Version 3 certificates (rustls refuses version 1): give them extensions.
-        std::fs::write(dir.join("ext.cnf"), "basicConstraints=CA:FALSE\nsubjectAltName=DNS:localhost\n").unwrap();
-        for (name, ca) in [("learner-host", "ca"), ("flock-host", "ca"), ("stranger", "ca"), ("rogue", "rogue-ca")] {
-            sh(&format!(
-                "openssl req -newkey rsa:2048 -nodes -keyout {name}.key -out {name}.csr -subj /CN={name} && \
-                 openssl x509 -req -in {name}.csr -CA {ca}.pem -CAkey {ca}.key -CAcreateserial -out {name}.pem -days 2 -extfile ext.cnf"
-            ));
-        }
-        Certs { dir: dir.to_path_buf() }
+        ok(dir, &["learner-host", "flock-host"]);
+        // A host added later: the authority already there signs it.
+        ok(dir, &["stranger"]);
+        let rogue = dir.join("rogue");
+        ok(&rogue, &["rogue"]);
+        Certs { dir: dir.to_path_buf(), rogue }
     }
 
     /// The gateway flags of `name` (signed by the run's CA).
@@ -345,9 +349,14 @@ fn over_mutual_tls_training_runs_and_peers_without_the_runs_certificate_or_name_
     let certs = Certs::make(&r.dir.join("certs"));
     let a = &h.addr[0];
     // Access control on top: each host takes the run's data only from the other's name.
+    // Unnumbered transitions (the intruders') are taken here: only TLS and access control
+    // keep them out.
     r.learner_host(
-        &[strings(&["--listen", &format!("tls/{a}:7447"), "--allow", "flock-host"]), certs.flags("learner-host")]
-            .concat(),
+        &[
+            strings(&["--listen", &format!("tls/{a}:7447"), "--allow", "flock-host", "--accept-unnumbered"]),
+            certs.flags("learner-host"),
+        ]
+        .concat(),
     );
     // Intruders on the flock's host, all trying the learner host's endpoint for 8 s from before the
     // flock's gateway starts (most of the run): one with a certificate of another
@@ -356,10 +365,11 @@ fn over_mutual_tls_training_runs_and_peers_without_the_runs_certificate_or_name_
     // out either.)
     let script = support::tests_dir().join("python/zenoh_inject.py");
     let c = |f: &str| certs.dir.join(f).display().to_string();
+    let rc = |f: &str| certs.rogue.join(f).display().to_string();
     let rogue = h
         .cmd(1, Path::new("python3"))
         .arg(&script)
-        .args([&format!("tls/{a}:7447"), &r.run, "8", &c("rogue-ca.pem"), &c("rogue.pem"), &c("rogue.key")])
+        .args([&format!("tls/{a}:7447"), &r.run, "8", &rc("ca.pem"), &rc("rogue.pem"), &rc("rogue.key")])
         .stdout(Stdio::piped())
         .spawn()
         .unwrap();
@@ -402,6 +412,7 @@ fn over_mutual_tls_training_runs_and_peers_without_the_runs_certificate_or_name_
     assert!(gb["sent"]["learner/transition"].as_u64().unwrap() >= 2400, "{gb}");
     assert_eq!(gb["transitions_acked"], gb["sent"]["learner/transition"], "{gb}");
     assert_eq!(ga["refused"], 0);
+    assert_eq!(ga["transitions_unnumbered_refused"], 0, "{ga}");
     assert_eq!(learner["rejected_follower"], 0);
     assert!(learner["episodes"].as_u64().unwrap() <= 80, "{learner}");
 }
@@ -412,9 +423,12 @@ fn cutting_the_link_for_10_s_loses_no_transition_and_training_goes_on() {
     let Some(h) = hosts("c") else { return };
     let a = &h.addr[0];
     let mut r = TwoHostRun::new(&h, "cut");
-    r.learner_host(&strings(&["--listen", &format!("tcp/{a}:7447")]));
+    r.learner_host(&strings(&["--listen", &format!("tcp/{a}:7447"), "--insecure"]));
     // 8 episodes of 31 ticks at 10 ticks a second: about 25 s of flight.
-    r.flock_host(&["--episodes", "8", "--realtime", "10"], &strings(&["--connect", &format!("tcp/{a}:7447")]));
+    r.flock_host(
+        &["--episodes", "8", "--realtime", "10"],
+        &strings(&["--connect", &format!("tcp/{a}:7447"), "--insecure"]),
+    );
     r.flock_agents();
     std::thread::sleep(Duration::from_secs(5));
     let link = &h.veth[0];
@@ -481,11 +495,15 @@ fn a_learner_killed_across_hosts_loses_no_transition() {
             "2",
             "--listen",
             &format!("tcp/{a}:7447"),
+            "--insecure",
         ]),
     );
     r.p.start("learner", &mut learner(false));
     // 20 episodes of 31 ticks at 40 ticks a second: about 16 s of flight.
-    r.flock_host(&["--episodes", "20", "--realtime", "40"], &strings(&["--connect", &format!("tcp/{a}:7447")]));
+    r.flock_host(
+        &["--episodes", "20", "--realtime", "40"],
+        &strings(&["--connect", &format!("tcp/{a}:7447"), "--insecure"]),
+    );
     r.flock_agents();
     let start = Instant::now();
     while !checkpoint.exists() {
@@ -541,7 +559,7 @@ fn a_one_plane_flock_flies_with_followers_on_both_hosts() {
         h.cmd(0, &support::flock())
             .arg("gateway")
             .args(["--run-id", &run, "--side", "followers", "--followers", "4"])
-            .args(["--listen", &format!("tcp/{a}:7447")]),
+            .args(["--listen", &format!("tcp/{a}:7447"), "--insecure"]),
     );
     // Host 1: the simulator first, its gateway, the leader, followers 1-2.
     p.start(
@@ -557,7 +575,7 @@ fn a_one_plane_flock_flies_with_followers_on_both_hosts() {
         h.cmd(1, &support::flock())
             .arg("gateway")
             .args(["--run-id", &run, "--side", "flock", "--connect", &format!("tcp/{a}:7447")])
-            .args(["--listen", &format!("tcp/{b}:7448")]),
+            .args(["--listen", &format!("tcp/{b}:7448"), "--insecure"]),
     );
     p.start("leader", h.cmd(1, &support::flock()).arg("leader").args(common));
     for k in 1..=4 {
@@ -592,4 +610,175 @@ fn a_one_plane_flock_flies_with_followers_on_both_hosts() {
     assert_eq!(o["in_band"].as_f64().unwrap(), inproc.in_band, "{o}");
     let mins: Vec<f64> = o["episode_min_separation"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
     assert_eq!(mins, inproc.episode_min_separation, "{o}");
+}
+
+/// A free TCP port on loopback (the tests below run beside others on this machine).
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+/// A learner-side gateway started by hand on this host (no namespaces): `args` after the run's.
+fn learner_gateway_by_hand(run: &str, args: &[String]) -> Child {
+    let child = support::process("gateway")
+        .args(["--run-id", run, "--side", "learner", "--followers", "1"])
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Up once it has created the run's services (its Zenoh session is open by then).
+    messages::bus::Bus::new(run).unwrap().wait_for_services(Duration::from_secs(20)).expect("the gateway came up");
+    child
+}
+
+/// Sends `signal` (TERM, INT) to a process and waits for it (20 s at most): its exit code,
+/// report and standard error.
+fn stop_with(signal: &str, mut child: Child) -> (Option<i32>, serde_json::Value, String) {
+    assert!(Command::new("kill").args([&format!("-{signal}"), &child.id().to_string()]).status().unwrap().success());
+    let start = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed() > Duration::from_secs(20) {
+            let _ = child.kill();
+            panic!("the gateway still runs 20 s after SIG{signal}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    assert!(!out.stdout.is_empty(), "no report after SIG{signal} ({}): {err}", out.status);
+    (out.status.code(), json(&out), err)
+}
+
+/// A gateway started by hand (as systemd or a container stops one: SIGTERM; Ctrl-C:
+/// SIGINT) prints what went through it, marked interrupted, and exits as a shell reports a
+/// process ended by that signal (143, 130), with no error line.
+#[test]
+fn a_gateway_stopped_by_sigterm_or_sigint_prints_its_report_and_exits_143_or_130() {
+    for (signal, code) in [("TERM", 143), ("INT", 130)] {
+        let run = format!("gwsig{signal}{}", std::process::id());
+        let g = learner_gateway_by_hand(&run, &strings(&["--listen", &format!("tcp/127.0.0.1:{}", free_port())]));
+        let (status, report, err) = stop_with(signal, g);
+        assert_eq!(status, Some(code), "SIG{signal}: {err}");
+        assert_eq!(report["interrupted"], true, "{report}");
+        assert_eq!(report["transitions_unnumbered_refused"], 0, "{report}");
+        assert!(!err.to_lowercase().contains("error"), "SIG{signal}: {err}");
+    }
+}
+
+/// Plain TCP off loopback (or multicast scouting) without TLS is refused before anything
+/// starts, exit 2, with one line that says why and how to set up TLS; `--insecure` opts in.
+#[test]
+fn a_plain_tcp_gateway_off_loopback_exits_2_unless_insecure() {
+    let run = format!("gwexp{}", std::process::id());
+    let port = free_port();
+    let refused: [&[&str]; 4] = [
+        &["--side", "learner", "--followers", "1", "--listen", &format!("tcp/0.0.0.0:{port}")],
+        &["--side", "learner", "--followers", "1", "--listen", &format!("tcp/[::]:{port}")],
+        &["--side", "flock", "--connect", "tcp/192.0.2.1:7447"],
+        &["--side", "flock", "--multicast"],
+    ];
+    for args in refused {
+        let start = Instant::now();
+        let o = support::process("gateway").args(["--run-id", &run]).args(args).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(start.elapsed() < Duration::from_secs(5), "refused at once");
+        assert_eq!(err.trim().lines().count(), 1, "one line: {err}");
+        for word in ["without TLS", "feed the learner", "flock gateway certs", "--tls-ca", "--tls-cert", "--insecure"] {
+            assert!(err.contains(word), "{word}: {err}");
+        }
+        assert!(o.stdout.is_empty(), "nothing started");
+    }
+    // Opted into: it runs (and stops on SIGTERM as any gateway does).
+    let g = learner_gateway_by_hand(&run, &strings(&["--listen", &format!("tcp/0.0.0.0:{port}"), "--insecure"]));
+    let (status, report, err) = stop_with("TERM", g);
+    assert_eq!((status, &report["interrupted"]), (Some(143), &true.into()), "{err}");
+    // --accept-unnumbered is the learner host's: anywhere else, a usage error too.
+    let o = support::process("gateway")
+        .args(["--run-id", &run, "--side", "flock", "--accept-unnumbered"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+/// `flock gateway certs` makes what the gateways' TLS takes, over loopback on one host:
+/// the learner host's gateway (TLS, `--allow` of two names) takes a host's puts signed by the
+/// run's authority, also for a host added later (the authority already in the folder signed
+/// it), and nothing from a rogue authority's (a second folder). What gets through but comes
+/// without a flock gateway's number (a third party's transitions) is refused and counted,
+/// unless that gateway was given `--accept-unnumbered`. Keys are private, and never
+/// overwritten without `--force`.
+#[test]
+fn gateway_certs_are_taken_by_tls_a_rogue_ca_is_not_and_unnumbered_transitions_need_accept_unnumbered() {
+    let _serial = one_at_a_time();
+    assert!(python_zenoh(), "python3 with eclipse-zenoh==1.10.2 is needed (pip install eclipse-zenoh==1.10.2)");
+    let dir = std::env::temp_dir().join(format!("flock-gwcerts-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let (certs, rogue) = (dir.join("certs"), dir.join("rogue"));
+    let ok = |d: &Path, names: &[&str]| {
+        let o = gateway_certs(d, names, &[]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stdout).to_string()
+    };
+    assert!(ok(&certs, &["learner-host", "flock-host"]).contains("a new test CA"));
+    let ca = std::fs::read(certs.join("ca.pem")).unwrap();
+    assert!(ok(&certs, &["late-host"]).contains("the CA already there signed"));
+    assert_eq!(std::fs::read(certs.join("ca.pem")).unwrap(), ca, "the authority was kept");
+    ok(&rogue, &["rogue"]);
+    {
+        use std::os::unix::fs::PermissionsExt;
+        for k in ["ca.key", "learner-host.key", "flock-host.key", "late-host.key"] {
+            let mode = std::fs::metadata(certs.join(k)).unwrap().permissions().mode() & 0o777;
+            assert_eq!(mode, 0o600, "{k}");
+        }
+    }
+    let key = std::fs::read(certs.join("flock-host.key")).unwrap();
+    let again = gateway_certs(&certs, &["flock-host"], &[]);
+    assert_eq!(again.status.code(), Some(2), "{}", String::from_utf8_lossy(&again.stderr));
+    assert!(String::from_utf8_lossy(&again.stderr).contains("--force"));
+    assert_eq!(std::fs::read(certs.join("flock-host.key")).unwrap(), key, "not overwritten");
+    assert!(gateway_certs(&certs, &["flock-host"], &["--force"]).status.success());
+    assert_ne!(std::fs::read(certs.join("flock-host.key")).unwrap(), key, "replaced with --force");
+
+    let p = |d: &Path, f: &str| d.join(f).display().to_string();
+    let script = support::tests_dir().join("python/zenoh_inject.py");
+    // One learner-host gateway per case, a host's injector putting for 3 s once it is up.
+    let case = |tag: &str, flags: &[&str], from: (&Path, &str)| -> serde_json::Value {
+        let run = format!("gwc{tag}{}", std::process::id());
+        let at = format!("tls/127.0.0.1:{}", free_port());
+        let mut args = strings(&["--listen", &at, "--allow", "flock-host", "--allow", "late-host"]);
+        args.extend(strings(&["--tls-ca", &p(&certs, "ca.pem"), "--tls-cert", &p(&certs, "learner-host.pem")]));
+        args.extend(strings(&["--tls-key", &p(&certs, "learner-host.key")]));
+        args.extend(strings(flags));
+        let g = learner_gateway_by_hand(&run, &args);
+        let (d, name) = from;
+        let inject = Command::new("python3")
+            .arg(&script)
+            .args([&at, &run, "3", &p(d, "ca.pem"), &p(d, &format!("{name}.pem")), &p(d, &format!("{name}.key"))])
+            .output()
+            .unwrap();
+        let puts: serde_json::Value = serde_json::from_slice(&inject.stdout).unwrap();
+        assert!(puts["puts"].as_u64().unwrap() > 100, "{tag}: {puts}");
+        let (status, report, err) = stop_with("TERM", g);
+        assert_eq!(status, Some(143), "{tag}: {err}");
+        assert_eq!(report["interrupted"], true, "{tag}: {report}");
+        eprintln!("{tag}: {puts} -> {report}");
+        report
+    };
+    let taken = |r: &serde_json::Value| r["received"]["learner/transition"].as_u64().unwrap_or(0);
+    let refused = |r: &serde_json::Value| r["transitions_unnumbered_refused"].as_u64().unwrap();
+    // A rogue authority's certificate: no TLS link, nothing arrives (even with the flag).
+    let r = case("rogue", &["--accept-unnumbered"], (&rogue, "rogue"));
+    assert_eq!((taken(&r), refused(&r)), (0, 0), "{r}");
+    // The run's authority (a host added later): through TLS and access control, but its
+    // transitions carry no number: refused and counted.
+    let r = case("late", &[], (&certs, "late-host"));
+    assert_eq!(taken(&r), 0, "{r}");
+    assert!(refused(&r) > 0, "{r}");
+    // The learner host opted in: taken (and, no learner running here, counted as dropped).
+    let r = case("accept", &["--accept-unnumbered"], (&certs, "flock-host"));
+    assert_eq!(refused(&r), 0, "{r}");
+    assert!(taken(&r) > 0, "{r}");
+    assert_eq!(r["transitions_dropped_no_learner"].as_u64().unwrap(), taken(&r), "{r}");
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -238,10 +238,11 @@ fn fly_formation(
             let endpoint = format!("tcp/{}:7447", h.addr[0]);
             let mut f = h.cmd(1, flock);
             formation(&mut f, "followers", &out);
-            f.args(["--connect", &endpoint]);
+            // Plain TCP between the test's namespaces: opted into.
+            f.args(["--connect", &endpoint, "--gateway-arg=--insecure"]);
             let mut l = h.cmd(0, flock);
             formation(&mut l, "leader", &dir.join("leader"));
-            l.args(["--listen", &endpoint]);
+            l.args(["--listen", &endpoint, "--gateway-arg=--insecure"]);
             (f.spawn().unwrap(), Some(l.spawn().unwrap()))
         }
         Err(e) => {

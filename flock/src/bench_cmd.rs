@@ -215,6 +215,8 @@ impl Stage {
                 learner_gateway.zenoh.listen.push(endpoint.clone());
                 let mut flock_gateway = gateway::cli::Args::new(&run, gateway::Side::Flock);
                 flock_gateway.zenoh.connect.push(endpoint.clone());
+                // Plain TCP between the benchmark's own namespaces (what it measures).
+                (learner_gateway.zenoh.insecure, flock_gateway.zenoh.insecure) = (true, true);
                 // An outbox big enough for the throughput figure's burst: nothing is dropped.
                 flock_gateway.outbox = 16_000_000;
                 let mut gateways = vec![

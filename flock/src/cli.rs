@@ -75,8 +75,9 @@ pub enum Command {
     Follower(follower_process::cli::Args),
     /// Process: the learner of one run (transitions in, weights out).
     Learner(learner_process::cli::Args),
-    /// Process: one host's Zenoh gateway (mirrors a run's services between hosts).
-    Gateway(gateway::cli::Args),
+    /// Process: one host's Zenoh gateway (mirrors a run's services between hosts);
+    /// `flock gateway certs` writes the certificates of its TLS.
+    Gateway(gateway::cli::Gateway),
 }
 
 /// The one seed-family argument of every command (the simulator process's too).
@@ -152,7 +153,7 @@ pub fn run(cli: Cli) -> Result<std::process::ExitCode> {
         Command::Leader(a) => Ok(leader::cli::main(a)),
         Command::Follower(a) => Ok(follower_process::cli::main(a)),
         Command::Learner(a) => Ok(learner_process::cli::main(a)),
-        Command::Gateway(a) => Ok(gateway::cli::main(a)),
+        Command::Gateway(a) => Ok(gateway::cli::dispatch(a)),
     }
 }
 

@@ -54,8 +54,8 @@ pub struct FormationArgs {
     #[arg(long, default_value = "imitation")]
     pub policy: String,
     /// The leader's OFFBOARD mission: random (the paper's) or racetrack.
-    #[arg(long, default_value = "random")]
-    pub mission: String,
+    #[arg(long, value_enum, default_value_t = leader::MissionKind::Random)]
+    pub mission: leader::MissionKind,
     /// Test seed of the leader's random roll commands.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -134,7 +134,6 @@ pub fn run(a: FormationArgs) -> Result<()> {
     );
     // Fail before anything starts on a policy or mission that cannot load.
     follower::PolicyKind::parse_or_load(&a.policy, &cfg)?;
-    let _: leader::MissionKind = a.mission.parse()?;
     plant::launch::check_python("python3")?;
     let run_id = a.run_id.clone().unwrap_or_else(|| new_run_id("formation"));
     messages::bus::check_run_id(&run_id)?;
@@ -230,7 +229,7 @@ fn fly(cfg: &SimConfig, a: &FormationArgs, run_id: &str, out: &Path, config_file
                     return_s: a.return_s,
                     seed: a.seed,
                 },
-                ..leader::cli::Args::new(run.clone(), &a.mission)
+                ..leader::cli::Args::new(run.clone(), a.mission)
             };
             let mut c = process("leader")?;
             c.args(args.to_args()).stdout(Stdio::null());
@@ -421,7 +420,7 @@ fn report(cfg: &SimConfig, a: &FormationArgs, out: &Path) -> Result<serde_json::
             followers: a.followers as usize,
             steps: offboard.len() as u32,
             policy: follower::PolicyKind::parse_or_load(&a.policy, cfg)?,
-            mission: a.mission.parse()?,
+            mission: a.mission,
             seed: a.seed,
             start_behind_d2: 0.0,
         };
@@ -437,7 +436,7 @@ fn report(cfg: &SimConfig, a: &FormationArgs, out: &Path) -> Result<serde_json::
         ),
         "role": format!("{:?}", a.role).to_lowercase(),
         "policy": a.policy,
-        "mission": a.mission,
+        "mission": a.mission.name(),
         "followers": a.followers,
         "steps_logged": { "MISSION": count(Phase::Mission), "OFFBOARD": count(Phase::Offboard),
             "RETURN": count(Phase::Return) },

@@ -1,8 +1,10 @@
 //! The gateway's Zenoh configuration: endpoints, mode, scouting, TLS with mutual
 //! authentication and access control. With no options at all it works on one machine: the
-//! learner side listens on tcp/127.0.0.1:7447 and the flock side connects there.
+//! learner side listens on tcp/127.0.0.1:7447 and the flock side connects there. Off
+//! loopback it wants TLS, or `--insecure` ([`ZenohOptions::check_exposure`]).
 
 use anyhow::{Context, Result, ensure};
+use std::net::IpAddr;
 use std::path::PathBuf;
 
 #[derive(Debug, Clone, PartialEq, clap::Args)]
@@ -33,6 +35,11 @@ pub struct ZenohOptions {
     /// or receive the run's data (repeat the flag; needs TLS).
     #[arg(long = "allow", value_name = "COMMON_NAME", requires = "tls_ca")]
     pub allow: Vec<String>,
+    /// Allow plain TCP off loopback (and multicast scouting without TLS): anyone who can
+    /// reach the port could feed the learner or read the run. Without it such a gateway
+    /// refuses to start.
+    #[arg(long)]
+    pub insecure: bool,
 }
 
 impl Default for ZenohOptions {
@@ -47,6 +54,7 @@ impl Default for ZenohOptions {
             tls_cert: None,
             tls_key: None,
             allow: Vec::new(),
+            insecure: false,
         }
     }
 }
@@ -67,7 +75,36 @@ impl messages::cli::ToArgs for ZenohOptions {
         for n in &self.allow {
             a.value("--allow", n);
         }
+        a.switch("--insecure", self.insecure);
     }
+}
+
+/// Whether an endpoint (`proto/address[?metadata][#config]`) reaches only this machine: a
+/// loopback address (127.0.0.0/8, ::1) or `localhost`. 0.0.0.0 and [::] (every interface)
+/// do not, nor does anything that does not parse.
+pub fn is_loopback(endpoint: &str) -> bool {
+    let Some((_, address)) = endpoint.split_once('/') else { return false };
+    let address = address.split(['?', '#']).next().unwrap_or("");
+    let host = match address.strip_prefix('[') {
+        Some(rest) => match rest.split_once(']') {
+            Some((host, _)) => host,
+            None => return false,
+        },
+        None => address.rsplit_once(':').map_or(address, |(host, _)| host),
+    };
+    if host.eq_ignore_ascii_case("localhost") {
+        return true;
+    }
+    match host.parse::<IpAddr>() {
+        Ok(IpAddr::V4(a)) => a.is_loopback(),
+        Ok(IpAddr::V6(a)) => a.is_loopback() || a.to_ipv4_mapped().is_some_and(|a| a.is_loopback()),
+        Err(_) => false,
+    }
+}
+
+/// Whether an endpoint is a TLS one.
+pub fn is_tls(endpoint: &str) -> bool {
+    endpoint.starts_with("tls/")
 }
 
 fn json_list(v: &[String]) -> String {
@@ -91,6 +128,42 @@ impl ZenohOptions {
             }
         }
         self
+    }
+
+    /// What these options would open to the network without TLS, if anything: listening on
+    /// or connecting to a plain endpoint off loopback, or multicast scouting without TLS
+    /// (the gateway would announce itself to, and connect over plain TCP to, whoever answers
+    /// on the local network). `--insecure` is not looked at here.
+    pub fn exposure(&self) -> Option<String> {
+        let plain = |e: &&String| !is_tls(e) && !is_loopback(e);
+        let why = "whoever can reach the port or sits on the way could feed the learner transitions or read the run";
+        if let Some(e) = self.listen.iter().find(plain) {
+            return Some(format!("listen on {e} without TLS: {why}"));
+        }
+        if let Some(e) = self.connect.iter().find(plain) {
+            return Some(format!("connect to {e} without TLS: {why}"));
+        }
+        if self.multicast && self.tls_ca.is_none() {
+            return Some(
+                "scout by multicast without TLS: whoever answers on the local network would be connected to, \
+                 and could feed the learner transitions or read the run"
+                    .into(),
+            );
+        }
+        None
+    }
+
+    /// Refuses an exposure ([`ZenohOptions::exposure`]) unless `--insecure` was given: the
+    /// one line to say why and what to do.
+    pub fn check_exposure(&self) -> std::result::Result<(), String> {
+        match self.exposure() {
+            Some(what) if !self.insecure => Err(format!(
+                "refusing to {what}; set up TLS (`flock gateway certs --out certs --name <host> --name <other host>`, copy the files, \
+                 then tls/ endpoints with --tls-ca ca.pem --tls-cert <host>.pem --tls-key <host>.key --allow <other host>), \
+                 or give --insecure on a network you trust"
+            )),
+            _ => Ok(()),
+        }
     }
 
     pub fn to_config(&self) -> Result<zenoh::Config> {
@@ -120,6 +193,8 @@ impl ZenohOptions {
             set("transport/link/tls/connect_private_key", path(key)?)?;
             set("transport/link/tls/enable_mtls", "true".into())?;
             set("transport/link/tls/verify_name_on_connect", "false".into())?;
+            // TLS links only, in and out: no plain TCP link with a peer found by scouting.
+            set("transport/link/protocols", "[\"tls\"]".into())?;
         }
         if !self.allow.is_empty() {
             let rules = serde_json::json!([{
@@ -167,5 +242,83 @@ mod tests {
         };
         let e = o.to_config().unwrap_err().to_string();
         assert!(e.contains("tls/"), "{e}");
+    }
+
+    #[test]
+    fn loopback_is_127_slash_8_the_ipv6_loopback_and_localhost() {
+        for e in [
+            "tcp/127.0.0.1:7447",
+            "tcp/127.1.2.3:7447",
+            "tcp/[::1]:7447",
+            "tcp/localhost:7447",
+            "tcp/LocalHost:7447",
+            "tcp/[::ffff:127.0.0.1]:7447",
+            "tcp/127.0.0.1:7447#iface=lo",
+            "tcp/127.0.0.1:7447?prio=1",
+        ] {
+            assert!(is_loopback(e), "{e}");
+        }
+        for e in [
+            "tcp/0.0.0.0:7447",
+            "tcp/[::]:7447",
+            "tcp/10.0.0.1:7447",
+            "tcp/192.168.1.2:7447",
+            "tcp/[fe80::1]:7447",
+            "tcp/learner-host:7447",
+            "tcp/localhost.example.org:7447",
+            "tcp/128.0.0.1:7447",
+            "garbage",
+            "tcp/[::1:7447",
+        ] {
+            assert!(!is_loopback(e), "{e}");
+        }
+    }
+
+    #[test]
+    fn plain_tcp_off_loopback_and_multicast_without_tls_are_exposures_that_insecure_allows() {
+        let o = |listen: &[&str], connect: &[&str]| ZenohOptions {
+            listen: listen.iter().map(|s| s.to_string()).collect(),
+            connect: connect.iter().map(|s| s.to_string()).collect(),
+            ..Default::default()
+        };
+        // On one machine, and over TLS anywhere: nothing to refuse.
+        assert_eq!(ZenohOptions::default().with_defaults(true).exposure(), None);
+        assert_eq!(ZenohOptions::default().with_defaults(false).exposure(), None);
+        assert_eq!(o(&["tcp/127.0.0.1:7447"], &["tcp/[::1]:7448", "tcp/localhost:7449"]).exposure(), None);
+        assert_eq!(o(&["tls/0.0.0.0:7447"], &["tls/10.0.0.2:7447"]).exposure(), None);
+        // Off loopback in plain TCP, either way: refused, the endpoint named.
+        let listen = o(&["tcp/0.0.0.0:7447"], &[]);
+        assert!(listen.exposure().unwrap().starts_with("listen on tcp/0.0.0.0:7447 without TLS: "));
+        let connect = o(&["tcp/127.0.0.1:7447"], &["tcp/10.0.0.2:7447"]);
+        assert!(connect.exposure().unwrap().starts_with("connect to tcp/10.0.0.2:7447 without TLS: "));
+        assert!(o(&["tcp/[::]:7447"], &[]).exposure().is_some());
+        // Multicast scouting finds (and is found by) anyone on the network: TLS or --insecure.
+        let scouting = ZenohOptions { multicast: true, ..o(&["tcp/127.0.0.1:7447"], &[]) };
+        assert!(scouting.exposure().unwrap().starts_with("scout by multicast without TLS: "));
+        let tls = ZenohOptions {
+            tls_ca: Some("ca.pem".into()),
+            tls_cert: Some("h.pem".into()),
+            tls_key: Some("h.key".into()),
+            ..o(&["tls/0.0.0.0:7447"], &[])
+        };
+        assert_eq!(ZenohOptions { multicast: true, ..tls }.exposure(), None);
+        // The error says why and how; --insecure lets all of it through.
+        let e = listen.check_exposure().unwrap_err();
+        assert!(!e.contains('\n'), "one line: {e}");
+        for word in [
+            "tcp/0.0.0.0:7447",
+            "feed the learner",
+            "flock gateway certs",
+            "--tls-ca",
+            "--tls-cert",
+            "--tls-key",
+            "--insecure",
+        ] {
+            assert!(e.contains(word), "{word}: {e}");
+        }
+        for x in [listen, connect, scouting] {
+            assert!(x.check_exposure().is_err());
+            assert!(ZenohOptions { insecure: true, ..x }.check_exposure().is_ok());
+        }
     }
 }

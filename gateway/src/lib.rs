@@ -15,6 +15,7 @@
 //!
 //! Keys and byte layouts are in PROTOCOL.md (`messages::wire` writes them).
 
+pub mod certs;
 pub mod cli;
 pub mod config;
 pub mod keys;
@@ -64,6 +65,9 @@ pub struct GatewayOptions {
     /// Flock side: transitions held until the learner host acknowledges them (bounded
     /// memory: about 130 bytes each); when full, the oldest is dropped and counted.
     pub outbox: usize,
+    /// Learner side: take transitions put without a number (a third party's, no
+    /// attachment); otherwise they are refused and counted.
+    pub accept_unnumbered: bool,
 }
 
 /// The default `outbox`: 65,536 transitions (at most about 29 MB), over a minute of a 16-follower
@@ -71,8 +75,12 @@ pub struct GatewayOptions {
 pub const DEFAULT_OUTBOX: usize = 65_536;
 
 /// What went through the gateway.
-#[derive(Debug, Default, Clone, serde::Serialize)]
+#[derive(Debug, Default, Clone, serde::Serialize, serde::Deserialize)]
 pub struct GatewayReport {
+    /// Stopped by SIGINT or SIGTERM (set by the process, `cli::main`): what went through
+    /// until then.
+    #[serde(default)]
+    pub interrupted: bool,
     /// Messages sent to the network, per key suffix.
     pub sent: BTreeMap<String, u64>,
     /// Messages taken from the network into shared memory, per key suffix.
@@ -97,6 +105,10 @@ pub struct GatewayReport {
     pub transitions_duplicate: Option<u64>,
     /// Learner side: transitions that came after a missing one (ignored, sent again).
     pub transitions_out_of_order: Option<u64>,
+    /// Learner side: transitions put without a number (no attachment: not a flock
+    /// gateway's), refused because the gateway was not given `--accept-unnumbered`.
+    #[serde(default)]
+    pub transitions_unnumbered_refused: Option<u64>,
 }
 
 /// Shared counters of the gateway's threads.
@@ -115,6 +127,8 @@ struct Counters {
     in_flight: AtomicU64,
     /// Network messages that found the gateway's queue full (counted, dropped).
     queue_full: AtomicU64,
+    /// Transitions without a number, refused (no `--accept-unnumbered`).
+    unnumbered_refused: AtomicU64,
 }
 
 /// Messages from the network waiting to be written locally, at most (bounded memory: the
@@ -164,6 +178,8 @@ struct Shared {
     outbox: SharedOutbox,
     /// Flock side: transitions the learner host acknowledged.
     acked: AtomicU64,
+    /// Learner side: whether a transition without a number is taken (`--accept-unnumbered`).
+    accept_unnumbered: bool,
     start: Instant,
 }
 
@@ -195,6 +211,7 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
         newest_weights: Mutex::new(None),
         outbox: (Mutex::new(Outbox::new(reliable::new_sender_id(), o.outbox.max(1))), Condvar::new()),
         acked: AtomicU64::new(0),
+        accept_unnumbered: o.accept_unnumbered,
         start: Instant::now(),
     });
     let mut threads = Threads::new();
@@ -211,10 +228,20 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
             w.run(rx, &g, &stop)
         }));
     }
-    match ready_rx.recv_timeout(o.timeout) {
-        Ok(Ok(())) => {}
-        Ok(Err(e)) => bail!("{e}"),
-        Err(_) => bail!("the run's services did not come up within {:?}", o.timeout),
+    // A stop while waiting ends the wait: what went through (nothing) is the report; the
+    // writer still waiting for the services ends by itself (it sees the stop).
+    loop {
+        match ready_rx.recv_timeout(Duration::from_millis(50)) {
+            Ok(Ok(())) => break,
+            Ok(Err(e)) => bail!("{e}"),
+            Err(RecvTimeoutError::Timeout) if stop.load(Ordering::Relaxed) => {
+                drop(subscribers);
+                let _ = session.close().wait();
+                return Ok(report(o.side, &g));
+            }
+            Err(RecvTimeoutError::Timeout) if g.start.elapsed() < o.timeout => {}
+            Err(_) => bail!("the run's services did not come up within {:?}", o.timeout),
+        }
     }
     spawn_senders(&session, &keys, o, &g, &stop, &mut threads)?;
     // Acknowledgements of transitions: the learner side says what it wrote and what it
@@ -267,12 +294,17 @@ fn subscribe_network(
                     bytes = Vec::new(); // a wake-up: the writer takes the slot
                 }
                 // A numbered transition is taken only in its turn (a resend fills any gap);
-                // one without a number (a third party's) is taken as it comes.
+                // one without a number (a third party's) only where the learner's host
+                // opted in (`--accept-unnumbered`), as it comes.
                 let attachment = sample.attachment().map(|a| a.to_bytes());
                 let Ok(seq) = transition_number(attachment.as_deref()) else {
                     g.c.refused.fetch_add(1, Ordering::Relaxed);
                     return;
                 };
+                if topic == Topic::Transition && seq.is_none() && !g.accept_unnumbered {
+                    g.c.unnumbered_refused.fetch_add(1, Ordering::Relaxed);
+                    return;
+                }
                 let Ok(mut inbox) = g.inbox.lock() else { return };
                 if let Some(h) = &seq
                     && inbox.offer(h) != Verdict::Take
@@ -335,16 +367,23 @@ fn spawn_senders(
     if o.side == Side::Flock {
         let p = publisher(Topic::Transition)?;
         let (run, g2, stop2) = (o.run_id.clone(), g.clone(), stop.clone());
-        threads.push(std::thread::spawn(move || fill_outbox(&run, &g2, &stop2)));
+        threads.push(std::thread::spawn(move || unless_stopping(fill_outbox(&run, &g2, &stop2), &g2, &stop2)));
         let (g2, stop2) = (g.clone(), stop.clone());
-        threads.push(std::thread::spawn(move || send_outbox(p, &g2, &stop2)));
+        threads.push(std::thread::spawn(move || unless_stopping(send_outbox(p, &g2, &stop2), &g2, &stop2)));
     }
     for &topic in o.side.to_network() {
         let p = publisher(topic)?;
         let (run, g, stop) = (o.run_id.clone(), g.clone(), stop.clone());
-        threads.push(std::thread::spawn(move || read_local(&run, topic, p, &g, &stop)));
+        threads.push(std::thread::spawn(move || unless_stopping(read_local(&run, topic, p, &g, &stop), &g, &stop)));
     }
     Ok(())
+}
+
+/// A sender's end: an error once the gateway is stopping is the stop's, not the run's (a
+/// stop just after the start ends the local writer, and the services it made go with it,
+/// before a sender may have opened its port: "does not exist").
+fn unless_stopping(r: Result<()>, g: &Shared, stop: &AtomicBool) -> Result<()> {
+    if r.is_err() && g.done(stop) { Ok(()) } else { r }
 }
 
 /// Flock side: the learner host's acknowledgements of what it wrote for its learner.
@@ -443,6 +482,8 @@ fn report(side: Side, g: &Shared) -> GatewayReport {
         transitions_dropped_outbox_full: flock.then_some(full),
         transitions_duplicate: learner.then(|| g.inbox.lock().map(|i| i.duplicates).unwrap_or(0)),
         transitions_out_of_order: learner.then(|| g.inbox.lock().map(|i| i.out_of_order).unwrap_or(0)),
+        transitions_unnumbered_refused: learner.then(|| c.unnumbered_refused.load(Ordering::Relaxed)),
+        interrupted: false,
         sent,
         received,
         transitions_dropped_no_learner: c.dropped.load(Ordering::Relaxed),

@@ -4,5 +4,5 @@ use clap::Parser;
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
-    gateway::cli::main(gateway::cli::Args::parse())
+    gateway::cli::dispatch(gateway::cli::Gateway::parse())
 }
