@@ -110,9 +110,10 @@ pub struct RolloutArgs {
     /// Roll setpoint of the hold policy (degrees; clamped to +-mdp.roll_bound_deg).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub hold_roll_deg: f64,
-    /// Leader mission: random (the paper's U(-15, 15) deg roll commands) or racetrack.
-    #[arg(long, default_value = "random")]
-    pub leader: String,
+    /// Leader mission: random (the paper's U(-15, 15) deg roll commands) or racetrack
+    /// (`--leader` is the old name of this flag).
+    #[arg(long, alias = "leader", value_enum, default_value_t = MissionKind::Random)]
+    pub mission: MissionKind,
     /// Follower start: auto (at the leader's state for imitation, as the paper's test
     /// protocol; random otherwise), random (offset in +-100 m, heading within +-45 deg) or
     /// at-leader.
@@ -171,7 +172,7 @@ fn run_rollout(a: RolloutArgs) -> Result<()> {
         anyhow::ensure!(a.hold_roll_deg.is_finite(), "--hold-roll-deg must be a finite number of degrees");
         *roll_deg = a.hold_roll_deg;
     }
-    let mission: MissionKind = a.leader.parse()?;
+    let mission = a.mission;
     let opts = RolloutOptions {
         followers: a.followers as usize,
         episodes: a.episodes,

@@ -52,8 +52,8 @@ pub struct AblationsArgs {
     #[arg(long, value_name = "FILE", default_value = "configs/readings/eta-psi-0.1-rad-s.toml")]
     pub baseline: PathBuf,
     /// The method to ablate.
-    #[arg(long, default_value = "cacer-dp")]
-    pub method: String,
+    #[arg(long, value_enum, default_value_t = MethodKind::CacerDp)]
+    pub method: MethodKind,
     /// Episodes, seeds, workers and checkpoints of every variant.
     #[command(flatten)]
     pub budget: BudgetArgs,
@@ -112,8 +112,8 @@ pub struct Table2Args {
     #[command(flatten)]
     pub budget: BudgetArgs,
     /// Methods to compare (comma-separated) [default: all six].
-    #[arg(long, value_delimiter = ',')]
-    pub methods: Vec<String>,
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub methods: Vec<MethodKind>,
     /// TOML file overriding any parameter (see README: Configuration).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
@@ -175,11 +175,7 @@ fn readings(a: ReadingsArgs) -> Result<()> {
 
 fn table2(a: Table2Args) -> Result<()> {
     let cfg = crate::cli::load_config(a.config.as_ref())?;
-    let methods: Vec<MethodKind> = if a.methods.is_empty() {
-        MethodKind::ALL.to_vec()
-    } else {
-        a.methods.iter().map(|m| m.parse()).collect::<Result<_, _>>()?
-    };
+    let methods: Vec<MethodKind> = if a.methods.is_empty() { MethodKind::ALL.to_vec() } else { a.methods.clone() };
     let dir = crate::run_dir::create(a.out.as_deref(), "table2")?;
     let opts = a.budget.options(methods);
     let (result, figure) = run_in_folder(&cfg, opts.clone(), &dir, "table2")?;
@@ -270,7 +266,7 @@ fn run_in_folder(
 }
 
 fn ablations(a: AblationsArgs) -> Result<()> {
-    let method: MethodKind = a.method.parse()?;
+    let method = a.method;
     anyhow::ensure!(method.learns(), "{method} learns nothing: ablate a learning method");
     require_folder(&a.dir, "variants", "configs/ablations/")?;
     // Read every file before training anything; the baseline is the first row.

@@ -29,9 +29,9 @@ pub struct FlyArgs {
     /// Run seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Leader mission: random or racetrack.
-    #[arg(long, default_value = "random")]
-    pub leader: String,
+    /// Leader mission: random or racetrack (`--leader` is the old name of this flag).
+    #[arg(long, alias = "leader", value_enum, default_value_t = leader::MissionKind::Random)]
+    pub mission: leader::MissionKind,
     /// Follower start: auto (at the leader for imitation, random otherwise), random, at-leader.
     #[arg(long, value_enum, default_value_t = FlyStart::Auto)]
     pub start: FlyStart,
@@ -150,7 +150,6 @@ pub fn run(a: FlyArgs) -> Result<()> {
     let cfg = crate::cli::load_config(a.config.as_ref())?.sim();
     // Check everything before starting anything.
     let policy = PolicyKind::parse_or_load(&a.policy, &cfg)?;
-    let _: leader::MissionKind = a.leader.parse()?;
     if let Some(k) = a.realtime {
         anyhow::ensure!(k.is_finite() && k > 0.0, "--realtime {k}: the speed-up must be a positive number");
     }
@@ -185,7 +184,7 @@ pub fn run(a: FlyArgs) -> Result<()> {
     let mut flock = Flock(Vec::new());
     flock.spawn("simulator", &mut sim)?;
     let mut lead = process("leader")?;
-    lead.args(leader::cli::Args::new(run.clone(), &a.leader).to_args()).stdout(Stdio::null());
+    lead.args(leader::cli::Args::new(run.clone(), a.mission).to_args()).stdout(Stdio::null());
     flock.spawn("leader", &mut lead)?;
     for k in 1..=a.followers {
         let mut f = process("follower")?;
@@ -207,7 +206,7 @@ pub fn run(a: FlyArgs) -> Result<()> {
     let report: SimReport = serde_json::from_str(out.trim()).context("cannot read the simulator's report")?;
     if let Some(d) = &dir {
         let summary = serde_json::json!({ "policy": a.policy, "followers": a.followers, "episodes": a.episodes,
-            "family": messages::cli::choice_name(&a.family), "seed": a.seed, "leader": a.leader, "simulator": report,
+            "family": messages::cli::choice_name(&a.family), "seed": a.seed, "leader": a.mission.name(), "simulator": report,
             "files": { "recording": "recording.mcap", "config": "config.toml" } });
         std::fs::write(d.join("summary.json"), serde_json::to_string_pretty(&summary)? + "\n")?;
         eprintln!("run folder  {}", d.display());

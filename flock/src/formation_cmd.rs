@@ -87,7 +87,8 @@ pub struct FormationArgs {
     /// Run id, the same on every host [default: a new one; needed with --role leader|followers].
     #[arg(long)]
     pub run_id: Option<String>,
-    /// Zenoh endpoint to listen on [default with --role leader: tcp/0.0.0.0:7447].
+    /// Zenoh endpoint to listen on [default with --role leader: tcp/0.0.0.0:7447]; plain TCP
+    /// off loopback needs TLS flags or --gateway-arg=--insecure.
     #[arg(long, value_name = "ENDPOINT")]
     pub listen: Vec<String>,
     /// Zenoh endpoint to connect to [default with --role followers: tcp/127.0.0.1:7447].
@@ -136,6 +137,11 @@ pub fn run(a: FormationArgs) -> Result<()> {
     follower::PolicyKind::parse_or_load(&a.policy, &cfg)?;
     plant::launch::check_python("python3")?;
     let run_id = a.run_id.clone().unwrap_or_else(|| new_run_id("formation"));
+    match a.role {
+        Role::Leader => check_gateway(&a, &run_id, gateway::Side::Flock)?,
+        Role::Followers => check_gateway(&a, &run_id, gateway::Side::Followers)?,
+        Role::Both => {}
+    }
     messages::bus::check_run_id(&run_id)?;
     let out = a.out.clone().unwrap_or_else(|| PathBuf::from("runs").join(new_run_id("formation")));
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
@@ -154,6 +160,31 @@ pub fn run(a: FormationArgs) -> Result<()> {
     println!("{summary}");
     eprintln!("-> {}", out.display());
     Ok(())
+}
+/// This host's gateway's flags (before `--gateway-arg`'s).
+fn gateway_args(a: &FormationArgs, run_id: &str, side: gateway::Side) -> gateway::cli::Args {
+    let mut g = gateway::cli::Args::new(run_id, side);
+    g.followers = Some(a.followers);
+    (g.idle_exit_ms, g.timeout_ms) = (1000, 120_000);
+    (g.zenoh.listen, g.zenoh.connect) = match (a.role, a.listen.is_empty() && a.connect.is_empty()) {
+        (Role::Leader, true) => (vec!["tcp/0.0.0.0:7447".to_string()], vec![]),
+        (Role::Followers, true) => (vec![], vec!["tcp/127.0.0.1:7447".to_string()]),
+        _ => (a.listen.clone(), a.connect.clone()),
+    };
+    g
+}
+
+/// The gateway's own checks, before anything starts: e.g. plain TCP off loopback needs TLS
+/// or `--gateway-arg=--insecure`.
+fn check_gateway(a: &FormationArgs, run_id: &str, side: gateway::Side) -> Result<()> {
+    use clap::Parser;
+    let mut line = vec![std::ffi::OsString::from("gateway")];
+    line.extend(gateway_args(a, run_id, side).to_args());
+    line.extend(a.gateway_args.iter().map(Into::into));
+    let g = gateway::cli::Args::try_parse_from(line)
+        .map_err(|e| anyhow::anyhow!("this host's gateway: {}", e.to_string().lines().next().unwrap_or("")))?;
+    g.check()
+        .map_err(|e| anyhow::anyhow!("this host's gateway: {e} (through --gateway-arg, e.g. --gateway-arg=--insecure)"))
 }
 
 /// Starts this host's plants, processes and gateway; waits for the flight to end. Returns
@@ -194,16 +225,8 @@ fn fly(cfg: &SimConfig, a: &FormationArgs, run_id: &str, out: &Path, config_file
     std::fs::write(out.join("plants.json"), serde_json::to_string_pretty(&addresses)?)?;
     let mut kids = Flock(Vec::new());
     let gateway = |side: gateway::Side| -> Result<Command> {
-        let mut g = gateway::cli::Args::new(run_id, side);
-        g.followers = Some(a.followers);
-        (g.idle_exit_ms, g.timeout_ms) = (1000, 120_000);
-        (g.zenoh.listen, g.zenoh.connect) = match (a.role, a.listen.is_empty() && a.connect.is_empty()) {
-            (Role::Leader, true) => (vec!["tcp/0.0.0.0:7447".to_string()], vec![]),
-            (Role::Followers, true) => (vec![], vec!["tcp/127.0.0.1:7447".to_string()]),
-            _ => (a.listen.clone(), a.connect.clone()),
-        };
         let mut c = process("gateway")?;
-        c.args(g.to_args()).args(&a.gateway_args).stdout(Stdio::null());
+        c.args(gateway_args(a, run_id, side).to_args()).args(&a.gateway_args).stdout(Stdio::null());
         Ok(c)
     };
     let run = RunArgs::with_config(run_id, config_file);

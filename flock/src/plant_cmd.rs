@@ -32,8 +32,8 @@ pub struct FlyArgs {
     #[arg(long, default_value = "imitation")]
     pub policy: String,
     /// Leader mission: random (the paper's random roll commands) or racetrack.
-    #[arg(long, default_value = "random")]
-    pub mission: String,
+    #[arg(long, value_enum, default_value_t = leader::MissionKind::Random)]
+    pub mission: leader::MissionKind,
     /// Followers, one plant each (UAV ids 1..=N).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=8))]
     pub followers: u32,
@@ -148,7 +148,7 @@ fn fly_cmd(a: FlyArgs) -> Result<()> {
     );
     ensure!(a.start_behind.is_finite() && (0.0..=20.0).contains(&a.start_behind), "--start-behind must be 0-20");
     let policy = follower::PolicyKind::parse_or_load(&a.policy, &cfg)?;
-    let mission: leader::MissionKind = a.mission.parse()?;
+    let mission = a.mission;
     let out = a.out.unwrap_or_else(|| PathBuf::from("runs").join(crate::fly_cmd::new_run_id("plant-fly")));
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     std::fs::write(out.join("config.toml"), cfg.to_toml())?;
@@ -187,7 +187,7 @@ fn fly_cmd(a: FlyArgs) -> Result<()> {
     let summary = serde_json::json!({
         "plant": "JSBSim c172x over MAVLink, lockstep",
         "policy": a.policy,
-        "mission": a.mission,
+        "mission": a.mission.name(),
         "followers": a.followers,
         "steps": a.steps,
         "band_m": [cfg.mdp.d1_m, cfg.mdp.d2_m],

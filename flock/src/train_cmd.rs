@@ -19,8 +19,8 @@ pub const DEFAULT_EPISODES: u64 = 3000;
 pub struct TrainArgs {
     /// Learning method: cacla, cacer, cacer-p, cacer-dp (the paper's), ddpg (the default:
     /// it ranks first in the project's own Table 2, README "Reproducing the paper").
-    #[arg(long, default_value_t = learner::DEFAULT_METHOD.name().to_string())]
-    pub method: String,
+    #[arg(long, value_enum, default_value_t = learner::DEFAULT_METHOD)]
+    pub method: MethodKind,
     /// Training follower-episodes of 30 control steps (1 s each); N followers fly one
     /// episode together behind one leader, so this is rounded up to a multiple of N
     /// [default: 3000; with --resume, the checkpoint's budget (in-process) or 3000].
@@ -94,7 +94,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
             (trainer, dir, cfg)
         }
         None => {
-            let method: MethodKind = a.method.parse()?;
+            let method = a.method;
             let mut cfg = crate::cli::load_config(a.config.as_ref())?;
             if let Some(t) = a.threads {
                 cfg.learner.threads = t as usize;

@@ -181,7 +181,7 @@ fn plan(a: &TrainArgs) -> Result<Plan> {
             resume: true,
         });
     }
-    let method: MethodKind = a.method.parse()?;
+    let method = a.method;
     let mut cfg = crate::cli::load_config(a.config.as_ref())?;
     if let Some(t) = a.threads {
         cfg.learner.threads = t as usize;
@@ -348,7 +348,7 @@ impl<'a> Supervisor<'a> {
 
     fn leader_cmd(&self) -> Result<Command> {
         let mut c = process("leader")?;
-        c.args(leader::cli::Args::new(self.run.clone(), "random").to_args()).stdout(Stdio::piped());
+        c.args(leader::cli::Args::new(self.run.clone(), leader::MissionKind::Random).to_args()).stdout(Stdio::piped());
         Ok(c)
     }
 

@@ -14,8 +14,8 @@ pub struct Args {
     #[command(flatten)]
     pub run: RunArgs,
     /// Mission: random (the paper's U(-15, 15) deg roll commands) or racetrack.
-    #[arg(long, default_value = "random")]
-    pub mission: String,
+    #[arg(long, value_enum, default_value_t = MissionKind::Random)]
+    pub mission: MissionKind,
     /// How long to wait for the simulator, and for each next step (milliseconds).
     #[arg(long, default_value_t = 30_000)]
     pub timeout_ms: u64,
@@ -57,7 +57,7 @@ impl Default for FlightArgs {
 impl ToArgs for Args {
     fn write_args(&self, a: &mut ArgList) {
         a.group(&self.run);
-        a.value("--mission", &self.mission);
+        a.value("--mission", self.mission);
         a.value("--timeout-ms", self.timeout_ms);
         if self.vehicle.vehicle.is_some() {
             a.0.extend(self.vehicle.to_args());
@@ -73,10 +73,10 @@ impl ToArgs for Args {
 
 impl Args {
     /// The leader of run `run` flying `mission`, every other option at its default.
-    pub fn new(run: RunArgs, mission: &str) -> Args {
+    pub fn new(run: RunArgs, mission: MissionKind) -> Args {
         Args {
             run,
-            mission: mission.to_string(),
+            mission,
             timeout_ms: 30_000,
             vehicle: vehicle::cli::VehicleArgs::default(),
             flight: FlightArgs::default(),
@@ -92,7 +92,7 @@ pub fn main(a: Args) -> ExitCode {
             Some(p) => SimConfig::from_run_file(p)?,
             None => SimConfig::default(),
         };
-        let mission: MissionKind = a.mission.parse()?;
+        let mission = a.mission;
         if let Some(link) = a.vehicle.link()? {
             let (v, f) = (&a.vehicle, &a.flight);
             let period = cfg.uav.control_period_s;
@@ -152,7 +152,7 @@ mod tests {
     #[test]
     fn a_command_line_built_from_args_parses_back_to_them() {
         let run = RunArgs::with_config("r7", Path::new("/tmp/c.toml"));
-        let plain = Args { timeout_ms: 5, ..Args::new(run.clone(), "racetrack") };
+        let plain = Args { timeout_ms: 5, ..Args::new(run.clone(), MissionKind::Racetrack) };
         assert_eq!(parse(&plain), plain);
         let vehicle = Args {
             vehicle: vehicle::cli::VehicleArgs {
@@ -160,7 +160,7 @@ mod tests {
                 ..vehicle::cli::VehicleArgs::at("udp:1.2.3.4:5", "udp:0.0.0.0:6")
             },
             flight: FlightArgs { followers: 3, mission_s: 1, offboard_s: 2, return_s: 3, seed: 4 },
-            ..Args::new(run, "random")
+            ..Args::new(run, MissionKind::Random)
         };
         assert_eq!(parse(&vehicle), vehicle);
     }

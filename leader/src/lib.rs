@@ -14,11 +14,29 @@ pub use simulator::{LeaderPolicy, RandomLeader};
 use simulator::{EpisodeId, SimConfig};
 use std::str::FromStr;
 
-/// The missions a user can name on the command line.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// The missions a user can name on the command line (`--mission`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum MissionKind {
+    /// The paper's: a roll command drawn from U(-15, 15) deg every period.
     Random,
+    /// A racetrack: straight legs and banked half-turns.
     Racetrack,
+}
+
+impl MissionKind {
+    /// The name users type (`random`).
+    pub fn name(&self) -> &'static str {
+        match self {
+            MissionKind::Random => "random",
+            MissionKind::Racetrack => "racetrack",
+        }
+    }
+}
+
+impl std::fmt::Display for MissionKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 #[derive(Debug, thiserror::Error)]
