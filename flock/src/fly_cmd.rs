@@ -2,11 +2,12 @@
 //! iceoryx2 shared memory in lockstep, flying a policy without learning.
 
 use crate::interrupt::defer_to_interrupt;
+use crate::rollout::StartChoice;
 use anyhow::{Context, Result, bail};
 use follower::PolicyKind;
 use messages::cli::{RunArgs, ToArgs};
 use simulator_process::SimReport;
-use simulator_process::cli::{FamilyArg, StartArg};
+use simulator_process::cli::FamilyArg;
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -33,8 +34,8 @@ pub struct FlyArgs {
     #[arg(long, alias = "leader", value_enum, default_value_t = leader::MissionKind::Random)]
     pub mission: leader::MissionKind,
     /// Follower start: auto (at the leader for imitation, random otherwise), random, at-leader.
-    #[arg(long, value_enum, default_value_t = FlyStart::Auto)]
-    pub start: FlyStart,
+    #[arg(long, value_enum, default_value_t = StartChoice::Auto)]
+    pub start: StartChoice,
     /// How long a control step waits for a missing command (milliseconds); the UAV holds
     /// its last setpoint meanwhile.
     #[arg(long, default_value_t = 2000)]
@@ -56,17 +57,6 @@ pub struct FlyArgs {
     /// Write no run folder and no recording.
     #[arg(long, conflicts_with = "out")]
     pub no_record: bool,
-}
-
-/// Where `flock fly`'s followers start.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum FlyStart {
-    /// At the leader for imitation (SPEC.md's protocol), random otherwise.
-    Auto,
-    /// Offset in +-100 m, heading within +-45 deg of the leader's.
-    Random,
-    /// At the leader's state.
-    AtLeader,
 }
 
 /// A run id no other run on this machine has: the prefix, this process id, and the time.
@@ -153,11 +143,7 @@ pub fn run(a: FlyArgs) -> Result<()> {
     if let Some(k) = a.realtime {
         anyhow::ensure!(k.is_finite() && k > 0.0, "--realtime {k}: the speed-up must be a positive number");
     }
-    let start = match a.start {
-        FlyStart::Auto if policy.starts_at_leader(&cfg) => StartArg::AtLeader,
-        FlyStart::Auto | FlyStart::Random => StartArg::Random,
-        FlyStart::AtLeader => StartArg::AtLeader,
-    };
+    let start = a.start.resolve(&policy, &cfg);
     // The run folder and its recording (on unless --no-record).
     let dir = if a.no_record {
         None

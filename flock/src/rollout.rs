@@ -24,6 +24,19 @@ pub enum StartChoice {
     AtLeader,
 }
 
+impl StartChoice {
+    /// The world's start for `policy`: `auto` is at the leader for a policy that imitates
+    /// (the paper's test protocol), random otherwise.
+    pub fn resolve(self, policy: &PolicyKind, cfg: &SimConfig) -> Start {
+        match self {
+            StartChoice::Random => Start::Random,
+            StartChoice::AtLeader => Start::AtLeader,
+            StartChoice::Auto if policy.starts_at_leader(cfg) => Start::AtLeader,
+            StartChoice::Auto => Start::Random,
+        }
+    }
+}
+
 /// What `flock rollout` flies.
 #[derive(Debug, Clone)]
 pub struct RolloutOptions {
@@ -57,12 +70,7 @@ impl RolloutOptions {
     }
 
     fn start(&self, cfg: &SimConfig) -> Start {
-        match self.start {
-            StartChoice::Random => Start::Random,
-            StartChoice::AtLeader => Start::AtLeader,
-            StartChoice::Auto if self.policy.starts_at_leader(cfg) => Start::AtLeader,
-            StartChoice::Auto => Start::Random,
-        }
+        self.start.resolve(&self.policy, cfg)
     }
 }
 

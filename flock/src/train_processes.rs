@@ -335,7 +335,7 @@ impl<'a> Supervisor<'a> {
             first_episode: self.p.first_world_episode,
             family: simulator_process::cli::FamilyArg::Train,
             seed: self.p.seed,
-            start: simulator_process::cli::StartArg::Random,
+            start: simulator::Start::Random,
             // Deterministic: every command must come, a step waits as long as the learner may take.
             command_timeout_ms: if self.a.deterministic { 30_000 } else { 2000 },
             record: self.a.record.clone(),

@@ -48,8 +48,10 @@ impl EpisodeId {
     }
 }
 
-/// How followers start an episode.
+/// How followers start an episode (also `--start` of the simulator process; `flock`'s
+/// commands add `auto`, which picks one of these for the policy flown).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 pub enum Start {
     /// SPEC.md's start distribution: offset uniform in a square, heading near the leader's.
     Random,

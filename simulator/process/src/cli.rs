@@ -31,8 +31,8 @@ pub struct Args {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Follower start.
-    #[arg(long, value_enum, default_value_t = StartArg::Random)]
-    pub start: StartArg,
+    #[arg(long, value_enum, default_value_t = Start::Random)]
+    pub start: Start,
     /// How long one control step waits for a missing command before the UAV holds its
     /// last setpoint (milliseconds).
     #[arg(long, default_value_t = 2000)]
@@ -76,7 +76,7 @@ impl Args {
             first_episode: 0,
             family: FamilyArg::Test,
             seed: 0,
-            start: StartArg::Random,
+            start: Start::Random,
             command_timeout_ms: 2000,
             start_timeout_ms: 30_000,
             realtime: None,
@@ -104,15 +104,6 @@ impl From<FamilyArg> for Family {
     }
 }
 
-/// Where the followers start.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum StartArg {
-    /// Offset in +-100 m, heading within +-45 deg of the leader's.
-    Random,
-    /// At the leader's state (the imitation protocol).
-    AtLeader,
-}
-
 /// Runs the process with its parsed arguments: the binary's `main` and `flock simulator` both call this.
 pub fn main(a: Args) -> ExitCode {
     let cfg = match &a.run.config {
@@ -132,10 +123,7 @@ pub fn main(a: Args) -> ExitCode {
         first_episode: a.first_episode,
         family: a.family.into(),
         seed: a.seed,
-        start: match a.start {
-            StartArg::Random => Start::Random,
-            StartArg::AtLeader => Start::AtLeader,
-        },
+        start: a.start,
         command_timeout: Duration::from_millis(a.command_timeout_ms),
         start_timeout: Duration::from_millis(a.start_timeout_ms),
         realtime: a.realtime,
@@ -185,7 +173,7 @@ mod tests {
             first_episode: 4,
             family: FamilyArg::Train,
             seed: 9,
-            start: StartArg::AtLeader,
+            start: Start::AtLeader,
             command_timeout_ms: 123,
             start_timeout_ms: 456,
             realtime: Some(2.5),
