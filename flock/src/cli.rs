@@ -139,7 +139,14 @@ pub fn load_config(path: Option<&PathBuf>) -> Result<RunConfig> {
 /// which the launchers start by re-executing this binary) report their own errors and give
 /// their own exit code; every other command returns its error for `main` to print.
 pub fn run(cli: Cli) -> Result<std::process::ExitCode> {
-    let done = |r: Result<()>| r.map(|()| std::process::ExitCode::SUCCESS);
+    // A command stopped by a signal returns `Interrupted`: its exit status, no error line.
+    let done = |r: Result<()>| match r {
+        Ok(()) => Ok(std::process::ExitCode::SUCCESS),
+        Err(e) => match e.downcast_ref::<crate::interrupt::Interrupted>() {
+            Some(i) => Ok(std::process::ExitCode::from(i.code)),
+            None => Err(e),
+        },
+    };
     match cli.command {
         Command::Rollout(a) => done(run_rollout(a)),
         Command::Train(a) => done(crate::train_cmd::run(a)),

@@ -52,6 +52,28 @@ pub fn install(graceful: bool) {
     });
 }
 
+/// A command that Ctrl-C or SIGTERM stopped after it wrote what it owed (a checkpoint, the
+/// policy): `flock` exits with `code` (128 + the signal) and no error line. Commands return
+/// it as their error; only the signal thread of a stop at once exits the process itself.
+#[derive(Debug)]
+pub struct Interrupted {
+    /// The exit status.
+    pub code: u8,
+}
+
+impl std::fmt::Display for Interrupted {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "interrupted (exit status {})", self.code)
+    }
+}
+
+impl std::error::Error for Interrupted {}
+
+/// The error a command returns once a signal stopped it ([`Interrupted`]).
+pub fn interrupted() -> anyhow::Error {
+    Interrupted { code: exit_code() as u8 }.into()
+}
+
 /// The exit status of a run stopped by the signal that came: 128 + its number (130 when
 /// none came).
 pub fn exit_code() -> i32 {
@@ -82,7 +104,9 @@ pub fn register_child(pid: u32) {
     }
 }
 
-/// Kills every child, removes the dead nodes' shared memory and exits with 130.
+/// Kills every child, removes the dead nodes' shared memory and exits with 128 + the signal.
+/// (The signal thread calls it while the command's own thread may be blocked anywhere: it
+/// is the one place that exits the process from library code.)
 pub fn stop_at_once() -> ! {
     let pids = CHILDREN.lock().map(|v| v.clone()).unwrap_or_default();
     for pid in &pids {

@@ -185,7 +185,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
                 checkpoint.display(),
                 opts.episodes
             );
-            std::process::exit(crate::interrupt::exit_code());
+            return Err(crate::interrupt::interrupted());
         }
     }
     bar.finish("");

@@ -214,9 +214,9 @@ const LEARNER_STOP_GRACE: Duration = Duration::from_secs(20);
 
 /// Ctrl-C or SIGTERM: the simulator stops at once (no step after this one), the learner gets
 /// SIGTERM (a terminal's Ctrl-C has sent it SIGINT already), inserts what is queued for it
-/// and writes checkpoint, policy and curve; then every other process is stopped and `flock`
-/// exits with 130, saying how to go on.
-fn stop_on_interrupt(flock: &mut Flock, p: &Plan, checkpoint: &Path) -> ! {
+/// and writes checkpoint, policy and curve; then every other process is stopped, and the
+/// error returned makes `flock` exit with 128 + the signal, after saying how to go on.
+fn stop_on_interrupt(flock: &mut Flock, p: &Plan, checkpoint: &Path) -> anyhow::Error {
     let _ = flock.0[0].1.kill();
     let learner = &mut flock.0[1].1;
     let _ = Command::new("kill").args(["-TERM", &learner.id().to_string()]).status();
@@ -262,7 +262,7 @@ fn stop_on_interrupt(flock: &mut Flock, p: &Plan, checkpoint: &Path) -> ! {
         ),
         _ => eprintln!("flock: interrupted before the learner wrote a checkpoint"),
     }
-    std::process::exit(interrupt::exit_code());
+    interrupt::interrupted()
 }
 
 /// Plans the run, starts every process, supervises them until the simulator has flown
@@ -280,7 +280,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         // may be a moment behind the simulator's death.
         std::thread::sleep(Duration::from_millis(200));
         if interrupt::requested() {
-            stop_on_interrupt(&mut flock, &p, &s.checkpoint);
+            return Err(stop_on_interrupt(&mut flock, &p, &s.checkpoint));
         }
         defer_to_interrupt();
         bail!("the simulator failed ({sim_status})");
@@ -411,7 +411,7 @@ impl<'a> Supervisor<'a> {
         let mut finished = vec![false; flock.0.len()];
         loop {
             if interrupt::requested() {
-                stop_on_interrupt(flock, self.p, &self.checkpoint);
+                return Err(stop_on_interrupt(flock, self.p, &self.checkpoint));
             }
             if let Some(s) = flock.0[0].1.try_wait()? {
                 return Ok(s);
