@@ -1,6 +1,7 @@
-//! Readers nobody here wrote: Python's `mcap` package opens a recording of `flock fly`, and
-//! a numpy forward pass written from README.md's layout of the policy file (read with the
-//! `safetensors` package) gives flock's actions. `.ci/run` installs the packages; the test
+//! Readers nobody here wrote: Python's `mcap` package (with `mcap-protobuf-support` for the
+//! Foxglove SDK's protobuf messages) opens a recording of `flock fly` and one of the layout
+//! before the SDK (tests/fixtures), and a numpy forward pass written from README.md's layout
+//! of the policy file (read with the `safetensors` package) gives flock's actions. `.ci/run` installs the packages; the test
 //! installs them itself (pip --user) where they are missing.
 
 mod support;
@@ -14,16 +15,21 @@ fn python() -> &'static str {
     static READY: OnceLock<()> = OnceLock::new();
     READY.get_or_init(|| {
         let has = || {
-            Command::new("python3").args(["-c", "import mcap, safetensors, numpy"]).status().is_ok_and(|s| s.success())
+            Command::new("python3")
+                .args(["-c", "import mcap, mcap_protobuf, safetensors, numpy"])
+                .status()
+                .is_ok_and(|s| s.success())
         };
         if !has() {
             let _ = Command::new("python3")
-                .args(["-m", "pip", "install", "--quiet", "--user", "mcap", "safetensors", "numpy"])
+                .args(["-m", "pip", "install", "--quiet", "--user"])
+                .args(["mcap", "mcap-protobuf-support", "safetensors", "numpy"])
                 .status();
         }
         assert!(
             has(),
-            "python3 with the mcap, safetensors and numpy packages is needed (pip install mcap safetensors numpy)"
+            "python3 with the mcap, mcap-protobuf-support, safetensors and numpy packages is needed \
+             (pip install mcap mcap-protobuf-support safetensors numpy)"
         );
     });
     "python3"
@@ -60,19 +66,31 @@ fn pythons_mcap_reader_finds_every_channel_and_one_state_per_uav_per_step() {
     let out = run_ok(Command::new(python()).arg(script("read_mcap.py")).arg(&file));
     let r: serde_json::Value = serde_json::from_str(&out).unwrap();
     let ch = &r["channels"];
-    for (topic, schema) in [
-        ("/uav/0/state", "flock.UavState"),
-        ("/uav/2/state", "flock.UavState"),
-        ("/leader/broadcast", "flock.LeaderBroadcast"),
-        ("/follower/1/station", "flock.Station"),
-        ("/follower/2/station", "flock.Station"),
-        ("/scene", "foxglove.SceneUpdate"),
-        ("/tf", "foxglove.FrameTransform"),
-        ("/poses", "foxglove.PosesInFrame"),
+    // flock's own channels are JSON with a JSON schema; Foxglove's, the SDK's protobuf.
+    for (topic, schema, encoding) in [
+        ("/uav/0/state", "flock.UavState", "json"),
+        ("/uav/2/state", "flock.UavState", "json"),
+        ("/leader/broadcast", "flock.LeaderBroadcast", "json"),
+        ("/follower/1/station", "flock.Station", "json"),
+        ("/follower/2/station", "flock.Station", "json"),
+        ("/scene", "foxglove.SceneUpdate", "protobuf"),
+        ("/tf", "foxglove.FrameTransform", "protobuf"),
+        ("/poses", "foxglove.PosesInFrame", "protobuf"),
     ] {
         assert_eq!(ch[topic]["schema"], schema, "{topic}: {ch}");
-        assert_eq!(ch[topic]["schema_encoding"], "jsonschema", "{topic}");
-        assert_eq!(ch[topic]["message_encoding"], "json", "{topic}");
+        let schema_encoding = if encoding == "json" { "jsonschema" } else { "protobuf" };
+        assert_eq!(ch[topic]["schema_encoding"], schema_encoding, "{topic}");
+        assert_eq!(ch[topic]["message_encoding"], encoding, "{topic}");
+    }
+    // The 3D panel's content: an entity per UAV (the leader's with its trail and the band's
+    // two rings), labelled, and a transform world -> uav<id> per UAV.
+    assert_eq!(r["scene"]["entities"], serde_json::json!([3]), "{r}");
+    assert_eq!(r["scene"]["leader_lines"], serde_json::json!([3]), "{r}");
+    assert_eq!(r["scene"]["texts"], serde_json::json!(["follower 1", "follower 2", "leader"]), "{r}");
+    assert_eq!(r["tf"], serde_json::json!(["world->uav0", "world->uav1", "world->uav2"]), "{r}");
+    for (topic, field) in [("/scene", "entities"), ("/tf", "child_frame_id"), ("/poses", "poses")] {
+        let fields = ch[topic]["schema_fields"].as_array().unwrap();
+        assert!(fields.iter().any(|x| x == field), "{topic}.{field}: {fields:?}");
     }
     let fields = ch["/follower/1/station"]["schema_fields"].as_array().unwrap();
     for f in ["g", "rho_m", "z3_deg"] {
@@ -123,6 +141,24 @@ fn a_one_plane_recording_carries_the_nearest_distance_and_marks_losses_of_separa
     let stations: u64 = flagged.iter().filter(|(t, _)| t.ends_with("/station")).map(|(_, n)| n.as_u64().unwrap()).sum();
     assert!(periods > 0 && periods <= 240 && stations > 0 && stations <= 6 * 240, "{flagged:?}");
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A recording of the layout before flock wrote through Foxglove's SDK (every channel JSON,
+/// `foxglove.*` under hand-written JSON schemas; `flock rollout --followers 2 --steps 8
+/// --policy hold --hold-roll-deg 30` in one plane, made before the change) still reads.
+#[test]
+fn a_recording_of_the_layout_before_the_sdk_still_reads() {
+    let file = support::tests_dir().join("fixtures").join("recording-json-2026-12.mcap");
+    let out = run_ok(Command::new(python()).arg(script("read_mcap.py")).arg(&file));
+    let r: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(r["bad"], serde_json::json!([]), "{r}");
+    assert_eq!(r["channels"]["/scene"]["message_encoding"], "json", "{r}");
+    assert_eq!(r["channels"]["/follower/2/station"]["schema"], "flock.Station", "{r}");
+    for topic in ["/uav/0/state", "/uav/2/state", "/follower/1/station", "/scene", "/poses", "/flock/separation"] {
+        assert_eq!(r["counts"][topic], 8, "{topic}: {r}");
+    }
+    assert_eq!(r["counts"]["/tf"], 24, "{r}");
+    assert_eq!(r["scene"]["entities"], serde_json::json!([3]), "{r}");
 }
 
 #[test]

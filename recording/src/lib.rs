@@ -1,31 +1,38 @@
-//! MCAP recordings of flock runs, for Foxglove (and any MCAP reader).
+//! MCAP recordings of flock runs, for Foxglove (and any MCAP reader), written through
+//! Foxglove's SDK (the `foxglove` crate): one [`foxglove::Context`] per recording, its
+//! channels typed, an MCAP writer as its sink.
 //!
 //! A [`Recorder`] takes one [`Frame`] per control step (every UAV's state and roll
 //! setpoint, every follower's z, rho and reward) and writes, at the step's simulated time
 //! (step k of the run at k x the control period; zstd-compressed chunks):
 //!
-//! | topic | schema | what |
+//! | topic | schema (encoding) | what |
 //! | --- | --- | --- |
-//! | `/uav/<id>/state` | `flock.UavState` | position, heading, roll, roll setpoint, airspeed |
-//! | `/leader/broadcast` | `flock.LeaderBroadcast` | what the leader broadcasts: its state and setpoint |
-//! | `/follower/<id>/station` | `flock.Station` | reward g (Eq. 5), rho, z1, z2, z3; in one plane the nearest other UAV and whether it is a loss of separation |
-//! | `/flock/separation` | `flock.Separation` | in one plane: the smallest pair distance over the RK4 substeps of the period flown, whether it was a loss of separation, collisions so far |
-//! | `/scene` | `foxglove.SceneUpdate` | aircraft (arrows), their trails, the 40-65 m ring round the leader; in one plane a red d_safe ring round every follower in a loss of separation |
-//! | `/tf` | `foxglove.FrameTransform` | `world` -> `uav<id>`, one per UAV per step |
-//! | `/poses` | `foxglove.PosesInFrame` | every UAV's pose in `world` |
-//! | `/learner/metrics` (and others) | `flock.Metrics` | named numbers (updates, losses, buffer sizes, ...) |
+//! | `/uav/<id>/state` | `flock.UavState` (json) | position, heading, roll, roll setpoint, airspeed |
+//! | `/leader/broadcast` | `flock.LeaderBroadcast` (json) | what the leader broadcasts: its state and setpoint |
+//! | `/follower/<id>/station` | `flock.Station` (json) | reward g (Eq. 5), rho, z1, z2, z3; in one plane the nearest other UAV and whether it is a loss of separation |
+//! | `/flock/separation` | `flock.Separation` (json) | in one plane: the smallest pair distance over the RK4 substeps of the period flown, whether it was a loss of separation, collisions so far |
+//! | `/scene` | `foxglove.SceneUpdate` (protobuf) | aircraft (arrows), their trails, the 40-65 m ring round the leader; in one plane a red d_safe ring round every follower in a loss of separation |
+//! | `/tf` | `foxglove.FrameTransform` (protobuf) | `world` -> `uav<id>`, one per UAV per step |
+//! | `/poses` | `foxglove.PosesInFrame` (protobuf) | every UAV's pose in `world` |
+//! | `/learner/metrics` (and others) | `flock.Metrics` (json) | named numbers (updates, losses, buffer sizes, ...) |
 //!
-//! Angles are in degrees in the `flock.*` messages, radians in the Foxglove ones (their
-//! convention); distances in metres.
+//! The `foxglove.*` messages are the SDK's own types (protobuf, their schema a descriptor
+//! set); flock's own are typed structs in [`messages`], JSON with a schema generated from
+//! the type (see there why). Angles are in degrees in the `flock.*` messages, radians in
+//! the Foxglove ones (their convention); distances in metres.
 
-pub mod foxglove;
+pub mod messages;
+pub mod scene;
 
-use mcap::records::MessageHeader;
-use serde_json::{Map, Value, json};
+use foxglove::messages::{FrameTransform, PosesInFrame, SceneUpdate};
+use foxglove::{Channel, Context, Encode, McapCompression, McapWriteOptions, McapWriterHandle};
+use messages::{LeaderBroadcast, Metrics, Role, Separation, UavState};
 use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::fs::File;
-use std::io::BufWriter;
+use std::io::{BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
 
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {
@@ -104,11 +111,72 @@ const TRAIL: usize = 60;
 const COLOURS: [[f64; 3]; 6] =
     [[0.1, 0.1, 0.1], [0.9, 0.62, 0.0], [0.34, 0.71, 0.91], [0.0, 0.62, 0.45], [0.84, 0.37, 0.0], [0.8, 0.47, 0.65]];
 
+/// The recording's file, keeping the first I/O error: the SDK's MCAP sink logs a failed
+/// write and goes on, so the recorder looks here after each frame and reports it.
+struct Watched {
+    file: BufWriter<File>,
+    error: Arc<Mutex<Option<String>>>,
+}
+
+impl Watched {
+    fn keep<T>(&self, r: std::io::Result<T>) -> std::io::Result<T> {
+        if let Err(e) = &r {
+            self.error.lock().unwrap_or_else(|p| p.into_inner()).get_or_insert_with(|| e.to_string());
+        }
+        r
+    }
+}
+
+impl Write for Watched {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let r = self.file.write(buf);
+        self.keep(r)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        let r = self.file.flush();
+        self.keep(r)
+    }
+}
+
+impl Seek for Watched {
+    fn seek(&mut self, pos: SeekFrom) -> std::io::Result<u64> {
+        let r = self.file.seek(pos);
+        self.keep(r)
+    }
+}
+
+/// The typed channels of one message type, by topic, created on first use (a topic appears
+/// in the file only once something is written on it).
+struct Topics<T: Encode>(HashMap<String, Channel<T>>);
+
+impl<T: Encode> Topics<T> {
+    fn new() -> Self {
+        Topics(HashMap::new())
+    }
+
+    fn log(&mut self, ctx: &Arc<Context>, counts: &mut BTreeMap<String, u64>, topic: &str, ns: u64, msg: &T) {
+        let ch = match self.0.get(topic) {
+            Some(c) => c,
+            None => self.0.entry(topic.to_string()).or_insert_with(|| ctx.channel_builder(topic).build::<T>()),
+        };
+        ch.log_with_time(msg, ns);
+        *counts.entry(topic.to_string()).or_default() += 1;
+    }
+}
+
 pub struct Recorder {
     path: PathBuf,
-    writer: mcap::Writer<BufWriter<File>>,
-    schemas: HashMap<&'static str, u16>,
-    channels: HashMap<String, u16>,
+    context: Arc<Context>,
+    mcap: Option<McapWriterHandle<Watched>>,
+    io_error: Arc<Mutex<Option<String>>>,
+    states: Topics<UavState>,
+    broadcast: Topics<LeaderBroadcast>,
+    stations: Topics<messages::Station>,
+    separation: Topics<Separation>,
+    scene: Topics<SceneUpdate>,
+    tf: Topics<FrameTransform>,
+    poses: Topics<PosesInFrame>,
+    metrics: Topics<Metrics>,
     counts: BTreeMap<String, u64>,
     period_ns: u64,
     frames: u64,
@@ -117,49 +185,30 @@ pub struct Recorder {
     d_safe_m: Option<f64>,
 }
 
-/// The JSON schema of one of flock's own messages; `one_plane` adds the separation fields
-/// of `flock.Station` (a recording of SPEC-FLOCK.md's model writes them in every message).
-fn flock_schema(name: &str, one_plane: bool) -> Value {
-    let n = json!({ "type": "number" });
-    let i = json!({ "type": "integer" });
-    let props = match name {
-        "flock.UavState" => json!({ "episode": i, "step": i, "uav": i, "role": { "type": "string" },
-            "x_m": n, "y_m": n, "psi_deg": n, "phi_deg": n, "roll_setpoint_deg": n, "airspeed_m_s": n }),
-        "flock.LeaderBroadcast" => json!({ "episode": i, "step": i,
-            "x_m": n, "y_m": n, "psi_deg": n, "phi_deg": n, "roll_setpoint_deg": n }),
-        "flock.Station" => json!({ "episode": i, "step": i, "follower": i, "g": n, "rho_m": n,
-            "z1_m": n, "z2_m": n, "z3_deg": n, "in_band": { "type": "boolean" } }),
-        "flock.Separation" => json!({ "episode": i, "step": i, "min_pair_m": n,
-            "loss_of_separation": { "type": "boolean" }, "collisions": i }),
-        _ => json!({}),
-    };
-    let mut props = props;
-    if name == "flock.Station" && one_plane {
-        props["nearest_m"] = n.clone();
-        props["loss_of_separation"] = json!({ "type": "boolean" });
-    }
-    let mut s = json!({ "title": name, "type": "object", "properties": props });
-    if name == "flock.Metrics" {
-        s["description"] = "Named numbers (a learner's or a process's counters and losses)".into();
-        s["additionalProperties"] = n;
-    }
-    s
-}
-
 impl Recorder {
     pub fn create(path: &Path, cfg: RecordConfig) -> Result<Recorder, RecordError> {
         let err = |m: String| RecordError::Write { path: path.display().to_string(), message: m };
         let file = File::create(path).map_err(|e| err(e.to_string()))?;
-        let writer = mcap::WriteOptions::new()
-            .compression(Some(mcap::Compression::Zstd))
-            .profile("")
-            .create(BufWriter::new(file))
+        let io_error = Arc::new(Mutex::new(None));
+        let context = Context::new();
+        let options = McapWriteOptions::new().compression(Some(McapCompression::Zstd)).profile("");
+        let mcap = context
+            .mcap_writer_with_options(options)
+            .create(Watched { file: BufWriter::new(file), error: io_error.clone() })
             .map_err(|e| err(e.to_string()))?;
         Ok(Recorder {
             path: path.to_path_buf(),
-            writer,
-            schemas: HashMap::new(),
-            channels: HashMap::new(),
+            context,
+            mcap: Some(mcap),
+            io_error,
+            states: Topics::new(),
+            broadcast: Topics::new(),
+            stations: Topics::new(),
+            separation: Topics::new(),
+            scene: Topics::new(),
+            tf: Topics::new(),
+            poses: Topics::new(),
+            metrics: Topics::new(),
             counts: BTreeMap::new(),
             period_ns: (cfg.control_period_s * 1e9).round() as u64,
             frames: 0,
@@ -173,35 +222,12 @@ impl Recorder {
         RecordError::Write { path: self.path.display().to_string(), message: e.to_string() }
     }
 
-    fn write(&mut self, topic: &str, schema: &'static str, ns: u64, msg: &Value) -> Result<(), RecordError> {
-        let channel = match self.channels.get(topic) {
-            Some(c) => *c,
-            None => {
-                let sid = match self.schemas.get(schema) {
-                    Some(s) => *s,
-                    None => {
-                        let body = match schema {
-                            foxglove::SCENE_UPDATE => foxglove::scene_update_schema(),
-                            foxglove::FRAME_TRANSFORM => foxglove::frame_transform_schema(),
-                            foxglove::POSES_IN_FRAME => foxglove::poses_in_frame_schema(),
-                            other => flock_schema(other, self.d_safe_m.is_some()),
-                        };
-                        let bytes = serde_json::to_vec(&body).map_err(|e| self.err(e))?;
-                        let id = self.writer.add_schema(schema, "jsonschema", &bytes).map_err(|e| self.err(e))?;
-                        self.schemas.insert(schema, id);
-                        id
-                    }
-                };
-                let c = self.writer.add_channel(sid, topic, "json", &BTreeMap::new()).map_err(|e| self.err(e))?;
-                self.channels.insert(topic.to_string(), c);
-                c
-            }
-        };
-        let data = serde_json::to_vec(msg).map_err(|e| self.err(e))?;
-        let n = self.counts.entry(topic.to_string()).or_default();
-        let header = MessageHeader { channel_id: channel, sequence: *n as u32, log_time: ns, publish_time: ns };
-        *n += 1;
-        self.writer.write_to_known_channel(&header, &data).map_err(|e| self.err(e))
+    /// The first write error the file met, if any.
+    fn check(&self) -> Result<(), RecordError> {
+        match self.io_error.lock().unwrap_or_else(|p| p.into_inner()).as_ref() {
+            Some(e) => Err(self.err(e)),
+            None => Ok(()),
+        }
     }
 
     /// The simulated time of the next frame.
@@ -218,35 +244,61 @@ impl Recorder {
         }
         let deg = f64::to_degrees;
         let (e, t) = (f.episode, f.step);
+        let (ctx, counts) = (&self.context, &mut self.counts);
         let mut entities = Vec::new();
         let mut poses = Vec::new();
         for u in &f.uavs {
-            let role = if u.id == 0 { "leader" } else { "follower" };
-            let state = json!({ "episode": e, "step": t, "uav": u.id, "role": role, "x_m": u.x_m, "y_m": u.y_m,
-                "psi_deg": deg(u.psi_rad), "phi_deg": deg(u.phi_rad), "roll_setpoint_deg": deg(u.setpoint_rad),
-                "airspeed_m_s": u.airspeed_m_s });
-            self.write(&format!("/uav/{}/state", u.id), "flock.UavState", ns, &state)?;
+            let role = if u.id == 0 { Role::Leader } else { Role::Follower };
+            let state = UavState {
+                episode: e,
+                step: t,
+                uav: u.id,
+                role,
+                x_m: u.x_m,
+                y_m: u.y_m,
+                psi_deg: deg(u.psi_rad),
+                phi_deg: deg(u.phi_rad),
+                roll_setpoint_deg: deg(u.setpoint_rad),
+                airspeed_m_s: u.airspeed_m_s,
+            };
+            self.states.log(ctx, counts, &format!("/uav/{}/state", u.id), ns, &state);
             if u.id == 0 {
-                let b = json!({ "episode": e, "step": t, "x_m": u.x_m, "y_m": u.y_m, "psi_deg": deg(u.psi_rad),
-                    "phi_deg": deg(u.phi_rad), "roll_setpoint_deg": deg(u.setpoint_rad) });
-                self.write("/leader/broadcast", "flock.LeaderBroadcast", ns, &b)?;
+                let b = LeaderBroadcast {
+                    episode: e,
+                    step: t,
+                    x_m: u.x_m,
+                    y_m: u.y_m,
+                    psi_deg: deg(u.psi_rad),
+                    phi_deg: deg(u.phi_rad),
+                    roll_setpoint_deg: deg(u.setpoint_rad),
+                };
+                self.broadcast.log(ctx, counts, "/leader/broadcast", ns, &b);
             }
             if let Some(s) = &u.station {
-                let inside = (self.band_m.0..=self.band_m.1).contains(&s.rho_m);
-                let mut st = json!({ "episode": e, "step": t, "follower": u.id, "g": s.g, "rho_m": s.rho_m,
-                    "z1_m": s.z[0], "z2_m": s.z[1], "z3_deg": deg(s.z[2]), "in_band": inside });
-                if let Some(d) = s.nearest_m {
-                    st["nearest_m"] = json!(d);
-                    st["loss_of_separation"] = json!(self.d_safe_m.is_some_and(|safe| d < safe));
-                }
-                self.write(&format!("/follower/{}/station", u.id), "flock.Station", ns, &st)?;
+                let st = messages::Station {
+                    episode: e,
+                    step: t,
+                    follower: u.id,
+                    g: s.g,
+                    rho_m: s.rho_m,
+                    z1_m: s.z[0],
+                    z2_m: s.z[1],
+                    z3_deg: deg(s.z[2]),
+                    in_band: (self.band_m.0..=self.band_m.1).contains(&s.rho_m),
+                    nearest_m: s.nearest_m,
+                    loss_of_separation: s.nearest_m.map(|d| self.d_safe_m.is_some_and(|safe| d < safe)),
+                };
+                self.stations.log(ctx, counts, &format!("/follower/{}/station", u.id), ns, &st);
             }
-            let tf = json!({ "timestamp": foxglove::time(ns), "parent_frame_id": "world",
-                "child_frame_id": format!("uav{}", u.id),
-                "translation": { "x": u.x_m, "y": u.y_m, "z": 0.0 },
-                "rotation": foxglove::pose(0.0, 0.0, u.psi_rad)["orientation"].clone() });
-            self.write("/tf", foxglove::FRAME_TRANSFORM, ns, &tf)?;
-            poses.push(foxglove::pose(u.x_m, u.y_m, u.psi_rad));
+            let tf = FrameTransform {
+                timestamp: Some(scene::time(ns)),
+                parent_frame_id: "world".to_string(),
+                child_frame_id: format!("uav{}", u.id),
+                translation: Some(foxglove::messages::Vector3 { x: u.x_m, y: u.y_m, z: 0.0 }),
+                rotation: Some(scene::yaw(u.psi_rad)),
+            };
+            self.tf.log(ctx, counts, "/tf", ns, &tf);
+            poses.push(scene::pose(u.x_m, u.y_m, u.psi_rad));
             // The scene: an arrow along the heading, the trail, a label.
             let i = u.id as usize;
             if self.trails.len() <= i {
@@ -260,14 +312,14 @@ impl Recorder {
             let pts: Vec<(f64, f64)> = trail.iter().copied().collect();
             let c = COLOURS[i % COLOURS.len()];
             let name = if u.id == 0 { "leader".to_string() } else { format!("follower {}", u.id) };
-            let mut lines = vec![foxglove::line(foxglove::LineKind::Strip, &pts, 0.8, foxglove::colour(c, 0.7))];
+            let mut lines = vec![scene::line(scene::LineKind::LineStrip, &pts, 0.8, scene::colour(c, 0.7))];
             if u.id == 0 {
                 for r in [self.band_m.0, self.band_m.1] {
-                    lines.push(foxglove::line(
-                        foxglove::LineKind::Loop,
+                    lines.push(scene::line(
+                        scene::LineKind::LineLoop,
                         &circle(u.x_m, u.y_m, r),
                         0.5,
-                        foxglove::colour([0.0, 0.62, 0.45], 0.8),
+                        scene::colour([0.0, 0.62, 0.45], 0.8),
                     ));
                 }
             }
@@ -275,39 +327,47 @@ impl Recorder {
             if let (Some(d), Some(safe)) = (u.station.and_then(|s| s.nearest_m), self.d_safe_m)
                 && d < safe
             {
-                lines.push(foxglove::line(
-                    foxglove::LineKind::Loop,
+                lines.push(scene::line(
+                    scene::LineKind::LineLoop,
                     &circle(u.x_m, u.y_m, safe),
                     0.6,
-                    foxglove::colour([0.84, 0.15, 0.16], 1.0),
+                    scene::colour([0.84, 0.15, 0.16], 1.0),
                 ));
             }
-            let arrow = foxglove::arrow(u.x_m, u.y_m, u.psi_rad, 12.0, foxglove::colour(c, 1.0));
-            let label = foxglove::text(u.x_m, u.y_m, &name, foxglove::colour(c, 1.0));
-            entities.push(foxglove::entity(ns, &format!("uav{}", u.id), vec![arrow], lines, vec![label]));
+            let arrow = scene::arrow(u.x_m, u.y_m, u.psi_rad, 12.0, scene::colour(c, 1.0));
+            let label = scene::text(u.x_m, u.y_m, &name, scene::colour(c, 1.0));
+            entities.push(scene::entity(ns, &format!("uav{}", u.id), vec![arrow], lines, vec![label]));
         }
-        self.write("/scene", foxglove::SCENE_UPDATE, ns, &json!({ "deletions": [], "entities": entities }))?;
+        self.scene.log(ctx, counts, "/scene", ns, &SceneUpdate { deletions: Vec::new(), entities });
         if let Some(s) = &f.separation {
-            let m = json!({ "episode": e, "step": t, "min_pair_m": s.min_pair_m,
-                "loss_of_separation": self.d_safe_m.is_some_and(|safe| s.min_pair_m < safe),
-                "collisions": s.collisions });
-            self.write("/flock/separation", "flock.Separation", ns, &m)?;
+            let m = Separation {
+                episode: e,
+                step: t,
+                min_pair_m: s.min_pair_m,
+                loss_of_separation: self.d_safe_m.is_some_and(|safe| s.min_pair_m < safe),
+                collisions: s.collisions,
+            };
+            self.separation.log(ctx, counts, "/flock/separation", ns, &m);
         }
-        let p = json!({ "timestamp": foxglove::time(ns), "frame_id": "world", "poses": poses });
-        self.write("/poses", foxglove::POSES_IN_FRAME, ns, &p)
+        let p = PosesInFrame { timestamp: Some(scene::time(ns)), frame_id: "world".to_string(), poses };
+        self.poses.log(ctx, counts, "/poses", ns, &p);
+        self.check()
     }
 
     /// Records named numbers on `topic` (schema `flock.Metrics`) at simulated time `ns`.
     /// Non-finite values are written as null (JSON has no NaN).
     pub fn metrics(&mut self, topic: &str, ns: u64, values: &[(&str, f64)]) -> Result<(), RecordError> {
-        let m: Map<String, Value> =
-            values.iter().map(|(k, v)| (k.to_string(), if v.is_finite() { json!(v) } else { Value::Null })).collect();
-        self.write(topic, "flock.Metrics", ns, &Value::Object(m))
+        let m = Metrics(values.iter().map(|(k, v)| (k.to_string(), v.is_finite().then_some(*v))).collect());
+        self.metrics.log(&self.context, &mut self.counts, topic, ns, &m);
+        self.check()
     }
 
     /// Writes the summary and closes the file.
     pub fn finish(mut self) -> Result<RecordSummary, RecordError> {
-        self.writer.finish().map_err(|e| self.err(e))?;
+        let mcap = self.mcap.take().expect("a recorder is finished once");
+        let mut w = mcap.close().map_err(|e| self.err(e))?;
+        w.flush().map_err(|e| self.err(e))?;
+        self.check()?;
         Ok(RecordSummary { path: self.path.clone(), frames: self.frames, messages: self.counts.clone() })
     }
 }
@@ -368,6 +428,29 @@ mod tests {
         assert_eq!(s.messages["/scene"], 10);
         assert_eq!(s.messages["/follower/2/station"], 10);
         assert!(std::fs::metadata(&path).unwrap().len() > 1000);
+    }
+
+    /// The SDK's MCAP sink only logs a failed write; the recorder still reports it.
+    #[test]
+    fn a_full_disk_is_an_error_not_a_short_file() {
+        let cfg = RecordConfig { control_period_s: 1.0, d1_m: 40.0, d2_m: 65.0, d_safe_m: None };
+        let path = Path::new("/dev/full");
+        if !path.exists() {
+            return;
+        }
+        let mut rec = Recorder::create(path, cfg).unwrap();
+        let mut first_error = None;
+        for step in 0..200 {
+            if let Err(e) = rec.frame(&frame(step, 3)) {
+                first_error = Some(e);
+                break;
+            }
+        }
+        let e = match first_error {
+            Some(e) => e,
+            None => rec.finish().expect_err("writing to /dev/full fails"),
+        };
+        assert!(e.to_string().contains("/dev/full"), "{e}");
     }
 
     #[test]
