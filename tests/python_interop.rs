@@ -39,6 +39,12 @@ fn script(name: &str) -> PathBuf {
     support::tests_dir().join("python").join(name)
 }
 
+/// `--layout` and the repository's Foxglove layout, for read_mcap.py.
+fn layout() -> [PathBuf; 2] {
+    let file = support::workspace_dir().join("docs").join("foxglove").join("flock-layout.json");
+    ["--layout".into(), file]
+}
+
 fn fresh_dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("flock-python-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
@@ -126,9 +132,15 @@ fn a_one_plane_recording_carries_the_nearest_distance_and_marks_losses_of_separa
             .args(["--family", "test", "--config", "plane.toml", "--out", "r.csv", "--record", "r.mcap"])
             .current_dir(&dir),
     );
-    let out = run_ok(Command::new(python()).arg(script("read_mcap.py")).arg(dir.join("r.mcap")));
+    let out = run_ok(Command::new(python()).arg(script("read_mcap.py")).arg(dir.join("r.mcap")).args(layout()));
     let r: serde_json::Value = serde_json::from_str(&out).unwrap();
     assert_eq!(r["bad"], serde_json::json!([]), "{r}");
+    // The layout's separation tab plots what a one-plane recording holds.
+    assert_eq!(r["layout"]["missing_field"], serde_json::json!([]), "{r}");
+    let resolved = r["layout"]["resolved"].as_array().unwrap();
+    for p in ["/follower/3/station.nearest_m", "/flock/separation.min_pair_m", "/flock/separation.collisions"] {
+        assert!(resolved.iter().any(|x| x == p), "{p}: {resolved:?}");
+    }
     let ch = &r["channels"];
     assert_eq!(ch["/flock/separation"]["schema"], "flock.Separation", "{ch}");
     let fields = ch["/follower/3/station"]["schema_fields"].as_array().unwrap();
@@ -201,8 +213,26 @@ fn a_recorded_training_run_holds_the_flight_and_the_learners_metrics() {
             .arg(&file)
             .current_dir(&dir),
     );
-    let out = run_ok(Command::new(python()).arg(script("read_mcap.py")).arg(&file));
+    let out = run_ok(Command::new(python()).arg(script("read_mcap.py")).arg(&file).args(layout()));
     let r: serde_json::Value = serde_json::from_str(&out).unwrap();
+    // Every series of the layout (docs/foxglove) that a training run over processes has a
+    // topic for names a field of it: rho, g and z3 per follower, the learner's metrics (and,
+    // declared but off the plane in no message, the nearest distance).
+    assert_eq!(r["layout"]["missing_field"], serde_json::json!([]), "{r}");
+    let declared = serde_json::json!(["/follower/1/station.nearest_m", "/follower/2/station.nearest_m"]);
+    assert_eq!(r["layout"]["declared_only"], declared, "{r}");
+    let resolved = r["layout"]["resolved"].as_array().unwrap();
+    for p in [
+        "/follower/1/station.rho_m",
+        "/follower/2/station.g",
+        "/follower/2/station.z3_deg",
+        "/learner/metrics.critic_loss",
+        "/learner/metrics.actor_loss",
+        "/learner/metrics.episode_g",
+        "/learner/metrics.updates",
+    ] {
+        assert!(resolved.iter().any(|x| x == p), "{p}: {resolved:?}");
+    }
     let counts = &r["counts"];
     // 5 world episodes of 30 steps, 3 UAVs; one metrics message per follower-episode.
     for uav in 0..3 {

@@ -6,8 +6,10 @@ messages per topic, whether every message decoded (JSON against the fields its J
 requires, or all of them where it says none are required, as recordings before flock
 wrote through Foxglove's SDK did; protobuf through the descriptor set its schema carries),
 how many messages per topic mark a loss of separation, and what the 3D panel's channels
-hold (entities per scene update, lines on the leader's entity, the frames of /tf).
-Usage: python3 read_mcap.py FILE
+hold (entities per scene update, lines on the leader's entity, the frames of /tf). With
+--layout LAYOUT (a Foxglove layout JSON), also which of its plot series (`/topic.field`) the
+recording has, which name a field their topic lacks, and which name a topic it lacks.
+Usage: python3 read_mcap.py FILE [--layout LAYOUT]
 """
 import json
 import sys
@@ -27,7 +29,37 @@ def json_fields(schema):
     return list(s.get("properties", {}).keys())
 
 
-def main(path):
+def layout_series(path):
+    """The message paths of every Plot panel of a Foxglove layout."""
+    with open(path) as f:
+        layout = json.load(f)
+    return [
+        s["value"]
+        for panel, config in layout["configById"].items()
+        if panel.startswith("Plot!")
+        for s in config.get("paths", [])
+    ]
+
+
+def resolve(paths, fields, declared):
+    """Sorts a layout's series: found in the messages, declared by the topic's schema but in
+    no message (the one-plane fields off the plane), neither, or on a topic not recorded."""
+    out = {"resolved": [], "declared_only": [], "missing_field": [], "absent_topic": []}
+    for p in paths:
+        topic, _, field = p.partition(".")
+        field = field.split(".")[0].split("[")[0]
+        if topic not in fields:
+            out["absent_topic"].append(p)
+        elif field in fields[topic]:
+            out["resolved"].append(p)
+        elif field in declared.get(topic, ()):
+            out["declared_only"].append(p)
+        else:
+            out["missing_field"].append(p)
+    return out
+
+
+def main(path, layout=None):
     factory = DecoderFactory() if DecoderFactory else None
     decoders = {}
     with open(path, "rb") as f:
@@ -49,6 +81,7 @@ def main(path):
         last_time = {}
         scene = {"entities": set(), "leader_lines": set(), "texts": set()}
         tf_frames = set()
+        fields = {}  # top-level fields seen per topic
         for schema, channel, message in reader.iter_messages():
             topic = channel.topic
             counts[topic] = counts.get(topic, 0) + 1
@@ -57,6 +90,7 @@ def main(path):
             last_time[topic] = message.log_time
             if channel.message_encoding == "json":
                 doc = json.loads(message.data)
+                fields.setdefault(topic, set()).update(doc.keys())
                 missing = [k for k in json_fields(schema) if k not in doc]
                 if missing and schema.name != "flock.Metrics":
                     bad.append({"topic": topic, "missing": missing})
@@ -83,6 +117,7 @@ def main(path):
                     bad.append({"topic": topic, "protobuf": str(e)})
                     continue
                 channels[topic].setdefault("schema_fields", sorted(f.name for f in msg.DESCRIPTOR.fields))
+                fields.setdefault(topic, set()).update(f.name for f in msg.DESCRIPTOR.fields)
                 if schema.name == "foxglove.SceneUpdate":
                     scene["entities"].add(len(msg.entities))
                     scene["leader_lines"].update(len(e.lines) for e in msg.entities if e.id == "uav0")
@@ -92,9 +127,12 @@ def main(path):
             else:
                 bad.append({"topic": topic, "encoding": channel.message_encoding})
         compression = sorted({c.compression for c in summary.chunk_indexes})
+    declared = {t: c.get("schema_fields", []) for t, c in channels.items()}
+    extra = {"layout": resolve(layout_series(layout), fields, declared)} if layout else {}
     print(
         json.dumps(
             {
+                **extra,
                 "channels": channels,
                 "counts": counts,
                 "bad": bad[:5],
@@ -108,4 +146,10 @@ def main(path):
 
 
 if __name__ == "__main__":
-    main(sys.argv[1])
+    args = sys.argv[1:]
+    layout = None
+    if "--layout" in args:
+        i = args.index("--layout")
+        layout = args[i + 1]
+        del args[i : i + 2]
+    main(args[0], layout)
