@@ -1,20 +1,15 @@
-//! `flock train` over processes: starts a simulator, a leader, the learner and N follower
-//! processes on this machine, supervises them, and leaves the run folder.
-//!
-//! Supervision: a follower, the leader or the learner that dies while the simulator still
-//! flies is started again (up to [`MAX_RESTARTS`] times each): a follower rejoins with the
-//! newest weights, a learner resumes from the run's last checkpoint. In deterministic mode
-//! any death fails the run instead (a restart would break the bit-for-bit order).
+//! Starts the processes of one `flock train` run and supervises them: starts again what
+//! dies, stops everything on Ctrl-C or SIGTERM (keeping the training), shows the progress.
 
+use super::Plan;
+use super::accounting::{FollowerAccount, FollowerProcess, account};
 use crate::fly_cmd::{Flock, new_run_id, process};
-use crate::interrupt::{self, defer_to_interrupt};
+use crate::interrupt::{self};
 use crate::progress::Reporter;
 use crate::train_cmd::{TrainArgs, evaluate_into_summary};
 use anyhow::{Context, Result, bail, ensure};
 use follower_process::FollowerReport;
-use learner::learner_core::Feed;
-use learner::{MethodKind, RunConfig};
-use learner_process::{CheckpointInfo, LearnerReport};
+use learner_process::LearnerReport;
 use messages::cli::{RunArgs, ToArgs};
 use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
@@ -22,70 +17,12 @@ use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-/// One follower process of the run.
-#[derive(Debug, Clone)]
-struct FollowerProcess {
-    follower: u32,
-    sender: u64,
-    /// Seconds into the run when it died (None: it ran to the end).
-    died_at_s: Option<f64>,
-}
-
-/// Where one follower's transitions went, over all of its processes.
-#[derive(Debug, Clone, Default, serde::Serialize)]
-struct FollowerAccount {
-    follower: u32,
-    /// Made: by the processes that reported, and (as far as the learner saw them numbered)
-    /// by those that died.
-    sent: u64,
-    /// Taken by the learner (inserted, or refused and counted).
-    taken: u64,
-    /// Dropped because an outbox was full.
-    dropped: u64,
-    /// Not taken when its last process exited.
-    untaken_at_exit: u64,
-    /// Numbered by a process that died but never taken (they died with it).
-    lost_with_killed_processes: u64,
-    /// Processes of this follower that died.
-    died: u32,
-}
-
-/// Each follower's account from the reports of its processes that finished and, for those
-/// that died, the learner's count of what it took from them.
-fn account(procs: &[FollowerProcess], reports: &[FollowerReport], learner: &LearnerReport) -> Vec<FollowerAccount> {
-    let mut out: Vec<FollowerAccount> = Vec::new();
-    for p in procs {
-        let k = p.follower;
-        if !out.iter().any(|a| a.follower == k) {
-            out.push(FollowerAccount { follower: k, ..Default::default() });
-        }
-        let a = out.iter_mut().find(|a| a.follower == k).expect("pushed above");
-        let learned = learner.senders.iter().find(|s| s.sender == p.sender).copied().unwrap_or_default();
-        a.taken += learned.taken;
-        match reports.iter().find(|r| r.sender == p.sender) {
-            Some(r) => {
-                a.sent += r.transitions_sent;
-                a.dropped += r.transitions_dropped;
-                a.untaken_at_exit += r.transitions_untaken;
-            }
-            None => {
-                // Died: its report died with it; the learner saw how many it had numbered.
-                a.sent += learned.numbered;
-                a.lost_with_killed_processes += learned.numbered.saturating_sub(learned.taken);
-                a.died += 1;
-            }
-        }
-    }
-    out.sort_by_key(|a| a.follower);
-    out
-}
-
 /// Restarts allowed per process before the run gives up.
 pub const MAX_RESTARTS: u32 = 3;
 
 /// What the learner's progress lines said last.
 #[derive(Debug, Default, Clone)]
-struct LearnerProgress {
+pub(super) struct LearnerProgress {
     episodes: u64,
     message: String,
 }
@@ -122,93 +59,6 @@ fn collect_stdout(child: &mut Child) -> std::thread::JoinHandle<String> {
     })
 }
 
-struct Plan {
-    method: MethodKind,
-    seed: u64,
-    followers: u64,
-    /// Total follower-episodes of the run (a multiple of followers).
-    episodes: u64,
-    /// World episodes already flown (resume) and to fly now.
-    first_world_episode: u64,
-    world_episodes: u64,
-    /// Transitions the checkpoint resumed from had inserted (0 for a fresh run).
-    transitions_before: u64,
-    dir: PathBuf,
-    config: PathBuf,
-    cfg: RunConfig,
-    resume: bool,
-}
-
-fn plan(a: &TrainArgs) -> Result<Plan> {
-    let n = a.followers.unwrap_or(2) as u64;
-    if let Some(ck) = &a.resume {
-        ensure!(a.config.is_none(), "--resume takes the run's own config.toml; --config cannot change it");
-        let info = CheckpointInfo::read(ck).with_context(|| format!("cannot resume from {}", ck.display()))?;
-        if info.feed != Feed::Processes {
-            bail!("{} is {}", ck.display(), info.feed.describe());
-        }
-        let dir = ck.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."));
-        let config = dir.join("config.toml");
-        let cfg = RunConfig::load(Some(&config)).with_context(|| format!("the run's {}", config.display()))?;
-        let followers = info.followers as u64;
-        ensure!(
-            a.followers.is_none_or(|f| f as u64 == followers),
-            "the checkpoint was trained with {followers} followers"
-        );
-        let total_world = a.episodes.unwrap_or(crate::train_cmd::DEFAULT_EPISODES).div_ceil(followers);
-        ensure!(
-            total_world > info.world_episodes,
-            "the checkpoint has {} follower-episodes done; give a larger --episodes to go on",
-            info.episodes
-        );
-        eprintln!(
-            "resuming {} at follower-episode {} (world episode {})",
-            ck.display(),
-            info.episodes,
-            info.world_episodes
-        );
-        return Ok(Plan {
-            method: info.method,
-            seed: info.seed,
-            followers,
-            episodes: total_world * followers,
-            first_world_episode: info.world_episodes,
-            world_episodes: total_world - info.world_episodes,
-            transitions_before: info.transitions,
-            dir,
-            config,
-            cfg,
-            resume: true,
-        });
-    }
-    let method = a.method;
-    let mut cfg = crate::cli::load_config(a.config.as_ref())?;
-    if let Some(t) = a.threads {
-        cfg.learner.threads = t as usize;
-    }
-    cfg.validate()?;
-    // Builds the method once here so that bad input fails before anything starts.
-    learner::build(method, &cfg.learner, cfg.mdp.gamma, a.seed, cfg.sim().inputs())?;
-    let world_episodes = a.episodes.unwrap_or(crate::train_cmd::DEFAULT_EPISODES).div_ceil(n);
-    let suffix = if a.deterministic { "-deterministic" } else { "" };
-    let dir = crate::run_dir::create(a.out.as_deref(), &format!("train-{method}-seed{}-{n}f{suffix}", a.seed))?;
-    let config = dir.join("config.toml");
-    std::fs::write(&config, cfg.to_toml())?;
-    Ok(Plan {
-        method,
-        seed: a.seed,
-        followers: n,
-        episodes: world_episodes * n,
-        first_world_episode: 0,
-        world_episodes,
-        transitions_before: 0,
-        dir,
-        config,
-        cfg,
-        resume: false,
-    })
-}
-
 /// How long a stopping learner may take to write its checkpoint and the policy.
 const LEARNER_STOP_GRACE: Duration = Duration::from_secs(20);
 
@@ -216,7 +66,7 @@ const LEARNER_STOP_GRACE: Duration = Duration::from_secs(20);
 /// SIGTERM (a terminal's Ctrl-C has sent it SIGINT already), inserts what is queued for it
 /// and writes checkpoint, policy and curve; then every other process is stopped, and the
 /// error returned makes `flock` exit with 128 + the signal, after saying how to go on.
-fn stop_on_interrupt(flock: &mut Flock, p: &Plan, checkpoint: &Path) -> anyhow::Error {
+pub(super) fn stop_on_interrupt(flock: &mut Flock, p: &Plan, checkpoint: &Path) -> anyhow::Error {
     let _ = flock.0[0].1.kill();
     let learner = &mut flock.0[1].1;
     let _ = Command::new("kill").args(["-TERM", &learner.id().to_string()]).status();
@@ -265,55 +115,28 @@ fn stop_on_interrupt(flock: &mut Flock, p: &Plan, checkpoint: &Path) -> anyhow::
     interrupt::interrupted()
 }
 
-/// Plans the run, starts every process, supervises them until the simulator has flown
-/// every episode, then evaluates the policy and writes the summary.
-pub fn run(a: TrainArgs) -> Result<()> {
-    let p = plan(&a)?;
-    let mut s = Supervisor::new(&a, &p);
-    // Ctrl-C or SIGTERM: the learner writes checkpoint and policy before the run stops.
-    interrupt::install(true);
-    let mut flock = s.start()?;
-    let sim_status = s.supervise(&mut flock)?;
-    let sim_out = s.sim_out.take().map(|h| h.join().unwrap_or_default()).unwrap_or_default();
-    if !sim_status.success() {
-        // Killed by the Ctrl-C of a terminal (it goes to every process)? The handler's flag
-        // may be a moment behind the simulator's death.
-        std::thread::sleep(Duration::from_millis(200));
-        if interrupt::requested() {
-            return Err(stop_on_interrupt(&mut flock, &p, &s.checkpoint));
-        }
-        defer_to_interrupt();
-        bail!("the simulator failed ({sim_status})");
-    }
-    let outs = flock.wait_rest(Duration::from_secs(120))?;
-    s.bar.finish("");
-    // Policy, curve and checkpoint are written: Ctrl-C during the evaluation stops at once.
-    interrupt::stop_at_once_from_now();
-    s.summarize(&flock, &outs, &sim_out)
-}
-
 /// Starts and supervises the processes of one `flock train` run.
-struct Supervisor<'a> {
-    a: &'a TrainArgs,
-    p: &'a Plan,
-    run: RunArgs,
-    policy_path: PathBuf,
-    checkpoint: PathBuf,
+pub(super) struct Supervisor<'a> {
+    pub(super) a: &'a TrainArgs,
+    pub(super) p: &'a Plan,
+    pub(super) run: RunArgs,
+    pub(super) policy_path: PathBuf,
+    pub(super) checkpoint: PathBuf,
     /// Every follower process this run starts: (follower id, its sender number, when it
     /// died). The learner counts what it took per sender, so the transitions of a follower
     /// that died are still accounted for.
-    follower_processes: Vec<FollowerProcess>,
-    started: Instant,
-    progress: Arc<Mutex<LearnerProgress>>,
-    bar: Reporter,
+    pub(super) follower_processes: Vec<FollowerProcess>,
+    pub(super) started: Instant,
+    pub(super) progress: Arc<Mutex<LearnerProgress>>,
+    pub(super) bar: Reporter,
     /// Restarts per process (index as in the flock).
-    restarts: Vec<u32>,
+    pub(super) restarts: Vec<u32>,
     /// The simulator's standard output, read to the end by a thread.
-    sim_out: Option<std::thread::JoinHandle<String>>,
+    pub(super) sim_out: Option<std::thread::JoinHandle<String>>,
 }
 
 impl<'a> Supervisor<'a> {
-    fn new(a: &'a TrainArgs, p: &'a Plan) -> Supervisor<'a> {
+    pub(super) fn new(a: &'a TrainArgs, p: &'a Plan) -> Supervisor<'a> {
         Supervisor {
             run: RunArgs::with_config(&new_run_id("train"), &p.config),
             policy_path: p.dir.join("policy.safetensors"),
@@ -329,7 +152,7 @@ impl<'a> Supervisor<'a> {
         }
     }
 
-    fn simulator_cmd(&self) -> Result<Command> {
+    pub(super) fn simulator_cmd(&self) -> Result<Command> {
         let args = simulator_process::cli::Args {
             episodes: self.p.world_episodes,
             first_episode: self.p.first_world_episode,
@@ -346,13 +169,13 @@ impl<'a> Supervisor<'a> {
         Ok(c)
     }
 
-    fn leader_cmd(&self) -> Result<Command> {
+    pub(super) fn leader_cmd(&self) -> Result<Command> {
         let mut c = process("leader")?;
         c.args(leader::cli::Args::new(self.run.clone(), leader::MissionKind::Random).to_args()).stdout(Stdio::piped());
         Ok(c)
     }
 
-    fn learner_cmd(&self, resume: bool) -> Result<Command> {
+    pub(super) fn learner_cmd(&self, resume: bool) -> Result<Command> {
         let (a, p) = (self.a, self.p);
         let args = learner_process::cli::Args {
             run: self.run.clone(),
@@ -374,7 +197,7 @@ impl<'a> Supervisor<'a> {
     }
 
     /// A new process of follower `k`, with a sender number of its own.
-    fn follower_cmd(&mut self, k: u32) -> Result<Command> {
+    pub(super) fn follower_cmd(&mut self, k: u32) -> Result<Command> {
         let sender = messages::reliable::new_sender_id();
         self.follower_processes.push(FollowerProcess { follower: k, sender, died_at_s: None });
         let args = follower_process::cli::Args::training(self.run.clone(), k, sender, self.a.deterministic);
@@ -384,7 +207,7 @@ impl<'a> Supervisor<'a> {
     }
 
     /// Simulator, learner, leader and followers, in this order (the flock's indices).
-    fn start(&mut self) -> Result<Flock> {
+    pub(super) fn start(&mut self) -> Result<Flock> {
         let mut flock = Flock(Vec::new());
         flock.spawn("simulator", &mut self.simulator_cmd()?)?;
         self.sim_out = Some(collect_stdout(&mut flock.0[0].1));
@@ -406,7 +229,7 @@ impl<'a> Supervisor<'a> {
 
     /// Until the simulator has flown every episode: starts again what dies (not in
     /// deterministic mode), stops everything on Ctrl-C, shows the progress.
-    fn supervise(&mut self, flock: &mut Flock) -> Result<std::process::ExitStatus> {
+    pub(super) fn supervise(&mut self, flock: &mut Flock) -> Result<std::process::ExitStatus> {
         let done_before = self.p.first_world_episode * self.p.followers;
         let mut finished = vec![false; flock.0.len()];
         loop {
@@ -438,7 +261,7 @@ impl<'a> Supervisor<'a> {
 
     /// Starts process `i` again after it died with `status` (a learner from the run's
     /// checkpoint, a follower as a new sender), or gives up.
-    fn restart(&mut self, flock: &mut Flock, i: usize, status: std::process::ExitStatus) -> Result<()> {
+    pub(super) fn restart(&mut self, flock: &mut Flock, i: usize, status: std::process::ExitStatus) -> Result<()> {
         let name = flock.0[i].0.clone();
         if self.a.deterministic {
             bail!("the {name} died ({status}): a deterministic run cannot go on without it");
@@ -471,7 +294,7 @@ impl<'a> Supervisor<'a> {
 
     /// The reports read, every transition accounted for, the policy evaluated, the summary
     /// written; fails unless the counts add up.
-    fn summarize(&self, flock: &Flock, outs: &[(String, String)], sim_out: &str) -> Result<()> {
+    pub(super) fn summarize(&self, flock: &Flock, outs: &[(String, String)], sim_out: &str) -> Result<()> {
         let (a, p, n) = (self.a, self.p, self.p.followers);
         let learner_out = outs.iter().find(|(name, _)| name == "learner").map(|(_, o)| o.as_str()).unwrap_or("");
         let learner_report: LearnerReport =

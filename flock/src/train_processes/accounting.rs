@@ -1,0 +1,67 @@
+//! Where every follower's transitions went: made, taken by the learner, dropped by a full
+//! outbox, or lost with a process that died.
+
+use follower_process::FollowerReport;
+use learner_process::LearnerReport;
+
+/// One follower process of the run.
+#[derive(Debug, Clone)]
+pub(super) struct FollowerProcess {
+    pub(super) follower: u32,
+    pub(super) sender: u64,
+    /// Seconds into the run when it died (None: it ran to the end).
+    pub(super) died_at_s: Option<f64>,
+}
+
+/// Where one follower's transitions went, over all of its processes.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub(super) struct FollowerAccount {
+    pub(super) follower: u32,
+    /// Made: by the processes that reported, and (as far as the learner saw them numbered)
+    /// by those that died.
+    pub(super) sent: u64,
+    /// Taken by the learner (inserted, or refused and counted).
+    pub(super) taken: u64,
+    /// Dropped because an outbox was full.
+    pub(super) dropped: u64,
+    /// Not taken when its last process exited.
+    pub(super) untaken_at_exit: u64,
+    /// Numbered by a process that died but never taken (they died with it).
+    pub(super) lost_with_killed_processes: u64,
+    /// Processes of this follower that died.
+    pub(super) died: u32,
+}
+
+/// Each follower's account from the reports of its processes that finished and, for those
+/// that died, the learner's count of what it took from them.
+pub(super) fn account(
+    procs: &[FollowerProcess],
+    reports: &[FollowerReport],
+    learner: &LearnerReport,
+) -> Vec<FollowerAccount> {
+    let mut out: Vec<FollowerAccount> = Vec::new();
+    for p in procs {
+        let k = p.follower;
+        if !out.iter().any(|a| a.follower == k) {
+            out.push(FollowerAccount { follower: k, ..Default::default() });
+        }
+        let a = out.iter_mut().find(|a| a.follower == k).expect("pushed above");
+        let learned = learner.senders.iter().find(|s| s.sender == p.sender).copied().unwrap_or_default();
+        a.taken += learned.taken;
+        match reports.iter().find(|r| r.sender == p.sender) {
+            Some(r) => {
+                a.sent += r.transitions_sent;
+                a.dropped += r.transitions_dropped;
+                a.untaken_at_exit += r.transitions_untaken;
+            }
+            None => {
+                // Died: its report died with it; the learner saw how many it had numbered.
+                a.sent += learned.numbered;
+                a.lost_with_killed_processes += learned.numbered.saturating_sub(learned.taken);
+                a.died += 1;
+            }
+        }
+    }
+    out.sort_by_key(|a| a.follower);
+    out
+}
