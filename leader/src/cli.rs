@@ -112,10 +112,14 @@ pub fn main(a: Args) -> ExitCode {
                 speedup: v.speedup,
                 lockstep: v.lockstep,
                 timeout: Duration::from_millis(a.timeout_ms),
+                stop: messages::signals::install()?,
             };
             let r = crate::vehicle_flight::run(&cfg, &o)?;
             println!("{}", serde_json::to_string(&r)?);
-            return Ok(false);
+            if r.interrupted {
+                eprintln!("leader: interrupted after {} step(s)", r.steps);
+            }
+            return Ok(r.interrupted);
         }
         let o = LeaderProcessOptions {
             run_id: a.run.run_id.clone(),

@@ -19,6 +19,8 @@ use messages::{LeaderBroadcast, flags};
 use simulator::phases::{Phase, PhasePlan, scripted_roll};
 use simulator::{EpisodeId, LeaderPolicy, SimConfig, UavState};
 use simulator_process::{PhaseFlags, tick_of};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use vehicle::{GeoPoint, Handshake, LinkConfig, Pilot};
 
@@ -42,6 +44,9 @@ pub struct VehicleLeaderOptions {
     pub lockstep: bool,
     /// How long to wait for the vehicle to be heard at start.
     pub timeout: Duration,
+    /// Set (by Ctrl-C or SIGTERM) to end the flight early: no step after the current one,
+    /// then the end as after the plan (wings level, the shutdown broadcast to the followers).
+    pub stop: Arc<AtomicBool>,
 }
 
 /// What the leader's flight did.
@@ -61,6 +66,8 @@ pub struct VehicleLeaderReport {
     /// switched out of it by someone else (left alone).
     pub offboard_retakes: u64,
     pub offboard_yielded: u64,
+    /// Ended early by a stop request (Ctrl-C, SIGTERM).
+    pub interrupted: bool,
 }
 
 pub fn run(cfg: &SimConfig, o: &VehicleLeaderOptions) -> Result<VehicleLeaderReport> {
@@ -87,6 +94,11 @@ pub fn run(cfg: &SimConfig, o: &VehicleLeaderOptions) -> Result<VehicleLeaderRep
     let mut last = LeaderBroadcast::default();
     let t0 = Instant::now();
     for step in 0..o.plan.steps() {
+        if o.stop.load(Ordering::SeqCst) {
+            eprintln!("leader: stopping: wings level, the followers are told the flight ends");
+            report.interrupted = true;
+            break;
+        }
         let p = if o.lockstep {
             // The state the last setpoint led to (the followers answered the step before).
             if step > 0 {
@@ -122,12 +134,14 @@ pub fn run(cfg: &SimConfig, o: &VehicleLeaderOptions) -> Result<VehicleLeaderRep
     }
     // The last step is flown for its period too; then the end: the followers stop, and the
     // gateways pass it on before they exit.
-    if o.lockstep && o.plan.steps() > 0 {
+    if report.interrupted {
+        // (No wait for the followers' last commands: they may be stopping too.)
+    } else if o.lockstep && o.plan.steps() > 0 {
         wait_for_commands(&ports, &broadcast, &broadcast_ev, last, o.followers, o.timeout)?;
     } else if !o.lockstep {
         stream_until(&mut pilot, t0 + period * o.plan.steps(), period)?;
     }
-    let tick = tick_of(ep, o.plan.steps(), flags::SHUTDOWN | Phase::Return.flag());
+    let tick = tick_of(ep, report.steps as u32, flags::SHUTDOWN | Phase::Return.flag());
     if !o.lockstep {
         pilot.command(0.0)?;
     }

@@ -138,10 +138,17 @@ pub fn main(a: Args) -> ExitCode {
                     ),
                     (false, _) => None,
                 },
+                stop: messages::signals::install()?,
             };
             let r = crate::vehicle_flight::run(&cfg, &o)?;
             eprintln!("follower {}: {}", a.id, serde_json::to_string(&r)?);
-            return Ok(crate::follower_loop::FollowerReport { follower: a.id, steps: r.steps, ..Default::default() });
+            return Ok(crate::follower_loop::FollowerReport {
+                follower: a.id,
+                steps: r.steps,
+                rejected_protocol: r.rejected_protocol,
+                interrupted: r.interrupted,
+                ..Default::default()
+            });
         }
         let mode = if a.train {
             Mode::Train { deterministic: a.deterministic }

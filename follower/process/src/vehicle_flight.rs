@@ -24,6 +24,8 @@ use simulator::{SimConfig, UavState, mdp};
 use simulator_process::{PhaseFlags, episode_of};
 use std::io::Write;
 use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use vehicle::{GeoPoint, Handshake, LinkConfig, Pilot};
 
@@ -50,6 +52,9 @@ pub struct VehicleFollowerOptions {
     /// In one plane (SPEC-FLOCK.md): the flock's followers, who share their vehicles'
     /// states for each other's neighbour slots (None: SPEC.md's 6-value observation).
     pub flock_followers: Option<u32>,
+    /// Set (by Ctrl-C or SIGTERM) to stop: the vehicle is commanded wings level (in real
+    /// time), the flight log flushed, and the follower reports.
+    pub stop: Arc<AtomicBool>,
 }
 
 /// In one plane on vehicles: every follower shares its vehicle's state of each step on the
@@ -147,6 +152,10 @@ pub struct VehicleFollowerReport {
     /// switched out of it by someone else (left alone).
     pub offboard_retakes: u64,
     pub offboard_yielded: u64,
+    /// Broadcasts of another protocol version, refused (a peer of another build).
+    pub rejected_protocol: u64,
+    /// Stopped by a stop request (Ctrl-C, SIGTERM) before the leader's shutdown.
+    pub interrupted: bool,
 }
 
 /// The flight log's columns: one row per decision. Angles in degrees, lengths in metres;
@@ -194,6 +203,16 @@ pub fn run(cfg: &SimConfig, o: &VehicleFollowerOptions) -> Result<VehicleFollowe
     let (t0, mut last_heard, mut silent) = (Instant::now(), Instant::now(), false);
     loop {
         wait(&broadcast_ev, stream_every)?;
+        if o.stop.load(Ordering::SeqCst) {
+            if !o.lockstep {
+                pilot.command(0.0)?;
+            }
+            if let Some(f) = &mut log {
+                f.flush()?;
+            }
+            report.interrupted = true;
+            return Ok(report);
+        }
         if !o.lockstep {
             pilot.keep_streaming()?;
         }
@@ -212,7 +231,11 @@ pub fn run(cfg: &SimConfig, o: &VehicleFollowerOptions) -> Result<VehicleFollowe
         let mut due = Vec::new();
         while let Some(sample) = broadcasts.receive().map_err(|e| anyhow::anyhow!("receive broadcasts: {e}"))? {
             let b = *sample.payload();
-            check_protocol(&b.tick)?;
+            // Another protocol's broadcast (a peer of another build): refused and counted.
+            if check_protocol(&b.tick).is_err() {
+                report.rejected_protocol += 1;
+                continue;
+            }
             if !o.lockstep && !due.is_empty() {
                 report.stale_broadcasts += due.len() as u64;
                 due.clear();
