@@ -1,7 +1,8 @@
 //! Readers nobody here wrote: Python's `mcap` package (with `mcap-protobuf-support` for the
 //! Foxglove SDK's protobuf messages) opens a recording of `flock fly` and one of the layout
 //! before the SDK (tests/fixtures), and a numpy forward pass written from README.md's layout
-//! of the policy file (read with the `safetensors` package) gives flock's actions. `.ci/run` installs the packages; the test
+//! of the policy file (read with the `safetensors` package) gives flock's actions; and a
+//! Foxglove WebSocket client on the `websockets` package watches `flock fly --live`. `.ci/run` installs the packages; the test
 //! installs them itself (pip --user) where they are missing.
 
 mod support;
@@ -16,20 +17,20 @@ fn python() -> &'static str {
     READY.get_or_init(|| {
         let has = || {
             Command::new("python3")
-                .args(["-c", "import mcap, mcap_protobuf, safetensors, numpy"])
+                .args(["-c", "import mcap, mcap_protobuf, safetensors, numpy, websockets"])
                 .status()
                 .is_ok_and(|s| s.success())
         };
         if !has() {
             let _ = Command::new("python3")
                 .args(["-m", "pip", "install", "--quiet", "--user"])
-                .args(["mcap", "mcap-protobuf-support", "safetensors", "numpy"])
+                .args(["mcap", "mcap-protobuf-support", "safetensors", "numpy", "websockets"])
                 .status();
         }
         assert!(
             has(),
-            "python3 with the mcap, mcap-protobuf-support, safetensors and numpy packages is needed \
-             (pip install mcap mcap-protobuf-support safetensors numpy)"
+            "python3 with the mcap, mcap-protobuf-support, safetensors, numpy and websockets packages is \
+             needed (pip install mcap mcap-protobuf-support safetensors numpy websockets)"
         );
     });
     "python3"
@@ -243,5 +244,118 @@ fn a_recorded_training_run_holds_the_flight_and_the_learners_metrics() {
     assert_eq!(r["bad"], serde_json::json!([]), "{r}");
     // The run folder's evaluation flight is recorded too.
     assert!(dir.join("run/flight.mcap").exists());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A port on 127.0.0.1 that nothing listens on (now).
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+/// `flock fly` of 2 followers, 1 test episode, reporting as JSON, with `extra` flags.
+fn fly_json(dir: &std::path::Path, name: &str, extra: &[&str]) -> serde_json::Value {
+    let out = run_ok(
+        Command::new(support::flock())
+            .args(["fly", "--policy", "imitation", "--followers", "2", "--json", "--out"])
+            .arg(dir.join(name))
+            .args(extra),
+    );
+    serde_json::from_str(out.trim()).unwrap()
+}
+
+/// A Foxglove WebSocket client (tests/python/live_client.py, on the `websockets` package)
+/// subscribes to every channel of `flock fly --live` before the first step, decodes every
+/// message (JSON, and protobuf from the advertised descriptor sets) and finds every UAV's
+/// state of every step; the flight is the one flown without the live view.
+#[test]
+fn a_live_client_decodes_every_channel_and_finds_every_uavs_state_of_every_step() {
+    let dir = fresh_dir("live");
+    let addr = format!("127.0.0.1:{}", free_port());
+    let client = Command::new(python())
+        .arg(script("live_client.py"))
+        .arg(format!("ws://{addr}"))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let watched = fly_json(&dir, "live", &["--live", &addr, "--live-wait", "20"]);
+    let seen = client.wait_with_output().unwrap();
+    assert!(seen.status.success(), "client: {}", String::from_utf8_lossy(&seen.stderr));
+    let r: serde_json::Value = serde_json::from_slice(&seen.stdout).unwrap();
+    assert_eq!(r["bad"], serde_json::json!([]), "{r}");
+    for (topic, encoding) in [
+        ("/uav/0/state", "json"),
+        ("/uav/2/state", "json"),
+        ("/leader/broadcast", "json"),
+        ("/follower/1/station", "json"),
+        ("/follower/2/station", "json"),
+        ("/simulator/metrics", "json"),
+        ("/scene", "protobuf"),
+        ("/tf", "protobuf"),
+        ("/poses", "protobuf"),
+    ] {
+        assert_eq!(r["channels"][topic]["encoding"], encoding, "{topic}: {r}");
+        let n = if topic == "/tf" { 3 * 120 } else { 120 };
+        assert_eq!(r["counts"][topic], n, "{topic}: {r}");
+    }
+    let every_step: Vec<serde_json::Value> = (0..120).map(|k| serde_json::json!([0, k])).collect();
+    for uav in ["0", "1", "2"] {
+        assert_eq!(r["states"][uav], serde_json::json!(every_step), "UAV {uav}");
+    }
+    let live = &watched["live"];
+    assert_eq!(live["connections"], 1, "{watched}");
+    assert!(live["messages_to_clients"].as_u64().unwrap() >= 12 * 120, "{watched}");
+    // The live view changes nothing of what is flown.
+    let plain = fly_json(&dir, "plain", &[]);
+    for k in ["episode_means", "g_ave", "missed", "steps"] {
+        assert_eq!(watched[k], plain[k], "{k}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A client that subscribes and then reads nothing does not hold the flight up: it ends,
+/// recorded in full.
+#[test]
+fn a_stalled_live_client_does_not_hold_the_flight() {
+    let dir = fresh_dir("live-stall");
+    let addr = format!("127.0.0.1:{}", free_port());
+    let mut client = Command::new(python())
+        .arg(script("live_client.py"))
+        .args([format!("ws://{addr}").as_str(), "--stall"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let r = fly_json(&dir, "stall", &["--live", &addr, "--live-wait", "20", "--episodes", "3"]);
+    let _ = client.kill();
+    let _ = client.wait();
+    assert_eq!(r["steps"], 360, "{r}");
+    assert_eq!(r["missed"], serde_json::json!([0, 0, 0]), "{r}");
+    assert_eq!(r["live"]["connections"], 1, "{r}");
+    let out = run_ok(Command::new(python()).arg(script("read_mcap.py")).arg(dir.join("stall/recording.mcap")));
+    let rec: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(rec["counts"]["/uav/2/state"], 360, "{rec}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// `--live` on an address that is taken: one clear error before any process starts (no
+/// run folder either).
+#[test]
+fn a_live_address_that_is_taken_fails_before_any_process_starts() {
+    let dir = fresh_dir("live-taken");
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = taken.local_addr().unwrap().to_string();
+    let started = std::time::Instant::now();
+    let out = Command::new(support::flock())
+        .args(["fly", "--policy", "imitation", "--live", &addr, "--out"])
+        .arg(dir.join("run"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains(&format!("--live {addr}")) && err.contains("in use"), "{err}");
+    assert!(!err.contains("simulator:"), "a process started: {err}");
+    assert!(!dir.join("run").exists());
+    assert!(started.elapsed() < std::time::Duration::from_secs(5));
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -57,6 +57,17 @@ pub struct FlyArgs {
     /// Write no run folder and no recording.
     #[arg(long, conflicts_with = "out")]
     pub no_record: bool,
+    /// Watch the flight live: the simulator serves its recording over Foxglove's WebSocket
+    /// protocol on this address (Foxglove: Open connection, Foxglove WebSocket). It never
+    /// changes what is flown; a slow client loses messages, the run does not wait for it.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8765",
+          conflicts_with = "no_record")]
+    pub live: Option<std::net::SocketAddr>,
+    /// With --live: wait up to this many seconds for a client to subscribe to every channel
+    /// before the first step (to watch from the start).
+    #[arg(long, value_name = "SECONDS", default_value_t = 0, requires = "live",
+          value_parser = clap::value_parser!(u64).range(0..=20))]
+    pub live_wait: u64,
 }
 
 /// A run id no other run on this machine has: the prefix, this process id, and the time.
@@ -144,6 +155,12 @@ pub fn run(a: FlyArgs) -> Result<()> {
         anyhow::ensure!(k.is_finite() && k > 0.0, "--realtime {k}: the speed-up must be a positive number");
     }
     let start = a.start.resolve(&policy, &cfg);
+    // An address for the live view that is taken fails here, before any process starts
+    // (the simulator binds it again at once).
+    if let Some(addr) = a.live {
+        std::net::TcpListener::bind(addr)
+            .with_context(|| format!("--live {addr}: cannot listen there (another flock or bridge on it?)"))?;
+    }
     // The run folder and its recording (on unless --no-record).
     let dir = if a.no_record {
         None
@@ -163,6 +180,8 @@ pub fn run(a: FlyArgs) -> Result<()> {
         command_timeout_ms: a.command_timeout_ms,
         realtime: a.realtime,
         record: dir.as_ref().map(|d| d.join("recording.mcap")),
+        live: a.live,
+        live_wait_ms: a.live_wait * 1000,
         ..simulator_process::cli::Args::new(run.clone(), a.followers)
     };
     let mut sim = process("simulator")?;
@@ -205,6 +224,13 @@ pub fn run(a: FlyArgs) -> Result<()> {
     println!("G_Ave       {:.3}", report.g_ave);
     println!("steps       {}", report.steps);
     println!("missed      {} command(s) per UAV (leader first)", serde_json::to_string(&report.missed)?);
+    if let Some(l) = &report.live {
+        println!(
+            "live        ws://{}: {} client(s), {} subscription(s), {} message(s) sent while watched \
+             (at most {} queued per client: a slower one loses the oldest)",
+            l.addr, l.connections, l.subscriptions, l.messages_to_clients, l.backlog
+        );
+    }
     if let Some(p) = &report.one_plane {
         let f = &cfg.flock;
         let mins = &p.episode_min_separation;

@@ -22,8 +22,11 @@
 //! the type (see there why). Angles are in degrees in the `flock.*` messages, radians in
 //! the Foxglove ones (their convention); distances in metres.
 
+pub mod live;
 pub mod messages;
 pub mod scene;
+
+pub use live::{LiveOptions, LiveSummary};
 
 use foxglove::messages::{FrameTransform, PosesInFrame, SceneUpdate};
 use foxglove::{Channel, Context, Encode, McapCompression, McapWriteOptions, McapWriterHandle};
@@ -38,6 +41,9 @@ use std::sync::{Arc, Mutex};
 pub enum RecordError {
     #[error("cannot write the recording {path}: {message}")]
     Write { path: String, message: String },
+    /// The live view could not start (an address that is taken, or this build has none).
+    #[error("--live {addr}: {message}")]
+    Live { addr: String, message: String },
 }
 
 /// One follower's station keeping at a step.
@@ -103,6 +109,8 @@ pub struct RecordSummary {
     pub frames: u64,
     /// Messages per topic.
     pub messages: BTreeMap<String, u64>,
+    /// With a live view: what it saw of its clients.
+    pub live: Option<LiveSummary>,
 }
 
 /// Positions kept per trail in the scene.
@@ -154,12 +162,15 @@ impl<T: Encode> Topics<T> {
         Topics(HashMap::new())
     }
 
+    fn channel(&mut self, ctx: &Arc<Context>, topic: &str) -> &Channel<T> {
+        if !self.0.contains_key(topic) {
+            self.0.insert(topic.to_string(), ctx.channel_builder(topic).build::<T>());
+        }
+        &self.0[topic]
+    }
+
     fn log(&mut self, ctx: &Arc<Context>, counts: &mut BTreeMap<String, u64>, topic: &str, ns: u64, msg: &T) {
-        let ch = match self.0.get(topic) {
-            Some(c) => c,
-            None => self.0.entry(topic.to_string()).or_insert_with(|| ctx.channel_builder(topic).build::<T>()),
-        };
-        ch.log_with_time(msg, ns);
+        self.channel(ctx, topic).log_with_time(msg, ns);
         *counts.entry(topic.to_string()).or_default() += 1;
     }
 }
@@ -178,6 +189,8 @@ pub struct Recorder {
     poses: Topics<PosesInFrame>,
     metrics: Topics<Metrics>,
     counts: BTreeMap<String, u64>,
+    #[cfg(feature = "live")]
+    live: Option<live::Live>,
     period_ns: u64,
     frames: u64,
     trails: Vec<VecDeque<(f64, f64)>>,
@@ -210,6 +223,8 @@ impl Recorder {
             poses: Topics::new(),
             metrics: Topics::new(),
             counts: BTreeMap::new(),
+            #[cfg(feature = "live")]
+            live: None,
             period_ns: (cfg.control_period_s * 1e9).round() as u64,
             frames: 0,
             trails: Vec::new(),
@@ -237,6 +252,28 @@ impl Recorder {
 
     /// Records one control step of every UAV.
     pub fn frame(&mut self, f: &Frame) -> Result<(), RecordError> {
+        let before = self.total();
+        self.frame_messages(f);
+        self.count_live(before);
+        self.check()
+    }
+
+    fn total(&self) -> u64 {
+        self.counts.values().sum()
+    }
+
+    #[cfg(feature = "live")]
+    fn count_live(&mut self, before: u64) {
+        let after = self.total();
+        if let Some(l) = self.live.as_mut().filter(|l| l.watched()) {
+            l.messages_to_clients += after - before;
+        }
+    }
+
+    #[cfg(not(feature = "live"))]
+    fn count_live(&mut self, _before: u64) {}
+
+    fn frame_messages(&mut self, f: &Frame) {
         let ns = self.now_ns();
         self.frames += 1;
         if f.step == 0 {
@@ -351,24 +388,89 @@ impl Recorder {
         }
         let p = PosesInFrame { timestamp: Some(scene::time(ns)), frame_id: "world".to_string(), poses };
         self.poses.log(ctx, counts, "/poses", ns, &p);
-        self.check()
     }
 
     /// Records named numbers on `topic` (schema `flock.Metrics`) at simulated time `ns`.
     /// Non-finite values are written as null (JSON has no NaN).
     pub fn metrics(&mut self, topic: &str, ns: u64, values: &[(&str, f64)]) -> Result<(), RecordError> {
         let m = Metrics(values.iter().map(|(k, v)| (k.to_string(), v.is_finite().then_some(*v))).collect());
+        let before = self.total();
         self.metrics.log(&self.context, &mut self.counts, topic, ns, &m);
+        self.count_live(before);
         self.check()
+    }
+
+    /// Creates now the channels that frames of `uavs` UAVs (leader included) write, and the
+    /// metrics topics named, so that a live client can subscribe to them before the first
+    /// frame (the file gets a channel only with its first message, as before). Returns how
+    /// many channels there are.
+    pub fn declare(&mut self, uavs: u32, metrics: &[&str]) -> usize {
+        let ctx = &self.context;
+        for id in 0..uavs {
+            self.states.channel(ctx, &format!("/uav/{id}/state"));
+            if id > 0 {
+                self.stations.channel(ctx, &format!("/follower/{id}/station"));
+            }
+        }
+        self.broadcast.channel(ctx, "/leader/broadcast");
+        self.scene.channel(ctx, "/scene");
+        self.tf.channel(ctx, "/tf");
+        self.poses.channel(ctx, "/poses");
+        if self.d_safe_m.is_some() {
+            self.separation.channel(ctx, "/flock/separation");
+        }
+        for m in metrics {
+            self.metrics.channel(ctx, m);
+        }
+        [self.states.0.len(), self.stations.0.len(), self.broadcast.0.len(), self.scene.0.len(), self.tf.0.len()]
+            .iter()
+            .sum::<usize>()
+            + self.poses.0.len()
+            + self.separation.0.len()
+            + self.metrics.0.len()
+    }
+
+    /// Serves the recording live (Foxglove's WebSocket protocol) on `o.addr`, from the
+    /// recording's own context: every message written from now on goes to the clients too.
+    /// Returns the address served (its port, when `o.addr` asks for port 0).
+    #[cfg(feature = "live")]
+    pub fn serve(&mut self, o: &LiveOptions) -> Result<std::net::SocketAddr, RecordError> {
+        let l = live::Live::start(&self.context, o)
+            .map_err(|message| RecordError::Live { addr: o.addr.to_string(), message })?;
+        let addr = l.addr();
+        self.live = Some(l);
+        Ok(addr)
+    }
+
+    /// This build has no live view (recording's `live` feature).
+    #[cfg(not(feature = "live"))]
+    pub fn serve(&mut self, o: &LiveOptions) -> Result<std::net::SocketAddr, RecordError> {
+        Err(RecordError::Live { addr: o.addr.to_string(), message: "this build has no live view".into() })
+    }
+
+    /// With a live view: waits up to `timeout` until its clients have made `subscriptions`
+    /// subscriptions (e.g. one client to every [`declare`](Self::declare)d channel).
+    /// Returns whether they did; without a live view, false at once.
+    pub fn wait_for_viewers(&self, subscriptions: usize, timeout: std::time::Duration) -> bool {
+        #[cfg(feature = "live")]
+        if let Some(l) = &self.live {
+            return l.wait_for_subscriptions(subscriptions as u64, timeout);
+        }
+        let _ = (subscriptions, timeout);
+        false
     }
 
     /// Writes the summary and closes the file.
     pub fn finish(mut self) -> Result<RecordSummary, RecordError> {
+        #[cfg(feature = "live")]
+        let live = self.live.take().map(|l| l.stop());
+        #[cfg(not(feature = "live"))]
+        let live = None;
         let mcap = self.mcap.take().expect("a recorder is finished once");
         let mut w = mcap.close().map_err(|e| self.err(e))?;
         w.flush().map_err(|e| self.err(e))?;
         self.check()?;
-        Ok(RecordSummary { path: self.path.clone(), frames: self.frames, messages: self.counts.clone() })
+        Ok(RecordSummary { path: self.path.clone(), frames: self.frames, messages: self.counts.clone(), live })
     }
 }
 
@@ -451,6 +553,25 @@ mod tests {
             None => rec.finish().expect_err("writing to /dev/full fails"),
         };
         assert!(e.to_string().contains("/dev/full"), "{e}");
+    }
+
+    /// Two live views cannot share an address: the second is a clear error at once.
+    #[cfg(feature = "live")]
+    #[test]
+    fn a_live_address_that_is_taken_is_a_clear_error() {
+        let dir = std::env::temp_dir().join(format!("recording-live-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let cfg = RecordConfig { control_period_s: 1.0, d1_m: 40.0, d2_m: 65.0, d_safe_m: None };
+        let mut a = Recorder::create(&dir.join("a.mcap"), cfg).unwrap();
+        let addr = a.serve(&LiveOptions { addr: "127.0.0.1:0".parse().unwrap(), backlog: 16 }).unwrap();
+        assert_eq!(a.declare(3, &["/simulator/metrics"]), 3 + 2 + 1 + 3 + 1);
+        let mut b = Recorder::create(&dir.join("b.mcap"), cfg).unwrap();
+        let e = b.serve(&LiveOptions { addr, backlog: 16 }).unwrap_err().to_string();
+        assert!(e.contains(&format!("--live {addr}")), "{e}");
+        a.frame(&frame(0, 3)).unwrap();
+        let s = a.finish().unwrap();
+        assert_eq!(s.live.unwrap().connections, 0);
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -48,6 +48,13 @@ pub struct Args {
     /// rho and z3; Foxglove's 3D scene) to this MCAP file.
     #[arg(long, value_name = "FILE")]
     pub record: Option<PathBuf>,
+    /// Serve the recording live (Foxglove's WebSocket protocol) on this address; needs --record.
+    #[arg(long, value_name = "ADDR", requires = "record")]
+    pub live: Option<std::net::SocketAddr>,
+    /// With --live: before the first step, wait up to this long (milliseconds) for a client
+    /// to subscribe to every channel (so that it sees the flight from its first step).
+    #[arg(long, default_value_t = 0, requires = "live")]
+    pub live_wait_ms: u64,
 }
 
 impl ToArgs for Args {
@@ -63,6 +70,10 @@ impl ToArgs for Args {
         a.value("--start-timeout-ms", self.start_timeout_ms);
         a.value_opt("--realtime", self.realtime);
         a.path_opt("--record", self.record.as_deref());
+        a.value_opt("--live", self.live);
+        if self.live.is_some() {
+            a.value("--live-wait-ms", self.live_wait_ms);
+        }
     }
 }
 
@@ -81,6 +92,8 @@ impl Args {
             start_timeout_ms: 30_000,
             realtime: None,
             record: None,
+            live: None,
+            live_wait_ms: 0,
         }
     }
 }
@@ -128,6 +141,8 @@ pub fn main(a: Args) -> ExitCode {
         start_timeout: Duration::from_millis(a.start_timeout_ms),
         realtime: a.realtime,
         record: a.record,
+        live: a.live.map(|addr| recording::LiveOptions { addr, backlog: recording::live::DEFAULT_BACKLOG }),
+        live_wait: Duration::from_millis(a.live_wait_ms),
         stop: match messages::signals::install() {
             Ok(stop) => stop,
             Err(e) => {
@@ -178,6 +193,8 @@ mod tests {
             start_timeout_ms: 456,
             realtime: Some(2.5),
             record: Some(PathBuf::from("/tmp/r.mcap")),
+            live: Some("127.0.0.1:8765".parse().unwrap()),
+            live_wait_ms: 5000,
         };
         assert_eq!(messages::cli::reparsed(&a).unwrap(), a);
         let plain = Args::new(RunArgs::new("r8"), 1);

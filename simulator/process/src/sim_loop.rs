@@ -34,6 +34,10 @@ pub struct SimProcessOptions {
     pub realtime: Option<f64>,
     /// Record every control step (MCAP) to this file.
     pub record: Option<std::path::PathBuf>,
+    /// Serve the recording live (needs `record`): Foxglove's WebSocket server on it.
+    pub live: Option<recording::LiveOptions>,
+    /// With `live`: how long the first step waits for a client to subscribe to every channel.
+    pub live_wait: Duration,
     /// Set (by Ctrl-C or SIGTERM) to end the run early: no step after the current one, the
     /// shutdown goes out (the leader, followers and learner end as after the last episode:
     /// followers flush, the learner writes its training) and the recording is finished.
@@ -61,6 +65,9 @@ pub struct SimReport {
     /// is in `steps` but not in `episode_means` or G_Ave.
     #[serde(default)]
     pub interrupted: bool,
+    /// With a live view: what it saw of its clients.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub live: Option<recording::LiveSummary>,
 }
 
 /// SPEC-FLOCK.md's measures of a flight in one plane, over every episode flown.
@@ -222,6 +229,11 @@ pub fn run(cfg: &SimConfig, o: &SimProcessOptions) -> Result<SimReport, ProcessE
     // Before anything starts: a path that cannot be written fails at once.
     let mut recorder =
         o.record.as_deref().map(|p| recording::Recorder::create(p, crate::record::record_config(cfg))).transpose()?;
+    // The live view binds before anything starts too: an address that is taken fails here.
+    if let (Some(r), Some(l)) = (recorder.as_mut(), &o.live) {
+        let addr = r.serve(l)?;
+        eprintln!("simulator: live view on ws://{addr} (Foxglove: Open connection, Foxglove WebSocket)");
+    }
     let ports = bus.create_services(n)?;
     // A recording also holds the learner's metrics (a fly run has no learner: none come).
     let learner_metrics = if recorder.is_some() { Some(bus.metrics_subscriber()?) } else { None };
@@ -239,7 +251,19 @@ pub fn run(cfg: &SimConfig, o: &SimProcessOptions) -> Result<SimReport, ProcessE
         one_plane: None,
         rejected_protocol,
         interrupted: !started,
+        live: None,
     };
+    // A live client can subscribe to every channel before the first step, and may be waited for.
+    if let Some(r) = recorder.as_mut().filter(|_| o.live.is_some()) {
+        let channels = r.declare(n as u32, &["/simulator/metrics"]);
+        if !o.live_wait.is_zero() {
+            if r.wait_for_viewers(channels, o.live_wait) {
+                eprintln!("simulator: a live client subscribed to the {channels} channels; flying");
+            } else {
+                eprintln!("simulator: no live client subscribed within {:?}; flying on", o.live_wait);
+            }
+        }
+    }
     let plane = cfg.flock.same_altitude;
     let (mut inside, mut follower_steps, mut los, mut substeps) = (0u64, 0u64, 0u64, 0u64);
     let mut one_plane = OnePlaneReport::default();
@@ -361,6 +385,7 @@ pub fn run(cfg: &SimConfig, o: &SimProcessOptions) -> Result<SimReport, ProcessE
     if let Some(r) = recorder {
         let s = r.finish()?;
         eprintln!("simulator: recorded {} steps to {}", s.frames, s.path.display());
+        report.live = s.live;
     }
     // The learner waits on transitions: wake it so that it sees the shutdown.
     ports.transition_ev.notify().map_err(|e| BusError::Iceoryx { context: "notify".into(), message: e.to_string() })?;
