@@ -313,6 +313,45 @@ fn a_live_client_decodes_every_channel_and_finds_every_uavs_state_of_every_step(
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// Twenty clients at once, one of them sending garbage first (text that is not JSON, an
+/// unknown op and opcode, a subscription to no channel): every one finds every UAV's state
+/// of every step, and the flight is the one flown without them.
+#[test]
+fn twenty_live_clients_at_once_each_find_every_step_and_garbage_changes_nothing() {
+    let dir = fresh_dir("live-twenty");
+    let addr = format!("127.0.0.1:{}", free_port());
+    let clients: Vec<_> = (0..20)
+        .map(|k| {
+            let mut c = Command::new(python());
+            c.arg(script("live_client.py")).arg(format!("ws://{addr}"));
+            if k == 0 {
+                c.arg("--garbage");
+            }
+            c.stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap()
+        })
+        .collect();
+    // Paced (120 steps in 6 s): twenty Python clients decoding every message on two cores
+    // keep up then; a client that falls behind loses the oldest messages.
+    let live = ["--live", &addr, "--live-wait", "20", "--live-clients", "20", "--realtime", "20"];
+    let watched = fly_json(&dir, "twenty", &live);
+    let every_step: Vec<serde_json::Value> = (0..120).map(|k| serde_json::json!([0, k])).collect();
+    for (k, c) in clients.into_iter().enumerate() {
+        let seen = c.wait_with_output().unwrap();
+        assert!(seen.status.success(), "client {k}: {}", String::from_utf8_lossy(&seen.stderr));
+        let r: serde_json::Value = serde_json::from_slice(&seen.stdout).unwrap();
+        assert_eq!(r["bad"], serde_json::json!([]), "client {k}: {r}");
+        for uav in ["0", "1", "2"] {
+            assert_eq!(r["states"][uav], serde_json::json!(every_step), "client {k}, UAV {uav}");
+        }
+    }
+    assert_eq!(watched["live"]["connections"], 20, "{watched}");
+    let plain = fly_json(&dir, "plain", &[]);
+    for k in ["episode_means", "g_ave", "missed", "steps"] {
+        assert_eq!(watched[k], plain[k], "{k}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// A client that subscribes and then reads nothing does not hold the flight up: it ends,
 /// recorded in full.
 #[test]

@@ -68,6 +68,10 @@ pub struct FlyArgs {
     #[arg(long, value_name = "SECONDS", default_value_t = 0, requires = "live",
           value_parser = clap::value_parser!(u64).range(0..=20))]
     pub live_wait: u64,
+    /// With --live-wait: the number of clients to wait for.
+    #[arg(long, value_name = "N", default_value_t = 1, requires = "live_wait",
+          value_parser = clap::value_parser!(u32).range(1..=64))]
+    pub live_clients: u32,
 }
 
 /// A run id no other run on this machine has: the prefix, this process id, and the time.
@@ -182,6 +186,7 @@ pub fn run(a: FlyArgs) -> Result<()> {
         record: dir.as_ref().map(|d| d.join("recording.mcap")),
         live: a.live,
         live_wait_ms: a.live_wait * 1000,
+        live_clients: a.live_clients,
         ..simulator_process::cli::Args::new(run.clone(), a.followers)
     };
     let mut sim = process("simulator")?;

@@ -129,11 +129,15 @@ mod server {
             }
         }
 
-        /// Stops the server: clients are told the run ended and disconnected, what is still
-        /// queued for them is dropped. A client that stopped reading cannot be closed
-        /// gracefully: its connection is cut after a quarter of a second, not waited for.
+        /// Stops the server. Watched, it first gives the clients half a second to take what
+        /// is queued for them (the SDK drops what is still queued when it stops); then they
+        /// are told the run ended and disconnected. A client that stopped reading cannot be
+        /// closed gracefully: its connection is cut a quarter of a second later, not waited for.
         pub(crate) fn stop(mut self) -> LiveSummary {
             let s = self.summary();
+            if self.watched() {
+                std::thread::sleep(Duration::from_millis(500));
+            }
             if let Some(server) = self.server.take() {
                 let handle = server.stop();
                 let _ = self

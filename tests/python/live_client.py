@@ -6,8 +6,10 @@ Connects (retrying until the server is up), subscribes to every channel it adver
 decodes every message (JSON or protobuf), and when the server goes away prints one JSON
 object: the channels (topic, encoding, schema), messages per topic, decoding failures, and
 for every /uav/<id>/state the (episode, step) pairs seen. With --stall it subscribes and
-then reads nothing more (a stalled client) until the server closes.
-Usage: python3 live_client.py ws://HOST:PORT [--connect-timeout S] [--stall]
+then reads nothing more (a stalled client) until the server closes; with --garbage it first
+sends what no server understands (text that is not JSON, an unknown op, an unknown binary
+opcode, a subscription to a channel nobody advertised), then watches as usual.
+Usage: python3 live_client.py ws://HOST:PORT [--connect-timeout S] [--stall] [--garbage]
 """
 import asyncio
 import base64
@@ -34,8 +36,13 @@ async def connect(url, timeout):
             await asyncio.sleep(0.05)
 
 
-async def watch(url, timeout, stall):
+async def watch(url, timeout, stall, garbage):
     ws = await connect(url, timeout)
+    if garbage:
+        await ws.send("this is not JSON")
+        await ws.send(json.dumps({"op": "noSuchOp"}))
+        await ws.send(bytes([0xEE, 1, 2, 3]))
+        await ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 999999, "channelId": 424242}]}))
     factory = DecoderFactory()
     channels = {}  # channel id -> advertisement
     subs = {}  # subscription id -> channel id
@@ -106,7 +113,7 @@ def main():
     timeout = 30.0
     if "--connect-timeout" in args:
         timeout = float(args[args.index("--connect-timeout") + 1])
-    asyncio.run(watch(url, timeout, "--stall" in args))
+    asyncio.run(watch(url, timeout, "--stall" in args, "--garbage" in args))
 
 
 if __name__ == "__main__":

@@ -55,6 +55,9 @@ pub struct Args {
     /// to subscribe to every channel (so that it sees the flight from its first step).
     #[arg(long, default_value_t = 0, requires = "live")]
     pub live_wait_ms: u64,
+    /// With --live-wait-ms: how many clients to wait for (each subscribed to every channel).
+    #[arg(long, default_value_t = 1, requires = "live")]
+    pub live_clients: u32,
 }
 
 impl ToArgs for Args {
@@ -73,6 +76,7 @@ impl ToArgs for Args {
         a.value_opt("--live", self.live);
         if self.live.is_some() {
             a.value("--live-wait-ms", self.live_wait_ms);
+            a.value("--live-clients", self.live_clients);
         }
     }
 }
@@ -94,6 +98,7 @@ impl Args {
             record: None,
             live: None,
             live_wait_ms: 0,
+            live_clients: 1,
         }
     }
 }
@@ -143,6 +148,7 @@ pub fn main(a: Args) -> ExitCode {
         record: a.record,
         live: a.live.map(|addr| recording::LiveOptions { addr, backlog: recording::live::DEFAULT_BACKLOG }),
         live_wait: Duration::from_millis(a.live_wait_ms),
+        live_clients: a.live_clients.max(1),
         stop: match messages::signals::install() {
             Ok(stop) => stop,
             Err(e) => {
@@ -195,6 +201,7 @@ mod tests {
             record: Some(PathBuf::from("/tmp/r.mcap")),
             live: Some("127.0.0.1:8765".parse().unwrap()),
             live_wait_ms: 5000,
+            live_clients: 3,
         };
         assert_eq!(messages::cli::reparsed(&a).unwrap(), a);
         let plain = Args::new(RunArgs::new("r8"), 1);

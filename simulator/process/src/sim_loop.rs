@@ -36,8 +36,10 @@ pub struct SimProcessOptions {
     pub record: Option<std::path::PathBuf>,
     /// Serve the recording live (needs `record`): Foxglove's WebSocket server on it.
     pub live: Option<recording::LiveOptions>,
-    /// With `live`: how long the first step waits for a client to subscribe to every channel.
+    /// With `live`: how long the first step waits for `live_clients` clients to subscribe to
+    /// every channel.
     pub live_wait: Duration,
+    pub live_clients: u32,
     /// Set (by Ctrl-C or SIGTERM) to end the run early: no step after the current one, the
     /// shutdown goes out (the leader, followers and learner end as after the last episode:
     /// followers flush, the learner writes its training) and the recording is finished.
@@ -257,10 +259,10 @@ pub fn run(cfg: &SimConfig, o: &SimProcessOptions) -> Result<SimReport, ProcessE
     if let Some(r) = recorder.as_mut().filter(|_| o.live.is_some()) {
         let channels = r.declare(n as u32, &["/simulator/metrics"]);
         if !o.live_wait.is_zero() {
-            if r.wait_for_viewers(channels, o.live_wait) {
-                eprintln!("simulator: a live client subscribed to the {channels} channels; flying");
+            if r.wait_for_viewers(channels * o.live_clients as usize, o.live_wait) {
+                eprintln!("simulator: {} live client(s) subscribed to the {channels} channels; flying", o.live_clients);
             } else {
-                eprintln!("simulator: no live client subscribed within {:?}; flying on", o.live_wait);
+                eprintln!("simulator: not every live client subscribed within {:?}; flying on", o.live_wait);
             }
         }
     }
