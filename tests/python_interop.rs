@@ -352,6 +352,47 @@ fn twenty_live_clients_at_once_each_find_every_step_and_garbage_changes_nothing(
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// `flock train --live`: over processes the simulator streams the flight and the learner's
+/// metrics, every UAV's state of every step and every metrics message; in-process the
+/// learner's metrics of every round.
+#[test]
+fn a_live_client_watches_a_training_over_processes_and_in_process() {
+    let dir = fresh_dir("live-train");
+    let watch = |name: &str, args: &[&str]| -> serde_json::Value {
+        let addr = format!("127.0.0.1:{}", free_port());
+        let client = Command::new(python())
+            .arg(script("live_client.py"))
+            .arg(format!("ws://{addr}"))
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        run_ok(
+            Command::new(support::flock())
+                .arg("train")
+                .args(args)
+                .args(["--out", name, "--record", &format!("{name}.mcap"), "--live", &addr, "--live-wait", "20"])
+                .current_dir(&dir),
+        );
+        let seen = client.wait_with_output().unwrap();
+        assert!(seen.status.success(), "client: {}", String::from_utf8_lossy(&seen.stderr));
+        serde_json::from_slice(&seen.stdout).unwrap()
+    };
+    let r = watch("processes", &["--followers", "2", "--episodes", "10"]);
+    assert_eq!(r["bad"], serde_json::json!([]), "{r}");
+    // 5 world episodes of 30 steps, 3 UAVs; one metrics message per follower-episode.
+    let every_step: Vec<serde_json::Value> =
+        (0..5).flat_map(|e| (0..30).map(move |k| serde_json::json!([e, k]))).collect();
+    for uav in ["0", "1", "2"] {
+        assert_eq!(r["states"][uav], serde_json::json!(every_step), "UAV {uav}");
+    }
+    assert_eq!(r["counts"]["/learner/metrics"], 10, "{r}");
+    let r = watch("in-process", &["--in-process", "--episodes", "40"]);
+    assert_eq!(r["bad"], serde_json::json!([]), "{r}");
+    assert_eq!(r["counts"]["/learner/metrics"], 40, "{r}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// A client that subscribes and then reads nothing does not hold the flight up: it ends,
 /// recorded in full.
 #[test]

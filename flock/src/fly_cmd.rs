@@ -74,6 +74,16 @@ pub struct FlyArgs {
     pub live_clients: u32,
 }
 
+/// An address for the live view that is taken fails here, before any process starts (the
+/// live view binds it again at once).
+pub fn check_live_addr(addr: Option<std::net::SocketAddr>) -> Result<()> {
+    if let Some(addr) = addr {
+        std::net::TcpListener::bind(addr)
+            .with_context(|| format!("--live {addr}: cannot listen there (another flock or bridge on it?)"))?;
+    }
+    Ok(())
+}
+
 /// A run id no other run on this machine has: the prefix, this process id, and the time.
 pub fn new_run_id(prefix: &str) -> String {
     let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.subsec_nanos());
@@ -159,12 +169,7 @@ pub fn run(a: FlyArgs) -> Result<()> {
         anyhow::ensure!(k.is_finite() && k > 0.0, "--realtime {k}: the speed-up must be a positive number");
     }
     let start = a.start.resolve(&policy, &cfg);
-    // An address for the live view that is taken fails here, before any process starts
-    // (the simulator binds it again at once).
-    if let Some(addr) = a.live {
-        std::net::TcpListener::bind(addr)
-            .with_context(|| format!("--live {addr}: cannot listen there (another flock or bridge on it?)"))?;
-    }
+    check_live_addr(a.live)?;
     // The run folder and its recording (on unless --no-record).
     let dir = if a.no_record {
         None

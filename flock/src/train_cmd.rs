@@ -71,11 +71,21 @@ pub struct TrainArgs {
     /// Environments flown in lockstep (--in-process), each one leader and --followers followers.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=4096), requires = "in_process")]
     pub envs: u64,
+    /// Watch the training live: the recording (--record) is served over Foxglove's WebSocket
+    /// protocol on this address, as `flock fly --live` does (over processes by the simulator).
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8765",
+          requires = "record")]
+    pub live: Option<std::net::SocketAddr>,
+    /// With --live: wait up to this many seconds for a client to subscribe before training.
+    #[arg(long, value_name = "SECONDS", default_value_t = 0, requires = "live",
+          value_parser = clap::value_parser!(u64).range(0..=20))]
+    pub live_wait: u64,
 }
 
 /// Trains as the flags say (over processes unless `--in-process`), evaluates the policy,
 /// and leaves everything in the run folder.
 pub fn run(a: TrainArgs) -> Result<()> {
+    crate::fly_cmd::check_live_addr(a.live)?;
     if !a.in_process {
         return crate::train_processes::run(a);
     }
@@ -120,6 +130,14 @@ pub fn run(a: TrainArgs) -> Result<()> {
         .as_deref()
         .map(|p| recording::Recorder::create(p, simulator_process::record::record_config(&sim)))
         .transpose()?;
+    if let (Some(r), Some(addr)) = (recorder.as_mut(), a.live) {
+        let addr = r.serve(&recording::LiveOptions { addr, backlog: recording::live::DEFAULT_BACKLOG })?;
+        eprintln!("live view on ws://{addr} (Foxglove: Open connection, Foxglove WebSocket)");
+        let channels = r.declare(0, &["/learner/metrics"]);
+        if a.live_wait > 0 && !r.wait_for_viewers(channels, std::time::Duration::from_secs(a.live_wait)) {
+            eprintln!("no live client subscribed within {} s; training on", a.live_wait);
+        }
+    }
     let mut record_error = None;
     // Simulated time of the round's end: world episodes flown (per environment) x their length.
     let episode_s = sim.episode.train_steps as f64 * sim.uav.control_period_s;
@@ -198,6 +216,12 @@ pub fn run(a: TrainArgs) -> Result<()> {
             s.path.display(),
             s.messages.values().sum::<u64>()
         );
+        if let Some(l) = &s.live {
+            eprintln!(
+                "live view ws://{}: {} client(s), {} subscription(s), {} message(s) sent while watched",
+                l.addr, l.connections, l.subscriptions, l.messages_to_clients
+            );
+        }
     }
 
     let policy_path = dir.join("policy.safetensors");

@@ -402,8 +402,8 @@ impl Recorder {
 
     /// Creates now the channels that frames of `uavs` UAVs (leader included) write, and the
     /// metrics topics named, so that a live client can subscribe to them before the first
-    /// frame (the file gets a channel only with its first message, as before). Returns how
-    /// many channels there are.
+    /// frame (the file gets a channel only with its first message, as before); `uavs` 0
+    /// declares the metrics only. Returns how many channels there are.
     pub fn declare(&mut self, uavs: u32, metrics: &[&str]) -> usize {
         let ctx = &self.context;
         for id in 0..uavs {
@@ -412,11 +412,13 @@ impl Recorder {
                 self.stations.channel(ctx, &format!("/follower/{id}/station"));
             }
         }
-        self.broadcast.channel(ctx, "/leader/broadcast");
-        self.scene.channel(ctx, "/scene");
-        self.tf.channel(ctx, "/tf");
-        self.poses.channel(ctx, "/poses");
-        if self.d_safe_m.is_some() {
+        if uavs > 0 {
+            self.broadcast.channel(ctx, "/leader/broadcast");
+            self.scene.channel(ctx, "/scene");
+            self.tf.channel(ctx, "/tf");
+            self.poses.channel(ctx, "/poses");
+        }
+        if uavs > 0 && self.d_safe_m.is_some() {
             self.separation.channel(ctx, "/flock/separation");
         }
         for m in metrics {

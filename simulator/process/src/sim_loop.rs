@@ -257,7 +257,8 @@ pub fn run(cfg: &SimConfig, o: &SimProcessOptions) -> Result<SimReport, ProcessE
     };
     // A live client can subscribe to every channel before the first step, and may be waited for.
     if let Some(r) = recorder.as_mut().filter(|_| o.live.is_some()) {
-        let channels = r.declare(n as u32, &["/simulator/metrics"]);
+        // The learner's metrics too (a fly run has none: its clients see the topic empty).
+        let channels = r.declare(n as u32, &["/simulator/metrics", "/learner/metrics"]);
         if !o.live_wait.is_zero() {
             if r.wait_for_viewers(channels * o.live_clients as usize, o.live_wait) {
                 eprintln!("simulator: {} live client(s) subscribed to the {channels} channels; flying", o.live_clients);
