@@ -29,7 +29,7 @@ use messages::bus::{Bus, Ipc, Topic, deliver, publish_acks, publish_weights, ref
 use messages::wire::{self, Wire};
 use messages::{DurableAck, LeaderBroadcast, LearnerMetricsMsg, RollCommand, TransitionMsg, WeightsHeader, flags};
 use reliable::{Ack, Inbox, Outbox, SeqHeader, Verdict};
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap, HashSet};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, sync_channel};
 use std::sync::{Arc, Condvar, Mutex};
@@ -87,7 +87,9 @@ pub struct GatewayReport {
     pub received: BTreeMap<String, u64>,
     /// Learner side: transitions that found no learner process on this host (counted).
     pub transitions_dropped_no_learner: u64,
-    /// Network messages refused (wrong length or protocol version).
+    /// Network messages refused (wrong length or protocol version; a transition's attachment
+    /// that is no number; a weights blob that is no whole actor of finite parameters; a state
+    /// or broadcast of no seed family; an acknowledgement that is none).
     pub refused: u64,
     /// Network messages dropped because the gateway's queue was full (the local learner
     /// fell that far behind).
@@ -137,11 +139,26 @@ const NETWORK_QUEUE: usize = 65_536;
 
 impl Counters {
     fn count(&self, map: &Mutex<BTreeMap<String, u64>>, key: &str, start: Instant) {
+        Self::tally(map, key);
+        self.last_traffic_ms.store(start.elapsed().as_millis() as u64, Ordering::Relaxed);
+    }
+
+    /// Counts a message without taking it for traffic (the run's end does not wait for it).
+    fn tally(map: &Mutex<BTreeMap<String, u64>>, key: &str) {
         if let Ok(mut m) = map.lock() {
             *m.entry(key.to_string()).or_default() += 1;
         }
-        self.last_traffic_ms.store(start.elapsed().as_millis() as u64, Ordering::Relaxed);
     }
+}
+
+/// Whether a message from the network of `topic` that was written locally is traffic the
+/// end of the run waits for (the gateway exits once the final state passed and nothing moved
+/// for `idle_exit`). After the final state only what can still matter is: the flock host's
+/// transitions sent again, the learner's weights and its acknowledgements for this host's
+/// followers. States, broadcasts, commands and metrics then go to nobody who flies, and a peer
+/// putting them without end would keep the gateway from ever exiting.
+fn traffic_for_the_end(topic: Topic, after_the_final_state: bool) -> bool {
+    !after_the_final_state || matches!(topic, Topic::Transition | Topic::Weights | Topic::Ack)
 }
 
 impl Side {
@@ -172,14 +189,26 @@ struct Shared {
     c: Counters,
     /// The learner side's order of each flock host's numbered transitions.
     inbox: Mutex<Inbox>,
-    /// The newest weights blob from the network (older ones are worth nothing once it is here).
-    newest_weights: Mutex<Option<Vec<u8>>>,
+    /// The newest weights blob from the network that is a whole actor (older ones are worth
+    /// nothing once it is here), decoded.
+    newest_weights: Mutex<Option<(WeightsHeader, Vec<f32>)>>,
     /// Flock side: transitions until the learner host has them.
     outbox: SharedOutbox,
     /// Flock side: transitions the learner host acknowledged.
     acked: AtomicU64,
     /// Learner side: whether a transition without a number is taken (`--accept-unnumbered`).
     accept_unnumbered: bool,
+    /// Flock side: the follower processes of this host (the senders of the transitions it
+    /// sent); only their records of the learner's acknowledgements are written for them.
+    local_senders: Mutex<HashSet<u64>>,
+    /// Learner side: the run's followers (a transition of any other id is refused).
+    followers: usize,
+    /// Learner side: when each sender's numbered transitions last came or were written (only
+    /// senders heard lately are acknowledged every 200 ms).
+    heard: Mutex<HashMap<u64, Instant>>,
+    /// Learner side: every sender of numbered transitions before the run's final state
+    /// (after it, no other is taken).
+    senders: Mutex<HashSet<u64>>,
     start: Instant,
 }
 
@@ -212,6 +241,10 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
         outbox: (Mutex::new(Outbox::new(reliable::new_sender_id(), o.outbox.max(1))), Condvar::new()),
         acked: AtomicU64::new(0),
         accept_unnumbered: o.accept_unnumbered,
+        local_senders: Mutex::new(HashSet::new()),
+        followers: o.followers,
+        heard: Mutex::new(HashMap::new()),
+        senders: Mutex::new(HashSet::new()),
         start: Instant::now(),
     });
     let mut threads = Threads::new();
@@ -288,8 +321,15 @@ fn subscribe_network(
             .callback(move |sample| {
                 let mut bytes = sample.payload().to_bytes().into_owned();
                 if topic == Topic::Weights {
+                    // Only a blob a follower could fly takes the slot: garbage put after the
+                    // learner's newest blob must not replace it before the writer took it (a
+                    // deterministic follower waits for every version).
+                    let Some(blob) = flyable_weights(&bytes) else {
+                        g.c.refused.fetch_add(1, Ordering::Relaxed);
+                        return;
+                    };
                     if let Ok(mut s) = g.newest_weights.lock() {
-                        *s = Some(bytes);
+                        *s = Some(blob);
                     }
                     bytes = Vec::new(); // a wake-up: the writer takes the slot
                 }
@@ -301,9 +341,33 @@ fn subscribe_network(
                     g.c.refused.fetch_add(1, Ordering::Relaxed);
                     return;
                 };
-                if topic == Topic::Transition && seq.is_none() && !g.accept_unnumbered {
-                    g.c.unnumbered_refused.fetch_add(1, Ordering::Relaxed);
-                    return;
+                if topic == Topic::Transition {
+                    if seq.is_none() && !g.accept_unnumbered {
+                        g.c.unnumbered_refused.fetch_add(1, Ordering::Relaxed);
+                        return;
+                    }
+                    // Refused before the inbox: garbage neither starts a sender of its own
+                    // (each one acknowledged) nor takes room in the learner's buffer.
+                    if transition_of_a_run(&bytes, g.followers).is_none() {
+                        g.c.refused.fetch_add(1, Ordering::Relaxed);
+                        return;
+                    }
+                    if let Some(h) = &seq {
+                        // After the run's final state no flock gateway starts numbering: a
+                        // sender first heard of then is no part of the run (and a stream of
+                        // them would keep the learner from ever finding the run quiet).
+                        if let Ok(mut senders) = g.senders.lock() {
+                            if !g.c.shutdown_seen.load(Ordering::Relaxed) {
+                                senders.insert(h.sender);
+                            } else if !senders.contains(&h.sender) {
+                                g.c.refused.fetch_add(1, Ordering::Relaxed);
+                                return;
+                            }
+                        }
+                        if let Ok(mut heard) = g.heard.lock() {
+                            heard.insert(h.sender, Instant::now());
+                        }
+                    }
                 }
                 let Ok(mut inbox) = g.inbox.lock() else { return };
                 if let Some(h) = &seq
@@ -344,6 +408,60 @@ pub fn transition_number(attachment: Option<&[u8]>) -> Result<Option<SeqHeader>,
             _ => Err(BadAttachment),
         },
     }
+}
+
+/// Whether a tick is of a seed family runs fly (training or test episodes).
+fn known_family(t: &messages::Tick) -> bool {
+    t.family == messages::FAMILY_TRAIN || t.family == messages::FAMILY_TEST
+}
+
+/// A transition from the network, if it is one a follower of a run of `followers` could
+/// have made: decodable (this protocol), an observation's width (6, or 6 + 5 k up to 46),
+/// finite numbers, an action in [-1, 1], a follower id 1..=followers, a seed family runs fly,
+/// and numbers a follower process gives (none, or `seq` below u64::MAX and `floor <= seq`).
+/// Whether its values are within the world's reach is the learner's to say.
+pub fn transition_of_a_run(bytes: &[u8], followers: usize) -> Option<TransitionMsg> {
+    let t = TransitionMsg::decode(bytes).ok()?;
+    let (z, z_next) = (t.observation()?, t.next_observation()?);
+    let observation = z.len() >= 6 && (z.len() - 6).is_multiple_of(5);
+    let finite = z.iter().chain(z_next).all(|v| v.is_finite()) && t.reward.is_finite();
+    let numbers = t.sender == 0 || (t.seq < u64::MAX && t.floor <= t.seq);
+    let ok = observation
+        && finite
+        && (-1.0..=1.0).contains(&t.action)
+        && (1..=followers).contains(&(t.follower as usize))
+        && known_family(&t.tick)
+        && numbers;
+    ok.then_some(t)
+}
+
+/// A state slice from the network, if it is one a run could have sent: decodable, and of a
+/// seed family runs fly (a leader or follower refuses any other, and the shutdown flag of
+/// one must not end a learner's run).
+pub fn states_of_a_run(bytes: &[u8]) -> Option<Vec<messages::UavState>> {
+    wire::decode_states(bytes).ok().filter(|s| s.iter().all(|u| known_family(&u.tick)))
+}
+
+/// The records of the learner's acknowledgements that are for follower processes of this
+/// host (`senders`: those whose transitions it sent). A slice of anyone else's, put after the
+/// learner's, would push the learner's out of the followers' two-slice buffer: they would
+/// send again, and end the run unsure of what the learner took.
+pub fn acks_for(mut acks: Vec<DurableAck>, senders: &HashSet<u64>) -> Vec<DurableAck> {
+    acks.retain(|a| senders.contains(&a.sender));
+    acks
+}
+
+/// A weights blob from the network that is a whole actor, decoded: this protocol, a shape
+/// its layout hash confirms, of an observation's inputs and one output, one finite parameter
+/// per weight and bias of it. Anything else (a follower would refuse it, or fly NaN) is None.
+pub fn flyable_weights(bytes: &[u8]) -> Option<(WeightsHeader, Vec<f32>)> {
+    let (h, params) = wire::decode_weights(bytes).ok()?;
+    let spec = messages::weights::spec_of(&h).ok()?;
+    let (inputs, outputs) = (spec.sizes[0], spec.sizes[spec.sizes.len() - 1]);
+    // An observation of a run is 6 values, or 6 + 5 k (k <= 8) in one plane; the action is one.
+    let observation = (6..=messages::MAX_OBSERVATION).contains(&inputs) && (inputs - 6).is_multiple_of(5);
+    let whole = params.len() == spec.num_params() && params.iter().all(|v| v.is_finite());
+    (observation && outputs == 1 && whole).then_some((h, params))
 }
 
 /// Shared memory -> network: a thread per local topic, each asleep on its event; on the
@@ -396,7 +514,10 @@ fn subscribe_transit_acks(
     session
         .declare_subscriber(keys.of(keys::TRANSIT_ACK))
         .callback(move |s| {
-            let Some(a) = Ack::decode(&s.payload().to_bytes()) else { return };
+            let Some(a) = Ack::decode(&s.payload().to_bytes()) else {
+                g.c.refused.fetch_add(1, Ordering::Relaxed);
+                return;
+            };
             if let Ok(mut o) = g.outbox.0.lock()
                 && a.sender == o.sender()
             {
@@ -425,7 +546,14 @@ fn wait_until_over(
         tick += 1;
         // Every 200 ms what was written; at once (within 50 ms) what is missing.
         if let Some(p) = ack_pub {
-            let acks = g.inbox.lock().map(|mut i| i.acks(tick.is_multiple_of(4))).unwrap_or_default();
+            let mut acks = g.inbox.lock().map(|mut i| i.acks(tick.is_multiple_of(4))).unwrap_or_default();
+            // Only senders heard lately (ACK_SENDERS_HEARD_WITHIN): a peer that made up a
+            // sender per put would otherwise have each one acknowledged 5 times a second for
+            // ever, thousands of puts a second after a minute.
+            if let Ok(mut heard) = g.heard.lock() {
+                heard.retain(|_, at| at.elapsed() < ACK_SENDERS_HEARD_WITHIN);
+                acks.retain(|a| heard.contains_key(&a.sender));
+            }
             for a in acks {
                 p.put(a.encode().to_vec()).wait().map_err(|e| anyhow::anyhow!("put ack: {e}"))?;
             }
@@ -443,6 +571,11 @@ fn wait_until_over(
         }
     }
 }
+
+/// The learner side acknowledges a sender every 200 ms while its transitions came or were
+/// written within this (15 acknowledgements after the last; a sender that still misses an
+/// answer puts its outstanding transitions again, at most 8 s later, and is heard again).
+const ACK_SENDERS_HEARD_WITHIN: Duration = Duration::from_secs(3);
 
 /// Milliseconds since the last traffic. Another thread may store a `last` later than the
 /// `now` read just before it: that is no traffic for 0 ms, not a wrap to 584 million years
@@ -513,6 +646,11 @@ fn fill_outbox(run: &str, g: &Shared, stop: &AtomicBool) -> Result<()> {
         wait(&ev, Duration::from_millis(50))?;
         let mut took = false;
         while let Some(s) = sub.receive().map_err(|e| anyhow::anyhow!("receive transitions: {e}"))? {
+            if s.payload().sender != 0
+                && let Ok(mut senders) = g.local_senders.lock()
+            {
+                senders.insert(s.payload().sender);
+            }
             let bytes = s.payload().encode();
             g.outbox.0.lock().map_err(|_| anyhow::anyhow!("the outbox lock was poisoned"))?.push(bytes);
             took = true;
@@ -645,22 +783,28 @@ impl LocalWriter {
     }
 
     fn run(mut self, rx: Receiver<Incoming>, g: &Shared, stop: &AtomicBool) -> Result<()> {
+        let mut refreshed = Instant::now();
         while !g.done(stop) {
+            // A follower that subscribed since the last blob gets it (history 1) only once the
+            // publisher looks at its connections again: every 50 ms, however busy the queue
+            // (a flood of messages from the network never leaves it idle).
+            if refreshed.elapsed() >= Duration::from_millis(50) {
+                refreshed = Instant::now();
+                if let Some((_, p)) = &self.weights {
+                    refresh(p)?;
+                }
+            }
             let m = match rx.recv_timeout(Duration::from_millis(50)) {
                 Ok(m) => m,
-                Err(RecvTimeoutError::Timeout) => {
-                    // A follower that subscribed since the last blob gets it (history 1) only
-                    // once the publisher looks at its connections again.
-                    if let Some((_, p)) = &self.weights {
-                        refresh(p)?;
-                    }
-                    continue;
-                }
+                Err(RecvTimeoutError::Timeout) => continue,
                 Err(RecvTimeoutError::Disconnected) => break,
             };
             let topic = m.topic;
+            // (Before the write: the final state itself is traffic.)
+            let traffic = traffic_for_the_end(topic, g.c.shutdown_seen.load(Ordering::Relaxed));
             match self.write(m, g)? {
-                Written::Yes => g.count(&g.c.received, topic.name()),
+                Written::Yes if traffic => g.count(&g.c.received, topic.name()),
+                Written::Yes => Counters::tally(&g.c.received, topic.name()),
                 Written::Refused => {
                     g.c.refused.fetch_add(1, Ordering::Relaxed);
                 }
@@ -677,10 +821,9 @@ impl LocalWriter {
         Ok(match m.topic {
             Topic::Weights => {
                 // Taken already by an earlier wake-up: nothing to write.
-                let Some(bytes) = g.newest_weights.lock().ok().and_then(|mut s| s.take()) else {
+                let Some((h, params)) = g.newest_weights.lock().ok().and_then(|mut s| s.take()) else {
                     return Ok(Written::Stale);
                 };
-                let Ok((h, params)) = wire::decode_weights(&bytes) else { return Ok(Written::Refused) };
                 if self.weights.as_ref().is_none_or(|(n, _)| *n != params.len()) {
                     self.weights = Some((params.len(), self.bus.weights_publisher(params.len())?));
                 }
@@ -690,6 +833,12 @@ impl LocalWriter {
             }
             Topic::Ack => {
                 let Ok(acks) = wire::decode_acks(bytes) else { return Ok(Written::Refused) };
+                let Ok(senders) = g.local_senders.lock() else { return Ok(Written::Stale) };
+                let acks = acks_for(acks, &senders);
+                drop(senders);
+                if acks.is_empty() {
+                    return Ok(Written::Stale);
+                }
                 if self.durable.as_ref().is_none_or(|(n, _)| *n < acks.len()) {
                     self.durable = Some((acks.len(), self.bus.ack_publisher(acks.len())?));
                 }
@@ -706,7 +855,7 @@ impl LocalWriter {
             }
             Topic::Transition => self.write_transition(bytes, m.seq.as_ref(), g)?,
             Topic::State => {
-                let Ok(s) = wire::decode_states(bytes) else { return Ok(Written::Refused) };
+                let Some(s) = states_of_a_run(bytes) else { return Ok(Written::Refused) };
                 if s.first().is_some_and(|u| u.tick.flags & flags::SHUTDOWN != 0) {
                     g.c.shutdown_seen.store(true, Ordering::Relaxed);
                 }
@@ -724,6 +873,9 @@ impl LocalWriter {
             }
             Topic::Broadcast => {
                 let Ok(b) = LeaderBroadcast::decode(bytes) else { return Ok(Written::Refused) };
+                if !known_family(&b.tick) {
+                    return Ok(Written::Refused);
+                }
                 if b.tick.flags & flags::SHUTDOWN != 0 {
                     g.c.shutdown_seen.store(true, Ordering::Relaxed);
                 }
@@ -766,6 +918,13 @@ impl LocalWriter {
         {
             i.written(h, delivered == Some(true));
         }
+        // Its acknowledgement is news: the sender is acknowledged for a while from now (it
+        // waits for it, and has nothing to put again to be heard: what it put was taken).
+        if let Some(h) = seq
+            && let Ok(mut heard) = g.heard.lock()
+        {
+            heard.insert(h.sender, Instant::now());
+        }
         Ok(if delivered.is_some() { Written::Yes } else { Written::Refused })
     }
 }
@@ -776,7 +935,8 @@ enum Written {
     Yes,
     /// Malformed: counted as refused.
     Refused,
-    /// An older weights blob already replaced by a newer one.
+    /// An older weights blob already replaced by a newer one; acknowledgements of no
+    /// follower on this host.
     Stale,
 }
 
@@ -909,6 +1069,172 @@ mod tests {
         assert_eq!(transition_number(Some(&last.encode())), Err(BadAttachment));
         let almost = SeqHeader { sender: 7, seq: u64::MAX - 1, floor: 0 };
         assert_eq!(transition_number(Some(&almost.encode())), Ok(Some(almost)));
+    }
+
+    /// What the flock host's gateway takes into the slot its followers' weights come from:
+    /// only a whole actor a follower could fly. Garbage put after the learner's blob must
+    /// not replace it (a deterministic follower waits for every version), nor NaN reach a
+    /// follower (it would fly it).
+    #[test]
+    fn only_a_whole_actor_of_finite_parameters_is_taken_as_weights() {
+        // A blob as PROTOCOL.md writes it: the header (the layout hash of the shape's text)
+        // and `extra` parameters more than the shape has, each `value`.
+        let blob = |sizes: &[u32], hidden: u32, value: f32, extra: isize| {
+            let names = ["relu", "tanh", "identity"];
+            let widths: Vec<String> = sizes.iter().map(|w| w.to_string()).collect();
+            let text = format!("sizes={};hidden={};output=tanh", widths.join(","), names[hidden as usize]);
+            let layout_hash =
+                text.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3));
+            let mut widths = [0; messages::MAX_LAYER_WIDTHS];
+            widths[..sizes.len()].copy_from_slice(sizes);
+            let h = WeightsHeader {
+                protocol: messages::PROTOCOL_VERSION,
+                layers: sizes.len() as u32,
+                version: 7,
+                layout_hash,
+                sigma: 0.1,
+                sizes: widths,
+                hidden,
+                output: 1,
+            };
+            let n: usize = sizes.windows(2).map(|w| (w[1] * (w[0] + 1)) as usize).sum();
+            wire::encode_weights(&h, &vec![value; (n as isize + extra) as usize])
+        };
+        for (sizes, hidden) in [(&[6, 256, 256, 128, 1][..], 0), (&[6, 32, 1], 1), (&[26, 32, 1], 1)] {
+            let (h, params) = flyable_weights(&blob(sizes, hidden, 0.5, 0)).expect("the learner's blob");
+            assert_eq!(
+                (h.version, h.sizes[0], params.len() * 4 + 72),
+                (7, sizes[0], blob(sizes, hidden, 0.5, 0).len())
+            );
+            for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+                assert_eq!(flyable_weights(&blob(sizes, hidden, bad, 0)), None, "{bad}");
+            }
+            assert_eq!(flyable_weights(&blob(sizes, hidden, 0.5, -1)), None, "one parameter short");
+            assert_eq!(flyable_weights(&blob(sizes, hidden, 0.5, 1)), None, "one too many");
+        }
+        let mut other_protocol = blob(&[6, 32, 1], 1, 0.5, 0);
+        other_protocol[0] = 3;
+        assert_eq!(flyable_weights(&other_protocol), None);
+        let mut wrong_hash = blob(&[6, 32, 1], 1, 0.5, 0);
+        wrong_hash[16] ^= 1;
+        assert_eq!(flyable_weights(&wrong_hash), None);
+        // No observation's width (6, or 6 + 5 k up to 46), or not one action.
+        for sizes in [&[7, 32, 1][..], &[51, 32, 1], &[6, 32, 2]] {
+            assert_eq!(flyable_weights(&blob(sizes, 1, 0.5, 0)), None, "{sizes:?}");
+        }
+        assert_eq!(flyable_weights(&[]), None);
+        assert_eq!(flyable_weights(&[0xab; 1000]), None);
+    }
+
+    /// What the learner host's gateway lets through to its learner: transitions a follower of
+    /// the run could have made. Refused before the inbox: garbage starts no sender (each one
+    /// acknowledged) and takes no room in the learner's buffer.
+    #[test]
+    fn only_transitions_a_follower_of_the_run_could_make_are_taken() {
+        let mut good = TransitionMsg {
+            tick: messages::Tick {
+                protocol: messages::PROTOCOL_VERSION,
+                family: messages::FAMILY_TRAIN,
+                ..Default::default()
+            },
+            follower: 2,
+            action: -1.0,
+            reward: -3.0,
+            sender: 9,
+            seq: 4,
+            floor: 2,
+            ..Default::default()
+        };
+        good.set_observations(&[20.0, 5.0, 0.1, 0.0, 0.05, 0.0], &[19.0, 5.0, 0.1, 0.0, 0.05, 0.0]);
+        assert_eq!(transition_of_a_run(&good.encode(), 2), Some(good));
+        let wide = {
+            let mut t = good;
+            t.set_observations(&[0.5; 26], &[0.5; 26]);
+            t
+        };
+        assert_eq!(transition_of_a_run(&wide.encode(), 2), Some(wide), "one plane, 4 neighbour slots");
+        let unnumbered = TransitionMsg { sender: 0, seq: u64::MAX, floor: u64::MAX, ..good };
+        assert_eq!(transition_of_a_run(&unnumbered.encode(), 2), Some(unnumbered));
+        let bad: Vec<(&str, TransitionMsg)> = vec![
+            ("another protocol", TransitionMsg { tick: messages::Tick { protocol: 3, ..good.tick }, ..good }),
+            ("action 2", TransitionMsg { action: 2.0, ..good }),
+            ("action NaN", TransitionMsg { action: f32::NAN, ..good }),
+            ("reward -inf", TransitionMsg { reward: f32::NEG_INFINITY, ..good }),
+            ("follower 0", TransitionMsg { follower: 0, ..good }),
+            ("follower 3 of 2", TransitionMsg { follower: 3, ..good }),
+            ("no family", TransitionMsg { tick: messages::Tick { family: 7, ..good.tick }, ..good }),
+            ("width 0", TransitionMsg { inputs: 0, ..good }),
+            ("width 7", TransitionMsg { inputs: 7, ..good }),
+            ("width 47", TransitionMsg { inputs: 47, ..good }),
+            ("seq u64::MAX", TransitionMsg { seq: u64::MAX, floor: 0, ..good }),
+            ("floor > seq", TransitionMsg { seq: 3, floor: 9, ..good }),
+        ];
+        for (why, t) in bad {
+            assert_eq!(transition_of_a_run(&t.encode(), 2), None, "{why}");
+        }
+        let mut nan = good;
+        nan.z[1] = f32::NAN;
+        assert_eq!(transition_of_a_run(&nan.encode(), 2), None, "NaN in z");
+        let mut inf = good;
+        inf.z_next[0] = f32::INFINITY;
+        assert_eq!(transition_of_a_run(&inf.encode(), 2), None, "inf in z'");
+        assert_eq!(transition_of_a_run(&good.encode()[..447], 2), None);
+        assert_eq!(transition_of_a_run(&[], 2), None);
+    }
+
+    /// After the run's final state a peer putting states, broadcasts, commands or metrics
+    /// without end (written, they are well-formed) no longer keeps a gateway from exiting;
+    /// transitions sent again, weights and acknowledgements still do.
+    #[test]
+    fn after_the_final_state_only_what_can_still_matter_holds_the_end() {
+        for t in Topic::ALL {
+            assert!(traffic_for_the_end(t, false), "{t:?}");
+        }
+        let after: Vec<Topic> = Topic::ALL.into_iter().filter(|&t| traffic_for_the_end(t, true)).collect();
+        assert_eq!(after, [Topic::Transition, Topic::Weights, Topic::Ack]);
+    }
+
+    /// A state of no seed family (with the shutdown flag, it ended a learner's deterministic
+    /// order: it took the run for over and inserted incomplete steps) is refused.
+    #[test]
+    fn a_state_slice_of_no_seed_family_is_refused() {
+        let state = |family| messages::UavState {
+            tick: messages::Tick {
+                protocol: messages::PROTOCOL_VERSION,
+                family,
+                flags: flags::SHUTDOWN,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        for family in [messages::FAMILY_TRAIN, messages::FAMILY_TEST] {
+            let s = vec![state(family), state(family)];
+            assert_eq!(states_of_a_run(&wire::encode_states(&s)), Some(s));
+        }
+        for family in [0, 3, 7, u32::MAX] {
+            assert_eq!(states_of_a_run(&wire::encode_states(&[state(family)])), None, "{family}");
+            let mixed = [state(messages::FAMILY_TRAIN), state(family)];
+            assert_eq!(states_of_a_run(&wire::encode_states(&mixed)), None, "{family}");
+        }
+        assert_eq!(states_of_a_run(&[0; 81]), None);
+    }
+
+    /// Only this host's followers get the learner's acknowledgements: records of anyone
+    /// else's are left out, and a slice of no one's is nothing to write.
+    #[test]
+    fn acknowledgements_are_written_only_for_this_hosts_followers() {
+        let ack = |follower, sender| DurableAck {
+            protocol: messages::PROTOCOL_VERSION,
+            follower,
+            sender,
+            ..Default::default()
+        };
+        let senders: HashSet<u64> = [11, 12].into();
+        let learners = vec![ack(1, 11), ack(2, 12), ack(3, 99)];
+        assert_eq!(acks_for(learners, &senders), vec![ack(1, 11), ack(2, 12)]);
+        let hostile = (0..2000).map(|k| ack(1, u64::MAX - k)).collect();
+        assert_eq!(acks_for(hostile, &senders), vec![]);
+        assert_eq!(acks_for(vec![ack(1, 11)], &HashSet::new()), vec![]);
     }
 
     #[test]
