@@ -195,8 +195,26 @@ impl<'h> TwoHostRun<'h> {
 }
 
 impl Drop for TwoHostRun<'_> {
+    /// The hosts torn down: every process gone, then each host's shared-memory domain (the
+    /// one `..._node.global_mgmt` file iceoryx2 keeps per domain, and what killed processes
+    /// left).
     fn drop(&mut self) {
+        for (_, c) in &mut self.p.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        self.p.0.clear();
+        remove_domains(self.h);
         let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+/// Removes both hosts' shared-memory domains (no process of them may live any more).
+fn remove_domains(h: &Hosts) {
+    for domain in &h.ns {
+        if let Err(e) = messages::bus::Bus::remove_domain(domain) {
+            eprintln!("shared-memory domain {domain} left behind: {e}");
+        }
     }
 }
 
