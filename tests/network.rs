@@ -114,6 +114,9 @@ struct TwoHostRun<'h> {
     run: String,
     dir: PathBuf,
     p: Procs,
+    /// Given to the learner and to each follower besides their usual flags.
+    learner_args: Vec<String>,
+    follower_args: Vec<String>,
 }
 
 /// What each process reported at the end.
@@ -131,7 +134,28 @@ impl<'h> TwoHostRun<'h> {
         let dir = std::env::temp_dir().join(format!("flock-{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
-        TwoHostRun { h, run: format!("{name}{}", std::process::id()), dir, p: Procs(Vec::new()) }
+        TwoHostRun {
+            h,
+            run: format!("{name}{}", std::process::id()),
+            dir,
+            p: Procs(Vec::new()),
+            learner_args: Vec::new(),
+            follower_args: Vec::new(),
+        }
+    }
+
+    /// `flock train --deterministic` by hand: the learner holds each step until both
+    /// followers' transitions are in, the followers wait for the weights of every step; the
+    /// policy is then the in-process trainer's of the same method and seed, bit for bit.
+    fn deterministic(mut self, method: &str, seed: u64) -> TwoHostRun<'h> {
+        self.learner_args = strings(&["--deterministic", "--method", method, "--seed", &seed.to_string()]);
+        self.follower_args = strings(&["--deterministic"]);
+        self
+    }
+
+    /// The policy file the learner wrote.
+    fn policy(&self) -> Vec<u8> {
+        std::fs::read(self.dir.join("policy.safetensors")).expect("the learner wrote its policy")
     }
 
     /// Gateway A (learner side, with `gateway_args`) and the learner.
@@ -149,7 +173,8 @@ impl<'h> TwoHostRun<'h> {
             h.cmd(0, &support::flock())
                 .arg("learner")
                 .args(["--run-id", &run, "--followers", "2", "--timeout-ms", "60000", "--policy-out"])
-                .arg(self.dir.join("policy.safetensors")),
+                .arg(self.dir.join("policy.safetensors"))
+                .args(&self.learner_args),
         );
     }
 
@@ -176,7 +201,10 @@ impl<'h> TwoHostRun<'h> {
         for k in ["1", "2"] {
             self.p.start(
                 &format!("follower {k}"),
-                h.cmd(1, &support::flock()).arg("follower").args(["--run-id", &run, "--id", k, "--train"]),
+                h.cmd(1, &support::flock())
+                    .arg("follower")
+                    .args(["--run-id", &run, "--id", k, "--train"])
+                    .args(&self.follower_args),
             );
         }
     }
@@ -799,4 +827,249 @@ fn gateway_certs_are_taken_by_tls_a_rogue_ca_is_not_and_unnumbered_transitions_n
     assert!(taken(&r) > 0, "{r}");
     assert_eq!(r["transitions_dropped_no_learner"].as_u64().unwrap(), taken(&r), "{r}");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The hostile peer of tests/python/zenoh_hostile.py, started in host `k`'s namespace
+/// against `endpoints` once its session is open (and, where it is let in, both gateways'
+/// subscribers showed); stopped by its PID.
+struct Hostile(Option<Child>);
+
+impl Hostile {
+    fn start(h: &Hosts, k: usize, endpoints: &[String], run: &str, flags: &[String]) -> Hostile {
+        let script = support::tests_dir().join("python/zenoh_hostile.py");
+        let mut child = h
+            .cmd(k, Path::new("python3"))
+            .arg(&script)
+            .args([&endpoints.join(","), run, "0"])
+            .args(flags)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut err = BufReader::new(child.stderr.take().unwrap());
+        let mut line = String::new();
+        err.read_line(&mut line).unwrap();
+        // What it says later (Zenoh's warnings) must not fill the pipe and stop it.
+        std::thread::spawn(move || std::io::copy(&mut err, &mut std::io::sink()));
+        assert_eq!(line.trim(), "ready", "the hostile peer: {line}");
+        Hostile(Some(child))
+    }
+
+    /// SIGTERM to it (by its PID): what it put, per key and per kind.
+    fn stop(mut self) -> serde_json::Value {
+        let child = self.0.take().unwrap();
+        assert!(Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap().success());
+        let out = child.wait_with_output().unwrap();
+        assert!(out.status.success(), "the hostile peer: {}", out.status);
+        json(&out)
+    }
+}
+
+impl Drop for Hostile {
+    fn drop(&mut self) {
+        if let Some(c) = &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// The hostile-peer test's two hosts, or None (skipped outside CI, failed under CI=true)
+/// where namespaces cannot be made or Python has no `eclipse-zenoh`.
+fn hostile_hosts(tag: &str) -> Option<Hosts> {
+    if !python_zenoh() {
+        support::skip_or_fail_in_ci("python3 with eclipse-zenoh==1.10.2 (pip install eclipse-zenoh==1.10.2)");
+        return None;
+    }
+    match Hosts::create(tag) {
+        Ok(h) => Some(h),
+        Err(NetnsError::Unavailable) => {
+            support::skip_or_fail_in_ci("network namespaces (root and iproute2: `ip netns add`)");
+            None
+        }
+        Err(e) => panic!("{e}"),
+    }
+}
+
+/// The deterministic run of the hostile-peer tests: DDPG, seed 3, 2 followers, 20 world
+/// episodes (40 follower-episodes of 30 steps).
+const HOSTILE_METHOD: &str = "ddpg";
+const HOSTILE_SEED: u64 = 3;
+const HOSTILE_WORLD_EPISODES: u64 = 20;
+
+/// The policy of the same training in one process (`flock train --in-process`), which the
+/// deterministic processes reproduce bit for bit: what the runs beside a hostile peer must
+/// still train.
+fn in_process_policy(dir: &Path) -> Vec<u8> {
+    let out = Command::new(support::flock())
+        .args(["train", "--in-process", "--method", HOSTILE_METHOD, "--followers", "2"])
+        .args(["--episodes", &(2 * HOSTILE_WORLD_EPISODES).to_string(), "--seed", &HOSTILE_SEED.to_string()])
+        .arg("--out")
+        .arg(dir)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "flock train --in-process: {}", String::from_utf8_lossy(&out.stderr));
+    std::fs::read(dir.join("policy.safetensors")).unwrap()
+}
+
+/// A deterministic run across the hosts with a hostile peer putting on every key of the run
+/// for all of it (it starts once both gateways are up, before the leader and followers, and
+/// stops after the last process exited). `learner_gw`, `flock_gw`: the gateways' flags;
+/// `hostile`: the peer's endpoints and flags.
+fn deterministic_run_beside_a_hostile_peer(
+    r: &mut TwoHostRun,
+    learner_gw: &[String],
+    flock_gw: &[String],
+    hostile: (&[String], &[String]),
+) -> (Reports, serde_json::Value) {
+    let episodes = HOSTILE_WORLD_EPISODES.to_string();
+    let seed = HOSTILE_SEED.to_string();
+    r.learner_host(learner_gw);
+    r.flock_host(&["--episodes", &episodes, "--seed", &seed, "--command-timeout-ms", "30000"], flock_gw);
+    let peer = Hostile::start(r.h, 1, hostile.0, &r.run, hostile.1);
+    r.flock_agents();
+    let reports = r.finish();
+    (reports, peer.stop())
+}
+
+fn n(v: &serde_json::Value) -> u64 {
+    v.as_u64().unwrap_or_else(|| panic!("not a count: {v}"))
+}
+
+/// The transitions a learner refused, every reason.
+fn learner_rejected(learner: &serde_json::Value) -> u64 {
+    ["protocol", "values", "follower", "family", "implausible"]
+        .iter()
+        .map(|w| n(&learner[format!("rejected_{w}")]))
+        .sum()
+}
+
+/// Issue 27, item 3 (a): over mutual TLS with access control (`--allow`), a hostile peer
+/// with a certificate of the run's own authority but a name nobody allowed puts garbage,
+/// other protocols, huge numbers, absurd values and well-formed impersonations (a final
+/// state, plausible transitions, weights, commands for the run's steps) on every key,
+/// thousands of times a second, for the whole deterministic run: the run trains the policy
+/// of the same run without it, bit for bit.
+#[test]
+fn a_hostile_peer_changes_no_bit_of_a_deterministic_run_over_mutual_tls_with_access_control() {
+    let _serial = one_at_a_time();
+    let Some(h) = hostile_hosts("h") else { return };
+    let started = Instant::now();
+    let (a, b) = (&h.addr[0], &h.addr[1]);
+    let mut r = TwoHostRun::new(&h, "hostiletls").deterministic(HOSTILE_METHOD, HOSTILE_SEED);
+    let expected = in_process_policy(&r.dir.join("in-process"));
+    let certs = Certs::make(&r.dir.join("certs"));
+    let (at_a, at_b) = (format!("tls/{a}:7447"), format!("tls/{b}:7448"));
+    let learner_gw = [strings(&["--listen", &at_a, "--allow", "flock-host"]), certs.flags("learner-host")].concat();
+    let flock_gw =
+        [strings(&["--connect", &at_a, "--listen", &at_b, "--allow", "learner-host"]), certs.flags("flock-host")]
+            .concat();
+    let c = |f: &str| certs.dir.join(f).display().to_string();
+    let peer = strings(&[
+        "--tls",
+        &c("ca.pem"),
+        &c("stranger.pem"),
+        &c("stranger.key"),
+        "--impersonate",
+        "--read",
+        "--wait-matching",
+        "3",
+    ]);
+    let (reports, put) =
+        deterministic_run_beside_a_hostile_peer(&mut r, &learner_gw, &flock_gw, (&[at_a, at_b], &peer));
+    let Reports { sim, f1, f2, learner, ga, gb } = reports;
+    eprintln!("hostile peer over TLS ({:?}): {put}\n{ga}\n{gb}\n{learner}", started.elapsed());
+    // It did put, for the whole run (access control hid the gateways' subscribers from it,
+    // and the run's data) ...
+    assert!(n(&put["puts"]) > 10_000 && n(&put["errors"]) == 0, "{put}");
+    assert!(put["per_key"].as_object().unwrap().len() == 8, "every key: {put}");
+    assert_eq!(put["matched"], serde_json::json!({"learner/transition": false, "learner/weights": false}), "{put}");
+    assert_eq!(put["heard"], serde_json::json!({}), "it read nothing of the run: {put}");
+    // ... and the run went as without it: every step flown, every transition once, the
+    // in-process policy to the bit.
+    assert_eq!(sim["steps"], HOSTILE_WORLD_EPISODES * 30, "{sim}");
+    assert_eq!(n(&sim["rejected_protocol"]), 0, "{sim}");
+    let sent = n(&f1["transitions_sent"]) + n(&f2["transitions_sent"]);
+    assert_eq!(sent, 2 * HOSTILE_WORLD_EPISODES * 30, "{f1} {f2}");
+    assert_eq!(learner["transitions"], sent, "{learner}");
+    assert_eq!(learner["world_episodes"], HOSTILE_WORLD_EPISODES, "{learner}");
+    assert_eq!(learner_rejected(&learner), 0, "{learner}");
+    assert_eq!((n(&ga["refused"]), n(&ga["transitions_unnumbered_refused"])), (0, 0), "{ga}");
+    assert_eq!(n(&gb["refused"]), 0, "{gb}");
+    assert!(r.policy() == expected, "the policy differs from the in-process one: something hostile got in");
+}
+
+/// Issue 27, item 3 (b): plain TCP between the hosts (`--insecure`), the learner host without
+/// `--accept-unnumbered`, the same hostile peer on both gateways with everything of its that
+/// a reader must refuse (garbage, other protocols, huge numbers, absurd values, the flood; not
+/// the well-formed impersonations, which only TLS keeps out): the run completes, every process
+/// exits 0, the reports count what was refused where it was refused, and the learner took
+/// exactly the followers' transitions. It even trains the in-process policy to the bit:
+/// nothing hostile was trained on, and nothing hostile was flown.
+#[test]
+fn a_hostile_peer_on_plain_tcp_stops_nothing_and_trains_nothing_and_what_it_put_is_counted_as_refused() {
+    let _serial = one_at_a_time();
+    let Some(h) = hostile_hosts("i") else { return };
+    let started = Instant::now();
+    let (a, b) = (&h.addr[0], &h.addr[1]);
+    let mut r = TwoHostRun::new(&h, "hostiletcp").deterministic(HOSTILE_METHOD, HOSTILE_SEED);
+    let expected = in_process_policy(&r.dir.join("in-process"));
+    let (at_a, at_b) = (format!("tcp/{a}:7447"), format!("tcp/{b}:7448"));
+    let learner_gw = strings(&["--listen", &at_a, "--insecure"]);
+    let flock_gw = strings(&["--connect", &at_a, "--listen", &at_b, "--insecure"]);
+    let (reports, put) = deterministic_run_beside_a_hostile_peer(&mut r, &learner_gw, &flock_gw, (&[at_a, at_b], &[]));
+    let Reports { sim, f1, f2, learner, ga, gb } = reports;
+    eprintln!(
+        "hostile peer on plain TCP ({:?}): {put}\nsimulator {sim}\nfollowers {f1} {f2}\nlearner {learner}\ngateway A {ga}\ngateway B {gb}",
+        started.elapsed()
+    );
+    // It was let in by both gateways and put on every key for the whole run.
+    assert!(n(&put["puts"]) > 10_000 && n(&put["errors"]) == 0, "{put}");
+    assert!(put["per_key"].as_object().unwrap().len() == 8, "every key: {put}");
+    assert_eq!(put["matched"], serde_json::json!({"learner/transition": true, "learner/weights": true}), "{put}");
+    // The run completed (every process exited 0: `finish` demands it), every command in
+    // time, every step's weights flown (one version per step).
+    assert_eq!(sim["steps"], HOSTILE_WORLD_EPISODES * 30, "{sim}");
+    assert_eq!(sim["missed"], serde_json::json!([0, 0, 0]), "{sim}");
+    assert_eq!(learner["world_episodes"], HOSTILE_WORLD_EPISODES, "{learner}");
+    assert_eq!(learner["weights_version"], HOSTILE_WORLD_EPISODES * 30, "{learner}");
+    for f in [&f1, &f2] {
+        assert_eq!(f["weights_version"], HOSTILE_WORLD_EPISODES * 30 - 1, "{f}");
+    }
+    // Nothing hostile was trained on: the learner took exactly the followers' transitions.
+    let (s1, s2) = (n(&f1["transitions_sent"]), n(&f2["transitions_sent"]));
+    assert_eq!((s1, s2), (HOSTILE_WORLD_EPISODES * 30, HOSTILE_WORLD_EPISODES * 30), "{f1} {f2}");
+    assert_eq!(learner["transitions"], s1 + s2, "{learner}");
+    assert_eq!(learner["per_follower"], serde_json::json!([0, s1, s2]), "{learner}");
+    for f in [&f1, &f2] {
+        assert_eq!(n(&f["transitions_untaken"]), 0, "the learner's acknowledgements reached it: {f}");
+    }
+    // What was refused, where: the learner host's gateway (garbage, other protocols, bad
+    // attachments, huge numbers, states of more UAVs than the run's or of no seed family,
+    // transitions no follower makes: NaN, infinite, an action out of range, no follower of
+    // the run; transitions without a number; resends of numbers taken or after a gap) ...
+    assert!(n(&ga["refused"]) > 0, "{ga}");
+    assert!(n(&ga["transitions_unnumbered_refused"]) > 0, "{ga}");
+    assert!(n(&ga["transitions_out_of_order"]) > 0 && n(&ga["transitions_duplicate"]) > 0, "{ga}");
+    // ... the learner (what only it can judge: another observation width than its own, a
+    // test episode's, finite values beyond the world's reach) ...
+    for w in ["values", "family", "implausible"] {
+        assert!(n(&learner[format!("rejected_{w}")]) > 0, "rejected_{w}: {learner}");
+    }
+    // ... and the flock host's gateway (garbage, other protocols, weights that are no whole
+    // actor of finite parameters, acknowledgements that are none). What reaches the
+    // simulator, the leader and the followers from the network is then what a run sends
+    // (their own rejected_* counts stay 0).
+    assert!(n(&gb["refused"]) > 0, "{gb}");
+    for p in [&sim, &f1, &f2] {
+        assert_eq!(n(&p["rejected_protocol"]), 0, "{p}");
+    }
+    assert_eq!((n(&f1["rejected_malformed"]), n(&f2["rejected_malformed"])), (0, 0), "{f1} {f2}");
+    assert!(r.policy() == expected, "the policy differs from the in-process one: something hostile got in");
+    // Both hosts' shared-memory domains go with them.
+    let domains = h.ns.clone();
+    drop(r);
+    for d in &domains {
+        assert_eq!(messages::bus::Bus::domain_files(d).unwrap(), Vec::<PathBuf>::new(), "domain {d} left behind");
+    }
 }
