@@ -132,6 +132,12 @@ struct SenderRecord {
     #[serde(flatten)]
     count: SenderCount,
     expected: u64,
+    /// When it last sent a transition the learner accepted (the intake's running count;
+    /// 0: never). A follower id's acknowledgement goes to its sender that did so last, so
+    /// that refused transitions under a made-up sender number cannot take over a
+    /// follower's acknowledgements.
+    #[serde(default)]
+    last_accepted: u64,
 }
 
 impl Rejected {
@@ -160,6 +166,8 @@ pub struct Intake {
     inbox: Inbox,
     /// What a transition of the run's world can hold.
     bounds: TransitionBounds,
+    /// Numbered transitions accepted by this process so far ([`Intake::note_accepted`]).
+    accepted_count: u64,
 }
 
 impl Intake {
@@ -180,6 +188,7 @@ impl Intake {
         let bounds = TransitionBounds::new(core.sim(), followers);
         Intake {
             bounds,
+            accepted_count: record.senders.iter().map(|s| s.last_accepted).max().unwrap_or(0),
             core,
             record,
             checkpoints: 0,
@@ -303,7 +312,7 @@ impl Intake {
             Some(i) => &mut r.senders[i].count,
             None => {
                 let count = SenderCount { follower: t.follower, sender: h.sender, ..Default::default() };
-                r.senders.push(SenderRecord { count, expected: 0 });
+                r.senders.push(SenderRecord { count, expected: 0, last_accepted: 0 });
                 &mut r.senders.last_mut().expect("just pushed").count
             }
         };
@@ -320,16 +329,28 @@ impl Intake {
         v
     }
 
-    /// Every follower's acknowledgement now: for each follower id, its newest process's.
+    /// A checked transition was accepted (it passed [`Intake::check`]): its sender is now
+    /// the one its follower id's acknowledgement goes to.
+    pub fn note_accepted(&mut self, t: &TransitionMsg) {
+        let Some(h) = t.seq_header() else { return };
+        self.accepted_count += 1;
+        if let Some(s) = self.record.senders.iter_mut().find(|s| s.count.sender == h.sender) {
+            s.last_accepted = self.accepted_count;
+        }
+    }
+
+    /// Every follower's acknowledgement now: for each follower id, the process whose
+    /// transition was accepted last (before any was: its newest process's).
     pub fn acks(&mut self) -> Vec<DurableAck> {
         let followers = self.core.run().followers;
-        let mut newest: Vec<Option<u64>> = vec![None; followers];
+        let mut newest: Vec<Option<(u64, u64)>> = vec![None; followers];
         for s in &self.record.senders {
             let f = s.count.follower as usize;
-            if (1..=followers).contains(&f) {
-                newest[f - 1] = Some(s.count.sender);
+            if (1..=followers).contains(&f) && newest[f - 1].is_none_or(|(last, _)| s.last_accepted >= last) {
+                newest[f - 1] = Some((s.last_accepted, s.count.sender));
             }
         }
+        let newest: Vec<Option<u64>> = newest.into_iter().map(|n| n.map(|(_, sender)| sender)).collect();
         let mut out = Vec::new();
         for (k, sender) in newest.into_iter().enumerate() {
             if let Some(a) = sender.and_then(|s| self.inbox.ack_of(s)) {
@@ -499,7 +520,7 @@ fn legacy_record(ck: &Checkpoint) -> Result<IntakeRecord, CheckpointError> {
         }
         for g in v.chunks_exact(5) {
             let count = SenderCount { sender: g[0], follower: g[1] as u32, taken: g[2], numbered: g[3] };
-            r.senders.push(SenderRecord { count, expected: g[4] });
+            r.senders.push(SenderRecord { count, expected: g[4], last_accepted: 0 });
         }
         if let [d, o] = *ck.u64("learner.order")? {
             (r.duplicates, r.out_of_order) = (d, o);
@@ -569,6 +590,27 @@ mod tests {
         };
         t.set_observations(&[50.0, 0.1, 0.2, 0.0, 0.0, 0.0], &[51.0, 0.1, 0.2, 0.0, 0.0, 0.0]);
         t
+    }
+
+    /// A refused transition under a made-up sender number and follower 1's id does not take
+    /// over follower 1's acknowledgement (it used to: the newest sender of an id got it).
+    #[test]
+    fn a_refused_sender_does_not_take_over_a_followers_acknowledgements() {
+        let mut i = intake(1);
+        let s = i.schedule();
+        let mut real = msg(1, 0, 0);
+        (real.sender, real.seq, real.floor) = (77, 0, 0);
+        assert_eq!(i.offer(&real), Verdict::Take);
+        assert_eq!(i.check(&real), Ok(()));
+        i.note_accepted(&real);
+        i.ingest(&real, &s);
+        let mut rogue = msg(1, 0, 1);
+        (rogue.sender, rogue.seq, rogue.floor, rogue.z[0]) = (666, 0, 0, 1e30);
+        assert_eq!(i.offer(&rogue), Verdict::Take);
+        assert_eq!(i.check(&rogue), Err(Refusal::Implausible));
+        let acks = i.acks();
+        assert_eq!(acks.len(), 1);
+        assert_eq!(acks[0].sender, 77, "the follower's own process keeps its acknowledgement");
     }
 
     #[test]

@@ -266,7 +266,12 @@ impl<'a> LearnerLoop<'a> {
             self.ingest_complete_steps()?;
             self.check_held_steps()?;
             while let Some(s) = self.states.receive().map_err(rx("receive states"))? {
-                if s.payload().first().is_some_and(|u| u.tick.flags & flags::SHUTDOWN != 0) {
+                // The run's final state: this protocol, a training episode (anything else is
+                // not this run's simulator speaking).
+                let of_run = |u: &UavStateMsg| {
+                    messages::check_protocol(&u.tick).is_ok() && u.tick.family == messages::FAMILY_TRAIN
+                };
+                if s.payload().first().is_some_and(|u| of_run(u) && u.tick.flags & flags::SHUTDOWN != 0) {
                     self.shutdown = true;
                 }
             }
@@ -296,24 +301,33 @@ impl<'a> LearnerLoop<'a> {
         while let Some(sample) = self.transitions.receive().map_err(rx("receive transitions"))? {
             let t = *sample.payload();
             got_any = true;
-            self.last_heard = Instant::now();
+            let now = Instant::now();
             // Here, not outside the loop: a busy learner may not empty its queue for a while.
-            if self.last_heard.duration_since(self.last_progress) >= PROGRESS_EVERY {
-                self.last_progress = self.last_heard;
+            if now.duration_since(self.last_progress) >= PROGRESS_EVERY {
+                self.last_progress = now;
                 progress_line(&self.intake);
             }
+            // A run is alive while its followers send what the learner can use: a stream of
+            // refused transitions (a hostile peer's) neither keeps it waiting after the end
+            // nor hides followers that went silent.
+            let usable = self.intake.check(&t);
             match self.intake.offer(&t) {
                 Verdict::Take => {}
-                Verdict::Duplicate => continue,
-                Verdict::Gap => {
-                    self.ack_due = true;
+                v => {
+                    if usable.is_ok() {
+                        self.last_heard = now;
+                    }
+                    // A gap: the next acknowledgement asks for what is missing.
+                    self.ack_due |= v == Verdict::Gap;
                     continue;
                 }
             }
-            if let Err(why) = self.intake.check(&t) {
+            if let Err(why) = usable {
                 self.intake.refuse(why);
                 continue;
             }
+            self.last_heard = now;
+            self.intake.note_accepted(&t);
             if self.o.deterministic {
                 if self.held.is_empty() {
                     self.held_since = Instant::now();
