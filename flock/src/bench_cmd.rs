@@ -31,7 +31,7 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::subscriber::Subscriber;
 use messages::bus::{Bus, Ipc, Topic, deliver, publish_weights, refresh, wait};
 use messages::cli::ToArgs;
-use messages::{FAMILY_TRAIN, PROTOCOL_VERSION, Tick, TransitionMsg, WeightsHeader};
+use messages::{FAMILY_TRAIN, PROTOCOL_VERSION, Tick, TransitionMsg};
 use nn::{Activation, MlpSpec};
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicU16, Ordering};
@@ -397,14 +397,16 @@ fn push_figure(n: u32, count: u64, gap_us: u64, t: &Topology) -> Result<Pushed> 
     let stage = Stage::start(n, "push", count, gap_us, t)?;
     let sub = stage.learner.transition_subscriber()?;
     let ev = stage.learner.listener(Topic::Transition)?;
-    let weights = stage.learner.weights_publisher(1)?;
+    // The go signal is a weights blob (version 1): the smallest actor a run could fly (6
+    // inputs, one output), since gateways forward only blobs a follower could fly. Push peers
+    // read it raw.
+    let go_actor = MlpSpec { sizes: vec![6, 1], hidden: nn::Activation::Tanh, output: nn::Activation::Tanh };
+    let weights = stage.learner.weights_publisher(go_actor.num_params())?;
     let weights_ev = stage.learner.notifier(Topic::Weights)?;
-    // The go signal is a weights blob (version 1).
     stage.wait_ready(&sub, &ev)?;
     refresh(&weights)?;
-    // (No actor: push peers read it raw.)
-    let go = WeightsHeader { protocol: PROTOCOL_VERSION, version: 1, ..Default::default() };
-    publish_weights(&weights, &weights_ev, go, &[0.0])?;
+    let go = messages::weights::header(&go_actor, 1, 0.0);
+    publish_weights(&weights, &weights_ev, go, &vec![0.0; go_actor.num_params()])?;
     let want = n as u64 * count;
     let mut lat = Vec::with_capacity(want as usize);
     let mut last = Instant::now();
@@ -479,7 +481,7 @@ fn peer(p: PeerArgs) -> Result<()> {
     let transitions = bus.transition_publisher()?;
     let transition_ev = bus.notifier(Topic::Transition)?;
     let weights_ev = bus.listener(Topic::Weights)?;
-    // Push peers take the one-value go blob raw; weights peers hold blobs as a follower does.
+    // Push peers take the go blob raw; weights peers hold blobs as a follower does.
     let (raw, mut live) = match p.role {
         Role::Push => (Some(bus.weights_subscriber()?), None),
         Role::Weights => (None, Some(follower_process::weights::LiveWeights::subscribe(&bus, p.id)?)),
@@ -497,7 +499,7 @@ fn peer(p: PeerArgs) -> Result<()> {
         deliver(&transitions, &transition_ev, marked(p.id, READY, 0, 0, 0), &mut patient)?;
         wait(&weights_ev, Duration::from_millis(20))?;
         taken = match (&raw, &mut live) {
-            // The push figure's go blob has one value: no actor to run it.
+            // The push figure's go blob: only its version matters.
             (Some(raw), _) => {
                 raw.receive().map_err(|e| anyhow::anyhow!("receive: {e}"))?.map_or(0, |s| s.user_header().version)
             }
