@@ -77,10 +77,8 @@ pub fn interrupted() -> anyhow::Error {
 /// The exit status of a run stopped by the signal that came: 128 + its number (130 when
 /// none came).
 pub fn exit_code() -> i32 {
-    match LAST.load(Ordering::SeqCst) {
-        s @ 1..=127 => 128 + s,
-        _ => 128 + SIGINT,
-    }
+    let last = LAST.load(Ordering::SeqCst);
+    i32::from(messages::signals::exit_status((last != 0).then_some(last)))
 }
 
 /// The training is written: from now on a signal stops at once (and one that came while

@@ -23,8 +23,9 @@ pub const EXIT_SIGINT: u8 = 130;
 /// Exit status for a stop by SIGTERM (128 + 15).
 pub const EXIT_SIGTERM: u8 = 143;
 
-/// Sets `stop` on SIGINT or SIGTERM (and remembers which came last). Returns `stop`.
-pub fn stop_on_signals(stop: Arc<AtomicBool>) -> std::io::Result<Arc<AtomicBool>> {
+/// A fresh stop flag, set by SIGINT or SIGTERM (the one that came last is remembered).
+pub fn install() -> std::io::Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
     let received = RECEIVED.get_or_init(|| Arc::new(AtomicUsize::new(0)));
     for sig in [SIGINT, SIGTERM] {
         signal_hook::flag::register(sig, stop.clone())?;
@@ -33,20 +34,20 @@ pub fn stop_on_signals(stop: Arc<AtomicBool>) -> std::io::Result<Arc<AtomicBool>
     Ok(stop)
 }
 
-/// A fresh stop flag set by SIGINT or SIGTERM ([`stop_on_signals`]).
-pub fn install() -> std::io::Result<Arc<AtomicBool>> {
-    stop_on_signals(Arc::new(AtomicBool::new(false)))
-}
-
 /// The signal that came (SIGINT = 2, SIGTERM = 15), if one did.
 pub fn received() -> Option<i32> {
     RECEIVED.get().map(|r| r.load(Ordering::SeqCst) as i32).filter(|&s| s != 0)
 }
 
-/// The exit status of a process stopped by the signal that came: 128 + its number (130
-/// when none did, as for a stop asked in-process).
+/// The exit status of a process stopped by the signal that came: [`exit_status`] of it.
 pub fn exit_code() -> u8 {
-    match received() {
+    exit_status(received())
+}
+
+/// 128 + the signal's number, as a shell reports a process it ended (130 when there is
+/// none, as for a stop asked in-process).
+pub fn exit_status(signal: Option<i32>) -> u8 {
+    match signal {
         Some(s) if (1..=127).contains(&s) => 128 + s as u8,
         _ => EXIT_SIGINT,
     }
