@@ -304,7 +304,11 @@ fn a_live_client_decodes_every_channel_and_finds_every_uavs_state_of_every_step(
     }
     let live = &watched["live"];
     assert_eq!(live["connections"], 1, "{watched}");
-    assert!(live["messages_to_clients"].as_u64().unwrap() >= 12 * 120, "{watched}");
+    // One client subscribed to every channel before the first step, and it found every
+    // message: the summary counts each, none dropped.
+    let to_clients = live["messages_to_clients"].as_u64().unwrap();
+    assert!(to_clients >= 12 * 120, "{watched}");
+    assert_eq!((live["sent"].as_u64(), live["dropped"].as_u64()), (Some(to_clients), Some(0)), "{watched}");
     // The live view changes nothing of what is flown.
     let plain = fly_json(&dir, "plain", &[]);
     for k in ["episode_means", "g_ave", "missed", "steps"] {
@@ -314,8 +318,9 @@ fn a_live_client_decodes_every_channel_and_finds_every_uavs_state_of_every_step(
 }
 
 /// Twenty clients at once, one of them sending garbage first (text that is not JSON, an
-/// unknown op and opcode, a subscription to no channel): every one finds every UAV's state
-/// of every step, and the flight is the one flown without them.
+/// unknown op and opcode, subscriptions to no channel): every one finds every UAV's state
+/// of every step, the summary counts each piece of garbage as the client sent it, and the
+/// flight is the one flown without them.
 #[test]
 fn twenty_live_clients_at_once_each_find_every_step_and_garbage_changes_nothing() {
     let dir = fresh_dir("live-twenty");
@@ -335,6 +340,7 @@ fn twenty_live_clients_at_once_each_find_every_step_and_garbage_changes_nothing(
     let live = ["--live", &addr, "--live-wait", "20", "--live-clients", "20", "--realtime", "20"];
     let watched = fly_json(&dir, "twenty", &live);
     let every_step: Vec<serde_json::Value> = (0..120).map(|k| serde_json::json!([0, k])).collect();
+    let mut garbage_sent = serde_json::Value::Null;
     for (k, c) in clients.into_iter().enumerate() {
         let seen = c.wait_with_output().unwrap();
         assert!(seen.status.success(), "client {k}: {}", String::from_utf8_lossy(&seen.stderr));
@@ -343,8 +349,21 @@ fn twenty_live_clients_at_once_each_find_every_step_and_garbage_changes_nothing(
         for uav in ["0", "1", "2"] {
             assert_eq!(r["states"][uav], serde_json::json!(every_step), "client {k}, UAV {uav}");
         }
+        if k == 0 {
+            garbage_sent = r["garbage_sent"].clone();
+        }
     }
-    assert_eq!(watched["live"]["connections"], 20, "{watched}");
+    let live = &watched["live"];
+    assert_eq!(live["connections"], 20, "{watched}");
+    // Each piece of garbage counted by its kind, exactly as the client sent it.
+    for kind in ["not_json", "unknown_op", "unknown_binary_opcode"] {
+        assert!(garbage_sent[kind].as_u64().unwrap() > 0, "{garbage_sent}");
+        assert_eq!(live["garbage"][kind], garbage_sent[kind], "{kind}: {watched}");
+    }
+    assert_eq!(live["garbage"]["malformed"], 0, "{watched}");
+    assert_eq!(live["unknown_channel_subscriptions"], garbage_sent["unknown_channel_subscriptions"], "{watched}");
+    let to_clients = live["messages_to_clients"].as_u64().unwrap();
+    assert_eq!(live["sent"].as_u64().unwrap() + live["dropped"].as_u64().unwrap(), to_clients, "{watched}");
     let plain = fly_json(&dir, "plain", &[]);
     for k in ["episode_means", "g_ave", "missed", "steps"] {
         assert_eq!(watched[k], plain[k], "{k}");
@@ -394,7 +413,8 @@ fn a_live_client_watches_a_training_over_processes_and_in_process() {
 }
 
 /// A client that subscribes and then reads nothing does not hold the flight up: it ends,
-/// recorded in full.
+/// recorded in full, the same flight as without the live view; what the client could not
+/// take (a flight long enough to overflow its queue many times) is counted as dropped.
 #[test]
 fn a_stalled_live_client_does_not_hold_the_flight() {
     let dir = fresh_dir("live-stall");
@@ -406,15 +426,28 @@ fn a_stalled_live_client_does_not_hold_the_flight() {
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    let r = fly_json(&dir, "stall", &["--live", &addr, "--live-wait", "20", "--episodes", "3"]);
+    let episodes = "20";
+    let r = fly_json(&dir, "stall", &["--live", &addr, "--live-wait", "20", "--episodes", episodes]);
     let _ = client.kill();
     let _ = client.wait();
-    assert_eq!(r["steps"], 360, "{r}");
+    assert_eq!(r["steps"], 2400, "{r}");
     assert_eq!(r["missed"], serde_json::json!([0, 0, 0]), "{r}");
-    assert_eq!(r["live"]["connections"], 1, "{r}");
+    let live = &r["live"];
+    assert_eq!(live["connections"], 1, "{r}");
+    // 11 messages a step for 2400 steps: far more than the client's socket buffers and its
+    // queue of 4096 hold. One client: it lost them all.
+    let (to_clients, dropped) = (live["messages_to_clients"].as_u64().unwrap(), live["dropped"].as_u64().unwrap());
+    assert!(to_clients >= 11 * 2400 && dropped > 0, "{r}");
+    assert_eq!(live["dropped_max_client"].as_u64(), Some(dropped), "{r}");
+    assert_eq!(live["sent"].as_u64().unwrap() + dropped, to_clients, "{r}");
     let out = run_ok(Command::new(python()).arg(script("read_mcap.py")).arg(dir.join("stall/recording.mcap")));
     let rec: serde_json::Value = serde_json::from_str(&out).unwrap();
-    assert_eq!(rec["counts"]["/uav/2/state"], 360, "{rec}");
+    assert_eq!(rec["counts"]["/uav/2/state"], 2400, "{rec}");
+    // The flight is the one flown unwatched.
+    let plain = fly_json(&dir, "plain", &["--episodes", episodes]);
+    for k in ["episode_means", "g_ave", "missed", "steps"] {
+        assert_eq!(r[k], plain[k], "{k}");
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -235,11 +235,7 @@ pub fn run(a: FlyArgs) -> Result<()> {
     println!("steps       {}", report.steps);
     println!("missed      {} command(s) per UAV (leader first)", serde_json::to_string(&report.missed)?);
     if let Some(l) = &report.live {
-        println!(
-            "live        ws://{}: {} client(s), {} subscription(s), {} message(s) sent while watched \
-             (at most {} queued per client: a slower one loses the oldest)",
-            l.addr, l.connections, l.subscriptions, l.messages_to_clients, l.backlog
-        );
+        println!("live        {l}");
     }
     if let Some(p) = &report.one_plane {
         let f = &cfg.flock;

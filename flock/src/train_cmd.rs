@@ -217,10 +217,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
             s.messages.values().sum::<u64>()
         );
         if let Some(l) = &s.live {
-            eprintln!(
-                "live view ws://{}: {} client(s), {} subscription(s), {} message(s) sent while watched",
-                l.addr, l.connections, l.subscriptions, l.messages_to_clients
-            );
+            eprintln!("live view {l}");
         }
     }
 

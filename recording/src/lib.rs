@@ -252,26 +252,9 @@ impl Recorder {
 
     /// Records one control step of every UAV.
     pub fn frame(&mut self, f: &Frame) -> Result<(), RecordError> {
-        let before = self.total();
         self.frame_messages(f);
-        self.count_live(before);
         self.check()
     }
-
-    fn total(&self) -> u64 {
-        self.counts.values().sum()
-    }
-
-    #[cfg(feature = "live")]
-    fn count_live(&mut self, before: u64) {
-        let after = self.total();
-        if let Some(l) = self.live.as_mut().filter(|l| l.watched()) {
-            l.messages_to_clients += after - before;
-        }
-    }
-
-    #[cfg(not(feature = "live"))]
-    fn count_live(&mut self, _before: u64) {}
 
     fn frame_messages(&mut self, f: &Frame) {
         let ns = self.now_ns();
@@ -394,9 +377,7 @@ impl Recorder {
     /// Non-finite values are written as null (JSON has no NaN).
     pub fn metrics(&mut self, topic: &str, ns: u64, values: &[(&str, f64)]) -> Result<(), RecordError> {
         let m = Metrics(values.iter().map(|(k, v)| (k.to_string(), v.is_finite().then_some(*v))).collect());
-        let before = self.total();
         self.metrics.log(&self.context, &mut self.counts, topic, ns, &m);
-        self.count_live(before);
         self.check()
     }
 
@@ -432,8 +413,8 @@ impl Recorder {
             + self.metrics.0.len()
     }
 
-    /// Serves the recording live (Foxglove's WebSocket protocol) on `o.addr`, from the
-    /// recording's own context: every message written from now on goes to the clients too.
+    /// Serves the recording live (Foxglove's WebSocket protocol) on `o.addr`: a sink on the
+    /// recording's own context, so every message written from now on goes to the clients too.
     /// Returns the address served (its port, when `o.addr` asks for port 0).
     #[cfg(feature = "live")]
     pub fn serve(&mut self, o: &LiveOptions) -> Result<std::net::SocketAddr, RecordError> {

@@ -1,14 +1,42 @@
-//! The live view: Foxglove's WebSocket server (the SDK's) on the recording's own context, so
-//! every message the recording writes goes to the clients too, from the same log call.
+//! The live view: a Foxglove WebSocket server of flock's own, registered on the recording's
+//! [`foxglove::Context`] as one more sink beside the MCAP writer, so the one log call of a
+//! recording feeds the file and the clients alike.
 //!
-//! It only observes: the run never waits on a client. The SDK queues at most `backlog`
-//! messages per client and drops the oldest of a client that falls behind; its server runs
-//! on one tokio worker thread of its own.
+//! Why not the SDK's `WebSocketServer`: it drops what a slow client cannot take without
+//! counting it, and ignores what a client sends that it does not understand without a
+//! trace; a run's summary must say both exactly. So this server ([`server`], [`hub`],
+//! [`client`], [`protocol`]) speaks the part of Foxglove's WebSocket protocol a viewer
+//! needs (serverInfo, advertise with each channel's schema, subscribe, unsubscribe,
+//! message data, status) on std threads and the sync `tungstenite` crate (no TLS, no tokio).
+//!
+//! It only observes: the log call never waits on a client. Each client has a queue of at
+//! most `backlog` messages (and [`MAX_QUEUED_BYTES`]); a client that falls behind loses the
+//! oldest, every one counted. A client that stalls or vanishes costs the run nothing but
+//! its own queue.
 
 use std::net::SocketAddr;
 
-/// Messages queued per client before the oldest are dropped (the SDK's default is 1024).
+#[cfg(feature = "live")]
+mod client;
+#[cfg(feature = "live")]
+mod hub;
+#[cfg(feature = "live")]
+mod protocol;
+#[cfg(feature = "live")]
+mod server;
+
+#[cfg(feature = "live")]
+pub(crate) use server::Live;
+
+/// Messages queued per client before the oldest are dropped.
 pub const DEFAULT_BACKLOG: usize = 4096;
+
+/// Bytes queued per client before the oldest messages are dropped, whatever the backlog
+/// (a scene update is some kilobytes: 4096 of them stay well below).
+pub const MAX_QUEUED_BYTES: usize = 64 << 20;
+
+/// Clients served at once; more are refused (and counted).
+pub const MAX_CLIENTS: usize = 64;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct LiveOptions {
@@ -17,135 +45,90 @@ pub struct LiveOptions {
     pub backlog: usize,
 }
 
-/// What the live view saw of its clients.
+/// What clients sent that the server does not understand: each one ignored (a warning
+/// status goes back) and counted here; the run goes on.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct Garbage {
+    /// Text messages that are not a JSON object with a string `op`.
+    pub not_json: u64,
+    /// JSON with an op this server does not serve (it offers no capabilities: it takes only
+    /// subscribe and unsubscribe).
+    pub unknown_op: u64,
+    /// Binary messages: the server takes none (no client publishing, no services), so any
+    /// opcode is unknown to it.
+    pub unknown_binary_opcode: u64,
+    /// A subscribe or unsubscribe that is not well formed, a subscription id the client
+    /// already uses, a second subscription to one channel, or an unsubscription of an id
+    /// the client does not have.
+    pub malformed: u64,
+}
+
+impl Garbage {
+    pub fn total(&self) -> u64 {
+        self.not_json + self.unknown_op + self.unknown_binary_opcode + self.malformed
+    }
+}
+
+/// What the live view saw of its clients. Every message handed to a client's queue was
+/// either sent or dropped: `messages_to_clients == sent + dropped` once the view stopped.
 #[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct LiveSummary {
     pub addr: String,
-    /// Clients that connected.
+    /// Clients that connected (a Foxglove WebSocket handshake).
     pub connections: u64,
-    /// Channel subscriptions they made.
+    /// Connections refused: no Foxglove handshake within 5 s, no Foxglove subprotocol
+    /// offered, or more than [`MAX_CLIENTS`] at once.
+    pub refused: u64,
+    /// Channel subscriptions they made (to channels that exist).
     pub subscriptions: u64,
-    /// Messages logged while at least one client was subscribed to their channel.
+    /// Subscriptions to a channel nobody advertised: ignored, an error status sent back.
+    pub unknown_channel_subscriptions: u64,
+    /// Messages handed to clients: one per message logged per client subscribed to its channel.
     pub messages_to_clients: u64,
+    /// Of those, written to the clients' connections.
+    pub sent: u64,
+    /// Of those, dropped: the oldest of a client's full queue, and what was still queued
+    /// when a client vanished or was cut at the end.
+    pub dropped: u64,
+    /// The most messages any one client lost.
+    pub dropped_max_client: u64,
+    /// What clients sent that the server does not understand, by kind.
+    pub garbage: Garbage,
     /// Messages queued per client before the oldest are dropped.
     pub backlog: usize,
 }
 
-#[cfg(feature = "live")]
-pub(crate) use server::Live;
-
-#[cfg(feature = "live")]
-mod server {
-    use super::{LiveOptions, LiveSummary};
-    use foxglove::websocket::{ChannelView, Client, ServerListener};
-    use foxglove::{Context, WebSocketServer, WebSocketServerHandle};
-    use std::net::SocketAddr;
-    use std::sync::Arc;
-    use std::sync::atomic::{AtomicI64, AtomicU64, Ordering};
-    use std::time::{Duration, Instant};
-
-    #[derive(Default)]
-    struct Counters {
-        connections: AtomicU64,
-        subscriptions: AtomicU64,
-        subscribed: AtomicI64,
-    }
-
-    impl ServerListener for Counters {
-        fn on_client_connect(&self) {
-            self.connections.fetch_add(1, Ordering::Relaxed);
+/// One line for a run's summary.
+impl std::fmt::Display for LiveSummary {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "ws://{}: {} client(s)", self.addr, self.connections)?;
+        if self.refused > 0 {
+            write!(f, " ({} refused)", self.refused)?;
         }
-        fn on_subscribe(&self, _client: Client, _channel: ChannelView) {
-            self.subscriptions.fetch_add(1, Ordering::Relaxed);
-            self.subscribed.fetch_add(1, Ordering::Relaxed);
+        write!(
+            f,
+            ", {} subscription(s); {} message(s) to clients: {} sent, {} dropped (at most {} by one \
+             client; each queue holds {}, a slower client loses the oldest)",
+            self.subscriptions,
+            self.messages_to_clients,
+            self.sent,
+            self.dropped,
+            self.dropped_max_client,
+            self.backlog
+        )?;
+        let g = &self.garbage;
+        if g.total() + self.unknown_channel_subscriptions > 0 {
+            write!(
+                f,
+                "; ignored: {} not JSON, {} unknown op(s), {} binary, {} malformed, {} subscription(s) to no channel",
+                g.not_json, g.unknown_op, g.unknown_binary_opcode, g.malformed, self.unknown_channel_subscriptions
+            )?;
         }
-        fn on_unsubscribe(&self, _client: Client, _channel: ChannelView) {
-            self.subscribed.fetch_sub(1, Ordering::Relaxed);
-        }
-    }
-
-    pub(crate) struct Live {
-        runtime: tokio::runtime::Runtime,
-        server: Option<WebSocketServerHandle>,
-        counters: Arc<Counters>,
-        addr: SocketAddr,
-        backlog: usize,
-        pub(crate) messages_to_clients: u64,
-    }
-
-    impl Live {
-        /// Binds and starts the server on `context`; an address that is taken is an error here.
-        pub(crate) fn start(context: &Arc<Context>, o: &LiveOptions) -> Result<Live, String> {
-            let runtime = tokio::runtime::Builder::new_multi_thread()
-                .worker_threads(1)
-                .thread_name("flock-live")
-                .enable_all()
-                .build()
-                .map_err(|e| format!("cannot start the live view's runtime: {e}"))?;
-            let counters = Arc::new(Counters::default());
-            let server = WebSocketServer::new()
-                .name("flock")
-                .context(context)
-                .bind(o.addr.ip().to_string(), o.addr.port())
-                .message_backlog_size(o.backlog)
-                .listener(counters.clone())
-                .tokio_runtime(runtime.handle())
-                .start_blocking()
-                .map_err(|e| format!("cannot serve the live view on {}: {e}", o.addr))?;
-            let addr = SocketAddr::new(o.addr.ip(), server.port());
-            Ok(Live { runtime, server: Some(server), counters, addr, backlog: o.backlog, messages_to_clients: 0 })
-        }
-
-        pub(crate) fn addr(&self) -> SocketAddr {
-            self.addr
-        }
-
-        /// Whether some client is subscribed to some channel now.
-        pub(crate) fn watched(&self) -> bool {
-            self.counters.subscribed.load(Ordering::Relaxed) > 0
-        }
-
-        /// Waits up to `timeout` until clients have made `subscriptions` subscriptions.
-        pub(crate) fn wait_for_subscriptions(&self, subscriptions: u64, timeout: Duration) -> bool {
-            let deadline = Instant::now() + timeout;
-            loop {
-                if self.counters.subscriptions.load(Ordering::Relaxed) >= subscriptions {
-                    return true;
-                }
-                if Instant::now() >= deadline {
-                    return false;
-                }
-                std::thread::sleep(Duration::from_millis(10));
-            }
-        }
-
-        pub(crate) fn summary(&self) -> LiveSummary {
-            LiveSummary {
-                addr: self.addr.to_string(),
-                connections: self.counters.connections.load(Ordering::Relaxed),
-                subscriptions: self.counters.subscriptions.load(Ordering::Relaxed),
-                messages_to_clients: self.messages_to_clients,
-                backlog: self.backlog,
-            }
-        }
-
-        /// Stops the server. Watched, it first gives the clients half a second to take what
-        /// is queued for them (the SDK drops what is still queued when it stops); then they
-        /// are told the run ended and disconnected. A client that stopped reading cannot be
-        /// closed gracefully: its connection is cut a quarter of a second later, not waited for.
-        pub(crate) fn stop(mut self) -> LiveSummary {
-            let s = self.summary();
-            if self.watched() {
-                std::thread::sleep(Duration::from_millis(500));
-            }
-            if let Some(server) = self.server.take() {
-                let handle = server.stop();
-                let _ = self
-                    .runtime
-                    .block_on(async { tokio::time::timeout(Duration::from_millis(250), handle.wait()).await });
-            }
-            self.runtime.shutdown_background();
-            s
-        }
+        Ok(())
     }
 }
+
+#[cfg(all(test, feature = "live"))]
+mod tests;

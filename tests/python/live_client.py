@@ -1,5 +1,5 @@
 """Watches a flock live view as a Foxglove WebSocket client would, with the `websockets`
-package (PyPI) speaking Foxglove's WebSocket protocol (foxglove.sdk.v1), and
+package (PyPI) speaking Foxglove's WebSocket protocol (foxglove.websocket.v1), and
 `mcap-protobuf-support` to decode the protobuf channels from the schemas advertised.
 
 Connects (retrying until the server is up), subscribes to every channel it advertises,
@@ -7,8 +7,9 @@ decodes every message (JSON or protobuf), and when the server goes away prints o
 object: the channels (topic, encoding, schema), messages per topic, decoding failures, and
 for every /uav/<id>/state the (episode, step) pairs seen. With --stall it subscribes and
 then reads nothing more (a stalled client) until the server closes; with --garbage it first
-sends what no server understands (text that is not JSON, an unknown op, an unknown binary
-opcode, a subscription to a channel nobody advertised), then watches as usual.
+sends what no server understands (text that is not JSON once, an unknown op twice, an
+unknown binary opcode three times, subscriptions to four channels nobody advertised), then
+watches as usual; what it sent is in its output ("garbage_sent").
 Usage: python3 live_client.py ws://HOST:PORT [--connect-timeout S] [--stall] [--garbage]
 """
 import asyncio
@@ -21,7 +22,10 @@ import websockets
 from mcap.records import Schema
 from mcap_protobuf.decoder import DecoderFactory
 
-SUBPROTOCOL = "foxglove.sdk.v1"  # the SDK server's protocol (channel advertisements with inline schemas)
+SUBPROTOCOL = "foxglove.websocket.v1"  # Foxglove's published protocol (channel advertisements with inline schemas)
+
+# What --garbage sends, by the live summary's names for it.
+GARBAGE = {"not_json": 1, "unknown_op": 2, "unknown_binary_opcode": 3, "unknown_channel_subscriptions": 4}
 
 
 async def connect(url, timeout):
@@ -39,10 +43,14 @@ async def connect(url, timeout):
 async def watch(url, timeout, stall, garbage):
     ws = await connect(url, timeout)
     if garbage:
-        await ws.send("this is not JSON")
-        await ws.send(json.dumps({"op": "noSuchOp"}))
-        await ws.send(bytes([0xEE, 1, 2, 3]))
-        await ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 999999, "channelId": 424242}]}))
+        for _ in range(GARBAGE["not_json"]):
+            await ws.send("this is not JSON")
+        for _ in range(GARBAGE["unknown_op"]):
+            await ws.send(json.dumps({"op": "noSuchOp"}))
+        for _ in range(GARBAGE["unknown_binary_opcode"]):
+            await ws.send(bytes([0xEE, 1, 2, 3]))
+        unknown = [{"id": 999990 + k, "channelId": 424240 + k} for k in range(GARBAGE["unknown_channel_subscriptions"])]
+        await ws.send(json.dumps({"op": "subscribe", "subscriptions": unknown}))
     factory = DecoderFactory()
     channels = {}  # channel id -> advertisement
     subs = {}  # subscription id -> channel id
@@ -102,6 +110,7 @@ async def watch(url, timeout, stall, garbage):
                 "bad": bad[:5],
                 "states": states,
                 "ops": ops,
+                "garbage_sent": GARBAGE if garbage else {},
             }
         )
     )
