@@ -65,6 +65,17 @@ pub enum DisturbanceHold {
     Rk4Step,
 }
 
+/// Where the reward's separation term reads the distances between UAVs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SeparationTerm {
+    /// At the end of the control period (SPEC-FLOCK.md).
+    #[default]
+    PeriodEnd,
+    /// At the period's RK4 substep where the term is largest.
+    WorstSubstep,
+}
+
 /// Where the Imitation follower starts a test episode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -147,6 +158,10 @@ pub struct FlockConfig {
     pub neighbours: u32,
     /// Weight c_sep of the reward's separation term.
     pub c_sep: f64,
+    /// Where the separation term reads the distances: `period_end` (SPEC-FLOCK.md: at the
+    /// end of the control period) or `worst_substep` (the period's RK4 substep with the
+    /// largest term: two followers that cross between two decisions pay for it).
+    pub separation_term: SeparationTerm,
     /// Gain of the "blind + rule" baseline's separation rule (deg of roll command per unit of
     /// summed weight (1 - d / d_safe)).
     pub rule_gain_deg: f64,
@@ -164,6 +179,7 @@ impl Default for FlockConfig {
             r_sense_m: 150.0,
             neighbours: 4,
             c_sep: 100.0,
+            separation_term: SeparationTerm::PeriodEnd,
             rule_gain_deg: 15.0,
         }
     }
@@ -238,6 +254,8 @@ pub enum ConfigError {
     Parse { path: String, message: String },
     #[error("{key} = {value} is out of range: {allowed}")]
     OutOfRange { key: &'static str, value: String, allowed: String },
+    #[error("{key} = {value}: {why}")]
+    NotHere { key: &'static str, value: String, why: String },
 }
 
 /// An allowed interval for one key; `describe` is what the error message says.
@@ -388,6 +406,20 @@ impl SimConfig {
     }
 
     /// Checks every key against its allowed range.
+    /// What a follower process that learns cannot do: it computes its reward from the
+    /// states of control steps (the slice the simulator publishes), so the separation term
+    /// read at RK4 substeps is only the in-process trainer's.
+    pub fn check_learning_over_processes(&self) -> Result<(), ConfigError> {
+        if self.flock.same_altitude && self.flock.separation_term == SeparationTerm::WorstSubstep {
+            return Err(ConfigError::NotHere {
+                key: "flock.separation_term",
+                value: "\"worst_substep\"".into(),
+                why: "only the in-process trainer reads the term at RK4 substeps (a follower process sees the states of control steps); train with --in-process or use \"period_end\"".into(),
+            });
+        }
+        Ok(())
+    }
+
     pub fn validate(&self) -> Result<(), ConfigError> {
         let u = &self.uav;
         check("uav.control_period_s", u.control_period_s, Range::above_to(0.0, 3600.0))?;

@@ -116,6 +116,132 @@ pub fn separation_penalty(x: &[f64], y: &[f64], me: usize, p: &FlockParams) -> f
     p.c_sep * sum
 }
 
+/// Every follower's k nearest neighbours and its separation term at one instant, found in
+/// one pass over the N (N + 1) / 2 pairs instead of a scan over every other UAV per follower
+/// for each ([`neighbour_slots`], [`separation_penalty`]: 2 N^2 distances). Gives their bits:
+/// a follower meets the others in ascending id in this pass too, so its slots keep ties in
+/// the same order and its term sums in the same order.
+#[derive(Debug, Clone, Default)]
+pub struct Neighbourhood {
+    k: usize,
+    /// Per UAV its k best as (d^2, id), nearest first; unused entries (inf, usize::MAX).
+    nearest: Vec<(f64, usize)>,
+    /// Per UAV the d^2 below which another UAV enters its slots: the k-th best so far, or
+    /// just above R_sense^2 while slots are free (one comparison per side of a pair).
+    admit: Vec<f64>,
+    /// Per UAV SPEC-FLOCK.md's separation term (c_sep included).
+    penalty: Vec<f64>,
+}
+
+/// The squared distance of UAVs i and j, rounded as every loop here rounds it (so that a
+/// bound computed from it holds to the bit).
+fn distance2(x: &[f64], y: &[f64], i: usize, j: usize) -> f64 {
+    let (dx, dy) = (x[j] - x[i], y[j] - y[i]);
+    dx * dx + dy * dy
+}
+
+/// Inserts (d2, id) into `best` (sorted, nearest first; a tie keeps the earlier, lower id)
+/// and returns the new admission bound: the k-th best once all k are taken, else `bound`.
+fn admit_into(best: &mut [(f64, usize)], d2: f64, id: usize, bound: f64) -> f64 {
+    let k = best.len();
+    let mut at = k - 1;
+    while at > 0 && best[at - 1].0 > d2 {
+        best[at] = best[at - 1];
+        at -= 1;
+    }
+    best[at] = (d2, id);
+    if best[k - 1].1 != usize::MAX { best[k - 1].0 } else { bound }
+}
+
+impl Neighbourhood {
+    /// Finds every UAV's neighbours and term in `x`, `y` (index 0 the leader: never a slot,
+    /// but in every follower's term).
+    pub fn find(&mut self, x: &[f64], y: &[f64], p: &FlockParams) {
+        let (n, k) = (x.len(), p.neighbours);
+        assert!(y.len() == n && k >= 1, "neighbourhood: {n} x, {} y, k = {k}", y.len());
+        let reach2 = p.r_sense * p.r_sense;
+        // A follower's k neighbours of the last search, where they are now, bound its k-th
+        // nearest from above: only UAVs as near can be among its k (d^2 < next_up(b) is
+        // d^2 <= b; with b = R^2 the scan's reach test). Few are admitted and pushed out
+        // again, and the order of admission does not change the k found.
+        let admit = &mut self.admit;
+        admit.clear();
+        admit.resize(n, reach2.next_up());
+        if self.k == k && self.nearest.len() == n * k {
+            for (i, (bound, last)) in admit.iter_mut().zip(self.nearest.chunks_exact(k)).enumerate().skip(1) {
+                if last.iter().all(|&(_, j)| j < n) {
+                    let far = last.iter().map(|&(_, j)| distance2(x, y, i, j)).fold(0.0, f64::max);
+                    *bound = far.min(reach2).next_up();
+                }
+            }
+        }
+        admit[0] = f64::NEG_INFINITY; // the leader has no slots
+        self.k = k;
+        let nearest = &mut self.nearest;
+        nearest.clear();
+        nearest.resize(n * k, (f64::INFINITY, usize::MAX));
+        let sums = &mut self.penalty;
+        sums.clear();
+        sums.resize(n, 0.0);
+        let safe2 = p.d_safe * p.d_safe;
+        for i in 0..n {
+            let (xi, yi) = (x[i], y[i]);
+            let (head, later) = admit.split_at_mut(i + 1);
+            let admit_i = &mut head[i];
+            let rows = x[i + 1..].iter().zip(&y[i + 1..]).zip(later.iter_mut());
+            for (at, ((xj, yj), admit_j)) in rows.enumerate() {
+                let (dx, dy) = (xj - xi, yj - yi);
+                let d2 = dx * dx + dy * dy;
+                // Most pairs are neither near enough for a slot of either nor within d_safe.
+                if d2 >= admit_i.max(*admit_j).max(safe2) {
+                    continue;
+                }
+                let j = i + 1 + at;
+                if d2 < safe2 {
+                    let t = 1.0 - d2.sqrt() / p.d_safe;
+                    sums[i] += t * t;
+                    sums[j] += t * t;
+                }
+                // The leader (i = 0, admit -inf) is never a slot; j > i is a follower.
+                if d2 < *admit_i {
+                    *admit_i = admit_into(&mut nearest[i * k..(i + 1) * k], d2, j, *admit_i);
+                }
+                if i > 0 && d2 < *admit_j {
+                    *admit_j = admit_into(&mut nearest[j * k..(j + 1) * k], d2, i, *admit_j);
+                }
+            }
+        }
+        for s in sums.iter_mut() {
+            *s *= p.c_sep;
+        }
+    }
+
+    /// UAV `me`'s slots ([`neighbour_slots`]' values) from the UAVs it was found among.
+    pub fn slots(&self, u: Uavs<'_>, me: usize, out: &mut [f64]) {
+        let k = self.k;
+        assert_eq!(out.len(), SLOT_WIDTH * k, "neighbour slots: {} values for k = {k}", out.len());
+        out.fill(0.0);
+        let (xi, yi) = (u.x[me], u.y[me]);
+        let (s, c) = crate::trig::sin_cos(u.psi[me]);
+        for (slot, &(_, j)) in out.chunks_exact_mut(SLOT_WIDTH).zip(&self.nearest[me * k..(me + 1) * k]) {
+            if j == usize::MAX {
+                break;
+            }
+            let (dx, dy) = (u.x[j] - xi, u.y[j] - yi);
+            slot[0] = 1.0;
+            slot[1] = (c * dx + s * dy) / SLOT_METRES;
+            slot[2] = (-s * dx + c * dy) / SLOT_METRES;
+            slot[3] = wrap(u.psi[j] - u.psi[me]) / PI;
+            slot[4] = u.phi[j] / PI;
+        }
+    }
+
+    /// UAV `me`'s separation term ([`separation_penalty`]'s value).
+    pub fn penalty(&self, me: usize) -> f64 {
+        self.penalty[me]
+    }
+}
+
 /// The distance from UAV `me` to the nearest other UAV (leader included); infinite alone.
 pub fn nearest_distance(x: &[f64], y: &[f64], me: usize) -> f64 {
     let mut d2 = f64::INFINITY;
@@ -152,21 +278,48 @@ impl Default for SeparationStats {
 /// apart in x than max(d_safe, the closest pair so far) skipped.
 #[derive(Debug, Clone, Default)]
 pub struct SeparationCheck {
+    /// UAV ids in x order, as of the last substep checked.
     order: Vec<usize>,
+    /// Their positions in that order (the sweep reads memory in a row, not through ids).
+    sorted_x: Vec<f64>,
+    sorted_y: Vec<f64>,
+    /// The closest pair of the last substep checked: its distance now bounds this
+    /// substep's closest pair from the start of the sweep.
+    last_closest: Option<(usize, usize)>,
     in_los: Vec<bool>,
     stats: SeparationStats,
     /// The closest pair since `start_period` (m).
     period_min: f64,
+    /// With [`SeparationCheck::track_terms`]: per UAV the sum of (1 - d / d_safe)^2 over the
+    /// UAVs within d_safe at the substep being checked, and its largest value this period.
+    terms: Option<(Vec<f64>, Vec<f64>)>,
 }
 
 impl SeparationCheck {
     pub fn new(uavs: usize) -> Self {
         SeparationCheck {
             order: (0..uavs).collect(),
+            sorted_x: vec![0.0; uavs],
+            sorted_y: vec![0.0; uavs],
+            last_closest: None,
             in_los: vec![false; uavs],
             stats: SeparationStats::default(),
             period_min: f64::INFINITY,
+            terms: None,
         }
+    }
+
+    /// Also keeps every UAV's separation term at its worst substep of each period
+    /// ([`SeparationCheck::period_worst_term`]): `flock.separation_term = "worst_substep"`.
+    pub fn track_terms(&mut self) {
+        let n = self.order.len();
+        self.terms = Some((vec![0.0; n], vec![0.0; n]));
+    }
+
+    /// UAV `id`'s largest separation term (without c_sep) over the substeps since
+    /// `start_period`; None unless [`SeparationCheck::track_terms`].
+    pub fn period_worst_term(&self, id: usize) -> Option<f64> {
+        self.terms.as_ref().map(|(_, worst)| worst[id])
     }
 
     pub fn stats(&self) -> SeparationStats {
@@ -176,6 +329,9 @@ impl SeparationCheck {
     /// Starts a control period: `period_min` forgets the last one.
     pub fn start_period(&mut self) {
         self.period_min = f64::INFINITY;
+        if let Some((_, worst)) = &mut self.terms {
+            worst.fill(0.0);
+        }
     }
 
     /// The smallest pair distance over the substeps since `start_period` (m).
@@ -187,37 +343,67 @@ impl SeparationCheck {
     pub fn check(&mut self, x: &[f64], y: &[f64], p: &FlockParams) {
         let n = self.order.len();
         debug_assert!(x.len() >= n && y.len() >= n);
-        let order = &mut self.order;
+        let (order, xs, ys) = (&mut self.order, &mut self.sorted_x, &mut self.sorted_y);
+        // Last substep's order, this substep's positions; then an insertion sort by x
+        // (nearly sorted already: nearly linear).
+        for ((id, sx), sy) in order.iter().zip(xs.iter_mut()).zip(ys.iter_mut()) {
+            (*sx, *sy) = (x[*id], y[*id]);
+        }
         for i in 1..n {
+            let (id, xi, yi) = (order[i], xs[i], ys[i]);
             let mut at = i;
-            let id = order[i];
-            while at > 0 && x[order[at - 1]] > x[id] {
-                order[at] = order[at - 1];
+            while at > 0 && xs[at - 1] > xi {
+                (order[at], xs[at], ys[at]) = (order[at - 1], xs[at - 1], ys[at - 1]);
                 at -= 1;
             }
-            order[at] = id;
+            (order[at], xs[at], ys[at]) = (id, xi, yi);
         }
         self.in_los.fill(false);
         let (col2, safe2) = (p.d_col * p.d_col, p.d_safe * p.d_safe);
-        let mut closest2 = f64::INFINITY;
+        // The last closest pair's distance now: an upper bound on this substep's closest pair.
+        let mut closest2 = self.last_closest.map_or(f64::INFINITY, |(i, j)| distance2(x, y, i, j));
+        let mut closest = self.last_closest;
+        // Pairs at least this far apart in x alone need no look: max(d_safe, closest so far)^2.
+        let mut reach2 = closest2.max(safe2);
         for a in 0..n {
-            let i = order[a];
-            for &j in &order[a + 1..] {
-                let dx = x[j] - x[i];
+            let (xi, yi) = (xs[a], ys[a]);
+            for (t, (xj, yj)) in xs[a + 1..].iter().zip(&ys[a + 1..]).enumerate() {
+                let dx = xj - xi;
                 // Sorted by x: every later UAV is at least this far away.
-                if dx * dx >= closest2.max(safe2) {
+                if dx * dx >= reach2 {
                     break;
                 }
-                let dy = y[j] - y[i];
+                let dy = yj - yi;
                 let d2 = dx * dx + dy * dy;
-                closest2 = closest2.min(d2);
+                // Most pairs in the band are neither the closest yet nor within d_safe.
+                if d2 >= reach2 {
+                    continue;
+                }
+                let (i, j) = (order[a], order[a + 1 + t]);
+                if d2 < closest2 {
+                    closest2 = d2;
+                    closest = Some((i, j));
+                }
                 if d2 < safe2 {
                     self.in_los[i] = true;
                     self.in_los[j] = true;
                     self.stats.collisions += (d2 < col2) as u64;
+                    if let Some((sum, _)) = &mut self.terms {
+                        let t = 1.0 - d2.sqrt() / p.d_safe;
+                        sum[i] += t * t;
+                        sum[j] += t * t;
+                    }
                 }
+                reach2 = closest2.max(safe2);
             }
         }
+        if let Some((sum, worst)) = &mut self.terms {
+            for (s, w) in sum.iter_mut().zip(worst.iter_mut()) {
+                *w = w.max(*s);
+                *s = 0.0;
+            }
+        }
+        self.last_closest = closest;
         let followers = n.saturating_sub(1) as u64;
         self.stats.follower_substeps += followers;
         self.stats.los_follower_substeps += self.in_los[1..n.max(1)].iter().filter(|&&b| b).count() as u64;
@@ -275,6 +461,44 @@ mod tests {
         // Every UAV within d_safe counts, the leader included.
         let two = separation_penalty(&[0.0, 7.5, 15.0], &[0.0, 0.0, 0.0], 1, &p);
         assert_eq!(two, 50.0);
+    }
+
+    #[test]
+    fn one_pass_over_the_pairs_gives_the_bits_of_the_scan_per_follower() {
+        let mut state = 987654321u64;
+        let mut next = || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut nb = Neighbourhood::default();
+        for (n, side, k) in [(2usize, 30.0, 1usize), (3, 30.0, 4), (9, 60.0, 4), (40, 120.0, 4), (65, 400.0, 8), (30, 20.0, 2)] {
+            for round in 0..20 {
+                let mut x: Vec<f64> = (0..n).map(|_| side * next()).collect();
+                let mut y: Vec<f64> = (0..n).map(|_| side * next()).collect();
+                if round % 4 == 0 && n > 3 {
+                    // Exact ties in distance and a UAV exactly at R_sense.
+                    (x[2], y[2]) = (x[1] + 3.0, y[1]);
+                    (x[3], y[3]) = (x[1] - 3.0, y[1]);
+                    (x[n - 1], y[n - 1]) = (x[1] + 150.0, y[1]);
+                }
+                let psi: Vec<f64> = (0..n).map(|_| 7.0 * next() - 3.5).collect();
+                let phi: Vec<f64> = (0..n).map(|_| next() - 0.5).collect();
+                let p = FlockParams { neighbours: k, ..params(k) };
+                nb.find(&x, &y, &p);
+                let u = Uavs { x: &x, y: &y, psi: &psi, phi: &phi };
+                for me in 1..n {
+                    let (mut want, mut got) = (vec![0.0; SLOT_WIDTH * k], vec![1.0; SLOT_WIDTH * k]);
+                    neighbour_slots(u, me, &p, &mut want);
+                    nb.slots(u, me, &mut got);
+                    assert_eq!(
+                        want.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                        got.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                        "n = {n}, k = {k}, UAV {me}"
+                    );
+                    assert_eq!(separation_penalty(&x, &y, me, &p).to_bits(), nb.penalty(me).to_bits(), "n = {n}, UAV {me}");
+                }
+            }
+        }
     }
 
     #[test]

@@ -10,9 +10,9 @@
 //!    which is what z' (and the next observation) carries as z6.
 
 use crate::angles::wrap;
-use crate::config::{DisturbanceHold, SimConfig};
+use crate::config::{DisturbanceHold, SeparationTerm, SimConfig};
 use crate::dynamics::{Fleet, Held, UavState};
-use crate::flock::{FlockParams, SeparationCheck, SeparationStats, Uavs};
+use crate::flock::{FlockParams, Neighbourhood, SeparationCheck, SeparationStats, Uavs};
 use crate::mdp::{self, Observation, RewardParams};
 use crate::rng::{Family, Purpose, StreamKey};
 use rand::Rng;
@@ -124,6 +124,8 @@ struct Params {
     flock: Option<FlockParams>,
     /// SPEC-FLOCK.md's distances, for the separation measures of any world.
     separation: FlockParams,
+    /// Where the reward's separation term reads the distances.
+    separation_term: SeparationTerm,
 }
 
 impl Params {
@@ -154,6 +156,7 @@ impl Params {
             start_heading_spread: cfg.episode.start_heading_spread_deg.to_radians(),
             flock: cfg.flock.same_altitude.then(|| FlockParams::new(&cfg.flock)),
             separation: FlockParams::new(&cfg.flock),
+            separation_term: cfg.flock.separation_term,
         }
     }
 
@@ -197,6 +200,9 @@ pub struct World {
     /// The separation check of every RK4 substep: on with `flock.same_altitude`, or asked
     /// for ([`World::track_separation`]).
     separation: Option<SeparationCheck>,
+    /// In one plane: every follower's neighbours and separation term at the current state,
+    /// found once per state for every follower's observation and reward.
+    neighbourhood: Option<Neighbourhood>,
 }
 
 impl World {
@@ -248,8 +254,15 @@ impl World {
         }
         let disturbance_rngs = (0..n).map(|k| episode.stream(k as u32, Purpose::Disturbance)).collect();
         let roll_disturbance_rngs = (0..n).map(|k| episode.stream(k as u32, Purpose::RollDisturbance)).collect();
-        let separation = params.flock.map(|_| SeparationCheck::new(n));
-        World {
+        let separation = params.flock.map(|_| {
+            let mut check = SeparationCheck::new(n);
+            if params.separation_term == SeparationTerm::WorstSubstep {
+                check.track_terms();
+            }
+            check
+        });
+        let neighbourhood = params.flock.map(|_| Neighbourhood::default());
+        let mut world = World {
             held: vec![Held::default(); n],
             params,
             episode,
@@ -260,6 +273,17 @@ impl World {
             leader_setpoint: 0.0,
             step: 0,
             separation,
+            neighbourhood,
+        };
+        world.find_neighbours();
+        world
+    }
+
+    /// Finds every follower's neighbours at the current state (one plane only).
+    fn find_neighbours(&mut self) {
+        if let (Some(nb), Some(p)) = (&mut self.neighbourhood, &self.params.flock) {
+            let (x, y) = self.fleet.positions();
+            nb.find(x, y, p);
         }
     }
 
@@ -313,10 +337,10 @@ impl World {
     pub fn observe_into(&self, f: usize, out: &mut [f64]) {
         assert_eq!(out.len(), self.inputs(), "an observation of this world has {} values", self.inputs());
         out[..6].copy_from_slice(&self.observe(f));
-        if let Some(p) = &self.params.flock {
+        if let Some(nb) = &self.neighbourhood {
             let (x, y) = self.fleet.positions();
             let (psi, phi) = self.fleet.attitudes();
-            crate::flock::neighbour_slots(Uavs { x, y, psi, phi }, f + 1, p, &mut out[6..]);
+            nb.slots(Uavs { x, y, psi, phi }, f + 1, &mut out[6..]);
         }
     }
 
@@ -325,6 +349,7 @@ impl World {
     pub fn set_state(&mut self, id: usize, state: UavState) {
         assert!(id <= self.followers(), "no UAV {id} in a world of {} followers", self.followers());
         self.fleet.set_state(id, state);
+        self.find_neighbours();
     }
 
     /// The same UAVs in the same state at the same step, drawing their disturbances from the
@@ -406,12 +431,11 @@ impl World {
     /// separation term in one plane.
     pub fn reward(&self, f: usize) -> f64 {
         let g = self.station_reward(f);
-        match &self.params.flock {
-            None => g,
-            Some(p) => {
-                let (x, y) = self.fleet.positions();
-                g - crate::flock::separation_penalty(x, y, f + 1, p)
-            }
+        let Some(nb) = &self.neighbourhood else { return g };
+        // The worst substep's term once a period has been flown (the start is d_safe apart).
+        match self.separation.as_ref().and_then(|c| c.period_worst_term(f + 1)) {
+            Some(worst) if self.step > 0 => g - self.params.separation.c_sep * worst,
+            _ => g - nb.penalty(f + 1),
         }
     }
 
@@ -470,6 +494,7 @@ impl World {
         self.setpoints = setpoints;
         self.fleet.wrap_headings();
         self.step += 1;
+        self.find_neighbours();
     }
 
     fn check_separation(&mut self) {
@@ -718,6 +743,38 @@ mod tests {
         let off = World::new(&SimConfig::default(), 3, EpisodeId::test(0), Start::Random);
         assert_eq!(off.inputs(), 6);
         assert_eq!(off.reward(0), off.station_reward(0));
+    }
+
+    #[test]
+    fn the_worst_substep_reading_makes_followers_that_cross_between_decisions_pay() {
+        // Followers 1 and 2 10 m apart head-on (closing at about 20 m/s): they pass within
+        // 0.5 m half way through the period and end about 10 m apart again.
+        let mut cfg = one_plane();
+        let place = |w: &mut World| {
+            let l = w.leader();
+            w.set_state(1, UavState { x: l.x + 100.0, y: 0.0, psi: 0.0, ..Default::default() });
+            w.set_state(2, UavState { x: l.x + 110.0, y: 0.5, psi: PI, ..Default::default() });
+        };
+        let mut end = World::new(&cfg, 2, EpisodeId::test(3), Start::Random);
+        cfg.flock.separation_term = SeparationTerm::WorstSubstep;
+        let mut worst = World::new(&cfg, 2, EpisodeId::test(3), Start::Random);
+        place(&mut end);
+        place(&mut worst);
+        // Before any period is flown both read the start.
+        assert_eq!(worst.reward(0), end.reward(0));
+        end.advance(&[0.0, 0.0]);
+        worst.advance(&[0.0, 0.0]);
+        assert_eq!(worst.uav(1), end.uav(1), "the reading changes the reward, not the flight");
+        let d_end = (end.uav(1).x - end.uav(2).x).hypot(end.uav(1).y - end.uav(2).y);
+        assert!(d_end > 8.0 && d_end < 15.0, "{d_end}");
+        let term = |w: &World| w.station_reward(0) - w.reward(0);
+        let at_end = 100.0 * (1.0 - d_end / 15.0).powi(2);
+        assert!((term(&end) - at_end).abs() < 1e-9, "{} {at_end}", term(&end));
+        // The closest substep is within a metre or so: a term near c_sep.
+        assert!(term(&worst) > 80.0 && term(&worst) <= 100.0, "{}", term(&worst));
+        assert_eq!(term(&worst), term(&worst.clone()));
+        // The term of the follower's partner is the same pair's.
+        assert_eq!(worst.station_reward(1) - worst.reward(1), term(&worst));
     }
 
     #[test]

@@ -86,6 +86,7 @@ fn plan(a: &TrainArgs) -> Result<Plan> {
         cfg.learner.threads = t as usize;
     }
     cfg.validate()?;
+    cfg.sim().check_learning_over_processes()?;
     // Builds the method once here so that bad input fails before anything starts.
     learner::build(method, &cfg.learner, cfg.mdp.gamma, a.seed, cfg.sim().inputs())?;
     let world_episodes = a.episodes.unwrap_or(crate::train_cmd::DEFAULT_EPISODES).div_ceil(n);

@@ -151,6 +151,7 @@ pub fn main(a: Args) -> ExitCode {
             });
         }
         let mode = if a.train {
+            cfg.check_learning_over_processes()?;
             Mode::Train { deterministic: a.deterministic }
         } else {
             Mode::Fly(PolicyKind::parse_or_load(&a.policy, &cfg)?)
