@@ -695,3 +695,100 @@ fn the_plant_launcher_stopped_by_sigterm_takes_its_plant_with_it() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// python3 with the packages of the live view's client (tests/python/live_client.py).
+fn python_live_client() -> bool {
+    let has = || {
+        Command::new("python3")
+            .args(["-c", "import websockets, mcap, mcap_protobuf"])
+            .status()
+            .is_ok_and(|s| s.success())
+    };
+    if !has() {
+        let _ = Command::new("python3")
+            .args(["-m", "pip", "install", "--quiet", "--user", "websockets", "mcap", "mcap-protobuf-support"])
+            .status();
+    }
+    if has() {
+        return true;
+    }
+    support::skip_or_fail_in_ci("python3 with websockets, mcap and mcap-protobuf-support");
+    false
+}
+
+/// `flock plant formation --live`: a Foxglove WebSocket client (tests/python/live_client.py,
+/// on the `websockets` package) watches the formation as it flies, the leader from its
+/// broadcast and the follower from its plant, on every channel of the recording; and an
+/// address that is taken is one clear error before any plant starts (no run folder).
+#[test]
+fn a_live_client_watches_the_formation_and_a_taken_address_fails_before_any_plant() {
+    if !python_plant() || !python_live_client() {
+        return;
+    }
+    let flock = support::flock();
+    let dir = temp_dir("formation-live");
+    std::fs::create_dir_all(&dir).unwrap();
+    let m = Command::new(&flock).args(["plant", "measure", "--out"]).arg(dir.join("measure")).output().unwrap();
+    assert!(m.status.success(), "{}", String::from_utf8_lossy(&m.stderr));
+    let profile = dir.join("measure/kinematic-profile.toml");
+    let formation = |addr: &str, out: &std::path::Path| {
+        let mut c = Command::new(&flock);
+        c.args(["plant", "formation", "--policy", "imitation", "--speedup", "5", "--config"]).arg(&profile);
+        c.args(["--mission-s", "5", "--offboard-s", "20", "--return-s", "5", "--live", addr, "--out"]).arg(out);
+        c
+    };
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = taken.local_addr().unwrap().to_string();
+    let started = Instant::now();
+    let r = formation(&addr, &dir.join("taken")).output().unwrap();
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(!r.status.success() && err.contains(&format!("--live {addr}")) && err.contains("in use"), "{err}");
+    assert!(!dir.join("taken").exists(), "a run folder before the error");
+    assert!(started.elapsed() < Duration::from_secs(5));
+    drop(taken);
+
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let addr = format!("127.0.0.1:{port}");
+    let client = Command::new("python3")
+        .arg(support::tests_dir().join("python/live_client.py"))
+        .arg(format!("ws://{addr}"))
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let out = dir.join("watched");
+    let r = formation(&addr, &out).stdout(std::process::Stdio::null()).output().unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let seen = client.wait_with_output().unwrap();
+    assert!(seen.status.success(), "client: {}", String::from_utf8_lossy(&seen.stderr));
+    let c: serde_json::Value = serde_json::from_slice(&seen.stdout).unwrap();
+    assert_eq!(c["bad"], serde_json::json!([]), "{c}");
+    for (topic, encoding) in [
+        ("/uav/0/state", "json"),
+        ("/uav/1/state", "json"),
+        ("/leader/broadcast", "json"),
+        ("/follower/1/station", "json"),
+        ("/flight/phase", "json"),
+        ("/scene", "protobuf"),
+        ("/tf", "protobuf"),
+        ("/poses", "protobuf"),
+    ] {
+        assert_eq!(c["channels"][topic]["encoding"], encoding, "{topic}: {c}");
+    }
+    // 30 control steps in real time (5x): the leader's broadcasts as they came, in order,
+    // the follower's plant from the moment it streamed to the view.
+    let steps = |uav: &str| -> Vec<u64> {
+        c["states"][uav].as_array().map_or(vec![], |s| s.iter().map(|p| p[1].as_u64().unwrap()).collect())
+    };
+    let (leader, follower) = (steps("0"), steps("1"));
+    assert!(leader.len() >= 25 && leader.windows(2).all(|w| w[0] < w[1]), "{leader:?}");
+    assert!(follower.len() >= 20, "{follower:?}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let live = &summary["live"];
+    assert_eq!(live["connections"], 1, "{live}");
+    let to_clients = live["messages_to_clients"].as_u64().unwrap();
+    assert_eq!(live["sent"].as_u64().unwrap() + live["dropped"].as_u64().unwrap(), to_clients, "{live}");
+    assert!(to_clients > 0 && out.join("recording.mcap").exists(), "{live}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

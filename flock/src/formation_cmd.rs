@@ -100,6 +100,12 @@ pub struct FormationArgs {
     /// Run folder [default: runs/formation-<...>].
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// Watch the formation live (Foxglove: Open connection, Foxglove WebSocket) on this
+    /// address, on the host that writes the recording (both, or the followers'): the
+    /// leader's broadcast and each follower's plant, as they fly. It never changes what is
+    /// flown; a slow client loses messages (counted in summary.json), the flight does not wait.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
+    pub live: Option<std::net::SocketAddr>,
 }
 
 /// Where UAV `id` (0 = leader) starts: north, east, altitude (m) about the shared origin;
@@ -143,6 +149,12 @@ pub fn run(a: FormationArgs) -> Result<()> {
         Role::Both => {}
     }
     messages::bus::check_run_id(&run_id)?;
+    ensure!(
+        a.live.is_none() || a.role != Role::Leader,
+        "--live: the live view runs on the host that writes the recording (--role followers or both), not the leader's"
+    );
+    // The live view binds before anything starts: an address that is taken fails here.
+    let live = a.live.map(|addr| crate::formation_live::bind(&cfg, addr)).transpose()?;
     let out = a.out.clone().unwrap_or_else(|| PathBuf::from("runs").join(new_run_id("formation")));
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     let config_file = out.join("config.toml");
@@ -151,12 +163,15 @@ pub fn run(a: FormationArgs) -> Result<()> {
         let ms = cfg.uav.control_period_s * 1000.0;
         ensure!(ms >= 10.0 && (ms.round() as u32).is_multiple_of(10), "the plant steps in multiples of 10 ms");
     }
-    let flights = fly(&cfg, &a, &run_id, &out, &config_file)?;
+    let (flights, live) = fly(&cfg, &a, &run_id, &out, &config_file, live)?;
     if a.role == Role::Leader {
         eprintln!("-> the leader flew its {} steps; the followers' host writes the results", flights);
         return Ok(());
     }
-    let summary = report(&cfg, &a, &out)?;
+    if let Some(l) = &live {
+        eprintln!("live view {l}");
+    }
+    let summary = report(&cfg, &a, &out, live.as_ref())?;
     println!("{summary}");
     eprintln!("-> {}", out.display());
     Ok(())
@@ -187,9 +202,16 @@ fn check_gateway(a: &FormationArgs, run_id: &str, side: gateway::Side) -> Result
         .map_err(|e| anyhow::anyhow!("this host's gateway: {e} (through --gateway-arg, e.g. --gateway-arg=--insecure)"))
 }
 
-/// Starts this host's plants, processes and gateway; waits for the flight to end. Returns
-/// the control steps of the flight.
-fn fly(cfg: &SimConfig, a: &FormationArgs, run_id: &str, out: &Path, config_file: &Path) -> Result<u32> {
+/// Starts this host's plants, processes and gateway (and the live view's watch); waits for
+/// the flight to end. Returns the control steps of the flight and what the live view saw.
+fn fly(
+    cfg: &SimConfig,
+    a: &FormationArgs,
+    run_id: &str,
+    out: &Path,
+    config_file: &Path,
+    live: Option<crate::formation_live::Bound>,
+) -> Result<(u32, Option<recording::LiveSummary>)> {
     let period = cfg.uav.control_period_s;
     let steps = |s: u32| (s as f64 / period).round() as u32;
     let total = steps(a.mission_s) + steps(a.offboard_s) + steps(a.return_s);
@@ -223,6 +245,13 @@ fn fly(cfg: &SimConfig, a: &FormationArgs, run_id: &str, out: &Path, config_file
         .map(|(id, bind, _, sysid)| serde_json::json!({ "uav": id, "sysid": sysid, "mavlink_udp": bind.to_string() }))
         .collect();
     std::fs::write(out.join("plants.json"), serde_json::to_string_pretty(&addresses)?)?;
+    // The live view hears from the followers' plants before the first step.
+    let plant_links: Vec<_> = links
+        .iter()
+        .filter(|(id, ..)| *id > 0)
+        .map(|&(id, bind, _, sysid)| crate::formation_live::PlantLink { id, addr: bind, sysid })
+        .collect();
+    let watch = live.map(|l| l.watch(cfg, run_id, a.followers + 1, &plant_links)).transpose()?;
     let mut kids = Flock(Vec::new());
     let gateway = |side: gateway::Side| -> Result<Command> {
         let mut c = process("gateway")?;
@@ -307,7 +336,7 @@ fn fly(cfg: &SimConfig, a: &FormationArgs, run_id: &str, out: &Path, config_file
         ensure!(Instant::now() < deadline, "the flight did not end in time");
         std::thread::sleep(Duration::from_millis(100));
     }
-    Ok(total)
+    Ok((total, watch.map(|w| w.finish()).transpose()?))
 }
 
 /// One decision of one follower, as its flight log has it.
@@ -386,7 +415,12 @@ fn kinematic(u: &UavFrame) -> UavState {
 }
 
 /// The run's files from the followers' flight logs; returns the summary.
-fn report(cfg: &SimConfig, a: &FormationArgs, out: &Path) -> Result<serde_json::Value> {
+fn report(
+    cfg: &SimConfig,
+    a: &FormationArgs,
+    out: &Path,
+    live: Option<&recording::LiveSummary>,
+) -> Result<serde_json::Value> {
     // Step -> (phase, frame): the leader as the followers heard it, then each follower.
     let mut frames: BTreeMap<u32, (Phase, Frame)> = BTreeMap::new();
     for id in 1..=a.followers {
@@ -452,7 +486,7 @@ fn report(cfg: &SimConfig, a: &FormationArgs, out: &Path) -> Result<serde_json::
         serde_json::Value::Null
     };
     let count = |p: Phase| frames.values().filter(|(q, _)| *q == p).count();
-    let summary = serde_json::json!({
+    let mut summary = serde_json::json!({
         "plant": format!(
             "JSBSim c172x over MAVLink, {}, separate processes",
             if a.lockstep { "lockstep".to_string() } else { format!("{}x real time", a.speedup) }
@@ -473,6 +507,9 @@ fn report(cfg: &SimConfig, a: &FormationArgs, out: &Path) -> Result<serde_json::
         "one_plane": separation,
         "figures": figures.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
     });
+    if let Some(l) = live {
+        summary["live"] = serde_json::to_value(l)?;
+    }
     std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
     Ok(summary)
 }

@@ -10,6 +10,7 @@ pub mod experiment_cmd;
 pub mod flock_experiment_cmd;
 pub mod fly_cmd;
 pub mod formation_cmd;
+pub mod formation_live;
 pub mod interrupt;
 pub mod netns;
 pub mod peak_cmd;

@@ -209,11 +209,22 @@ impl Recorder {
             .mcap_writer_with_options(options)
             .create(Watched { file: BufWriter::new(file), error: io_error.clone() })
             .map_err(|e| err(e.to_string()))?;
-        Ok(Recorder {
-            path: path.to_path_buf(),
+        Ok(Recorder { mcap: Some(mcap), io_error, ..Recorder::on(path.to_path_buf(), context, cfg) })
+    }
+
+    /// A recorder that writes no file: what it is given goes only to its live view
+    /// ([`serve`](Self::serve)), for a flight whose recording is made after it from other
+    /// sources (`flock plant formation`'s, from the followers' flight logs).
+    pub fn live_only(cfg: RecordConfig) -> Recorder {
+        Recorder::on(PathBuf::from("(live view)"), Context::new(), cfg)
+    }
+
+    fn on(path: PathBuf, context: Arc<Context>, cfg: RecordConfig) -> Recorder {
+        Recorder {
+            path,
             context,
-            mcap: Some(mcap),
-            io_error,
+            mcap: None,
+            io_error: Arc::new(Mutex::new(None)),
             states: Topics::new(),
             broadcast: Topics::new(),
             stations: Topics::new(),
@@ -230,7 +241,7 @@ impl Recorder {
             trails: Vec::new(),
             band_m: (cfg.d1_m, cfg.d2_m),
             d_safe_m: cfg.d_safe_m,
-        })
+        }
     }
 
     fn err(&self, e: impl std::fmt::Display) -> RecordError {
@@ -449,9 +460,10 @@ impl Recorder {
         let live = self.live.take().map(|l| l.stop());
         #[cfg(not(feature = "live"))]
         let live = None;
-        let mcap = self.mcap.take().expect("a recorder is finished once");
-        let mut w = mcap.close().map_err(|e| self.err(e))?;
-        w.flush().map_err(|e| self.err(e))?;
+        if let Some(mcap) = self.mcap.take() {
+            let mut w = mcap.close().map_err(|e| self.err(e))?;
+            w.flush().map_err(|e| self.err(e))?;
+        }
         self.check()?;
         Ok(RecordSummary { path: self.path.clone(), frames: self.frames, messages: self.counts.clone(), live })
     }
