@@ -174,6 +174,32 @@ impl Fleet {
         self.fly_portable(dt, substeps);
     }
 
+    /// [`Fleet::fly`] one RK4 step at a time, `after` called with every UAV's position after
+    /// each (the separation check of one plane); one AVX2 call for the whole period.
+    pub fn fly_each(&mut self, dt: f64, substeps: u32, after: &mut dyn FnMut(&[f64], &[f64])) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU supports AVX2, checked just above.
+                unsafe { self.fly_each_avx2(dt, substeps, after) };
+                return;
+            }
+        }
+        for _ in 0..substeps {
+            self.fly_portable(dt, 1);
+            after(&self.x[..self.len], &self.y[..self.len]);
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn fly_each_avx2(&mut self, dt: f64, substeps: u32, after: &mut dyn FnMut(&[f64], &[f64])) {
+        for _ in 0..substeps {
+            self.fly_portable(dt, 1);
+            after(&self.x[..self.len], &self.y[..self.len]);
+        }
+    }
+
     /// The same kernel compiled for AVX2. No FMA is enabled, and Rust never fuses a
     /// multiply and an add by itself, so every lane computes the same bits as the
     /// portable build: the choice of code path does not change results.

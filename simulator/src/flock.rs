@@ -153,6 +153,84 @@ fn admit_into(best: &mut [(f64, usize)], d2: f64, id: usize, bound: f64) -> f64 
     if best[k - 1].1 != usize::MAX { best[k - 1].0 } else { bound }
 }
 
+/// [`pairs`] compiled for AVX2: four pairs' distances at once (sub, mul and add only, no
+/// fused multiply-add: the same bits as the portable build).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn pairs_avx2(
+    x: &[f64],
+    y: &[f64],
+    admit: &mut [f64],
+    nearest: &mut [(f64, usize)],
+    sums: &mut [f64],
+    k: usize,
+    safe2: f64,
+    d_safe: f64,
+) {
+    pairs(x, y, admit, nearest, sums, k, safe2, d_safe);
+}
+
+/// The pass of [`Neighbourhood::find`] over every pair i < j, in ascending i then j: each
+/// UAV's term sums over the others in ascending id, and its slots admit them in that order.
+/// Four pairs at a time are first tested together: most are neither near enough for a
+/// slot of either UAV nor within d_safe, and only a group with one that is goes pair by pair.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn pairs(
+    x: &[f64],
+    y: &[f64],
+    admit: &mut [f64],
+    nearest: &mut [(f64, usize)],
+    sums: &mut [f64],
+    k: usize,
+    safe2: f64,
+    d_safe: f64,
+) {
+    const GROUP: usize = 4;
+    let n = x.len();
+    for i in 0..n {
+        let (xi, yi) = (x[i], y[i]);
+        let mut j = i + 1;
+        while j < n {
+            let end = (j + GROUP).min(n);
+            if end - j == GROUP {
+                let lim = admit[i].max(safe2);
+                let (gx, gy, ga) = (&x[j..end], &y[j..end], &admit[j..end]);
+                let mut near = false;
+                for t in 0..GROUP {
+                    let (dx, dy) = (gx[t] - xi, gy[t] - yi);
+                    near |= dx * dx + dy * dy < lim.max(ga[t]);
+                }
+                if !near {
+                    j = end;
+                    continue;
+                }
+            }
+            for j in j..end {
+                let (dx, dy) = (x[j] - xi, y[j] - yi);
+                let d2 = dx * dx + dy * dy;
+                if d2 >= admit[i].max(admit[j]).max(safe2) {
+                    continue;
+                }
+                if d2 < safe2 {
+                    let t = 1.0 - d2.sqrt() / d_safe;
+                    sums[i] += t * t;
+                    sums[j] += t * t;
+                }
+                // The leader (i = 0, admit -inf) is never a slot; j > i is a follower.
+                if d2 < admit[i] {
+                    admit[i] = admit_into(&mut nearest[i * k..(i + 1) * k], d2, j, admit[i]);
+                }
+                if i > 0 && d2 < admit[j] {
+                    admit[j] = admit_into(&mut nearest[j * k..(j + 1) * k], d2, i, admit[j]);
+                }
+            }
+            j = end;
+        }
+    }
+}
+
 impl Neighbourhood {
     /// Finds every UAV's neighbours and term in `x`, `y` (index 0 the leader: never a slot,
     /// but in every follower's term).
@@ -184,33 +262,18 @@ impl Neighbourhood {
         sums.clear();
         sums.resize(n, 0.0);
         let safe2 = p.d_safe * p.d_safe;
-        for i in 0..n {
-            let (xi, yi) = (x[i], y[i]);
-            let (head, later) = admit.split_at_mut(i + 1);
-            let admit_i = &mut head[i];
-            let rows = x[i + 1..].iter().zip(&y[i + 1..]).zip(later.iter_mut());
-            for (at, ((xj, yj), admit_j)) in rows.enumerate() {
-                let (dx, dy) = (xj - xi, yj - yi);
-                let d2 = dx * dx + dy * dy;
-                // Most pairs are neither near enough for a slot of either nor within d_safe.
-                if d2 >= admit_i.max(*admit_j).max(safe2) {
-                    continue;
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU supports AVX2, checked just above.
+                unsafe { pairs_avx2(x, y, admit, nearest, sums, k, safe2, p.d_safe) };
+                for s in sums.iter_mut() {
+                    *s *= p.c_sep;
                 }
-                let j = i + 1 + at;
-                if d2 < safe2 {
-                    let t = 1.0 - d2.sqrt() / p.d_safe;
-                    sums[i] += t * t;
-                    sums[j] += t * t;
-                }
-                // The leader (i = 0, admit -inf) is never a slot; j > i is a follower.
-                if d2 < *admit_i {
-                    *admit_i = admit_into(&mut nearest[i * k..(i + 1) * k], d2, j, *admit_i);
-                }
-                if i > 0 && d2 < *admit_j {
-                    *admit_j = admit_into(&mut nearest[j * k..(j + 1) * k], d2, i, *admit_j);
-                }
+                return;
             }
         }
+        pairs(x, y, admit, nearest, sums, k, safe2, p.d_safe);
         for s in sums.iter_mut() {
             *s *= p.c_sep;
         }

@@ -458,10 +458,12 @@ impl World {
             // separation check after each.
             DisturbanceHold::ControlPeriod => {
                 self.draw_all(&setpoints);
-                for _ in 0..self.params.substeps {
-                    self.fleet.fly(self.params.dt, 1);
-                    self.check_separation();
-                }
+                let (check, p) = (&mut self.separation, &self.params.separation);
+                self.fleet.fly_each(self.params.dt, self.params.substeps, &mut |x, y| {
+                    if let Some(c) = check.as_mut() {
+                        c.check(x, y, p);
+                    }
+                });
             }
             // The other reading: a new draw before every RK4 step (`held` keeps the last).
             DisturbanceHold::Rk4Step => {
