@@ -86,8 +86,16 @@ pub fn neighbour_slots(u: Uavs<'_>, me: usize, p: &FlockParams, out: &mut [f64])
         best[at] = (d2, j);
         kth = best[k - 1].0;
     }
+    write_slots(u, me, best, out);
+}
+
+/// Writes UAV `me`'s slots for `best` (its nearest as (d^2, id), nearest first; id
+/// usize::MAX ends them) into `out`, already zeroed: (1, dx / 100, dy / 100, wrap(psi_j -
+/// psi_i) / pi, phi_j / pi) with (dx, dy) in `me`'s heading frame (forward, left).
+fn write_slots(u: Uavs<'_>, me: usize, best: &[(f64, usize)], out: &mut [f64]) {
+    let (xi, yi) = (u.x[me], u.y[me]);
     let (s, c) = crate::trig::sin_cos(u.psi[me]);
-    for (slot, &(_, j)) in out.chunks_exact_mut(SLOT_WIDTH).zip(best.iter()) {
+    for (slot, &(_, j)) in out.chunks_exact_mut(SLOT_WIDTH).zip(best) {
         if j == usize::MAX {
             break;
         }
@@ -100,6 +108,13 @@ pub fn neighbour_slots(u: Uavs<'_>, me: usize, p: &FlockParams, out: &mut [f64])
     }
 }
 
+/// One UAV's share of the separation term: (1 - d / d_safe)^2 for d^2 < d_safe^2.
+#[inline(always)]
+fn closeness(d2: f64, d_safe: f64) -> f64 {
+    let t = 1.0 - d2.sqrt() / d_safe;
+    t * t
+}
+
 /// SPEC-FLOCK.md's separation term for UAV `me`: c_sep sum over every other UAV (leader
 /// included) closer than d_safe of (1 - d / d_safe)^2. The reward is g - this.
 pub fn separation_penalty(x: &[f64], y: &[f64], me: usize, p: &FlockParams) -> f64 {
@@ -109,8 +124,7 @@ pub fn separation_penalty(x: &[f64], y: &[f64], me: usize, p: &FlockParams) -> f
         let (dx, dy) = (xj - xi, yj - yi);
         let d2 = dx * dx + dy * dy;
         if d2 < safe2 && j != me {
-            let t = 1.0 - d2.sqrt() / p.d_safe;
-            sum += t * t;
+            sum += closeness(d2, p.d_safe);
         }
     }
     p.c_sep * sum
@@ -214,9 +228,9 @@ fn pairs(
                     continue;
                 }
                 if d2 < safe2 {
-                    let t = 1.0 - d2.sqrt() / d_safe;
-                    sums[i] += t * t;
-                    sums[j] += t * t;
+                    let t = closeness(d2, d_safe);
+                    sums[i] += t;
+                    sums[j] += t;
                 }
                 // The leader (i = 0, admit -inf) is never a slot; j > i is a follower.
                 if d2 < admit[i] {
@@ -284,19 +298,7 @@ impl Neighbourhood {
         let k = self.k;
         assert_eq!(out.len(), SLOT_WIDTH * k, "neighbour slots: {} values for k = {k}", out.len());
         out.fill(0.0);
-        let (xi, yi) = (u.x[me], u.y[me]);
-        let (s, c) = crate::trig::sin_cos(u.psi[me]);
-        for (slot, &(_, j)) in out.chunks_exact_mut(SLOT_WIDTH).zip(&self.nearest[me * k..(me + 1) * k]) {
-            if j == usize::MAX {
-                break;
-            }
-            let (dx, dy) = (u.x[j] - xi, u.y[j] - yi);
-            slot[0] = 1.0;
-            slot[1] = (c * dx + s * dy) / SLOT_METRES;
-            slot[2] = (-s * dx + c * dy) / SLOT_METRES;
-            slot[3] = wrap(u.psi[j] - u.psi[me]) / PI;
-            slot[4] = u.phi[j] / PI;
-        }
+        write_slots(u, me, &self.nearest[me * k..(me + 1) * k], out);
     }
 
     /// UAV `me`'s separation term ([`separation_penalty`]'s value).
@@ -452,9 +454,9 @@ impl SeparationCheck {
                     self.in_los[j] = true;
                     self.stats.collisions += (d2 < col2) as u64;
                     if let Some((sum, _)) = &mut self.terms {
-                        let t = 1.0 - d2.sqrt() / p.d_safe;
-                        sum[i] += t * t;
-                        sum[j] += t * t;
+                        let t = closeness(d2, p.d_safe);
+                        sum[i] += t;
+                        sum[j] += t;
                     }
                 }
                 reach2 = closest2.max(safe2);
