@@ -353,10 +353,14 @@ fn one_plane_eval_reports_the_separation_and_refuses_a_layout_that_does_not_fit(
     assert!(!dir.join("k0").exists(), "a refused run left its folder");
     // The separation term read at RK4 substeps is the in-process trainer's: over processes
     // it is refused before anything starts, in process it trains.
-    std::fs::write(dir.join("worst.toml"), "[flock]\nsame_altitude = true\nseparation_term = \"worst_substep\"\n").unwrap();
+    std::fs::write(dir.join("worst.toml"), "[flock]\nsame_altitude = true\nseparation_term = \"worst_substep\"\n")
+        .unwrap();
     let out = flock(&["train", "--config", "worst.toml", "--episodes", "2", "--out", "worst"], &dir);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("flock.separation_term") && err.contains("--in-process"), "{err}");
     assert!(!dir.join("worst").exists(), "a refused run left its folder");
-    ok(&["train", "--in-process", "--config", "worst.toml", "--followers", "2", "--episodes", "4", "--out", "worst"], &dir);
+    ok(
+        &["train", "--in-process", "--config", "worst.toml", "--followers", "2", "--episodes", "4", "--out", "worst"],
+        &dir,
+    );
 }

@@ -167,84 +167,6 @@ fn admit_into(best: &mut [(f64, usize)], d2: f64, id: usize, bound: f64) -> f64 
     if best[k - 1].1 != usize::MAX { best[k - 1].0 } else { bound }
 }
 
-/// [`pairs`] compiled for AVX2: four pairs' distances at once (sub, mul and add only, no
-/// fused multiply-add: the same bits as the portable build).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn pairs_avx2(
-    x: &[f64],
-    y: &[f64],
-    admit: &mut [f64],
-    nearest: &mut [(f64, usize)],
-    sums: &mut [f64],
-    k: usize,
-    safe2: f64,
-    d_safe: f64,
-) {
-    pairs(x, y, admit, nearest, sums, k, safe2, d_safe);
-}
-
-/// The pass of [`Neighbourhood::find`] over every pair i < j, in ascending i then j: each
-/// UAV's term sums over the others in ascending id, and its slots admit them in that order.
-/// Four pairs at a time are first tested together: most are neither near enough for a
-/// slot of either UAV nor within d_safe, and only a group with one that is goes pair by pair.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn pairs(
-    x: &[f64],
-    y: &[f64],
-    admit: &mut [f64],
-    nearest: &mut [(f64, usize)],
-    sums: &mut [f64],
-    k: usize,
-    safe2: f64,
-    d_safe: f64,
-) {
-    const GROUP: usize = 4;
-    let n = x.len();
-    for i in 0..n {
-        let (xi, yi) = (x[i], y[i]);
-        let mut j = i + 1;
-        while j < n {
-            let end = (j + GROUP).min(n);
-            if end - j == GROUP {
-                let lim = admit[i].max(safe2);
-                let (gx, gy, ga) = (&x[j..end], &y[j..end], &admit[j..end]);
-                let mut near = false;
-                for t in 0..GROUP {
-                    let (dx, dy) = (gx[t] - xi, gy[t] - yi);
-                    near |= dx * dx + dy * dy < lim.max(ga[t]);
-                }
-                if !near {
-                    j = end;
-                    continue;
-                }
-            }
-            for j in j..end {
-                let (dx, dy) = (x[j] - xi, y[j] - yi);
-                let d2 = dx * dx + dy * dy;
-                if d2 >= admit[i].max(admit[j]).max(safe2) {
-                    continue;
-                }
-                if d2 < safe2 {
-                    let t = closeness(d2, d_safe);
-                    sums[i] += t;
-                    sums[j] += t;
-                }
-                // The leader (i = 0, admit -inf) is never a slot; j > i is a follower.
-                if d2 < admit[i] {
-                    admit[i] = admit_into(&mut nearest[i * k..(i + 1) * k], d2, j, admit[i]);
-                }
-                if i > 0 && d2 < admit[j] {
-                    admit[j] = admit_into(&mut nearest[j * k..(j + 1) * k], d2, i, admit[j]);
-                }
-            }
-            j = end;
-        }
-    }
-}
-
 impl Neighbourhood {
     /// Finds every UAV's neighbours and term in `x`, `y` (index 0 the leader: never a slot,
     /// but in every follower's term).
@@ -269,27 +191,87 @@ impl Neighbourhood {
         }
         admit[0] = f64::NEG_INFINITY; // the leader has no slots
         self.k = k;
-        let nearest = &mut self.nearest;
-        nearest.clear();
-        nearest.resize(n * k, (f64::INFINITY, usize::MAX));
-        let sums = &mut self.penalty;
-        sums.clear();
-        sums.resize(n, 0.0);
-        let safe2 = p.d_safe * p.d_safe;
+        self.nearest.clear();
+        self.nearest.resize(n * k, (f64::INFINITY, usize::MAX));
+        self.penalty.clear();
+        self.penalty.resize(n, 0.0);
+        self.pass(x, y, p.d_safe);
+        for s in &mut self.penalty {
+            *s *= p.c_sep;
+        }
+    }
+
+    /// [`Neighbourhood::pairs`] on the AVX2 build where the CPU has it (as `Fleet::fly`).
+    fn pass(&mut self, x: &[f64], y: &[f64], d_safe: f64) {
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx2") {
                 // SAFETY: the CPU supports AVX2, checked just above.
-                unsafe { pairs_avx2(x, y, admit, nearest, sums, k, safe2, p.d_safe) };
-                for s in sums.iter_mut() {
-                    *s *= p.c_sep;
-                }
+                unsafe { self.pairs_avx2(x, y, d_safe) };
                 return;
             }
         }
-        pairs(x, y, admit, nearest, sums, k, safe2, p.d_safe);
-        for s in sums.iter_mut() {
-            *s *= p.c_sep;
+        self.pairs(x, y, d_safe);
+    }
+
+    /// [`Neighbourhood::pairs`] compiled for AVX2: four pairs' distances at once (sub, mul
+    /// and add only, no fused multiply-add: the same bits as the portable build).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn pairs_avx2(&mut self, x: &[f64], y: &[f64], d_safe: f64) {
+        self.pairs(x, y, d_safe);
+    }
+
+    /// The pass of [`Neighbourhood::find`] over every pair i < j, in ascending i then j:
+    /// each UAV's term sums over the others in ascending id, and its slots admit them in
+    /// that order. Four pairs at a time are first tested together: most are neither near
+    /// enough for a slot of either UAV nor within d_safe, and only a group with one that is
+    /// goes pair by pair. Sums the shares (1 - d / d_safe)^2, without c_sep.
+    #[inline(always)]
+    fn pairs(&mut self, x: &[f64], y: &[f64], d_safe: f64) {
+        let (admit, nearest, sums, k) = (&mut self.admit, &mut self.nearest, &mut self.penalty, self.k);
+        let safe2 = d_safe * d_safe;
+        const GROUP: usize = 4;
+        let n = x.len();
+        for i in 0..n {
+            let (xi, yi) = (x[i], y[i]);
+            let mut j = i + 1;
+            while j < n {
+                let end = (j + GROUP).min(n);
+                if end - j == GROUP {
+                    let lim = admit[i].max(safe2);
+                    let (gx, gy, ga) = (&x[j..end], &y[j..end], &admit[j..end]);
+                    let mut near = false;
+                    for t in 0..GROUP {
+                        let (dx, dy) = (gx[t] - xi, gy[t] - yi);
+                        near |= dx * dx + dy * dy < lim.max(ga[t]);
+                    }
+                    if !near {
+                        j = end;
+                        continue;
+                    }
+                }
+                for j in j..end {
+                    let (dx, dy) = (x[j] - xi, y[j] - yi);
+                    let d2 = dx * dx + dy * dy;
+                    if d2 >= admit[i].max(admit[j]).max(safe2) {
+                        continue;
+                    }
+                    if d2 < safe2 {
+                        let t = closeness(d2, d_safe);
+                        sums[i] += t;
+                        sums[j] += t;
+                    }
+                    // The leader (i = 0, admit -inf) is never a slot; j > i is a follower.
+                    if d2 < admit[i] {
+                        admit[i] = admit_into(&mut nearest[i * k..(i + 1) * k], d2, j, admit[i]);
+                    }
+                    if i > 0 && d2 < admit[j] {
+                        admit[j] = admit_into(&mut nearest[j * k..(j + 1) * k], d2, i, admit[j]);
+                    }
+                }
+                j = end;
+            }
         }
     }
 
@@ -536,7 +518,9 @@ mod tests {
             (state >> 11) as f64 / (1u64 << 53) as f64
         };
         let mut nb = Neighbourhood::default();
-        for (n, side, k) in [(2usize, 30.0, 1usize), (3, 30.0, 4), (9, 60.0, 4), (40, 120.0, 4), (65, 400.0, 8), (30, 20.0, 2)] {
+        for (n, side, k) in
+            [(2usize, 30.0, 1usize), (3, 30.0, 4), (9, 60.0, 4), (40, 120.0, 4), (65, 400.0, 8), (30, 20.0, 2)]
+        {
             for round in 0..20 {
                 let mut x: Vec<f64> = (0..n).map(|_| side * next()).collect();
                 let mut y: Vec<f64> = (0..n).map(|_| side * next()).collect();
@@ -560,7 +544,11 @@ mod tests {
                         got.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
                         "n = {n}, k = {k}, UAV {me}"
                     );
-                    assert_eq!(separation_penalty(&x, &y, me, &p).to_bits(), nb.penalty(me).to_bits(), "n = {n}, UAV {me}");
+                    assert_eq!(
+                        separation_penalty(&x, &y, me, &p).to_bits(),
+                        nb.penalty(me).to_bits(),
+                        "n = {n}, UAV {me}"
+                    );
                 }
             }
         }

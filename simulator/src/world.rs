@@ -124,8 +124,6 @@ struct Params {
     flock: Option<FlockParams>,
     /// SPEC-FLOCK.md's distances, for the separation measures of any world.
     separation: FlockParams,
-    /// Where the reward's separation term reads the distances.
-    separation_term: SeparationTerm,
 }
 
 impl Params {
@@ -156,7 +154,6 @@ impl Params {
             start_heading_spread: cfg.episode.start_heading_spread_deg.to_radians(),
             flock: cfg.flock.same_altitude.then(|| FlockParams::new(&cfg.flock)),
             separation: FlockParams::new(&cfg.flock),
-            separation_term: cfg.flock.separation_term,
         }
     }
 
@@ -256,7 +253,7 @@ impl World {
         let roll_disturbance_rngs = (0..n).map(|k| episode.stream(k as u32, Purpose::RollDisturbance)).collect();
         let separation = params.flock.map(|_| {
             let mut check = SeparationCheck::new(n);
-            if params.separation_term == SeparationTerm::WorstSubstep {
+            if cfg.flock.separation_term == SeparationTerm::WorstSubstep {
                 check.track_terms();
             }
             check
