@@ -1,7 +1,7 @@
 //! Readers nobody here wrote: Python's `mcap` package (with `mcap-protobuf-support` for the
 //! Foxglove SDK's protobuf messages) opens a recording of `flock fly` and one of the layout
-//! before the SDK (tests/fixtures), and a numpy forward pass written from README.md's layout
-//! of the policy file (read with the `safetensors` package) gives flock's actions; and a
+//! before the SDK (tests/fixtures), and a numpy forward pass written from docs/policy-file.md's
+//! layout of the policy file (read with the `safetensors` package) gives flock's actions; and a
 //! Foxglove WebSocket client on the `websockets` package watches `flock fly --live`. `.ci/run` installs the packages; the test
 //! installs them itself (pip --user) where they are missing.
 

@@ -44,9 +44,10 @@ fn table_has_one_row_per_uav_per_step_and_documented_columns() {
     let mut lines = csv.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
     assert_eq!(header.len(), 18);
-    let readme = std::fs::read_to_string(support::workspace_dir().join("README.md")).unwrap();
+    // The book's `flock rollout` page documents every column (it was the README's section).
+    let page = std::fs::read_to_string(support::workspace_dir().join("docs/rollout.md")).unwrap();
     for col in &header {
-        assert!(readme.contains(&format!("`{col}`")), "column {col} is not documented in README.md");
+        assert!(page.contains(&format!("`{col}`")), "column {col} is not documented in docs/rollout.md");
     }
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
     assert_eq!(rows.len(), 3 * 7 * 3);

@@ -1,4 +1,4 @@
-"""The table of results/flock-alpha (README "A flock in one plane"): per flock size N and
+"""The table of results/flock-alpha (docs/flock-in-one-plane.md, "Since (2026-12-24)"): per flock size N and
 kind (bare / + rule), the SPEC-FLOCK.md figures over the seeds' evaluations: in band,
 G_Ave and LoS as means over seeds, collisions and episodes with one summed, min separation
 the worst episode of all and the mean of the seeds' means; then every seed's row at N = 8.

@@ -1,4 +1,4 @@
-"""A flock policy file's forward pass in numpy, from the layout README.md documents
+"""A flock policy file's forward pass in numpy, from the layout docs/policy-file.md documents
 ("The policy file"), read with the `safetensors` package (PyPI).
 
 Reads observations (z1_m,z2_m,z3_deg,z4_deg,z5_deg,z6_deg per line) on standard input and
