@@ -495,12 +495,11 @@ fn cutting_the_link_for_10_s_loses_no_transition_and_training_goes_on() {
     // had not taken again, 1, 2, 4 and 8 s into the silence: the learner ignored those.)
     let put = n(&gb["sent"]["learner/transition"]);
     assert!(put >= 480, "{gb}");
-    // Every distinct transition was acknowledged. (Not every put: under load, e.g. the whole
-    // suite on 2 cores, the acknowledgements of the last resends may still be on their way
-    // when the gateways end (664 of 931 puts seen); with the link alone, all of them are.
-    // Open: why the learner side's last acks do not all arrive, since the hostile-peer
-    // changes to its ack rule.)
-    assert!(n(&gb["transitions_acked"]) >= 480, "{gb}");
+    // Every put was acknowledged as taken by the learner: the learner host's gateway
+    // acknowledges only what its learner took (a transition that found the learner's buffer
+    // full under load is rewound and put again, never processed untaken, which is how 664
+    // of 931 were once seen).
+    assert_eq!(n(&gb["transitions_acked"]), put, "{gb}\n{ga}");
     assert_eq!((n(&gb["transitions_lost_in_transit"]), n(&gb["transitions_dropped_outbox_full"])), (0, 0), "{gb}");
     assert_eq!(n(&ga["received"]["learner/transition"]), put, "{ga}");
     assert_eq!(n(&learner["duplicates"]) + n(&learner["out_of_order"]), put - 480, "{learner}");
@@ -1022,14 +1021,19 @@ fn a_hostile_peer_on_plain_tcp_stops_nothing_and_trains_nothing_and_what_it_put_
     let (at_a, at_b) = (format!("tcp/{a}:7447"), format!("tcp/{b}:7448"));
     let learner_gw = strings(&["--listen", &at_a, "--insecure"]);
     let flock_gw = strings(&["--connect", &at_a, "--listen", &at_b, "--insecure"]);
-    let (reports, put) = deterministic_run_beside_a_hostile_peer(&mut r, &learner_gw, &flock_gw, (&[at_a, at_b], &[]));
+    // A slow reader of everything too (`--read`: the gateways must drop for it, never wait),
+    // forging acknowledgements for the sender numbers it hears.
+    let peer = strings(&["--read"]);
+    let (reports, put) =
+        deterministic_run_beside_a_hostile_peer(&mut r, &learner_gw, &flock_gw, (&[at_a, at_b], &peer));
     let Reports { sim, f1, f2, learner, ga, gb } = reports;
     eprintln!(
         "hostile peer on plain TCP ({:?}): {put}\nsimulator {sim}\nfollowers {f1} {f2}\nlearner {learner}\ngateway A {ga}\ngateway B {gb}",
         started.elapsed()
     );
-    // It was let in by both gateways and put on every key for the whole run.
+    // It was let in by both gateways, read the run and put on every key for the whole run.
     assert!(n(&put["puts"]) > 10_000 && n(&put["errors"]) == 0, "{put}");
+    assert!(n(&put["heard"]["learner/transition"]) > 0 && n(&put["per_kind"]["forged"]) > 0, "{put}");
     assert!(put["per_key"].as_object().unwrap().len() == 8, "every key: {put}");
     assert_eq!(put["matched"], serde_json::json!({"learner/transition": true, "learner/weights": true}), "{put}");
     // The run completed (every process exited 0: `finish` demands it), every command in
@@ -1066,6 +1070,12 @@ fn a_hostile_peer_on_plain_tcp_stops_nothing_and_trains_nothing_and_what_it_put_
     // simulator, the leader and the followers from the network is then what a run sends
     // (their own rejected_* counts stay 0).
     assert!(n(&gb["refused"]) > 0, "{gb}");
+    // Acknowledgements forged for the numbers it heard, claiming what no sender numbered:
+    // refused by the flock host's gateway (its own outbox's, and the followers' records).
+    assert!(n(&gb["acks_refused"]) > 0, "{gb}");
+    for f in [&f1, &f2] {
+        assert_eq!(n(&f["acks_refused"]), 0, "no forged record reached a follower: {f}");
+    }
     for p in [&sim, &f1, &f2] {
         assert_eq!(n(&p["rejected_protocol"]), 0, "{p}");
     }

@@ -23,12 +23,13 @@ pub mod keys;
 pub use messages::reliable;
 
 use anyhow::{Result, bail};
+use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use messages::bus::{Bus, Ipc, Topic, deliver, publish_acks, publish_weights, refresh, wait};
 use messages::wire::{self, Wire};
 use messages::{DurableAck, LeaderBroadcast, LearnerMetricsMsg, RollCommand, TransitionMsg, WeightsHeader, flags};
-use reliable::{Ack, Inbox, Outbox, SeqHeader, Verdict};
+use reliable::{Ack, AckVerdict, Inbox, Outbox, SeqHeader, Verdict};
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, sync_channel};
@@ -111,6 +112,21 @@ pub struct GatewayReport {
     /// gateway's), refused because the gateway was not given `--accept-unnumbered`.
     #[serde(default)]
     pub transitions_unnumbered_refused: Option<u64>,
+    /// Learner side: numbered transitions the local learner did not take in time (its
+    /// buffer stayed full): not acknowledged, so the flock host put them again.
+    #[serde(default)]
+    pub transitions_rewound: Option<u64>,
+    /// Flock side: acknowledgements that claimed transitions never numbered (forged): of
+    /// this gateway's sender number (`learner/ack`), and records for this host's followers
+    /// (`learner/durable`) beyond what they sent through it. Refused, nothing forgotten.
+    #[serde(default)]
+    pub acks_refused: Option<u64>,
+    /// Messages put again that are no traffic (the newest weights blob every
+    /// [`PUT_AGAIN_EVERY`], the final state and broadcast until the gateway ends), per key
+    /// suffix: what a reader lost under congestion (every publisher drops rather than
+    /// blocks) it gets again.
+    #[serde(default)]
+    pub put_again: BTreeMap<String, u64>,
 }
 
 /// Shared counters of the gateway's threads.
@@ -131,6 +147,13 @@ struct Counters {
     queue_full: AtomicU64,
     /// Transitions without a number, refused (no `--accept-unnumbered`).
     unnumbered_refused: AtomicU64,
+    /// Numbered transitions the local learner did not take (see `Inbox::rewind`).
+    rewound: AtomicU64,
+    /// Messages put again (not traffic), per key suffix.
+    put_again: Mutex<BTreeMap<String, u64>>,
+    /// Flock side: acknowledgement records for this host's followers claiming numbers they
+    /// never gave (forged), left out.
+    acks_refused: AtomicU64,
 }
 
 /// Messages from the network waiting to be written locally, at most (bounded memory: the
@@ -200,7 +223,8 @@ struct Shared {
     accept_unnumbered: bool,
     /// Flock side: the follower processes of this host (the senders of the transitions it
     /// sent); only their records of the learner's acknowledgements are written for them.
-    local_senders: Mutex<HashSet<u64>>,
+    /// With the next number each one gave (what the learner can have taken of it at most).
+    local_senders: Mutex<HashMap<u64, u64>>,
     /// Learner side: the run's followers (a transition of any other id is refused).
     followers: usize,
     /// Learner side: when each sender's numbered transitions last came or were written (only
@@ -241,7 +265,7 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
         outbox: (Mutex::new(Outbox::new(reliable::new_sender_id(), o.outbox.max(1))), Condvar::new()),
         acked: AtomicU64::new(0),
         accept_unnumbered: o.accept_unnumbered,
-        local_senders: Mutex::new(HashSet::new()),
+        local_senders: Mutex::new(HashMap::new()),
         followers: o.followers,
         heard: Mutex::new(HashMap::new()),
         senders: Mutex::new(HashSet::new()),
@@ -283,6 +307,7 @@ pub fn run(o: &GatewayOptions, stop: Arc<AtomicBool>) -> Result<GatewayReport> {
         Side::Learner => Some(
             session
                 .declare_publisher(keys.of(keys::TRANSIT_ACK))
+                .congestion_control(CongestionControl::Drop)
                 .wait()
                 .map_err(|e| anyhow::anyhow!("cannot publish {}: {e}", keys.of(keys::TRANSIT_ACK)))?,
         ),
@@ -376,9 +401,10 @@ fn subscribe_network(
                     return;
                 }
                 g.c.in_flight.fetch_add(1, Ordering::SeqCst);
+                let seq = seq.map(|h| (h, inbox.epoch(h.sender)));
                 if tx.try_send(Incoming { topic, bytes, seq }).is_err() {
                     g.c.in_flight.fetch_sub(1, Ordering::SeqCst);
-                    if let Some(h) = &seq {
+                    if let Some((h, _)) = &seq {
                         inbox.untake(h); // wanted again: the sender resends it
                     } else if topic != Topic::Weights {
                         g.c.queue_full.fetch_add(1, Ordering::Relaxed);
@@ -443,12 +469,22 @@ pub fn states_of_a_run(bytes: &[u8]) -> Option<Vec<messages::UavState>> {
 }
 
 /// The records of the learner's acknowledgements that are for follower processes of this
-/// host (`senders`: those whose transitions it sent). A slice of anyone else's, put after the
-/// learner's, would push the learner's out of the followers' two-slice buffer: they would
-/// send again, and end the run unsure of what the learner took.
-pub fn acks_for(mut acks: Vec<DurableAck>, senders: &HashSet<u64>) -> Vec<DurableAck> {
-    acks.retain(|a| senders.contains(&a.sender));
-    acks
+/// host (`senders`: those whose transitions it sent, with the next number each gave). A slice
+/// of anyone else's, put after the learner's, would push the learner's out of the followers'
+/// two-slice buffer: they would send again, and end the run unsure of what the learner took.
+/// A record of a follower here that claims more than it numbered (a forgery: no learner took
+/// what never passed this gateway) is left out and counted (the second value).
+pub fn acks_for(mut acks: Vec<DurableAck>, senders: &HashMap<u64, u64>) -> (Vec<DurableAck>, u64) {
+    let mut forged = 0;
+    acks.retain(|a| match senders.get(&a.sender) {
+        None => false,
+        Some(&next) => {
+            let plausible = a.durable <= next && a.taken <= next && a.expected <= next;
+            forged += u64::from(!plausible);
+            plausible
+        }
+    });
+    (acks, forged)
 }
 
 /// A weights blob from the network that is a whole actor, decoded: this protocol, a shape
@@ -478,7 +514,7 @@ fn spawn_senders(
     let publisher = |topic: Topic| {
         session
             .declare_publisher(keys.topic(topic))
-            .congestion_control(CongestionControl::Block)
+            .congestion_control(congestion_control(topic))
             .wait()
             .map_err(|e| anyhow::anyhow!("cannot publish {}: {e}", keys.topic(topic)))
     };
@@ -496,6 +532,28 @@ fn spawn_senders(
     }
     Ok(())
 }
+
+/// What a reader that cannot keep up gets on each channel: never a blocked writer. Zenoh's
+/// `Block` waits while any one reader's link queue is full (a slow or hostile peer stalls
+/// every process of the run behind the gateway) and closes that link after 5 s, taking what
+/// it carried; `Drop` drops for that reader alone, after 1 ms. What is dropped is made good:
+/// - transitions: the go-back-N of the outbox puts again whatever was not acknowledged;
+/// - weights: superseded by the next blob, and the newest put again every
+///   [`PUT_AGAIN_EVERY`] (a deterministic follower waits for one exact version);
+/// - states and broadcasts: superseded at the next step; the final one (which ends the run
+///   on the other host) put again until the gateway ends;
+/// - commands: a missed one is a step the simulator counts as missed (its command timeout);
+/// - acknowledgements (both kinds) and metrics: sent again every 50-200 ms anyway.
+fn congestion_control(topic: Topic) -> CongestionControl {
+    match topic {
+        Topic::Transition | Topic::Weights | Topic::State | Topic::Broadcast => CongestionControl::Drop,
+        Topic::Command | Topic::Ack | Topic::Metrics => CongestionControl::Drop,
+    }
+}
+
+/// How often the newest weights blob (and a final state or broadcast) is put again while
+/// nothing newer came: the longest a reader that lost one under congestion waits for it.
+pub const PUT_AGAIN_EVERY: Duration = Duration::from_millis(500);
 
 /// A sender's end: an error once the gateway is stopping is the stop's, not the run's (a
 /// stop just after the start ends the local writer, and the services it made go with it,
@@ -518,12 +576,14 @@ fn subscribe_transit_acks(
                 g.c.refused.fetch_add(1, Ordering::Relaxed);
                 return;
             };
-            if let Ok(mut o) = g.outbox.0.lock()
-                && a.sender == o.sender()
-            {
-                o.ack(&a, Instant::now());
-                g.acked.fetch_max(a.taken, Ordering::SeqCst);
-                g.outbox.1.notify_one();
+            let Ok(mut o) = g.outbox.0.lock() else { return };
+            match o.ack(&a, Instant::now()) {
+                AckVerdict::Taken => {
+                    g.acked.fetch_max(a.taken, Ordering::SeqCst);
+                    g.outbox.1.notify_one();
+                }
+                AckVerdict::Refused => {}
+                AckVerdict::NotMine => {}
             }
         })
         .wait()
@@ -616,6 +676,10 @@ fn report(side: Side, g: &Shared) -> GatewayReport {
         transitions_duplicate: learner.then(|| g.inbox.lock().map(|i| i.duplicates).unwrap_or(0)),
         transitions_out_of_order: learner.then(|| g.inbox.lock().map(|i| i.out_of_order).unwrap_or(0)),
         transitions_unnumbered_refused: learner.then(|| c.unnumbered_refused.load(Ordering::Relaxed)),
+        transitions_rewound: learner.then(|| c.rewound.load(Ordering::Relaxed)),
+        acks_refused: flock
+            .then(|| g.outbox.0.lock().map(|o| o.acks_refused).unwrap_or(0) + c.acks_refused.load(Ordering::Relaxed)),
+        put_again: c.put_again.lock().map(|m| m.clone()).unwrap_or_default(),
         interrupted: false,
         sent,
         received,
@@ -629,8 +693,8 @@ fn report(side: Side, g: &Shared) -> GatewayReport {
 struct Incoming {
     topic: Topic,
     bytes: Vec<u8>,
-    /// A numbered transition's attachment.
-    seq: Option<SeqHeader>,
+    /// A numbered transition's attachment, and its sender's epoch when it was taken.
+    seq: Option<(SeqHeader, u64)>,
 }
 
 /// The outbox and the condition its sender sleeps on.
@@ -646,10 +710,12 @@ fn fill_outbox(run: &str, g: &Shared, stop: &AtomicBool) -> Result<()> {
         wait(&ev, Duration::from_millis(50))?;
         let mut took = false;
         while let Some(s) = sub.receive().map_err(|e| anyhow::anyhow!("receive transitions: {e}"))? {
-            if s.payload().sender != 0
+            let t = s.payload();
+            if t.sender != 0
                 && let Ok(mut senders) = g.local_senders.lock()
             {
-                senders.insert(s.payload().sender);
+                let next = senders.entry(t.sender).or_default();
+                *next = (*next).max(t.seq.saturating_add(1));
             }
             let bytes = s.payload().encode();
             g.outbox.0.lock().map_err(|_| anyhow::anyhow!("the outbox lock was poisoned"))?.push(bytes);
@@ -727,6 +793,8 @@ struct LocalWriter {
     uavs: usize,
     /// Opened lazily: the publisher needs the blob's length.
     weights: Option<(usize, Publisher<Ipc, [f32], WeightsHeader>)>,
+    /// The blob written last (the same one put again is not written twice).
+    last_weights: Option<(WeightsHeader, Vec<f32>)>,
     weights_ev: Notifier<Ipc>,
     metrics: Option<Publisher<Ipc, LearnerMetricsMsg, ()>>,
     /// Opened when the first slice comes (its length is the number of followers).
@@ -773,6 +841,7 @@ impl LocalWriter {
                 None
             },
             weights: None,
+            last_weights: None,
             durable: None,
             command: None,
             ports,
@@ -792,6 +861,10 @@ impl LocalWriter {
                 refreshed = Instant::now();
                 if let Some((_, p)) = &self.weights {
                     refresh(p)?;
+                }
+                // A blob whose wake-up found the queue full still waits in the slot.
+                if let Written::Yes = self.write_weights(g)? {
+                    g.count(&g.c.received, Topic::Weights.name());
                 }
             }
             let m = match rx.recv_timeout(Duration::from_millis(50)) {
@@ -819,23 +892,13 @@ impl LocalWriter {
     fn write(&mut self, m: Incoming, g: &Shared) -> Result<Written> {
         let bytes = &m.bytes;
         Ok(match m.topic {
-            Topic::Weights => {
-                // Taken already by an earlier wake-up: nothing to write.
-                let Some((h, params)) = g.newest_weights.lock().ok().and_then(|mut s| s.take()) else {
-                    return Ok(Written::Stale);
-                };
-                if self.weights.as_ref().is_none_or(|(n, _)| *n != params.len()) {
-                    self.weights = Some((params.len(), self.bus.weights_publisher(params.len())?));
-                }
-                let (_, p) = self.weights.as_ref().expect("opened above");
-                publish_weights(p, &self.weights_ev, h, &params)?;
-                Written::Yes
-            }
+            Topic::Weights => self.write_weights(g)?,
             Topic::Ack => {
                 let Ok(acks) = wire::decode_acks(bytes) else { return Ok(Written::Refused) };
                 let Ok(senders) = g.local_senders.lock() else { return Ok(Written::Stale) };
-                let acks = acks_for(acks, &senders);
+                let (acks, forged) = acks_for(acks, &senders);
                 drop(senders);
+                g.c.acks_refused.fetch_add(forged, Ordering::Relaxed);
                 if acks.is_empty() {
                     return Ok(Written::Stale);
                 }
@@ -853,7 +916,7 @@ impl LocalWriter {
                 }
                 Written::Yes
             }
-            Topic::Transition => self.write_transition(bytes, m.seq.as_ref(), g)?,
+            Topic::Transition => self.write_transition(bytes, m.seq, g)?,
             Topic::State => {
                 let Some(s) = states_of_a_run(bytes) else { return Ok(Written::Refused) };
                 if s.first().is_some_and(|u| u.tick.flags & flags::SHUTDOWN != 0) {
@@ -897,35 +960,64 @@ impl LocalWriter {
         })
     }
 
-    /// A transition for the local learner, with backpressure while it lives (counted as
-    /// dropped when none runs); the inbox learns whether a numbered one got through.
-    fn write_transition(&mut self, bytes: &[u8], seq: Option<&SeqHeader>, g: &Shared) -> Result<Written> {
-        let delivered = match TransitionMsg::decode(bytes) {
-            Ok(t) => match &self.transitions {
-                Some(p) => {
-                    let ok = deliver(p, &self.transition_ev, t, &mut self.patient)?;
-                    if !ok {
-                        g.c.dropped.fetch_add(1, Ordering::Relaxed);
-                    }
-                    Some(ok)
-                }
-                None => Some(false),
-            },
-            Err(_) => None,
+    /// The newest weights blob from the network, if one waits in the slot and it is not the
+    /// one written last (the learner host puts its newest again every [`PUT_AGAIN_EVERY`]).
+    fn write_weights(&mut self, g: &Shared) -> Result<Written> {
+        // Taken already (by an earlier wake-up, or the writer's own look): nothing to write.
+        let Some((h, params)) = g.newest_weights.lock().ok().and_then(|mut s| s.take()) else {
+            return Ok(Written::Stale);
         };
-        if let Some(h) = seq
-            && let Ok(mut i) = g.inbox.lock()
-        {
-            i.written(h, delivered == Some(true));
+        if self.last_weights.as_ref().is_some_and(|(lh, lp)| *lh == h && *lp == params) {
+            return Ok(Written::Stale);
+        }
+        if self.weights.as_ref().is_none_or(|(n, _)| *n != params.len()) {
+            self.weights = Some((params.len(), self.bus.weights_publisher(params.len())?));
+        }
+        let (_, p) = self.weights.as_ref().expect("opened above");
+        publish_weights(p, &self.weights_ev, h, &params)?;
+        self.last_weights = Some((h, params));
+        Ok(Written::Yes)
+    }
+
+    /// A transition for the local learner, with backpressure while it lives.
+    fn write_transition(&mut self, bytes: &[u8], seq: Option<(SeqHeader, u64)>, g: &Shared) -> Result<Written> {
+        let (Some(p), Ok(t)) = (&self.transitions, TransitionMsg::decode(bytes)) else {
+            // (Checked before the inbox: no side without a learner's port takes transitions.)
+            if let Some((h, _)) = seq
+                && let Ok(mut i) = g.inbox.lock()
+            {
+                i.written(&h, false);
+            }
+            return Ok(Written::Refused);
+        };
+        let Some((h, epoch)) = seq else {
+            // A third party's (`--accept-unnumbered`): nobody puts it again.
+            if !deliver(p, &self.transition_ev, t, &mut self.patient)? {
+                g.c.dropped.fetch_add(1, Ordering::Relaxed);
+            }
+            return Ok(Written::Yes);
+        };
+        // Taken before a rewind: the sender puts it again, in its turn.
+        if g.inbox.lock().is_ok_and(|i| i.epoch(h.sender) != epoch) {
+            return Ok(Written::Stale);
+        }
+        let ok = deliver(p, &self.transition_ev, t, &mut self.patient)?;
+        if let Ok(mut i) = g.inbox.lock() {
+            if ok {
+                i.written(&h, true);
+            } else {
+                // The learner's buffer stayed full: nothing of it is processed, so the flock
+                // host forgets none and puts it again (with what came after it).
+                i.rewind(&h);
+                g.c.rewound.fetch_add(1, Ordering::Relaxed);
+            }
         }
         // Its acknowledgement is news: the sender is acknowledged for a while from now (it
         // waits for it, and has nothing to put again to be heard: what it put was taken).
-        if let Some(h) = seq
-            && let Ok(mut heard) = g.heard.lock()
-        {
+        if let Ok(mut heard) = g.heard.lock() {
             heard.insert(h.sender, Instant::now());
         }
-        Ok(if delivered.is_some() { Written::Yes } else { Written::Refused })
+        Ok(if ok { Written::Yes } else { Written::Stale })
     }
 }
 
@@ -945,6 +1037,83 @@ fn rx<E: std::fmt::Display>(what: &'static str) -> impl Fn(E) -> anyhow::Error {
     move |e| anyhow::anyhow!("receive {what}: {e}")
 }
 
+/// One local topic's reader: the next message waiting, encoded for the wire, and whether
+/// it is a final one (the simulator's shutdown); None when nothing waits.
+type NextLocal = Box<dyn FnMut() -> Result<Option<(Vec<u8>, bool)>>>;
+
+/// The reader of one local topic and the event it sleeps on (None: looked at every 50 ms).
+fn local_reader(bus: &Bus, topic: Topic) -> Result<(NextLocal, Option<Listener<Ipc>>)> {
+    let shutdown = |t: &messages::Tick| t.flags & flags::SHUTDOWN != 0;
+    let next: NextLocal = match topic {
+        Topic::State => {
+            let sub = bus.state_subscriber()?;
+            Box::new(move || {
+                Ok(sub.receive().map_err(rx("states"))?.map(|s| {
+                    let last = s.payload().first().is_some_and(|u| shutdown(&u.tick));
+                    (wire::encode_states(s.payload()), last)
+                }))
+            })
+        }
+        Topic::Broadcast => {
+            let sub = bus.broadcast_subscriber()?;
+            Box::new(move || {
+                Ok(sub
+                    .receive()
+                    .map_err(rx("broadcasts"))?
+                    .map(|s| (s.payload().encode(), shutdown(&s.payload().tick))))
+            })
+        }
+        Topic::Command => {
+            let sub = bus.command_subscriber()?;
+            Box::new(move || Ok(sub.receive().map_err(rx("commands"))?.map(|s| (s.payload().encode(), false))))
+        }
+        Topic::Weights => {
+            let sub = bus.weights_subscriber()?;
+            Box::new(move || {
+                let s = sub.receive().map_err(rx("weights"))?;
+                Ok(s.map(|s| (wire::encode_weights(s.user_header(), s.payload()), false)))
+            })
+        }
+        Topic::Ack => {
+            let sub = bus.ack_subscriber()?;
+            Box::new(move || Ok(sub.receive().map_err(rx("acks"))?.map(|s| (wire::encode_acks(s.payload()), false))))
+        }
+        Topic::Metrics => {
+            let sub = bus.metrics_subscriber()?;
+            Box::new(move || Ok(sub.receive().map_err(rx("metrics"))?.map(|s| (s.payload().encode(), false))))
+        }
+        Topic::Transition => bail!("transitions go to the network through the outbox"),
+    };
+    // Acknowledgements and metrics have no event service.
+    let ev = match topic {
+        Topic::Ack | Topic::Metrics => None,
+        _ => Some(bus.listener(topic)?),
+    };
+    Ok((next, ev))
+}
+
+/// The one message of a channel that is put again while nothing newer came: the newest
+/// weights blob, a final state or broadcast (see [`congestion_control`]).
+struct PutAgain {
+    held: Option<Vec<u8>>,
+    at: Instant,
+}
+
+impl PutAgain {
+    fn hold(&mut self, bytes: Vec<u8>) {
+        (self.held, self.at) = (Some(bytes), Instant::now());
+    }
+
+    /// What to put again now: every [`PUT_AGAIN_EVERY`], or at once with `now`.
+    fn due(&mut self, now: bool) -> Option<&[u8]> {
+        if !now && self.at.elapsed() < PUT_AGAIN_EVERY {
+            return None;
+        }
+        self.at = Instant::now();
+        self.held.as_deref()
+    }
+}
+
 /// Sends one local topic to the network.
 fn read_local(
     run: &str,
@@ -954,98 +1123,56 @@ fn read_local(
     stop: &AtomicBool,
 ) -> Result<()> {
     let bus = Bus::new(run)?;
-    let done = || g.done(stop);
-    let put = |bytes: Vec<u8>| -> Result<()> {
-        publisher.put(bytes).wait().map_err(|e| anyhow::anyhow!("put {}: {e}", topic.name()))?;
-        g.count(&g.c.sent, topic.name());
-        Ok(())
+    let (mut next, ev) = local_reader(&bus, topic)?;
+    let name = topic.name();
+    let put = |bytes: &[u8]| -> Result<()> {
+        publisher.put(bytes.to_vec()).wait().map_err(|e| anyhow::anyhow!("put {name}: {e}"))
     };
-    match topic {
-        Topic::State => {
-            let sub = bus.state_subscriber()?;
-            let ev = bus.listener(Topic::State)?;
-            while !done() {
-                wait(&ev, Duration::from_millis(50))?;
-                while let Some(s) = sub.receive().map_err(rx("states"))? {
-                    if s.payload().first().is_some_and(|u| u.tick.flags & flags::SHUTDOWN != 0) {
-                        g.c.shutdown_seen.store(true, Ordering::Relaxed);
-                        // The final state goes once the learner host has every transition:
-                        // a learner that sees it takes the run for over.
-                        while !done() && !g.outbox.0.lock().map(|o| o.is_empty()).unwrap_or(true) {
-                            std::thread::sleep(Duration::from_millis(10));
-                        }
-                    }
-                    put(wire::encode_states(s.payload()))?;
+    let mut again = PutAgain { held: None, at: Instant::now() };
+    // Whether a reader of the weights showed at the last look (Zenoh keeps no history: a
+    // flock host that connects, or reconnects, gets the newest blob again at once).
+    let mut matched = false;
+    while !g.done(stop) {
+        match &ev {
+            Some(ev) => {
+                wait(ev, Duration::from_millis(50))?;
+            }
+            None => std::thread::sleep(Duration::from_millis(50)),
+        }
+        // Only the newest weights blob matters: any older one still queued is skipped.
+        let mut newest = None;
+        while let Some((bytes, last)) = next()? {
+            if topic == Topic::Weights {
+                newest = Some(bytes);
+                continue;
+            }
+            if last && topic == Topic::State {
+                g.c.shutdown_seen.store(true, Ordering::Relaxed);
+                // The final state goes once the learner host has every transition: a
+                // learner that sees it takes the run for over.
+                while !g.done(stop) && !g.outbox.0.lock().map(|o| o.is_empty()).unwrap_or(true) {
+                    std::thread::sleep(Duration::from_millis(10));
                 }
             }
-        }
-        Topic::Broadcast => {
-            let sub = bus.broadcast_subscriber()?;
-            let ev = bus.listener(Topic::Broadcast)?;
-            while !done() {
-                wait(&ev, Duration::from_millis(50))?;
-                while let Some(s) = sub.receive().map_err(rx("broadcasts"))? {
-                    put(s.payload().encode())?;
-                }
+            put(&bytes)?;
+            g.count(&g.c.sent, name);
+            if last {
+                again.hold(bytes);
             }
         }
-        Topic::Command => {
-            let sub = bus.command_subscriber()?;
-            let ev = bus.listener(Topic::Command)?;
-            while !done() {
-                wait(&ev, Duration::from_millis(50))?;
-                while let Some(s) = sub.receive().map_err(rx("commands"))? {
-                    put(s.payload().encode())?;
-                }
-            }
+        if let Some(bytes) = newest {
+            put(&bytes)?;
+            g.count(&g.c.sent, name);
+            again.hold(bytes);
         }
-        Topic::Weights => {
-            let sub = bus.weights_subscriber()?;
-            let ev = bus.listener(Topic::Weights)?;
-            // Zenoh keeps no history: a flock host that connects (or reconnects) after a blob
-            // was put gets the newest one again, or its followers would wait for ever.
-            let (mut last, mut matched) = (None::<Vec<u8>>, false);
-            while !done() {
-                wait(&ev, Duration::from_millis(50))?;
-                // Only the newest blob matters: skip any older one still queued.
-                let mut newest = None;
-                while let Some(s) = sub.receive().map_err(rx("weights"))? {
-                    newest = Some(wire::encode_weights(s.user_header(), s.payload()));
-                }
-                let now = publisher.matching_status().wait().map(|m| m.matching()).unwrap_or(false);
-                if let Some(bytes) = newest {
-                    put(bytes.clone())?;
-                    last = Some(bytes);
-                } else if now
-                    && !matched
-                    && let Some(bytes) = &last
-                {
-                    put(bytes.clone())?;
-                }
-                matched = now;
-            }
+        let reader_came = topic == Topic::Weights && {
+            let now = publisher.matching_status().wait().map(|m| m.matching()).unwrap_or(false);
+            std::mem::replace(&mut matched, now) != now && now
+        };
+        if let Some(bytes) = again.due(reader_came) {
+            put(bytes)?;
+            Counters::tally(&g.c.put_again, name);
         }
-        Topic::Ack => {
-            // Acknowledgements have no event service: look 20 times a second.
-            let sub = bus.ack_subscriber()?;
-            while !done() {
-                while let Some(s) = sub.receive().map_err(rx("acks"))? {
-                    put(wire::encode_acks(s.payload()))?;
-                }
-                std::thread::sleep(Duration::from_millis(50));
-            }
-        }
-        Topic::Metrics => {
-            // Metrics have no event service either.
-            let sub = bus.metrics_subscriber()?;
-            while !done() {
-                while let Some(s) = sub.receive().map_err(rx("metrics"))? {
-                    put(s.payload().encode())?;
-                }
-                std::thread::sleep(Duration::from_millis(50));
-            }
-        }
-        Topic::Transition => bail!("transitions go to the network through the outbox"),
     }
     Ok(())
 }
@@ -1229,12 +1356,20 @@ mod tests {
             sender,
             ..Default::default()
         };
-        let senders: HashSet<u64> = [11, 12].into();
+        let senders: HashMap<u64, u64> = [(11, 40), (12, 7)].into();
         let learners = vec![ack(1, 11), ack(2, 12), ack(3, 99)];
-        assert_eq!(acks_for(learners, &senders), vec![ack(1, 11), ack(2, 12)]);
+        assert_eq!(acks_for(learners, &senders), (vec![ack(1, 11), ack(2, 12)], 0));
         let hostile = (0..2000).map(|k| ack(1, u64::MAX - k)).collect();
-        assert_eq!(acks_for(hostile, &senders), vec![]);
-        assert_eq!(acks_for(vec![ack(1, 11)], &HashSet::new()), vec![]);
+        assert_eq!(acks_for(hostile, &senders), (vec![], 0));
+        assert_eq!(acks_for(vec![ack(1, 11)], &HashMap::new()), (vec![], 0));
+        // Forged for a follower here: more than it numbered (40 and 7), left out and counted.
+        let within = DurableAck { durable: 40, taken: 40, expected: 40, ..ack(1, 11) };
+        let beyond = [
+            DurableAck { durable: u64::MAX, ..ack(1, 11) },
+            DurableAck { expected: 41, ..ack(1, 11) },
+            DurableAck { taken: 8, ..ack(2, 12) },
+        ];
+        assert_eq!(acks_for([&[within][..], &beyond].concat(), &senders), (vec![within], 3));
     }
 
     #[test]

@@ -137,6 +137,19 @@ pub struct Outbox<T = Vec<u8>> {
     pub dropped_full: u64,
     /// Puts made again after a loss.
     pub resent: u64,
+    /// Acknowledgements of its sender number refused: they claimed numbers it never gave.
+    pub acks_refused: u64,
+}
+
+/// What an outbox made of an acknowledgement.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AckVerdict {
+    /// Its sender's, and within what it numbered: applied.
+    Taken,
+    /// Another sender's: ignored (not an error: several outboxes share a channel).
+    NotMine,
+    /// Its sender's, but claiming numbers it never gave: refused and counted.
+    Refused,
 }
 
 impl<T: Clone> Outbox<T> {
@@ -155,7 +168,34 @@ impl<T: Clone> Outbox<T> {
             last_rewind: None,
             dropped_full: 0,
             resent: 0,
+            acks_refused: 0,
         }
+    }
+
+    /// An outbox that goes on from what a killed process held ([`crate::outbox_file`]):
+    /// sender `sender`, `held` numbered from `front` on, all of it to be put again (the
+    /// receiver ignores what it took already).
+    pub fn restore(sender: u64, cap: usize, front: u64, held: impl IntoIterator<Item = T>) -> Outbox<T> {
+        let mut o = Outbox::new(sender, cap);
+        (o.front, o.next_put, o.taken_upto) = (front, front, front);
+        o.held.extend(held);
+        while o.held.len() > cap {
+            o.held.pop_front();
+            o.front += 1;
+            o.dropped_full += 1;
+        }
+        o.next_put = o.front;
+        o
+    }
+
+    /// The number of the oldest transition held (everything below it is durable or dropped).
+    pub fn front(&self) -> u64 {
+        self.front
+    }
+
+    /// What it holds, oldest first.
+    pub fn held(&self) -> impl Iterator<Item = &T> {
+        self.held.iter()
     }
 
     /// The sender number it puts in every [`SeqHeader`].
@@ -200,13 +240,20 @@ impl<T: Clone> Outbox<T> {
     }
 
     /// The receiver's acknowledgement: forget what it processed; resend from what it
-    /// misses.
-    pub fn ack(&mut self, a: &Ack, now: Instant) {
+    /// misses. One of another sender is not for it ([`AckVerdict::NotMine`]); one that
+    /// claims more than this outbox ever numbered (`processed`, `expected` or `taken`
+    /// beyond [`Outbox::numbered`]) is no receiver's: a forgery or a stale sender's, refused
+    /// whole ([`AckVerdict::Refused`]), so no forged u64::MAX empties the outbox.
+    pub fn ack(&mut self, a: &Ack, now: Instant) -> AckVerdict {
         if a.sender != self.sender {
-            return;
+            return AckVerdict::NotMine;
         }
         let end = self.numbered();
-        let processed = a.processed.min(end);
+        if a.processed > end || a.expected > end || a.taken > end || a.processed > a.expected {
+            self.acks_refused += 1;
+            return AckVerdict::Refused;
+        }
+        let processed = a.processed;
         if processed > self.front {
             self.held.drain(..(processed - self.front) as usize);
             self.front = processed;
@@ -214,7 +261,7 @@ impl<T: Clone> Outbox<T> {
         }
         // Progress: the receiver took more. A gap (or a receiver that started again from a
         // checkpoint) may also move it back.
-        let expected = a.expected.min(end);
+        let expected = a.expected;
         if expected > self.taken_upto || a.gap {
             if expected > self.taken_upto {
                 self.progress_at = now;
@@ -228,6 +275,7 @@ impl<T: Clone> Outbox<T> {
                 self.rewind(a.expected, now);
             }
         }
+        AckVerdict::Taken
     }
 
     /// Resends everything outstanding if the learner side said nothing for a while
@@ -286,6 +334,9 @@ struct FromSender {
     processed: u64,
     taken: u64,
     gap: bool,
+    /// Counts the rewinds ([`Inbox::rewind`]): what was taken in an older epoch and not yet
+    /// written is no longer wanted in that order.
+    epoch: u64,
 }
 
 /// What a receiver knows of one sender, as a checkpoint keeps it.
@@ -361,6 +412,25 @@ impl Inbox {
         }
     }
 
+    /// A taken transition that could not be written (the learner's buffer stayed full): it
+    /// and everything taken after it are wanted again, in order, from the sender's next
+    /// resend. Nothing is processed without being written, so the sender forgets none of
+    /// them; what was taken after it is stale ([`Inbox::epoch`] moved on).
+    pub fn rewind(&mut self, h: &SeqHeader) {
+        if let Some(s) = self.senders.get_mut(&h.sender)
+            && s.expected > h.seq
+        {
+            s.expected = h.seq;
+            s.epoch += 1;
+        }
+    }
+
+    /// The epoch of a sender's order (0 for one never heard of): a transition taken in an
+    /// epoch that has passed is not written.
+    pub fn epoch(&self, sender: u64) -> u64 {
+        self.senders.get(&sender).map_or(0, |s| s.epoch)
+    }
+
     /// A taken transition left the learner host's gateway (`delivered`: into the learner's
     /// shared memory; else counted there as dropped).
     pub fn written(&mut self, h: &SeqHeader, delivered: bool) {
@@ -394,7 +464,10 @@ impl Inbox {
         let senders = states
             .iter()
             .map(|s| {
-                (s.sender, FromSender { expected: s.processed, processed: s.processed, taken: s.taken, gap: false })
+                (
+                    s.sender,
+                    FromSender { expected: s.processed, processed: s.processed, taken: s.taken, gap: false, epoch: 0 },
+                )
             })
             .collect();
         Inbox { senders, ..Default::default() }
@@ -485,6 +558,36 @@ mod tests {
         assert!(o.to_put(100, t + RESEND_AFTER * 2).is_empty());
         o.resend_if_stalled(t + RESEND_AFTER * 3);
         assert_eq!(o.to_put(100, t + RESEND_AFTER * 3).len(), 4);
+    }
+
+    /// An acknowledgement of its own sender number that claims more than it numbered (one
+    /// forged u64::MAX used to empty it): refused whole and counted; nothing is forgotten.
+    #[test]
+    fn an_acknowledgement_beyond_what_was_numbered_is_refused_and_forgets_nothing() {
+        let t = Instant::now();
+        let mut o = Outbox::new(1, 100);
+        for i in 0..10u8 {
+            o.push(vec![i]);
+        }
+        assert_eq!(o.to_put(100, t).len(), 10);
+        let forged = [
+            Ack { sender: 1, processed: u64::MAX, taken: u64::MAX, expected: u64::MAX, gap: false },
+            Ack { sender: 1, processed: 11, taken: 10, expected: 11, gap: false },
+            Ack { sender: 1, processed: 5, taken: 11, expected: 5, gap: true },
+            Ack { sender: 1, processed: 6, taken: 5, expected: 5, gap: false },
+        ];
+        for a in forged {
+            assert_eq!(o.ack(&a, t), AckVerdict::Refused, "{a:?}");
+        }
+        assert_eq!((o.len(), o.acks_refused, o.untaken()), (10, 4, 10));
+        assert_eq!(
+            o.ack(&Ack { sender: 2, processed: 10, taken: 10, expected: 10, gap: false }, t),
+            AckVerdict::NotMine
+        );
+        // The receiver's own, up to what was numbered: taken.
+        let real = Ack { sender: 1, processed: 10, taken: 10, expected: 10, gap: false };
+        assert_eq!(o.ack(&real, t), AckVerdict::Taken);
+        assert!(o.is_empty());
     }
 
     /// A learner killed after its checkpoint: the restarted one resumes the inbox of the

@@ -10,8 +10,11 @@ Usage: python3 zenoh_hostile.py ENDPOINT[,ENDPOINT...] RUN_ID SECONDS [options]
   --keys K1,K2        only on these key suffixes (state, learner/weights, ...)
   --read              also subscribe to flock/RUN/** and count what arrives from others
                       ("heard"). Its callback competes with the flood for Python's GIL and
-                      drains slowly: on a run without access control that is a slow reader,
-                      and the gateways' puts (congestion control Block) wait for it
+                      drains slowly: on a run without access control that is a slow reader
+                      (a gateway must drop for it, not wait). And it forges: acknowledgements
+                      for the sender numbers it hears (a flock gateway's in transition
+                      attachments, the followers' in learner/durable) that claim numbers no
+                      sender gave (u64::MAX, 2^62): each must be refused and counted
   --impersonate       also put well-formed messages of the run's protocol with plausible
                       values (a final state, plausible transitions with and without a
                       gateway's number, a weights blob of the actor's shape, commands for
@@ -302,6 +305,24 @@ def impersonating_cases():
     return cases
 
 
+def forged_ack_cases(heard):
+    """Acknowledgements for senders heard on the run, claiming what no sender numbered."""
+    cases = []
+
+    def pick(kind):
+        return random.choice(sorted(heard[kind])) if heard[kind] else fresh_sender()
+
+    for big in [U64, 1 << 62]:
+        cases.append(("learner/ack", "forged", lambda big=big: ack(pick("gateway"), big, big, big, 1), None))
+        cases.append(("learner/durable", "forged",
+                      lambda big=big: durable(follower=1, sender=pick("follower"), durable=big, taken=big,
+                                              expected=big), None))
+        cases.append(("learner/durable", "forged",
+                      lambda big=big: durable(follower=2, sender=pick("follower"), durable=big, taken=big,
+                                              expected=big), None))
+    return cases
+
+
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("endpoints")
@@ -340,7 +361,10 @@ def main():
         conf.insert_json5("transport/link/tls/enable_mtls", "true")
         conf.insert_json5("transport/link/tls/verify_name_on_connect", "false")
 
+    heard_senders = {"gateway": set(), "follower": set()}
     cases = refusable_cases() + (impersonating_cases() if a.impersonate else [])
+    if a.read:
+        cases += forged_ack_cases(heard_senders)
     if a.keys:
         cases = [c for c in cases if c[0] in a.keys.split(",")]
     small = [c for c in cases if callable(c[2]) or len(c[2]) <= BIG]
@@ -359,6 +383,15 @@ def main():
             def on_sample(sample):
                 k = str(sample.key_expr)[len(prefix):]
                 heard[k] = heard.get(k, 0) + 1
+                # The sender numbers of the run, for forged acknowledgements.
+                if k == "learner/transition" and sample.attachment is not None:
+                    att = sample.attachment.to_bytes()
+                    if len(att) == 24:
+                        heard_senders["gateway"].add(struct.unpack_from("<Q", att, 0)[0])
+                elif k == "learner/durable":
+                    b = sample.payload.to_bytes()
+                    for i in range(0, len(b) - len(b) % 48, 48):
+                        heard_senders["follower"].add(struct.unpack_from("<Q", b, i + 8)[0])
 
             heard = out["heard"]
             if a.read:
