@@ -193,8 +193,8 @@ fn flock_train_restarts_a_killed_learner_from_its_checkpoint_and_a_killed_follow
     let resumed = s["learner"]["resumed_at_episodes"].as_u64().expect("the learner resumed from a checkpoint");
     // (Not a multiple of 2: one follower's transitions can run episodes ahead of the other's.)
     assert!(resumed >= 20, "resumed at {resumed}");
-    // Training went on after the restart: the budget's episodes, minus what died with the
-    // killed follower.
+    // Training went on after the restart: the budget's episodes, less the steps follower 2
+    // did not fly while it was dead (nothing it had made died with it).
     let episodes = s["learner"]["episodes"].as_u64().unwrap();
     assert!(episodes > resumed + 100, "{s}");
     assert!(episodes <= 600);
@@ -208,6 +208,11 @@ fn flock_train_restarts_a_killed_learner_from_its_checkpoint_and_a_killed_follow
     assert!(died[0]["died_at_s"].as_f64().unwrap() > 0.0);
     let f2 = &s["transitions_per_follower"][1];
     assert_eq!((f2["follower"].as_u64(), f2["died"].as_u64()), (Some(2), Some(1)), "{s}");
+    // Its new process went on from the outbox file, with the killed one's sender number:
+    // every transition the killed one had made reached the learner.
+    assert_eq!(f2["lost_with_killed_processes"], 0, "{s}");
+    assert_eq!(s["transitions_lost_with_killed_followers"], 0, "{s}");
+    assert!(err.contains("follower 2: going on with"), "{err}");
     assert_counts_add_up(&s);
     for f in ["policy.safetensors", "curve.csv", "checkpoint.safetensors"] {
         assert!(run.join(f).exists(), "{f}");

@@ -60,6 +60,9 @@ pub enum BusError {
     /// A message of another protocol version.
     #[error(transparent)]
     Protocol(#[from] crate::types::ProtocolMismatch),
+    /// A follower's outbox file could not be read or written.
+    #[error(transparent)]
+    OutboxFile(#[from] crate::outbox_file::OutboxFileError),
 }
 
 fn iox<E: Display>(context: impl Into<String>) -> impl FnOnce(E) -> BusError {

@@ -9,6 +9,7 @@
 
 pub mod bus;
 pub mod cli;
+pub mod outbox_file;
 pub mod reliable;
 pub mod signals;
 pub mod types;

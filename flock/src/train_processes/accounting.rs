@@ -33,32 +33,47 @@ pub(super) struct FollowerAccount {
 }
 
 /// Each follower's account from the reports of its processes that finished and, for those
-/// that died, the learner's count of what it took from them.
+/// that died, the learner's count of what it took from them. Processes that went on from an
+/// outbox file share their predecessor's sender number: the last one's report speaks for
+/// all of them (what it numbered counts every transition of the sender).
 pub(super) fn account(
     procs: &[FollowerProcess],
     reports: &[FollowerReport],
     learner: &LearnerReport,
 ) -> Vec<FollowerAccount> {
     let mut out: Vec<FollowerAccount> = Vec::new();
+    let mut senders: Vec<(u32, u64)> = Vec::new();
     for p in procs {
-        let k = p.follower;
+        if !senders.contains(&(p.follower, p.sender)) {
+            senders.push((p.follower, p.sender));
+        }
+    }
+    // A process that found its file unusable drew a sender of its own.
+    for r in reports {
+        if !senders.iter().any(|&(_, s)| s == r.sender) {
+            senders.push((r.follower, r.sender));
+        }
+    }
+    for (k, sender) in senders {
         if !out.iter().any(|a| a.follower == k) {
             out.push(FollowerAccount { follower: k, ..Default::default() });
         }
         let a = out.iter_mut().find(|a| a.follower == k).expect("pushed above");
-        let learned = learner.senders.iter().find(|s| s.sender == p.sender).copied().unwrap_or_default();
+        let learned = learner.senders.iter().find(|s| s.sender == sender).copied().unwrap_or_default();
         a.taken += learned.taken;
-        match reports.iter().find(|r| r.sender == p.sender) {
+        a.died += procs.iter().filter(|p| p.sender == sender && p.died_at_s.is_some()).count() as u32;
+        match reports.iter().find(|r| r.sender == sender) {
             Some(r) => {
-                a.sent += r.transitions_sent;
-                a.dropped += r.transitions_dropped;
+                // (A report of before outbox files: what it made is what it numbered.)
+                a.sent += r.transitions_numbered.max(r.transitions_sent);
+                a.dropped += r.transitions_dropped + r.outbox_file_dropped;
                 a.untaken_at_exit += r.transitions_untaken;
             }
             None => {
-                // Died: its report died with it; the learner saw how many it had numbered.
+                // Died, and no process went on from its file: the learner saw how many it
+                // had numbered.
                 a.sent += learned.numbered;
                 a.lost_with_killed_processes += learned.numbered.saturating_sub(learned.taken);
-                a.died += 1;
             }
         }
     }

@@ -198,11 +198,24 @@ impl<'a> Supervisor<'a> {
         Ok(c)
     }
 
-    /// A new process of follower `k`, with a sender number of its own.
+    /// Follower `k`'s outbox file: a process started again after its predecessor died
+    /// goes on from it with the same sender number (nothing it held is lost).
+    pub(super) fn outbox_file(&self, k: u32) -> PathBuf {
+        self.p.dir.join("outbox").join(format!("follower-{k}.outbox"))
+    }
+
+    /// A process of follower `k`: the first with a sender number of its own, every later
+    /// one going on with its predecessor's from the outbox file.
     pub(super) fn follower_cmd(&mut self, k: u32) -> Result<Command> {
-        let sender = messages::reliable::new_sender_id();
+        let earlier = self.follower_processes.iter().rev().find(|p| p.follower == k).map(|p| p.sender);
+        let sender = earlier.unwrap_or_else(messages::reliable::new_sender_id);
+        if earlier.is_none() {
+            // Another run's file (an interrupted run in this folder) has nothing of this one.
+            let _ = std::fs::remove_file(self.outbox_file(k));
+        }
         self.follower_processes.push(FollowerProcess { follower: k, sender, died_at_s: None });
-        let args = follower_process::cli::Args::training(self.run.clone(), k, sender, self.a.deterministic);
+        let mut args = follower_process::cli::Args::training(self.run.clone(), k, sender, self.a.deterministic);
+        args.outbox_file = Some(self.outbox_file(k));
         let mut c = process("follower")?;
         c.args(args.to_args()).stdout(Stdio::piped());
         Ok(c)
@@ -262,7 +275,7 @@ impl<'a> Supervisor<'a> {
     }
 
     /// Starts process `i` again after it died with `status` (a learner from the run's
-    /// checkpoint, a follower as a new sender), or gives up.
+    /// checkpoint, a follower from its outbox file), or gives up.
     pub(super) fn restart(&mut self, flock: &mut Flock, i: usize, status: std::process::ExitStatus) -> Result<()> {
         let name = flock.0[i].0.clone();
         if self.a.deterministic {

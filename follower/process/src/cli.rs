@@ -42,6 +42,13 @@ pub struct Args {
     /// followers again tells their processes apart by it) [default: a random one].
     #[arg(long, requires = "train", value_parser = clap::value_parser!(u64).range(1..))]
     pub sender: Option<u64>,
+    /// With --train: keep the outbox in this file as well, written before each transition
+    /// is sent, so that a process started again after a SIGKILL goes on with what the killed
+    /// one held (same sender number, nothing lost). A file of another run, follower or
+    /// protocol is refused with a message and the follower starts empty; a corrupt record
+    /// is counted and never replayed. Removed at the end once the learner holds everything.
+    #[arg(long, value_name = "FILE", requires = "train")]
+    pub outbox_file: Option<PathBuf>,
     /// How long to wait for the simulator, and for each next step (milliseconds).
     #[arg(long, default_value_t = 30_000)]
     pub timeout_ms: u64,
@@ -75,6 +82,7 @@ impl ToArgs for Args {
             a.switch("--deterministic", self.deterministic);
             a.value("--outbox", self.outbox);
             a.value_opt("--sender", self.sender);
+            a.path_opt("--outbox-file", self.outbox_file.as_deref());
         } else {
             a.value("--policy", &self.policy);
         }
@@ -96,6 +104,7 @@ impl Args {
             deterministic: false,
             outbox: process::DEFAULT_OUTBOX as u64,
             sender: None,
+            outbox_file: None,
             timeout_ms: 30_000,
             vehicle: vehicle::cli::VehicleArgs::default(),
             log: LogArgs::default(),
@@ -163,6 +172,7 @@ pub fn main(a: Args) -> ExitCode {
             timeout: Duration::from_millis(a.timeout_ms),
             outbox: a.outbox as usize,
             sender: a.sender,
+            outbox_file: a.outbox_file.clone(),
             stop: messages::signals::install()?,
         };
         Ok(process::run(&cfg, &o)?)

@@ -9,6 +9,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use messages::bus::{Bus, BusError, Hello, Ipc, Topic, deliver, send, wait};
+use messages::outbox_file::{OutboxFile, OutboxOwner};
 use messages::reliable::{Outbox, new_sender_id};
 use messages::{DurableAck, RollCommand, Tick, TransitionMsg, check_protocol, flags};
 use nn::Workspace;
@@ -53,8 +54,12 @@ pub struct FollowerProcessOptions {
     /// Train mode: transitions held until durable ([`DEFAULT_OUTBOX`]); when full, the
     /// oldest is dropped and counted.
     pub outbox: usize,
-    /// Train mode: the sender number of its transitions (None: a random one).
+    /// Train mode: the sender number of its transitions (None: a random one). A restored
+    /// outbox file's own number wins; where a file was there but could not be restored, a
+    /// new random one is drawn (the learner may know this one already, further on).
     pub sender: Option<u64>,
+    /// Train mode: the outbox's file ([`messages::outbox_file`]), if any.
+    pub outbox_file: Option<std::path::PathBuf>,
     /// Set (by Ctrl-C or SIGTERM) to stop flying: a learning follower first gives the
     /// learner what its outbox holds (within [`FLUSH_LIMIT`]), then it reports.
     pub stop: Arc<AtomicBool>,
@@ -89,6 +94,24 @@ pub struct FollowerReport {
     /// Stopped by a stop request (Ctrl-C, SIGTERM) before the run's shutdown.
     #[serde(default)]
     pub interrupted: bool,
+    /// Acknowledgements of its sender number that claimed transitions it never numbered
+    /// (a forgery, or a broken learner): refused, nothing forgotten for them.
+    #[serde(default)]
+    pub acks_refused: u64,
+    /// Numbers its sender gave, over every process that went on from the outbox file (this
+    /// one's `transitions_sent` and what the earlier ones made).
+    #[serde(default)]
+    pub transitions_numbered: u64,
+    /// Transitions a killed process of this follower held, taken from the outbox file.
+    #[serde(default)]
+    pub transitions_restored: u64,
+    /// Transitions of the outbox file not replayed (a refused file's, those before a corrupt
+    /// record): counted, never sent.
+    #[serde(default)]
+    pub outbox_file_dropped: u64,
+    /// Records of the outbox file that failed their checksum or were cut short.
+    #[serde(default)]
+    pub outbox_file_corrupt: u64,
 }
 
 /// Runs until the leader passes on the simulator's shutdown (or a stop request).
@@ -296,6 +319,15 @@ impl Brain {
             report.transitions_resent = l.outbox.resent;
             report.transitions_untaken = l.outbox.untaken();
             report.sender = l.outbox.sender();
+            report.acks_refused = l.outbox.acks_refused;
+            report.transitions_numbered = l.outbox.numbered();
+            (report.transitions_restored, report.outbox_file_dropped, report.outbox_file_corrupt) = l.restored;
+            // Everything durable at the learner: the file has nothing left to give.
+            if l.outbox.is_empty()
+                && let Some(f) = l.file.take()
+            {
+                f.remove()?;
+            }
             report.rejected_malformed += l.weights.rejected;
         }
         Ok(())
@@ -317,6 +349,10 @@ struct Learning {
     transition_ev: Notifier<Ipc>,
     /// Every transition until the learner has it in a checkpoint.
     outbox: Outbox<TransitionMsg>,
+    /// The outbox's copy in a file, if asked for (`--outbox-file`).
+    file: Option<OutboxFile>,
+    /// From the file at the start: transitions restored, dropped, corrupt records.
+    restored: (u64, u64, u64),
     acks: Subscriber<Ipc, [DurableAck], ()>,
     ws: Workspace,
     scale: Vec<f32>,
@@ -330,6 +366,52 @@ struct Learning {
     action_bound: f64,
     roll_bound: f64,
     command: follower::Command,
+}
+
+/// The outbox a learning follower starts with: what a killed process of it held, from the
+/// outbox file (with its sender number), or an empty one.
+fn open_outbox(
+    o: &FollowerProcessOptions,
+) -> Result<(Outbox<TransitionMsg>, Option<OutboxFile>, (u64, u64, u64)), BusError> {
+    let cap = o.outbox.max(1);
+    let Some(path) = &o.outbox_file else {
+        return Ok((Outbox::new(o.sender.unwrap_or_else(new_sender_id), cap), None, (0, 0, 0)));
+    };
+    let existed = path.exists();
+    let owner = OutboxOwner { run_id: o.run_id.clone(), follower: o.id, protocol: messages::PROTOCOL_VERSION };
+    let (mut file, r) = OutboxFile::open(path, &owner, cap)?;
+    if let Some(why) = &r.refused {
+        eprintln!(
+            "follower {}: the outbox file {} is {why}: refused, starting empty ({} transition(s) dropped)",
+            o.id,
+            path.display(),
+            r.dropped
+        );
+    }
+    if r.corrupt > 0 {
+        eprintln!(
+            "follower {}: the outbox file {} had {} corrupt record(s): {} transition(s) not replayed",
+            o.id,
+            path.display(),
+            r.corrupt,
+            r.dropped
+        );
+    }
+    let counts = (r.held.len() as u64, r.dropped, r.corrupt);
+    let outbox = match r.sender {
+        Some(sender) => Outbox::restore(sender, cap, r.front, r.held),
+        // A file that was there but gave nothing to go on with: the given number may be
+        // known to the learner already (numbered further than 0), so a new one.
+        None if existed => Outbox::new(new_sender_id(), cap),
+        None => Outbox::new(o.sender.unwrap_or_else(new_sender_id), cap),
+    };
+    if r.sender.is_none() {
+        file.set_sender(outbox.sender())?;
+    }
+    if counts.0 > 0 {
+        eprintln!("follower {}: going on with {} transition(s) of the outbox file", o.id, counts.0);
+    }
+    Ok((outbox, Some(file), counts))
 }
 
 impl Learning {
@@ -349,7 +431,9 @@ impl Learning {
             stop: o.stop.clone(),
             transitions: bus.transition_publisher()?,
             transition_ev: bus.notifier(Topic::Transition)?,
-            outbox: Outbox::new(o.sender.unwrap_or_else(new_sender_id), o.outbox.max(1)),
+            outbox: Outbox::new(1, 1),
+            file: None,
+            restored: (0, 0, 0),
             acks: bus.ack_subscriber()?,
             ws: Workspace::new(),
             // SPEC.md's scale for z, then the neighbour slots as they come (at network scale).
@@ -368,6 +452,7 @@ impl Learning {
             roll_bound: cfg.mdp.roll_bound(),
             command: follower::Command { action: 0.0, setpoint: 0.0 },
         };
+        (l.outbox, l.file, l.restored) = open_outbox(o)?;
         // The learner publishes its initial actor before anything flies: wait for it.
         let start = std::time::Instant::now();
         while !l.refresh_weights()? {
@@ -402,10 +487,16 @@ impl Learning {
             context: "receive acks".into(),
             message: e.to_string(),
         };
+        let front = self.outbox.front();
         while let Some(s) = self.acks.receive().map_err(rx)? {
             if let Some(a) = s.payload().iter().find(|a| a.sender == self.outbox.sender()) {
                 self.outbox.ack(&a.ack(), now);
             }
+        }
+        if self.outbox.front() > front
+            && let Some(f) = &mut self.file
+        {
+            f.forget_below(self.outbox.front(), self.outbox.held())?;
         }
         self.outbox.resend_if_stalled(now);
         // At most a learner's buffer's worth at a time (a rewind may hold many more).
@@ -466,6 +557,10 @@ impl Learning {
             };
             t.set_observations(&z_prev, z);
             self.outbox.push(t);
+            // In the file before it goes: a SIGKILL from here on loses nothing.
+            if let Some(f) = &mut self.file {
+                f.append(self.outbox.numbered() - 1, &t)?;
+            }
             sent = true;
         }
         self.pump()?;
