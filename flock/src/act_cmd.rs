@@ -21,7 +21,7 @@ pub struct ActArgs {
 
 /// Reads observations until end of input and prints the actor's answer to each.
 pub fn run(a: ActArgs) -> Result<()> {
-    let cfg = crate::cli::load_config(a.config.as_ref())?.sim();
+    let cfg = crate::config::load_config(a.config.as_ref())?.sim();
     ensure!(a.policy.exists(), "{} does not exist", a.policy.display());
     let kind = PolicyKind::parse_or_load(&a.policy.display().to_string(), &cfg)?;
     ensure!(matches!(kind, PolicyKind::Actor(_)), "{} is not a policy file", a.policy.display());

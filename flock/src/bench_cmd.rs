@@ -24,8 +24,8 @@
 //! plays the simulator in the flock host's domain and the learner in the learner host's
 //! (`Bus::in_domain`); the followers run in the flock host's domain.
 
-use crate::fly_cmd::new_run_id;
 use crate::netns::Hosts;
+use crate::run_id::new_run_id;
 use anyhow::{Context, Result, bail, ensure};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::subscriber::Subscriber;

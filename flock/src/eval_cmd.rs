@@ -34,7 +34,7 @@ pub struct EvalArgs {
 /// Evaluates the policy on test seeds 0..episodes and prints G_Ave, Var and the fraction of
 /// steps in the band.
 pub fn run(a: EvalArgs) -> Result<()> {
-    let sim = crate::cli::load_config(a.config.as_ref())?.sim();
+    let sim = crate::config::load_config(a.config.as_ref())?.sim();
     let policy = PolicyKind::parse_or_load(&a.policy, &sim)?;
     if a.followers > 1 || sim.flock.same_altitude {
         let r = evaluate_flock(&sim, a.episodes, 0, a.followers as usize, &policy);

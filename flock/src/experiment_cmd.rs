@@ -174,7 +174,7 @@ fn readings(a: ReadingsArgs) -> Result<()> {
 }
 
 fn table2(a: Table2Args) -> Result<()> {
-    let cfg = crate::cli::load_config(a.config.as_ref())?;
+    let cfg = crate::config::load_config(a.config.as_ref())?;
     let methods: Vec<MethodKind> = if a.methods.is_empty() { MethodKind::ALL.to_vec() } else { a.methods.clone() };
     let dir = crate::run_dir::create(a.out.as_deref(), "table2")?;
     let opts = a.budget.options(methods);

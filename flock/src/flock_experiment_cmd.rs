@@ -61,7 +61,7 @@ pub fn run(a: FlockArgs) -> Result<()> {
         "--methods names learning methods (Imitation is a row of its own)"
     );
     anyhow::ensure!(!a.followers.is_empty() && !a.followers.contains(&0), "--followers must be >= 1 each");
-    let cfg = crate::cli::load_config(a.config.as_ref())?;
+    let cfg = crate::config::load_config(a.config.as_ref())?;
     // An --out folder that holds this experiment already is resumed, finished or not
     // (claim_config refuses one of another configuration).
     let dir = match &a.out {

@@ -17,8 +17,9 @@
 //! the band, the mean cost per step, and the same policy on the kinematic model from the
 //! same start).
 
-use crate::fly_cmd::{Flock, new_run_id, process};
+use crate::launcher::{Flock, process};
 use crate::plant_fly::{PlantFlight, StationScore, kinematic_twin};
+use crate::run_id::new_run_id;
 use anyhow::{Context, Result, bail, ensure};
 use messages::cli::{RunArgs, ToArgs};
 use plant::{PlantOptions, PlantProcess};
@@ -123,7 +124,7 @@ fn placement(cfg: &SimConfig, followers: u32, id: u32, start_ahead: f64) -> (f64
 
 /// Flies the formation (this host's part of it) and writes the run folder.
 pub fn run(a: FormationArgs) -> Result<()> {
-    let cfg = crate::cli::load_config(a.config.as_ref())?.sim();
+    let cfg = crate::config::load_config(a.config.as_ref())?.sim();
     ensure!(a.speedup.is_finite() && (0.1..=50.0).contains(&a.speedup), "--speedup must be 0.1-50");
     ensure!(a.start_ahead.is_finite() && a.start_ahead.abs() <= 20.0, "--start-ahead must be within +-20");
     ensure!(a.offboard_s >= 1, "--offboard-s must be at least 1");

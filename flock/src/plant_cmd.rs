@@ -95,8 +95,8 @@ fn measure_cmd(a: MeasureArgs) -> Result<()> {
         a.speed_mps
     );
     ensure!(a.alt_m.is_finite() && (30.0..=3000.0).contains(&a.alt_m), "--alt-m must be 30-3000 m");
-    let base = crate::cli::load_config(a.config.as_ref())?.sim();
-    let out = a.out.unwrap_or_else(|| PathBuf::from("runs").join(crate::fly_cmd::new_run_id("plant")));
+    let base = crate::config::load_config(a.config.as_ref())?.sim();
+    let out = a.out.unwrap_or_else(|| PathBuf::from("runs").join(crate::run_id::new_run_id("plant")));
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     let o = PlantOptions { speed_mps: a.speed_mps, alt_m: a.alt_m, python: a.python, ..PlantOptions::local(&out)? };
     eprintln!("flying the JSBSim plant in lockstep: straight, then roll steps of +-15 and +-30 deg ...");
@@ -139,7 +139,7 @@ fn measure_cmd(a: MeasureArgs) -> Result<()> {
 }
 
 fn fly_cmd(a: FlyArgs) -> Result<()> {
-    let cfg = crate::cli::load_config(a.config.as_ref())?.sim();
+    let cfg = crate::config::load_config(a.config.as_ref())?.sim();
     ensure!(
         (25.0..=70.0).contains(&cfg.disturbance.airspeed_mean_m_s),
         "the profile's airspeed {} m/s is not one the c172x flies (25-70 m/s): give the \
@@ -149,7 +149,7 @@ fn fly_cmd(a: FlyArgs) -> Result<()> {
     ensure!(a.start_behind.is_finite() && (0.0..=20.0).contains(&a.start_behind), "--start-behind must be 0-20");
     let policy = follower::PolicyKind::parse_or_load(&a.policy, &cfg)?;
     let mission = a.mission;
-    let out = a.out.unwrap_or_else(|| PathBuf::from("runs").join(crate::fly_cmd::new_run_id("plant-fly")));
+    let out = a.out.unwrap_or_else(|| PathBuf::from("runs").join(crate::run_id::new_run_id("plant-fly")));
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     std::fs::write(out.join("config.toml"), cfg.to_toml())?;
     let flight = crate::plant_fly::PlantFlight {

@@ -64,7 +64,7 @@ pub fn run(a: PlotArgs) -> Result<()> {
     };
     // The run's config.toml, if it has one, says the control period and the band.
     let config = dir.join("config.toml");
-    let cfg = crate::cli::load_config(config.exists().then_some(&config))?.sim();
+    let cfg = crate::config::load_config(config.exists().then_some(&config))?.sim();
     let out = a.out.unwrap_or(dir);
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     for f in files {

@@ -78,7 +78,7 @@ pub fn run(a: TdSignArgs) -> Result<()> {
         "--milestones must be positive multiples of {CURVE_BLOCK}"
     );
     let last = *milestones.last().unwrap();
-    let cfg = crate::cli::load_config(a.config.as_ref())?;
+    let cfg = crate::config::load_config(a.config.as_ref())?;
     let dir = crate::run_dir::create(a.out.as_deref(), &format!("td-sign-{}", a.method))?;
     crate::run_dir::claim_config(&dir, &cfg)?;
     // Checkpoints stay out of the repository (results are committed, checkpoints never).

@@ -85,7 +85,7 @@ pub struct TrainArgs {
 /// Trains as the flags say (over processes unless `--in-process`), evaluates the policy,
 /// and leaves everything in the run folder.
 pub fn run(a: TrainArgs) -> Result<()> {
-    crate::fly_cmd::check_live_addr(a.live)?;
+    crate::live::check_live_addr(a.live)?;
     if !a.in_process {
         return crate::train_processes::run(a);
     }
@@ -105,7 +105,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         }
         None => {
             let method = a.method;
-            let mut cfg = crate::cli::load_config(a.config.as_ref())?;
+            let mut cfg = crate::config::load_config(a.config.as_ref())?;
             if let Some(t) = a.threads {
                 cfg.learner.threads = t as usize;
             }

@@ -81,7 +81,7 @@ fn plan(a: &TrainArgs) -> Result<Plan> {
         });
     }
     let method = a.method;
-    let mut cfg = crate::cli::load_config(a.config.as_ref())?;
+    let mut cfg = crate::config::load_config(a.config.as_ref())?;
     if let Some(t) = a.threads {
         cfg.learner.threads = t as usize;
     }

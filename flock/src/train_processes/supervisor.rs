@@ -3,9 +3,10 @@
 
 use super::Plan;
 use super::accounting::{FollowerAccount, FollowerProcess, account};
-use crate::fly_cmd::{Flock, new_run_id, process};
 use crate::interrupt::{self};
+use crate::launcher::{Flock, process};
 use crate::progress::Reporter;
+use crate::run_id::new_run_id;
 use crate::train_cmd::{TrainArgs, evaluate_into_summary};
 use anyhow::{Context, Result, bail, ensure};
 use follower_process::FollowerReport;
