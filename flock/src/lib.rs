@@ -26,5 +26,4 @@ pub mod rollout_cmd;
 pub mod run_dir;
 pub mod run_id;
 pub mod td_sign_cmd;
-pub mod train_cmd;
-pub mod train_processes;
+pub mod train;

@@ -7,7 +7,7 @@ use crate::interrupt::{self};
 use crate::launcher::{Flock, process};
 use crate::progress::Reporter;
 use crate::run_id::new_run_id;
-use crate::train_cmd::{TrainArgs, evaluate_into_summary};
+use crate::train::in_process::{TrainArgs, evaluate_into_summary};
 use anyhow::{Context, Result, bail, ensure};
 use follower_process::FollowerReport;
 use learner_process::LearnerReport;

@@ -87,7 +87,7 @@ pub struct TrainArgs {
 pub fn run(a: TrainArgs) -> Result<()> {
     crate::live::check_live_addr(a.live)?;
     if !a.in_process {
-        return crate::train_processes::run(a);
+        return crate::train::processes::run(a);
     }
     let (mut trainer, dir, cfg) = match &a.resume {
         Some(ck) => {
