@@ -27,7 +27,7 @@ pub enum Command {
     /// Train a follower policy: simulator, leader, learner and N follower processes over
     /// iceoryx2 (or all in this process with --in-process); evaluate it, and leave policy,
     /// checkpoint, curve and summary in a run folder.
-    Train(crate::train::in_process::TrainArgs),
+    Train(crate::train::args::TrainArgs),
     /// Evaluate a policy with the paper's Table 2 protocol (100 test episodes of 120 s,
     /// exploration off) and print G_Ave and Var.
     Eval(crate::eval_cmd::EvalArgs),
@@ -89,7 +89,7 @@ pub fn run(cli: Cli) -> Result<std::process::ExitCode> {
     };
     match cli.command {
         Command::Rollout(a) => done(crate::rollout_cmd::run(a)),
-        Command::Train(a) => done(crate::train::in_process::run(a)),
+        Command::Train(a) => done(crate::train::run(a)),
         Command::Eval(a) => done(crate::eval_cmd::run(a)),
         Command::Fly(a) => done(crate::fly_cmd::run(a)),
         Command::Experiment { which } => done(crate::experiment_cmd::run(which)),

@@ -12,7 +12,7 @@ mod supervisor;
 pub use supervisor::MAX_RESTARTS;
 
 use crate::interrupt::{self, defer_to_interrupt};
-use crate::train::in_process::TrainArgs;
+use crate::train::args::TrainArgs;
 use anyhow::{Context, Result, bail, ensure};
 use learner::learner_core::Feed;
 use learner::{MethodKind, RunConfig};
@@ -54,7 +54,7 @@ fn plan(a: &TrainArgs) -> Result<Plan> {
             a.followers.is_none_or(|f| f as u64 == followers),
             "the checkpoint was trained with {followers} followers"
         );
-        let total_world = a.episodes.unwrap_or(crate::train::in_process::DEFAULT_EPISODES).div_ceil(followers);
+        let total_world = a.episodes.unwrap_or(crate::train::args::DEFAULT_EPISODES).div_ceil(followers);
         ensure!(
             total_world > info.world_episodes,
             "the checkpoint has {} follower-episodes done; give a larger --episodes to go on",
@@ -89,7 +89,7 @@ fn plan(a: &TrainArgs) -> Result<Plan> {
     cfg.sim().check_learning_over_processes()?;
     // Builds the method once here so that bad input fails before anything starts.
     learner::build(method, &cfg.learner, cfg.mdp.gamma, a.seed, cfg.sim().inputs())?;
-    let world_episodes = a.episodes.unwrap_or(crate::train::in_process::DEFAULT_EPISODES).div_ceil(n);
+    let world_episodes = a.episodes.unwrap_or(crate::train::args::DEFAULT_EPISODES).div_ceil(n);
     let suffix = if a.deterministic { "-deterministic" } else { "" };
     let dir = crate::run_dir::create(a.out.as_deref(), &format!("train-{method}-seed{}-{n}f{suffix}", a.seed))?;
     let config = dir.join("config.toml");
