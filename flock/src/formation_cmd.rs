@@ -216,6 +216,34 @@ fn fly(
     let period = cfg.uav.control_period_s;
     let steps = |s: u32| (s as f64 / period).round() as u32;
     let total = steps(a.mission_s) + steps(a.offboard_s) + steps(a.return_s);
+    let (mut plants, links) = start_plants(cfg, a, out)?;
+    write_plant_addresses(out, &links)?;
+    // The live view hears from the followers' plants before the first step.
+    let plant_links: Vec<_> = links
+        .iter()
+        .filter(|l| l.id > 0)
+        .map(|l| crate::formation_live::PlantLink { id: l.id, addr: l.bind, sysid: l.sysid })
+        .collect();
+    let watch = live.map(|l| l.watch(cfg, run_id, a.followers + 1, &plant_links)).transpose()?;
+    let mut kids = start_processes(cfg, a, run_id, out, config_file, &links)?;
+    announce(a);
+    // The flight's length, the start-up, and the other host (up to two minutes late).
+    let deadline = Instant::now() + Duration::from_secs_f64(total as f64 * period / a.speedup + 240.0);
+    wait_for_landing(&mut kids, &mut plants, deadline)?;
+    Ok((total, watch.map(|w| w.finish()).transpose()?))
+}
+
+/// Where one UAV's plant listens (`bind`) and sends (`peer`), and its MAVLink system id.
+struct PlantEnd {
+    id: u32,
+    bind: std::net::SocketAddr,
+    peer: std::net::SocketAddr,
+    sysid: u8,
+}
+
+/// Starts the plant of every UAV that flies on this host, each at its placement.
+fn start_plants(cfg: &SimConfig, a: &FormationArgs, out: &Path) -> Result<(Vec<PlantProcess>, Vec<PlantEnd>)> {
+    let period = cfg.uav.control_period_s;
     let ids: Vec<u32> = match a.role {
         Role::Both => (0..=a.followers).collect(),
         Role::Leader => vec![0],
@@ -232,27 +260,37 @@ fn fly(
         p.speed_mps = cfg.disturbance.airspeed_mean_m_s;
         p.heading_deg = 90.0;
         (p.north_m, p.east_m, p.alt_m) = placement(cfg, a.followers, id, a.start_ahead);
-        links.push((id, p.bind, p.peer, p.sysid));
+        links.push(PlantEnd { id, bind: p.bind, peer: p.peer, sysid: p.sysid });
         // Ctrl-C stops the plants with the processes (killed by their PIDs).
         crate::interrupt::install(false);
         let plant = PlantProcess::start(&p)?;
         crate::interrupt::register_child(plant.pid());
         plants.push(plant);
     }
-    // Where each plant listens, for a ground station (MAVSDK, QGroundControl) to watch it
-    // beside the flock: the plant sends its telemetry to every client it hears from.
+    Ok((plants, links))
+}
+
+/// Where each plant listens, for a ground station (MAVSDK, QGroundControl) to watch it
+/// beside the flock: the plant sends its telemetry to every client it hears from.
+fn write_plant_addresses(out: &Path, links: &[PlantEnd]) -> Result<()> {
     let addresses: Vec<_> = links
         .iter()
-        .map(|(id, bind, _, sysid)| serde_json::json!({ "uav": id, "sysid": sysid, "mavlink_udp": bind.to_string() }))
+        .map(|l| serde_json::json!({ "uav": l.id, "sysid": l.sysid, "mavlink_udp": l.bind.to_string() }))
         .collect();
     std::fs::write(out.join("plants.json"), serde_json::to_string_pretty(&addresses)?)?;
-    // The live view hears from the followers' plants before the first step.
-    let plant_links: Vec<_> = links
-        .iter()
-        .filter(|(id, ..)| *id > 0)
-        .map(|&(id, bind, _, sysid)| crate::formation_live::PlantLink { id, addr: bind, sysid })
-        .collect();
-    let watch = live.map(|l| l.watch(cfg, run_id, a.followers + 1, &plant_links)).transpose()?;
+    Ok(())
+}
+
+/// Starts this host's processes: the leader or the followers (or both), one per plant,
+/// and the gateway when the formation spans two hosts.
+fn start_processes(
+    cfg: &SimConfig,
+    a: &FormationArgs,
+    run_id: &str,
+    out: &Path,
+    config_file: &Path,
+    links: &[PlantEnd],
+) -> Result<Flock> {
     let mut kids = Flock(Vec::new());
     let gateway = |side: gateway::Side| -> Result<Command> {
         let mut c = process("gateway")?;
@@ -260,21 +298,21 @@ fn fly(
         Ok(c)
     };
     let run = RunArgs::with_config(run_id, config_file);
-    let vehicle = |bind: std::net::SocketAddr, peer: std::net::SocketAddr, sysid: u8| vehicle::cli::VehicleArgs {
-        sysid,
+    let vehicle = |l: &PlantEnd| vehicle::cli::VehicleArgs {
+        sysid: l.sysid,
         speedup: a.speedup,
         lockstep: a.lockstep,
-        ..vehicle::cli::VehicleArgs::at(&format!("udp:{bind}"), &format!("udp:{peer}"))
+        ..vehicle::cli::VehicleArgs::at(&format!("udp:{}", l.bind), &format!("udp:{}", l.peer))
     };
     // The followers' host: its gateway creates the run's services (no leader process here).
     if a.role == Role::Followers {
         kids.spawn("gateway", &mut gateway(gateway::Side::Followers)?)?;
     }
-    for &(id, bind, peer, sysid) in &links {
-        if id == 0 {
+    for l in links {
+        if l.id == 0 {
             let args = leader::cli::Args {
                 timeout_ms: 120_000,
-                vehicle: vehicle(bind, peer, sysid),
+                vehicle: vehicle(l),
                 flight: leader::cli::FlightArgs {
                     followers: a.followers,
                     mission_s: a.mission_s,
@@ -293,18 +331,23 @@ fn fly(
         } else {
             let args = follower_process::cli::Args {
                 timeout_ms: 120_000,
-                vehicle: vehicle(bind, peer, sysid),
+                vehicle: vehicle(l),
                 log: follower_process::cli::LogArgs {
-                    log: Some(out.join(format!("follower-{id}.csv"))),
+                    log: Some(out.join(format!("follower-{}.csv", l.id))),
                     flock_followers: cfg.flock.same_altitude.then_some(a.followers),
                 },
-                ..follower_process::cli::Args::flying(run.clone(), id as u32, &a.policy)
+                ..follower_process::cli::Args::flying(run.clone(), l.id, &a.policy)
             };
             let mut c = process("follower")?;
             c.args(args.to_args()).stdout(Stdio::null());
-            kids.spawn(&format!("follower {id}"), &mut c)?;
+            kids.spawn(&format!("follower {}", l.id), &mut c)?;
         }
     }
+    Ok(kids)
+}
+
+/// Says what flies here, for how long, and how fast.
+fn announce(a: &FormationArgs) {
     eprintln!(
         "flying {} on the JSBSim plant: MISSION {} s, OFFBOARD {} s, RETURN {} s {} ...",
         match a.role {
@@ -317,8 +360,11 @@ fn fly(
         a.return_s,
         if a.lockstep { "in lockstep".to_string() } else { format!("at {}x real time", a.speedup) }
     );
-    // The flight's length, the start-up, and the other host (up to two minutes late).
-    let deadline = Instant::now() + Duration::from_secs_f64(total as f64 * period / a.speedup + 240.0);
+}
+
+/// Waits until every process has ended (each successfully) with its plant alive, or fails
+/// at the first that failed or at the deadline.
+fn wait_for_landing(kids: &mut Flock, plants: &mut [PlantProcess], deadline: Instant) -> Result<()> {
     loop {
         let mut running = 0;
         for (name, c) in &mut kids.0 {
@@ -329,15 +375,14 @@ fn fly(
             }
         }
         if running == 0 {
-            break;
+            return Ok(());
         }
-        for p in &mut plants {
+        for p in plants.iter_mut() {
             p.check_alive()?;
         }
         ensure!(Instant::now() < deadline, "the flight did not end in time");
         std::thread::sleep(Duration::from_millis(100));
     }
-    Ok((total, watch.map(|w| w.finish()).transpose()?))
 }
 
 /// One decision of one follower, as its flight log has it.
@@ -422,70 +467,18 @@ fn report(
     out: &Path,
     live: Option<&recording::LiveSummary>,
 ) -> Result<serde_json::Value> {
-    // Step -> (phase, frame): the leader as the followers heard it, then each follower.
-    let mut frames: BTreeMap<u32, (Phase, Frame)> = BTreeMap::new();
-    for id in 1..=a.followers {
-        for r in read_log(&out.join(format!("follower-{id}.csv")), id)? {
-            let (_, f) = frames.entry(r.step).or_insert_with(|| {
-                (r.phase, Frame { episode: 0, step: r.step, uavs: vec![r.leader], separation: None })
-            });
-            f.uavs.push(r.follower);
-        }
-    }
+    let mut frames = gather_frames(a, out)?;
     // In one plane: each follower's nearest other UAV at every decision, from the plants'
     // own positions (the recording marks losses of separation).
     let separation = cfg.flock.same_altitude.then(|| plant_separation(cfg, &mut frames));
     let offboard: Vec<&Frame> = frames.values().filter(|(p, _)| *p == Phase::Offboard).map(|(_, f)| f).collect();
     ensure!(!offboard.is_empty(), "the followers logged no OFFBOARD step: did the leader's broadcast reach them?");
-    let first = offboard[0].step;
-    // The recording holds every phase, with the phase as a number (0, 1, 2) beside it.
-    let mut rec =
-        recording::Recorder::create(&out.join("recording.mcap"), simulator_process::record::record_config(cfg))?;
-    for (phase, f) in frames.values() {
-        let ns = rec.now_ns();
-        rec.frame(f)?;
-        rec.metrics("/flight/phase", ns, &[("phase", *phase as u8 as f64)])?;
-    }
-    rec.finish()?;
-    // The OFFBOARD phase as a flight table, from step 0, and its figures.
-    let mut csv = std::io::BufWriter::new(std::fs::File::create(out.join("flight.csv"))?);
-    use std::io::Write;
-    writeln!(csv, "{}", crate::rollout::CSV_HEADER)?;
-    let mut score = StationScore::default();
-    let mut first_in_band: BTreeMap<u32, f64> = BTreeMap::new();
-    for f in &offboard {
-        let f = Frame { step: f.step - first, ..(*f).clone() };
-        crate::rollout::write_frame(&mut csv, &f)?;
-        score.add(cfg, &f);
-        for u in f.uavs.iter().filter(|u| u.id > 0) {
-            if let Some(s) = &u.station
-                && (cfg.mdp.d1_m..=cfg.mdp.d2_m).contains(&s.rho_m)
-            {
-                first_in_band.entry(u.id).or_insert(f.step as f64 * cfg.uav.control_period_s);
-            }
-        }
-    }
-    csv.flush()?;
-    drop(csv);
+    write_recording(cfg, out, &frames)?;
+    let (score, first_in_band) = write_offboard_table(cfg, out, &offboard)?;
     let plot = crate::plot_cmd::PlotConfig::of(cfg);
     let figures = crate::plot_cmd::plot_file(&out.join("flight.csv"), out, plot)?;
-    // The same policy on the kinematic model, from where OFFBOARD began (every follower
-    // must have flown that step).
     let start = offboard[0];
-    let twin = if start.uavs.len() == a.followers as usize + 1 {
-        let states: Vec<UavState> = start.uavs.iter().map(kinematic).collect();
-        let flight = PlantFlight {
-            followers: a.followers as usize,
-            steps: offboard.len() as u32,
-            policy: follower::PolicyKind::parse_or_load(&a.policy, cfg)?,
-            mission: a.mission,
-            seed: a.seed,
-            start_behind_d2: 0.0,
-        };
-        serde_json::to_value(kinematic_twin(cfg, &flight, &states))?
-    } else {
-        serde_json::Value::Null
-    };
+    let twin = kinematic_twin_from(cfg, a, start, offboard.len() as u32)?;
     let count = |p: Phase| frames.values().filter(|(q, _)| *q == p).count();
     let mut summary = serde_json::json!({
         "plant": format!(
@@ -513,4 +506,79 @@ fn report(
     }
     std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
     Ok(summary)
+}
+
+/// Step -> (phase, frame) from the followers' logs: the leader as the followers heard it,
+/// then each follower.
+fn gather_frames(a: &FormationArgs, out: &Path) -> Result<BTreeMap<u32, (Phase, Frame)>> {
+    let mut frames: BTreeMap<u32, (Phase, Frame)> = BTreeMap::new();
+    for id in 1..=a.followers {
+        for r in read_log(&out.join(format!("follower-{id}.csv")), id)? {
+            let (_, f) = frames.entry(r.step).or_insert_with(|| {
+                (r.phase, Frame { episode: 0, step: r.step, uavs: vec![r.leader], separation: None })
+            });
+            f.uavs.push(r.follower);
+        }
+    }
+    Ok(frames)
+}
+
+/// The recording holds every phase, with the phase as a number (0, 1, 2) beside it.
+fn write_recording(cfg: &SimConfig, out: &Path, frames: &BTreeMap<u32, (Phase, Frame)>) -> Result<()> {
+    let mut rec =
+        recording::Recorder::create(&out.join("recording.mcap"), simulator_process::record::record_config(cfg))?;
+    for (phase, f) in frames.values() {
+        let ns = rec.now_ns();
+        rec.frame(f)?;
+        rec.metrics("/flight/phase", ns, &[("phase", *phase as u8 as f64)])?;
+    }
+    rec.finish()?;
+    Ok(())
+}
+
+/// The OFFBOARD phase as a flight table (flight.csv), from step 0; returns its station
+/// keeping and when each follower first reached the band (s).
+fn write_offboard_table(
+    cfg: &SimConfig,
+    out: &Path,
+    offboard: &[&Frame],
+) -> Result<(StationScore, BTreeMap<u32, f64>)> {
+    let first = offboard[0].step;
+    let mut csv = std::io::BufWriter::new(std::fs::File::create(out.join("flight.csv"))?);
+    use std::io::Write;
+    writeln!(csv, "{}", crate::rollout::CSV_HEADER)?;
+    let mut score = StationScore::default();
+    let mut first_in_band: BTreeMap<u32, f64> = BTreeMap::new();
+    for f in offboard {
+        let f = Frame { step: f.step - first, ..(*f).clone() };
+        crate::rollout::write_frame(&mut csv, &f)?;
+        score.add(cfg, &f);
+        for u in f.uavs.iter().filter(|u| u.id > 0) {
+            if let Some(s) = &u.station
+                && (cfg.mdp.d1_m..=cfg.mdp.d2_m).contains(&s.rho_m)
+            {
+                first_in_band.entry(u.id).or_insert(f.step as f64 * cfg.uav.control_period_s);
+            }
+        }
+    }
+    csv.flush()?;
+    Ok((score, first_in_band))
+}
+
+/// The same policy on the kinematic model, from where OFFBOARD began (every follower must
+/// have flown that step; otherwise null).
+fn kinematic_twin_from(cfg: &SimConfig, a: &FormationArgs, start: &Frame, steps: u32) -> Result<serde_json::Value> {
+    if start.uavs.len() != a.followers as usize + 1 {
+        return Ok(serde_json::Value::Null);
+    }
+    let states: Vec<UavState> = start.uavs.iter().map(kinematic).collect();
+    let flight = PlantFlight {
+        followers: a.followers as usize,
+        steps,
+        policy: follower::PolicyKind::parse_or_load(&a.policy, cfg)?,
+        mission: a.mission,
+        seed: a.seed,
+        start_behind_d2: 0.0,
+    };
+    Ok(serde_json::to_value(kinematic_twin(cfg, &flight, &states))?)
 }

@@ -49,55 +49,14 @@ pub fn fly(
     ensure!(o.followers >= 1 && o.followers <= 8, "the plant flies 1 to 8 followers ({} asked)", o.followers);
     let period_ms = (cfg.uav.control_period_s * 1000.0).round() as u32;
     ensure!(period_ms >= 10 && period_ms.is_multiple_of(10), "the plant steps in multiples of 10 ms");
-    let n = o.followers;
-    // Everyone heads east; followers start behind the leader, side by side, each 30 m
-    // higher than the one before (the station keeping is planar; separate altitudes keep
-    // the aircraft apart, as the paper's flights do).
-    let mut pilots = Vec::new();
-    let mut plants = Vec::new();
-    for id in 0..=n {
-        let mut p = PlantOptions::local(work)?;
-        p.sysid = id as u8 + 1;
-        p.lockstep_ms = Some(period_ms);
-        p.speed_mps = cfg.disturbance.airspeed_mean_m_s;
-        p.heading_deg = 90.0;
-        // Different heights as in the paper, or one plane (SPEC-FLOCK.md).
-        p.alt_m = if cfg.flock.same_altitude { 100.0 } else { 100.0 + 30.0 * id as f64 };
-        if id > 0 {
-            p.east_m = -o.start_behind_d2 * cfg.mdp.d2_m;
-            p.north_m = (id as f64 - (n as f64 + 1.0) / 2.0) * cfg.mdp.d1_m;
-        }
-        let mut lc = LinkConfig::new(p.peer, p.bind);
-        lc.target_sysid = p.sysid;
-        // Lockstep: one setpoint per step, never streamed between steps.
-        pilots.push(Pilot::connect(lc, None, Duration::MAX)?);
-        plants.push(PlantProcess::start(&p)?);
-    }
-    // Each plant says its t = 0 state once it has loaded; then it goes into OFFBOARD (each
-    // flies the same warm-up steps, so they stay in step with one another).
-    let since = std::time::Instant::now();
-    for (i, (pilot, plant)) in pilots.iter_mut().zip(plants.iter_mut()).enumerate() {
-        while pilot.planar().is_none() {
-            plant.check_alive()?;
-            ensure!(since.elapsed() < Duration::from_secs(90), "a plant did not come up within 90 s");
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        let engaged =
-            pilot.engage_offboard(Handshake { patience: Duration::from_secs(10), ..Handshake::default() }, true);
-        if let Err(e) = engaged {
-            plant.check_alive()?;
-            return Err(e).with_context(|| format!("plant {} would not go into OFFBOARD", i + 1));
-        }
-    }
+    let mut plants = Plants::start(cfg, o, work, period_ms)?;
+    plants.engage_offboard()?;
     let ep = EpisodeId::test(o.seed);
     let mut mission = o.mission.build(cfg, ep);
-    let mut policies: Vec<_> = (1..=n).map(|f| o.policy.build(cfg, ep, f as u32)).collect();
+    let mut policies: Vec<_> = (1..=o.followers).map(|f| o.policy.build(cfg, ep, f as u32)).collect();
     let reward = cfg.mdp.reward_params();
     let plane = cfg.flock.same_altitude.then(|| simulator::flock::FlockParams::new(&cfg.flock));
-    let mut uavs = Vec::new();
-    for p in pilots.iter_mut() {
-        uavs.push(UavState::from(p.wait_next(Duration::from_secs(10))?));
-    }
+    let mut uavs = plants.first_states()?;
     let start = uavs.clone();
     // As in the kinematic world: the random mission starts at r_l = 0, a scripted one with
     // its first setpoint.
@@ -107,53 +66,13 @@ pub fn fly(
     };
     for step in 0..o.steps {
         let zs: Vec<_> = uavs[1..].iter().map(|u| mdp::observe(&uavs[0], r_l, u)).collect();
-        // In one plane each follower also sees its neighbours, from the plants' states.
-        let (x, y): (Vec<f64>, Vec<f64>) = uavs.iter().map(|u| (u.x, u.y)).unzip();
-        let (psi, phi): (Vec<f64>, Vec<f64>) = uavs.iter().map(|u| (u.psi, u.phi)).unzip();
-        let observation = |f: usize| -> Vec<f64> {
-            let u = simulator::flock::Uavs { x: &x, y: &y, psi: &psi, phi: &phi };
-            plane.as_ref().map_or_else(|| zs[f].to_vec(), |p| simulator::flock::observation(&zs[f], u, f + 1, p))
-        };
-        let mut setpoints = vec![r_l];
-        setpoints.extend(policies.iter_mut().enumerate().map(|(f, p)| p.command(&observation(f)).setpoint));
-        let mut frame = Frame { episode: 0, step, uavs: Vec::new(), separation: None };
-        for (id, u) in uavs.iter().enumerate() {
-            let station = (id > 0).then(|| Station {
-                z: zs[id - 1],
-                rho_m: mdp::distance(&zs[id - 1]),
-                g: f64::NAN,
-                nearest_m: None,
-            });
-            let (x_m, y_m, psi_rad, phi_rad) = (u.x, u.y, u.psi, u.phi);
-            let setpoint_rad = setpoints[id];
-            frame.uavs.push(UavFrame {
-                id: id as u32,
-                x_m,
-                y_m,
-                psi_rad,
-                phi_rad,
-                setpoint_rad,
-                airspeed_m_s: 0.0,
-                station,
-            });
-        }
-        // Every plant flies the period at once (one process each), then reports.
-        for (pilot, r) in pilots.iter_mut().zip(&setpoints) {
-            pilot.command(*r)?;
-        }
-        for (i, pilot) in pilots.iter_mut().enumerate() {
-            uavs[i] = match pilot.wait_next(Duration::from_secs(10)) {
-                Ok(p) => p.into(),
-                Err(e) => {
-                    plants[i].check_alive()?;
-                    return Err(e).with_context(|| format!("plant {} gave no state for step {step}", i + 1));
-                }
-            };
-        }
+        let setpoints = decide(r_l, &uavs, &zs, &mut policies, plane.as_ref());
+        let mut frame = frame_before(step, &uavs, &zs, &setpoints);
+        plants.fly_period(&setpoints, &mut uavs, step)?;
         r_l = mission.setpoint(&uavs[0], step + 1);
         // The step's reward (Eq. 5) from the state it reached; the airspeed it flew.
         for (id, u) in frame.uavs.iter_mut().enumerate() {
-            u.airspeed_m_s = pilots[id].ground_speed().unwrap_or(f64::NAN);
+            u.airspeed_m_s = plants.pilots[id].ground_speed().unwrap_or(f64::NAN);
             if let Some(s) = &mut u.station {
                 s.g = mdp::reward(&mdp::observe(&uavs[0], r_l, &uavs[id]), &reward);
             }
@@ -161,6 +80,133 @@ pub fn fly(
         on_frame(&frame).with_context(|| format!("step {step}"))?;
     }
     Ok(start)
+}
+
+/// One JSBSim process and one MAVLink pilot per UAV of the flight (the leader first).
+struct Plants {
+    pilots: Vec<Pilot>,
+    processes: Vec<PlantProcess>,
+}
+
+impl Plants {
+    /// Starts the plants. Everyone heads east; followers start behind the leader, side by
+    /// side, each 30 m higher than the one before (the station keeping is planar; separate
+    /// altitudes keep the aircraft apart, as the paper's flights do).
+    fn start(cfg: &SimConfig, o: &PlantFlight, work: &Path, period_ms: u32) -> Result<Plants> {
+        let n = o.followers;
+        let mut plants = Plants { pilots: Vec::new(), processes: Vec::new() };
+        for id in 0..=n {
+            let mut p = PlantOptions::local(work)?;
+            p.sysid = id as u8 + 1;
+            p.lockstep_ms = Some(period_ms);
+            p.speed_mps = cfg.disturbance.airspeed_mean_m_s;
+            p.heading_deg = 90.0;
+            // Different heights as in the paper, or one plane (SPEC-FLOCK.md).
+            p.alt_m = if cfg.flock.same_altitude { 100.0 } else { 100.0 + 30.0 * id as f64 };
+            if id > 0 {
+                p.east_m = -o.start_behind_d2 * cfg.mdp.d2_m;
+                p.north_m = (id as f64 - (n as f64 + 1.0) / 2.0) * cfg.mdp.d1_m;
+            }
+            let mut lc = LinkConfig::new(p.peer, p.bind);
+            lc.target_sysid = p.sysid;
+            // Lockstep: one setpoint per step, never streamed between steps.
+            plants.pilots.push(Pilot::connect(lc, None, Duration::MAX)?);
+            plants.processes.push(PlantProcess::start(&p)?);
+        }
+        Ok(plants)
+    }
+
+    /// Each plant says its t = 0 state once it has loaded; then it goes into OFFBOARD (each
+    /// flies the same warm-up steps, so they stay in step with one another).
+    fn engage_offboard(&mut self) -> Result<()> {
+        let since = std::time::Instant::now();
+        for (i, (pilot, plant)) in self.pilots.iter_mut().zip(self.processes.iter_mut()).enumerate() {
+            while pilot.planar().is_none() {
+                plant.check_alive()?;
+                ensure!(since.elapsed() < Duration::from_secs(90), "a plant did not come up within 90 s");
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            let engaged =
+                pilot.engage_offboard(Handshake { patience: Duration::from_secs(10), ..Handshake::default() }, true);
+            if let Err(e) = engaged {
+                plant.check_alive()?;
+                return Err(e).with_context(|| format!("plant {} would not go into OFFBOARD", i + 1));
+            }
+        }
+        Ok(())
+    }
+
+    /// The state every plant reports first in OFFBOARD: the flight's start.
+    fn first_states(&mut self) -> Result<Vec<UavState>> {
+        let mut uavs = Vec::new();
+        for p in self.pilots.iter_mut() {
+            uavs.push(UavState::from(p.wait_next(Duration::from_secs(10))?));
+        }
+        Ok(uavs)
+    }
+
+    /// Every plant flies the period at once (one process each), then reports its state
+    /// into `uavs`.
+    fn fly_period(&mut self, setpoints: &[f64], uavs: &mut [UavState], step: u32) -> Result<()> {
+        for (pilot, r) in self.pilots.iter_mut().zip(setpoints) {
+            pilot.command(*r)?;
+        }
+        for (i, pilot) in self.pilots.iter_mut().enumerate() {
+            uavs[i] = match pilot.wait_next(Duration::from_secs(10)) {
+                Ok(p) => p.into(),
+                Err(e) => {
+                    self.processes[i].check_alive()?;
+                    return Err(e).with_context(|| format!("plant {} gave no state for step {step}", i + 1));
+                }
+            };
+        }
+        Ok(())
+    }
+}
+
+/// Every UAV's roll setpoint of one step: the leader's `r_l`, then each follower's policy
+/// on its observation (in one plane with its neighbours too, from the plants' states).
+fn decide(
+    r_l: f64,
+    uavs: &[UavState],
+    zs: &[mdp::Observation],
+    policies: &mut [Box<dyn follower::FollowerPolicy>],
+    plane: Option<&simulator::flock::FlockParams>,
+) -> Vec<f64> {
+    let (x, y): (Vec<f64>, Vec<f64>) = uavs.iter().map(|u| (u.x, u.y)).unzip();
+    let (psi, phi): (Vec<f64>, Vec<f64>) = uavs.iter().map(|u| (u.psi, u.phi)).unzip();
+    let observation = |f: usize| -> Vec<f64> {
+        let u = simulator::flock::Uavs { x: &x, y: &y, psi: &psi, phi: &phi };
+        plane.map_or_else(|| zs[f].to_vec(), |p| simulator::flock::observation(&zs[f], u, f + 1, p))
+    };
+    let mut setpoints = vec![r_l];
+    setpoints.extend(policies.iter_mut().enumerate().map(|(f, p)| p.command(&observation(f)).setpoint));
+    setpoints
+}
+
+/// The step's frame as it starts: every UAV's state and setpoint, each follower's station
+/// (its reward and every airspeed are filled in once the period is flown).
+fn frame_before(step: u32, uavs: &[UavState], zs: &[mdp::Observation], setpoints: &[f64]) -> Frame {
+    let mut frame = Frame { episode: 0, step, uavs: Vec::new(), separation: None };
+    for (id, u) in uavs.iter().enumerate() {
+        let station = (id > 0).then(|| Station {
+            z: zs[id - 1],
+            rho_m: mdp::distance(&zs[id - 1]),
+            g: f64::NAN,
+            nearest_m: None,
+        });
+        frame.uavs.push(UavFrame {
+            id: id as u32,
+            x_m: u.x,
+            y_m: u.y,
+            psi_rad: u.psi,
+            phi_rad: u.phi,
+            setpoint_rad: setpoints[id],
+            airspeed_m_s: 0.0,
+            station,
+        });
+    }
+    frame
 }
 
 /// How a flight kept station: the share of follower decisions taken inside the band, the

@@ -12,6 +12,7 @@ use anyhow::{Context, Result};
 use learner::diagnostics::ActorBatchStats;
 use learner::td_sign::{CriticKind, Proportion, SignOptions, SignReport};
 use learner::{CURVE_BLOCK, MethodKind, TrainOptions, Trainer};
+use simulator::SimConfig;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -63,6 +64,56 @@ const CORRELATION_HEADER: &str = "method,seed,episodes,batches,rows,positive_fra
 
 /// Runs the experiment as the flags say.
 pub fn run(a: TdSignArgs) -> Result<()> {
+    let milestones = checked_milestones(&a)?;
+    let last = *milestones.last().unwrap();
+    let cfg = crate::config::load_config(a.config.as_ref())?;
+    let dir = crate::run_dir::create(a.out.as_deref(), &format!("td-sign-{}", a.method))?;
+    crate::run_dir::claim_config(&dir, &cfg)?;
+    // Checkpoints stay out of the repository (results are committed, checkpoints never).
+    let ck_dir = dir.join("checkpoints");
+    std::fs::create_dir_all(&ck_dir)?;
+    std::fs::write(ck_dir.join(".gitignore"), "*\n")?;
+    let sim = cfg.sim();
+    let opts =
+        SignOptions { samples: a.samples as usize, pairs: a.pairs as usize, horizon: a.horizon as u32, seed: a.seed };
+    let mut training = Training::open(&a, &cfg, &dir, &ck_dir, last)?;
+    let mut results = Vec::new();
+    for &m in &milestones {
+        let json = dir.join(format!("milestone-{m}.json"));
+        if let Ok(text) = std::fs::read_to_string(&json) {
+            let r: Milestone =
+                serde_json::from_str(&text).with_context(|| format!("cannot read {}", json.display()))?;
+            results.push(r);
+            continue;
+        }
+        let saved = ck_dir.join(format!("milestone-{m}.safetensors"));
+        // Passed this milestone in an earlier run but not measured: measure its checkpoint.
+        let measured_trainer;
+        let at: &Trainer = if training.trainer.episodes_done() > m {
+            measured_trainer = Trainer::resume(&saved, Some(m))
+                .with_context(|| format!("cannot read the milestone checkpoint {}", saved.display()))?;
+            &measured_trainer
+        } else {
+            training.train_to(m)?;
+            training.trainer.save_checkpoint(&saved)?;
+            &training.trainer
+        };
+        let r = measure(&a, at, m, &sim, &opts, &dir)?;
+        let tmp = json.with_extension("json.tmp");
+        std::fs::write(&tmp, serde_json::to_string_pretty(&r)? + "\n")?;
+        std::fs::rename(&tmp, &json)?;
+        results.push(r);
+    }
+    training.bar.finish("");
+    let table = format_table(&results, &training.rows);
+    print!("{table}");
+    std::fs::write(dir.join("td-sign.md"), &table)?;
+    println!("run folder: {}", dir.display());
+    Ok(())
+}
+
+/// The flags' milestones, sorted and checked (with the other flags the run needs).
+fn checked_milestones(a: &TdSignArgs) -> Result<Vec<u64>> {
     anyhow::ensure!(a.method.learns(), "imitation learns nothing: choose cacer-dp, cacer, cacer-p or ddpg");
     anyhow::ensure!(
         a.method != MethodKind::Cacla,
@@ -77,115 +128,97 @@ pub fn run(a: TdSignArgs) -> Result<()> {
         !milestones.is_empty() && milestones.iter().all(|m| *m > 0 && m % CURVE_BLOCK == 0),
         "--milestones must be positive multiples of {CURVE_BLOCK}"
     );
-    let last = *milestones.last().unwrap();
-    let cfg = crate::config::load_config(a.config.as_ref())?;
-    let dir = crate::run_dir::create(a.out.as_deref(), &format!("td-sign-{}", a.method))?;
-    crate::run_dir::claim_config(&dir, &cfg)?;
-    // Checkpoints stay out of the repository (results are committed, checkpoints never).
-    let ck_dir = dir.join("checkpoints");
-    std::fs::create_dir_all(&ck_dir)?;
-    std::fs::write(ck_dir.join(".gitignore"), "*\n")?;
-    let checkpoint = ck_dir.join("checkpoint.safetensors");
-    let sim = cfg.sim();
-    let opts =
-        SignOptions { samples: a.samples as usize, pairs: a.pairs as usize, horizon: a.horizon as u32, seed: a.seed };
-    let kind = if a.method == MethodKind::Ddpg { CriticKind::ActionValue } else { CriticKind::StateValue };
+    Ok(milestones)
+}
 
-    let mut trainer = if checkpoint.exists() {
-        let t = Trainer::resume(&checkpoint, Some(last))
-            .with_context(|| format!("cannot resume {}", checkpoint.display()))?;
-        let o = t.options();
-        anyhow::ensure!(
-            (o.method, o.seed, o.envs, o.followers) == (a.method, a.seed, 1, 1),
-            "{} holds {} seed {}, not {} seed {}: choose another --out",
-            checkpoint.display(),
-            o.method,
-            o.seed,
-            a.method,
-            a.seed
-        );
-        t
-    } else {
-        Trainer::new(sim.clone(), cfg.learner.clone(), TrainOptions::new(a.method, last, 1, a.seed))?
-    };
-    let records = trainer.method_mut().record_actor_batches(true);
-    let csv_path = dir.join("correlation.csv");
-    let mut rows = keep_rows(&csv_path, trainer.episodes_done())?;
+/// The training the milestones are measured on, with the files it keeps going.
+struct Training<'a> {
+    a: &'a TdSignArgs,
+    trainer: Trainer,
+    /// Whether the method records its actor's batches (correlation.csv).
+    records: bool,
+    rows: Vec<String>,
+    csv_path: PathBuf,
+    checkpoint: PathBuf,
+    bar: Reporter,
+}
 
-    let mut bar = Reporter::new(&format!("td-sign {}", a.method), last, "episodes");
-    bar.carry(trainer.episodes_done());
-    let mut results = Vec::new();
-    for &m in &milestones {
-        let json = dir.join(format!("milestone-{m}.json"));
-        if let Ok(text) = std::fs::read_to_string(&json) {
-            let r: Milestone =
-                serde_json::from_str(&text).with_context(|| format!("cannot read {}", json.display()))?;
-            results.push(r);
-            continue;
-        }
-        let saved = ck_dir.join(format!("milestone-{m}.safetensors"));
-        // Passed this milestone in an earlier run but not measured: measure its checkpoint.
-        let measured_trainer;
-        let at: &Trainer = if trainer.episodes_done() > m {
-            measured_trainer = Trainer::resume(&saved, Some(m))
-                .with_context(|| format!("cannot read the milestone checkpoint {}", saved.display()))?;
-            &measured_trainer
+impl<'a> Training<'a> {
+    /// Resumes the run folder's checkpoint, or starts the training toward `last` episodes.
+    fn open(a: &'a TdSignArgs, cfg: &learner::RunConfig, dir: &Path, ck_dir: &Path, last: u64) -> Result<Self> {
+        let checkpoint = ck_dir.join("checkpoint.safetensors");
+        let mut trainer = if checkpoint.exists() {
+            let t = Trainer::resume(&checkpoint, Some(last))
+                .with_context(|| format!("cannot resume {}", checkpoint.display()))?;
+            let o = t.options();
+            anyhow::ensure!(
+                (o.method, o.seed, o.envs, o.followers) == (a.method, a.seed, 1, 1),
+                "{} holds {} seed {}, not {} seed {}: choose another --out",
+                checkpoint.display(),
+                o.method,
+                o.seed,
+                a.method,
+                a.seed
+            );
+            t
         } else {
-            while trainer.episodes_done() < m {
-                let done = trainer.episodes_done();
-                let next = (done / CURVE_BLOCK + 1) * CURVE_BLOCK;
-                trainer.run_until(next.min(m), &mut |p| {
-                    bar.update(p.episodes_done, &format!("G {:.1}", p.last_round_g));
-                });
-                let done = trainer.episodes_done();
-                if records && done % CURVE_BLOCK == 0 {
-                    let s = trainer.method_mut().take_actor_batches().unwrap_or_default();
-                    rows.push(correlation_row(a.method, a.seed, done, &s));
-                }
-                if done % a.checkpoint_every == 0 || done == m {
-                    write_rows(&csv_path, &rows)?;
-                    trainer.save_checkpoint(&checkpoint)?;
-                }
-            }
-            trainer.save_checkpoint(&saved)?;
-            &trainer
+            Trainer::new(cfg.sim(), cfg.learner.clone(), TrainOptions::new(a.method, last, 1, a.seed))?
         };
-        eprintln!(
-            "measuring {} seed {} at {m} episodes ({} samples x {} pairs)",
-            a.method, a.seed, opts.samples, opts.pairs
-        );
-        let started = std::time::Instant::now();
-        let eval = learner::experiment::evaluate_policy(&at.policy()?, a.method, &sim)?;
-        let (sign, samples) = learner::td_sign::measure(
-            &sim,
-            at.method().actor(),
-            at.method().critic(),
-            kind,
-            at.schedule().sigma,
-            &opts,
-        );
-        write_samples(&dir.join(format!("samples-{m}.csv")), &samples)?;
-        eprintln!("measured in {:.0} s", started.elapsed().as_secs_f64());
-        let r = Milestone {
-            method: a.method,
-            seed: a.seed,
-            episodes: m,
-            g_ave: eval.g_ave,
-            var: eval.var,
-            in_band_fraction: eval.in_band,
-            sign,
-        };
-        let tmp = json.with_extension("json.tmp");
-        std::fs::write(&tmp, serde_json::to_string_pretty(&r)? + "\n")?;
-        std::fs::rename(&tmp, &json)?;
-        results.push(r);
+        let records = trainer.method_mut().record_actor_batches(true);
+        let csv_path = dir.join("correlation.csv");
+        let rows = keep_rows(&csv_path, trainer.episodes_done())?;
+        let mut bar = Reporter::new(&format!("td-sign {}", a.method), last, "episodes");
+        bar.carry(trainer.episodes_done());
+        Ok(Training { a, trainer, records, rows, csv_path, checkpoint, bar })
     }
-    bar.finish("");
-    let table = format_table(&results, &rows);
-    print!("{table}");
-    std::fs::write(dir.join("td-sign.md"), &table)?;
-    println!("run folder: {}", dir.display());
-    Ok(())
+
+    /// Trains up to milestone `m` a block of 100 episodes at a time: a correlation row per
+    /// block, the rows and a checkpoint every --checkpoint-every episodes and at `m`.
+    fn train_to(&mut self, m: u64) -> Result<()> {
+        let (a, bar) = (self.a, &mut self.bar);
+        while self.trainer.episodes_done() < m {
+            let done = self.trainer.episodes_done();
+            let next = (done / CURVE_BLOCK + 1) * CURVE_BLOCK;
+            self.trainer.run_until(next.min(m), &mut |p| {
+                bar.update(p.episodes_done, &format!("G {:.1}", p.last_round_g));
+            });
+            let done = self.trainer.episodes_done();
+            if self.records && done % CURVE_BLOCK == 0 {
+                let s = self.trainer.method_mut().take_actor_batches().unwrap_or_default();
+                self.rows.push(correlation_row(a.method, a.seed, done, &s));
+            }
+            if done % a.checkpoint_every == 0 || done == m {
+                write_rows(&self.csv_path, &self.rows)?;
+                self.trainer.save_checkpoint(&self.checkpoint)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Milestone `m` of the policy and critic of `at`: its Table 2 evaluation and the sign
+/// agreement (every sample into samples-<m>.csv).
+fn measure(a: &TdSignArgs, at: &Trainer, m: u64, sim: &SimConfig, opts: &SignOptions, dir: &Path) -> Result<Milestone> {
+    let kind = if a.method == MethodKind::Ddpg { CriticKind::ActionValue } else { CriticKind::StateValue };
+    eprintln!(
+        "measuring {} seed {} at {m} episodes ({} samples x {} pairs)",
+        a.method, a.seed, opts.samples, opts.pairs
+    );
+    let started = std::time::Instant::now();
+    let eval = learner::experiment::evaluate_policy(&at.policy()?, a.method, sim)?;
+    let (sign, samples) =
+        learner::td_sign::measure(sim, at.method().actor(), at.method().critic(), kind, at.schedule().sigma, opts);
+    write_samples(&dir.join(format!("samples-{m}.csv")), &samples)?;
+    eprintln!("measured in {:.0} s", started.elapsed().as_secs_f64());
+    Ok(Milestone {
+        method: a.method,
+        seed: a.seed,
+        episodes: m,
+        g_ave: eval.g_ave,
+        var: eval.var,
+        in_band_fraction: eval.in_band,
+        sign,
+    })
 }
 
 /// The rows of an earlier run's correlation.csv up to `episodes` (what its checkpoint holds).
