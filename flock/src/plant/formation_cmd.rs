@@ -18,7 +18,7 @@
 //! same start).
 
 use crate::launcher::{Flock, process};
-use crate::plant_fly::{PlantFlight, StationScore, kinematic_twin};
+use crate::plant::plant_fly::{PlantFlight, StationScore, kinematic_twin};
 use crate::run_id::new_run_id;
 use anyhow::{Context, Result, bail, ensure};
 use messages::cli::{RunArgs, ToArgs};
@@ -155,7 +155,7 @@ pub fn run(a: FormationArgs) -> Result<()> {
         "--live: the live view runs on the host that writes the recording (--role followers or both), not the leader's"
     );
     // The live view binds before anything starts: an address that is taken fails here.
-    let live = a.live.map(|addr| crate::formation_live::bind(&cfg, addr)).transpose()?;
+    let live = a.live.map(|addr| crate::plant::formation_live::bind(&cfg, addr)).transpose()?;
     let out = a.out.clone().unwrap_or_else(|| PathBuf::from("runs").join(new_run_id("formation")));
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     let config_file = out.join("config.toml");
@@ -211,7 +211,7 @@ fn fly(
     run_id: &str,
     out: &Path,
     config_file: &Path,
-    live: Option<crate::formation_live::Bound>,
+    live: Option<crate::plant::formation_live::Bound>,
 ) -> Result<(u32, Option<recording::LiveSummary>)> {
     let period = cfg.uav.control_period_s;
     let steps = |s: u32| (s as f64 / period).round() as u32;
@@ -222,7 +222,7 @@ fn fly(
     let plant_links: Vec<_> = links
         .iter()
         .filter(|l| l.id > 0)
-        .map(|l| crate::formation_live::PlantLink { id: l.id, addr: l.bind, sysid: l.sysid })
+        .map(|l| crate::plant::formation_live::PlantLink { id: l.id, addr: l.bind, sysid: l.sysid })
         .collect();
     let watch = live.map(|l| l.watch(cfg, run_id, a.followers + 1, &plant_links)).transpose()?;
     let mut kids = start_processes(cfg, a, run_id, out, config_file, &links)?;
@@ -449,7 +449,7 @@ fn read_log(path: &Path, id: u32) -> Result<Vec<Row>> {
 /// SPEC-FLOCK.md's measures of the OFFBOARD phase from the plants' positions at each
 /// decision, each follower's nearest distance written into the frames for the recording.
 fn plant_separation(cfg: &SimConfig, frames: &mut BTreeMap<u32, (Phase, Frame)>) -> serde_json::Value {
-    let mut tally = crate::plant_fly::PlantSeparation::default();
+    let mut tally = crate::plant::plant_fly::PlantSeparation::default();
     for (phase, frame) in frames.values_mut() {
         tally.add(cfg, frame, *phase == Phase::Offboard);
     }

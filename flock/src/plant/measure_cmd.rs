@@ -22,7 +22,7 @@ pub enum PlantCommand {
     /// The paper's Section 4.3 experiment: the leader and follower processes fly a plant
     /// each over MAVLink, real-time paced (or --speedup); MISSION, OFFBOARD 120 s, RETURN;
     /// the leader on another host with --role leader|followers (its broadcast over Zenoh).
-    Formation(crate::formation_cmd::FormationArgs),
+    Formation(crate::plant::formation_cmd::FormationArgs),
 }
 
 /// The flags of `flock plant fly`.
@@ -84,7 +84,7 @@ pub fn run(c: PlantCommand) -> Result<()> {
     match c {
         PlantCommand::Measure(a) => measure_cmd(a),
         PlantCommand::Fly(a) => fly_cmd(a),
-        PlantCommand::Formation(a) => crate::formation_cmd::run(a),
+        PlantCommand::Formation(a) => crate::plant::formation_cmd::run(a),
     }
 }
 
@@ -152,7 +152,7 @@ fn fly_cmd(a: FlyArgs) -> Result<()> {
     let out = a.out.unwrap_or_else(|| PathBuf::from("runs").join(crate::run_id::new_run_id("plant-fly")));
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     std::fs::write(out.join("config.toml"), cfg.to_toml())?;
-    let flight = crate::plant_fly::PlantFlight {
+    let flight = crate::plant::plant_fly::PlantFlight {
         followers: a.followers as usize,
         steps: a.steps,
         policy,
@@ -164,10 +164,10 @@ fn fly_cmd(a: FlyArgs) -> Result<()> {
     writeln!(csv, "{}", crate::rollout::CSV_HEADER)?;
     let mut rec =
         recording::Recorder::create(&out.join("recording.mcap"), simulator_process::record::record_config(&cfg))?;
-    let mut score = crate::plant_fly::StationScore::default();
-    let mut separation = crate::plant_fly::PlantSeparation::default();
+    let mut score = crate::plant::plant_fly::StationScore::default();
+    let mut separation = crate::plant::plant_fly::PlantSeparation::default();
     eprintln!("flying {} follower(s) and the leader on the JSBSim plant for {} steps ...", a.followers, a.steps);
-    let start = crate::plant_fly::fly(&cfg, &flight, &out.join("plant"), &mut |f| {
+    let start = crate::plant::plant_fly::fly(&cfg, &flight, &out.join("plant"), &mut |f| {
         crate::rollout::write_frame(&mut csv, f)?;
         // In one plane: each follower's nearest UAV in the recording, and the measures.
         let mut f = f.clone();
@@ -183,7 +183,7 @@ fn fly_cmd(a: FlyArgs) -> Result<()> {
     drop(csv);
     rec.finish()?;
     let figures = crate::plot_cmd::plot_file(&out.join("flight.csv"), &out, crate::plot_cmd::PlotConfig::of(&cfg))?;
-    let twin = crate::plant_fly::kinematic_twin(&cfg, &flight, &start);
+    let twin = crate::plant::plant_fly::kinematic_twin(&cfg, &flight, &start);
     let summary = serde_json::json!({
         "plant": "JSBSim c172x over MAVLink, lockstep",
         "policy": a.policy,
