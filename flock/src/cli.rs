@@ -50,7 +50,7 @@ pub enum Command {
     Plant {
         /// What to do with the plant.
         #[command(subcommand)]
-        which: crate::plant::measure_cmd::PlantCommand,
+        which: crate::plant::PlantCommand,
     },
     /// Benchmarks that need real processes (the others are `cargo bench` targets).
     Bench {
@@ -94,7 +94,7 @@ pub fn run(cli: Cli) -> Result<std::process::ExitCode> {
         Command::Fly(a) => done(crate::fly_cmd::run(a)),
         Command::Experiment { which } => done(crate::experiment_cmd::run(which)),
         Command::Bench { which } => done(crate::bench_cmd::run(which)),
-        Command::Plant { which } => done(crate::plant::measure_cmd::run(which)),
+        Command::Plant { which } => done(crate::plant::run(which)),
         Command::Plot(a) => done(crate::plot_cmd::run(a)),
         Command::Act(a) => done(crate::act_cmd::run(a)),
         Command::Simulator(a) => Ok(simulator_process::cli::main(a)),
