@@ -35,11 +35,11 @@ pub enum Experiment {
     /// often the sign of a TD error agrees with the true advantage of the explored action
     /// (paired rollouts with common random numbers), with the correlation of a - Act(z) and
     /// delta over the actor's batches during training.
-    TdSign(crate::td_sign_cmd::TdSignArgs),
+    TdSign(crate::experiment::td_sign_cmd::TdSignArgs),
     /// Many followers in one plane (SPEC-FLOCK.md): every baseline (blind, blind + the
     /// separation rule, Imitation) and every learned shared policy at every flock size, the
     /// table of in band, G_Ave, collisions, LoS and min separation, and its figures.
-    Flock(crate::flock_experiment_cmd::FlockArgs),
+    Flock(crate::experiment::flock_cmd::FlockArgs),
 }
 
 /// The flags of `flock experiment ablations`.
@@ -130,8 +130,8 @@ pub fn run(which: Experiment) -> Result<()> {
         Experiment::Table2(a) => table2(a),
         Experiment::Readings(a) => readings(a),
         Experiment::Ablations(a) => ablations(a),
-        Experiment::TdSign(a) => crate::td_sign_cmd::run(a),
-        Experiment::Flock(a) => crate::flock_experiment_cmd::run(a),
+        Experiment::TdSign(a) => crate::experiment::td_sign_cmd::run(a),
+        Experiment::Flock(a) => crate::experiment::flock_cmd::run(a),
     }
 }
 
