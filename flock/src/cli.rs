@@ -38,7 +38,7 @@ pub enum Command {
     Experiment {
         /// Which experiment.
         #[command(subcommand)]
-        which: crate::experiment::table2_cmd::Experiment,
+        which: crate::experiment::ExperimentCommand,
     },
     /// Draw the paper's figures (training curves, trajectories, g / rho / z3 over time) from
     /// a run folder's files, as PNG and SVG.
@@ -92,7 +92,7 @@ pub fn run(cli: Cli) -> Result<std::process::ExitCode> {
         Command::Train(a) => done(crate::train::run(a)),
         Command::Eval(a) => done(crate::eval_cmd::run(a)),
         Command::Fly(a) => done(crate::fly_cmd::run(a)),
-        Command::Experiment { which } => done(crate::experiment::table2_cmd::run(which)),
+        Command::Experiment { which } => done(crate::experiment::run(which)),
         Command::Bench { which } => done(crate::bench_cmd::run(which)),
         Command::Plant { which } => done(crate::plant::run(which)),
         Command::Plot(a) => done(crate::plot_cmd::run(a)),

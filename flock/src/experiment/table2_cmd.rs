@@ -1,12 +1,9 @@
-//! `flock experiment table2`: the paper's comparison of the six methods;
-//! `flock experiment readings`: the learning-free rows under every reading of the paper;
-//! `flock experiment ablations`: one method under one learner-side change at a time;
-//! `flock experiment td-sign` (its own file): why the CACER family trails, measured.
+//! `flock experiment table2`: the paper's comparison of the six methods; with the budget
+//! flags and the resumable run of an experiment's jobs that `ablations` shares.
 
 use crate::progress::Reporter;
-use anyhow::{Context, Result};
+use anyhow::Result;
 use learner::MethodKind;
-use learner::calibration::Variant;
 use learner::experiment::{self, Event, ExperimentOptions, PAPER_EPISODES, PAPER_TABLE2};
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -17,51 +14,6 @@ use std::path::{Path, PathBuf};
 pub const DEFAULT_EPISODES: u64 = 3000;
 /// Default seeds per learning method: 0, 1 and 2.
 pub const DEFAULT_SEEDS: u64 = 3;
-
-/// The experiments of `flock experiment`.
-#[derive(Debug, clap::Subcommand)]
-pub enum Experiment {
-    /// Train every method, evaluate each with the Table 2 protocol, print a table shaped like
-    /// the paper's (mean and spread over seeds), write curves and results to a run folder.
-    Table2(Table2Args),
-    /// Score the two followers that learn nothing (Imitation, and wings level from the
-    /// random start) with the Table 2 protocol under every reading of the environment in a
-    /// folder of configuration files, beside the paper's Imitation row.
-    Readings(ReadingsArgs),
-    /// Train one method under a baseline configuration and under each variant of a folder
-    /// (one change each), same seeds and budget, and print what each change moves.
-    Ablations(AblationsArgs),
-    /// Why the CACER family trails DDPG: train one method, and at each milestone measure how
-    /// often the sign of a TD error agrees with the true advantage of the explored action
-    /// (paired rollouts with common random numbers), with the correlation of a - Act(z) and
-    /// delta over the actor's batches during training.
-    TdSign(crate::experiment::td_sign_cmd::TdSignArgs),
-    /// Many followers in one plane (SPEC-FLOCK.md): every baseline (blind, blind + the
-    /// separation rule, Imitation) and every learned shared policy at every flock size, the
-    /// table of in band, G_Ave, collisions, LoS and min separation, and its figures.
-    Flock(crate::experiment::flock_cmd::FlockArgs),
-}
-
-/// The flags of `flock experiment ablations`.
-#[derive(Debug, clap::Args)]
-pub struct AblationsArgs {
-    /// Folder of variants (*.toml, each opening with a comment that says what it changes).
-    #[arg(long, value_name = "DIR", default_value = "configs/ablations")]
-    pub dir: PathBuf,
-    /// The configuration the variants change (the calibrated environment).
-    #[arg(long, value_name = "FILE", default_value = "configs/readings/eta-psi-0.1-rad-s.toml")]
-    pub baseline: PathBuf,
-    /// The method to ablate.
-    #[arg(long, value_enum, default_value_t = MethodKind::CacerDp)]
-    pub method: MethodKind,
-    /// Episodes, seeds, workers and checkpoints of every variant.
-    #[command(flatten)]
-    pub budget: BudgetArgs,
-    /// Run folder [default: runs/ablations-<UTC time>]; one sub-folder per variant, each
-    /// resumable as `flock experiment table2 --out` is.
-    #[arg(long, value_name = "DIR")]
-    pub out: Option<PathBuf>,
-}
 
 /// The budget of an experiment: episodes and seeds per job, workers, checkpoints.
 #[derive(Debug, clap::Args)]
@@ -82,7 +34,7 @@ pub struct BudgetArgs {
 
 impl BudgetArgs {
     /// The options of an experiment of `methods` on this budget (nothing written yet).
-    fn options(&self, methods: Vec<MethodKind>) -> ExperimentOptions {
+    pub fn options(&self, methods: Vec<MethodKind>) -> ExperimentOptions {
         let jobs = self
             .jobs
             .map(|j| j as usize)
@@ -92,17 +44,6 @@ impl BudgetArgs {
             ..ExperimentOptions::new(methods, self.episodes, self.seeds, jobs)
         }
     }
-}
-
-/// The flags of `flock experiment readings`.
-#[derive(Debug, clap::Args)]
-pub struct ReadingsArgs {
-    /// Folder of reading files (*.toml, each opening with a comment that says what it reads).
-    #[arg(long, value_name = "DIR", default_value = "configs/readings")]
-    pub dir: PathBuf,
-    /// Run folder for readings.md and readings.csv [default: runs/readings-<UTC time>].
-    #[arg(long, value_name = "DIR")]
-    pub out: Option<PathBuf>,
 }
 
 /// The flags of `flock experiment table2`.
@@ -124,19 +65,8 @@ pub struct Table2Args {
     pub out: Option<PathBuf>,
 }
 
-/// Runs one experiment, printing its table and writing its run folder.
-pub fn run(which: Experiment) -> Result<()> {
-    match which {
-        Experiment::Table2(a) => table2(a),
-        Experiment::Readings(a) => readings(a),
-        Experiment::Ablations(a) => ablations(a),
-        Experiment::TdSign(a) => crate::experiment::td_sign_cmd::run(a),
-        Experiment::Flock(a) => crate::experiment::flock_cmd::run(a),
-    }
-}
-
 /// A folder of configuration files the repository ships, or a clear error.
-fn require_folder(dir: &Path, what: &str, shipped: &str) -> Result<()> {
+pub fn require_folder(dir: &Path, what: &str, shipped: &str) -> Result<()> {
     anyhow::ensure!(
         dir.is_dir(),
         "{} is not a folder of {what}: run from the repository root or give --dir (the repository ships {shipped})",
@@ -145,35 +75,8 @@ fn require_folder(dir: &Path, what: &str, shipped: &str) -> Result<()> {
     Ok(())
 }
 
-fn readings(a: ReadingsArgs) -> Result<()> {
-    require_folder(&a.dir, "readings", "configs/readings/")?;
-    let rows = learner::calibration::calibrate(&a.dir)?;
-    let dir = crate::run_dir::create(a.out.as_deref(), "readings")?;
-    let table = learner::calibration::format_table(&rows);
-    print!("{table}");
-    std::fs::write(dir.join("readings.md"), &table)?;
-    let mut csv = String::from(
-        "reading,imitation_g_ave,imitation_var,imitation_in_band,zero_roll_g_ave,zero_roll_var,zero_roll_in_band,distance_to_paper\n",
-    );
-    for r in &rows {
-        csv.push_str(&format!(
-            "{},{},{},{},{},{},{},{}\n",
-            r.name,
-            r.imitation.g_ave,
-            r.imitation.var,
-            r.imitation.in_band,
-            r.zero_roll.g_ave,
-            r.zero_roll.var,
-            r.zero_roll.in_band,
-            r.distance_to_paper()
-        ));
-    }
-    std::fs::write(dir.join("readings.csv"), csv)?;
-    println!("run folder: {}", dir.display());
-    Ok(())
-}
-
-fn table2(a: Table2Args) -> Result<()> {
+/// Trains and evaluates every method on every seed and prints the table.
+pub fn run(a: Table2Args) -> Result<()> {
     let cfg = crate::config::load_config(a.config.as_ref())?;
     let methods: Vec<MethodKind> = if a.methods.is_empty() { MethodKind::ALL.to_vec() } else { a.methods.clone() };
     let dir = crate::run_dir::create(a.out.as_deref(), "table2")?;
@@ -192,7 +95,7 @@ fn table2(a: Table2Args) -> Result<()> {
 /// Runs an experiment whose jobs keep their files in `dir/jobs/` (so that the same call
 /// resumes it), with a progress bar; writes `curves.csv`, `results.csv` and Figure 4 into
 /// `dir`. A folder that holds an experiment of another configuration is refused.
-fn run_in_folder(
+pub fn run_in_folder(
     cfg: &learner::RunConfig,
     opts: ExperimentOptions,
     dir: &Path,
@@ -263,83 +166,6 @@ fn run_in_folder(
         Vec::new()
     };
     Ok((result, figure))
-}
-
-fn ablations(a: AblationsArgs) -> Result<()> {
-    let method = a.method;
-    anyhow::ensure!(method.learns(), "{method} learns nothing: ablate a learning method");
-    require_folder(&a.dir, "variants", "configs/ablations/")?;
-    // Read every file before training anything; the baseline is the first row.
-    let mut baseline = Variant::read(&a.baseline).with_context(|| format!("baseline {}", a.baseline.display()))?;
-    baseline.name = "baseline".into();
-    let mut configs = vec![baseline];
-    for f in learner::calibration::reading_files(&a.dir)? {
-        configs.push(Variant::read(&f)?);
-    }
-    let out = crate::run_dir::create(a.out.as_deref(), "ablations")?;
-    let mut rows = Vec::new();
-    let mut all_curves = String::from("method,seed,episodes,g_ave,updates\n");
-    for Variant { name, summary, config } in &configs {
-        eprintln!("variant {name}: {summary}");
-        let (result, _) = run_in_folder(config, a.budget.options(vec![method]), &out.join(name), name)?;
-        for r in &result.jobs {
-            for c in &r.curve {
-                // One line per variant in the shared Figure 4.
-                all_curves.push_str(&format!("{name},{},{},{},{}\n", r.seed, c.episodes, c.g_ave, c.updates));
-            }
-        }
-        rows.push((name.clone(), summary.clone(), result));
-    }
-    std::fs::write(out.join("curves.csv"), &all_curves)?;
-    let figure = crate::plot_cmd::plot_file(
-        &out.join("curves.csv"),
-        &out,
-        crate::plot_cmd::PlotConfig::of(&configs[0].config.sim()),
-    )?;
-    let table = format_ablations(method, a.budget.episodes, &rows);
-    print!("{table}");
-    std::fs::write(out.join("ablations.md"), &table)?;
-    println!("run folder: {}", out.display());
-    for f in figure {
-        println!("figure 4:   {}", f.display());
-    }
-    Ok(())
-}
-
-/// One row per variant: G_Ave over seeds, its change against the baseline (first row), and
-/// every seed's G_Ave, so that a change within the seeds' spread reads as one.
-fn format_ablations(
-    method: MethodKind,
-    episodes: u64,
-    rows: &[(String, String, experiment::ExperimentResult)],
-) -> String {
-    // Each variant's experiment ran one method: its one summary row.
-    let summary = |r: &experiment::ExperimentResult| r.summary.first().cloned();
-    let base = rows.first().and_then(|r| summary(&r.2)).map_or(f64::NAN, |m| m.g_ave_mean);
-    let mut s = format!(
-        "{} under one change at a time, Table 2 protocol, {episodes} training episodes per seed; the first row is the baseline.\n\n\
-         | variant | G_Ave (mean +- std over seeds) | change vs baseline | Var (mean) | in band | G_Ave per seed |\n\
-         | --- | --- | --- | --- | --- | --- |\n",
-        method.paper_name()
-    );
-    for (name, _, r) in rows {
-        let Some(m) = summary(r) else { continue };
-        let per_seed: Vec<String> = r.jobs.iter().map(|j| format!("{:.2}", j.eval.g_ave)).collect();
-        s.push_str(&format!(
-            "| `{name}` | {:.2} +- {:.2} | {:+.2} | {:.2} | {:.1} % | {} |\n",
-            m.g_ave_mean,
-            m.g_ave_std,
-            m.g_ave_mean - base,
-            m.var_mean,
-            100.0 * m.in_band_mean,
-            per_seed.join(", ")
-        ));
-    }
-    s.push_str("\nWhat each variant changes:\n\n");
-    for (name, summary, _) in rows {
-        s.push_str(&format!("- `{name}`: {summary}\n"));
-    }
-    s
 }
 
 /// The table, the budget it used, and what the paper's budget would cost at the measured rate.
