@@ -3,7 +3,7 @@
 #![warn(missing_docs)]
 
 pub mod act_cmd;
-pub mod bench_cmd;
+pub mod bench;
 pub mod cli;
 pub mod config;
 pub mod eval_cmd;
@@ -13,7 +13,6 @@ pub mod interrupt;
 pub mod launcher;
 pub mod live;
 pub mod netns;
-pub mod peak_cmd;
 pub mod plant;
 pub mod plot_cmd;
 pub mod progress;

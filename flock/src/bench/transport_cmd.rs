@@ -43,7 +43,7 @@ pub enum Bench {
     /// Transition push and weights latency between processes over iceoryx2.
     Transport(TransportArgs),
     /// The fused multiply-add peak of one core (what the learner's FLOP rate is measured against).
-    Peak(crate::peak_cmd::PeakArgs),
+    Peak(crate::bench::peak_cmd::PeakArgs),
     /// (Internal) one follower of `flock bench transport`.
     #[command(hide = true)]
     Peer(PeerArgs),
@@ -159,7 +159,7 @@ impl Latency {
 pub fn run(b: Bench) -> Result<()> {
     match b {
         Bench::Transport(a) => transport(a),
-        Bench::Peak(a) => crate::peak_cmd::run(a),
+        Bench::Peak(a) => crate::bench::peak_cmd::run(a),
         Bench::Peer(p) => peer(p),
     }
 }
