@@ -56,7 +56,7 @@ pub enum Command {
     Bench {
         /// Which benchmark.
         #[command(subcommand)]
-        which: crate::bench::transport_cmd::Bench,
+        which: crate::bench::BenchCommand,
     },
     /// Process: the plant (kinematic simulator) of one run. `flock train` and `flock fly`
     /// start it; across hosts, start it by hand.
@@ -93,7 +93,7 @@ pub fn run(cli: Cli) -> Result<std::process::ExitCode> {
         Command::Eval(a) => done(crate::eval_cmd::run(a)),
         Command::Fly(a) => done(crate::fly_cmd::run(a)),
         Command::Experiment { which } => done(crate::experiment::run(which)),
-        Command::Bench { which } => done(crate::bench::transport_cmd::run(which)),
+        Command::Bench { which } => done(crate::bench::run(which)),
         Command::Plant { which } => done(crate::plant::run(which)),
         Command::Plot(a) => done(crate::plot_cmd::run(a)),
         Command::Act(a) => done(crate::act_cmd::run(a)),

@@ -37,18 +37,6 @@ use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicU16, Ordering};
 use std::time::{Duration, Instant};
 
-/// The benchmarks of `flock bench`.
-#[derive(Debug, clap::Subcommand)]
-pub enum Bench {
-    /// Transition push and weights latency between processes over iceoryx2.
-    Transport(TransportArgs),
-    /// The fused multiply-add peak of one core (what the learner's FLOP rate is measured against).
-    Peak(crate::bench::peak_cmd::PeakArgs),
-    /// (Internal) one follower of `flock bench transport`.
-    #[command(hide = true)]
-    Peer(PeerArgs),
-}
-
 /// The flags of `flock bench transport`.
 #[derive(Debug, clap::Args)]
 pub struct TransportArgs {
@@ -83,9 +71,9 @@ pub enum Across {
     Veth,
 }
 
-/// What a `flock bench peer` follower does.
+/// What a `flock bench peer` follower does (its `--role`).
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
-pub enum Role {
+pub enum PeerTask {
     /// Pushes transitions.
     Push,
     /// Takes every weights blob and acknowledges it.
@@ -100,7 +88,7 @@ pub struct PeerArgs {
     #[arg(long)]
     id: u32,
     #[arg(long, value_enum)]
-    role: Role,
+    role: PeerTask,
     /// Push: transitions to send. Weights: the last version to take.
     #[arg(long)]
     count: u64,
@@ -152,15 +140,6 @@ impl Latency {
         ns.sort_unstable();
         let at = |q: f64| ns[((ns.len() - 1) as f64 * q).round() as usize] as f64 / 1000.0;
         Ok(Latency { samples: ns.len(), p50_us: at(0.5), p99_us: at(0.99), max_us: at(1.0) })
-    }
-}
-
-/// Runs one benchmark (the driver, or a peer the driver started).
-pub fn run(b: Bench) -> Result<()> {
-    match b {
-        Bench::Transport(a) => transport(a),
-        Bench::Peak(a) => crate::bench::peak_cmd::run(a),
-        Bench::Peer(p) => peer(p),
     }
 }
 
@@ -326,7 +305,8 @@ fn figures(a: &TransportArgs, spec: &MlpSpec, t: &Topology) -> Result<Figures> {
     })
 }
 
-fn transport(a: TransportArgs) -> Result<()> {
+/// The driver: measures every figure and prints the table (or the JSON).
+pub fn run(a: TransportArgs) -> Result<()> {
     let spec = actor_spec();
     let local = figures(&a, &spec, &Topology::Local)?;
     let across = match a.across {
@@ -475,7 +455,8 @@ fn weights_figure(n: u32, count: u64, spec: &MlpSpec, t: &Topology) -> Result<(L
 }
 
 /// One benchmark follower.
-fn peer(p: PeerArgs) -> Result<()> {
+/// One follower the driver started: pushes transitions or takes weights, as told.
+pub fn peer(p: PeerArgs) -> Result<()> {
     let bus = Bus::new(&p.run_id)?;
     bus.wait_for_services(PATIENCE)?;
     let transitions = bus.transition_publisher()?;
@@ -483,8 +464,8 @@ fn peer(p: PeerArgs) -> Result<()> {
     let weights_ev = bus.listener(Topic::Weights)?;
     // Push peers take the go blob raw; weights peers hold blobs as a follower does.
     let (raw, mut live) = match p.role {
-        Role::Push => (Some(bus.weights_subscriber()?), None),
-        Role::Weights => (None, Some(follower_process::weights::LiveWeights::subscribe(&bus, p.id)?)),
+        PeerTask::Push => (Some(bus.weights_subscriber()?), None),
+        PeerTask::Weights => (None, Some(follower_process::weights::LiveWeights::subscribe(&bus, p.id)?)),
     };
     // What "runs the new version" means: one forward pass over the blob, where it lies.
     let mut ws = nn::Workspace::new();
@@ -509,7 +490,7 @@ fn peer(p: PeerArgs) -> Result<()> {
     }
     let stamp_of_handshake = now_ns();
     match p.role {
-        Role::Push => {
+        PeerTask::Push => {
             let mut cost = Vec::with_capacity(p.count as usize);
             for i in 0..p.count {
                 let t0 = now_ns();
@@ -521,7 +502,7 @@ fn peer(p: PeerArgs) -> Result<()> {
             }
             println!("{}", serde_json::to_string(&Latency::of(cost)?)?);
         }
-        Role::Weights => {
+        PeerTask::Weights => {
             let Some(live) = live.as_mut() else { unreachable!("a weights peer subscribed above") };
             let ack = |version, stamp, patient: &mut bool| {
                 deliver(&transitions, &transition_ev, marked(p.id, ACK, stamp, version, 0), patient)
