@@ -33,7 +33,7 @@ use std::time::{Duration, Instant};
 
 /// What flies on this host (`--role`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Role {
+pub enum FliesHere {
     /// Leader and followers on this host (shared memory between them).
     Both,
     /// The leader and its plant here; its broadcast goes over Zenoh (a gateway).
@@ -46,8 +46,8 @@ pub enum Role {
 #[derive(Debug, clap::Args)]
 pub struct FormationArgs {
     /// What flies on this host.
-    #[arg(long, value_enum, default_value_t = Role::Both)]
-    pub role: Role,
+    #[arg(long, value_enum, default_value_t = FliesHere::Both)]
+    pub role: FliesHere,
     /// Follower processes, one plant each (UAV ids 1..=N).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=8))]
     pub followers: u32,
@@ -134,7 +134,7 @@ pub fn run(a: FormationArgs) -> Result<()> {
          kinematic-profile.toml of flock plant measure with --config",
         cfg.disturbance.airspeed_mean_m_s
     );
-    let split = a.role != Role::Both;
+    let split = a.role != FliesHere::Both;
     ensure!(!split || a.run_id.is_some(), "--role leader|followers needs --run-id, the same on both hosts");
     ensure!(
         split || (a.listen.is_empty() && a.connect.is_empty() && a.gateway_args.is_empty()),
@@ -145,13 +145,13 @@ pub fn run(a: FormationArgs) -> Result<()> {
     plant::launch::check_python("python3")?;
     let run_id = a.run_id.clone().unwrap_or_else(|| new_run_id("formation"));
     match a.role {
-        Role::Leader => check_gateway(&a, &run_id, gateway::Side::Flock)?,
-        Role::Followers => check_gateway(&a, &run_id, gateway::Side::Followers)?,
-        Role::Both => {}
+        FliesHere::Leader => check_gateway(&a, &run_id, gateway::Side::Flock)?,
+        FliesHere::Followers => check_gateway(&a, &run_id, gateway::Side::Followers)?,
+        FliesHere::Both => {}
     }
     messages::bus::check_run_id(&run_id)?;
     ensure!(
-        a.live.is_none() || a.role != Role::Leader,
+        a.live.is_none() || a.role != FliesHere::Leader,
         "--live: the live view runs on the host that writes the recording (--role followers or both), not the leader's"
     );
     // The live view binds before anything starts: an address that is taken fails here.
@@ -165,7 +165,7 @@ pub fn run(a: FormationArgs) -> Result<()> {
         ensure!(ms >= 10.0 && (ms.round() as u32).is_multiple_of(10), "the plant steps in multiples of 10 ms");
     }
     let (flights, live) = fly(&cfg, &a, &run_id, &out, &config_file, live)?;
-    if a.role == Role::Leader {
+    if a.role == FliesHere::Leader {
         eprintln!("-> the leader flew its {} steps; the followers' host writes the results", flights);
         return Ok(());
     }
@@ -183,8 +183,8 @@ fn gateway_args(a: &FormationArgs, run_id: &str, side: gateway::Side) -> gateway
     g.followers = Some(a.followers);
     (g.idle_exit_ms, g.timeout_ms) = (1000, 120_000);
     (g.zenoh.listen, g.zenoh.connect) = match (a.role, a.listen.is_empty() && a.connect.is_empty()) {
-        (Role::Leader, true) => (vec!["tcp/0.0.0.0:7447".to_string()], vec![]),
-        (Role::Followers, true) => (vec![], vec!["tcp/127.0.0.1:7447".to_string()]),
+        (FliesHere::Leader, true) => (vec!["tcp/0.0.0.0:7447".to_string()], vec![]),
+        (FliesHere::Followers, true) => (vec![], vec!["tcp/127.0.0.1:7447".to_string()]),
         _ => (a.listen.clone(), a.connect.clone()),
     };
     g
@@ -245,9 +245,9 @@ struct PlantEnd {
 fn start_plants(cfg: &SimConfig, a: &FormationArgs, out: &Path) -> Result<(Vec<PlantProcess>, Vec<PlantEnd>)> {
     let period = cfg.uav.control_period_s;
     let ids: Vec<u32> = match a.role {
-        Role::Both => (0..=a.followers).collect(),
-        Role::Leader => vec![0],
-        Role::Followers => (1..=a.followers).collect(),
+        FliesHere::Both => (0..=a.followers).collect(),
+        FliesHere::Leader => vec![0],
+        FliesHere::Followers => (1..=a.followers).collect(),
     };
     let work = out.join("plant");
     let mut plants = Vec::new();
@@ -305,7 +305,7 @@ fn start_processes(
         ..vehicle::cli::VehicleArgs::at(&format!("udp:{}", l.bind), &format!("udp:{}", l.peer))
     };
     // The followers' host: its gateway creates the run's services (no leader process here).
-    if a.role == Role::Followers {
+    if a.role == FliesHere::Followers {
         kids.spawn("gateway", &mut gateway(gateway::Side::Followers)?)?;
     }
     for l in links {
@@ -325,7 +325,7 @@ fn start_processes(
             let mut c = process("leader")?;
             c.args(args.to_args()).stdout(Stdio::null());
             kids.spawn("leader", &mut c)?;
-            if a.role == Role::Leader {
+            if a.role == FliesHere::Leader {
                 kids.spawn("gateway", &mut gateway(gateway::Side::Flock)?)?;
             }
         } else {
@@ -351,9 +351,9 @@ fn announce(a: &FormationArgs) {
     eprintln!(
         "flying {} on the JSBSim plant: MISSION {} s, OFFBOARD {} s, RETURN {} s {} ...",
         match a.role {
-            Role::Both => format!("the leader and {} follower(s)", a.followers),
-            Role::Leader => "the leader".into(),
-            Role::Followers => format!("{} follower(s)", a.followers),
+            FliesHere::Both => format!("the leader and {} follower(s)", a.followers),
+            FliesHere::Leader => "the leader".into(),
+            FliesHere::Followers => format!("{} follower(s)", a.followers),
         },
         a.mission_s,
         a.offboard_s,
