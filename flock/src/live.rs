@@ -1,5 +1,6 @@
-//! The live view's flags (`--live`, `--live-wait`), shared by `flock fly` and `flock train`:
-//! a run's recording served over Foxglove's WebSocket protocol as it is written.
+//! The live view's flags (`--live`, `--live-wait`): a run's recording served over Foxglove's
+//! WebSocket protocol as it is written. `flock fly` flattens them; `flock train` declares its
+//! own until its process mode (train/processes/supervisor.rs) reads them from this struct.
 
 use anyhow::{Context, Result};
 use std::net::SocketAddr;
@@ -7,11 +8,9 @@ use std::net::SocketAddr;
 /// The flags of the live view.
 #[derive(Debug, Clone, clap::Args)]
 pub struct LiveArgs {
-    /// Watch the run live: its recording is served over Foxglove's WebSocket protocol on
-    /// this address (Foxglove: Open connection, Foxglove WebSocket); `flock fly`'s by the
-    /// simulator, `flock train`'s (--record) by the simulator over processes, by the
-    /// trainer in-process. It never changes what is flown; a slow client loses messages,
-    /// the run does not wait for it.
+    /// Watch the flight live: the simulator serves its recording over Foxglove's WebSocket
+    /// protocol on this address (Foxglove: Open connection, Foxglove WebSocket). It never
+    /// changes what is flown; a slow client loses messages, the run does not wait for it.
     #[arg(id = "live", long = "live", value_name = "ADDR", num_args = 0..=1,
           default_missing_value = "127.0.0.1:8765")]
     pub addr: Option<SocketAddr>,
