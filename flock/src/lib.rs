@@ -3,23 +3,21 @@
 #![warn(missing_docs)]
 
 pub mod act_cmd;
-pub mod bench_cmd;
+pub mod bench;
 pub mod cli;
+pub mod config;
 pub mod eval_cmd;
-pub mod experiment_cmd;
-pub mod flock_experiment_cmd;
+pub mod experiment;
 pub mod fly_cmd;
-pub mod formation_cmd;
-pub mod formation_live;
 pub mod interrupt;
+pub mod launcher;
+pub mod live;
 pub mod netns;
-pub mod peak_cmd;
-pub mod plant_cmd;
-pub mod plant_fly;
+pub mod plant;
 pub mod plot_cmd;
 pub mod progress;
 pub mod rollout;
+pub mod rollout_cmd;
 pub mod run_dir;
-pub mod td_sign_cmd;
-pub mod train_cmd;
-pub mod train_processes;
+pub mod run_id;
+pub mod train;

@@ -17,8 +17,9 @@
 //! the band, the mean cost per step, and the same policy on the kinematic model from the
 //! same start).
 
-use crate::fly_cmd::{Flock, new_run_id, process};
-use crate::plant_fly::{PlantFlight, StationScore, kinematic_twin};
+use crate::launcher::{Flock, process};
+use crate::plant::plant_fly::{PlantFlight, StationScore, kinematic_twin};
+use crate::run_id::new_run_id;
 use anyhow::{Context, Result, bail, ensure};
 use messages::cli::{RunArgs, ToArgs};
 use plant::{PlantOptions, PlantProcess};
@@ -32,7 +33,7 @@ use std::time::{Duration, Instant};
 
 /// What flies on this host (`--role`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Role {
+pub enum FliesHere {
     /// Leader and followers on this host (shared memory between them).
     Both,
     /// The leader and its plant here; its broadcast goes over Zenoh (a gateway).
@@ -45,8 +46,8 @@ pub enum Role {
 #[derive(Debug, clap::Args)]
 pub struct FormationArgs {
     /// What flies on this host.
-    #[arg(long, value_enum, default_value_t = Role::Both)]
-    pub role: Role,
+    #[arg(long, value_enum, default_value_t = FliesHere::Both)]
+    pub role: FliesHere,
     /// Follower processes, one plant each (UAV ids 1..=N).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=8))]
     pub followers: u32,
@@ -123,7 +124,7 @@ fn placement(cfg: &SimConfig, followers: u32, id: u32, start_ahead: f64) -> (f64
 
 /// Flies the formation (this host's part of it) and writes the run folder.
 pub fn run(a: FormationArgs) -> Result<()> {
-    let cfg = crate::cli::load_config(a.config.as_ref())?.sim();
+    let cfg = crate::config::load_config(a.config.as_ref())?.sim();
     ensure!(a.speedup.is_finite() && (0.1..=50.0).contains(&a.speedup), "--speedup must be 0.1-50");
     ensure!(a.start_ahead.is_finite() && a.start_ahead.abs() <= 20.0, "--start-ahead must be within +-20");
     ensure!(a.offboard_s >= 1, "--offboard-s must be at least 1");
@@ -133,7 +134,7 @@ pub fn run(a: FormationArgs) -> Result<()> {
          kinematic-profile.toml of flock plant measure with --config",
         cfg.disturbance.airspeed_mean_m_s
     );
-    let split = a.role != Role::Both;
+    let split = a.role != FliesHere::Both;
     ensure!(!split || a.run_id.is_some(), "--role leader|followers needs --run-id, the same on both hosts");
     ensure!(
         split || (a.listen.is_empty() && a.connect.is_empty() && a.gateway_args.is_empty()),
@@ -144,17 +145,17 @@ pub fn run(a: FormationArgs) -> Result<()> {
     plant::launch::check_python("python3")?;
     let run_id = a.run_id.clone().unwrap_or_else(|| new_run_id("formation"));
     match a.role {
-        Role::Leader => check_gateway(&a, &run_id, gateway::Side::Flock)?,
-        Role::Followers => check_gateway(&a, &run_id, gateway::Side::Followers)?,
-        Role::Both => {}
+        FliesHere::Leader => check_gateway(&a, &run_id, gateway::Side::Flock)?,
+        FliesHere::Followers => check_gateway(&a, &run_id, gateway::Side::Followers)?,
+        FliesHere::Both => {}
     }
     messages::bus::check_run_id(&run_id)?;
     ensure!(
-        a.live.is_none() || a.role != Role::Leader,
+        a.live.is_none() || a.role != FliesHere::Leader,
         "--live: the live view runs on the host that writes the recording (--role followers or both), not the leader's"
     );
     // The live view binds before anything starts: an address that is taken fails here.
-    let live = a.live.map(|addr| crate::formation_live::bind(&cfg, addr)).transpose()?;
+    let live = a.live.map(|addr| crate::plant::formation_live::bind(&cfg, addr)).transpose()?;
     let out = a.out.clone().unwrap_or_else(|| PathBuf::from("runs").join(new_run_id("formation")));
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     let config_file = out.join("config.toml");
@@ -164,7 +165,7 @@ pub fn run(a: FormationArgs) -> Result<()> {
         ensure!(ms >= 10.0 && (ms.round() as u32).is_multiple_of(10), "the plant steps in multiples of 10 ms");
     }
     let (flights, live) = fly(&cfg, &a, &run_id, &out, &config_file, live)?;
-    if a.role == Role::Leader {
+    if a.role == FliesHere::Leader {
         eprintln!("-> the leader flew its {} steps; the followers' host writes the results", flights);
         return Ok(());
     }
@@ -182,8 +183,8 @@ fn gateway_args(a: &FormationArgs, run_id: &str, side: gateway::Side) -> gateway
     g.followers = Some(a.followers);
     (g.idle_exit_ms, g.timeout_ms) = (1000, 120_000);
     (g.zenoh.listen, g.zenoh.connect) = match (a.role, a.listen.is_empty() && a.connect.is_empty()) {
-        (Role::Leader, true) => (vec!["tcp/0.0.0.0:7447".to_string()], vec![]),
-        (Role::Followers, true) => (vec![], vec!["tcp/127.0.0.1:7447".to_string()]),
+        (FliesHere::Leader, true) => (vec!["tcp/0.0.0.0:7447".to_string()], vec![]),
+        (FliesHere::Followers, true) => (vec![], vec!["tcp/127.0.0.1:7447".to_string()]),
         _ => (a.listen.clone(), a.connect.clone()),
     };
     g
@@ -210,15 +211,43 @@ fn fly(
     run_id: &str,
     out: &Path,
     config_file: &Path,
-    live: Option<crate::formation_live::Bound>,
+    live: Option<crate::plant::formation_live::Bound>,
 ) -> Result<(u32, Option<recording::LiveSummary>)> {
     let period = cfg.uav.control_period_s;
     let steps = |s: u32| (s as f64 / period).round() as u32;
     let total = steps(a.mission_s) + steps(a.offboard_s) + steps(a.return_s);
+    let (mut plants, links) = start_plants(cfg, a, out)?;
+    write_plant_addresses(out, &links)?;
+    // The live view hears from the followers' plants before the first step.
+    let plant_links: Vec<_> = links
+        .iter()
+        .filter(|l| l.id > 0)
+        .map(|l| crate::plant::formation_live::PlantLink { id: l.id, addr: l.bind, sysid: l.sysid })
+        .collect();
+    let watch = live.map(|l| l.watch(cfg, run_id, a.followers + 1, &plant_links)).transpose()?;
+    let mut kids = start_processes(cfg, a, run_id, out, config_file, &links)?;
+    announce(a);
+    // The flight's length, the start-up, and the other host (up to two minutes late).
+    let deadline = Instant::now() + Duration::from_secs_f64(total as f64 * period / a.speedup + 240.0);
+    wait_for_landing(&mut kids, &mut plants, deadline)?;
+    Ok((total, watch.map(|w| w.finish()).transpose()?))
+}
+
+/// Where one UAV's plant listens (`bind`) and sends (`peer`), and its MAVLink system id.
+struct PlantEnd {
+    id: u32,
+    bind: std::net::SocketAddr,
+    peer: std::net::SocketAddr,
+    sysid: u8,
+}
+
+/// Starts the plant of every UAV that flies on this host, each at its placement.
+fn start_plants(cfg: &SimConfig, a: &FormationArgs, out: &Path) -> Result<(Vec<PlantProcess>, Vec<PlantEnd>)> {
+    let period = cfg.uav.control_period_s;
     let ids: Vec<u32> = match a.role {
-        Role::Both => (0..=a.followers).collect(),
-        Role::Leader => vec![0],
-        Role::Followers => (1..=a.followers).collect(),
+        FliesHere::Both => (0..=a.followers).collect(),
+        FliesHere::Leader => vec![0],
+        FliesHere::Followers => (1..=a.followers).collect(),
     };
     let work = out.join("plant");
     let mut plants = Vec::new();
@@ -231,27 +260,37 @@ fn fly(
         p.speed_mps = cfg.disturbance.airspeed_mean_m_s;
         p.heading_deg = 90.0;
         (p.north_m, p.east_m, p.alt_m) = placement(cfg, a.followers, id, a.start_ahead);
-        links.push((id, p.bind, p.peer, p.sysid));
+        links.push(PlantEnd { id, bind: p.bind, peer: p.peer, sysid: p.sysid });
         // Ctrl-C stops the plants with the processes (killed by their PIDs).
         crate::interrupt::install(false);
         let plant = PlantProcess::start(&p)?;
         crate::interrupt::register_child(plant.pid());
         plants.push(plant);
     }
-    // Where each plant listens, for a ground station (MAVSDK, QGroundControl) to watch it
-    // beside the flock: the plant sends its telemetry to every client it hears from.
+    Ok((plants, links))
+}
+
+/// Where each plant listens, for a ground station (MAVSDK, QGroundControl) to watch it
+/// beside the flock: the plant sends its telemetry to every client it hears from.
+fn write_plant_addresses(out: &Path, links: &[PlantEnd]) -> Result<()> {
     let addresses: Vec<_> = links
         .iter()
-        .map(|(id, bind, _, sysid)| serde_json::json!({ "uav": id, "sysid": sysid, "mavlink_udp": bind.to_string() }))
+        .map(|l| serde_json::json!({ "uav": l.id, "sysid": l.sysid, "mavlink_udp": l.bind.to_string() }))
         .collect();
     std::fs::write(out.join("plants.json"), serde_json::to_string_pretty(&addresses)?)?;
-    // The live view hears from the followers' plants before the first step.
-    let plant_links: Vec<_> = links
-        .iter()
-        .filter(|(id, ..)| *id > 0)
-        .map(|&(id, bind, _, sysid)| crate::formation_live::PlantLink { id, addr: bind, sysid })
-        .collect();
-    let watch = live.map(|l| l.watch(cfg, run_id, a.followers + 1, &plant_links)).transpose()?;
+    Ok(())
+}
+
+/// Starts this host's processes: the leader or the followers (or both), one per plant,
+/// and the gateway when the formation spans two hosts.
+fn start_processes(
+    cfg: &SimConfig,
+    a: &FormationArgs,
+    run_id: &str,
+    out: &Path,
+    config_file: &Path,
+    links: &[PlantEnd],
+) -> Result<Flock> {
     let mut kids = Flock(Vec::new());
     let gateway = |side: gateway::Side| -> Result<Command> {
         let mut c = process("gateway")?;
@@ -259,21 +298,21 @@ fn fly(
         Ok(c)
     };
     let run = RunArgs::with_config(run_id, config_file);
-    let vehicle = |bind: std::net::SocketAddr, peer: std::net::SocketAddr, sysid: u8| vehicle::cli::VehicleArgs {
-        sysid,
+    let vehicle = |l: &PlantEnd| vehicle::cli::VehicleArgs {
+        sysid: l.sysid,
         speedup: a.speedup,
         lockstep: a.lockstep,
-        ..vehicle::cli::VehicleArgs::at(&format!("udp:{bind}"), &format!("udp:{peer}"))
+        ..vehicle::cli::VehicleArgs::at(&format!("udp:{}", l.bind), &format!("udp:{}", l.peer))
     };
     // The followers' host: its gateway creates the run's services (no leader process here).
-    if a.role == Role::Followers {
+    if a.role == FliesHere::Followers {
         kids.spawn("gateway", &mut gateway(gateway::Side::Followers)?)?;
     }
-    for &(id, bind, peer, sysid) in &links {
-        if id == 0 {
+    for l in links {
+        if l.id == 0 {
             let args = leader::cli::Args {
                 timeout_ms: 120_000,
-                vehicle: vehicle(bind, peer, sysid),
+                vehicle: vehicle(l),
                 flight: leader::cli::FlightArgs {
                     followers: a.followers,
                     mission_s: a.mission_s,
@@ -286,38 +325,46 @@ fn fly(
             let mut c = process("leader")?;
             c.args(args.to_args()).stdout(Stdio::null());
             kids.spawn("leader", &mut c)?;
-            if a.role == Role::Leader {
+            if a.role == FliesHere::Leader {
                 kids.spawn("gateway", &mut gateway(gateway::Side::Flock)?)?;
             }
         } else {
             let args = follower_process::cli::Args {
                 timeout_ms: 120_000,
-                vehicle: vehicle(bind, peer, sysid),
+                vehicle: vehicle(l),
                 log: follower_process::cli::LogArgs {
-                    log: Some(out.join(format!("follower-{id}.csv"))),
+                    log: Some(out.join(format!("follower-{}.csv", l.id))),
                     flock_followers: cfg.flock.same_altitude.then_some(a.followers),
                 },
-                ..follower_process::cli::Args::flying(run.clone(), id as u32, &a.policy)
+                ..follower_process::cli::Args::flying(run.clone(), l.id, &a.policy)
             };
             let mut c = process("follower")?;
             c.args(args.to_args()).stdout(Stdio::null());
-            kids.spawn(&format!("follower {id}"), &mut c)?;
+            kids.spawn(&format!("follower {}", l.id), &mut c)?;
         }
     }
+    Ok(kids)
+}
+
+/// Says what flies here, for how long, and how fast.
+fn announce(a: &FormationArgs) {
     eprintln!(
         "flying {} on the JSBSim plant: MISSION {} s, OFFBOARD {} s, RETURN {} s {} ...",
         match a.role {
-            Role::Both => format!("the leader and {} follower(s)", a.followers),
-            Role::Leader => "the leader".into(),
-            Role::Followers => format!("{} follower(s)", a.followers),
+            FliesHere::Both => format!("the leader and {} follower(s)", a.followers),
+            FliesHere::Leader => "the leader".into(),
+            FliesHere::Followers => format!("{} follower(s)", a.followers),
         },
         a.mission_s,
         a.offboard_s,
         a.return_s,
         if a.lockstep { "in lockstep".to_string() } else { format!("at {}x real time", a.speedup) }
     );
-    // The flight's length, the start-up, and the other host (up to two minutes late).
-    let deadline = Instant::now() + Duration::from_secs_f64(total as f64 * period / a.speedup + 240.0);
+}
+
+/// Waits until every process has ended (each successfully) with its plant alive, or fails
+/// at the first that failed or at the deadline.
+fn wait_for_landing(kids: &mut Flock, plants: &mut [PlantProcess], deadline: Instant) -> Result<()> {
     loop {
         let mut running = 0;
         for (name, c) in &mut kids.0 {
@@ -328,15 +375,14 @@ fn fly(
             }
         }
         if running == 0 {
-            break;
+            return Ok(());
         }
-        for p in &mut plants {
+        for p in plants.iter_mut() {
             p.check_alive()?;
         }
         ensure!(Instant::now() < deadline, "the flight did not end in time");
         std::thread::sleep(Duration::from_millis(100));
     }
-    Ok((total, watch.map(|w| w.finish()).transpose()?))
 }
 
 /// One decision of one follower, as its flight log has it.
@@ -403,7 +449,7 @@ fn read_log(path: &Path, id: u32) -> Result<Vec<Row>> {
 /// SPEC-FLOCK.md's measures of the OFFBOARD phase from the plants' positions at each
 /// decision, each follower's nearest distance written into the frames for the recording.
 fn plant_separation(cfg: &SimConfig, frames: &mut BTreeMap<u32, (Phase, Frame)>) -> serde_json::Value {
-    let mut tally = crate::plant_fly::PlantSeparation::default();
+    let mut tally = crate::plant::plant_fly::PlantSeparation::default();
     for (phase, frame) in frames.values_mut() {
         tally.add(cfg, frame, *phase == Phase::Offboard);
     }
@@ -421,70 +467,18 @@ fn report(
     out: &Path,
     live: Option<&recording::LiveSummary>,
 ) -> Result<serde_json::Value> {
-    // Step -> (phase, frame): the leader as the followers heard it, then each follower.
-    let mut frames: BTreeMap<u32, (Phase, Frame)> = BTreeMap::new();
-    for id in 1..=a.followers {
-        for r in read_log(&out.join(format!("follower-{id}.csv")), id)? {
-            let (_, f) = frames.entry(r.step).or_insert_with(|| {
-                (r.phase, Frame { episode: 0, step: r.step, uavs: vec![r.leader], separation: None })
-            });
-            f.uavs.push(r.follower);
-        }
-    }
+    let mut frames = gather_frames(a, out)?;
     // In one plane: each follower's nearest other UAV at every decision, from the plants'
     // own positions (the recording marks losses of separation).
     let separation = cfg.flock.same_altitude.then(|| plant_separation(cfg, &mut frames));
     let offboard: Vec<&Frame> = frames.values().filter(|(p, _)| *p == Phase::Offboard).map(|(_, f)| f).collect();
     ensure!(!offboard.is_empty(), "the followers logged no OFFBOARD step: did the leader's broadcast reach them?");
-    let first = offboard[0].step;
-    // The recording holds every phase, with the phase as a number (0, 1, 2) beside it.
-    let mut rec =
-        recording::Recorder::create(&out.join("recording.mcap"), simulator_process::record::record_config(cfg))?;
-    for (phase, f) in frames.values() {
-        let ns = rec.now_ns();
-        rec.frame(f)?;
-        rec.metrics("/flight/phase", ns, &[("phase", *phase as u8 as f64)])?;
-    }
-    rec.finish()?;
-    // The OFFBOARD phase as a flight table, from step 0, and its figures.
-    let mut csv = std::io::BufWriter::new(std::fs::File::create(out.join("flight.csv"))?);
-    use std::io::Write;
-    writeln!(csv, "{}", crate::rollout::CSV_HEADER)?;
-    let mut score = StationScore::default();
-    let mut first_in_band: BTreeMap<u32, f64> = BTreeMap::new();
-    for f in &offboard {
-        let f = Frame { step: f.step - first, ..(*f).clone() };
-        crate::rollout::write_frame(&mut csv, &f)?;
-        score.add(cfg, &f);
-        for u in f.uavs.iter().filter(|u| u.id > 0) {
-            if let Some(s) = &u.station
-                && (cfg.mdp.d1_m..=cfg.mdp.d2_m).contains(&s.rho_m)
-            {
-                first_in_band.entry(u.id).or_insert(f.step as f64 * cfg.uav.control_period_s);
-            }
-        }
-    }
-    csv.flush()?;
-    drop(csv);
+    write_recording(cfg, out, &frames)?;
+    let (score, first_in_band) = write_offboard_table(cfg, out, &offboard)?;
     let plot = crate::plot_cmd::PlotConfig::of(cfg);
     let figures = crate::plot_cmd::plot_file(&out.join("flight.csv"), out, plot)?;
-    // The same policy on the kinematic model, from where OFFBOARD began (every follower
-    // must have flown that step).
     let start = offboard[0];
-    let twin = if start.uavs.len() == a.followers as usize + 1 {
-        let states: Vec<UavState> = start.uavs.iter().map(kinematic).collect();
-        let flight = PlantFlight {
-            followers: a.followers as usize,
-            steps: offboard.len() as u32,
-            policy: follower::PolicyKind::parse_or_load(&a.policy, cfg)?,
-            mission: a.mission,
-            seed: a.seed,
-            start_behind_d2: 0.0,
-        };
-        serde_json::to_value(kinematic_twin(cfg, &flight, &states))?
-    } else {
-        serde_json::Value::Null
-    };
+    let twin = kinematic_twin_from(cfg, a, start, offboard.len() as u32)?;
     let count = |p: Phase| frames.values().filter(|(q, _)| *q == p).count();
     let mut summary = serde_json::json!({
         "plant": format!(
@@ -512,4 +506,79 @@ fn report(
     }
     std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
     Ok(summary)
+}
+
+/// Step -> (phase, frame) from the followers' logs: the leader as the followers heard it,
+/// then each follower.
+fn gather_frames(a: &FormationArgs, out: &Path) -> Result<BTreeMap<u32, (Phase, Frame)>> {
+    let mut frames: BTreeMap<u32, (Phase, Frame)> = BTreeMap::new();
+    for id in 1..=a.followers {
+        for r in read_log(&out.join(format!("follower-{id}.csv")), id)? {
+            let (_, f) = frames.entry(r.step).or_insert_with(|| {
+                (r.phase, Frame { episode: 0, step: r.step, uavs: vec![r.leader], separation: None })
+            });
+            f.uavs.push(r.follower);
+        }
+    }
+    Ok(frames)
+}
+
+/// The recording holds every phase, with the phase as a number (0, 1, 2) beside it.
+fn write_recording(cfg: &SimConfig, out: &Path, frames: &BTreeMap<u32, (Phase, Frame)>) -> Result<()> {
+    let mut rec =
+        recording::Recorder::create(&out.join("recording.mcap"), simulator_process::record::record_config(cfg))?;
+    for (phase, f) in frames.values() {
+        let ns = rec.now_ns();
+        rec.frame(f)?;
+        rec.metrics("/flight/phase", ns, &[("phase", *phase as u8 as f64)])?;
+    }
+    rec.finish()?;
+    Ok(())
+}
+
+/// The OFFBOARD phase as a flight table (flight.csv), from step 0; returns its station
+/// keeping and when each follower first reached the band (s).
+fn write_offboard_table(
+    cfg: &SimConfig,
+    out: &Path,
+    offboard: &[&Frame],
+) -> Result<(StationScore, BTreeMap<u32, f64>)> {
+    let first = offboard[0].step;
+    let mut csv = std::io::BufWriter::new(std::fs::File::create(out.join("flight.csv"))?);
+    use std::io::Write;
+    writeln!(csv, "{}", crate::rollout::CSV_HEADER)?;
+    let mut score = StationScore::default();
+    let mut first_in_band: BTreeMap<u32, f64> = BTreeMap::new();
+    for f in offboard {
+        let f = Frame { step: f.step - first, ..(*f).clone() };
+        crate::rollout::write_frame(&mut csv, &f)?;
+        score.add(cfg, &f);
+        for u in f.uavs.iter().filter(|u| u.id > 0) {
+            if let Some(s) = &u.station
+                && (cfg.mdp.d1_m..=cfg.mdp.d2_m).contains(&s.rho_m)
+            {
+                first_in_band.entry(u.id).or_insert(f.step as f64 * cfg.uav.control_period_s);
+            }
+        }
+    }
+    csv.flush()?;
+    Ok((score, first_in_band))
+}
+
+/// The same policy on the kinematic model, from where OFFBOARD began (every follower must
+/// have flown that step; otherwise null).
+fn kinematic_twin_from(cfg: &SimConfig, a: &FormationArgs, start: &Frame, steps: u32) -> Result<serde_json::Value> {
+    if start.uavs.len() != a.followers as usize + 1 {
+        return Ok(serde_json::Value::Null);
+    }
+    let states: Vec<UavState> = start.uavs.iter().map(kinematic).collect();
+    let flight = PlantFlight {
+        followers: a.followers as usize,
+        steps,
+        policy: follower::PolicyKind::parse_or_load(&a.policy, cfg)?,
+        mission: a.mission,
+        seed: a.seed,
+        start_behind_d2: 0.0,
+    };
+    Ok(serde_json::to_value(kinematic_twin(cfg, &flight, &states))?)
 }

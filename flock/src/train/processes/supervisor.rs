@@ -3,10 +3,12 @@
 
 use super::Plan;
 use super::accounting::{FollowerAccount, FollowerProcess, account};
-use crate::fly_cmd::{Flock, new_run_id, process};
 use crate::interrupt::{self};
+use crate::launcher::{Flock, process};
 use crate::progress::Reporter;
-use crate::train_cmd::{TrainArgs, evaluate_into_summary};
+use crate::run_id::new_run_id;
+use crate::train::args::TrainArgs;
+use crate::train::summary::evaluate_into_summary;
 use anyhow::{Context, Result, bail, ensure};
 use follower_process::FollowerReport;
 use learner_process::LearnerReport;
