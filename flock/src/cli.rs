@@ -1,6 +1,6 @@
 //! Command-line interface: every flag says its unit.
 
-use crate::rollout::{self, RolloutOptions, StartChoice};
+use crate::rollout::{self, RolloutOptions};
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use follower::PolicyKind;
@@ -117,8 +117,8 @@ pub struct RolloutArgs {
     /// Follower start: auto (at the leader's state for imitation, as the paper's test
     /// protocol; random otherwise), random (offset in +-100 m, heading within +-45 deg) or
     /// at-leader.
-    #[arg(long, value_enum, default_value_t = StartChoice::Auto)]
-    pub start: StartChoice,
+    #[arg(long, default_value = simulator::start::AUTO, value_parser = simulator::start::start_or_auto())]
+    pub start: std::option::Option<simulator::Start>,
     /// TOML file overriding any parameter (see README: Configuration).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,

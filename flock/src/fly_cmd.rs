@@ -2,7 +2,6 @@
 //! iceoryx2 shared memory in lockstep, flying a policy without learning.
 
 use crate::interrupt::defer_to_interrupt;
-use crate::rollout::StartChoice;
 use anyhow::{Context, Result, bail};
 use follower::PolicyKind;
 use messages::cli::{RunArgs, ToArgs};
@@ -34,8 +33,8 @@ pub struct FlyArgs {
     #[arg(long, alias = "leader", value_enum, default_value_t = leader::MissionKind::Random)]
     pub mission: leader::MissionKind,
     /// Follower start: auto (at the leader for imitation, random otherwise), random, at-leader.
-    #[arg(long, value_enum, default_value_t = StartChoice::Auto)]
-    pub start: StartChoice,
+    #[arg(long, default_value = simulator::start::AUTO, value_parser = simulator::start::start_or_auto())]
+    pub start: std::option::Option<simulator::Start>,
     /// How long a control step waits for a missing command (milliseconds); the UAV holds
     /// its last setpoint meanwhile.
     #[arg(long, default_value_t = 2000)]
@@ -168,7 +167,7 @@ pub fn run(a: FlyArgs) -> Result<()> {
     if let Some(k) = a.realtime {
         anyhow::ensure!(k.is_finite() && k > 0.0, "--realtime {k}: the speed-up must be a positive number");
     }
-    let start = a.start.resolve(&policy, &cfg);
+    let start = a.start.unwrap_or_else(|| policy.start(&cfg));
     check_live_addr(a.live)?;
     // The run folder and its recording (on unless --no-record).
     let dir = if a.no_record {

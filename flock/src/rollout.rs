@@ -6,36 +6,11 @@
 //! computes from the state reached at the end of the period. That is the (z_t, a_t, g_t)
 //! of a transition; the README documents every column.
 
-use clap::ValueEnum;
 use follower::PolicyKind;
 use leader::MissionKind;
 use recording::{Frame, Recorder};
 use simulator::{EpisodeId, Family, SimConfig, Start, World};
 use std::io::Write;
-
-/// Where the followers start (`--start`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum StartChoice {
-    /// At the leader's state for imitation (the paper's test protocol), random otherwise.
-    Auto,
-    /// Offset in +-100 m, heading within +-45 deg of the leader's.
-    Random,
-    /// At the leader's state.
-    AtLeader,
-}
-
-impl StartChoice {
-    /// The world's start for `policy`: `auto` is at the leader for a policy that imitates
-    /// (the paper's test protocol), random otherwise.
-    pub fn resolve(self, policy: &PolicyKind, cfg: &SimConfig) -> Start {
-        match self {
-            StartChoice::Random => Start::Random,
-            StartChoice::AtLeader => Start::AtLeader,
-            StartChoice::Auto if policy.starts_at_leader(cfg) => Start::AtLeader,
-            StartChoice::Auto => Start::Random,
-        }
-    }
-}
 
 /// What `flock rollout` flies.
 #[derive(Debug, Clone)]
@@ -52,8 +27,8 @@ pub struct RolloutOptions {
     pub policy: PolicyKind,
     /// The leader's mission.
     pub mission: MissionKind,
-    /// Where the followers start.
-    pub start: StartChoice,
+    /// Where the followers start (None, `--start auto`: the policy's own start).
+    pub start: Option<Start>,
 }
 
 /// The first line of the table: one column per field of a row (degrees, metres, m/s).
@@ -70,7 +45,7 @@ impl RolloutOptions {
     }
 
     fn start(&self, cfg: &SimConfig) -> Start {
-        self.start.resolve(&self.policy, cfg)
+        self.start.unwrap_or_else(|| self.policy.start(cfg))
     }
 }
 

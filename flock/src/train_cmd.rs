@@ -3,7 +3,7 @@
 
 use crate::plot_cmd::PlotConfig;
 use crate::progress::Reporter;
-use crate::rollout::{RolloutOptions, StartChoice};
+use crate::rollout::RolloutOptions;
 use anyhow::{Context, Result};
 use follower::PolicyKind;
 use learner::eval::{TEST_EPISODES, evaluate};
@@ -259,7 +259,7 @@ pub fn evaluate_into_summary(
         family: simulator::Family::Test,
         policy: kind.clone(),
         mission: leader::MissionKind::Random,
-        start: StartChoice::Random,
+        start: Some(simulator::Start::Random),
     };
     let mut csv = std::io::BufWriter::new(std::fs::File::create(dir.join("flight.csv"))?);
     let mut rec = recording::Recorder::create(&dir.join("flight.mcap"), simulator_process::record::record_config(sim))?;

@@ -3,7 +3,6 @@
 use nn::{PolicyFile, Workspace};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
-use simulator::config::ImitationStart;
 use simulator::{EpisodeId, Purpose, SimConfig, mdp};
 use std::fmt;
 use std::path::Path;
@@ -410,7 +409,7 @@ impl PolicyKind {
     /// plane, where that start is a collision (SPEC-FLOCK.md).
     pub fn starts_at_leader(&self, cfg: &SimConfig) -> bool {
         matches!(self, PolicyKind::Imitation)
-            && cfg.episode.imitation_start == ImitationStart::AtLeader
+            && cfg.episode.imitation_start == simulator::Start::AtLeader
             && !cfg.flock.same_altitude
     }
 

@@ -6,6 +6,7 @@
 //! any subset of keys; unknown keys and out-of-range values are rejected with a message
 //! that names the key and the range it must lie in.
 
+use crate::start::Start;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -76,18 +77,6 @@ pub enum SeparationTerm {
     WorstSubstep,
 }
 
-/// Where the Imitation follower starts a test episode.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ImitationStart {
-    /// In the leader's exact state (SPEC.md; Section 4.2.2: "the initial states of the
-    /// imitation follower were the same with the leader").
-    #[default]
-    AtLeader,
-    /// From the start distribution every other follower uses.
-    Random,
-}
-
 /// The MDP of Section 2.2: action space, setpoint clamp and reward.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -136,7 +125,7 @@ pub struct EpisodeConfig {
     /// A follower's heading starts within +-this of the leader's (deg).
     pub start_heading_spread_deg: f64,
     /// Where the Imitation follower starts a test episode: `at_leader` (SPEC.md) or `random`.
-    pub imitation_start: ImitationStart,
+    pub imitation_start: Start,
 }
 
 /// Many followers in the leader's plane (`../shared/SPEC-FLOCK.md`). Off by default:
@@ -240,7 +229,7 @@ impl Default for EpisodeConfig {
             test_steps: 120,
             start_offset_half_width_m: 100.0,
             start_heading_spread_deg: 45.0,
-            imitation_start: ImitationStart::AtLeader,
+            imitation_start: Start::AtLeader,
         }
     }
 }
@@ -603,12 +592,9 @@ mod tests {
         )
         .unwrap();
         assert_eq!(c.disturbance.hold, DisturbanceHold::Rk4Step);
-        assert_eq!(c.episode.imitation_start, ImitationStart::Random);
+        assert_eq!(c.episode.imitation_start, Start::Random);
         let d = SimConfig::default();
-        assert_eq!(
-            (d.disturbance.hold, d.episode.imitation_start),
-            (DisturbanceHold::ControlPeriod, ImitationStart::AtLeader)
-        );
+        assert_eq!((d.disturbance.hold, d.episode.imitation_start), (DisturbanceHold::ControlPeriod, Start::AtLeader));
         let m = err("[disturbance]\nhold = \"sometimes\"\n");
         assert!(m.contains("sometimes") && m.contains("rk4_step"), "{m}");
         let m = err("[disturbance]\neta_phi_std_deg_s = -1\n");

@@ -14,6 +14,7 @@ pub mod mdp;
 pub mod phases;
 pub mod plausible;
 pub mod rng;
+pub mod start;
 pub mod trig;
 pub mod world;
 
@@ -22,4 +23,5 @@ pub use dynamics::{Fleet, Held, UavState};
 pub use flock::SeparationStats;
 pub use mdp::{Observation, RewardParams};
 pub use rng::{Family, Purpose, StreamKey};
-pub use world::{EpisodeId, LEADER_ID, LeaderPolicy, RandomLeader, Start, World};
+pub use start::Start;
+pub use world::{EpisodeId, LEADER_ID, LeaderPolicy, RandomLeader, World};

@@ -11,10 +11,15 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 /// Which family of seeds a stream belongs to; test seeds never collide with training.
+/// Also `--family` of every command line that asks (`flock rollout`, `flock fly`, the
+/// simulator process).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[repr(u8)]
 pub enum Family {
+    /// Training seeds: episode e of run seed S.
     Train = 1,
+    /// Test seeds: episode e uses test seed S + e (S = 0 and 100 episodes is the Table 2 protocol).
     Test = 2,
 }
 

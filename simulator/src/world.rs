@@ -15,6 +15,7 @@ use crate::dynamics::{Fleet, Held, UavState};
 use crate::flock::{FlockParams, Neighbourhood, SeparationCheck, SeparationStats, Uavs};
 use crate::mdp::{self, Observation, RewardParams};
 use crate::rng::{Family, Purpose, StreamKey};
+use crate::start::Start;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
@@ -46,17 +47,6 @@ impl EpisodeId {
     pub fn stream(&self, uav: u32, purpose: Purpose) -> ChaCha8Rng {
         StreamKey { family: self.family, seed: self.seed, episode: self.episode, uav, purpose }.rng()
     }
-}
-
-/// How followers start an episode (also `--start` of the simulator process; `flock`'s
-/// commands add `auto`, which picks one of these for the policy flown).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
-pub enum Start {
-    /// SPEC.md's start distribution: offset uniform in a square, heading near the leader's.
-    Random,
-    /// Exactly the leader's state (the imitation follower of the paper's test protocol).
-    AtLeader,
 }
 
 /// The leader's side of the environment: it picks the roll setpoint for the next period.

@@ -25,8 +25,8 @@ pub struct Args {
     #[arg(long, default_value_t = 0)]
     pub first_episode: u64,
     /// Seed family of the episodes.
-    #[arg(long, value_enum, default_value_t = FamilyArg::Test)]
-    pub family: FamilyArg,
+    #[arg(long, value_enum, default_value_t = Family::Test)]
+    pub family: Family,
     /// Run seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -89,7 +89,7 @@ impl Args {
             followers,
             episodes: 1,
             first_episode: 0,
-            family: FamilyArg::Test,
+            family: Family::Test,
             seed: 0,
             start: Start::Random,
             command_timeout_ms: 2000,
@@ -103,24 +103,10 @@ impl Args {
     }
 }
 
-/// Which seed family episodes come from, on every command line that asks (`flock rollout`,
-/// `flock simulator`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum FamilyArg {
-    /// Training seeds: episode e of run seed S.
-    Train,
-    /// Test seeds: episode e uses test seed S + e (S = 0 and 100 episodes is the Table 2 protocol).
-    Test,
-}
-
-impl From<FamilyArg> for Family {
-    fn from(f: FamilyArg) -> Family {
-        match f {
-            FamilyArg::Train => Family::Train,
-            FamilyArg::Test => Family::Test,
-        }
-    }
-}
+/// The seed family's old name here: `simulator::Family` is the one type (with its
+/// command-line form behind the simulator crate's `cli` feature); kept so that callers that
+/// name `FamilyArg` build unchanged.
+pub type FamilyArg = Family;
 
 /// Runs the process with its parsed arguments: the binary's `main` and `flock simulator` both call this.
 pub fn main(a: Args) -> ExitCode {
@@ -139,7 +125,7 @@ pub fn main(a: Args) -> ExitCode {
         followers: a.followers as usize,
         episodes: a.episodes,
         first_episode: a.first_episode,
-        family: a.family.into(),
+        family: a.family,
         seed: a.seed,
         start: a.start,
         command_timeout: Duration::from_millis(a.command_timeout_ms),
@@ -192,7 +178,7 @@ mod tests {
             followers: 3,
             episodes: 12,
             first_episode: 4,
-            family: FamilyArg::Train,
+            family: Family::Train,
             seed: 9,
             start: Start::AtLeader,
             command_timeout_ms: 123,
