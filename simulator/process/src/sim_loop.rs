@@ -8,8 +8,9 @@
 //! in-process `World::step`'s, so a lockstep run flies the same trajectories.
 
 use crate::bridge::tick_of;
-use messages::bus::{Bus, BusError, SimulatorPorts, refresh, wait};
-use messages::{RollCommand, Tick, UavState, check_protocol, flags};
+use iceoryx2::port::subscriber::Subscriber;
+use messages::bus::{Bus, BusError, Ipc, SimulatorPorts, refresh, wait};
+use messages::{LearnerMetricsMsg, RollCommand, Tick, UavState, check_protocol, flags};
 use simulator::{EpisodeId, Family, SimConfig, Start, World};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -226,39 +227,113 @@ fn collect(
 
 /// Runs the simulator process until every episode is flown.
 pub fn run(cfg: &SimConfig, o: &SimProcessOptions) -> Result<SimReport, ProcessError> {
-    let bus = Bus::new(&o.run_id)?;
-    let n = o.followers + 1;
-    // Before anything starts: a path that cannot be written fails at once.
-    let mut recorder =
-        o.record.as_deref().map(|p| recording::Recorder::create(p, crate::record::record_config(cfg))).transpose()?;
-    // The live view binds before anything starts too: an address that is taken fails here.
-    if let (Some(r), Some(l)) = (recorder.as_mut(), &o.live) {
-        let addr = r.serve(l)?;
-        eprintln!("simulator: live view on ws://{addr} (Foxglove: Open connection, Foxglove WebSocket)");
+    let mut run = Run::set_up(cfg, o)?;
+    run.hand_shake()?;
+    run.wait_for_live_viewers();
+    run.fly()?;
+    run.finish()
+}
+
+/// A run of the simulator process: its ports and recording, and what it has flown so far.
+struct Run<'a> {
+    cfg: &'a SimConfig,
+    o: &'a SimProcessOptions,
+    /// UAVs, the leader included.
+    n: usize,
+    recorder: Option<recording::Recorder>,
+    /// A recording also holds the learner's metrics (a fly run has no learner: none come).
+    learner_metrics: Option<Subscriber<Ipc, LearnerMetricsMsg, ()>>,
+    ports: SimulatorPorts,
+    _bus: Bus,
+    report: SimReport,
+    one_plane: OnePlaneTally,
+    /// This step's setpoints (index 0: the leader), and who answered the last step.
+    setpoints: Vec<f64>,
+    present: Vec<bool>,
+    last_tick: Tick,
+}
+
+/// SPEC-FLOCK.md's counts over the run, from which [`OnePlaneReport`]'s fractions come.
+#[derive(Default)]
+struct OnePlaneTally {
+    inside: u64,
+    follower_steps: u64,
+    los: u64,
+    substeps: u64,
+    report: OnePlaneReport,
+}
+
+/// Real time: step k of the run starts at start + k * period / speed-up.
+struct Pace {
+    start: Instant,
+    period: Duration,
+    ticks: u32,
+}
+
+impl Pace {
+    /// Sleeps until the next step is due.
+    fn wait_turn(&mut self) {
+        let due = self.start + self.period * self.ticks;
+        let now = Instant::now();
+        if due > now {
+            std::thread::sleep(due - now);
+        }
+        self.ticks += 1;
     }
-    let ports = bus.create_services(n)?;
-    // A recording also holds the learner's metrics (a fly run has no learner: none come).
-    let learner_metrics = if recorder.is_some() { Some(bus.metrics_subscriber()?) } else { None };
-    let mut rejected_protocol = 0;
-    let started = handshake(&ports, n, o.start_timeout, &mut rejected_protocol, &o.stop)?;
-    if started {
-        eprintln!("simulator: run {}: the leader and {} follower(s) connected", o.run_id, o.followers);
+}
+
+impl<'a> Run<'a> {
+    /// Everything that can fail before a process is waited for: the recording's file, the
+    /// live view's address, the run's services.
+    fn set_up(cfg: &'a SimConfig, o: &'a SimProcessOptions) -> Result<Run<'a>, ProcessError> {
+        let bus = Bus::new(&o.run_id)?;
+        let n = o.followers + 1;
+        // Before anything starts: a path that cannot be written fails at once.
+        let mut recorder = o
+            .record
+            .as_deref()
+            .map(|p| recording::Recorder::create(p, crate::record::record_config(cfg)))
+            .transpose()?;
+        // The live view binds before anything starts too: an address that is taken fails here.
+        if let (Some(r), Some(l)) = (recorder.as_mut(), &o.live) {
+            let addr = r.serve(l)?;
+            eprintln!("simulator: live view on ws://{addr} (Foxglove: Open connection, Foxglove WebSocket)");
+        }
+        let ports = bus.create_services(n)?;
+        let learner_metrics = if recorder.is_some() { Some(bus.metrics_subscriber()?) } else { None };
+        Ok(Run {
+            cfg,
+            o,
+            n,
+            recorder,
+            learner_metrics,
+            ports,
+            _bus: bus,
+            report: SimReport { missed: vec![0; n], ..SimReport::default() },
+            one_plane: OnePlaneTally::default(),
+            setpoints: vec![0.0; n],
+            present: vec![true; n],
+            last_tick: tick_of(o.episode(0), 0, 0),
+        })
     }
 
-    let mut report = SimReport {
-        episode_means: Vec::new(),
-        g_ave: 0.0,
-        missed: vec![0; n],
-        steps: 0,
-        one_plane: None,
-        rejected_protocol,
-        interrupted: !started,
-        live: None,
-    };
-    // A live client can subscribe to every channel before the first step, and may be waited for.
-    if let Some(r) = recorder.as_mut().filter(|_| o.live.is_some()) {
+    /// Waits for the leader's and every follower's hello (a stop request ends the run).
+    fn hand_shake(&mut self) -> Result<(), ProcessError> {
+        let o = self.o;
+        let started = handshake(&self.ports, self.n, o.start_timeout, &mut self.report.rejected_protocol, &o.stop)?;
+        if started {
+            eprintln!("simulator: run {}: the leader and {} follower(s) connected", o.run_id, o.followers);
+        }
+        self.report.interrupted = !started;
+        Ok(())
+    }
+
+    /// A live client can subscribe to every channel before the first step, and may be waited for.
+    fn wait_for_live_viewers(&mut self) {
+        let o = self.o;
+        let Some(r) = self.recorder.as_mut().filter(|_| o.live.is_some()) else { return };
         // The learner's metrics too (a fly run has none: its clients see the topic empty).
-        let channels = r.declare(n as u32, &["/simulator/metrics", "/learner/metrics"]);
+        let channels = r.declare(self.n as u32, &["/simulator/metrics", "/learner/metrics"]);
         if !o.live_wait.is_zero() {
             if r.wait_for_viewers(channels * o.live_clients as usize, o.live_wait) {
                 eprintln!("simulator: {} live client(s) subscribed to the {channels} channels; flying", o.live_clients);
@@ -267,134 +342,182 @@ pub fn run(cfg: &SimConfig, o: &SimProcessOptions) -> Result<SimReport, ProcessE
             }
         }
     }
-    let plane = cfg.flock.same_altitude;
-    let (mut inside, mut follower_steps, mut los, mut substeps) = (0u64, 0u64, 0u64, 0u64);
-    let mut one_plane = OnePlaneReport::default();
-    let mut setpoints = vec![0.0; n];
-    let mut present = vec![true; n];
-    let mut last_tick = tick_of(o.episode(0), 0, 0);
-    // Real time: step k of the run starts at start + k * period / speed-up.
-    let pace = o.realtime.map(|k| (Instant::now(), Duration::from_secs_f64(cfg.uav.control_period_s / k)));
-    let mut ticks: u32 = 0;
-    let stopped = || o.stop.load(Ordering::SeqCst);
-    for e in 0..o.episodes {
-        if report.interrupted {
-            break;
-        }
-        let ep = o.episode(e);
-        let mut world = World::new(cfg, o.followers, ep, o.start);
-        let mut sums = vec![0.0; o.followers];
-        setpoints.iter_mut().for_each(|s| *s = 0.0);
-        while !world.is_done() {
-            if stopped() {
-                eprintln!("simulator: stopping: the run ends after {} step(s), the shutdown goes out", report.steps);
-                report.interrupted = true;
+
+    /// Every episode, until a stop request.
+    fn fly(&mut self) -> Result<(), ProcessError> {
+        let speedup = self.o.realtime;
+        let mut pace = speedup.map(|k| Pace {
+            start: Instant::now(),
+            period: Duration::from_secs_f64(self.cfg.uav.control_period_s / k),
+            ticks: 0,
+        });
+        for e in 0..self.o.episodes {
+            if self.report.interrupted {
                 break;
             }
-            if let Some((start, period)) = pace {
-                let due = start + period * ticks;
-                let now = Instant::now();
-                if due > now {
-                    std::thread::sleep(due - now);
-                }
-            }
-            ticks += 1;
-            let step = world.step_index();
-            let tick = tick_of(ep, step, if step == 0 { flags::EPISODE_START } else { 0 });
-            publish(&ports, &world, tick)?;
-            let got =
-                collect(&ports, &tick, &mut setpoints, &mut present, o.command_timeout, &mut report.rejected_protocol)?;
-            for (i, g) in got.iter().enumerate() {
-                report.missed[i] += (!g) as u64;
-            }
-            world.set_leader_setpoint(setpoints[0]);
-            let frame = recorder.is_some().then(|| crate::record::capture(&world, o.first_episode + e, &setpoints));
-            world.advance(&setpoints[1..]);
-            if let (Some(r), Some(mut f)) = (recorder.as_mut(), frame) {
-                crate::record::complete(&mut f, &world);
-                let ns = r.now_ns();
-                r.frame(&f)?;
-                let missed: u64 = report.missed.iter().sum();
-                r.metrics(
-                    "/simulator/metrics",
-                    ns,
-                    &[("missed_commands", missed as f64), ("steps", report.steps as f64)],
-                )?;
-                if let Some(sub) = &learner_metrics {
-                    while let Some(m) = sub
-                        .receive()
-                        .map_err(|e| BusError::Iceoryx { context: "receive metrics".into(), message: e.to_string() })?
-                    {
-                        crate::record::learner_metrics(r, ns, m.payload())?;
-                    }
-                }
-            }
-            // G_Ave is of SPEC.md's g in every model (in one plane, without the separation term).
-            for (f, s) in sums.iter_mut().enumerate() {
-                *s += world.station_reward(f);
-                if plane {
-                    let rho = simulator::mdp::distance(&world.observe(f));
-                    inside += (rho >= cfg.mdp.d1_m && rho <= cfg.mdp.d2_m) as u64;
-                }
-            }
-            follower_steps += o.followers as u64;
-            report.steps += 1;
+            self.fly_episode(e, &mut pace)?;
         }
-        if report.interrupted {
-            break;
+        Ok(())
+    }
+
+    /// Episode `e` of the run, step by step, then its end (unless a stop request came).
+    fn fly_episode(&mut self, e: u64, pace: &mut Option<Pace>) -> Result<(), ProcessError> {
+        let ep = self.o.episode(e);
+        let mut world = World::new(self.cfg, self.o.followers, ep, self.o.start);
+        let mut sums = vec![0.0; self.o.followers];
+        self.setpoints.iter_mut().for_each(|s| *s = 0.0);
+        while !world.is_done() {
+            if self.o.stop.load(Ordering::SeqCst) {
+                eprintln!(
+                    "simulator: stopping: the run ends after {} step(s), the shutdown goes out",
+                    self.report.steps
+                );
+                self.report.interrupted = true;
+                return Ok(());
+            }
+            if let Some(p) = pace {
+                p.wait_turn();
+            }
+            self.step(&mut world, e, &mut sums)?;
         }
-        // The state after the last step: nothing to fly, but followers that learn send the
-        // episode's last transition before they acknowledge, so none is in flight later.
-        let end = tick_of(ep, world.step_index(), flags::EPISODE_END);
-        publish(&ports, &world, end)?;
-        let got =
-            collect(&ports, &end, &mut setpoints, &mut present, o.command_timeout, &mut report.rejected_protocol)?;
+        self.end_episode(&world, &sums)
+    }
+
+    /// One control step: states out, commands in, the period flown, recorded, counted.
+    fn step(&mut self, world: &mut World, e: u64, sums: &mut [f64]) -> Result<(), ProcessError> {
+        let step = world.step_index();
+        let tick = tick_of(world.episode(), step, if step == 0 { flags::EPISODE_START } else { 0 });
+        publish(&self.ports, world, tick)?;
+        self.collect_commands(&tick)?;
+        world.set_leader_setpoint(self.setpoints[0]);
+        let frame =
+            self.recorder.is_some().then(|| crate::record::capture(world, self.o.first_episode + e, &self.setpoints));
+        world.advance(&self.setpoints[1..]);
+        if let Some(f) = frame {
+            self.record_step(f, world)?;
+        }
+        // G_Ave is of SPEC.md's g in every model (in one plane, without the separation term).
+        let (cfg, t) = (self.cfg, &mut self.one_plane);
+        for (f, s) in sums.iter_mut().enumerate() {
+            *s += world.station_reward(f);
+            if cfg.flock.same_altitude {
+                let rho = simulator::mdp::distance(&world.observe(f));
+                t.inside += (rho >= cfg.mdp.d1_m && rho <= cfg.mdp.d2_m) as u64;
+            }
+        }
+        t.follower_steps += self.o.followers as u64;
+        self.report.steps += 1;
+        Ok(())
+    }
+
+    /// Takes the commands of `tick` into the setpoints and counts the missing ones.
+    fn collect_commands(&mut self, tick: &Tick) -> Result<(), ProcessError> {
+        let r = &mut self.report;
+        let got = collect(
+            &self.ports,
+            tick,
+            &mut self.setpoints,
+            &mut self.present,
+            self.o.command_timeout,
+            &mut r.rejected_protocol,
+        )?;
         for (i, g) in got.iter().enumerate() {
-            report.missed[i] += (!g) as u64;
+            r.missed[i] += (!g) as u64;
         }
-        last_tick = end;
-        report.episode_means.push(sums.iter().map(|s| s / world.episode_steps() as f64).collect());
-        if let Some(s) = world.separation_stats().filter(|_| plane) {
-            one_plane.collisions += s.collisions;
-            one_plane.episodes_with_collision += (s.collisions > 0) as u64;
-            (los, substeps) = (los + s.los_follower_substeps, substeps + s.follower_substeps);
-            one_plane.episode_min_separation.push(s.min_separation);
-        }
+        Ok(())
     }
-    if plane {
-        one_plane.in_band = inside as f64 / follower_steps.max(1) as f64;
-        one_plane.los = los as f64 / substeps.max(1) as f64;
-        report.one_plane = Some(one_plane);
-    }
-    publish_shutdown(&ports, last_tick, n)?;
-    if let Some(r) = recorder.as_mut()
-        && let Some(sub) = &learner_metrics
-    {
-        // A learner still works through its queue when the flight ends: its last metrics
-        // come after the last frame. Take them until none came for a moment.
+
+    /// The step's frame, the simulator's counts and the learner's metrics that came.
+    fn record_step(&mut self, mut f: recording::Frame, world: &World) -> Result<(), ProcessError> {
+        let Some(r) = self.recorder.as_mut() else { return Ok(()) };
+        crate::record::complete(&mut f, world);
         let ns = r.now_ns();
-        let (start, mut last) = (Instant::now(), Instant::now());
-        while last.elapsed() < Duration::from_millis(300) && start.elapsed() < Duration::from_secs(10) {
-            while let Some(m) = sub
-                .receive()
-                .map_err(|e| BusError::Iceoryx { context: "receive metrics".into(), message: e.to_string() })?
-            {
-                crate::record::learner_metrics(r, ns, m.payload())?;
-                last = Instant::now();
-            }
-            std::thread::sleep(Duration::from_millis(20));
+        r.frame(&f)?;
+        let missed: u64 = self.report.missed.iter().sum();
+        r.metrics(
+            "/simulator/metrics",
+            ns,
+            &[("missed_commands", missed as f64), ("steps", self.report.steps as f64)],
+        )?;
+        if let Some(sub) = &self.learner_metrics {
+            take_learner_metrics(r, sub, ns)?;
         }
+        Ok(())
     }
-    if let Some(r) = recorder {
-        let s = r.finish()?;
-        eprintln!("simulator: recorded {} steps to {}", s.frames, s.path.display());
-        report.live = s.live;
+
+    /// The state after the last step: nothing to fly, but followers that learn send the
+    /// episode's last transition before they acknowledge, so none is in flight later.
+    fn end_episode(&mut self, world: &World, sums: &[f64]) -> Result<(), ProcessError> {
+        let end = tick_of(world.episode(), world.step_index(), flags::EPISODE_END);
+        publish(&self.ports, world, end)?;
+        self.collect_commands(&end)?;
+        self.last_tick = end;
+        self.report.episode_means.push(sums.iter().map(|s| s / world.episode_steps() as f64).collect());
+        if let Some(s) = world.separation_stats().filter(|_| self.cfg.flock.same_altitude) {
+            let t = &mut self.one_plane;
+            t.report.collisions += s.collisions;
+            t.report.episodes_with_collision += (s.collisions > 0) as u64;
+            (t.los, t.substeps) = (t.los + s.los_follower_substeps, t.substeps + s.follower_substeps);
+            t.report.episode_min_separation.push(s.min_separation);
+        }
+        Ok(())
     }
-    // The learner waits on transitions: wake it so that it sees the shutdown.
-    ports.transition_ev.notify().map_err(|e| BusError::Iceoryx { context: "notify".into(), message: e.to_string() })?;
-    let all: Vec<f64> = report.episode_means.iter().flatten().copied().collect();
-    report.g_ave = simulator::mdp::g_ave(&all);
-    Ok(report)
+
+    /// The shutdown to every process, the learner's last metrics, the recording finished,
+    /// the report.
+    fn finish(mut self) -> Result<SimReport, ProcessError> {
+        if self.cfg.flock.same_altitude {
+            let t = self.one_plane;
+            let in_band = t.inside as f64 / t.follower_steps.max(1) as f64;
+            let los = t.los as f64 / t.substeps.max(1) as f64;
+            self.report.one_plane = Some(OnePlaneReport { in_band, los, ..t.report });
+        }
+        publish_shutdown(&self.ports, self.last_tick, self.n)?;
+        if let Some(r) = self.recorder.as_mut()
+            && let Some(sub) = &self.learner_metrics
+        {
+            // A learner still works through its queue when the flight ends: its last metrics
+            // come after the last frame. Take them until none came for a moment.
+            let ns = r.now_ns();
+            let (start, mut last) = (Instant::now(), Instant::now());
+            while last.elapsed() < Duration::from_millis(300) && start.elapsed() < Duration::from_secs(10) {
+                if take_learner_metrics(r, sub, ns)? > 0 {
+                    last = Instant::now();
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        }
+        if let Some(r) = self.recorder.take() {
+            let s = r.finish()?;
+            eprintln!("simulator: recorded {} steps to {}", s.frames, s.path.display());
+            self.report.live = s.live;
+        }
+        // The learner waits on transitions: wake it so that it sees the shutdown.
+        self.ports
+            .transition_ev
+            .notify()
+            .map_err(|e| BusError::Iceoryx { context: "notify".into(), message: e.to_string() })?;
+        let mut report = std::mem::take(&mut self.report);
+        let all: Vec<f64> = report.episode_means.iter().flatten().copied().collect();
+        report.g_ave = simulator::mdp::g_ave(&all);
+        Ok(report)
+    }
+}
+
+/// Records the learner's metrics that came (at simulated time `ns`); returns how many.
+fn take_learner_metrics(
+    r: &mut recording::Recorder,
+    sub: &Subscriber<Ipc, LearnerMetricsMsg, ()>,
+    ns: u64,
+) -> Result<usize, ProcessError> {
+    let mut taken = 0;
+    while let Some(m) =
+        sub.receive().map_err(|e| BusError::Iceoryx { context: "receive metrics".into(), message: e.to_string() })?
+    {
+        crate::record::learner_metrics(r, ns, m.payload())?;
+        taken += 1;
+    }
+    Ok(taken)
 }
 
 fn publish_shutdown(ports: &SimulatorPorts, last: Tick, n: usize) -> Result<(), BusError> {
