@@ -18,7 +18,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use messages::bus::{Bus, Ipc, Topic, send, wait};
-use messages::{RollCommand, check_protocol, flags};
+use messages::{LeaderBroadcast, RollCommand, check_protocol, flags};
 use simulator::phases::{Phase, scripted_roll};
 use simulator::{SimConfig, UavState, mdp};
 use simulator_process::{PhaseFlags, episode_of};
@@ -165,79 +165,138 @@ pub const LOG_HEADER: &str = "t_s,step,phase,leader_x_m,leader_y_m,leader_psi_de
 leader_setpoint_deg,x_m,y_m,psi_deg,phi_deg,roll_setpoint_deg,ground_speed_m_s,z1_m,z2_m,z3_deg,z4_deg,z5_deg,\
 z6_deg,rho_m,g,link_alive,failsafe";
 
+/// Flies the follower's vehicle until the leader's shutdown (or a stop request).
 pub fn run(cfg: &SimConfig, o: &VehicleFollowerOptions) -> Result<VehicleFollowerReport> {
     anyhow::ensure!(o.speedup.is_finite() && o.speedup > 0.0, "the speed-up must be positive, not {}", o.speedup);
-    let bus = Bus::new(&o.run_id)?;
-    bus.wait_for_services(o.timeout)?;
-    let broadcasts = bus.broadcast_subscriber()?;
-    let broadcast_ev = bus.listener(Topic::Broadcast)?;
-    let command = bus.command_publisher()?;
-    let command_ev = bus.notifier(Topic::Command)?;
-    let mut peers = o.flock_followers.map(|n| Peers::open(&bus, cfg, n)).transpose()?;
-    let stream_every = vehicle::STREAM_INTERVAL.div_f64(o.speedup);
-    let mut pilot = Pilot::connect(o.link.clone(), o.origin, stream_every)?;
-    let engaged = pilot
-        .engage_offboard(Handshake { patience: o.timeout, ..Handshake::default() }, o.lockstep)
-        .with_context(|| format!("cannot take follower {}'s vehicle into OFFBOARD", o.id))?;
-    let mut log = match &o.log {
-        Some(p) => {
-            let mut f = std::io::BufWriter::new(
-                std::fs::File::create(p).with_context(|| format!("cannot create the flight log {}", p.display()))?,
-            );
-            writeln!(f, "{LOG_HEADER}")?;
-            Some(f)
-        }
-        None => None,
-    };
-    let period = Duration::from_secs_f64(cfg.uav.control_period_s / o.speedup);
-    let roll_bound = cfg.mdp.roll_bound();
-    let reward = cfg.mdp.reward_params();
-    let mut policy: Option<Box<dyn follower::FollowerPolicy>> = None;
-    let mut home: Option<UavState> = None;
-    let mut report = VehicleFollowerReport {
-        offboard_engaged_s: engaged.took.as_secs_f64(),
-        offboard_attempts: engaged.attempts,
-        ..VehicleFollowerReport::default()
-    };
-    let mut answered: Option<u32> = None;
-    let (t0, mut last_heard, mut silent) = (Instant::now(), Instant::now(), false);
+    let mut f = Flight::set_up(cfg, o)?;
     loop {
-        wait(&broadcast_ev, stream_every)?;
+        wait(&f.broadcast_ev, f.stream_every)?;
         if o.stop.load(Ordering::SeqCst) {
-            if !o.lockstep {
-                pilot.command(0.0)?;
-            }
-            if let Some(f) = &mut log {
-                f.flush()?;
-            }
-            report.interrupted = true;
-            return Ok(report);
+            return f.stop();
         }
+        f.watch_the_leader()?;
+        for b in f.due_broadcasts()? {
+            (f.last_heard, f.silent) = (Instant::now(), false);
+            // A step is answered once (a lockstep leader sends a step again until it is).
+            if f.answered.is_some_and(|s| s >= b.tick.step) && b.tick.flags & flags::SHUTDOWN == 0 {
+                continue;
+            }
+            f.answered = Some(b.tick.step);
+            if b.tick.flags & flags::SHUTDOWN != 0 {
+                return f.land();
+            }
+            f.answer(&b)?;
+        }
+    }
+}
+
+/// A follower's flight: its ports, its vehicle, its log, and what it has flown so far.
+/// (Fields drop in this order: the log, the vehicle link, then the ports.)
+struct Flight<'a> {
+    cfg: &'a SimConfig,
+    o: &'a VehicleFollowerOptions,
+    log: Option<std::io::BufWriter<std::fs::File>>,
+    pilot: Pilot,
+    peers: Option<Peers>,
+    command_ev: Notifier<Ipc>,
+    command: Publisher<Ipc, RollCommand, ()>,
+    broadcast_ev: Listener<Ipc>,
+    broadcasts: Subscriber<Ipc, LeaderBroadcast, ()>,
+    _bus: Bus,
+    /// How often the setpoint is sent between broadcasts, and the control period (both
+    /// sped up).
+    stream_every: Duration,
+    period: Duration,
+    policy: Option<Box<dyn follower::FollowerPolicy>>,
+    /// The vehicle's state at its first decision (where RETURN flies back to).
+    home: Option<UavState>,
+    report: VehicleFollowerReport,
+    /// The newest step answered.
+    answered: Option<u32>,
+    t0: Instant,
+    last_heard: Instant,
+    /// The leader has been silent for three periods (wings level until it speaks again).
+    silent: bool,
+}
+
+impl<'a> Flight<'a> {
+    /// The run's ports, the vehicle taken into OFFBOARD, the flight log created.
+    fn set_up(cfg: &'a SimConfig, o: &'a VehicleFollowerOptions) -> Result<Flight<'a>> {
+        let bus = Bus::new(&o.run_id)?;
+        bus.wait_for_services(o.timeout)?;
+        let broadcasts = bus.broadcast_subscriber()?;
+        let broadcast_ev = bus.listener(Topic::Broadcast)?;
+        let command = bus.command_publisher()?;
+        let command_ev = bus.notifier(Topic::Command)?;
+        let peers = o.flock_followers.map(|n| Peers::open(&bus, cfg, n)).transpose()?;
+        let stream_every = vehicle::STREAM_INTERVAL.div_f64(o.speedup);
+        let mut pilot = Pilot::connect(o.link.clone(), o.origin, stream_every)?;
+        let engaged = pilot
+            .engage_offboard(Handshake { patience: o.timeout, ..Handshake::default() }, o.lockstep)
+            .with_context(|| format!("cannot take follower {}'s vehicle into OFFBOARD", o.id))?;
+        let log = o.log.as_deref().map(create_log).transpose()?;
+        let report = VehicleFollowerReport {
+            offboard_engaged_s: engaged.took.as_secs_f64(),
+            offboard_attempts: engaged.attempts,
+            ..VehicleFollowerReport::default()
+        };
+        let now = Instant::now();
+        Ok(Flight {
+            cfg,
+            o,
+            log,
+            pilot,
+            peers,
+            command_ev,
+            command,
+            broadcast_ev,
+            broadcasts,
+            _bus: bus,
+            stream_every,
+            period: Duration::from_secs_f64(cfg.uav.control_period_s / o.speedup),
+            policy: None,
+            home: None,
+            report,
+            answered: None,
+            t0: now,
+            last_heard: now,
+            silent: false,
+        })
+    }
+
+    /// Between broadcasts: the setpoint keeps flowing, a silent leader gives wings level,
+    /// and one silent for the whole timeout ends the flight.
+    fn watch_the_leader(&mut self) -> Result<()> {
+        let o = self.o;
         if !o.lockstep {
-            pilot.keep_streaming()?;
+            self.pilot.keep_streaming()?;
         }
-        if !o.lockstep && !silent && last_heard.elapsed() > 3 * period {
+        if !o.lockstep && !self.silent && self.last_heard.elapsed() > 3 * self.period {
             // The leader's state is stale: flying the policy on it would chase a ghost.
-            silent = true;
-            report.leader_silences += 1;
-            pilot.command(0.0)?;
+            self.silent = true;
+            self.report.leader_silences += 1;
+            self.pilot.command(0.0)?;
         }
-        if last_heard.elapsed() > o.timeout {
+        if self.last_heard.elapsed() > o.timeout {
             bail!("follower {}: no broadcast from the leader for {:?}; is it still flying?", o.id, o.timeout);
         }
-        // In real time only the newest broadcast counts: older ones (queued while this
-        // follower started, or while it was held up) describe a leader that has moved on.
-        // In lockstep each one is a step to answer.
+        Ok(())
+    }
+
+    /// The broadcasts to answer now. In real time only the newest counts: older ones
+    /// (queued while this follower started, or while it was held up) describe a leader
+    /// that has moved on. In lockstep each one is a step to answer.
+    fn due_broadcasts(&mut self) -> Result<Vec<LeaderBroadcast>> {
         let mut due = Vec::new();
-        while let Some(sample) = broadcasts.receive().map_err(|e| anyhow::anyhow!("receive broadcasts: {e}"))? {
+        while let Some(sample) = self.broadcasts.receive().map_err(|e| anyhow::anyhow!("receive broadcasts: {e}"))? {
             let b = *sample.payload();
             // Another protocol's broadcast (a peer of another build): refused and counted.
             if check_protocol(&b.tick).is_err() {
-                report.rejected_protocol += 1;
+                self.report.rejected_protocol += 1;
                 continue;
             }
-            if !o.lockstep && !due.is_empty() {
-                report.stale_broadcasts += due.len() as u64;
+            if !self.o.lockstep && !due.is_empty() {
+                self.report.stale_broadcasts += due.len() as u64;
                 due.clear();
             }
             due.push(b);
@@ -245,94 +304,133 @@ pub fn run(cfg: &SimConfig, o: &VehicleFollowerOptions) -> Result<VehicleFollowe
                 break;
             }
         }
-        for b in due {
-            (last_heard, silent) = (Instant::now(), false);
-            // A step is answered once (a lockstep leader sends a step again until it is).
-            if answered.is_some_and(|s| s >= b.tick.step) && b.tick.flags & flags::SHUTDOWN == 0 {
-                continue;
-            }
-            answered = Some(b.tick.step);
-            if b.tick.flags & flags::SHUTDOWN != 0 {
-                if !o.lockstep {
-                    pilot.command(0.0)?;
-                }
-                if let Some(f) = &mut log {
-                    f.flush()?;
-                }
-                report.link_losses = pilot.link_losses();
-                report.offboard_retakes = pilot.offboard_retakes();
-                report.offboard_yielded = pilot.offboard_yielded();
-                return Ok(report);
-            }
-            let p = if o.lockstep {
-                pilot.wait_next(o.timeout)?
-            } else {
-                let Some(p) = pilot.planar() else { continue };
-                p
-            };
-            let me = UavState::from(p);
-            let start = *home.get_or_insert(me);
-            let leader = simulator_process::leader_kinematic(&b);
-            let z = mdp::observe(&leader, b.setpoint, &me);
-            let observation = match &mut peers {
-                None => z.to_vec(),
-                Some(p) => {
-                    p.share(b.tick, o.id, &me)?;
-                    p.gather(&b.tick, o.id, if o.lockstep { o.timeout } else { period / 2 })?;
-                    p.observation(&z, &leader, o.id, &me)
-                }
-            };
-            let phase = Phase::of_flags(b.tick.flags);
-            let (wanted, action) = match scripted_roll(phase, &me, &start, roll_bound) {
-                Some(r) => (r, 0.0),
-                None => {
-                    let ep = episode_of(&b.tick).context("a broadcast of an unknown seed family")?;
-                    let c = policy.get_or_insert_with(|| o.policy.build(cfg, ep, o.id)).command(&observation);
-                    (c.setpoint, c.action)
-                }
-            };
-            let flown = pilot.command(wanted)?;
-            report.failsafe_steps += pilot.failsafe_active() as u64;
-            send(
-                &command,
-                &command_ev,
-                RollCommand { tick: b.tick, uav: o.id, _pad: 0, setpoint: flown, action, weights_version: 0 },
-            )?;
-            if let Some(f) = &mut log {
-                let deg = f64::to_degrees;
-                let t = match o.lockstep {
-                    true => b.tick.step as f64 * cfg.uav.control_period_s,
-                    false => t0.elapsed().as_secs_f64() * o.speedup,
-                };
-                write!(f, "{t:.3},{},{}", b.tick.step, phase.name())?;
-                let speed = pilot.ground_speed().unwrap_or(f64::NAN);
-                let numbers = [
-                    b.x,
-                    b.y,
-                    deg(b.psi),
-                    deg(b.phi),
-                    deg(b.setpoint),
-                    me.x,
-                    me.y,
-                    deg(me.psi),
-                    deg(me.phi),
-                    deg(flown),
-                    speed,
-                    z[0],
-                    z[1],
-                    deg(z[2]),
-                    deg(z[3]),
-                    deg(z[4]),
-                    deg(z[5]),
-                    mdp::distance(&z),
-                    mdp::reward(&z, &reward),
-                ];
-                for v in numbers {
-                    write!(f, ",{v:.6}")?;
-                }
-                writeln!(f, ",{},{}", pilot.link_alive() as u8, pilot.failsafe_active() as u8)?;
-            }
-            report.steps += 1;
-        }
+        Ok(due)
     }
+
+    /// One decision: the vehicle's state, z (Eq. 2) and the neighbour slots, the phase's
+    /// roll flown and sent to the simulator, a row of the log.
+    fn answer(&mut self, b: &LeaderBroadcast) -> Result<()> {
+        let (cfg, o) = (self.cfg, self.o);
+        let p = if o.lockstep {
+            self.pilot.wait_next(o.timeout)?
+        } else {
+            let Some(p) = self.pilot.planar() else { return Ok(()) };
+            p
+        };
+        let me = UavState::from(p);
+        let start = *self.home.get_or_insert(me);
+        let leader = simulator_process::leader_kinematic(b);
+        let z = mdp::observe(&leader, b.setpoint, &me);
+        let observation = match &mut self.peers {
+            None => z.to_vec(),
+            Some(p) => {
+                p.share(b.tick, o.id, &me)?;
+                p.gather(&b.tick, o.id, if o.lockstep { o.timeout } else { self.period / 2 })?;
+                p.observation(&z, &leader, o.id, &me)
+            }
+        };
+        let phase = Phase::of_flags(b.tick.flags);
+        let (wanted, action) = match scripted_roll(phase, &me, &start, cfg.mdp.roll_bound()) {
+            Some(r) => (r, 0.0),
+            None => {
+                let ep = episode_of(&b.tick).context("a broadcast of an unknown seed family")?;
+                let c = self.policy.get_or_insert_with(|| o.policy.build(cfg, ep, o.id)).command(&observation);
+                (c.setpoint, c.action)
+            }
+        };
+        let flown = self.pilot.command(wanted)?;
+        self.report.failsafe_steps += self.pilot.failsafe_active() as u64;
+        send(
+            &self.command,
+            &self.command_ev,
+            RollCommand { tick: b.tick, uav: o.id, _pad: 0, setpoint: flown, action, weights_version: 0 },
+        )?;
+        if self.log.is_some() {
+            self.log_row(b, phase, &me, flown, &z)?;
+        }
+        self.report.steps += 1;
+        Ok(())
+    }
+
+    /// The decision's row of the flight log (`LOG_HEADER`).
+    fn log_row(
+        &mut self,
+        b: &LeaderBroadcast,
+        phase: Phase,
+        me: &UavState,
+        flown: f64,
+        z: &simulator::Observation,
+    ) -> Result<()> {
+        let Some(f) = &mut self.log else { return Ok(()) };
+        let (cfg, o, pilot) = (self.cfg, self.o, &self.pilot);
+        let deg = f64::to_degrees;
+        let t = match o.lockstep {
+            true => b.tick.step as f64 * cfg.uav.control_period_s,
+            false => self.t0.elapsed().as_secs_f64() * o.speedup,
+        };
+        write!(f, "{t:.3},{},{}", b.tick.step, phase.name())?;
+        let speed = pilot.ground_speed().unwrap_or(f64::NAN);
+        let numbers = [
+            b.x,
+            b.y,
+            deg(b.psi),
+            deg(b.phi),
+            deg(b.setpoint),
+            me.x,
+            me.y,
+            deg(me.psi),
+            deg(me.phi),
+            deg(flown),
+            speed,
+            z[0],
+            z[1],
+            deg(z[2]),
+            deg(z[3]),
+            deg(z[4]),
+            deg(z[5]),
+            mdp::distance(z),
+            mdp::reward(z, &cfg.mdp.reward_params()),
+        ];
+        for v in numbers {
+            write!(f, ",{v:.6}")?;
+        }
+        writeln!(f, ",{},{}", pilot.link_alive() as u8, pilot.failsafe_active() as u8)?;
+        Ok(())
+    }
+
+    /// A stop request: wings level (in real time), the log flushed, the report.
+    fn stop(mut self) -> Result<VehicleFollowerReport> {
+        self.wings_level_and_flush()?;
+        self.report.interrupted = true;
+        Ok(self.report)
+    }
+
+    /// The leader's shutdown: wings level (in real time), the log flushed, the link's
+    /// counts in the report.
+    fn land(mut self) -> Result<VehicleFollowerReport> {
+        self.wings_level_and_flush()?;
+        self.report.link_losses = self.pilot.link_losses();
+        self.report.offboard_retakes = self.pilot.offboard_retakes();
+        self.report.offboard_yielded = self.pilot.offboard_yielded();
+        Ok(self.report)
+    }
+
+    fn wings_level_and_flush(&mut self) -> Result<()> {
+        if !self.o.lockstep {
+            self.pilot.command(0.0)?;
+        }
+        if let Some(f) = &mut self.log {
+            f.flush()?;
+        }
+        Ok(())
+    }
+}
+
+/// The flight log, its header written.
+fn create_log(p: &std::path::Path) -> Result<std::io::BufWriter<std::fs::File>> {
+    let mut f = std::io::BufWriter::new(
+        std::fs::File::create(p).with_context(|| format!("cannot create the flight log {}", p.display()))?,
+    );
+    writeln!(f, "{LOG_HEADER}")?;
+    Ok(f)
 }
