@@ -267,113 +267,28 @@ impl Recorder {
         self.check()
     }
 
+    /// Every message of one frame, in the order a frame writes them: each UAV's state, the
+    /// leader's broadcast, each follower's station and transform; then the scene, the
+    /// flock's separation and the poses.
     fn frame_messages(&mut self, f: &Frame) {
         let ns = self.now_ns();
         self.frames += 1;
         if f.step == 0 {
             self.trails.clear();
         }
-        let deg = f64::to_degrees;
-        let (e, t) = (f.episode, f.step);
-        let (ctx, counts) = (&self.context, &mut self.counts);
         let mut entities = Vec::new();
         let mut poses = Vec::new();
         for u in &f.uavs {
-            let role = if u.id == 0 { Role::Leader } else { Role::Follower };
-            let state = UavState {
-                episode: e,
-                step: t,
-                uav: u.id,
-                role,
-                x_m: u.x_m,
-                y_m: u.y_m,
-                psi_deg: deg(u.psi_rad),
-                phi_deg: deg(u.phi_rad),
-                roll_setpoint_deg: deg(u.setpoint_rad),
-                airspeed_m_s: u.airspeed_m_s,
-            };
-            self.states.log(ctx, counts, &format!("/uav/{}/state", u.id), ns, &state);
-            if u.id == 0 {
-                let b = LeaderBroadcast {
-                    episode: e,
-                    step: t,
-                    x_m: u.x_m,
-                    y_m: u.y_m,
-                    psi_deg: deg(u.psi_rad),
-                    phi_deg: deg(u.phi_rad),
-                    roll_setpoint_deg: deg(u.setpoint_rad),
-                };
-                self.broadcast.log(ctx, counts, "/leader/broadcast", ns, &b);
-            }
-            if let Some(s) = &u.station {
-                let st = messages::Station {
-                    episode: e,
-                    step: t,
-                    follower: u.id,
-                    g: s.g,
-                    rho_m: s.rho_m,
-                    z1_m: s.z[0],
-                    z2_m: s.z[1],
-                    z3_deg: deg(s.z[2]),
-                    in_band: (self.band_m.0..=self.band_m.1).contains(&s.rho_m),
-                    nearest_m: s.nearest_m,
-                    loss_of_separation: s.nearest_m.map(|d| self.d_safe_m.is_some_and(|safe| d < safe)),
-                };
-                self.stations.log(ctx, counts, &format!("/follower/{}/station", u.id), ns, &st);
-            }
-            let tf = FrameTransform {
-                timestamp: Some(scene::time(ns)),
-                parent_frame_id: "world".to_string(),
-                child_frame_id: format!("uav{}", u.id),
-                translation: Some(foxglove::messages::Vector3 { x: u.x_m, y: u.y_m, z: 0.0 }),
-                rotation: Some(scene::yaw(u.psi_rad)),
-            };
-            self.tf.log(ctx, counts, "/tf", ns, &tf);
+            self.uav_messages(ns, f, u);
             poses.push(scene::pose(u.x_m, u.y_m, u.psi_rad));
-            // The scene: an arrow along the heading, the trail, a label.
-            let i = u.id as usize;
-            if self.trails.len() <= i {
-                self.trails.resize_with(i + 1, VecDeque::new);
-            }
-            let trail = &mut self.trails[i];
-            trail.push_back((u.x_m, u.y_m));
-            if trail.len() > TRAIL {
-                trail.pop_front();
-            }
-            let pts: Vec<(f64, f64)> = trail.iter().copied().collect();
-            let c = COLOURS[i % COLOURS.len()];
-            let name = if u.id == 0 { "leader".to_string() } else { format!("follower {}", u.id) };
-            let mut lines = vec![scene::line(scene::LineKind::LineStrip, &pts, 0.8, scene::colour(c, 0.7))];
-            if u.id == 0 {
-                for r in [self.band_m.0, self.band_m.1] {
-                    lines.push(scene::line(
-                        scene::LineKind::LineLoop,
-                        &circle(u.x_m, u.y_m, r),
-                        0.5,
-                        scene::colour([0.0, 0.62, 0.45], 0.8),
-                    ));
-                }
-            }
-            // A loss of separation: a red ring of radius d_safe round the follower.
-            if let (Some(d), Some(safe)) = (u.station.and_then(|s| s.nearest_m), self.d_safe_m)
-                && d < safe
-            {
-                lines.push(scene::line(
-                    scene::LineKind::LineLoop,
-                    &circle(u.x_m, u.y_m, safe),
-                    0.6,
-                    scene::colour([0.84, 0.15, 0.16], 1.0),
-                ));
-            }
-            let arrow = scene::arrow(u.x_m, u.y_m, u.psi_rad, 12.0, scene::colour(c, 1.0));
-            let label = scene::text(u.x_m, u.y_m, &name, scene::colour(c, 1.0));
-            entities.push(scene::entity(ns, &format!("uav{}", u.id), vec![arrow], lines, vec![label]));
+            entities.push(self.scene_entity(ns, u));
         }
+        let (ctx, counts) = (&self.context, &mut self.counts);
         self.scene.log(ctx, counts, "/scene", ns, &SceneUpdate { deletions: Vec::new(), entities });
         if let Some(s) = &f.separation {
             let m = Separation {
-                episode: e,
-                step: t,
+                episode: f.episode,
+                step: f.step,
                 min_pair_m: s.min_pair_m,
                 loss_of_separation: self.d_safe_m.is_some_and(|safe| s.min_pair_m < safe),
                 collisions: s.collisions,
@@ -382,6 +297,106 @@ impl Recorder {
         }
         let p = PosesInFrame { timestamp: Some(scene::time(ns)), frame_id: "world".to_string(), poses };
         self.poses.log(ctx, counts, "/poses", ns, &p);
+    }
+
+    /// One UAV's messages of frame `f`: its state, the leader's broadcast, a follower's
+    /// station, its transform.
+    fn uav_messages(&mut self, ns: u64, f: &Frame, u: &UavFrame) {
+        let deg = f64::to_degrees;
+        let (e, t) = (f.episode, f.step);
+        let (ctx, counts) = (&self.context, &mut self.counts);
+        let role = if u.id == 0 { Role::Leader } else { Role::Follower };
+        let state = UavState {
+            episode: e,
+            step: t,
+            uav: u.id,
+            role,
+            x_m: u.x_m,
+            y_m: u.y_m,
+            psi_deg: deg(u.psi_rad),
+            phi_deg: deg(u.phi_rad),
+            roll_setpoint_deg: deg(u.setpoint_rad),
+            airspeed_m_s: u.airspeed_m_s,
+        };
+        self.states.log(ctx, counts, &format!("/uav/{}/state", u.id), ns, &state);
+        if u.id == 0 {
+            let b = LeaderBroadcast {
+                episode: e,
+                step: t,
+                x_m: u.x_m,
+                y_m: u.y_m,
+                psi_deg: deg(u.psi_rad),
+                phi_deg: deg(u.phi_rad),
+                roll_setpoint_deg: deg(u.setpoint_rad),
+            };
+            self.broadcast.log(ctx, counts, "/leader/broadcast", ns, &b);
+        }
+        if let Some(s) = &u.station {
+            let st = messages::Station {
+                episode: e,
+                step: t,
+                follower: u.id,
+                g: s.g,
+                rho_m: s.rho_m,
+                z1_m: s.z[0],
+                z2_m: s.z[1],
+                z3_deg: deg(s.z[2]),
+                in_band: (self.band_m.0..=self.band_m.1).contains(&s.rho_m),
+                nearest_m: s.nearest_m,
+                loss_of_separation: s.nearest_m.map(|d| self.d_safe_m.is_some_and(|safe| d < safe)),
+            };
+            self.stations.log(ctx, counts, &format!("/follower/{}/station", u.id), ns, &st);
+        }
+        let tf = FrameTransform {
+            timestamp: Some(scene::time(ns)),
+            parent_frame_id: "world".to_string(),
+            child_frame_id: format!("uav{}", u.id),
+            translation: Some(foxglove::messages::Vector3 { x: u.x_m, y: u.y_m, z: 0.0 }),
+            rotation: Some(scene::yaw(u.psi_rad)),
+        };
+        self.tf.log(ctx, counts, "/tf", ns, &tf);
+    }
+
+    /// The UAV in the scene: an arrow along the heading, its trail (which this frame
+    /// extends), a label; round the leader the station-keeping band, round a follower that
+    /// lost separation a red ring of radius d_safe.
+    fn scene_entity(&mut self, ns: u64, u: &UavFrame) -> foxglove::messages::SceneEntity {
+        let i = u.id as usize;
+        if self.trails.len() <= i {
+            self.trails.resize_with(i + 1, VecDeque::new);
+        }
+        let trail = &mut self.trails[i];
+        trail.push_back((u.x_m, u.y_m));
+        if trail.len() > TRAIL {
+            trail.pop_front();
+        }
+        let pts: Vec<(f64, f64)> = trail.iter().copied().collect();
+        let c = COLOURS[i % COLOURS.len()];
+        let name = if u.id == 0 { "leader".to_string() } else { format!("follower {}", u.id) };
+        let mut lines = vec![scene::line(scene::LineKind::LineStrip, &pts, 0.8, scene::colour(c, 0.7))];
+        if u.id == 0 {
+            for r in [self.band_m.0, self.band_m.1] {
+                lines.push(scene::line(
+                    scene::LineKind::LineLoop,
+                    &circle(u.x_m, u.y_m, r),
+                    0.5,
+                    scene::colour([0.0, 0.62, 0.45], 0.8),
+                ));
+            }
+        }
+        if let (Some(d), Some(safe)) = (u.station.and_then(|s| s.nearest_m), self.d_safe_m)
+            && d < safe
+        {
+            lines.push(scene::line(
+                scene::LineKind::LineLoop,
+                &circle(u.x_m, u.y_m, safe),
+                0.6,
+                scene::colour([0.84, 0.15, 0.16], 1.0),
+            ));
+        }
+        let arrow = scene::arrow(u.x_m, u.y_m, u.psi_rad, 12.0, scene::colour(c, 1.0));
+        let label = scene::text(u.x_m, u.y_m, &name, scene::colour(c, 1.0));
+        scene::entity(ns, &format!("uav{}", u.id), vec![arrow], lines, vec![label])
     }
 
     /// Records named numbers on `topic` (schema `flock.Metrics`) at simulated time `ns`.
