@@ -3,7 +3,9 @@
 //! the paper's leader does) and commands the simulator.
 
 use crate::MissionKind;
-use messages::bus::{Bus, BusError, Hello, Topic, refresh, send, wait};
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use messages::bus::{Bus, BusError, Hello, Ipc, Topic, refresh, send, wait};
 use messages::{LeaderBroadcast, RollCommand, check_protocol, flags};
 use simulator::{LeaderPolicy, SimConfig};
 use simulator_process::episode_of;
@@ -46,22 +48,15 @@ pub fn run(cfg: &SimConfig, o: &LeaderProcessOptions) -> Result<LeaderReport, Bu
     }
     let states = bus.state_subscriber()?;
     let state_ev = bus.listener(Topic::State)?;
-    let broadcast = bus.broadcast_publisher()?;
-    let broadcast_ev = bus.notifier(Topic::Broadcast)?;
-    let command = bus.command_publisher()?;
-    let command_ev = bus.notifier(Topic::Command)?;
-    let mut hello = Some(Hello::new(0));
-
-    let mut mission: Option<Box<dyn LeaderPolicy>> = None;
-    let (mut steps, mut rejected_protocol, mut rejected_malformed) = (0, 0, 0);
+    let mut leader = Leader::open(&bus, cfg, o)?;
     let mut last_heard = std::time::Instant::now();
     loop {
-        if let Some(h) = &mut hello {
-            h.poke(&command, &command_ev)?;
+        if let Some(h) = &mut leader.hello {
+            h.poke(&leader.command, &leader.command_ev)?;
         }
         wait(&state_ev, o.timeout)?;
         if stopped() {
-            return Ok(LeaderReport { steps, rejected_protocol, rejected_malformed, interrupted: true });
+            return Ok(LeaderReport { interrupted: true, ..leader.report });
         }
         if last_heard.elapsed() > o.timeout {
             return Err(BusError::Timeout {
@@ -74,46 +69,86 @@ pub fn run(cfg: &SimConfig, o: &LeaderProcessOptions) -> Result<LeaderReport, Bu
             .receive()
             .map_err(|e| BusError::Iceoryx { context: "receive states".into(), message: e.to_string() })?
         {
-            let all = sample.payload();
-            let Some(me) = all.first() else { continue };
+            let Some(&me) = sample.payload().first() else { continue };
             // Another protocol's states are refused and counted; the leader flies on.
             if check_protocol(&me.tick).is_err() {
-                rejected_protocol += 1;
+                leader.report.rejected_protocol += 1;
                 continue;
             }
             last_heard = std::time::Instant::now();
-            hello = None;
-            let tick = me.tick;
-            if tick.flags & flags::SHUTDOWN != 0 {
-                // Pass the shutdown on to the followers, which listen to the broadcast.
-                refresh(&broadcast)?;
-                send(&broadcast, &broadcast_ev, LeaderBroadcast { tick, ..Default::default() })?;
-                return Ok(LeaderReport { steps, rejected_protocol, rejected_malformed, interrupted: false });
+            leader.hello = None;
+            if me.tick.flags & flags::SHUTDOWN != 0 {
+                return leader.pass_on_shutdown(me.tick);
             }
-            let state = simulator_process::kinematic(me);
-            if tick.flags & flags::EPISODE_START != 0 || mission.is_none() {
-                // A state of no seed family this build knows: refused and counted.
-                let Some(ep) = episode_of(&tick) else {
-                    rejected_malformed += 1;
-                    continue;
-                };
-                mission = Some(o.mission.build(cfg, ep));
-            }
-            // The random mission starts at r_l = 0 and draws its first command at the end of
-            // the first period (SPEC.md); scripted missions choose from the first step on.
-            let setpoint = if tick.step == 0 && o.mission == MissionKind::Random {
-                0.0
-            } else {
-                mission.as_mut().expect("built above").setpoint(&state, tick.step)
-            };
-            refresh(&broadcast)?;
-            send(
-                &broadcast,
-                &broadcast_ev,
-                LeaderBroadcast { tick, x: me.x, y: me.y, psi: me.psi, phi: me.phi, setpoint },
-            )?;
-            send(&command, &command_ev, RollCommand { tick, uav: 0, setpoint, ..Default::default() })?;
-            steps += 1;
+            leader.fly(&me)?;
         }
+    }
+}
+
+/// The leader's side of a run: its ports, its mission, what it has flown.
+struct Leader<'a> {
+    cfg: &'a SimConfig,
+    o: &'a LeaderProcessOptions,
+    broadcast: Publisher<Ipc, LeaderBroadcast, ()>,
+    broadcast_ev: Notifier<Ipc>,
+    command: Publisher<Ipc, RollCommand, ()>,
+    command_ev: Notifier<Ipc>,
+    /// Until the simulator's first state shows it was heard.
+    hello: Option<Hello>,
+    mission: Option<Box<dyn LeaderPolicy>>,
+    report: LeaderReport,
+}
+
+impl<'a> Leader<'a> {
+    fn open(bus: &Bus, cfg: &'a SimConfig, o: &'a LeaderProcessOptions) -> Result<Leader<'a>, BusError> {
+        Ok(Leader {
+            cfg,
+            o,
+            broadcast: bus.broadcast_publisher()?,
+            broadcast_ev: bus.notifier(Topic::Broadcast)?,
+            command: bus.command_publisher()?,
+            command_ev: bus.notifier(Topic::Command)?,
+            hello: Some(Hello::new(0)),
+            mission: None,
+            report: LeaderReport::default(),
+        })
+    }
+
+    /// One step: the setpoint of the mission for the leader's state `me`, broadcast to the
+    /// followers and commanded to the simulator.
+    fn fly(&mut self, me: &messages::UavState) -> Result<(), BusError> {
+        let tick = me.tick;
+        let state = simulator_process::kinematic(me);
+        if tick.flags & flags::EPISODE_START != 0 || self.mission.is_none() {
+            // A state of no seed family this build knows: refused and counted.
+            let Some(ep) = episode_of(&tick) else {
+                self.report.rejected_malformed += 1;
+                return Ok(());
+            };
+            self.mission = Some(self.o.mission.build(self.cfg, ep));
+        }
+        // The random mission starts at r_l = 0 and draws its first command at the end of
+        // the first period (SPEC.md); scripted missions choose from the first step on.
+        let setpoint = if tick.step == 0 && self.o.mission == MissionKind::Random {
+            0.0
+        } else {
+            self.mission.as_mut().expect("built above").setpoint(&state, tick.step)
+        };
+        refresh(&self.broadcast)?;
+        send(
+            &self.broadcast,
+            &self.broadcast_ev,
+            LeaderBroadcast { tick, x: me.x, y: me.y, psi: me.psi, phi: me.phi, setpoint },
+        )?;
+        send(&self.command, &self.command_ev, RollCommand { tick, uav: 0, setpoint, ..Default::default() })?;
+        self.report.steps += 1;
+        Ok(())
+    }
+
+    /// Passes the simulator's shutdown on to the followers, which listen to the broadcast.
+    fn pass_on_shutdown(self, tick: messages::Tick) -> Result<LeaderReport, BusError> {
+        refresh(&self.broadcast)?;
+        send(&self.broadcast, &self.broadcast_ev, LeaderBroadcast { tick, ..Default::default() })?;
+        Ok(self.report)
     }
 }

@@ -70,86 +70,148 @@ pub struct VehicleLeaderReport {
     pub interrupted: bool,
 }
 
+/// Flies the phase plan, then tells the followers the flight ends.
 pub fn run(cfg: &SimConfig, o: &VehicleLeaderOptions) -> Result<VehicleLeaderReport> {
     anyhow::ensure!(o.speedup.is_finite() && o.speedup > 0.0, "the speed-up must be positive, not {}", o.speedup);
-    let bus = Bus::new(&o.run_id)?;
-    let ports = bus.create_services(o.followers + 1).context("cannot create the run's services")?;
-    let broadcast = bus.broadcast_publisher()?;
-    let broadcast_ev = bus.notifier(messages::bus::Topic::Broadcast)?;
-    let mut pilot = Pilot::connect(o.link.clone(), o.origin, vehicle::STREAM_INTERVAL.div_f64(o.speedup))?;
-    let engaged = pilot
-        .engage_offboard(Handshake { patience: o.timeout, ..Handshake::default() }, o.lockstep)
-        .context("cannot take the leader's vehicle into OFFBOARD")?;
-    let period = Duration::from_secs_f64(cfg.uav.control_period_s / o.speedup);
-    let roll_bound = cfg.mdp.roll_bound();
-    let ep = EpisodeId::test(o.seed);
-    let mut mission: Option<Box<dyn LeaderPolicy>> = None;
-    let mut start: Option<UavState> = None;
-    let mut me = UavState::default();
-    let mut report = VehicleLeaderReport {
-        offboard_engaged_s: engaged.took.as_secs_f64(),
-        offboard_attempts: engaged.attempts,
-        ..VehicleLeaderReport::default()
-    };
-    let mut last = LeaderBroadcast::default();
-    let t0 = Instant::now();
+    let mut f = Flight::set_up(cfg, o)?;
     for step in 0..o.plan.steps() {
         if o.stop.load(Ordering::SeqCst) {
             eprintln!("leader: stopping: wings level, the followers are told the flight ends");
-            report.interrupted = true;
+            f.report.interrupted = true;
             break;
         }
-        let p = if o.lockstep {
-            // The state the last setpoint led to (the followers answered the step before).
-            if step > 0 {
-                wait_for_commands(&ports, &broadcast, &broadcast_ev, last, o.followers, o.timeout)?;
-            }
-            Some(pilot.wait_next(o.timeout)?)
-        } else {
-            let due = t0 + period * step;
-            stream_until(&mut pilot, due, period)?;
-            report.late_steps += (Instant::now() - due > period / 10) as u64;
-            pilot.planar()
-        };
-        if let Some(p) = p {
-            me = p.into();
+        f.fly_step(step)?;
+    }
+    f.land()
+}
+
+/// The leader's flight: the run's services, its vehicle, its mission, what it has flown.
+/// (Fields drop in this order: the mission, the vehicle link, then the ports.)
+struct Flight<'a> {
+    cfg: &'a SimConfig,
+    o: &'a VehicleLeaderOptions,
+    mission: Option<Box<dyn LeaderPolicy>>,
+    pilot: Pilot,
+    broadcast_ev: Notifier<Ipc>,
+    broadcast: Publisher<Ipc, LeaderBroadcast, ()>,
+    ports: messages::bus::SimulatorPorts,
+    _bus: Bus,
+    /// The control period, sped up.
+    period: Duration,
+    ep: EpisodeId,
+    /// The vehicle's state at the first step (where RETURN flies back to), and its newest.
+    home: Option<UavState>,
+    me: UavState,
+    report: VehicleLeaderReport,
+    /// The newest broadcast (lockstep: the step the followers answer).
+    last: LeaderBroadcast,
+    t0: Instant,
+}
+
+impl<'a> Flight<'a> {
+    /// The run's services, the vehicle taken into OFFBOARD.
+    fn set_up(cfg: &'a SimConfig, o: &'a VehicleLeaderOptions) -> Result<Flight<'a>> {
+        let bus = Bus::new(&o.run_id)?;
+        let ports = bus.create_services(o.followers + 1).context("cannot create the run's services")?;
+        let broadcast = bus.broadcast_publisher()?;
+        let broadcast_ev = bus.notifier(messages::bus::Topic::Broadcast)?;
+        let mut pilot = Pilot::connect(o.link.clone(), o.origin, vehicle::STREAM_INTERVAL.div_f64(o.speedup))?;
+        let engaged = pilot
+            .engage_offboard(Handshake { patience: o.timeout, ..Handshake::default() }, o.lockstep)
+            .context("cannot take the leader's vehicle into OFFBOARD")?;
+        Ok(Flight {
+            cfg,
+            o,
+            mission: None,
+            pilot,
+            broadcast_ev,
+            broadcast,
+            ports,
+            _bus: bus,
+            period: Duration::from_secs_f64(cfg.uav.control_period_s / o.speedup),
+            ep: EpisodeId::test(o.seed),
+            home: None,
+            me: UavState::default(),
+            report: VehicleLeaderReport {
+                offboard_engaged_s: engaged.took.as_secs_f64(),
+                offboard_attempts: engaged.attempts,
+                ..VehicleLeaderReport::default()
+            },
+            last: LeaderBroadcast::default(),
+            t0: Instant::now(),
+        })
+    }
+
+    /// One step of the plan: the vehicle's state, the phase's roll flown, the state and
+    /// the broadcast published.
+    fn fly_step(&mut self, step: u32) -> Result<()> {
+        let o = self.o;
+        if let Some(p) = self.next_state(step)? {
+            self.me = p.into();
         }
-        let home = *start.get_or_insert(me);
+        let home = *self.home.get_or_insert(self.me);
         let phase = o.plan.at(step).expect("step is inside the plan");
-        let wanted = match scripted_roll(phase, &me, &home, roll_bound) {
+        let wanted = match scripted_roll(phase, &self.me, &home, self.cfg.mdp.roll_bound()) {
             Some(r) => r,
             None => {
                 let k = step - o.plan.mission;
-                let m = mission.get_or_insert_with(|| o.mission.build(cfg, ep));
+                let m = self.mission.get_or_insert_with(|| o.mission.build(self.cfg, self.ep));
                 // As in the kinematic world: the random mission starts at r_l = 0.
-                if k == 0 && o.mission == MissionKind::Random { 0.0 } else { m.setpoint(&me, k) }
+                if k == 0 && o.mission == MissionKind::Random { 0.0 } else { m.setpoint(&self.me, k) }
             }
         };
-        let flown = pilot.command(wanted)?;
-        report.failsafe_steps += pilot.failsafe_active() as u64;
+        let flown = self.pilot.command(wanted)?;
+        self.report.failsafe_steps += self.pilot.failsafe_active() as u64;
         let start_flag = if step == 0 { flags::EPISODE_START } else { 0 };
-        let tick = tick_of(ep, step, phase.flag() | start_flag);
-        last = publish(&ports, &broadcast, &broadcast_ev, tick, &me, flown, pilot.ground_speed())?;
-        report.steps += 1;
+        let tick = tick_of(self.ep, step, phase.flag() | start_flag);
+        let speed = self.pilot.ground_speed();
+        self.last = publish(&self.ports, &self.broadcast, &self.broadcast_ev, tick, &self.me, flown, speed)?;
+        self.report.steps += 1;
+        Ok(())
     }
-    // The last step is flown for its period too; then the end: the followers stop, and the
-    // gateways pass it on before they exit.
-    if report.interrupted {
-        // (No wait for the followers' last commands: they may be stopping too.)
-    } else if o.lockstep && o.plan.steps() > 0 {
-        wait_for_commands(&ports, &broadcast, &broadcast_ev, last, o.followers, o.timeout)?;
-    } else if !o.lockstep {
-        stream_until(&mut pilot, t0 + period * o.plan.steps(), period)?;
+
+    /// The vehicle's state for step `step`. Lockstep: the state the last setpoint led to
+    /// (once the followers answered the step before); real time: the newest at the step's
+    /// time, the setpoint flowing until then.
+    fn next_state(&mut self, step: u32) -> Result<Option<vehicle::Planar>> {
+        if self.o.lockstep {
+            if step > 0 {
+                self.wait_for_followers()?;
+            }
+            Ok(Some(self.pilot.wait_next(self.o.timeout)?))
+        } else {
+            let due = self.t0 + self.period * step;
+            stream_until(&mut self.pilot, due, self.period)?;
+            self.report.late_steps += (Instant::now() - due > self.period / 10) as u64;
+            Ok(self.pilot.planar())
+        }
     }
-    let tick = tick_of(ep, report.steps as u32, flags::SHUTDOWN | Phase::Return.flag());
-    if !o.lockstep {
-        pilot.command(0.0)?;
+
+    fn wait_for_followers(&self) -> Result<()> {
+        wait_for_commands(&self.ports, &self.broadcast, &self.broadcast_ev, self.last, self.o.followers, self.o.timeout)
     }
-    publish(&ports, &broadcast, &broadcast_ev, tick, &me, 0.0, None)?;
-    report.link_losses = pilot.link_losses();
-    report.offboard_retakes = pilot.offboard_retakes();
-    report.offboard_yielded = pilot.offboard_yielded();
-    Ok(report)
+
+    /// The last step is flown for its period too; then the end: wings level, the followers
+    /// stop, and the gateways pass it on before they exit.
+    fn land(mut self) -> Result<VehicleLeaderReport> {
+        let o = self.o;
+        if self.report.interrupted {
+            // (No wait for the followers' last commands: they may be stopping too.)
+        } else if o.lockstep && o.plan.steps() > 0 {
+            self.wait_for_followers()?;
+        } else if !o.lockstep {
+            stream_until(&mut self.pilot, self.t0 + self.period * o.plan.steps(), self.period)?;
+        }
+        let tick = tick_of(self.ep, self.report.steps as u32, flags::SHUTDOWN | Phase::Return.flag());
+        if !o.lockstep {
+            self.pilot.command(0.0)?;
+        }
+        publish(&self.ports, &self.broadcast, &self.broadcast_ev, tick, &self.me, 0.0, None)?;
+        self.report.link_losses = self.pilot.link_losses();
+        self.report.offboard_retakes = self.pilot.offboard_retakes();
+        self.report.offboard_yielded = self.pilot.offboard_yielded();
+        Ok(self.report)
+    }
 }
 
 /// Real time: keeps the setpoint flowing until `due` (the next step's time).
