@@ -159,6 +159,9 @@ pub struct FlockConfig {
 /// The most neighbour slots an observation may have.
 pub const MAX_NEIGHBOURS: u32 = 8;
 
+/// Values per neighbour slot: (present, dx / 100 m, dy / 100 m, dpsi / pi, phi / pi).
+pub const SLOT_WIDTH: usize = 5;
+
 impl Default for FlockConfig {
     fn default() -> Self {
         Self {
@@ -512,7 +515,7 @@ impl SimConfig {
     /// The width of a follower's observation, the networks' input: SPEC.md's 6, or with
     /// `flock.same_altitude` 6 + 5 k (SPEC-FLOCK.md's neighbour slots).
     pub fn inputs(&self) -> usize {
-        if self.flock.same_altitude { 6 + crate::flock::SLOT_WIDTH * self.flock.neighbours as usize } else { 6 }
+        if self.flock.same_altitude { 6 + SLOT_WIDTH * self.flock.neighbours as usize } else { 6 }
     }
 
     /// RK4 substeps per control period.

@@ -9,8 +9,8 @@ use crate::angles::wrap;
 use crate::config::FlockConfig;
 use std::f64::consts::PI;
 
-/// Values per neighbour slot: (present, dx / 100 m, dy / 100 m, dpsi / pi, phi / pi).
-pub const SLOT_WIDTH: usize = 5;
+/// Values per neighbour slot (defined beside the configuration, which sizes the observation).
+pub use crate::config::SLOT_WIDTH;
 
 /// The scale of a slot's distances (SPEC.md's z1, z2 scale).
 const SLOT_METRES: f64 = 100.0;
