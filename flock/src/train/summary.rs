@@ -2,7 +2,7 @@
 //! figures drawn and summary.json written (over processes and in-process alike).
 
 use crate::plot_cmd::PlotConfig;
-use crate::rollout::{RolloutOptions, StartChoice};
+use crate::rollout::RolloutOptions;
 use anyhow::Result;
 use follower::PolicyKind;
 use learner::eval::{TEST_EPISODES, evaluate};
@@ -28,7 +28,7 @@ pub fn evaluate_into_summary(
         family: simulator::Family::Test,
         policy: kind.clone(),
         mission: leader::MissionKind::Random,
-        start: StartChoice::Random,
+        start: Some(simulator::Start::Random),
     };
     let mut csv = std::io::BufWriter::new(std::fs::File::create(dir.join("flight.csv"))?);
     let mut rec = recording::Recorder::create(&dir.join("flight.mcap"), simulator_process::record::record_config(sim))?;
