@@ -8,7 +8,7 @@
 //! paper's (-65.61, Var 2892.08).
 
 use crate::eval::{EvalResult, TEST_EPISODES, evaluate};
-use crate::experiment::PAPER_TABLE2;
+use super::experiment::PAPER_TABLE2;
 use crate::method::MethodKind;
 use crate::run_config::{RunConfig, RunConfigError};
 use follower::PolicyKind;
