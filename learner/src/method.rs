@@ -10,28 +10,29 @@ use std::fmt;
 use std::str::FromStr;
 
 /// Which method: the names users type.
-// A clap ValueEnum: every command line takes `cacer-dp` (the name) or `CACER-DP` (the
-// paper's), and `--help` lists them.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, clap::ValueEnum)]
+// With the `cli` feature a clap ValueEnum: every command line takes `cacer-dp` (the name) or
+// `CACER-DP` (the paper's), and `--help` lists them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 pub enum MethodKind {
     /// CACLA (Van Hasselt and Wiering): one tanh hidden layer of 32, no replay, one online
     /// update per transition.
-    #[value(alias = "CACLA")]
+    #[cfg_attr(feature = "cli", value(alias = "CACLA"))]
     Cacla,
     /// CACER: Algorithm 1 + Algorithm 2, uniform replay D.
-    #[value(alias = "CACER")]
+    #[cfg_attr(feature = "cli", value(alias = "CACER"))]
     Cacer,
     /// CACER-P: CACER with proportional PER on one buffer (Eqs. 10 to 12).
-    #[value(alias = "CACER-P")]
+    #[cfg_attr(feature = "cli", value(alias = "CACER-P"))]
     CacerP,
     /// CACER-DP: Algorithm 1 + Algorithm 3, the double prioritised replay D1 and D2.
-    #[value(alias = "CACER-DP")]
+    #[cfg_attr(feature = "cli", value(alias = "CACER-DP"))]
     CacerDp,
     /// DDPG (Lillicrap et al.): critic Q(z, a), target networks, uniform replay.
-    #[value(alias = "DDPG")]
+    #[cfg_attr(feature = "cli", value(alias = "DDPG"))]
     Ddpg,
     /// Imitation: copies the leader's roll setpoint; learns nothing.
-    #[value(alias = "Imitation")]
+    #[cfg_attr(feature = "cli", value(alias = "Imitation"))]
     Imitation,
 }
 
