@@ -225,12 +225,13 @@ pub fn build(
             method: kind,
         });
     }
+    use crate::methods::cacer::{Cacer, PrioritizedReplay, UniformReplay};
     let rngs = crate::methods::Rngs::new(seed);
     Ok(match kind {
         MethodKind::Imitation => return Err(BuildError::NothingToTrain),
         MethodKind::Cacla => Box::new(crate::methods::cacla::Cacla::new(cfg, gamma, rngs, inputs)),
-        MethodKind::Cacer => Box::new(crate::methods::cacer::Cacer::new(cfg, gamma, rngs, inputs)?),
-        MethodKind::CacerP => Box::new(crate::methods::cacer_p::CacerP::new(cfg, gamma, rngs, inputs)?),
+        MethodKind::Cacer => Box::new(Cacer::<UniformReplay>::new(cfg, gamma, rngs, inputs)?),
+        MethodKind::CacerP => Box::new(Cacer::<PrioritizedReplay>::new(cfg, gamma, rngs, inputs)?),
         MethodKind::CacerDp => Box::new(crate::methods::cacer_dp::CacerDp::new(cfg, gamma, rngs, inputs)?),
         MethodKind::Ddpg => Box::new(crate::methods::ddpg::Ddpg::new(cfg, gamma, rngs, inputs)?),
     })

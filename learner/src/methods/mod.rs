@@ -1,8 +1,7 @@
-//! One file per method of the paper.
+//! One file per method of the paper (CACER and CACER-P one generic method over its buffer).
 
 pub mod cacer;
 pub mod cacer_dp;
-pub mod cacer_p;
 pub mod cacla;
 pub mod ddpg;
 
