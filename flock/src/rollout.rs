@@ -102,32 +102,64 @@ pub fn fly_episode(
     max_steps: u32,
     on_frame: &mut dyn FnMut(&Frame) -> std::io::Result<()>,
 ) -> std::io::Result<()> {
+    use learner::episodes::{Flight, Pilot};
+    use simulator::LeaderPolicy;
+    use std::ops::ControlFlow;
+
+    /// Every follower flies its policy; each step goes to `on_frame` as a frame: the state
+    /// at the decision and the setpoints chosen, completed once the period is flown.
+    struct Frames<'a> {
+        policies: Vec<Box<dyn follower::FollowerPolicy>>,
+        e: u64,
+        /// The leader's setpoint, then each follower's (UAV id order).
+        setpoints: Vec<f64>,
+        frame: Option<Frame>,
+        on_frame: &'a mut dyn FnMut(&Frame) -> std::io::Result<()>,
+        result: std::io::Result<()>,
+    }
+
+    impl Pilot<&mut World, Box<dyn LeaderPolicy>> for Frames<'_> {
+        fn decide(&mut self, _step: u32, flights: &mut [Flight<&mut World, Box<dyn LeaderPolicy>>]) {
+            let flight = &mut flights[0];
+            self.setpoints[0] = flight.world().leader_setpoint();
+            let (policies, setpoints) = (&mut self.policies, &mut self.setpoints);
+            flight.decide_each(|f, z| {
+                setpoints[f + 1] = policies[f].command(z).setpoint;
+                setpoints[f + 1]
+            });
+            self.frame = Some(simulator_process::record::capture(flight.world(), self.e, &self.setpoints));
+        }
+
+        fn flown(
+            &mut self,
+            _step: u32,
+            _e: usize,
+            flight: &Flight<&mut World, Box<dyn LeaderPolicy>>,
+        ) -> ControlFlow<()> {
+            let mut frame = self.frame.take().expect("captured at the decision");
+            simulator_process::record::complete(&mut frame, flight.world());
+            match (self.on_frame)(&frame) {
+                Ok(()) => ControlFlow::Continue(()),
+                Err(e) => {
+                    self.result = Err(e);
+                    ControlFlow::Break(())
+                }
+            }
+        }
+    }
+
     let (ep, n) = (world.episode(), world.followers());
     let mut leader = mission.build(cfg, ep);
-    let mut policies: Vec<_> = (0..n).map(|f| policy.build(cfg, ep, f as u32 + 1)).collect();
+    let policies = (0..n).map(|f| policy.build(cfg, ep, f as u32 + 1)).collect();
     // The leader's first setpoint comes from its mission (the random mission starts at
     // r_l = 0 as SPEC.md says: its first command is drawn at the end of period 1).
     if !matches!(mission, MissionKind::Random) {
         let r = leader.setpoint(&world.leader(), 0);
         world.set_leader_setpoint(r);
     }
-    let mut setpoints = vec![0.0; n + 1];
-    let mut z = vec![0.0; world.inputs()];
-    for _ in 0..max_steps {
-        if world.is_done() {
-            break;
-        }
-        setpoints[0] = world.leader_setpoint();
-        for (f, policy) in policies.iter_mut().enumerate() {
-            world.observe_into(f, &mut z);
-            setpoints[f + 1] = policy.command(&z).setpoint;
-        }
-        let mut frame = simulator_process::record::capture(world, e, &setpoints);
-        world.step(&setpoints[1..], leader.as_mut());
-        simulator_process::record::complete(&mut frame, world);
-        on_frame(&frame)?;
-    }
-    Ok(())
+    let mut pilot = Frames { policies, e, setpoints: vec![0.0; n + 1], frame: None, on_frame, result: Ok(()) };
+    learner::episodes::fly(&mut [Flight::new(world, leader)], max_steps, &mut pilot);
+    pilot.result
 }
 
 /// Flies every episode and writes the table to `out`; and each step to `record`, if given.

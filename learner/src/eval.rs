@@ -3,8 +3,10 @@
 //! immediate reward over all 100 x 120 steps; Var is the population variance of the 100
 //! per-episode mean rewards. Every policy sees the same initial states and disturbances.
 
+use crate::episodes::{Flight, Pilot, fly};
 use follower::{FollowerPolicy, PolicyKind};
 use simulator::{EpisodeId, RandomLeader, SimConfig, Start, World};
+use std::ops::ControlFlow;
 
 /// Test episodes of the protocol.
 pub const TEST_EPISODES: u64 = 100;
@@ -31,31 +33,72 @@ pub fn evaluate(
     start: Start,
     make: &mut dyn FnMut(EpisodeId) -> Box<dyn FollowerPolicy>,
 ) -> EvalResult {
-    let mut means = Vec::with_capacity(episodes as usize);
-    let (mut inside, mut steps_total) = (0u64, 0u64);
+    let mut tally = Tally::new(sim);
     for i in 0..episodes {
         let ep = EpisodeId::test(first_seed + i);
-        let mut world = World::new(sim, 1, ep, start);
-        let mut leader = RandomLeader::new(sim, ep);
-        let mut policy = make(ep);
-        let mut sum = 0.0;
-        let mut z = vec![0.0; world.inputs()];
-        while !world.is_done() {
-            world.observe_into(0, &mut z);
-            let r = policy.command(&z).setpoint;
-            world.step(&[r], &mut leader);
-            sum += world.station_reward(0);
-            let rho = simulator::mdp::distance(&world.observe(0));
-            inside += (rho >= sim.mdp.d1_m && rho <= sim.mdp.d2_m) as u64;
-            steps_total += 1;
-        }
-        means.push(sum / world.episode_steps() as f64);
+        let mut flight = [Flight::random(sim, 1, ep, start)];
+        fly(&mut flight, u32::MAX, &mut Followers { policies: vec![make(ep)], tally: &mut tally });
+        tally.end_episode(flight[0].world());
     }
-    let n = means.len() as f64;
     // All episodes have the same length, so the mean of episode means is Eq. 15's mean.
-    let g_ave = simulator::mdp::g_ave(&means);
-    let var = means.iter().map(|m| (m - g_ave).powi(2)).sum::<f64>() / n;
-    EvalResult { g_ave, var, episode_means: means, in_band: inside as f64 / steps_total.max(1) as f64 }
+    let g_ave = simulator::mdp::g_ave(&tally.means);
+    let var = tally.means.iter().map(|m| (m - g_ave).powi(2)).sum::<f64>() / tally.means.len() as f64;
+    EvalResult { g_ave, var, in_band: tally.in_band(), episode_means: tally.means }
+}
+
+/// What the evaluations count: every follower-step's reward and whether it ended in the band.
+struct Tally {
+    d1: f64,
+    d2: f64,
+    sum: f64,
+    inside: u64,
+    steps: u64,
+    /// Mean reward per follower-step of each episode so far.
+    means: Vec<f64>,
+}
+
+impl Tally {
+    fn new(sim: &SimConfig) -> Self {
+        Tally { d1: sim.mdp.d1_m, d2: sim.mdp.d2_m, sum: 0.0, inside: 0, steps: 0, means: Vec::new() }
+    }
+
+    /// One follower's step: SPEC.md's g (no separation term) and rho in [d1, d2].
+    fn follower_step(&mut self, world: &World, f: usize) {
+        self.sum += world.station_reward(f);
+        let rho = simulator::mdp::distance(&world.observe(f));
+        self.inside += (rho >= self.d1 && rho <= self.d2) as u64;
+    }
+
+    fn end_episode(&mut self, world: &World) {
+        self.means.push(self.sum / (world.followers() as f64 * world.episode_steps() as f64));
+        self.sum = 0.0;
+    }
+
+    fn in_band(&self) -> f64 {
+        self.inside as f64 / self.steps.max(1) as f64
+    }
+}
+
+/// Every follower flies its own policy; the tally sees every step.
+struct Followers<'a> {
+    policies: Vec<Box<dyn FollowerPolicy>>,
+    tally: &'a mut Tally,
+}
+
+impl Pilot<World, RandomLeader> for Followers<'_> {
+    fn decide(&mut self, _step: u32, flights: &mut [Flight]) {
+        let policies = &mut self.policies;
+        flights[0].decide_each(|f, z| policies[f].command(z).setpoint);
+    }
+
+    fn flown(&mut self, _step: u32, _e: usize, flight: &Flight) -> ControlFlow<()> {
+        let world = flight.world();
+        for f in 0..world.followers() {
+            self.tally.follower_step(world, f);
+        }
+        self.tally.steps += world.followers() as u64;
+        ControlFlow::Continue(())
+    }
 }
 
 /// SPEC-FLOCK.md's measures of N followers flying the test protocol (`evaluate_flock`).
@@ -99,52 +142,38 @@ pub fn evaluate_flock(
 ) -> FlockEval {
     assert!(followers >= 1, "a flock has at least one follower");
     let start = policy.start(sim);
-    let (mut means, mut mins) = (Vec::new(), Vec::new());
-    let (mut inside, mut steps, mut collisions, mut with_collision) = (0u64, 0u64, 0u64, 0u64);
-    let (mut los, mut substeps) = (0u64, 0u64);
+    let mut tally = Tally::new(sim);
+    let mut mins = Vec::new();
+    let (mut collisions, mut with_collision, mut los, mut substeps) = (0u64, 0u64, 0u64, 0u64);
     for i in 0..episodes {
         let ep = EpisodeId::test(first_seed + i);
         let mut world = World::new(sim, followers, ep, start);
         world.track_separation();
-        let mut leader = RandomLeader::new(sim, ep);
-        let mut policies: Vec<_> = (0..followers).map(|f| policy.build(sim, ep, f as u32 + 1)).collect();
-        let mut z = vec![0.0; world.inputs()];
-        let mut setpoints = vec![0.0; followers];
-        let mut sum = 0.0;
-        while !world.is_done() {
-            for (f, p) in policies.iter_mut().enumerate() {
-                world.observe_into(f, &mut z);
-                setpoints[f] = p.command(&z).setpoint;
-            }
-            world.step(&setpoints, &mut leader);
-            for f in 0..followers {
-                sum += world.station_reward(f);
-                let rho = simulator::mdp::distance(&world.observe(f));
-                inside += (rho >= sim.mdp.d1_m && rho <= sim.mdp.d2_m) as u64;
-            }
-            steps += followers as u64;
-        }
-        means.push(sum / (followers as f64 * world.episode_steps() as f64));
+        let mut flight = [Flight::new(world, RandomLeader::new(sim, ep))];
+        let policies = (0..followers).map(|f| policy.build(sim, ep, f as u32 + 1)).collect();
+        fly(&mut flight, u32::MAX, &mut Followers { policies, tally: &mut tally });
+        let world = flight[0].world();
+        tally.end_episode(world);
         let s = world.separation_stats().expect("tracked above");
         collisions += s.collisions;
         with_collision += (s.collisions > 0) as u64;
         (los, substeps) = (los + s.los_follower_substeps, substeps + s.follower_substeps);
         mins.push(s.min_separation);
     }
-    let g_ave = simulator::mdp::g_ave(&means);
-    let var = means.iter().map(|m| (m - g_ave).powi(2)).sum::<f64>() / means.len().max(1) as f64;
+    let g_ave = simulator::mdp::g_ave(&tally.means);
+    let var = tally.means.iter().map(|m| (m - g_ave).powi(2)).sum::<f64>() / tally.means.len().max(1) as f64;
     FlockEval {
         followers,
         episodes,
         g_ave,
         var,
-        in_band: inside as f64 / steps.max(1) as f64,
+        in_band: tally.in_band(),
         collisions,
         episodes_with_collision: with_collision,
         los: los as f64 / substeps.max(1) as f64,
         min_separation_worst: mins.iter().copied().fold(f64::INFINITY, f64::min),
         min_separation_mean: mins.iter().sum::<f64>() / mins.len().max(1) as f64,
-        episode_means: means,
+        episode_means: tally.means,
         episode_min_separation: mins,
     }
 }

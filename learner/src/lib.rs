@@ -8,6 +8,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod curve;
 pub mod diagnostics;
+pub mod episodes;
 pub mod eval;
 pub mod experiments;
 pub mod learner_core;

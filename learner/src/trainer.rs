@@ -14,6 +14,7 @@
 use crate::checkpoint::{Checkpoint, CheckpointError};
 use crate::config::LearnerConfig;
 use crate::curve::Curve;
+use crate::episodes::{Flight, Pilot, fly};
 use crate::learner_core::{Feed, LearnerCore, RunRecord, read_run};
 use crate::method::{BuildError, Method, MethodKind, MethodMetrics};
 use crate::nets::normalise;
@@ -22,6 +23,7 @@ use nn::{PolicyFile, Workspace};
 use rand_chacha::ChaCha8Rng;
 use replay::Transition;
 use simulator::{EpisodeId, Purpose, RandomLeader, SimConfig, Start, World, mdp};
+use std::ops::ControlFlow;
 use std::path::Path;
 
 /// What to train.
@@ -96,14 +98,6 @@ struct TrainerRecord {
 }
 
 const TRAINER_KEY: &str = "trainer";
-
-/// One environment of a round.
-struct Env {
-    world: World,
-    leader: RandomLeader,
-    /// Exploration stream per follower.
-    explore: Vec<ChaCha8Rng>,
-}
 
 impl Trainer {
     /// A fresh trainer; checks the options (1-4096 environments, 1-256 followers, a budget
@@ -204,92 +198,24 @@ impl Trainer {
     /// mean reward per follower step.
     fn round(&mut self, n: usize) -> f64 {
         // One schedule per round: every environment of it flies with the same sigma.
-        let s = self.schedule();
+        let schedule = self.schedule();
         let f = self.opts.followers;
         let first = self.episodes_done() / f as u64;
         let sim = self.core.sim().clone();
-        let action_bound = sim.mdp.action_bound();
-        let mut envs: Vec<Env> = (0..n)
-            .map(|k| {
-                let ep = EpisodeId::train(self.opts.seed, first + k as u64);
-                Env {
-                    world: World::new(&sim, f, ep, Start::Random),
-                    leader: RandomLeader::new(&sim, ep),
-                    explore: (1..=f as u32).map(|id| ep.stream(id, Purpose::Exploration)).collect(),
-                }
-            })
-            .collect();
-        let steps = envs[0].world.episode_steps();
-        let rows = n * f;
-        // Every follower's observation (SPEC.md's z, then its neighbour slots in one plane),
-        // as f64 for the setpoint and f32 for the replay, and the actor's normalised input.
-        let w = sim.inputs();
-        let mut z64 = vec![0.0f64; w * rows];
-        let mut z32 = vec![0.0f32; w * rows];
-        let mut z_next = vec![0.0f32; w];
-        let mut z_next64 = vec![0.0f64; w];
-        let mut input = vec![0.0f32; w * rows];
-        let mut mu = vec![0.0f32; rows];
-        let mut setpoints = vec![0.0f64; f];
-        let mut actions = vec![0.0f32; f];
-        let mut ws = Workspace::new();
-        let (mut g_sum, mut ended) = (0.0, 0usize);
-        for step in 0..steps {
-            // Act(z) for every follower of every environment.
-            for (e, env) in envs.iter().enumerate() {
-                for k in 0..f {
-                    let r = e * f + k;
-                    env.world.observe_into(k, &mut z64[w * r..w * (r + 1)]);
-                }
-            }
-            for (d, v) in z32.iter_mut().zip(&z64) {
-                *d = *v as f32;
-            }
-            for (z, out) in z32.chunks_exact(w).zip(input.chunks_exact_mut(w)) {
-                normalise(z, out);
-            }
-            let actor = self.core.method().actor();
-            if f == 1 {
-                actor.predict(&input, rows, &mut ws, &mut mu);
-            } else {
-                // One row at a time, as each follower process runs its actor.
-                for r in 0..rows {
-                    actor.predict(&input[w * r..w * (r + 1)], 1, &mut ws, &mut mu[r..r + 1]);
-                }
-            }
-            for (e, env) in envs.iter_mut().enumerate() {
-                for k in 0..f {
-                    let r = e * f + k;
-                    let c = mdp::explore(mu[r], s.sigma, &mut env.explore[k]);
-                    actions[k] = c.action;
-                    setpoints[k] = c.setpoint(z64[w * r + 3], action_bound, env.world.roll_bound());
-                }
-                env.world.step(&setpoints, &mut env.leader);
-                for k in 0..f {
-                    let r = e * f + k;
-                    env.world.observe_into(k, &mut z_next64);
-                    for (d, v) in z_next.iter_mut().zip(&z_next64) {
-                        *d = *v as f32;
-                    }
-                    let t = Transition {
-                        z: &z32[w * r..w * (r + 1)],
-                        action: actions[k],
-                        reward: env.world.reward(k) as f32,
-                        z_next: &z_next,
-                    };
-                    let episode = first + e as u64;
-                    let ingested = self.core.ingest(k as u32 + 1, episode, step as u32, t, &s);
-                    // The core was built for this configuration's width.
-                    if let Some(g) = ingested.expect("the trainer flies its configuration's observations").episode_end {
-                        (g_sum, ended) = (g_sum + g, ended + 1);
-                    }
-                }
-            }
+        let mut envs = Vec::with_capacity(n);
+        let mut explore = Vec::with_capacity(n * f);
+        for k in 0..n {
+            let ep = EpisodeId::train(self.opts.seed, first + k as u64);
+            envs.push(Flight::random(&sim, f, ep, Start::Random));
+            explore.extend((1..=f as u32).map(|id| ep.stream(id, Purpose::Exploration)));
         }
+        let mut pilot = Explorer::new(&mut self.core, &sim, f, n, first, schedule, explore);
+        fly(&mut envs, u32::MAX, &mut pilot);
+        let g = pilot.mean_episode_reward();
         if self.is_done() {
             self.core.finish();
         }
-        g_sum / ended.max(1) as f64
+        g
     }
 
     /// The trained actor as a policy file.
@@ -337,5 +263,140 @@ impl Trainer {
             )));
         }
         Ok(t)
+    }
+}
+
+/// The trainer's pilot: every follower of every environment flies the method's actor with
+/// the schedule's exploration (Eq. 9), and every transition goes to the learner core in
+/// environment order, then follower order.
+struct Explorer<'a> {
+    core: &'a mut LearnerCore,
+    schedule: Schedule,
+    followers: usize,
+    /// Values per observation.
+    width: usize,
+    /// World episode of the round's first environment.
+    first: u64,
+    action_bound: f64,
+    /// Exploration stream per follower row (environment-major).
+    explore: Vec<ChaCha8Rng>,
+    /// Every follower's observation (SPEC.md's z, then its neighbour slots in one plane),
+    /// as f64 for the setpoint and f32 for the replay, and the actor's normalised input.
+    z64: Vec<f64>,
+    z32: Vec<f32>,
+    input: Vec<f32>,
+    /// Act(z) and the explored action of every row.
+    mu: Vec<f32>,
+    actions: Vec<f32>,
+    z_next: Vec<f32>,
+    z_next64: Vec<f64>,
+    ws: Workspace,
+    /// Sum of the mean rewards of the episodes ended, and their count.
+    g_sum: f64,
+    ended: usize,
+}
+
+impl<'a> Explorer<'a> {
+    fn new(
+        core: &'a mut LearnerCore,
+        sim: &SimConfig,
+        followers: usize,
+        envs: usize,
+        first: u64,
+        schedule: Schedule,
+        explore: Vec<ChaCha8Rng>,
+    ) -> Self {
+        let (w, rows) = (sim.inputs(), envs * followers);
+        Explorer {
+            core,
+            schedule,
+            followers,
+            width: w,
+            first,
+            action_bound: sim.mdp.action_bound(),
+            explore,
+            z64: vec![0.0; w * rows],
+            z32: vec![0.0; w * rows],
+            input: vec![0.0; w * rows],
+            mu: vec![0.0; rows],
+            actions: vec![0.0; rows],
+            z_next: vec![0.0; w],
+            z_next64: vec![0.0; w],
+            ws: Workspace::new(),
+            g_sum: 0.0,
+            ended: 0,
+        }
+    }
+
+    /// Mean reward per follower step of the episodes ended.
+    fn mean_episode_reward(&self) -> f64 {
+        self.g_sum / self.ended.max(1) as f64
+    }
+
+    /// Act(z) of every row: one batch, or one row at a time as each follower process runs
+    /// its actor.
+    fn act(&mut self, flights: &[Flight]) {
+        let (w, f) = (self.width, self.followers);
+        for (e, env) in flights.iter().enumerate() {
+            for k in 0..f {
+                let r = e * f + k;
+                env.world().observe_into(k, &mut self.z64[w * r..w * (r + 1)]);
+            }
+        }
+        for (d, v) in self.z32.iter_mut().zip(&self.z64) {
+            *d = *v as f32;
+        }
+        for (z, out) in self.z32.chunks_exact(w).zip(self.input.chunks_exact_mut(w)) {
+            normalise(z, out);
+        }
+        let actor = self.core.method().actor();
+        let rows = self.mu.len();
+        if f == 1 {
+            actor.predict(&self.input, rows, &mut self.ws, &mut self.mu);
+        } else {
+            for r in 0..rows {
+                actor.predict(&self.input[w * r..w * (r + 1)], 1, &mut self.ws, &mut self.mu[r..r + 1]);
+            }
+        }
+    }
+}
+
+impl Pilot<World, RandomLeader> for Explorer<'_> {
+    fn decide(&mut self, _step: u32, flights: &mut [Flight]) {
+        self.act(flights);
+        let (w, f) = (self.width, self.followers);
+        for (e, env) in flights.iter_mut().enumerate() {
+            let roll_bound = env.world().roll_bound();
+            for k in 0..f {
+                let r = e * f + k;
+                let c = mdp::explore(self.mu[r], self.schedule.sigma, &mut self.explore[r]);
+                self.actions[r] = c.action;
+                env.setpoints_mut()[k] = c.setpoint(self.z64[w * r + 3], self.action_bound, roll_bound);
+            }
+        }
+    }
+
+    fn flown(&mut self, step: u32, e: usize, env: &Flight) -> ControlFlow<()> {
+        let (w, f) = (self.width, self.followers);
+        for k in 0..f {
+            let r = e * f + k;
+            env.world().observe_into(k, &mut self.z_next64);
+            for (d, v) in self.z_next.iter_mut().zip(&self.z_next64) {
+                *d = *v as f32;
+            }
+            let t = Transition {
+                z: &self.z32[w * r..w * (r + 1)],
+                action: self.actions[r],
+                reward: env.world().reward(k) as f32,
+                z_next: &self.z_next,
+            };
+            let episode = self.first + e as u64;
+            let ingested = self.core.ingest(k as u32 + 1, episode, step, t, &self.schedule);
+            // The core was built for this configuration's width.
+            if let Some(g) = ingested.expect("the trainer flies its configuration's observations").episode_end {
+                (self.g_sum, self.ended) = (self.g_sum + g, self.ended + 1);
+            }
+        }
+        ControlFlow::Continue(())
     }
 }

@@ -7,8 +7,8 @@
 //! each with the Table 2 protocol and says how far each reading's Imitation row is from the
 //! paper's (-65.61, Var 2892.08).
 
-use crate::eval::{EvalResult, TEST_EPISODES, evaluate};
 use super::experiment::PAPER_TABLE2;
+use crate::eval::{EvalResult, TEST_EPISODES, evaluate};
 use crate::method::MethodKind;
 use crate::run_config::{RunConfig, RunConfigError};
 use follower::PolicyKind;

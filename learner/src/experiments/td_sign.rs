@@ -20,10 +20,13 @@
 //! For DDPG, whose actor follows its critic Q(z, a) instead of a TD error's sign, the
 //! signal compared with A is Q(z, a) - Q(z, Act(z)).
 
+use crate::episodes::{Flight, Pilot, fly, fly_steps};
 use crate::nets::INPUT_SCALE;
 use nn::{Mlp, Workspace};
+use rand_chacha::ChaCha8Rng;
 use simulator::mdp::{self, Observation};
 use simulator::{EpisodeId, Family, Purpose, RandomLeader, SimConfig, Start, World};
+use std::ops::ControlFlow;
 
 /// The run seeds the sampled episodes use (a training run uses its own seed, 0..).
 pub const SAMPLE_SEED_BASE: u64 = 1_000_000;
@@ -169,19 +172,16 @@ pub const GRADIENT_STEP: f32 = 0.1;
 /// The quantiles of [`SignReport::precision_above_quantile`].
 pub const PRECISION_QUANTILES: [f64; 4] = [0.0, 0.5, 0.75, 0.9];
 
-/// One UAV world and leader, flown as one branch of a pair.
-#[derive(Clone)]
-struct Branch {
-    world: World,
-    leader: RandomLeader,
-    ret: f64,
-}
-
 /// Normalised network input of z.
 fn input_of(z: &Observation, out: &mut [f32]) {
     for i in 0..6 {
         out[i] = z[i] as f32 * INPUT_SCALE[i];
     }
+}
+
+/// Eq. 4's roll setpoint of action `act` for a follower at roll `phi` in `world`.
+fn setpoint(act: f32, phi: f64, action_bound: f64, world: &World) -> f64 {
+    mdp::Explored { action: act }.setpoint(phi, action_bound, world.roll_bound())
 }
 
 /// The critic's value(s): V(z) rows, or Q(z, a) with the action as 7th input.
@@ -209,6 +209,37 @@ impl CriticEval<'_> {
     }
 }
 
+/// The actor's forward passes: one row for the sampled world, every branch in one batch.
+struct ActorEval<'a> {
+    net: &'a Mlp,
+    ws: Workspace,
+    input: Vec<f32>,
+    mu: Vec<f32>,
+}
+
+impl ActorEval<'_> {
+    /// Act(z) of one observation.
+    fn one(&mut self, z: &Observation) -> f32 {
+        self.input.resize(6, 0.0);
+        self.mu.resize(1, 0.0);
+        input_of(z, &mut self.input);
+        self.net.predict(&self.input, 1, &mut self.ws, &mut self.mu);
+        self.mu[0]
+    }
+
+    /// Act(z) of every flight's follower.
+    fn batch(&mut self, flights: &[Flight]) -> &[f32] {
+        let rows = flights.len();
+        self.input.resize(6 * rows, 0.0);
+        self.mu.resize(rows, 0.0);
+        for (r, b) in flights.iter().enumerate() {
+            input_of(&b.world().observe(0), &mut self.input[6 * r..6 * r + 6]);
+        }
+        self.net.predict(&self.input, rows, &mut self.ws, &mut self.mu);
+        &self.mu
+    }
+}
+
 /// Measures `actor` and `critic` as the module says, under `sim`, with the exploration
 /// `sigma` of training. `pairs` must be even and at least 2. Returns the report and every
 /// sample.
@@ -221,171 +252,331 @@ pub fn measure(
     opts: &SignOptions,
 ) -> (SignReport, Vec<SampleRecord>) {
     assert!(opts.pairs >= 2 && opts.pairs % 2 == 0, "pairs must be even and >= 2");
-    let gamma = sim.mdp.gamma;
-    let action_bound = sim.mdp.action_bound();
-    let mut critic = CriticEval { net: critic, kind, ws: Workspace::new(), input: Vec::new(), out: Vec::new() };
-    let mut ws = Workspace::new();
-    let mut input = vec![0.0f32; 6];
-    let mut mu_one = [0.0f32; 1];
-    let mut report = SignReport { options: Some(*opts), sigma, ..Default::default() };
-    // Running sums for the variance share.
-    let (mut n_var, mut s_d, mut s_dd, mut s_x, mut s_xx) = (0.0f64, 0.0, 0.0, 0.0, 0.0);
-    let (mut sum_abs_a, mut sum_abs_signal) = (0.0f64, 0.0f64);
-    let mut sample = 0usize;
+    let mut sampler = Sampler::new(sim, actor, critic, kind, sigma, opts);
+    // Sample episodes, every step of each one sample, until there are enough.
     let mut episode = 0u64;
-    // Scratch for the branches of one sample: 4 per pair (a, Act(z), Act(z) +- h), pair 0
-    // on the transition's own draws.
-    let rows = BRANCHES * (opts.pairs + 1);
-    let mut batch_in = vec![0.0f32; 6 * rows];
-    let mut batch_mu = vec![0.0f32; rows];
-    let mut records = Vec::with_capacity(opts.samples);
-    while sample < opts.samples {
+    while sampler.records.len() < opts.samples {
         let ep = EpisodeId { family: Family::Train, seed: SAMPLE_SEED_BASE + opts.seed, episode };
         episode += 1;
-        let mut world = World::new(sim, 1, ep, Start::Random);
-        let mut leader = RandomLeader::new(sim, ep);
-        let mut explore = ep.stream(1, Purpose::Exploration);
-        while !world.is_done() && sample < opts.samples {
-            let z = world.observe(0);
-            input_of(&z, &mut input);
-            actor.predict(&input, 1, &mut ws, &mut mu_one);
-            let mu = mu_one[0];
-            let a = mdp::explore(mu, sigma, &mut explore).action;
-            let setpoint = |act: f32, phi: f64, w: &World| {
-                mdp::Explored { action: act }.setpoint(phi, action_bound, w.roll_bound())
-            };
+        sampler.explore = ep.stream(1, Purpose::Exploration);
+        fly(&mut [Flight::random(sim, 1, ep, Start::Random)], u32::MAX, &mut sampler);
+    }
+    sampler.finish()
+}
 
-            // The branches: pair m flies a (4m), Act(z) (4m + 1), Act(z) + h (4m + 2) and
-            // Act(z) - h (4m + 3) from the same state and draws; pair 0 on the transition's
-            // own draws, pairs 1.. on draws of their own.
-            let first = [a, mu, (mu + GRADIENT_STEP).min(1.0), (mu - GRADIENT_STEP).max(-1.0)];
-            let mut branches: Vec<Branch> = Vec::with_capacity(rows);
-            for m in 0..=opts.pairs {
-                let (w, l) = if m == 0 {
-                    (world.clone(), leader.clone())
-                } else {
-                    let draws = EpisodeId {
-                        family: Family::Train,
-                        seed: PAIR_SEED_BASE + opts.seed,
-                        episode: (sample * opts.pairs + m - 1) as u64,
-                    };
-                    (world.with_draws_of(draws), RandomLeader::new(sim, draws))
-                };
-                let b = Branch { world: w, leader: l, ret: 0.0 };
-                branches.extend(std::iter::repeat_n(b, BRANCHES));
-            }
-            // First step: a, Act(z) or Act(z) +- h.
-            for (i, b) in branches.iter_mut().enumerate() {
-                let act = first[i % BRANCHES];
-                let r = setpoint(act, z[3], &b.world);
-                b.world.step(&[r], &mut b.leader);
-                b.ret = b.world.reward(0);
-            }
-            // What the first step of pair 0 did: the transition itself (a) and its twin (mu).
-            let (z_a, z_mu) = (branches[0].world.observe(0), branches[1].world.observe(0));
-            let (g_a, g_mu) = (branches[0].ret, branches[1].ret);
-            // Then the deterministic actor, every branch in one batched forward pass.
-            let mut discount = 1.0;
-            for _ in 1..opts.horizon {
-                discount *= gamma;
-                for (r, b) in branches.iter().enumerate() {
-                    input_of(&b.world.observe(0), &mut batch_in[6 * r..6 * r + 6]);
-                }
-                actor.predict(&batch_in, rows, &mut ws, &mut batch_mu);
-                for (b, &m) in branches.iter_mut().zip(&batch_mu) {
-                    let phi = b.world.follower(0).phi;
-                    let r = setpoint(m, phi, &b.world);
-                    b.world.step(&[r], &mut b.leader);
-                    b.ret += discount * b.world.reward(0);
-                }
-            }
-            let ret = |m: usize, k: usize| branches[BRANCHES * m + k].ret;
-            let own = ret(0, 0) - ret(0, 1);
-            let est: Vec<f64> = (1..=opts.pairs).map(|m| ret(m, 0) - ret(m, 1)).collect();
-            let adv = est.iter().sum::<f64>() / est.len() as f64;
-            let var = est.iter().map(|d| (d - adv).powi(2)).sum::<f64>() / (est.len() - 1) as f64;
-            let se = (var / est.len() as f64).sqrt();
-            let half = opts.pairs / 2;
-            let first_half = est[..half].iter().sum::<f64>();
-            let second_half = est[half..].iter().sum::<f64>();
-            // The true local slope's sign: Q(z, Act(z) + h) - Q(z, Act(z) - h) over the pairs.
-            let slopes: Vec<f64> = (1..=opts.pairs).map(|m| ret(m, 2) - ret(m, 3)).collect();
-            let slope = slopes.iter().sum::<f64>();
-            let (slope_1, slope_2) = (slopes[..half].iter().sum::<f64>(), slopes[half..].iter().sum::<f64>());
+/// Running sums of the TD errors delta_a and of delta_a - delta_mu (V critics), for
+/// [`SignReport::action_share_of_td_variance`].
+#[derive(Default)]
+struct TdVariance {
+    n: f64,
+    d: f64,
+    dd: f64,
+    x: f64,
+    xx: f64,
+}
 
-            // The actor's signal, and the critic's one-step advantage on the own draws.
-            let (signal, critic_paired) = match kind {
-                CriticKind::StateValue => {
-                    let v = critic.values(&[(z, 0.0), (z_a, 0.0), (z_mu, 0.0)]).to_vec();
-                    let delta_a = g_a + gamma * v[1] as f64 - v[0] as f64;
-                    let delta_mu = g_mu + gamma * v[2] as f64 - v[0] as f64;
-                    let x = delta_a - delta_mu;
-                    report.critic_paired_agreement.add((x > 0.0) == (adv > 0.0));
-                    n_var += 1.0;
-                    (s_d, s_dd, s_x, s_xx) = (s_d + delta_a, s_dd + delta_a * delta_a, s_x + x, s_xx + x * x);
-                    (delta_a, x)
-                }
-                CriticKind::ActionValue => {
-                    let q = critic.values(&[(z, a), (z, mu)]);
-                    let x = (q[0] - q[1]) as f64;
-                    report.critic_paired_agreement.add((x > 0.0) == (adv > 0.0));
-                    (x, x)
-                }
-            };
-            let positive = signal > 0.0;
-            // Which way the update moves Act(z): CACLA's rule toward a when delta > 0 (not at
-            // all otherwise); DDPG's along dQ/da, here Q(z, Act(z) + h) - Q(z, Act(z) - h).
-            let moves = match kind {
-                CriticKind::StateValue => positive.then_some(a > mu),
-                CriticKind::ActionValue => {
-                    let q = critic.values(&[(z, first[2]), (z, first[3])]);
-                    Some(q[0] > q[1])
-                }
-            };
-            if let Some(up) = moves {
-                report.direction_agreement.add(up == (slope > 0.0));
-            }
-            report.slope_ceiling.add((slope_1 > 0.0) == (slope_2 > 0.0));
-            report.signal_positive.add(positive);
-            report.better.add(adv > 0.0);
-            report.agreement.add(positive == (adv > 0.0));
-            if positive {
-                report.precision.add(adv > 0.0);
-            } else {
-                report.better_when_negative.add(adv > 0.0);
-            }
-            if adv.abs() > 2.0 * se {
-                report.decisive_agreement.add(positive == (adv > 0.0));
-            }
-            report.own_draw_agreement.add(positive == (own > 0.0));
-            report.ceiling.add((first_half > 0.0) == (second_half > 0.0));
-            sum_abs_a += adv.abs();
-            sum_abs_signal += signal.abs();
-            records.push(SampleRecord {
-                deviation: a - mu,
-                signal,
-                advantage: adv,
-                advantage_se: se,
-                own_draw: own,
-                critic_paired,
-            });
+impl TdVariance {
+    fn add(&mut self, delta_a: f64, x: f64) {
+        self.n += 1.0;
+        (self.d, self.dd, self.x, self.xx) =
+            (self.d + delta_a, self.dd + delta_a * delta_a, self.x + x, self.xx + x * x);
+    }
 
-            // The sample's transition is the world's own next step.
-            let r = setpoint(a, z[3], &world);
-            world.step(&[r], &mut leader);
-            sample += 1;
+    /// Var(x) / Var(delta_a); None with fewer than two samples.
+    fn share(&self) -> Option<f64> {
+        (self.n > 1.0).then(|| {
+            let var_d = self.dd / self.n - (self.d / self.n).powi(2);
+            let var_x = self.xx / self.n - (self.x / self.n).powi(2);
+            if var_d > 0.0 { var_x / var_d } else { 0.0 }
+        })
+    }
+}
+
+/// The sampled episodes' pilot: at every step it explores as training does, measures the
+/// explored action by its paired rollouts, then flies it.
+struct Sampler<'a> {
+    sim: &'a SimConfig,
+    opts: SignOptions,
+    kind: CriticKind,
+    sigma: f64,
+    action_bound: f64,
+    actor: ActorEval<'a>,
+    critic: CriticEval<'a>,
+    /// The sampled episode's exploration stream.
+    explore: ChaCha8Rng,
+    report: SignReport,
+    records: Vec<SampleRecord>,
+    td_variance: TdVariance,
+    sum_abs_advantage: f64,
+    sum_abs_signal: f64,
+}
+
+/// What the branches of one sample flew: every branch's discounted return, and what the
+/// first step of pair 0's a and Act(z) branches did (the transition itself and its twin).
+struct BranchReturns {
+    ret: Vec<f64>,
+    /// The rewards of that first step.
+    g_a: f64,
+    g_mu: f64,
+    /// The observations after it.
+    z_a: Observation,
+    z_mu: Observation,
+}
+
+/// What the returns of the pairs say about the explored action (the advantage A and its
+/// spread) and about the true slope in the action.
+struct Estimates {
+    /// On the transition's own draws.
+    own: f64,
+    /// A, the mean over the pairs, and its standard error.
+    advantage: f64,
+    se: f64,
+    /// A over one half of the pairs has the other half's sign.
+    halves_agree: bool,
+    /// Q(z, Act(z) + h) - Q(z, Act(z) - h) summed over the pairs.
+    slope: f64,
+    /// The slope over one half of the pairs has the other half's sign.
+    slope_halves_agree: bool,
+}
+
+impl Estimates {
+    fn of(r: &BranchReturns, pairs: usize) -> Self {
+        let ret = |m: usize, k: usize| r.ret[BRANCHES * m + k];
+        let est: Vec<f64> = (1..=pairs).map(|m| ret(m, 0) - ret(m, 1)).collect();
+        let adv = est.iter().sum::<f64>() / est.len() as f64;
+        let var = est.iter().map(|d| (d - adv).powi(2)).sum::<f64>() / (est.len() - 1) as f64;
+        let half = pairs / 2;
+        let (first_half, second_half) = (est[..half].iter().sum::<f64>(), est[half..].iter().sum::<f64>());
+        // The true local slope's sign: Q(z, Act(z) + h) - Q(z, Act(z) - h) over the pairs.
+        let slopes: Vec<f64> = (1..=pairs).map(|m| ret(m, 2) - ret(m, 3)).collect();
+        let (slope_1, slope_2) = (slopes[..half].iter().sum::<f64>(), slopes[half..].iter().sum::<f64>());
+        Estimates {
+            own: ret(0, 0) - ret(0, 1),
+            advantage: adv,
+            se: (var / est.len() as f64).sqrt(),
+            halves_agree: (first_half > 0.0) == (second_half > 0.0),
+            slope: slopes.iter().sum::<f64>(),
+            slope_halves_agree: (slope_1 > 0.0) == (slope_2 > 0.0),
         }
     }
-    let n = sample.max(1) as f64;
-    report.mean_abs_advantage = sum_abs_a / n;
-    report.mean_abs_signal = sum_abs_signal / n;
-    if n_var > 1.0 {
-        let var_d = s_dd / n_var - (s_d / n_var).powi(2);
-        let var_x = s_xx / n_var - (s_x / n_var).powi(2);
-        report.action_share_of_td_variance = if var_d > 0.0 { var_x / var_d } else { 0.0 };
+}
+
+impl<'a> Sampler<'a> {
+    fn new(
+        sim: &'a SimConfig,
+        actor: &'a Mlp,
+        critic: &'a Mlp,
+        kind: CriticKind,
+        sigma: f64,
+        opts: &SignOptions,
+    ) -> Self {
+        Sampler {
+            sim,
+            opts: *opts,
+            kind,
+            sigma,
+            action_bound: sim.mdp.action_bound(),
+            actor: ActorEval { net: actor, ws: Workspace::new(), input: Vec::new(), mu: Vec::new() },
+            critic: CriticEval { net: critic, kind, ws: Workspace::new(), input: Vec::new(), out: Vec::new() },
+            explore: EpisodeId::test(0).stream(1, Purpose::Exploration),
+            report: SignReport { options: Some(*opts), sigma, ..Default::default() },
+            records: Vec::with_capacity(opts.samples),
+            td_variance: TdVariance::default(),
+            sum_abs_advantage: 0.0,
+            sum_abs_signal: 0.0,
+        }
     }
-    report.precision_above_quantile = precision_above_quantiles(&records);
-    (report, records)
+
+    /// The branches of sample `sample` from `flight`'s state: 4 per pair (a, Act(z),
+    /// Act(z) + h, Act(z) - h), pair 0 on the transition's own draws, pairs 1.. on draws of
+    /// their own.
+    fn branches(&self, flight: &Flight, sample: usize) -> Vec<Flight> {
+        let mut branches = Vec::with_capacity(BRANCHES * (self.opts.pairs + 1));
+        for m in 0..=self.opts.pairs {
+            let b = if m == 0 {
+                flight.clone()
+            } else {
+                let draws = EpisodeId {
+                    family: Family::Train,
+                    seed: PAIR_SEED_BASE + self.opts.seed,
+                    episode: (sample * self.opts.pairs + m - 1) as u64,
+                };
+                Flight::new(flight.world().with_draws_of(draws), RandomLeader::new(self.sim, draws))
+            };
+            branches.extend(std::iter::repeat_n(b, BRANCHES));
+        }
+        branches
+    }
+
+    /// Flies every branch for the horizon: its first action, then the deterministic actor.
+    fn fly_branches(&mut self, branches: &mut [Flight], z: &Observation, first: [f32; BRANCHES]) -> BranchReturns {
+        let mut pilot = BranchPilot {
+            actor: &mut self.actor,
+            first,
+            phi: z[3],
+            action_bound: self.action_bound,
+            gamma: self.sim.mdp.gamma,
+            discount: 1.0,
+            out: BranchReturns { ret: vec![0.0; branches.len()], g_a: 0.0, g_mu: 0.0, z_a: [0.0; 6], z_mu: [0.0; 6] },
+        };
+        fly_steps(branches, self.opts.horizon, &mut pilot);
+        pilot.out
+    }
+
+    /// The actor's signal for a, and the critic's one-step advantage on the own draws.
+    fn signal(&mut self, z: &Observation, a: f32, mu: f32, r: &BranchReturns, adv: f64) -> (f64, f64) {
+        let gamma = self.sim.mdp.gamma;
+        let (g_a, g_mu) = (r.g_a, r.g_mu);
+        let (signal, x) = match self.kind {
+            CriticKind::StateValue => {
+                let v = self.critic.values(&[(*z, 0.0), (r.z_a, 0.0), (r.z_mu, 0.0)]).to_vec();
+                let delta_a = g_a + gamma * v[1] as f64 - v[0] as f64;
+                let delta_mu = g_mu + gamma * v[2] as f64 - v[0] as f64;
+                let x = delta_a - delta_mu;
+                self.td_variance.add(delta_a, x);
+                (delta_a, x)
+            }
+            CriticKind::ActionValue => {
+                let q = self.critic.values(&[(*z, a), (*z, mu)]);
+                let x = (q[0] - q[1]) as f64;
+                (x, x)
+            }
+        };
+        self.report.critic_paired_agreement.add((x > 0.0) == (adv > 0.0));
+        (signal, x)
+    }
+
+    /// Which way the update moves Act(z): CACLA's rule toward a when delta > 0 (not at all
+    /// otherwise); DDPG's along dQ/da, here Q(z, Act(z) + h) - Q(z, Act(z) - h).
+    fn moves_up(&mut self, z: &Observation, positive: bool, first: [f32; BRANCHES]) -> Option<bool> {
+        match self.kind {
+            CriticKind::StateValue => positive.then_some(first[0] > first[1]),
+            CriticKind::ActionValue => {
+                let q = self.critic.values(&[(*z, first[2]), (*z, first[3])]);
+                Some(q[0] > q[1])
+            }
+        }
+    }
+
+    /// Counts one sample into the report.
+    fn count(&mut self, signal: f64, moves_up: Option<bool>, e: &Estimates) {
+        let r = &mut self.report;
+        let (positive, better) = (signal > 0.0, e.advantage > 0.0);
+        if let Some(up) = moves_up {
+            r.direction_agreement.add(up == (e.slope > 0.0));
+        }
+        r.slope_ceiling.add(e.slope_halves_agree);
+        r.signal_positive.add(positive);
+        r.better.add(better);
+        r.agreement.add(positive == better);
+        if positive {
+            r.precision.add(better);
+        } else {
+            r.better_when_negative.add(better);
+        }
+        if e.advantage.abs() > 2.0 * e.se {
+            r.decisive_agreement.add(positive == better);
+        }
+        r.own_draw_agreement.add(positive == (e.own > 0.0));
+        r.ceiling.add(e.halves_agree);
+        self.sum_abs_advantage += e.advantage.abs();
+        self.sum_abs_signal += signal.abs();
+    }
+
+    /// Measures the explored action `a` from `flight`'s state `z` (Act(z) = `mu`).
+    fn measure_sample(&mut self, flight: &Flight, z: &Observation, mu: f32, a: f32) {
+        let first = [a, mu, (mu + GRADIENT_STEP).min(1.0), (mu - GRADIENT_STEP).max(-1.0)];
+        let mut branches = self.branches(flight, self.records.len());
+        let returns = self.fly_branches(&mut branches, z, first);
+        let e = Estimates::of(&returns, self.opts.pairs);
+        let (signal, critic_paired) = self.signal(z, a, mu, &returns, e.advantage);
+        let moves_up = self.moves_up(z, signal > 0.0, first);
+        self.count(signal, moves_up, &e);
+        self.records.push(SampleRecord {
+            deviation: a - mu,
+            signal,
+            advantage: e.advantage,
+            advantage_se: e.se,
+            own_draw: e.own,
+            critic_paired,
+        });
+    }
+
+    /// The report over every sample, and the samples.
+    fn finish(mut self) -> (SignReport, Vec<SampleRecord>) {
+        let n = self.records.len().max(1) as f64;
+        self.report.mean_abs_advantage = self.sum_abs_advantage / n;
+        self.report.mean_abs_signal = self.sum_abs_signal / n;
+        if let Some(share) = self.td_variance.share() {
+            self.report.action_share_of_td_variance = share;
+        }
+        self.report.precision_above_quantile = precision_above_quantiles(&self.records);
+        (self.report, self.records)
+    }
+}
+
+impl Pilot<World, RandomLeader> for Sampler<'_> {
+    fn decide(&mut self, _step: u32, flights: &mut [Flight]) {
+        let z = flights[0].world().observe(0);
+        let mu = self.actor.one(&z);
+        let a = mdp::explore(mu, self.sigma, &mut self.explore).action;
+        self.measure_sample(&flights[0], &z, mu, a);
+        // The sample's transition is the world's own next step.
+        let r = setpoint(a, z[3], self.action_bound, flights[0].world());
+        flights[0].setpoints_mut()[0] = r;
+    }
+
+    fn flown(&mut self, _step: u32, _e: usize, _flight: &Flight) -> ControlFlow<()> {
+        if self.records.len() < self.opts.samples { ControlFlow::Continue(()) } else { ControlFlow::Break(()) }
+    }
+}
+
+/// The branches' pilot: each branch's first action, then the deterministic actor, every
+/// branch in one batched forward pass; it sums each branch's discounted return.
+struct BranchPilot<'a, 'n> {
+    actor: &'a mut ActorEval<'n>,
+    first: [f32; BRANCHES],
+    /// The sampled state's roll, for the first step's setpoints.
+    phi: f64,
+    action_bound: f64,
+    gamma: f64,
+    discount: f64,
+    out: BranchReturns,
+}
+
+impl Pilot<World, RandomLeader> for BranchPilot<'_, '_> {
+    fn decide(&mut self, step: u32, flights: &mut [Flight]) {
+        if step == 0 {
+            // First step: a, Act(z) or Act(z) +- h.
+            for (i, b) in flights.iter_mut().enumerate() {
+                let r = setpoint(self.first[i % BRANCHES], self.phi, self.action_bound, b.world());
+                b.setpoints_mut()[0] = r;
+            }
+            return;
+        }
+        self.discount *= self.gamma;
+        let mu = self.actor.batch(flights);
+        for (b, &m) in flights.iter_mut().zip(mu) {
+            let r = setpoint(m, b.world().follower(0).phi, self.action_bound, b.world());
+            b.setpoints_mut()[0] = r;
+        }
+    }
+
+    fn flown(&mut self, step: u32, e: usize, b: &Flight) -> ControlFlow<()> {
+        let g = b.world().reward(0);
+        if step == 0 {
+            self.out.ret[e] = g;
+            // What the first step of pair 0 did: the transition itself (a) and its twin (mu).
+            match e {
+                0 => (self.out.g_a, self.out.z_a) = (g, b.world().observe(0)),
+                1 => (self.out.g_mu, self.out.z_mu) = (g, b.world().observe(0)),
+                _ => {}
+            }
+        } else {
+            self.out.ret[e] += self.discount * g;
+        }
+        ControlFlow::Continue(())
+    }
 }
 
 /// A > 0 among the samples whose signal exceeds each quantile of the positive signals.
