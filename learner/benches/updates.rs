@@ -30,7 +30,27 @@ struct Case {
     jobs: (u64, u64),
 }
 
+/// What the command line asks: JSON or a table, rounds, and a filter word.
+struct Args {
+    json: bool,
+    rounds: usize,
+    filter: Option<String>,
+}
+
 fn main() {
+    let args = parse_args();
+    let peak = nn::peak::measure(Duration::from_millis(500), 5);
+    nn::flops::start_counting();
+    let mut cases = warm_up(args.filter.as_deref());
+    for _ in 0..args.rounds {
+        for c in &mut cases {
+            time_round(c);
+        }
+    }
+    report(&cases, &peak, args.json);
+}
+
+fn parse_args() -> Args {
     let args: Vec<String> = std::env::args().collect();
     let json = args.iter().any(|a| a == "--json");
     let rounds = args
@@ -41,10 +61,12 @@ fn main() {
         .unwrap_or(5);
     // `cargo bench` passes `--bench`; a filter word picks cases by name.
     let filter = args.iter().skip(1).find(|a| !a.starts_with("--") && a.parse::<usize>().is_err()).cloned();
+    Args { json, rounds, filter }
+}
 
-    let peak = nn::peak::measure(Duration::from_millis(500), 5);
-    nn::flops::start_counting();
-    let mut cases: Vec<Case> = [
+/// Every case the filter picks, trained in process for the warm-up episodes.
+fn warm_up(filter: Option<&str>) -> Vec<Case> {
+    [
         (MethodKind::Cacla, 1),
         (MethodKind::Cacer, 1),
         (MethodKind::Cacer, 2),
@@ -56,7 +78,7 @@ fn main() {
         (MethodKind::Ddpg, 2),
     ]
     .into_iter()
-    .filter(|(k, t)| filter.as_ref().is_none_or(|f| name(*k, *t).contains(f.as_str())))
+    .filter(|(k, t)| filter.is_none_or(|f| name(*k, *t).contains(f)))
     .map(|(kind, threads)| {
         let cfg = LearnerConfig { threads, ..Default::default() };
         let mut trainer =
@@ -64,46 +86,49 @@ fn main() {
         trainer.run(&mut |_| {});
         Case { kind, threads, trainer, rates: Vec::new(), flops: Vec::new(), jobs: (0, 0) }
     })
-    .collect();
+    .collect()
+}
 
+/// One round of one case: about half a second of updates (CACLA: online updates on one
+/// transition), its rate, FLOPs per update and the helper thread's jobs.
+fn time_round(c: &mut Case) {
     let sample = replay::Transition {
         z: &[50.0, 10.0, 0.1, 0.05, 0.0, 0.1],
         action: 0.2,
         reward: -3.0,
         z_next: &[51.0, 9.0, 0.1, 0.1, 0.0, 0.0],
     };
-    for _ in 0..rounds {
-        for c in &mut cases {
-            let s = c.trainer.schedule();
-            let m = c.trainer.method_mut();
-            let one = |m: &mut dyn Method| {
-                if c.kind == MethodKind::Cacla {
-                    m.insert(sample, &s);
-                } else {
-                    m.update(&s).expect("buffers hold a batch");
-                }
-            };
-            // Warm the caches, then count.
-            for _ in 0..20 {
-                one(m);
-            }
-            let (start, flops0, jobs0) = (Instant::now(), nn::flops::product_flops(), nn::pair::job_counts());
-            let mut n = 0u64;
-            while start.elapsed() < Duration::from_millis(500) {
-                for _ in 0..10 {
-                    one(m);
-                }
-                n += 10;
-            }
-            let secs = start.elapsed().as_secs_f64();
-            c.rates.push(n as f64 / secs);
-            c.flops.push((nn::flops::product_flops() - flops0) as f64 / n as f64);
-            let jobs = nn::pair::job_counts();
-            c.jobs.0 += jobs.0 - jobs0.0;
-            c.jobs.1 += jobs.1 - jobs0.1;
+    let s = c.trainer.schedule();
+    let m = c.trainer.method_mut();
+    let one = |m: &mut dyn Method| {
+        if c.kind == MethodKind::Cacla {
+            m.insert(sample, &s);
+        } else {
+            m.update(&s).expect("buffers hold a batch");
         }
+    };
+    // Warm the caches, then count.
+    for _ in 0..20 {
+        one(m);
     }
+    let (start, flops0, jobs0) = (Instant::now(), nn::flops::product_flops(), nn::pair::job_counts());
+    let mut n = 0u64;
+    while start.elapsed() < Duration::from_millis(500) {
+        for _ in 0..10 {
+            one(m);
+        }
+        n += 10;
+    }
+    let secs = start.elapsed().as_secs_f64();
+    c.rates.push(n as f64 / secs);
+    c.flops.push((nn::flops::product_flops() - flops0) as f64 / n as f64);
+    let jobs = nn::pair::job_counts();
+    c.jobs.0 += jobs.0 - jobs0.0;
+    c.jobs.1 += jobs.1 - jobs0.1;
+}
 
+/// The table (or one JSON object): each case's median round against the peak.
+fn report(cases: &[Case], peak: &nn::peak::Peak, json: bool) {
     let gflops = peak.flops_per_second / 1e9;
     if !json {
         println!("FMA peak: {gflops:.1} GFLOP/s per core ({} lanes)", peak.lanes);
@@ -113,7 +138,7 @@ fn main() {
         );
     }
     let mut rows = Vec::new();
-    for c in &cases {
+    for c in cases {
         let rate = median(&c.rates);
         let flops = median(&c.flops);
         let achieved = rate * flops / 1e9;
