@@ -314,6 +314,21 @@ pub fn run(
     opts: &FlockExperimentOptions,
     report: &(dyn Fn(&str) + Sync),
 ) -> Result<FlockExperimentResult, TrainError> {
+    check_options(cfg, opts)?;
+    let started = Instant::now();
+    let trained = train_all(cfg, opts, report)?;
+    let sim = one_plane(&cfg.sim());
+    let evals_dir = opts.dir.join("evals");
+    std::fs::create_dir_all(&evals_dir).map_err(|e| io_err("cannot create", &evals_dir, e))?;
+    let records = pool(&eval_jobs(opts), opts.jobs, &|&(row, n, seed)| {
+        let path = evals_dir.join(format!("{}-n{n}-seed{seed}.json", row.name()));
+        evaluate_row(&path, row, n, seed, &sim, &trained, opts, report)
+    })?;
+    let summary = summarise(&opts.followers, &rows(&opts.methods), &records);
+    Ok(FlockExperimentResult { evals: records, summary, wall_seconds: started.elapsed().as_secs_f64() })
+}
+
+fn check_options(cfg: &RunConfig, opts: &FlockExperimentOptions) -> Result<(), TrainError> {
     cfg.validate().map_err(|e| TrainError::Options(e.to_string()))?;
     if opts.seeds == 0 || opts.followers.is_empty() || opts.followers.contains(&0) || opts.train_followers == 0 {
         return Err(TrainError::Options("seeds, followers and train followers must each be >= 1".into()));
@@ -324,7 +339,15 @@ pub fn run(
             opts.flock_episodes, opts.train_followers
         )));
     }
-    let started = Instant::now();
+    Ok(())
+}
+
+/// Every method's flock and single-follower policy of every seed, trained (or read back).
+fn train_all(
+    cfg: &RunConfig,
+    opts: &FlockExperimentOptions,
+    report: &(dyn Fn(&str) + Sync),
+) -> Result<Vec<(TrainJob, Arc<PolicyFile>)>, TrainError> {
     let mut jobs = Vec::new();
     for seed in 0..opts.seeds {
         for &method in &opts.methods {
@@ -332,7 +355,7 @@ pub fn run(
             jobs.push(TrainJob { method, seed, flock: false });
         }
     }
-    let trained = pool(&jobs, opts.jobs, &|job| {
+    pool(&jobs, opts.jobs, &|job| {
         let kind = if job.flock { "flock" } else { "single" };
         let name = format!("{kind} {} seed {}", job.method, job.seed);
         report(&format!("train {name}"));
@@ -345,9 +368,12 @@ pub fn run(
         })?;
         report(&format!("trained {name}"));
         Ok((*job, Arc::new(policy)))
-    })?;
+    })
+}
 
-    let sim = one_plane(&cfg.sim());
+/// Every (row, N, seed) to evaluate, the biggest flocks first: the pool then finishes
+/// nearly together.
+fn eval_jobs(opts: &FlockExperimentOptions) -> Vec<(RowKind, usize, u64)> {
     let mut evals = Vec::new();
     for &n in &opts.followers {
         for row in rows(&opts.methods) {
@@ -356,39 +382,47 @@ pub fn run(
             }
         }
     }
-    // The biggest flocks first: the pool then finishes nearly together.
     evals.sort_by_key(|&(_, n, _)| std::cmp::Reverse(n));
-    let evals_dir = opts.dir.join("evals");
-    std::fs::create_dir_all(&evals_dir).map_err(|e| io_err("cannot create", &evals_dir, e))?;
-    let records = pool(&evals, opts.jobs, &|&(row, n, seed)| {
-        let path = evals_dir.join(format!("{}-n{n}-seed{seed}.json", row.name()));
-        if let Ok(text) = std::fs::read_to_string(&path) {
-            let r: FlockEvalRecord = serde_json::from_str(&text).map_err(|e| io_err("cannot read", &path, e))?;
-            if r.eval.episodes == opts.test_episodes {
-                return Ok(r);
-            }
+    evals
+}
+
+/// One row at N followers and one seed: the record at `path` if it holds as many test
+/// episodes, else evaluated and written there.
+#[allow(clippy::too_many_arguments)]
+fn evaluate_row(
+    path: &Path,
+    row: RowKind,
+    n: usize,
+    seed: u64,
+    sim: &SimConfig,
+    trained: &[(TrainJob, Arc<PolicyFile>)],
+    opts: &FlockExperimentOptions,
+    report: &(dyn Fn(&str) + Sync),
+) -> Result<FlockEvalRecord, TrainError> {
+    if let Ok(text) = std::fs::read_to_string(path) {
+        let r: FlockEvalRecord = serde_json::from_str(&text).map_err(|e| io_err("cannot read", path, e))?;
+        if r.eval.episodes == opts.test_episodes {
+            return Ok(r);
         }
-        let policy = policy_of(row, seed, &sim, &trained)?;
-        let t = Instant::now();
-        let eval = evaluate_flock(&sim, opts.test_episodes, 0, n, &policy);
-        report(&format!(
-            "{} N={n} seed {seed}: in band {:.1} %, LoS {:.2} %, collisions {} ({:.0} s)",
-            row.name(),
-            100.0 * eval.in_band,
-            100.0 * eval.los,
-            eval.collisions,
-            t.elapsed().as_secs_f64()
-        ));
-        let r = FlockEvalRecord { row: row.name(), seed, eval };
-        let json = serde_json::to_string_pretty(&r).expect("a record serialises") + "\n";
-        let tmp = path.with_extension("json.tmp");
-        std::fs::write(&tmp, json)
-            .and_then(|_| std::fs::rename(&tmp, &path))
-            .map_err(|e| io_err("cannot write", &path, e))?;
-        Ok(r)
-    })?;
-    let summary = summarise(&opts.followers, &rows(&opts.methods), &records);
-    Ok(FlockExperimentResult { evals: records, summary, wall_seconds: started.elapsed().as_secs_f64() })
+    }
+    let policy = policy_of(row, seed, sim, trained)?;
+    let t = Instant::now();
+    let eval = evaluate_flock(sim, opts.test_episodes, 0, n, &policy);
+    report(&format!(
+        "{} N={n} seed {seed}: in band {:.1} %, LoS {:.2} %, collisions {} ({:.0} s)",
+        row.name(),
+        100.0 * eval.in_band,
+        100.0 * eval.los,
+        eval.collisions,
+        t.elapsed().as_secs_f64()
+    ));
+    let r = FlockEvalRecord { row: row.name(), seed, eval };
+    let json = serde_json::to_string_pretty(&r).expect("a record serialises") + "\n";
+    let tmp = path.with_extension("json.tmp");
+    std::fs::write(&tmp, json)
+        .and_then(|_| std::fs::rename(&tmp, path))
+        .map_err(|e| io_err("cannot write", path, e))?;
+    Ok(r)
 }
 
 /// The policies of a finished (or partly finished) experiment's folder, by row, for one seed:
