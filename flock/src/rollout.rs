@@ -102,51 +102,8 @@ pub fn fly_episode(
     max_steps: u32,
     on_frame: &mut dyn FnMut(&Frame) -> std::io::Result<()>,
 ) -> std::io::Result<()> {
-    use learner::episodes::{Flight, Pilot};
-    use simulator::LeaderPolicy;
+    use learner::episodes::{Flight, Moment, Policies};
     use std::ops::ControlFlow;
-
-    /// Every follower flies its policy; each step goes to `on_frame` as a frame: the state
-    /// at the decision and the setpoints chosen, completed once the period is flown.
-    struct Frames<'a> {
-        policies: Vec<Box<dyn follower::FollowerPolicy>>,
-        e: u64,
-        /// The leader's setpoint, then each follower's (UAV id order).
-        setpoints: Vec<f64>,
-        frame: Option<Frame>,
-        on_frame: &'a mut dyn FnMut(&Frame) -> std::io::Result<()>,
-        result: std::io::Result<()>,
-    }
-
-    impl Pilot<&mut World, Box<dyn LeaderPolicy>> for Frames<'_> {
-        fn decide(&mut self, _step: u32, flights: &mut [Flight<&mut World, Box<dyn LeaderPolicy>>]) {
-            let flight = &mut flights[0];
-            self.setpoints[0] = flight.world().leader_setpoint();
-            let (policies, setpoints) = (&mut self.policies, &mut self.setpoints);
-            flight.decide_each(|f, z| {
-                setpoints[f + 1] = policies[f].command(z).setpoint;
-                setpoints[f + 1]
-            });
-            self.frame = Some(simulator_process::record::capture(flight.world(), self.e, &self.setpoints));
-        }
-
-        fn flown(
-            &mut self,
-            _step: u32,
-            _e: usize,
-            flight: &Flight<&mut World, Box<dyn LeaderPolicy>>,
-        ) -> ControlFlow<()> {
-            let mut frame = self.frame.take().expect("captured at the decision");
-            simulator_process::record::complete(&mut frame, flight.world());
-            match (self.on_frame)(&frame) {
-                Ok(()) => ControlFlow::Continue(()),
-                Err(e) => {
-                    self.result = Err(e);
-                    ControlFlow::Break(())
-                }
-            }
-        }
-    }
 
     let (ep, n) = (world.episode(), world.followers());
     let mut leader = mission.build(cfg, ep);
@@ -157,9 +114,27 @@ pub fn fly_episode(
         let r = leader.setpoint(&world.leader(), 0);
         world.set_leader_setpoint(r);
     }
-    let mut pilot = Frames { policies, e, setpoints: vec![0.0; n + 1], frame: None, on_frame, result: Ok(()) };
+    // Each step's frame: the state at the decision with every UAV's setpoint (the leader's
+    // first), completed once the period is flown.
+    let (mut setpoints, mut frame, mut result) = (Vec::with_capacity(n + 1), None, Ok(()));
+    let mut pilot = Policies::new(policies, |moment| match moment {
+        Moment::Decided { world, setpoints: followers } => {
+            setpoints.clear();
+            setpoints.push(world.leader_setpoint());
+            setpoints.extend_from_slice(followers);
+            frame = Some(simulator_process::record::capture(world, e, &setpoints));
+            ControlFlow::Continue(())
+        }
+        Moment::Flown(world) => {
+            let mut f = frame.take().expect("captured at the decision");
+            simulator_process::record::complete(&mut f, world);
+            result = on_frame(&f);
+            if result.is_ok() { ControlFlow::Continue(()) } else { ControlFlow::Break(()) }
+        }
+    });
     learner::episodes::fly(&mut [Flight::new(world, leader)], max_steps, &mut pilot);
-    pilot.result
+    drop(pilot);
+    result
 }
 
 /// Flies every episode and writes the table to `out`; and each step to `record`, if given.

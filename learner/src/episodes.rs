@@ -6,8 +6,11 @@
 //! (all episodes last N_s steps): at every step the [`Pilot`] decides for every flight at
 //! once (so a trainer can batch its actor over them), then each flight flies the period and
 //! the pilot sees it, in flight order. The Table 2 evaluation, the flock evaluation, the
-//! TD-sign measurement, the trainer and `flock rollout` all fly their episodes with it.
+//! TD-sign measurement, the trainer and `flock rollout` all fly their episodes with it;
+//! [`Policies`] is the pilot of followers that each fly their own `FollowerPolicy` (the
+//! evaluations' and the rollout's).
 
+use follower::FollowerPolicy;
 use simulator::{EpisodeId, LeaderPolicy, RandomLeader, SimConfig, Start, World};
 use std::borrow::BorrowMut;
 use std::ops::ControlFlow;
@@ -145,6 +148,50 @@ fn drive<W: BorrowMut<World>, L: Leader>(
         }
     }
     max_steps
+}
+
+/// What [`Policies`] shows of a step: the world at the decision with the followers'
+/// setpoints chosen, then the world once the period is flown.
+pub enum Moment<'a> {
+    /// Before the period: the world and every follower's setpoint (follower order).
+    Decided {
+        /// The world at the decision.
+        world: &'a World,
+        /// The setpoints chosen.
+        setpoints: &'a [f64],
+    },
+    /// After the period.
+    Flown(&'a World),
+}
+
+/// The pilot of one flight whose followers each fly their own policy (the evaluations'
+/// and `flock rollout`'s); `on_step` sees every step at both moments, and `Break` from it
+/// stops the flight.
+pub struct Policies<F> {
+    policies: Vec<Box<dyn FollowerPolicy>>,
+    on_step: F,
+}
+
+impl<F: FnMut(Moment<'_>) -> ControlFlow<()>> Policies<F> {
+    /// Follower f flies `policies[f]`.
+    pub fn new(policies: Vec<Box<dyn FollowerPolicy>>, on_step: F) -> Self {
+        Policies { policies, on_step }
+    }
+}
+
+impl<W: BorrowMut<World>, L: Leader, F: FnMut(Moment<'_>) -> ControlFlow<()>> Pilot<W, L> for Policies<F> {
+    fn decide(&mut self, _step: u32, flights: &mut [Flight<W, L>]) {
+        assert_eq!(flights.len(), 1, "one flight, its followers flying their own policies");
+        let flight = &mut flights[0];
+        let policies = &mut self.policies;
+        flight.decide_each(|f, z| policies[f].command(z).setpoint);
+        // What the step's decision saw and chose (a rollout's frame); nothing stops here.
+        let _ = (self.on_step)(Moment::Decided { world: flight.world(), setpoints: flight.setpoints() });
+    }
+
+    fn flown(&mut self, _step: u32, _e: usize, flight: &Flight<W, L>) -> ControlFlow<()> {
+        (self.on_step)(Moment::Flown(flight.world()))
+    }
 }
 
 #[cfg(test)]

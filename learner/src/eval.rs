@@ -3,7 +3,7 @@
 //! immediate reward over all 100 x 120 steps; Var is the population variance of the 100
 //! per-episode mean rewards. Every policy sees the same initial states and disturbances.
 
-use crate::episodes::{Flight, Pilot, fly};
+use crate::episodes::{Flight, Moment, Policies, fly};
 use follower::{FollowerPolicy, PolicyKind};
 use simulator::{EpisodeId, RandomLeader, SimConfig, Start, World};
 use std::ops::ControlFlow;
@@ -37,7 +37,7 @@ pub fn evaluate(
     for i in 0..episodes {
         let ep = EpisodeId::test(first_seed + i);
         let mut flight = [Flight::random(sim, 1, ep, start)];
-        fly(&mut flight, u32::MAX, &mut Followers { policies: vec![make(ep)], tally: &mut tally });
+        fly(&mut flight, u32::MAX, &mut Policies::new(vec![make(ep)], |m| tally.step(m)));
         tally.end_episode(flight[0].world());
     }
     // All episodes have the same length, so the mean of episode means is Eq. 15's mean.
@@ -62,11 +62,17 @@ impl Tally {
         Tally { d1: sim.mdp.d1_m, d2: sim.mdp.d2_m, sum: 0.0, inside: 0, steps: 0, means: Vec::new() }
     }
 
-    /// One follower's step: SPEC.md's g (no separation term) and rho in [d1, d2].
-    fn follower_step(&mut self, world: &World, f: usize) {
-        self.sum += world.station_reward(f);
-        let rho = simulator::mdp::distance(&world.observe(f));
-        self.inside += (rho >= self.d1 && rho <= self.d2) as u64;
+    /// Every follower's step once flown: SPEC.md's g (no separation term) and rho in [d1, d2].
+    fn step(&mut self, moment: Moment<'_>) -> ControlFlow<()> {
+        if let Moment::Flown(world) = moment {
+            for f in 0..world.followers() {
+                self.sum += world.station_reward(f);
+                let rho = simulator::mdp::distance(&world.observe(f));
+                self.inside += (rho >= self.d1 && rho <= self.d2) as u64;
+            }
+            self.steps += world.followers() as u64;
+        }
+        ControlFlow::Continue(())
     }
 
     fn end_episode(&mut self, world: &World) {
@@ -76,28 +82,6 @@ impl Tally {
 
     fn in_band(&self) -> f64 {
         self.inside as f64 / self.steps.max(1) as f64
-    }
-}
-
-/// Every follower flies its own policy; the tally sees every step.
-struct Followers<'a> {
-    policies: Vec<Box<dyn FollowerPolicy>>,
-    tally: &'a mut Tally,
-}
-
-impl Pilot<World, RandomLeader> for Followers<'_> {
-    fn decide(&mut self, _step: u32, flights: &mut [Flight]) {
-        let policies = &mut self.policies;
-        flights[0].decide_each(|f, z| policies[f].command(z).setpoint);
-    }
-
-    fn flown(&mut self, _step: u32, _e: usize, flight: &Flight) -> ControlFlow<()> {
-        let world = flight.world();
-        for f in 0..world.followers() {
-            self.tally.follower_step(world, f);
-        }
-        self.tally.steps += world.followers() as u64;
-        ControlFlow::Continue(())
     }
 }
 
@@ -151,7 +135,7 @@ pub fn evaluate_flock(
         world.track_separation();
         let mut flight = [Flight::new(world, RandomLeader::new(sim, ep))];
         let policies = (0..followers).map(|f| policy.build(sim, ep, f as u32 + 1)).collect();
-        fly(&mut flight, u32::MAX, &mut Followers { policies, tally: &mut tally });
+        fly(&mut flight, u32::MAX, &mut Policies::new(policies, |m| tally.step(m)));
         let world = flight[0].world();
         tally.end_episode(world);
         let s = world.separation_stats().expect("tracked above");
