@@ -320,9 +320,10 @@ pub fn run(
     let sim = one_plane(&cfg.sim());
     let evals_dir = opts.dir.join("evals");
     std::fs::create_dir_all(&evals_dir).map_err(|e| io_err("cannot create", &evals_dir, e))?;
+    let rows_of = RowEvaluation { sim: &sim, trained: &trained, opts, report };
     let records = pool(&eval_jobs(opts), opts.jobs, &|&(row, n, seed)| {
         let path = evals_dir.join(format!("{}-n{n}-seed{seed}.json", row.name()));
-        evaluate_row(&path, row, n, seed, &sim, &trained, opts, report)
+        rows_of.evaluate(&path, row, n, seed)
     })?;
     let summary = summarise(&opts.followers, &rows(&opts.methods), &records);
     Ok(FlockExperimentResult { evals: records, summary, wall_seconds: started.elapsed().as_secs_f64() })
@@ -386,43 +387,45 @@ fn eval_jobs(opts: &FlockExperimentOptions) -> Vec<(RowKind, usize, u64)> {
     evals
 }
 
-/// One row at N followers and one seed: the record at `path` if it holds as many test
-/// episodes, else evaluated and written there.
-#[allow(clippy::too_many_arguments)]
-fn evaluate_row(
-    path: &Path,
-    row: RowKind,
-    n: usize,
-    seed: u64,
-    sim: &SimConfig,
-    trained: &[(TrainJob, Arc<PolicyFile>)],
-    opts: &FlockExperimentOptions,
-    report: &(dyn Fn(&str) + Sync),
-) -> Result<FlockEvalRecord, TrainError> {
-    if let Ok(text) = std::fs::read_to_string(path) {
-        let r: FlockEvalRecord = serde_json::from_str(&text).map_err(|e| io_err("cannot read", path, e))?;
-        if r.eval.episodes == opts.test_episodes {
-            return Ok(r);
+/// What evaluating a row needs: the one-plane world, the trained policies, the options and
+/// the progress lines.
+struct RowEvaluation<'a> {
+    sim: &'a SimConfig,
+    trained: &'a [(TrainJob, Arc<PolicyFile>)],
+    opts: &'a FlockExperimentOptions,
+    report: &'a (dyn Fn(&str) + Sync),
+}
+
+impl RowEvaluation<'_> {
+    /// One row at N followers and one seed: the record at `path` if it holds as many test
+    /// episodes, else evaluated and written there.
+    fn evaluate(&self, path: &Path, row: RowKind, n: usize, seed: u64) -> Result<FlockEvalRecord, TrainError> {
+        let (sim, opts, report) = (self.sim, self.opts, self.report);
+        if let Ok(text) = std::fs::read_to_string(path) {
+            let r: FlockEvalRecord = serde_json::from_str(&text).map_err(|e| io_err("cannot read", path, e))?;
+            if r.eval.episodes == opts.test_episodes {
+                return Ok(r);
+            }
         }
+        let policy = policy_of(row, seed, sim, self.trained)?;
+        let t = Instant::now();
+        let eval = evaluate_flock(sim, opts.test_episodes, 0, n, &policy);
+        report(&format!(
+            "{} N={n} seed {seed}: in band {:.1} %, LoS {:.2} %, collisions {} ({:.0} s)",
+            row.name(),
+            100.0 * eval.in_band,
+            100.0 * eval.los,
+            eval.collisions,
+            t.elapsed().as_secs_f64()
+        ));
+        let r = FlockEvalRecord { row: row.name(), seed, eval };
+        let json = serde_json::to_string_pretty(&r).expect("a record serialises") + "\n";
+        let tmp = path.with_extension("json.tmp");
+        std::fs::write(&tmp, json)
+            .and_then(|_| std::fs::rename(&tmp, path))
+            .map_err(|e| io_err("cannot write", path, e))?;
+        Ok(r)
     }
-    let policy = policy_of(row, seed, sim, trained)?;
-    let t = Instant::now();
-    let eval = evaluate_flock(sim, opts.test_episodes, 0, n, &policy);
-    report(&format!(
-        "{} N={n} seed {seed}: in band {:.1} %, LoS {:.2} %, collisions {} ({:.0} s)",
-        row.name(),
-        100.0 * eval.in_band,
-        100.0 * eval.los,
-        eval.collisions,
-        t.elapsed().as_secs_f64()
-    ));
-    let r = FlockEvalRecord { row: row.name(), seed, eval };
-    let json = serde_json::to_string_pretty(&r).expect("a record serialises") + "\n";
-    let tmp = path.with_extension("json.tmp");
-    std::fs::write(&tmp, json)
-        .and_then(|_| std::fs::rename(&tmp, path))
-        .map_err(|e| io_err("cannot write", path, e))?;
-    Ok(r)
 }
 
 /// The policies of a finished (or partly finished) experiment's folder, by row, for one seed:
