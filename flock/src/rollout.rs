@@ -77,32 +77,39 @@ pub fn fly_episode(
     max_steps: u32,
     on_frame: &mut dyn FnMut(&Frame) -> std::io::Result<()>,
 ) -> std::io::Result<()> {
+    use learner::episodes::{Flight, Moment, Policies};
+    use std::ops::ControlFlow;
+
     let (ep, n) = (world.episode(), world.followers());
     let mut leader = mission.build(cfg, ep);
-    let mut policies: Vec<_> = (0..n).map(|f| policy.build(cfg, ep, f as u32 + 1)).collect();
+    let policies = (0..n).map(|f| policy.build(cfg, ep, f as u32 + 1)).collect();
     // The leader's first setpoint comes from its mission (the random mission starts at
     // r_l = 0 as SPEC.md says: its first command is drawn at the end of period 1).
     if !matches!(mission, MissionKind::Random) {
         let r = leader.setpoint(&world.leader(), 0);
         world.set_leader_setpoint(r);
     }
-    let mut setpoints = vec![0.0; n + 1];
-    let mut z = vec![0.0; world.inputs()];
-    for _ in 0..max_steps {
-        if world.is_done() {
-            break;
+    // Each step's frame: the state at the decision with every UAV's setpoint (the leader's
+    // first), completed once the period is flown.
+    let (mut setpoints, mut frame, mut result) = (Vec::with_capacity(n + 1), None, Ok(()));
+    let mut pilot = Policies::new(policies, |moment| match moment {
+        Moment::Decided { world, setpoints: followers } => {
+            setpoints.clear();
+            setpoints.push(world.leader_setpoint());
+            setpoints.extend_from_slice(followers);
+            frame = Some(simulator_process::record::capture(world, e, &setpoints));
+            ControlFlow::Continue(())
         }
-        setpoints[0] = world.leader_setpoint();
-        for (f, policy) in policies.iter_mut().enumerate() {
-            world.observe_into(f, &mut z);
-            setpoints[f + 1] = policy.command(&z).setpoint;
+        Moment::Flown(world) => {
+            let mut f = frame.take().expect("captured at the decision");
+            simulator_process::record::complete(&mut f, world);
+            result = on_frame(&f);
+            if result.is_ok() { ControlFlow::Continue(()) } else { ControlFlow::Break(()) }
         }
-        let mut frame = simulator_process::record::capture(world, e, &setpoints);
-        world.step(&setpoints[1..], leader.as_mut());
-        simulator_process::record::complete(&mut frame, world);
-        on_frame(&frame)?;
-    }
-    Ok(())
+    });
+    learner::episodes::fly(&mut [Flight::new(world, leader)], max_steps, &mut pilot);
+    drop(pilot);
+    result
 }
 
 /// Flies every episode and writes the table to `out`; and each step to `record`, if given.
