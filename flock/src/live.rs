@@ -1,6 +1,5 @@
 //! The live view's flags (`--live`, `--live-wait`): a run's recording served over Foxglove's
-//! WebSocket protocol as it is written. `flock fly` flattens them; `flock train` declares its
-//! own until its process mode (train/processes/supervisor.rs) reads them from this struct.
+//! WebSocket protocol as it is written. `flock fly` and `flock train` flatten them.
 
 use anyhow::{Context, Result};
 use std::net::SocketAddr;
@@ -8,9 +7,10 @@ use std::net::SocketAddr;
 /// The flags of the live view.
 #[derive(Debug, Clone, clap::Args)]
 pub struct LiveArgs {
-    /// Watch the flight live: the simulator serves its recording over Foxglove's WebSocket
-    /// protocol on this address (Foxglove: Open connection, Foxglove WebSocket). It never
-    /// changes what is flown; a slow client loses messages, the run does not wait for it.
+    /// Watch the run live: its recording is served over Foxglove's WebSocket protocol on
+    /// this address (Foxglove: Open connection, Foxglove WebSocket), by the simulator
+    /// (`flock fly`, `flock train` over processes) or by the trainer (`--in-process`). It
+    /// never changes what is flown; a slow client loses messages, the run does not wait.
     #[arg(id = "live", long = "live", value_name = "ADDR", num_args = 0..=1,
           default_missing_value = "127.0.0.1:8765")]
     pub addr: Option<SocketAddr>,

@@ -8,6 +8,7 @@ pub const DEFAULT_EPISODES: u64 = 3000;
 
 /// The flags of `flock train`.
 #[derive(Debug, clap::Args)]
+#[command(group = clap::ArgGroup::new("live_needs_record").arg("live").requires("record"))]
 pub struct TrainArgs {
     /// Learning method: cacla, cacer, cacer-p, cacer-dp (the paper's), ddpg (the default:
     /// it ranks first in the project's own Table 2, README "Reproducing the paper").
@@ -63,13 +64,7 @@ pub struct TrainArgs {
     /// Environments flown in lockstep (--in-process), each one leader and --followers followers.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=4096), requires = "in_process")]
     pub envs: u64,
-    /// Watch the training live: the recording (--record) is served over Foxglove's WebSocket
-    /// protocol on this address, as `flock fly --live` does (over processes by the simulator).
-    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8765",
-          requires = "record")]
-    pub live: Option<std::net::SocketAddr>,
-    /// With --live: wait up to this many seconds for a client to subscribe before training.
-    #[arg(long, value_name = "SECONDS", default_value_t = 0, requires = "live",
-          value_parser = clap::value_parser!(u64).range(0..=20))]
-    pub live_wait: u64,
+    /// The live view (--live, --live-wait; --live needs --record).
+    #[command(flatten)]
+    pub live: crate::live::LiveArgs,
 }

@@ -80,11 +80,11 @@ fn open(a: &TrainArgs) -> Result<(Trainer, PathBuf, RunConfig)> {
 fn open_recorder(a: &TrainArgs, sim: &SimConfig) -> Result<Option<Recorder>> {
     let mut recorder =
         a.record.as_deref().map(|p| Recorder::create(p, simulator_process::record::record_config(sim))).transpose()?;
-    if let (Some(r), Some(addr)) = (recorder.as_mut(), a.live) {
+    if let (Some(r), Some(addr)) = (recorder.as_mut(), a.live.addr) {
         let addr = r.serve(&recording::LiveOptions { addr, backlog: recording::live::DEFAULT_BACKLOG })?;
         eprintln!("live view on ws://{addr} (Foxglove: Open connection, Foxglove WebSocket)");
         let channels = r.declare(0, &["/learner/metrics"]);
-        let wait = a.live_wait;
+        let wait = a.live.wait_s;
         if wait > 0 && !r.wait_for_viewers(channels, std::time::Duration::from_secs(wait)) {
             eprintln!("no live client subscribed within {wait} s; training on");
         }

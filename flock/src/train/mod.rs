@@ -11,6 +11,6 @@ use anyhow::Result;
 /// Trains as the flags say (over processes unless `--in-process`), evaluates the policy,
 /// and leaves everything in the run folder.
 pub fn run(a: args::TrainArgs) -> Result<()> {
-    crate::live::check_live_addr(a.live)?;
+    crate::live::check_live_addr(a.live.addr)?;
     if a.in_process { in_process::run(&a) } else { processes::run(a) }
 }

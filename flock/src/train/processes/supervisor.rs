@@ -164,8 +164,8 @@ impl<'a> Supervisor<'a> {
             // Deterministic: every command must come, a step waits as long as the learner may take.
             command_timeout_ms: if self.a.deterministic { 30_000 } else { 2000 },
             record: self.a.record.clone(),
-            live: self.a.live,
-            live_wait_ms: self.a.live_wait * 1000,
+            live: self.a.live.addr,
+            live_wait_ms: self.a.live.wait_s * 1000,
             ..simulator_process::cli::Args::new(self.run.clone(), self.p.followers as u32)
         };
         let mut c = process("simulator")?;
