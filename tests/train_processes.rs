@@ -220,6 +220,37 @@ fn flock_train_restarts_a_killed_learner_from_its_checkpoint_and_a_killed_follow
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// A simulator killed with SIGKILL ends the run (a new one would fly its episodes anew), but
+/// the training is kept: the learner writes its checkpoint, the other processes are stopped,
+/// and flock says how to go on; `--resume` then trains the rest of the budget.
+#[test]
+fn a_killed_simulator_keeps_the_training_and_says_how_to_go_on() {
+    let dir = fresh_dir("simulator-killed");
+    let run = dir.join("run");
+    let (train, _guard) = supervised_run_past_its_first_checkpoint(&run);
+    let others: Vec<String> = ["/flock learner ", "/flock leader ", "--id 1 --train", "--id 2 --train"]
+        .iter()
+        .map(|p| child_pid(train.id(), p).unwrap_or_else(|| panic!("{p} runs")))
+        .collect();
+    kill9(&child_pid(train.id(), "/flock simulator ").expect("the simulator runs"));
+    let out = train.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(err.contains("the simulator died (signal: 9"), "{err}");
+    let ck = run.join("checkpoint.safetensors");
+    let resume = format!("flock train --resume {} --episodes 600", ck.display());
+    assert!(err.contains(&resume), "{err}");
+    // Nothing of the run goes on (orphans would be reaped at once).
+    wait_for("the run's processes to be gone", Duration::from_secs(5), || {
+        others.iter().all(|pid| !Path::new(&format!("/proc/{pid}")).exists())
+    });
+    ok(&["train", "--resume", ck.to_str().unwrap(), "--episodes", "600"], &dir);
+    let s = summary(&run);
+    assert!(s["learner"]["resumed_at_episodes"].as_u64().is_some_and(|e| e >= 20), "{s}");
+    assert!(s["learner"]["episodes"].as_u64().is_some_and(|e| e > 500 && e <= 600), "{s}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[test]
 fn a_process_run_resumes_from_its_checkpoint() {
     let dir = fresh_dir("resume");

@@ -19,7 +19,7 @@ use learner::{MethodKind, RunConfig};
 use learner_process::CheckpointInfo;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
-use supervisor::{Supervisor, stop_on_interrupt};
+use supervisor::{Supervisor, stop_after_the_simulator_died, stop_on_interrupt};
 
 struct Plan {
     method: MethodKind,
@@ -127,7 +127,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
             return Err(stop_on_interrupt(&mut flock, &p, &s.checkpoint));
         }
         defer_to_interrupt();
-        bail!("the simulator failed ({sim_status})");
+        return Err(stop_after_the_simulator_died(&mut flock, &p, &s.checkpoint, sim_status));
     }
     let outs = flock.wait_rest(Duration::from_secs(120))?;
     s.bar.finish("");

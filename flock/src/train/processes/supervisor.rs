@@ -64,11 +64,30 @@ fn collect_stdout(child: &mut Child) -> std::thread::JoinHandle<String> {
 /// How long a stopping learner may take to write its checkpoint and the policy.
 const LEARNER_STOP_GRACE: Duration = Duration::from_secs(20);
 
-/// Ctrl-C or SIGTERM: the simulator stops at once (no step after this one), the learner gets
-/// SIGTERM (a terminal's Ctrl-C has sent it SIGINT already), inserts what is queued for it
-/// and writes checkpoint, policy and curve; then every other process is stopped, and the
-/// error returned makes `flock` exit with 128 + the signal, after saying how to go on.
+/// Ctrl-C or SIGTERM: the run stops keeping its training ([`stop_keeping_the_training`]),
+/// and the error returned makes `flock` exit with 128 + the signal.
 pub(super) fn stop_on_interrupt(flock: &mut Flock, p: &Plan, checkpoint: &Path) -> anyhow::Error {
+    stop_keeping_the_training(flock, p, checkpoint, "interrupted");
+    interrupt::interrupted()
+}
+
+/// The simulator died (it is not started again: a new one would fly the run's episodes
+/// anew): the run stops keeping its training, and says how to go on.
+pub(super) fn stop_after_the_simulator_died(
+    flock: &mut Flock,
+    p: &Plan,
+    checkpoint: &Path,
+    status: std::process::ExitStatus,
+) -> anyhow::Error {
+    stop_keeping_the_training(flock, p, checkpoint, &format!("the simulator died ({status})"));
+    anyhow::anyhow!("the simulator failed ({status})")
+}
+
+/// The simulator stops at once (no step after this one), the learner gets SIGTERM (a
+/// terminal's Ctrl-C has sent it SIGINT already), inserts what is queued for it and writes
+/// checkpoint, policy and curve; then every other process is stopped, their shared memory
+/// cleaned up, and `flock` says (`why` first) how to go on.
+fn stop_keeping_the_training(flock: &mut Flock, p: &Plan, checkpoint: &Path, why: &str) {
     let _ = flock.0[0].1.kill();
     let learner = &mut flock.0[1].1;
     let _ = Command::new("kill").args(["-TERM", &learner.id().to_string()]).status();
@@ -98,7 +117,7 @@ pub(super) fn stop_on_interrupt(flock: &mut Flock, p: &Plan, checkpoint: &Path) 
     messages::Bus::clean_dead_nodes();
     match serde_json::from_str::<LearnerReport>(report.trim()).ok().filter(|r| r.interrupted).map(|r| r.episodes) {
         Some(done) => eprintln!(
-            "flock: interrupted: the learner wrote {} and the policy at follower-episode {done} of {}; go on with \
+            "flock: {why}: the learner wrote {} and the policy at follower-episode {done} of {}; go on with \
              `flock train --resume {} --episodes {}`",
             checkpoint.display(),
             p.episodes,
@@ -106,15 +125,14 @@ pub(super) fn stop_on_interrupt(flock: &mut Flock, p: &Plan, checkpoint: &Path) 
             p.episodes
         ),
         _ if checkpoint.exists() => eprintln!(
-            "flock: interrupted: the learner did not write a checkpoint now; {} is the last one (go on with \
+            "flock: {why}: the learner did not write a checkpoint now; {} is the last one (go on with \
              `flock train --resume {} --episodes {}`)",
             checkpoint.display(),
             checkpoint.display(),
             p.episodes
         ),
-        _ => eprintln!("flock: interrupted before the learner wrote a checkpoint"),
+        _ => eprintln!("flock: {why} before the learner wrote a checkpoint"),
     }
-    interrupt::interrupted()
 }
 
 /// Starts and supervises the processes of one `flock train` run.
