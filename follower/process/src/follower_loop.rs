@@ -114,152 +114,215 @@ pub struct FollowerReport {
     pub outbox_file_corrupt: u64,
 }
 
-/// Runs until the leader passes on the simulator's shutdown (or a stop request).
+/// Runs until the leader passes on the simulator's shutdown (or a stop request): set up,
+/// then for every broadcast of the leader one step (hand-shake until the first), then the
+/// report.
 pub fn run(cfg: &SimConfig, o: &FollowerProcessOptions) -> Result<FollowerReport, BusError> {
-    let bus = Bus::new(&o.run_id)?;
-    let stopped = || o.stop.load(Ordering::SeqCst);
     let mut report = FollowerReport { follower: o.id, ..Default::default() };
-    if !bus.wait_for_services_unless(o.timeout, stopped)? {
+    let Some(mut f) = Follower::set_up(cfg, o)? else {
         return Ok(FollowerReport { interrupted: true, ..report });
-    }
-    let states = bus.state_subscriber()?;
-    let broadcasts = bus.broadcast_subscriber()?;
-    let broadcast_ev = bus.listener(Topic::Broadcast)?;
-    let state_ev = bus.listener(Topic::State)?;
-    let command = bus.command_publisher()?;
-    let command_ev = bus.notifier(Topic::Command)?;
-    let mut hello = Some(Hello::new(o.id));
-
-    let rx = |e: iceoryx2::port::ReceiveError| BusError::Iceoryx { context: "receive".into(), message: e.to_string() };
-    let mut brain = match &o.mode {
-        Mode::Fly(kind) => Brain::Fly { kind: kind.clone(), policy: None },
-        Mode::Train { deterministic } => match Learning::connect(&bus, cfg, o, *deterministic)? {
-            Some(l) => Brain::Learn(Box::new(l)),
-            None => return Ok(FollowerReport { interrupted: true, ..report }),
-        },
     };
-    let mut own: Option<messages::UavState> = None;
-    // In one plane (SPEC-FLOCK.md) the policy sees its neighbours: every UAV's state of the
-    // step, from the same slice as its own.
-    let plane = cfg.flock.same_altitude.then(|| OnePlane::new(cfg));
-    let mut everyone: Vec<messages::UavState> = Vec::new();
-    let mut last_heard = std::time::Instant::now();
     loop {
-        if let Some(h) = &mut hello {
-            h.poke(&command, &command_ev)?;
+        if let Some(h) = &mut f.hello {
+            h.poke(&f.command, &f.command_ev)?;
         }
-        wait(&broadcast_ev, o.timeout)?;
-        if stopped() {
+        wait(&f.broadcast_ev, o.timeout)?;
+        if o.stop.load(Ordering::SeqCst) {
             eprintln!("follower {}: stopping: giving the learner what the outbox holds", o.id);
             report.interrupted = true;
-            brain.finish(&mut report)?;
+            f.brain.finish(&mut report)?;
             return Ok(report);
         }
-        if last_heard.elapsed() > o.timeout {
+        if f.last_heard.elapsed() > o.timeout {
             return Err(BusError::Timeout {
                 what: "no broadcast from the leader".into(),
                 waited: o.timeout,
                 hint: "is it still running?".into(),
             });
         }
-        while let Some(b) = broadcasts.receive().map_err(rx)? {
+        while let Some(b) = f.next_broadcast(&mut report)? {
+            if b.tick.flags & flags::SHUTDOWN != 0 {
+                f.brain.finish(&mut report)?;
+                return Ok(report);
+            }
+            f.step(&b, &mut report)?;
+        }
+    }
+}
+
+fn rx(e: iceoryx2::port::ReceiveError) -> BusError {
+    BusError::Iceoryx { context: "receive".into(), message: e.to_string() }
+}
+
+/// One follower process: its ports, what flies it, and what it knows of the step.
+struct Follower<'a> {
+    cfg: &'a SimConfig,
+    o: &'a FollowerProcessOptions,
+    states: Subscriber<Ipc, [messages::UavState], ()>,
+    broadcasts: Subscriber<Ipc, messages::LeaderBroadcast, ()>,
+    broadcast_ev: Listener<Ipc>,
+    state_ev: Listener<Ipc>,
+    command: Publisher<Ipc, RollCommand, ()>,
+    command_ev: Notifier<Ipc>,
+    /// Until the first broadcast: the simulator has not heard of this follower yet.
+    hello: Option<Hello>,
+    brain: Brain,
+    /// Its own newest state.
+    own: Option<messages::UavState>,
+    /// In one plane (SPEC-FLOCK.md) the policy sees its neighbours: every UAV's state of
+    /// the step, from the same slice as its own.
+    plane: Option<OnePlane>,
+    everyone: Vec<messages::UavState>,
+    last_heard: Instant,
+    /// The process's node (last: its ports go before it).
+    _bus: Bus,
+}
+
+impl<'a> Follower<'a> {
+    /// The run's ports and the brain (a learning follower waits for the learner's first
+    /// weights); None if stopped while waiting.
+    fn set_up(cfg: &'a SimConfig, o: &'a FollowerProcessOptions) -> Result<Option<Follower<'a>>, BusError> {
+        let bus = Bus::new(&o.run_id)?;
+        if !bus.wait_for_services_unless(o.timeout, || o.stop.load(Ordering::SeqCst))? {
+            return Ok(None);
+        }
+        // (The ports first: what comes while a learning follower waits for weights waits
+        // for it in their buffers.)
+        let (states, broadcasts) = (bus.state_subscriber()?, bus.broadcast_subscriber()?);
+        let (broadcast_ev, state_ev) = (bus.listener(Topic::Broadcast)?, bus.listener(Topic::State)?);
+        let (command, command_ev) = (bus.command_publisher()?, bus.notifier(Topic::Command)?);
+        let brain = match &o.mode {
+            Mode::Fly(kind) => Brain::Fly { kind: kind.clone(), policy: None },
+            Mode::Train { deterministic } => match Learning::connect(&bus, cfg, o, *deterministic)? {
+                Some(l) => Brain::Learn(Box::new(l)),
+                None => return Ok(None),
+            },
+        };
+        Ok(Some(Follower {
+            states,
+            broadcasts,
+            broadcast_ev,
+            state_ev,
+            command,
+            command_ev,
+            hello: Some(Hello::new(o.id)),
+            brain,
+            own: None,
+            plane: cfg.flock.same_altitude.then(|| OnePlane::new(cfg)),
+            everyone: Vec::new(),
+            last_heard: Instant::now(),
+            _bus: bus,
+            cfg,
+            o,
+        }))
+    }
+
+    /// The next broadcast of this protocol waiting (another protocol's, bridged by a
+    /// gateway from a peer of another version, is refused and counted).
+    fn next_broadcast(&mut self, report: &mut FollowerReport) -> Result<Option<messages::LeaderBroadcast>, BusError> {
+        while let Some(b) = self.broadcasts.receive().map_err(rx)? {
             let b = *b.payload();
-            // Another protocol's broadcast (a peer of another version, bridged by a
-            // gateway) is refused and counted; the follower flies on.
             if check_protocol(&b.tick).is_err() {
                 report.rejected_protocol += 1;
                 continue;
             }
-            last_heard = std::time::Instant::now();
-            hello = None;
-            if b.tick.flags & flags::SHUTDOWN != 0 {
-                brain.finish(&mut report)?;
-                return Ok(report);
-            }
-            // The simulator published this step's states before the leader read them, so
-            // our own state for the step is in the buffer, or (across hosts, where the
-            // broadcast can overtake it) on its way: wait a moment for it.
-            let grace = Instant::now() + STATE_GRACE;
-            while own.is_none_or(|s| !s.tick.same_step(&b.tick)) {
-                let Some(sample) = states.receive().map_err(rx)? else {
-                    let left = grace.saturating_duration_since(Instant::now());
-                    if left.is_zero() {
-                        break;
-                    }
-                    wait(&state_ev, left)?;
-                    continue;
-                };
-                if let Some(s) = sample.payload().iter().find(|s| s.uav == o.id) {
-                    if check_protocol(&s.tick).is_err() {
-                        report.rejected_protocol += 1;
-                        continue;
-                    }
-                    own = Some(*s);
-                    if plane.is_some() {
-                        everyone.clear();
-                        everyone.extend_from_slice(sample.payload());
-                    }
+            self.last_heard = Instant::now();
+            self.hello = None;
+            return Ok(Some(b));
+        }
+        Ok(None)
+    }
+
+    /// Waits a moment for its own state of broadcast `b`'s step: the simulator published the
+    /// step's states before the leader read them, so it is in the buffer or (across hosts,
+    /// where the broadcast can overtake it) on its way.
+    fn own_state_of(&mut self, b: &messages::LeaderBroadcast, report: &mut FollowerReport) -> Result<(), BusError> {
+        let grace = Instant::now() + STATE_GRACE;
+        while self.own.is_none_or(|s| !s.tick.same_step(&b.tick)) {
+            let Some(sample) = self.states.receive().map_err(rx)? else {
+                let left = grace.saturating_duration_since(Instant::now());
+                if left.is_zero() {
+                    break;
                 }
-            }
-            // A follower that (re)joins mid-run can see a broadcast whose state went out
-            // before it subscribed: it skips that step (the simulator holds its setpoint).
-            let Some(me) = own.filter(|s| s.tick.same_step(&b.tick)) else { continue };
-            // A broadcast of no seed family this build knows: refused and counted.
-            let Some(ep) = episode_of(&b.tick) else {
-                report.rejected_malformed += 1;
+                wait(&self.state_ev, left)?;
                 continue;
             };
-            let leader = simulator_process::leader_kinematic(&b);
-            let mine = simulator_process::kinematic(&me);
-            let z = mdp::observe(&leader, b.setpoint, &mine);
-            // In one plane: the whole observation, or (a slice that does not hold every UAV
-            // once) the step is refused and counted, and the simulator holds the setpoint.
-            let wide = match plane.as_ref().map(|p| p.observation(&z, &everyone, o.id)).transpose() {
-                Ok(w) => w,
-                Err(why) => {
-                    if report.rejected_malformed == 0 {
-                        eprintln!("follower {}: refused the states of a step: {why} (counted, flying on)", o.id);
-                    }
-                    report.rejected_malformed += 1;
+            if let Some(s) = sample.payload().iter().find(|s| s.uav == self.o.id) {
+                if check_protocol(&s.tick).is_err() {
+                    report.rejected_protocol += 1;
                     continue;
                 }
-            };
-            let c = match &mut brain {
-                Brain::Fly { kind, policy } => {
-                    if b.tick.flags & flags::EPISODE_START != 0 || policy.is_none() {
-                        *policy = Some(kind.build(cfg, ep, o.id));
-                    }
-                    let policy = policy.as_mut().expect("built above");
-                    match &wide {
-                        None => policy.command(&z),
-                        Some((w, _)) => policy.command(w),
-                    }
+                self.own = Some(*s);
+                if self.plane.is_some() {
+                    self.everyone.clear();
+                    self.everyone.extend_from_slice(sample.payload());
                 }
-                Brain::Learn(l) => {
-                    let sent = match &wide {
-                        None => l.step(&b.tick, ep, &z, None)?,
-                        Some((w, penalty)) => l.step(&b.tick, ep, w, Some(*penalty))?,
-                    };
-                    if sent {
-                        report.transitions_sent += 1;
-                    }
-                    l.command
-                }
-            };
-            send(
-                &command,
-                &command_ev,
-                RollCommand {
-                    tick: b.tick,
-                    uav: o.id,
-                    _pad: 0,
-                    setpoint: c.setpoint,
-                    action: c.action,
-                    weights_version: brain.version(),
-                },
-            )?;
-            report.steps += 1;
+            }
         }
+        Ok(())
+    }
+
+    /// One step: z (Eq. 2; in one plane with the neighbour slots), the policy's command,
+    /// sent to the simulator.
+    fn step(&mut self, b: &messages::LeaderBroadcast, report: &mut FollowerReport) -> Result<(), BusError> {
+        let id = self.o.id;
+        self.own_state_of(b, report)?;
+        // A follower that (re)joins mid-run can see a broadcast whose state went out before
+        // it subscribed: it skips that step (the simulator holds its setpoint).
+        let Some(me) = self.own.filter(|s| s.tick.same_step(&b.tick)) else { return Ok(()) };
+        // A broadcast of no seed family this build knows: refused and counted.
+        let Some(ep) = episode_of(&b.tick) else {
+            report.rejected_malformed += 1;
+            return Ok(());
+        };
+        let leader = simulator_process::leader_kinematic(b);
+        let mine = simulator_process::kinematic(&me);
+        let z = mdp::observe(&leader, b.setpoint, &mine);
+        // In one plane: the whole observation, or (a slice that does not hold every UAV
+        // once) the step is refused and counted, and the simulator holds the setpoint.
+        let wide = match self.plane.as_ref().map(|p| p.observation(&z, &self.everyone, id)).transpose() {
+            Ok(w) => w,
+            Err(why) => {
+                if report.rejected_malformed == 0 {
+                    eprintln!("follower {id}: refused the states of a step: {why} (counted, flying on)");
+                }
+                report.rejected_malformed += 1;
+                return Ok(());
+            }
+        };
+        let c = match &mut self.brain {
+            Brain::Fly { kind, policy } => {
+                if b.tick.flags & flags::EPISODE_START != 0 || policy.is_none() {
+                    *policy = Some(kind.build(self.cfg, ep, id));
+                }
+                let policy = policy.as_mut().expect("built above");
+                match &wide {
+                    None => policy.command(&z),
+                    Some((w, _)) => policy.command(w),
+                }
+            }
+            Brain::Learn(l) => {
+                let sent = match &wide {
+                    None => l.step(&b.tick, ep, &z, None)?,
+                    Some((w, penalty)) => l.step(&b.tick, ep, w, Some(*penalty))?,
+                };
+                if sent {
+                    report.transitions_sent += 1;
+                }
+                l.command
+            }
+        };
+        let msg = RollCommand {
+            tick: b.tick,
+            uav: id,
+            _pad: 0,
+            setpoint: c.setpoint,
+            action: c.action,
+            weights_version: self.brain.version(),
+        };
+        send(&self.command, &self.command_ev, msg)?;
+        report.steps += 1;
+        Ok(())
     }
 }
 
