@@ -4,6 +4,6 @@
 pub mod policy;
 
 pub use policy::{
-    Actor, Blind, Command, FollowerPolicy, LAYOUT_KEY, PolicyError, PolicyKind, SeparationRule, UnknownPolicy,
+    Actor, Blind, FollowerPolicy, LAYOUT_KEY, PolicyError, PolicyKind, RollDecision, SeparationRule, UnknownPolicy,
     environment_metadata, observation_layout,
 };

@@ -11,7 +11,7 @@ use std::sync::Arc;
 
 /// One decision of a follower.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Command {
+pub struct RollDecision {
     /// The roll command a_r relative to the current roll (rad): what a learned actor
     /// outputs. For policies that pick the setpoint directly, setpoint - phi.
     pub action: f64,
@@ -22,15 +22,15 @@ pub struct Command {
 /// A follower's policy: its observation in (Eq. 2's z1..z6, then in one plane
 /// SPEC-FLOCK.md's neighbour slots), roll setpoint out (Algorithm 1, lines 5-6).
 pub trait FollowerPolicy {
-    fn command(&mut self, z: &[f64]) -> Command;
+    fn command(&mut self, z: &[f64]) -> RollDecision;
 }
 
 /// Copies the leader's roll setpoint, r_f = r_l = z6 (the paper's imitation baseline).
 pub struct Imitation;
 
 impl FollowerPolicy for Imitation {
-    fn command(&mut self, z: &[f64]) -> Command {
-        Command { action: z[5] - z[3], setpoint: z[5] }
+    fn command(&mut self, z: &[f64]) -> RollDecision {
+        RollDecision { action: z[5] - z[3], setpoint: z[5] }
     }
 }
 
@@ -42,9 +42,9 @@ pub struct RandomRoll {
 }
 
 impl FollowerPolicy for RandomRoll {
-    fn command(&mut self, z: &[f64]) -> Command {
+    fn command(&mut self, z: &[f64]) -> RollDecision {
         let a = -self.action_bound + 2.0 * self.action_bound * self.rng.random::<f64>();
-        Command { action: a, setpoint: mdp::roll_setpoint(z[3], a, self.roll_bound) }
+        RollDecision { action: a, setpoint: mdp::roll_setpoint(z[3], a, self.roll_bound) }
     }
 }
 
@@ -54,8 +54,8 @@ pub struct Hold {
 }
 
 impl FollowerPolicy for Hold {
-    fn command(&mut self, z: &[f64]) -> Command {
-        Command { action: self.setpoint - z[3], setpoint: self.setpoint }
+    fn command(&mut self, z: &[f64]) -> RollDecision {
+        RollDecision { action: self.setpoint - z[3], setpoint: self.setpoint }
     }
 }
 
@@ -68,11 +68,11 @@ pub struct Actor {
 }
 
 impl FollowerPolicy for Actor {
-    fn command(&mut self, z: &[f64]) -> Command {
+    fn command(&mut self, z: &[f64]) -> RollDecision {
         // Clamped to the action space: a no-op for a tanh actor, the clip of a Gaussian
         // mean for an identity-output one (a PPO actor exported from Python).
         let a = self.policy.act(z, &mut self.ws).clamp(-1.0, 1.0) as f64 * self.action_bound;
-        Command { action: a, setpoint: mdp::roll_setpoint(z[3], a, self.roll_bound) }
+        RollDecision { action: a, setpoint: mdp::roll_setpoint(z[3], a, self.roll_bound) }
     }
 }
 
@@ -86,13 +86,13 @@ pub struct Blind {
 }
 
 impl FollowerPolicy for Blind {
-    fn command(&mut self, z: &[f64]) -> Command {
+    fn command(&mut self, z: &[f64]) -> RollDecision {
         let seen = &z[..self.sees.min(z.len())];
         let mut a = self.actor.policy.act(seen, &mut self.actor.ws).clamp(-1.0, 1.0) as f64 * self.actor.action_bound;
         if let Some(rule) = &self.rule {
             a = mdp::clamp_action(a + rule.correction(z), self.actor.action_bound);
         }
-        Command { action: a, setpoint: mdp::roll_setpoint(z[3], a, self.actor.roll_bound) }
+        RollDecision { action: a, setpoint: mdp::roll_setpoint(z[3], a, self.actor.roll_bound) }
     }
 }
 

@@ -428,7 +428,7 @@ struct Learning {
     reward: mdp::RewardParams,
     action_bound: f64,
     roll_bound: f64,
-    command: follower::Command,
+    command: follower::RollDecision,
 }
 
 /// The outbox a learning follower starts with: what a killed process of it held, from the
@@ -513,7 +513,7 @@ impl Learning {
             reward: cfg.mdp.reward_params(),
             action_bound: cfg.mdp.action_bound(),
             roll_bound: cfg.mdp.roll_bound(),
-            command: follower::Command { action: 0.0, setpoint: 0.0 },
+            command: follower::RollDecision { action: 0.0, setpoint: 0.0 },
         };
         (l.outbox, l.file, l.restored) = open_outbox(o)?;
         // The learner publishes its initial actor before anything flies: wait for it.
@@ -663,7 +663,7 @@ impl Learning {
         let (actor, params) = self.weights.actor().expect("connect() waited for a blob it could take");
         let mu = actor.forward_with(params, &input, 1, &mut self.ws)[0];
         let explored = mdp::explore(mu, self.sigma, &mut self.explore.as_mut().expect("set above").1);
-        self.command = follower::Command {
+        self.command = follower::RollDecision {
             action: explored.roll_command(self.action_bound),
             setpoint: explored.setpoint(z[3], self.action_bound, self.roll_bound),
         };
