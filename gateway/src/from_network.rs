@@ -302,7 +302,8 @@ impl LocalWriter {
     }
 
     /// The newest weights blob from the network, if one waits in the slot and it is not the
-    /// one written last (the learner host puts its newest again every [`PUT_AGAIN_EVERY`](crate::PUT_AGAIN_EVERY)).
+    /// one written last (the learner host puts its newest again every
+    /// [`PUT_AGAIN_EVERY`](crate::PUT_AGAIN_EVERY)).
     fn write_weights(&mut self, g: &Shared) -> Result<Written> {
         // Taken already (by an earlier wake-up, or the writer's own look): nothing to write.
         let Some((h, params)) = g.newest_weights.lock().ok().and_then(|mut s| s.take()) else {
