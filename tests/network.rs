@@ -290,7 +290,10 @@ fn training_runs_across_two_hosts_and_a_python_client_reads_the_flock() {
     assert_eq!((&gb["transitions_lost_in_transit"], &gb["transitions_dropped_outbox_full"]), (&0.into(), &0.into()));
     // Weights reached the remote followers (they flew versions past the initial actor).
     assert!(ga["sent"]["learner/weights"].as_u64().unwrap() > 1, "{ga}");
-    assert!(f1["weights_version"].as_u64().unwrap() > 0 && f2["weights_version"].as_u64().unwrap() > 0, "{f1} {f2}");
+    assert!(
+        f1["weights_version"].as_u64().unwrap() > 0 && f2["weights_version"].as_u64().unwrap() > 0,
+        "{f1} {f2}\nlearner {learner}\ngateway A {ga}\ngateway B {gb}"
+    );
     assert!(learner["newest_version_in_transitions"].as_u64().unwrap() > 0);
     // The Python client decoded broadcasts and follower 1's state.
     assert!(heard["broadcasts"].as_u64().unwrap() > 10 && heard["states"].as_u64().unwrap() > 10, "{heard}");
@@ -330,12 +333,12 @@ fn training_runs_with_both_gateways_as_clients_of_a_zenoh_router() {
     r.learner_host(&client);
     r.flock_host(&["--episodes", "40"], &client);
     r.flock_agents();
-    let Reports { f1, learner, gb, .. } = r.finish();
+    let Reports { f1, learner, ga, gb, .. } = r.finish();
     drop(router.stdin.take()); // the router's end
     let _ = router.wait();
     assert_eq!(learner["transitions"], 2400, "{learner}\n{gb}");
     assert_eq!(gb["transitions_acked"], 2400, "{gb}");
-    assert!(f1["weights_version"].as_u64().unwrap() > 0, "{f1}");
+    assert!(f1["weights_version"].as_u64().unwrap() > 0, "{f1}\nlearner {learner}\ngateway A {ga}\ngateway B {gb}");
 }
 
 /// The run's certificate authority and the hosts' certificates it signed, made by `flock

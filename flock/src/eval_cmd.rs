@@ -26,7 +26,7 @@ pub struct EvalArgs {
     /// Test episodes (test seeds 0..N-1); the paper's protocol is 100.
     #[arg(long, default_value_t = TEST_EPISODES, value_parser = clap::value_parser!(u64).range(1..))]
     pub episodes: u64,
-    /// TOML file overriding any parameter (see README: Configuration).
+    /// TOML file overriding any parameter (see docs/configuration.md).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
 }

@@ -46,7 +46,7 @@ pub struct FlyArgs {
     /// (e.g. 10); without it the flock flies lockstep as fast as its processes answer.
     #[arg(long, value_name = "SPEEDUP")]
     pub realtime: Option<f64>,
-    /// TOML file overriding any parameter (see README: Configuration).
+    /// TOML file overriding any parameter (see docs/configuration.md).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// Print the simulator's JSON report instead of the summary.

@@ -4,7 +4,7 @@
 //! roll setpoint chosen then, the airspeed drawn for the period that follows, and (for
 //! followers) z and rho at that moment and the reward g of the step, which Eq. 5
 //! computes from the state reached at the end of the period. That is the (z_t, a_t, g_t)
-//! of a transition; the README documents every column.
+//! of a transition; docs/rollout.md documents every column.
 
 use follower::PolicyKind;
 use leader::MissionKind;

@@ -47,7 +47,7 @@ pub struct RolloutArgs {
     /// at-leader.
     #[arg(long, default_value = simulator::start::AUTO, value_parser = simulator::start::start_or_auto())]
     pub start: std::option::Option<simulator::Start>,
-    /// TOML file overriding any parameter (see README: Configuration).
+    /// TOML file overriding any parameter (see docs/configuration.md).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// Output CSV file [default: standard output].

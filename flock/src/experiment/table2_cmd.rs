@@ -55,7 +55,7 @@ pub struct Table2Args {
     /// Methods to compare (comma-separated) [default: all six].
     #[arg(long, value_enum, value_delimiter = ',')]
     pub methods: Vec<MethodKind>,
-    /// TOML file overriding any parameter (see README: Configuration).
+    /// TOML file overriding any parameter (see docs/configuration.md).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// Run folder [default: runs/table2-<UTC time>]. Every job keeps its files in

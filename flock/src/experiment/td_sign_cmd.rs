@@ -37,7 +37,7 @@ pub struct TdSignArgs {
     /// Control steps of each rollout.
     #[arg(long, default_value_t = SignOptions::default().horizon as u64, value_parser = clap::value_parser!(u64).range(1..=10_000))]
     pub horizon: u64,
-    /// TOML file overriding any parameter (see README: Configuration).
+    /// TOML file overriding any parameter (see docs/configuration.md).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// A checkpoint every this many episodes (a multiple of 100).

@@ -31,7 +31,7 @@ pub struct TrainArgs {
     /// learner.threads of the config, 1].
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=2))]
     pub threads: Option<u64>,
-    /// TOML file overriding any parameter (see README: Configuration).
+    /// TOML file overriding any parameter (see docs/configuration.md).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// Run folder [default: runs/train-<method>-seed<seed>-...-<UTC time>].
