@@ -329,6 +329,15 @@ impl Intake {
         v
     }
 
+    /// Transitions some follower process numbered (a later one of it arrived) that are not
+    /// taken yet: what a resend must still bring before the run is over.
+    pub fn missing(&self) -> u64 {
+        let expected: std::collections::HashMap<u64, u64> =
+            self.inbox.senders().into_iter().map(|s| (s.sender, s.expected)).collect();
+        let missing = |s: &SenderRecord| s.count.numbered.saturating_sub(*expected.get(&s.count.sender).unwrap_or(&0));
+        self.record.senders.iter().map(missing).sum()
+    }
+
     /// A checked transition was accepted (it passed [`Intake::check`]): its sender is now
     /// the one its follower id's acknowledgement goes to.
     pub fn note_accepted(&mut self, t: &TransitionMsg) {

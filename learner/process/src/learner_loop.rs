@@ -73,6 +73,11 @@ const ACK_EVERY: Duration = Duration::from_millis(100);
 /// long (followers send what they still hold first, some of it again).
 const END_QUIET: Duration = Duration::from_millis(150);
 
+/// After the final state, how long the learner waits at most for transitions a follower
+/// numbered and it has not taken (a gap a resend fills: a follower started again from its
+/// outbox file resends its backlog); the followers' own flush gives up after as long.
+const END_MISSING_LIMIT: Duration = Duration::from_secs(10);
+
 /// How long a stopping learner keeps inserting transitions already queued for it.
 pub const DRAIN_LIMIT: Duration = Duration::from_secs(3);
 
@@ -212,6 +217,8 @@ struct LearnerLoop<'a> {
     held_since: Instant,
     /// The simulator has sent its final state.
     shutdown: bool,
+    /// When the final state came.
+    shutdown_at: Option<Instant>,
     last_heard: Instant,
     last_progress: Instant,
     acked_at: Instant,
@@ -241,6 +248,7 @@ impl<'a> LearnerLoop<'a> {
             held: BTreeMap::new(),
             held_since: now,
             shutdown: false,
+            shutdown_at: None,
             last_heard: now,
             last_progress: now,
             acked_at: now,
@@ -273,10 +281,14 @@ impl<'a> LearnerLoop<'a> {
                 };
                 if s.payload().first().is_some_and(|u| of_run(u) && u.tick.flags & flags::SHUTDOWN != 0) {
                     self.shutdown = true;
+                    self.shutdown_at.get_or_insert_with(Instant::now);
                 }
             }
             self.tell_followers()?;
-            if self.shutdown && !got_any && self.held.is_empty() && self.last_heard.elapsed() >= END_QUIET {
+            let caught_up =
+                self.intake.missing() == 0 || self.shutdown_at.is_some_and(|t| t.elapsed() >= END_MISSING_LIMIT);
+            if self.shutdown && !got_any && self.held.is_empty() && self.last_heard.elapsed() >= END_QUIET && caught_up
+            {
                 return Ok(());
             }
             if !got_any {

@@ -67,7 +67,12 @@ pub(super) fn account(
                 // (A report of before outbox files: what it made is what it numbered.)
                 a.sent += r.transitions_numbered.max(r.transitions_sent);
                 a.dropped += r.transitions_dropped + r.outbox_file_dropped;
-                a.untaken_at_exit += r.transitions_untaken;
+                // What the learner took is its own count; the follower's last acknowledgement
+                // may be older than the learner's last takes.
+                a.untaken_at_exit += match learner.senders.iter().any(|s| s.sender == sender) {
+                    true => r.transitions_numbered.max(r.transitions_sent).saturating_sub(learned.taken),
+                    false => r.transitions_untaken,
+                };
             }
             None => {
                 // Died, and no process went on from its file: the learner saw how many it
