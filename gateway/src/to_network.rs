@@ -193,9 +193,8 @@ fn read_local(
     let bus = Bus::new(run)?;
     let (mut next, ev) = local_reader(&bus, topic)?;
     let name = topic.name();
-    let put = |bytes: &[u8]| -> Result<()> {
-        publisher.put(bytes.to_vec()).wait().map_err(|e| anyhow::anyhow!("put {name}: {e}"))
-    };
+    let put =
+        |bytes: Vec<u8>| -> Result<()> { publisher.put(bytes).wait().map_err(|e| anyhow::anyhow!("put {name}: {e}")) };
     let mut again = PutAgain { held: None, at: Instant::now() };
     // Whether a reader of the weights showed at the last look (Zenoh keeps no history: a
     // flock host that connects, or reconnects, gets the newest blob again at once).
@@ -222,14 +221,17 @@ fn read_local(
                     std::thread::sleep(Duration::from_millis(10));
                 }
             }
-            put(&bytes)?;
-            g.count(&g.c.sent, name);
+            // (Only a final one is kept to be put again: no copy of every state.)
             if last {
+                put(bytes.clone())?;
                 again.hold(bytes);
+            } else {
+                put(bytes)?;
             }
+            g.count(&g.c.sent, name);
         }
         if let Some(bytes) = newest {
-            put(&bytes)?;
+            put(bytes.clone())?;
             g.count(&g.c.sent, name);
             again.hold(bytes);
         }
@@ -238,7 +240,7 @@ fn read_local(
             std::mem::replace(&mut matched, now) != now && now
         };
         if let Some(bytes) = again.due(reader_came) {
-            put(bytes)?;
+            put(bytes.to_vec())?;
             Counters::tally(&g.c.put_again, name);
         }
     }

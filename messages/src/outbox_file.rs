@@ -275,6 +275,8 @@ impl OutboxFile {
 /// without a hole that ends at its last good record, the newest `cap`.
 fn restore(records: &[u8], h: Header, cap: usize, out: &mut Restored) {
     let mut held: VecDeque<(u64, TransitionMsg)> = VecDeque::new();
+    // The number after the last good record (numbering goes on from it if nothing is held).
+    let mut after_last = None;
     let mut chunks = records.chunks(RECORD_LEN);
     for c in chunks.by_ref() {
         let good = (c.len() == RECORD_LEN).then(|| read_record(c)).flatten();
@@ -285,6 +287,7 @@ fn restore(records: &[u8], h: Header, cap: usize, out: &mut Restored) {
             held.clear();
             continue;
         };
+        after_last = Some(seq + 1);
         if seq < h.front {
             continue; // durable already
         }
@@ -302,8 +305,7 @@ fn restore(records: &[u8], h: Header, cap: usize, out: &mut Restored) {
     out.front = held.front().map_or(h.front, |(s, _)| *s);
     // A front past the last record: nothing held, numbering goes on after the last one.
     if held.is_empty() {
-        let last = records.chunks(RECORD_LEN).filter_map(read_record).map(|(s, _)| s + 1).max();
-        out.front = last.unwrap_or(h.front).max(h.front);
+        out.front = after_last.unwrap_or(h.front).max(h.front);
     }
     out.held = held.into_iter().map(|(_, t)| t).collect();
 }

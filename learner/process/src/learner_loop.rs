@@ -285,9 +285,14 @@ impl<'a> LearnerLoop<'a> {
                 }
             }
             self.tell_followers()?;
+            // (What is still missing is looked at only when the run could be over.)
             let caught_up =
-                self.intake.missing() == 0 || self.shutdown_at.is_some_and(|t| t.elapsed() >= END_MISSING_LIMIT);
-            if self.shutdown && !got_any && self.held.is_empty() && self.last_heard.elapsed() >= END_QUIET && caught_up
+                |l: &Self| l.shutdown_at.is_some_and(|t| t.elapsed() >= END_MISSING_LIMIT) || l.intake.missing() == 0;
+            if self.shutdown
+                && !got_any
+                && self.held.is_empty()
+                && self.last_heard.elapsed() >= END_QUIET
+                && caught_up(self)
             {
                 return Ok(());
             }
